@@ -1,0 +1,41 @@
+# Two commands from a fresh clone: `make demo` and `make test`.
+# Each creates .venv when missing and (re)installs the project only when pyproject.toml changed.
+PYTHON ?= python3
+VENV := .venv
+STAMP := $(VENV)/.installed
+export MUJOCO_GL ?= egl
+export PYOPENGL_PLATFORM ?= egl
+
+.PHONY: demo test lint bench bench-random bench-mpc clean
+
+$(STAMP): pyproject.toml
+	@test -x $(VENV)/bin/python || $(PYTHON) -m venv $(VENV)
+	$(VENV)/bin/python -m pip install --quiet --upgrade pip
+	$(VENV)/bin/python -m pip install --quiet -e '.[test]'
+	@touch $(STAMP)
+
+demo: $(STAMP)
+	$(VENV)/bin/mjformation run paper --summary videos/paper_summary.json --plots videos/plots --video videos/paper.mp4
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
+	$(VENV)/bin/mypy
+
+test: lint
+	$(VENV)/bin/python -m pytest -q
+
+$(VENV)/.bench-installed: $(STAMP)
+	$(VENV)/bin/python -m pip install --quiet -e '.[test,bench]'
+	@touch $@
+
+bench-random: $(VENV)/.bench-installed
+	$(VENV)/bin/python -m benchmarks.random_miqp
+
+bench-mpc: $(VENV)/.bench-installed
+	$(VENV)/bin/python -m benchmarks.mpc_miqp
+
+bench: bench-random bench-mpc
+
+clean:
+	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache

@@ -1,0 +1,15 @@
+"""mjformation: decentralized MPC of a multirotor formation, simulated in MuJoCo.
+
+Frames: world frame is z-up (ENU), metres, seconds, newtons. Quaternions are (w, x, y, z),
+MuJoCo's order.
+"""
+
+import os
+
+# Headless by default: MuJoCo picks its GL backend when first imported. Override by setting
+# MUJOCO_GL (e.g. "osmesa" or "glfw") before importing mjformation.
+os.environ.setdefault("MUJOCO_GL", "egl")
+if os.environ["MUJOCO_GL"] == "egl":
+    os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+
+__version__ = "0.1.0"

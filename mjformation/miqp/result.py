@@ -1,0 +1,43 @@
+"""Result of a MIQP solve: status, solution, bound and counters; never a silent None."""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+
+class Status(enum.Enum):
+    """Outcome of a branch-and-bound solve."""
+
+    OPTIMAL = "optimal"  # incumbent proven optimal within gap_tol
+    FEASIBLE = "feasible"  # a limit was hit; best incumbent returned with a true gap
+    INFEASIBLE = "infeasible"  # no integer-feasible point exists
+    NO_SOLUTION = "no_solution"  # a limit was hit before any incumbent was found
+
+
+@dataclass(frozen=True)
+class MIQPResult:
+    """What :meth:`BranchAndBound.solve` returns.
+
+    Attributes:
+        status: see :class:`Status`.
+        x: best integer-feasible point, or None when status is INFEASIBLE / NO_SOLUTION.
+        objective: objective at ``x`` (inf when there is none).
+        bound: proven lower bound on the optimum (-inf when none).
+        gap: relative gap ``(objective - bound) / max(1, |objective|)``; 0 when optimal.
+        nodes: branch-and-bound nodes whose QP was solved.
+        qp_iterations: total ADMM iterations over all node solves.
+        solve_time: wall time of the solve (s).
+    """
+
+    status: Status
+    x: NDArray[np.float64] | None
+    objective: float
+    bound: float
+    gap: float
+    nodes: int
+    qp_iterations: int
+    solve_time: float
