@@ -32,7 +32,8 @@ class Box:
             object.__setattr__(self, attr, value)
         if np.any(self.upper <= self.lower):
             raise ValueError(
-                f"Box {self.name!r}: upper {self.upper} must exceed lower {self.lower} on every axis"
+                f"Box {self.name!r}: upper {self.upper} must exceed lower {self.lower} "
+                "on every axis; swap or correct the corners"
             )
 
     @property
