@@ -1,0 +1,133 @@
+"""Mixer: total thrust and body torques <-> the four rotor thrusts.
+
+The allocation matrix ``A`` maps rotor thrusts ``T`` (N) to the body wrench
+``w = (F, tau_x, tau_y, tau_z) = A T``: ``F`` the total thrust along body z (N) and ``tau`` the
+torque about the CoM in the body frame (N m), including each rotor's reaction (yaw) moment.
+It is read from the compiled model (rotor site positions, actuator gears), never copied.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from mjformation.world import World
+
+
+@dataclass(frozen=True)
+class Mixer:
+    """Inverse of the allocation ``A`` with prioritized saturation.
+
+    Unsaturated, :meth:`thrusts` is the exact inverse ``T = A^-1 w``. When that violates the
+    rotor limits, the priorities are, in order: (1) total thrust ``F`` (clamped only if it is
+    outside what four rotors can give with zero torque), (2) roll/pitch torque, scaled by the
+    largest factor in [0, 1] for which some yaw torque keeps every rotor within limits
+    (direction kept), (3) yaw torque, the value nearest the request inside the remaining
+    headroom.
+
+    Attributes:
+        allocation: A, shape (4, 4), rows (F, tau_x, tau_y, tau_z), columns rotors 0..3.
+        thrust_min: lowest rotor thrust (N).
+        thrust_max: highest rotor thrust (N).
+    """
+
+    allocation: NDArray[np.float64]
+    thrust_min: float
+    thrust_max: float
+    _inverse: NDArray[np.float64] = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        a = np.asarray(self.allocation, dtype=float)
+        if a.shape != (4, 4) or not np.all(np.isfinite(a)):
+            raise ValueError(f"Mixer.allocation must be a finite (4, 4) matrix, got {a.shape}")
+        if not self.thrust_max > self.thrust_min:
+            raise ValueError(
+                f"Mixer.thrust_max ({self.thrust_max} N) must exceed thrust_min "
+                f"({self.thrust_min} N)"
+            )
+        inverse = np.linalg.inv(a)
+        if np.any(inverse[:, 0] <= 0.0) or np.any(inverse[:, 3] == 0.0):
+            raise ValueError(
+                "Mixer.allocation: every rotor must take a positive share of F and a non-zero "
+                "share of yaw torque (a standard quadrotor layout)"
+            )
+        object.__setattr__(self, "allocation", a)
+        object.__setattr__(self, "_inverse", inverse)
+
+    @classmethod
+    def from_world(cls, world: World, i: int) -> Mixer:
+        """Allocation and rotor limits of vehicle i from the compiled model.
+
+        Rotor j's force is ``gear[:3]`` and its moment ``gear[3:]`` per newton in its site frame;
+        in the body frame it contributes ``f_j`` to the force and ``p_j x f_j + m_j`` to the
+        torque about the CoM, with ``p_j`` the site position relative to the CoM.
+
+        Raises:
+            ValueError: if a rotor's force is not along body z.
+        """
+        model = world.model
+        handles = world.vehicles[i]
+        com = model.body_ipos[handles.body_id]
+        a = np.empty((4, 4))
+        for j, (site, act) in enumerate(
+            zip(handles.rotor_site_ids, handles.actuator_ids, strict=True)
+        ):
+            rot = np.empty(9)
+            mujoco.mju_quat2Mat(rot, model.site_quat[site])
+            r = rot.reshape(3, 3)
+            gear = model.actuator_gear[act]
+            force = r @ gear[:3]
+            if np.any(np.abs(force[:2]) > 1e-12 * np.linalg.norm(force)):
+                raise ValueError(
+                    f"rotor site {model.site(site).name!r}: thrust must act along body z, "
+                    f"got direction {force}"
+                )
+            a[0, j] = force[2]
+            a[1:, j] = np.cross(model.site_pos[site] - com, force) + r @ gear[3:]
+        low, high = world.rotor_limits(i)
+        return cls(allocation=a, thrust_min=low, thrust_max=high)
+
+    def wrench(self, thrusts: ArrayLike) -> tuple[float, NDArray[np.float64]]:
+        """``(F, tau)`` (N, N m body frame) produced by rotor ``thrusts`` (N), shape (4,)."""
+        w = self.allocation @ np.asarray(thrusts, dtype=float)
+        return float(w[0]), w[1:]
+
+    def thrusts(self, thrust: float, torque: ArrayLike) -> NDArray[np.float64]:
+        """Rotor thrusts (N), shape (4,), realizing ``(F, tau)`` within the rotor limits.
+
+        Args:
+            thrust: total thrust F along body z (N).
+            torque: body torque (tau_x, tau_y, tau_z) about the CoM (N m).
+        """
+        inv = self._inverse
+        tau = np.asarray(torque, dtype=float)
+        lo, hi = self.thrust_min, self.thrust_max
+        exact = inv @ np.array([thrust, tau[0], tau[1], tau[2]])
+        if np.all(exact >= lo) and np.all(exact <= hi):
+            return exact
+        # (1) total thrust: the range four rotors reach with zero torque.
+        share = inv[:, 0]
+        f = min(max(thrust, float(np.max(lo / share))), float(np.min(hi / share)))
+        base = share * f
+        # (2) roll/pitch scale alpha: T = base + alpha * rp + s * yaw must fit for some s.
+        rp = inv[:, 1:3] @ tau[:2]
+        yaw = inv[:, 3]
+        # Bounds on s per rotor: s in [p_lo + alpha q_lo, p_hi + alpha q_hi].
+        p_a, p_b = (lo - base) / yaw, (hi - base) / yaw
+        q = -rp / yaw
+        neg = yaw < 0.0
+        p_lo = np.where(neg, p_b, p_a)
+        p_hi = np.where(neg, p_a, p_b)
+        # Need p_lo[j] + alpha q[j] <= p_hi[k] + alpha q[k] for all rotor pairs (j, k).
+        gap = p_hi[None, :] - p_lo[:, None]  # >= 0 at alpha = 0
+        slope = q[:, None] - q[None, :]
+        limiting = slope > 0.0
+        alpha = min(1.0, float(np.min(gap[limiting] / slope[limiting], initial=1.0)))
+        # (3) yaw: nearest to the request within the interval left at this alpha.
+        s_lo = float(np.max(p_lo + alpha * q))
+        s_hi = float(np.min(p_hi + alpha * q))
+        s = min(max(float(tau[2]), s_lo), s_hi)
+        return np.clip(base + alpha * rp + s * yaw, lo, hi)
