@@ -55,6 +55,7 @@ _N_ROTORS = 4
 _VEHICLE_BODY = "quadrotor"
 _INITIAL_KEY = "initial"
 _SCENE_OBSTACLE = "obstacle"
+_FOLLOW_CAMERA = "follow"
 
 
 class TimingError(ValueError):
@@ -423,6 +424,9 @@ def build_world(
         frame.add("freejoint", name="root")
         qpos.extend([*position, 1.0, 0.0, 0.0, 0.0])
     scene.keyframe.add("key", name=_INITIAL_KEY, qpos=qpos, ctrl=ctrl)
+    # The follow camera's scene pos is its offset from the formation CoM (mode "trackcom").
+    follow = scene.find("camera", _FOLLOW_CAMERA)
+    follow.pos = np.asarray(follow.pos, dtype=float) + positions.mean(axis=0)
 
     model = mujoco.MjModel.from_xml_string(scene.to_xml_string(), scene.get_assets())
     logger.debug(

@@ -42,7 +42,7 @@
       <geom name="hub_visual" class="visual" type="box" size="0.05 0.05 0.025" material="frame"/>
       <geom name="arm_x_visual" class="visual" type="box" size="0.2 0.012 0.008" material="arm"/>
       <geom name="arm_y_visual" class="visual" type="box" size="0.012 0.2 0.008" material="arm"/>
-      <geom name="nose_visual" class="visual" type="sphere" size="0.015" pos="0.07 0 0.02" material="marker"/>
+      <geom name="nose_visual" class="visual" type="sphere" size="0.012" pos="0.04 0 0.015" material="marker"/>
       <geom name="prop0_visual" class="visual" type="cylinder" size="0.1 0.003" pos="0.2 0 0.03" material="prop_ccw"/>
       <geom name="prop1_visual" class="visual" type="cylinder" size="0.1 0.003" pos="0 0.2 0.03" material="prop_cw"/>
       <geom name="prop2_visual" class="visual" type="cylinder" size="0.1 0.003" pos="-0.2 0 0.03" material="prop_ccw"/>

@@ -45,7 +45,8 @@
     <camera name="wide" mode="fixed" pos="11 -11 9"
             xyaxes="0.70710678 0.70710678 0 -0.17609018 0.17609018 0.96849597" fovy="50"/>
     <!-- Follows the formation: a world-body camera in mode "trackcom" keeps a fixed offset from
-         the centre of mass of the world subtree, i.e. of all vehicles (obstacles are massless). -->
+         the centre of mass of the world subtree, i.e. of all vehicles (obstacles are massless).
+         pos is that offset: build_world adds the initial formation CoM; it looks at the CoM. -->
     <camera name="follow" mode="trackcom" pos="3.5 -3.5 3.5"
             xyaxes="0.70710678 0.70710678 0 -0.40825 0.40825 0.81650" fovy="60"/>
   </worldbody>

@@ -124,8 +124,8 @@ class Mixer:
         # Need p_lo[j] + alpha q[j] <= p_hi[k] + alpha q[k] for all rotor pairs (j, k).
         gap = p_hi[None, :] - p_lo[:, None]  # >= 0 at alpha = 0
         slope = q[:, None] - q[None, :]
-        limiting = slope > 0.0
-        alpha = min(1.0, float(np.min(gap[limiting] / slope[limiting], initial=1.0)))
+        limiting = gap < slope  # pairs that bind before alpha = 1 (slope > gap >= 0)
+        alpha = max(0.0, float(np.min(gap[limiting] / slope[limiting], initial=1.0)))
         # (3) yaw: nearest to the request within the interval left at this alpha.
         s_lo = float(np.max(p_lo + alpha * q))
         s_hi = float(np.min(p_hi + alpha * q))

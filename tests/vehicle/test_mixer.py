@@ -1,0 +1,126 @@
+"""Mixer: exact inverse unsaturated, prioritized saturation checked against a linear program."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.optimize import linprog
+
+from mjformation.vehicle import Mixer
+from mjformation.world import build_world
+
+ARM = 0.2
+K = 7.5e-7 / 3.13e-5
+
+
+@pytest.fixture(scope="module")
+def mixer() -> Mixer:
+    return Mixer.from_world(build_world([(0.0, 0.0, 1.0)]), 0)
+
+
+def test_allocation_is_the_plus_layout(mixer: Mixer) -> None:
+    expected = np.array(
+        [[1, 1, 1, 1], [0, ARM, 0, -ARM], [-ARM, 0, ARM, 0], [K, -K, K, -K]], dtype=float
+    )
+    np.testing.assert_allclose(mixer.allocation, expected, atol=1e-15)
+    assert (mixer.thrust_min, mixer.thrust_max) == (0.0, 8.0)
+
+
+def test_round_trip_is_exact_unsaturated(mixer: Mixer) -> None:
+    rng = np.random.default_rng(0)
+    inv = np.linalg.inv(mixer.allocation)
+    checked = 0
+    for _ in range(2000):
+        thrust = rng.uniform(2.0, 20.0)
+        torque = rng.uniform(-1.0, 1.0, 3) * [0.8, 0.8, 0.1]
+        exact = inv @ np.array([thrust, *torque])
+        if np.any(exact < 0.0) or np.any(exact > 8.0):
+            continue  # saturated: covered below
+        t = mixer.thrusts(thrust, torque)
+        f, tau = mixer.wrench(t)
+        assert abs(f - thrust) <= 1e-12
+        np.testing.assert_allclose(tau, torque, rtol=0, atol=1e-12)
+        checked += 1
+    assert checked > 1000
+    thrusts = rng.uniform(0.0, 8.0, (500, 4))
+    for t in thrusts:
+        np.testing.assert_allclose(mixer.thrusts(*mixer.wrench(t)), t, rtol=0, atol=1e-12)
+
+
+def test_yaw_gives_way_first(mixer: Mixer) -> None:
+    thrust, torque = 9.81, np.array([0.3, -0.2, 0.5])
+    t = mixer.thrusts(thrust, torque)
+    f, tau = mixer.wrench(t)
+    assert np.all(t >= 0.0) and np.all(t <= 8.0)
+    assert abs(f - thrust) <= 1e-12
+    np.testing.assert_allclose(tau[:2], torque[:2], atol=1e-12)
+    assert 0.0 < tau[2] < torque[2]
+    # The largest yaw torque that keeps F and roll/pitch: some rotor sits at a limit.
+    assert np.isclose(t, 0.0, atol=1e-12).any() or np.isclose(t, 8.0, atol=1e-12).any()
+    best = linprog(
+        c=[-1.0],
+        A_ub=np.vstack([_yaw_col(mixer), -_yaw_col(mixer)]),
+        b_ub=np.concatenate([8.0 - _base(mixer, thrust, torque), _base(mixer, thrust, torque)]),
+        bounds=[(None, None)],
+    )
+    assert tau[2] == pytest.approx(best.x[0], abs=1e-9)
+
+
+def _yaw_col(mixer: Mixer) -> np.ndarray:
+    return np.linalg.inv(mixer.allocation)[:, 3:4]
+
+
+def _base(mixer: Mixer, thrust: float, torque: np.ndarray) -> np.ndarray:
+    return np.linalg.inv(mixer.allocation) @ np.array([thrust, torque[0], torque[1], 0.0])
+
+
+@pytest.mark.parametrize(
+    ("thrust", "torque"),
+    [(9.81, [2.0, 1.0, 0.2]), (9.81, [0.0, -3.0, 0.0]), (20.0, [1.5, 1.5, -0.3]), (2.0, [1, 0, 0])],
+)
+def test_roll_pitch_scaled_keeping_thrust_and_direction(
+    mixer: Mixer, thrust: float, torque: list[float]
+) -> None:
+    tau_req = np.asarray(torque, dtype=float)
+    t = mixer.thrusts(thrust, tau_req)
+    f, tau = mixer.wrench(t)
+    assert np.all(t >= 0.0) and np.all(t <= 8.0)
+    assert abs(f - thrust) <= 1e-12
+    scale = np.linalg.norm(tau[:2]) / np.linalg.norm(tau_req[:2])
+    assert scale < 1.0
+    np.testing.assert_allclose(tau[:2], scale * tau_req[:2], atol=1e-12)
+    # The scale is the largest possible for any yaw torque: LP over (alpha, s), maximize alpha.
+    inv = np.linalg.inv(mixer.allocation)
+    base = inv[:, 0] * thrust
+    cols = np.column_stack([inv[:, 1:3] @ tau_req[:2], inv[:, 3]])
+    best = linprog(
+        c=[-1.0, 0.0],
+        A_ub=np.vstack([cols, -cols]),
+        b_ub=np.concatenate([8.0 - base, base]),
+        bounds=[(0, 1), (None, None)],
+    )
+    assert scale == pytest.approx(best.x[0], abs=1e-9)
+
+
+@pytest.mark.parametrize(("thrust", "expected"), [(40.0, 32.0), (-3.0, 0.0)])
+def test_thrust_beyond_the_rotors_is_clamped(mixer: Mixer, thrust: float, expected: float) -> None:
+    t = mixer.thrusts(thrust, np.array([0.5, 0.5, 0.1]))
+    f, _ = mixer.wrench(t)
+    assert f == pytest.approx(expected, abs=1e-12)
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    st.floats(-5.0, 40.0),
+    st.lists(st.floats(-5.0, 5.0), min_size=3, max_size=3),
+)
+def test_outputs_always_within_rotor_limits(
+    mixer: Mixer, thrust: float, torque: list[float]
+) -> None:
+    t = mixer.thrusts(thrust, np.asarray(torque))
+    assert np.all(np.isfinite(t))
+    assert np.all(t >= 0.0) and np.all(t <= 8.0)
+    f, _ = mixer.wrench(t)
+    assert f == pytest.approx(min(max(thrust, 0.0), 32.0), abs=1e-9)
