@@ -572,7 +572,7 @@ def _vector(
     check: Callable[[float], bool] | None,
     allowed: str,
 ) -> tuple[float, ...]:
-    what = f"an array of {size} numbers" + (f" each {allowed}" if check is not None else "")
+    what = f"an array of {size} finite numbers" + (f", each {allowed}" if check is not None else "")
     if not isinstance(value, list) or len(value) != size:
         raise table.error(path, f"got {_kind(value)}", what)
     return tuple(_number(v, _fmt(path, k), table, check, what) for k, v in enumerate(value))
@@ -677,7 +677,7 @@ def _read_obstacles(tabs: list[_Table]) -> tuple[Box, ...]:
         if any(u <= lo for lo, u in zip(lower, upper, strict=True)):
             raise tab.error(
                 tab.key("upper"),
-                f"size {np.subtract(upper, lower).tolist()} m",
+                f"size {np.subtract(upper, lower).round(6).tolist()} m",
                 "upper > lower on every axis (positive size)",
             )
         velocity = tab.vector("velocity", (0.0, 0.0, 0.0))
@@ -906,7 +906,8 @@ def _check_scenario(s: Scenario) -> None:
                     path,
                     f"CoM {p.round(3).tolist()} m starts inside obstacle {box.name!r} "
                     f"inflated by protection_radius {s.vehicles.protection_radius} m",
-                    f"a position outside [{inflated.lower.tolist()}, {inflated.upper.tolist()}]",
+                    f"a position outside [{inflated.lower.round(6).tolist()}, "
+                    f"{inflated.upper.round(6).tolist()}]",
                 )
         for j in range(i):
             gap = np.abs(p - positions[j])

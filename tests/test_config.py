@@ -1,0 +1,270 @@
+"""Scenario files: the built-in scenarios hold the paper's numbers; bad files are rejected
+before anything runs, with an error naming the file, the field and the allowed values."""
+
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mjformation.config import (
+    SCENARIO_DIR,
+    ScenarioError,
+    builtin_scenarios,
+    landing_height,
+    load_scenario,
+)
+from mjformation.formation import Hover, Spiral
+
+PAPER = (SCENARIO_DIR / "paper.toml").read_text()
+DOCS = Path(__file__).resolve().parents[1] / "docs" / "scenarios.md"
+
+
+def test_builtins_are_the_four_scenarios() -> None:
+    assert builtin_scenarios() == ["obstacle-on-path", "paper", "paper-triangle", "swap"]
+    for name in builtin_scenarios():
+        assert load_scenario(name).name == name
+
+
+def test_paper_holds_the_printed_numbers() -> None:
+    s = load_scenario("paper")
+    assert s.reference == Spiral(center=(0.0, 0.0), radius=2.0, angular_rate=-0.2, z0=1.0)
+    expected = np.array([[0.5, 0.5, 0.0], [-0.5, -0.5, 0.0], [1.5, 1.5, 0.0]])
+    expected[:, 2] = landing_height()  # z = 0 in the paper: resting on the floor
+    np.testing.assert_allclose(s.initial_positions(), expected, atol=1e-12)
+    assert s.vehicles.offsets == ((0, 0, 0), (-1, -1, 0), (1, 1, 0))
+    (box,) = s.obstacles
+    np.testing.assert_array_equal(box.lower, [1.4, 1.4, 1.4])
+    np.testing.assert_array_equal(box.upper, [1.9, 2.5, 2.9])
+    assert (s.mpc.N, s.mpc.M, s.mpc.eta, s.mpc.rho) == (70, 5, 1.0, 0.01)
+    assert (s.mpc.tilt_max_deg, s.mpc.thrust_min, s.mpc.thrust_max) == (30.0, 2.0, 20.0)
+    assert (s.duration, s.control_period, s.control_steps) == (30.0, 0.02, 1500)
+    # D >= 2 l per axis, l = arm 0.2 m + propeller 0.1 m (plus margin)
+    assert s.vehicles.protection_radius >= 0.3
+    assert min(s.mpc.safety_distance) >= 2 * s.vehicles.protection_radius
+
+
+def test_paper_triangle_is_equilateral_not_colinear() -> None:
+    rho = np.array(load_scenario("paper-triangle").vehicles.offsets)
+    sides = [np.linalg.norm(rho[i] - rho[j]) for i, j in ((0, 1), (1, 2), (0, 2))]
+    np.testing.assert_allclose(sides, 1.5, atol=1e-5)
+
+
+def test_obstacle_on_path_blocks_every_vehicle_under_a_sustained_push() -> None:
+    s = load_scenario("obstacle-on-path")
+    (box,) = s.obstacles
+    formation = s.formation()
+    times = np.arange(s.control_steps + 1) * s.control_period
+    for i in range(s.n_vehicles):
+        target = formation.target(i, times)
+        inside = np.all((target > box.lower) & (target < box.upper), axis=1)
+        assert inside.any(), f"vehicle {i}'s reference misses the box"
+        # the target runs >= 0.25 m deep inside the 0.5 m half-width: a real detour
+        depth = np.min(box.half_size[:2] - np.abs(target[inside, :2] - box.center[:2]), axis=1)
+        assert depth.max() >= 0.25 - 1e-3
+    schedule = s.disturbance_schedule()
+    np.testing.assert_array_equal(schedule.forces(4.99), np.zeros((3, 3)))
+    for t in (5.0, 20.0, s.duration):
+        assert np.all(np.linalg.norm(schedule.forces(t), axis=1) >= 1.0)
+
+
+def test_swap_paths_cross_so_avoidance_is_needed() -> None:
+    s = load_scenario("swap")
+    assert isinstance(s.reference, Hover)
+    formation = s.formation()
+    before, after = np.array(s.vehicles.offsets), np.array(s.vehicles.offset_switches[0].offsets)
+    assert (after[0, 0], after[1, 0], after[2, 1]) == (before[1, 0], before[0, 0], -before[2, 1])
+    times = np.arange(s.control_steps + 1) * s.control_period
+    targets = np.array([formation.target(i, times) for i in range(3)])
+    d = np.array(s.mpc.safety_distance)
+    for i, j in ((0, 1), (0, 2), (1, 2)):
+        conflict = np.all(np.abs(targets[i] - targets[j]) < d, axis=1)
+        assert conflict.any(), f"the nominal paths of {i} and {j} never conflict"
+
+
+def test_replace_revalidates() -> None:
+    s = load_scenario("paper")
+    short = s.replace(duration=2.0, seed=7, settle_s=1.0)
+    assert (short.duration, short.seed, short.control_steps) == (2.0, 7, 100)
+    with pytest.raises(ScenarioError, match=r"paper\.toml: duration: .*allowed"):
+        s.replace(duration=-1.0)
+
+
+def test_gusts_are_seeded_horizontal_and_bounded(tmp_path: Path) -> None:
+    text = PAPER + (
+        '\n[[disturbances]]\ntype = "gusts"\nvehicles = [1]\nmax_force = 2.0\n'
+        "mean_interval = 1.0\ngust_duration = 0.5\n"
+    )
+    s = _load(tmp_path, text)
+    a, b, c = s.disturbance_schedule(3), s.disturbance_schedule(3), s.disturbance_schedule(4)
+    times = np.arange(0.0, s.duration, 0.01)
+    fa = np.array([a.forces(t) for t in times])
+    assert np.array_equal(fa, np.array([b.forces(t) for t in times]))
+    assert not np.array_equal(fa, np.array([c.forces(t) for t in times]))
+    assert np.all(fa[:, [0, 2]] == 0.0) and np.all(fa[:, 1, 2] == 0.0)
+    assert np.abs(fa).max() > 0.5 and np.linalg.norm(fa, axis=2).max() <= 2.0 + 1e-12
+    assert 10 <= a.vehicle.size <= 40  # ~30 s / (1 s + 0.5 s) gusts
+
+
+def test_message_bus_follows_the_comms_section(tmp_path: Path) -> None:
+    text = PAPER.replace("delay_periods = 0", "delay_periods = 2").replace(
+        'neighbours = "all"', "neighbours = [[1], [0, 2], [1]]"
+    )
+    bus = _load(tmp_path, text).message_bus()
+    assert bus.delay_periods == 2 and bus.neighbours == ((1,), (0, 2), (1,))
+
+
+# ----------------------------------------------------------------- one test per error kind
+
+
+def _load(tmp_path: Path, text: str, name: str = "bad.toml"):
+    path = tmp_path / name
+    path.write_text(text)
+    return load_scenario(path)
+
+
+def _rejects(tmp_path: Path, text: str, field: str, allowed: str) -> str:
+    with pytest.raises(ScenarioError) as info:
+        _load(tmp_path, text)
+    message = str(info.value)
+    assert re.match(re.escape(str(tmp_path / "bad.toml")) + ": " + field + ":", message), message
+    assert re.search("allowed: .*" + allowed, message), message
+    return message
+
+
+def test_unknown_key_suggests_the_closest(tmp_path: Path) -> None:
+    message = _rejects(
+        tmp_path, PAPER.replace("tilt_max_deg =", "tilt_max_degs ="), "mpc.tilt_max_degs", "N"
+    )
+    assert "did you mean 'tilt_max_deg'" in message
+
+
+def test_wrong_type(tmp_path: Path) -> None:
+    _rejects(tmp_path, PAPER.replace("N = 70", 'N = "70"'), "mpc.N", "an integer >= 1")
+
+
+def test_nan(tmp_path: Path) -> None:
+    _rejects(tmp_path, PAPER.replace("rho = 0.01", "rho = nan"), "mpc.rho", "> 0")
+
+
+def test_infinite(tmp_path: Path) -> None:
+    text = PAPER.replace("upper = [1.9, 2.5, 2.9]", "upper = [1.9, inf, 2.9]")
+    message = _rejects(tmp_path, text, r"obstacles\[0\].upper\[1\]", "finite")
+    assert "NaN and infinities are not allowed" in message
+
+
+def test_negative_size(tmp_path: Path) -> None:
+    text = PAPER.replace("upper = [1.9, 2.5, 2.9]", "upper = [1.9, 1.0, 2.9]")
+    _rejects(tmp_path, text, r"obstacles\[0\].upper", "upper > lower")
+
+
+def test_non_positive_period(tmp_path: Path) -> None:
+    text = PAPER.replace("control_period = 0.02", "control_period = 0.0")
+    _rejects(tmp_path, text, "control_period", "> 0")
+
+
+def test_physics_step_must_divide_control_period(tmp_path: Path) -> None:
+    text = PAPER.replace("physics_step = 0.002", "physics_step = 0.003")
+    _rejects(tmp_path, text, "physics_step", "control_period / k")
+
+
+def test_vehicle_inside_an_inflated_obstacle(tmp_path: Path) -> None:
+    # 1 m above the landing height: about 0.3 m under the box, inside its 0.4 m inflation
+    text = PAPER.replace("[1.5, 1.5, 0.0]]", "[1.5, 1.5, 1.0]]")
+    _rejects(tmp_path, text, r"vehicles.initial_positions\[2\]", "outside")
+
+
+def test_vehicles_inside_each_other(tmp_path: Path) -> None:
+    text = PAPER.replace("[-0.5, -0.5, 0.0]", "[0.9, 0.7, 0.0]")
+    _rejects(tmp_path, text, r"vehicles.initial_positions\[1\]", "safety_distance")
+
+
+def test_offsets_closer_than_the_safety_distance(tmp_path: Path) -> None:
+    text = PAPER.replace("[1.0, 1.0, 0.0]]", "[0.5, 0.5, 0.5]]")
+    _rejects(tmp_path, text, r"vehicles.offsets\[2\]", "safety_distance")
+
+
+def test_offset_switch_closer_than_the_safety_distance(tmp_path: Path) -> None:
+    text = PAPER.replace(
+        "[reference]",
+        "[[vehicles.offset_switch]]\ntime = 5.0\nduration = 2.0\n"
+        "offsets = [[0, 0, 0], [0.3, 0.0, 0.0], [1, 1, 0]]\n\n[reference]",
+    )
+    _rejects(tmp_path, text, r"vehicles.offset_switch\[0\].offsets\[1\]", "safety_distance")
+
+
+def test_targets_leaving_the_arena(tmp_path: Path) -> None:
+    text = PAPER.replace("r_max = [4.0, 4.0, 12.0]", "r_max = [4.0, 4.0, 8.0]")
+    _rejects(tmp_path, text, "reference", "mpc.r_max")
+
+
+def test_disallowed_choice(tmp_path: Path) -> None:
+    _rejects(tmp_path, PAPER.replace('"spiral"', '"circle"'), "reference.type", "'hover'")
+
+
+def test_count_must_match_positions(tmp_path: Path) -> None:
+    _rejects(tmp_path, PAPER.replace("count = 3", "count = 4"), "vehicles.count", "count equal")
+
+
+def test_neighbour_must_be_another_vehicle(tmp_path: Path) -> None:
+    text = PAPER.replace('neighbours = "all"', "neighbours = [[1, 2], [1], [0]]")
+    _rejects(tmp_path, text, r"comms.neighbours\[1\]", "other than 1")
+
+
+def test_unknown_builtin_lists_the_builtins() -> None:
+    with pytest.raises(ScenarioError, match=r"no such built-in scenario; allowed: \['obstacle"):
+        load_scenario("papers")
+
+
+# ----------------------------------------------------------------- docs cover the schema
+
+
+REFERENCE = PAPER[PAPER.index("[reference]") : PAPER.index("[[obstacles]]")]
+SECTIONS = {
+    "top level": ("", ""),
+    "vehicles": ("vehicles", "[vehicles]"),
+    "offset_switch": (
+        "vehicles.offset_switch",
+        "[[vehicles.offset_switch]]\ntime = 1.0\nduration = 1.0\n"
+        "offsets = [[0, 0, 0], [-1, -1, 0], [1, 1, 0]]",
+    ),
+    "spiral": ("reference", '[reference]\ntype = "spiral"'),
+    "line": ("reference", '[reference]\ntype = "line"\nstart = [0, 0, 1]'),
+    "hover": ("reference", '[reference]\ntype = "hover"\npoint = [0, 0, 1]'),
+    "waypoints": (
+        "reference",
+        '[reference]\ntype = "waypoints"\npoints = [[0, 0, 1], [0, 0, 2]]\ntimes = [0, 5]',
+    ),
+    "obstacles": ("obstacles", "[[obstacles]]\nlower = [3, 3, 0]\nupper = [3.5, 3.5, 1]"),
+    "constant": ("disturbances", '[[disturbances]]\ntype = "constant"\nforce = [0, 0, 0]'),
+    "step": ("disturbances", '[[disturbances]]\ntype = "step"\nforce = [0, 0, 0]\nstart = 1'),
+    "gusts": (
+        "disturbances",
+        '[[disturbances]]\ntype = "gusts"\nmax_force = 1\nmean_interval = 1\ngust_duration = 1',
+    ),
+    "comms": ("comms", "[comms]"),
+    "mpc": ("mpc", "[mpc]"),
+    "solver": ("solver", "[solver]"),
+    "video": ("video", "[video]"),
+}
+
+
+@pytest.mark.parametrize("section", SECTIONS)
+def test_every_key_the_loader_knows_is_documented(tmp_path: Path, section: str) -> None:
+    prefix, header = SECTIONS[section]
+    if not header:
+        text = "zz_unknown = 1\n" + PAPER
+    elif prefix == "reference":
+        text = PAPER.replace(REFERENCE, header + "\nzz_unknown = 1\n\n")
+    elif header in PAPER:
+        text = PAPER.replace(header, header + "\nzz_unknown = 1", 1)
+    else:
+        text = PAPER + "\n" + header + "\nzz_unknown = 1\n"
+    with pytest.raises(ScenarioError, match=r"unknown key") as info:
+        _load(tmp_path, text)
+    keys = re.findall(r"'([^']+)'", str(info.value).split("allowed: keys")[1])
+    assert keys
+    docs = DOCS.read_text()
+    for key in keys:
+        dotted = f"{prefix}.{key}" if prefix else key
+        assert f"`{dotted}`" in docs, f"{dotted} missing from docs/scenarios.md"
