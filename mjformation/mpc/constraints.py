@@ -1,0 +1,267 @@
+"""Constraint rows of the per-vehicle MIQP, all on the condensed increments ``dU`` (3M,).
+
+Rows are returned in OSQP form ``l <= A x <= u`` with ``x = [dU; binaries]``.
+
+* Thrust (Problem 1): the tilt cone ``phi <= phi_max`` is replaced by an inscribed pyramid with
+  ``K`` faces whose edges lie on the cone. ``|f| <= f_max`` is made linear from the inside by
+  ``K`` cap facets spanned by the top point ``(0, 0, f_max)`` and the pyramid edges cut at
+  ``|f| = f_max``; every vertex lies in the ball, hence so does their hull. ``|f| >= f_min`` is
+  made linear from the inside by ``f_z >= f_min``. The polytope is thus inside the true set
+  ``{phi <= phi_max, f_min <= |f| <= f_max}`` and touches it at the vertices (full thrust at
+  full tilt on the pyramid edges, and ``f_max`` straight up).
+* Position box ``r_min <= r <= r_max`` on the predicted outputs.
+* Exclusion boxes (obstacles (17)-(19), neighbours (33)-(35)): for a box ``[L, U]`` at step
+  ``j`` the faces ``r_n >= U_n`` (face ``n``) and ``r_n <= L_n`` (face ``n + 3``) are relaxed by
+  ``M_p b_p``; the cardinality row ``sum_p b_p <= 5`` keeps at least one face.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from mjformation.mpc.model import PredictionModel
+
+Array = NDArray[np.float64]
+
+BIG_M_PAD = 0.1
+"""Slack (m) added to every big-M beyond the largest violation the arena allows."""
+
+N_FACES = 6
+"""Faces of an axis-aligned exclusion box: ``r_x >= U_x, r_y >= U_y, r_z >= U_z`` then
+``r_x <= L_x, r_y <= L_y, r_z <= L_z`` (the order of (17)-(18))."""
+
+
+@dataclass(frozen=True)
+class ThrustPolytope:
+    """Inner polytope of the thrust limits, in thrust ``f`` (N, world frame) and ``u`` (m/s^2).
+
+    Attributes:
+        H: (2K+1, 3) rows on ``u``: ``H u <= h`` (K side faces, K cap facets, one floor row).
+        h: (2K+1,) right-hand sides.
+        u_lower: (3,) per-axis minimum of ``u`` over the polytope (m/s^2).
+        u_upper: (3,) per-axis maximum of ``u`` over the polytope (m/s^2).
+    """
+
+    H: Array
+    h: Array
+    u_lower: Array
+    u_upper: Array
+
+    @classmethod
+    def build(
+        cls,
+        mass: float,
+        g: float,
+        tilt_max_deg: float,
+        thrust_min: float,
+        thrust_max: float,
+        faces: int,
+    ) -> ThrustPolytope:
+        """Pyramid with ``faces`` sides inscribed in the cone of half-angle ``tilt_max_deg``.
+
+        Requires ``thrust_min < thrust_max cos(tilt_max)`` (checked by :class:`MPCConfig`), so
+        that the floor row cuts the pyramid below its caps.
+        """
+        phi = np.radians(tilt_max_deg)
+        half = np.pi / faces
+        alpha = 2.0 * np.pi * np.arange(faces) / faces  # edge azimuths (on the cone)
+        theta = alpha + half  # face-normal azimuths
+        cos_t, sin_t = np.cos(theta), np.sin(theta)
+        side = np.column_stack([cos_t, sin_t, -np.tan(phi) * np.cos(half) * np.ones(faces)])
+        c = (1.0 - np.cos(phi)) / (np.sin(phi) * np.cos(half))
+        cap = np.column_stack([c * cos_t, c * sin_t, np.ones(faces)])
+        floor = np.array([[0.0, 0.0, -1.0]])
+        Hf = np.vstack([side, cap, floor])
+        hf = np.concatenate([np.zeros(faces), np.full(faces, thrust_max), [-thrust_min]])
+        # f = m (u + g e3):  Hf m u <= hf - m g Hf e3
+        H = mass * Hf
+        h = hf - mass * g * Hf[:, 2]
+        edge = np.column_stack([np.cos(alpha), np.sin(alpha)])
+        bottom = thrust_min * np.column_stack([np.tan(phi) * edge, np.ones(faces)])
+        rim = thrust_max * np.column_stack([np.sin(phi) * edge, np.full(faces, np.cos(phi))])
+        top = np.array([[0.0, 0.0, thrust_max]])
+        vertices_u = np.vstack([bottom, rim, top]) / mass - np.array([0.0, 0.0, g])
+        return cls(H=H, h=h, u_lower=vertices_u.min(axis=0), u_upper=vertices_u.max(axis=0))
+
+    def violation(self, u: Array) -> float:
+        """Largest row violation ``max(H u - h)`` at ``u`` (3,); <= 0 inside (m/s^2 scale)."""
+        return float(np.max(self.H @ u - self.h))
+
+    def toward(self, inside: Array, target: Array) -> Array:
+        """The point of the segment from ``inside`` (strictly inside) to ``target`` that is
+        closest to ``target`` and still in the polytope (m/s^2)."""
+        step = target - inside
+        rate = self.H @ step
+        room = self.h - self.H @ inside
+        limits = room[rate > 0] / rate[rate > 0]
+        s = min(1.0, float(np.min(limits, initial=1.0)))
+        return inside + max(s, 0.0) * step
+
+
+@dataclass(frozen=True)
+class Rows:
+    """A block of rows on ``dU`` only: ``l <= A dU <= u`` with ``A`` (m, 3M)."""
+
+    A: Array
+    l: Array
+    u: Array
+
+    def violation(self, dU: Array) -> float:
+        """Largest violation at ``dU`` (0 when satisfied)."""
+        ax = self.A @ dU
+        return float(np.max(np.maximum(self.l - ax, ax - self.u), initial=0.0))
+
+
+def thrust_rows(poly: ThrustPolytope, model: PredictionModel, u_prev: Array) -> Rows:
+    """Thrust polytope on ``u(k+i) = u(k-1) + sum_{l<=i} du(k+l)``, ``i = 0..M-1``."""
+    M = model.M
+    A = np.vstack([poly.H @ model.S[3 * i : 3 * i + 3] for i in range(M)])
+    upper = np.tile(poly.h - poly.H @ u_prev, M)
+    return Rows(A=A, l=np.full(upper.size, -np.inf), u=upper)
+
+
+def reachable_box(
+    model: PredictionModel, poly: ThrustPolytope, free: Array, u_prev: Array
+) -> tuple[Array, Array]:
+    """Per-step bounding box (N, 3) of every position the thrust limits can reach (m).
+
+    ``y_j = F_j + sum_i c_ji (u(k+i) - u(k-1))`` with ``c_ji >= 0`` summing to
+    ``reach_gain[j]``, and each ``u(k+i)`` ranges over the polytope independently, so the
+    per-axis extremes are ``F_j + reach_gain[j] (u_lower - u(k-1))`` and likewise for the upper.
+    """
+    F = free.reshape(model.N, 3)
+    gain = model.reach_gain[:, None]
+    return F + gain * (poly.u_lower - u_prev), F + gain * (poly.u_upper - u_prev)
+
+
+def arena_rows(
+    model: PredictionModel,
+    free: Array,
+    r_min: Array,
+    r_max: Array,
+    reach_lo: Array,
+    reach_hi: Array,
+    prune: bool,
+) -> Rows:
+    """``r_min <= y(k+j) <= r_max`` for every step and axis (m).
+
+    With ``prune`` a row is left out when the reachable box already lies inside the arena on
+    that axis at that step: the row could never bind, so the optimum is unchanged.
+    """
+    need = np.ones((model.N, 3), dtype=bool)
+    if prune:
+        need = (reach_lo < r_min) | (reach_hi > r_max)
+    idx = np.flatnonzero(need.reshape(-1))
+    F = free[idx]
+    lower = np.broadcast_to(r_min, (model.N, 3)).reshape(-1)[idx]
+    upper = np.broadcast_to(r_max, (model.N, 3)).reshape(-1)[idx]
+    return Rows(A=model.G[idx], l=lower - F, u=upper - F)
+
+
+@dataclass(frozen=True)
+class ExclusionGroups:
+    """Exclusion boxes that enter the MIQP, one disjunction each.
+
+    Attributes:
+        steps: (g,) prediction step ``j`` (1..N) of each group.
+        lower: (g, 3) box corner ``L`` (m, world frame), already inflated.
+        upper: (g, 3) box corner ``U`` (m).
+        big_m: (g, 6) big-M of each face (m), face order as :data:`N_FACES`.
+        keys: one hashable label per group (who and which absolute step), for face hints.
+    """
+
+    steps: NDArray[np.int64]
+    lower: Array
+    upper: Array
+    big_m: Array
+    keys: tuple[tuple[str, int, int], ...]
+
+    @property
+    def count(self) -> int:
+        """Number of groups."""
+        return int(self.steps.size)
+
+    def face_rows(self, model: PredictionModel, free: Array) -> tuple[Array, Array]:
+        """Face rows ``a_p' dU + M_p b_p >= lo_p`` as ``(a (g, 6, 3M), lo (g, 6))``."""
+        Gs = model.G.reshape(model.N, 3, 3 * model.M)[self.steps - 1]
+        F = free.reshape(model.N, 3)[self.steps - 1]
+        a = np.concatenate([Gs, -Gs], axis=1)
+        lo = np.concatenate([self.upper - F, F - self.lower], axis=1)
+        return a, lo
+
+    def slack(self, model: PredictionModel, free: Array, dU: Array) -> Array:
+        """(g, 6) slack of every face at ``dU`` (m); face ``p`` holds when its slack >= 0."""
+        a, lo = self.face_rows(model, free)
+        return np.einsum("gpk,k->gp", a, dU) - lo
+
+
+def exclusion_groups(
+    keys: list[tuple[str, int, int]],
+    steps: NDArray[np.int64],
+    lower: Array,
+    upper: Array,
+    r_min: Array,
+    r_max: Array,
+    reach_lo: Array,
+    reach_hi: Array,
+    prune: bool,
+) -> ExclusionGroups:
+    """Big-M per face from the arena intersected with the reachable box, and pruning.
+
+    Over the set the predictions can occupy, ``r_n`` lies in ``[lo_n, hi_n]`` with
+    ``lo = max(r_min, reach_lo_j)`` and ``hi = min(r_max, reach_hi_j)``, so ``M = U_n - lo_n``
+    relaxes face ``r_n >= U_n`` for every such point, and ``M = hi_n - L_n`` relaxes
+    ``r_n <= L_n``; :data:`BIG_M_PAD` is added for the solver's tolerance. A group where one
+    face has ``M <= 0`` holds for every reachable point: with ``prune`` it is left out, which
+    leaves the feasible set of ``dU`` and hence the optimum unchanged.
+    """
+    j = steps - 1
+    lo = np.maximum(r_min, reach_lo[j])
+    hi = np.minimum(r_max, reach_hi[j])
+    need = np.concatenate([upper - lo, hi - lower], axis=1)
+    keep = np.ones(steps.size, dtype=bool)
+    if prune:
+        keep = np.all(need > 0.0, axis=1)
+    big_m = np.maximum(need[keep], 0.0) + BIG_M_PAD
+    return ExclusionGroups(
+        steps=steps[keep],
+        lower=lower[keep],
+        upper=upper[keep],
+        big_m=big_m,
+        keys=tuple(k for k, flag in zip(keys, keep, strict=True) if flag),
+    )
+
+
+def corner_margin(max_speed: float, other_speed: Array, segment: float) -> Array:
+    """Per-axis inflation (m) so that no straight or curved path between two samples that
+    lie outside the inflated box enters the box inflated by the protection radius alone.
+
+    Let each axis of the relative velocity stay within ``max_speed + other_speed_n`` (m/s)
+    over a segment of ``segment`` s. Every point of the segment is within half the segment's
+    time of one end sample, hence within ``(max_speed + other_speed_n) segment / 2`` of it on
+    every axis; that sample lies beyond some face of the inflated box by at least 0, so the
+    point lies beyond the same face of the box inflated by the protection radius.
+    """
+    return (max_speed + np.abs(other_speed)) * segment / 2.0
+
+
+def align_plan(positions: Array, stamp: float, t: float, Ts: float, N: int) -> Array:
+    """A neighbour's broadcast plan, resampled at ``t + j Ts``, ``j = 1..N`` (N, 3) (m).
+
+    ``positions[i]`` is the neighbour's predicted position at ``stamp + i Ts``. Times between
+    samples interpolate linearly; times after the last sample extrapolate the last segment's
+    velocity (the neighbour holds its last input, so this stays close for a few steps).
+    Times before ``stamp`` use the first sample.
+    """
+    tau = (t - stamp) / Ts + np.arange(1, N + 1)
+    tau = np.where(np.abs(tau - np.round(tau)) < 1e-9, np.round(tau), tau)
+    tau = np.maximum(tau, 0.0)
+    K = positions.shape[0]
+    if K == 1:
+        return np.repeat(positions, N, axis=0)
+    i0 = np.minimum(np.floor(tau).astype(np.int64), K - 2)
+    w = (tau - i0)[:, None]
+    return (1.0 - w) * positions[i0] + w * positions[i0 + 1]

@@ -1,0 +1,127 @@
+"""Incremental-input double-integrator model (36)-(49) and prediction matrices (50)-(52).
+
+State ``x = [r_x v_x r_y v_y r_z v_z]`` (world frame, m and m/s), input ``u = f/m - g e3``
+(m/s^2), output ``y = r`` (m). The incremental form uses ``xi = [x(k) - x(k-1); y(k)]`` (9,)
+and the input increment ``du(k) = u(k) - u(k-1)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+Array = NDArray[np.float64]
+
+
+def discrete_double_integrator(Ts: float) -> tuple[Array, Array, Array]:
+    """Zero-order-hold discretization (42)-(44) of (37)-(41) with period ``Ts`` (s).
+
+    Returns ``(Ad (6,6), Bd (6,3), Cd (3,6))``. ``Bd`` holds ``Ts^2/2`` in the position rows
+    (0.0002 for Ts = 0.02 s), which is the exact discretization the paper prints.
+    """
+    Ad = np.eye(6)
+    Bd = np.zeros((6, 3))
+    Cd = np.zeros((3, 6))
+    for axis in range(3):
+        p, v = 2 * axis, 2 * axis + 1
+        Ad[p, v] = Ts
+        Bd[p, axis] = 0.5 * Ts**2
+        Bd[v, axis] = Ts
+        Cd[axis, p] = 1.0
+    return Ad, Bd, Cd
+
+
+def incremental_model(Ts: float) -> tuple[Array, Array, Array]:
+    """Incremental-input model (45)-(49): ``(A~ (9,9), B~ (9,3), C~ (3,9))``."""
+    Ad, Bd, Cd = discrete_double_integrator(Ts)
+    At = np.zeros((9, 9))
+    At[:6, :6] = Ad
+    At[6:, :6] = Cd @ Ad
+    At[6:, 6:] = np.eye(3)
+    Bt = np.vstack([Bd, Cd @ Bd])
+    Ct = np.hstack([np.zeros((3, 6)), np.eye(3)])
+    return At, Bt, Ct
+
+
+def incremental_state(
+    position: Array, velocity: Array, prev_position: Array, prev_velocity: Array
+) -> Array:
+    """``xi(k) = [x(k) - x(k-1); y(k)]`` (9,) from the current and previous states (m, m/s)."""
+    x = interleave(position, velocity)
+    x_prev = interleave(prev_position, prev_velocity)
+    return np.concatenate([x - x_prev, position])
+
+
+def interleave(position: Array, velocity: Array) -> Array:
+    """The paper's state ordering ``[r_x v_x r_y v_y r_z v_z]`` from (3,) position and velocity."""
+    x = np.empty(6)
+    x[0::2] = position
+    x[1::2] = velocity
+    return x
+
+
+@dataclass(frozen=True)
+class PredictionModel:
+    """``Y = G dU + Phi xi(k)`` (50)-(52) over ``N`` prediction and ``M`` control steps.
+
+    ``Y`` stacks the predicted positions ``y(k+1) .. y(k+N)`` (3N,), ``dU`` the increments
+    ``du(k) .. du(k+M-1)`` (3M,); ``du = 0`` after ``M`` steps, so ``u`` is then held.
+    ``F = Phi @ xi`` is the free response (52).
+
+    Attributes:
+        Ts: control period (s).
+        N: prediction horizon (steps).
+        M: control horizon (steps), ``1 <= M <= N``.
+        G: (3N, 3M) forced-response matrix (51).
+        Phi: (3N, 9) free-response matrix, ``F = Phi xi``.
+        S: (3M, 3M) block lower-triangular ones: ``U - 1 (x) u(k-1) = S dU`` stacks the
+            absolute inputs ``u(k) .. u(k+M-1)`` relative to ``u(k-1)``.
+        reach_gain: (N,) position change of any axis at step ``j`` per unit change of that
+            axis' input, all ``M`` inputs moved together: ``(j Ts)^2 / 2`` for this model (s^2).
+    """
+
+    Ts: float
+    N: int
+    M: int
+    G: Array
+    Phi: Array
+    S: Array
+    reach_gain: Array
+
+    @classmethod
+    def build(cls, Ts: float, N: int, M: int) -> PredictionModel:
+        """Build ``G``, ``Phi`` and ``S`` for period ``Ts`` (s), horizons ``N >= M >= 1``."""
+        if not (Ts > 0 and np.isfinite(Ts)):
+            raise ValueError(f"PredictionModel: Ts = {Ts} must be a positive number of seconds")
+        if not 1 <= M <= N:
+            raise ValueError(f"PredictionModel: need 1 <= M <= N, got M = {M}, N = {N}")
+        At, Bt, Ct = incremental_model(Ts)
+        Phi = np.zeros((3 * N, 9))
+        markov = np.zeros((N, 3, 3))  # C~ A~^i B~, i = 0..N-1
+        power = np.eye(9)
+        for i in range(N):
+            markov[i] = Ct @ power @ Bt
+            power = At @ power
+            Phi[3 * i : 3 * i + 3] = Ct @ power
+        G = np.zeros((3 * N, 3 * M))
+        for j in range(N):
+            for i in range(min(j + 1, M)):
+                G[3 * j : 3 * j + 3, 3 * i : 3 * i + 3] = markov[j - i]
+        S = np.kron(np.tril(np.ones((M, M))), np.eye(3)).astype(np.float64)
+        # Moving every u(k+i) of axis 0 by one unit is dU = e_0 (x) (1, 0, ..., 0).
+        reach_gain = G[0::3, 0].copy()
+        return cls(Ts=Ts, N=N, M=M, G=G, Phi=Phi, S=S, reach_gain=reach_gain)
+
+    def free_response(self, xi: Array) -> Array:
+        """``F = Phi xi`` (3N,): predicted positions with ``u`` held at ``u(k-1)`` (m)."""
+        return self.Phi @ xi
+
+    def positions(self, xi: Array, dU: Array) -> Array:
+        """Predicted positions ``y(k+1) .. y(k+N)`` as (N, 3) (m) for increments ``dU`` (3M,)."""
+        return (self.G @ dU + self.Phi @ xi).reshape(self.N, 3)
+
+    def inputs(self, u_prev: Array, dU: Array) -> Array:
+        """Absolute inputs ``u(k) .. u(k+M-1)`` as (M, 3) (m/s^2)."""
+        return (np.tile(u_prev, self.M) + self.S @ dU).reshape(self.M, 3)
