@@ -1,0 +1,273 @@
+"""Safety and quality measures of a closed-loop run, taken on the compiled MuJoCo model.
+
+Clearance is measured on the real collision geometry with ``mujoco.mj_geomDistance`` (signed
+distance between two geoms, negative when they penetrate), contacts are read from
+``data.contact``. Both use the kinematics currently stored in ``data`` (``geom_xpos``,
+``geom_xmat``): after ``mj_step`` that is the configuration at the start of the step, after
+``mj_forward`` the current one.
+
+Clearances are capped at ``distmax`` (m): a pair further apart than ``distmax`` reports
+``distmax``. A numpy bounding-sphere test skips such pairs before the narrow phase, so the
+cost per physics step grows with the number of *near* geom pairs only.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from itertools import combinations
+from typing import TYPE_CHECKING
+
+import mujoco
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+if TYPE_CHECKING:
+    from mjformation.world import World
+
+DEFAULT_DISTMAX = 1.0
+"""Clearance cap (m): distances beyond it are reported as this value."""
+
+TAKEOFF_HEIGHT = 0.05
+"""Climb above the starting CoM height (m) after which a vehicle counts as airborne."""
+
+
+@dataclass(frozen=True)
+class Clearances:
+    """Clearances of one configuration (m), capped at the meter's ``distmax``.
+
+    Attributes:
+        obstacle: (n,) smallest signed distance from vehicle i's collision geoms to any
+            obstacle geom (``distmax`` when there is no obstacle).
+        vehicles: (P,) smallest signed distance between the collision geoms of each vehicle
+            pair, in the order of :attr:`ClearanceMeter.pairs`.
+    """
+
+    obstacle: NDArray[np.float64]
+    vehicles: NDArray[np.float64]
+
+
+class ClearanceMeter:
+    """Geometric clearances vehicle-obstacle and vehicle-vehicle on the collision geoms.
+
+    Args:
+        world: the built world; its ``vehicle_geom_ids(i)`` and ``obstacle_geom_ids`` name
+            the geoms measured.
+        distmax: cap and narrow-phase cutoff (m); must be positive.
+    """
+
+    def __init__(self, world: World, distmax: float = DEFAULT_DISTMAX) -> None:
+        if not distmax > 0.0:
+            raise ValueError(f"distmax must be positive (m), got {distmax}")
+        self._model = world.model
+        self._data = world.data
+        self.distmax = float(distmax)
+        self.n_vehicles = world.n_vehicles
+        self.pairs: list[tuple[int, int]] = list(combinations(range(self.n_vehicles), 2))
+        vehicle_geoms = [
+            np.asarray(world.vehicle_geom_ids(i), dtype=int) for i in range(self.n_vehicles)
+        ]
+        obstacle_geoms = np.asarray(world.obstacle_geom_ids, dtype=int)
+        # Every measured geom pair as (vehicle slot, geom a, geom b); slot k < n is vehicle k
+        # against the obstacles, slot n + p is vehicle pair p.
+        slots: list[int] = []
+        geom_a: list[int] = []
+        geom_b: list[int] = []
+        for i, geoms in enumerate(vehicle_geoms):
+            for a in geoms:
+                for b in obstacle_geoms:
+                    slots.append(i)
+                    geom_a.append(int(a))
+                    geom_b.append(int(b))
+        for p, (i, j) in enumerate(self.pairs):
+            for a in vehicle_geoms[i]:
+                for b in vehicle_geoms[j]:
+                    slots.append(self.n_vehicles + p)
+                    geom_a.append(int(a))
+                    geom_b.append(int(b))
+        self._slots = np.asarray(slots, dtype=int)
+        self._geom_a = np.asarray(geom_a, dtype=int)
+        self._geom_b = np.asarray(geom_b, dtype=int)
+        self._reach = (
+            self._model.geom_rbound[self._geom_a] + self._model.geom_rbound[self._geom_b] + distmax
+        )
+        self._n_slots = self.n_vehicles + len(self.pairs)
+
+    def measure(self) -> Clearances:
+        """Clearances of the configuration in ``data`` (see the module docstring)."""
+        result = np.full(self._n_slots, self.distmax)
+        if self._slots.size:
+            xpos = self._data.geom_xpos
+            centre_gap = np.linalg.norm(xpos[self._geom_a] - xpos[self._geom_b], axis=1)
+            for k in np.flatnonzero(centre_gap < self._reach):
+                slot = self._slots[k]
+                dist = mujoco.mj_geomDistance(
+                    self._model,
+                    self._data,
+                    int(self._geom_a[k]),
+                    int(self._geom_b[k]),
+                    self.distmax,
+                    None,
+                )
+                if dist < result[slot]:
+                    result[slot] = dist
+        return Clearances(
+            obstacle=result[: self.n_vehicles].copy(), vehicles=result[self.n_vehicles :].copy()
+        )
+
+
+@dataclass(frozen=True)
+class ContactEvent:
+    """The start of a contact between a vehicle and something else.
+
+    Attributes:
+        time: simulation time when the contact was first seen (s).
+        vehicle: index of the vehicle.
+        other: name of the other geom's vehicle ("quad{j}") or of the other geom.
+    """
+
+    time: float
+    vehicle: int
+    other: str
+
+
+class ContactMonitor:
+    """Counts contacts involving a vehicle, read from ``data.contact`` after each step.
+
+    A contact is counted once when it starts (two vehicles, or a vehicle and a non-vehicle
+    geom, touching where they did not at the previous update), so a vehicle resting on a box
+    for a second is one contact, not five hundred, and two vehicles touching is one contact
+    (recorded on the higher-index vehicle). Contacts between geoms of the same vehicle are
+    ignored. Contacts with ``floor_geom_id`` are ignored for a vehicle
+    until it is airborne: its CoM has climbed :data:`TAKEOFF_HEIGHT` above where it started.
+
+    Args:
+        world: the built world.
+        floor_geom_id: id of the floor geom, or None when the scene has none.
+    """
+
+    def __init__(self, world: World, floor_geom_id: int | None) -> None:
+        self._world = world
+        self._floor = -1 if floor_geom_id is None else int(floor_geom_id)
+        owner = np.full(world.model.ngeom, -1, dtype=int)
+        for i in range(world.n_vehicles):
+            owner[np.asarray(world.vehicle_geom_ids(i), dtype=int)] = i
+        self._owner = owner
+        self._start_z = np.array([world.position(i)[2] for i in range(world.n_vehicles)])
+        self._airborne = np.zeros(world.n_vehicles, dtype=bool)
+        self._active: set[tuple[int, int]] = set()
+        self.events: list[ContactEvent] = []
+
+    @property
+    def count(self) -> int:
+        """Number of contact events so far."""
+        return len(self.events)
+
+    def update(self, time: float) -> int:
+        """Reads the current contacts; returns how many new contact events started.
+
+        Args:
+            time: simulation time stamped on new events (s).
+        """
+        world = self._world
+        for i in np.flatnonzero(~self._airborne):
+            if world.position(int(i))[2] > self._start_z[i] + TAKEOFF_HEIGHT:
+                self._airborne[i] = True
+        n = world.n_vehicles
+        current: set[tuple[int, int]] = set()
+        data = world.data
+        for c in range(data.ncon):
+            g1 = int(data.contact.geom1[c])
+            g2 = int(data.contact.geom2[c])
+            for mine, theirs in ((g1, g2), (g2, g1)):
+                i = self._owner[mine]
+                if i < 0:
+                    continue
+                j = self._owner[theirs]
+                if i <= j:  # same vehicle, or a vehicle pair (counted from its higher index)
+                    continue
+                if theirs == self._floor and not self._airborne[i]:
+                    continue
+                # Other vehicles are keyed by index, everything else by geom id (offset by n).
+                current.add((int(i), int(j) if j >= 0 else n + theirs))
+        new = sorted(current - self._active)
+        for vehicle, key in new:
+            other = f"quad{key}" if key < n else self._geom_name(key - n)
+            self.events.append(ContactEvent(time=time, vehicle=vehicle, other=other))
+        self._active = current
+        return len(new)
+
+    def _geom_name(self, geom_id: int) -> str:
+        name = mujoco.mj_id2name(self._world.model, mujoco.mjtObj.mjOBJ_GEOM, geom_id)
+        return name if name else f"geom{geom_id}"
+
+
+def tilt_deg(rotation: ArrayLike) -> float:
+    """Angle between the body z axis and the world z axis (deg), from a body-to-world DCM."""
+    r33 = float(np.asarray(rotation, dtype=float)[2, 2])
+    return float(np.degrees(np.arccos(np.clip(r33, -1.0, 1.0))))
+
+
+def quaternion_tilt_deg(quaternions: ArrayLike) -> NDArray[np.float64]:
+    """Angle between body z and world z (deg) of quaternions (..., 4) in (w, x, y, z), any norm.
+
+    Uses ``R33 = (w^2 - x^2 - y^2 + z^2) / |q|^2``, the (3, 3) entry of the body-to-world DCM.
+    """
+    q = np.asarray(quaternions, dtype=float)
+    w, x, y, z = np.moveaxis(q, -1, 0)
+    r33 = (w * w - x * x - y * y + z * z) / (w * w + x * x + y * y + z * z)
+    return np.asarray(np.degrees(np.arccos(np.clip(r33, -1.0, 1.0))))
+
+
+def thrust_tilt_deg(thrust_vector: ArrayLike) -> float:
+    """Inclination ``phi = acos(f_z / |f|)`` of a thrust vector (deg), the paper's (2)."""
+    f = np.asarray(thrust_vector, dtype=float)
+    norm = float(np.linalg.norm(f))
+    if norm == 0.0:
+        return 0.0
+    return float(np.degrees(np.arccos(np.clip(f[2] / norm, -1.0, 1.0))))
+
+
+def rms(errors: NDArray[np.float64]) -> float:
+    """Root mean square of error vectors (last axis = components) or scalars; nan if empty."""
+    values = np.asarray(errors, dtype=float)
+    if values.size == 0:
+        return float("nan")
+    squared = np.sum(values**2, axis=-1) if values.ndim > 1 else values**2
+    return float(np.sqrt(np.mean(squared)))
+
+
+def solver_summary(
+    statuses: Sequence[str],
+    solve_times_s: Sequence[float],
+    nodes: Sequence[int],
+    fallbacks: Sequence[str | None],
+) -> dict[str, object]:
+    """The summary's ``solver`` entry from per-solve records of all vehicles.
+
+    Returns ``{solves, status_counts, fallbacks, time_ms: {p50, p99, max},
+    nodes: {p50, max}}``; ``fallbacks`` counts solves whose command came from a fallback.
+    """
+    times_ms = np.asarray(solve_times_s, dtype=float) * 1e3
+    node_counts = np.asarray(nodes, dtype=float)
+    counts: dict[str, int] = {}
+    for status in statuses:
+        counts[status] = counts.get(status, 0) + 1
+
+    def pct(values: NDArray[np.float64], q: float) -> float:
+        return float(np.percentile(values, q)) if values.size else float("nan")
+
+    return {
+        "solves": len(statuses),
+        "status_counts": dict(sorted(counts.items())),
+        "fallbacks": sum(1 for f in fallbacks if f is not None),
+        "time_ms": {
+            "p50": pct(times_ms, 50),
+            "p99": pct(times_ms, 99),
+            "max": float(times_ms.max()) if times_ms.size else float("nan"),
+        },
+        "nodes": {
+            "p50": pct(node_counts, 50),
+            "max": int(node_counts.max()) if node_counts.size else 0,
+        },
+    }

@@ -1,0 +1,168 @@
+"""Metrics against geometry and physics: clearances, contacts, tilt, summaries."""
+
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+import pytest
+
+from mjformation.metrics import (
+    ClearanceMeter,
+    ContactMonitor,
+    quaternion_tilt_deg,
+    rms,
+    solver_summary,
+    thrust_tilt_deg,
+    tilt_deg,
+)
+from mjformation.obstacles import Box
+from mjformation.world import LANDING_HEIGHT, World, build_world
+
+BOX = Box("obstacle", np.array([1.4, 1.4, 1.4]), np.array([1.9, 2.5, 2.9]))
+
+
+def _support(world: World, i: int, direction: np.ndarray) -> float:
+    """Largest ``direction . p`` over vehicle i's collision geometry (m), computed
+    analytically from the geom types and sizes (independent of mj_geomDistance)."""
+    m, d = world.model, world.data
+    best = -math.inf
+    for g in world.vehicle_geom_ids(i):
+        rot = d.geom_xmat[g].reshape(3, 3)
+        local = rot.T @ direction  # direction in the geom frame
+        size = m.geom_size[g]
+        centre = float(direction @ d.geom_xpos[g])
+        kind = m.geom_type[g]
+        if kind == mujoco.mjtGeom.mjGEOM_BOX:
+            reach = float(np.abs(local) @ size)
+        elif kind == mujoco.mjtGeom.mjGEOM_CYLINDER:
+            reach = size[0] * math.hypot(local[0], local[1]) + size[1] * abs(local[2])
+        elif kind == mujoco.mjtGeom.mjGEOM_CAPSULE:
+            reach = size[0] + size[1] * abs(local[2])
+        else:
+            raise AssertionError(f"geom type {kind} not covered by the test")
+        best = max(best, centre + reach)
+    return best
+
+
+def _place(world: World, i: int, position: np.ndarray, quat: np.ndarray | None = None) -> None:
+    a = world.vehicles[i].qpos_adr
+    world.data.qpos[a : a + 3] = position
+    world.data.qpos[a + 3 : a + 7] = [1.0, 0.0, 0.0, 0.0] if quat is None else quat
+    mujoco.mj_forward(world.model, world.data)
+
+
+@pytest.fixture(scope="module")
+def world() -> World:
+    return build_world([[-3.0, -3.0, 1.0], [3.0, -3.0, 1.0]], obstacles=[BOX])
+
+
+@pytest.mark.parametrize("gap", [0.03, 0.2, 0.61])
+def test_obstacle_clearance_equals_analytic_face_distance(world: World, gap: float) -> None:
+    # Vehicle 0 faces the box's x = 1.4 face at the face centre (y, z); its +x support is
+    # computed analytically, so the true distance is lower_x - support.
+    _place(world, 0, np.array([0.0, 1.95, 2.15]))
+    reach = _support(world, 0, np.array([1.0, 0.0, 0.0]))  # support at x = 0 placement
+    _place(world, 0, np.array([BOX.lower[0] - reach - gap, 1.95, 2.15]))
+    meter = ClearanceMeter(world, distmax=1.0)
+    assert meter.measure().obstacle[0] == pytest.approx(gap, abs=1e-6)
+    # Vehicle 1 is far from everything: its clearance is the cap.
+    assert meter.measure().obstacle[1] == 1.0
+
+
+def test_vehicle_clearance_equals_analytic_gap(world: World) -> None:
+    _place(world, 0, np.array([0.0, -2.0, 4.0]))
+    _place(world, 1, np.array([0.0, -2.0, 4.0]))
+    ex = np.array([1.0, 0.0, 0.0])
+    reach0 = _support(world, 0, ex)  # vehicle 0's +x extent from its CoM
+    reach1 = _support(world, 1, -ex)  # vehicle 1's -x extent from its CoM
+    gap = 0.137
+    _place(world, 1, np.array([reach0 + reach1 + gap, -2.0, 4.0]))
+    meter = ClearanceMeter(world, distmax=0.5)
+    assert meter.pairs == [(0, 1)]
+    assert meter.measure().vehicles[0] == pytest.approx(gap, abs=1e-6)
+
+
+def test_pruned_clearance_matches_brute_force_on_random_poses(world: World) -> None:
+    """The bounding-sphere pruning never changes the result (random tilted poses near the
+    box and each other, including penetrations)."""
+    rng = np.random.default_rng(7)
+    meter = ClearanceMeter(world, distmax=0.4)
+    m, d = world.model, world.data
+    geoms = [world.vehicle_geom_ids(i) for i in range(2)]
+    box_geom = int(world.obstacle_geom_ids[0])
+    for _ in range(40):
+        for i in range(2):
+            q = rng.normal(size=4)
+            _place(world, i, BOX.center + rng.uniform(-1.2, 1.2, 3), q / np.linalg.norm(q))
+        got = meter.measure()
+        for i in range(2):
+            brute = min(
+                mujoco.mj_geomDistance(m, d, int(a), box_geom, 10.0, None) for a in geoms[i]
+            )
+            assert got.obstacle[i] == pytest.approx(min(brute, 0.4), abs=1e-9)
+        brute_v = min(
+            mujoco.mj_geomDistance(m, d, int(a), int(b), 10.0, None)
+            for a in geoms[0]
+            for b in geoms[1]
+        )
+        assert got.vehicles[0] == pytest.approx(min(brute_v, 0.4), abs=1e-9)
+
+
+def test_contacts_count_events_and_skip_floor_before_takeoff() -> None:
+    rest = LANDING_HEIGHT - 1e-3  # legs 1 mm into the floor, as after settling
+    world = build_world([[0.0, 0.0, rest], [1.5, -1.5, rest]], [BOX])
+    monitor = ContactMonitor(world, world.model.geom("floor").id)
+    mujoco.mj_forward(world.model, world.data)
+    assert world.data.ncon > 0  # legs on the floor
+    assert monitor.update(0.0) == 0  # resting on the floor before take-off is no contact
+    # Vehicle 0 climbs, then drops back onto the floor: one floor contact event.
+    _place(world, 0, np.array([0.0, 0.0, 1.0]))
+    assert monitor.update(0.1) == 0
+    _place(world, 0, np.array([0.0, 0.0, LANDING_HEIGHT - 0.001]))
+    assert monitor.update(0.2) == 1
+    assert monitor.update(0.3) == 0  # still touching: the same event
+    # Vehicle 0 pushed into the box: one more event, naming the box.
+    _place(world, 0, np.array([BOX.lower[0] - 0.1, 1.95, 2.15]))
+    assert monitor.update(0.4) == 1
+    assert monitor.count == 2
+    assert (monitor.events[1].vehicle, monitor.events[1].other) == (0, "obstacle")
+    # Vehicle 1 (still on the floor, never airborne) shares no event.
+    assert all(e.vehicle == 0 for e in monitor.events)
+
+
+def test_vehicle_vehicle_contact_is_one_event() -> None:
+    world = build_world([[0.0, 0.0, 2.0], [0.35, 0.0, 2.0]], [BOX])
+    monitor = ContactMonitor(world, world.model.geom("floor").id)
+    mujoco.mj_forward(world.model, world.data)
+    assert monitor.update(0.0) == 1  # props 0 of vehicle 0 and 2 of vehicle 1 overlap
+    assert (monitor.events[0].vehicle, monitor.events[0].other) == (1, "quad0")
+
+
+def test_tilt_functions() -> None:
+    angle = math.radians(25.0)
+    quat = np.array([math.cos(angle / 2), math.sin(angle / 2), 0.0, 0.0])
+    assert float(quaternion_tilt_deg(quat)) == pytest.approx(25.0, abs=1e-9)
+    assert float(quaternion_tilt_deg(3.0 * quat)) == pytest.approx(25.0, abs=1e-9)
+    mat = np.empty(9)
+    mujoco.mju_quat2Mat(mat, quat)
+    assert tilt_deg(mat.reshape(3, 3)) == pytest.approx(25.0, abs=1e-9)
+    assert thrust_tilt_deg([1.0, 0.0, 1.0]) == pytest.approx(45.0, abs=1e-12)
+    assert thrust_tilt_deg([0.0, 0.0, 9.81]) == 0.0
+
+
+def test_rms_and_solver_summary() -> None:
+    assert rms(np.array([[3.0, 4.0], [0.0, 0.0]])) == pytest.approx(math.sqrt(12.5))
+    assert math.isnan(rms(np.zeros((0, 3))))
+    summary = solver_summary(
+        ["optimal"] * 99 + ["feasible"],
+        [k * 1e-3 for k in range(1, 101)],
+        list(range(100)),
+        [None] * 98 + ["previous", "hover"],
+    )
+    assert summary["solves"] == 100
+    assert summary["status_counts"] == {"feasible": 1, "optimal": 99}
+    assert summary["fallbacks"] == 2
+    assert summary["time_ms"] == pytest.approx({"p50": 50.5, "p99": 99.01, "max": 100.0})
+    assert summary["nodes"] == {"p50": 49.5, "max": 99}
