@@ -34,11 +34,11 @@ SCENE_XML = ASSETS_DIR / "scene_obstacle.xml"
 DEFAULT_PHYSICS_STEP = 0.002
 """Default physics (and attitude-loop) step (s): 10 steps per 20 ms control period.
 
-The attitude loop's natural frequency is 20 rad/s (see ``mjformation.vehicle.attitude``); at
-2 ms the sampled PD loop has ``omega_n * h = 0.04``, i.e. it behaves like the continuous law
-(phase lag of the zero-order hold ~1 deg at the crossover), RK4 is far inside its stability
-region and contacts with the floor stay well resolved. The paper's own 20 ms RK4 setting also
-runs stably (tested) but samples the attitude loop at only 50 Hz."""
+The attitude loop's natural frequency is 30 rad/s (``mjformation.vehicle.attitude``); at 2 ms
+the sampled PD loop has ``omega_n h = 0.06`` and a zero-order-hold phase lag of about 1.3 deg
+at its 22 rad/s bandwidth, i.e. it behaves like the continuous design; RK4 is far inside its
+stability region and floor contacts stay well resolved. The paper's own setting (RK4 at
+20 ms, the attitude loop sampled at 50 Hz) also runs stably (tested), with more lag."""
 
 CONTROL_PERIOD = 0.02
 """The paper's control period Ts (s)."""

@@ -24,7 +24,7 @@
   <asset>
     <texture name="grid" type="2d" builtin="checker" rgb1="0.25 0.28 0.32" rgb2="0.18 0.2 0.24"
              width="512" height="512" mark="edge" markrgb="0.5 0.5 0.5"/>
-    <material name="floor" texture="grid" texrepeat="8 8" reflectance="0.1"/>
+    <material name="floor" texture="grid" texrepeat="8 8" reflectance="0"/>
     <texture name="sky" type="skybox" builtin="gradient" rgb1="0.55 0.7 0.9" rgb2="0.1 0.12 0.18"
              width="512" height="512"/>
   </asset>

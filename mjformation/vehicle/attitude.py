@@ -16,8 +16,8 @@ DEFAULT_TILT_LIMIT = math.radians(60.0)
 """Largest tilt (rad) :func:`thrust_and_attitude` commands; the MPC itself stays within 30 deg,
 so this only bounds degenerate or infeasible requests."""
 
-ATTITUDE_NATURAL_FREQUENCY = 20.0
-"""Default natural frequency omega_n of the linearized attitude loop (rad/s), about 3.2 Hz."""
+ATTITUDE_NATURAL_FREQUENCY = 30.0
+"""Default natural frequency omega_n of the linearized attitude loop (rad/s), about 4.8 Hz."""
 
 ATTITUDE_DAMPING = 0.9
 """Default damping ratio zeta of the linearized attitude loop."""
@@ -97,12 +97,13 @@ class AttitudeController:
     ``J_a theta'' + Kw_a theta' + Kr_a theta = 0``; :meth:`from_inertia` places it at natural
     frequency omega_n and damping zeta via ``Kr = J omega_n^2`` and ``Kw = 2 zeta omega_n J``.
 
-    Bandwidth: the default omega_n = 20 rad/s, zeta = 0.9 gives a -3 dB attitude bandwidth of
-    about 17 rad/s (2.7 Hz) and a 2 % settling time of ~0.22 s for small steps. The position
-    loop (MPC at Ts = 20 ms tracking a reference that turns at 0.2 rad/s, with eta = 1,
-    rho = 0.01) closes at roughly 1-2 rad/s, so the attitude loop is about ten times faster.
-    Large steps are limited by rotor saturation (about 1 N m of roll/pitch torque at hover
-    thrust).
+    Bandwidth: the default omega_n = 30 rad/s, zeta = 0.9 gives the attitude loop
+    ``omega_n^2 / (s^2 + 2 zeta omega_n s + omega_n^2)`` a -3 dB bandwidth of 22 rad/s (3.6 Hz)
+    and a 2 % settling time of ~0.15 s for small steps. The position loop (the unconstrained
+    MPC, Ts = 20 ms, N = 70, M = 5, eta = 1, rho = 0.01, on the double integrator) has its
+    dominant closed-loop pole at 3.2 rad/s and a -3 dB bandwidth of 3.2 rad/s: the attitude
+    loop is about seven times faster. Large steps are limited by rotor saturation (about
+    1 N m of roll/pitch torque at hover thrust without touching yaw).
 
     Attributes:
         kr: attitude gain per body axis (N m / rad), shape (3,).

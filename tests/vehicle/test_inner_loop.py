@@ -109,3 +109,17 @@ def test_papers_rk4_at_20_ms_is_stable() -> None:
     assert _tilt_deg(z_axes)[-1] < 0.01
     assert np.linalg.norm(world.angular_velocity(0)) < 1e-4
     assert abs(world.position(0)[2] - 2.0) < 0.05
+
+
+def test_small_step_shows_the_linear_design() -> None:
+    # 2 deg: no rotor saturation, so the loop is omega_n = 30 rad/s, zeta = 0.9.
+    world = build_world([(0.0, 0.0, 3.0)])
+    loop = InnerLoop(world, 0)
+    target = math.radians(2.0)
+    times, _, rotvecs, _ = _run(
+        world, loop, loop.hover_thrust, axis_angle_to_dcm([1.0, 0.0, 0.0], target), 0.5
+    )
+    angle = rotvecs[:, 0]
+    outside = np.abs(angle - target) > 0.02 * target
+    assert times[np.nonzero(outside)[0][-1] + 1] < 0.2  # linear model: 0.16 s
+    assert (angle.max() - target) / target < 0.002  # zeta = 0.9: 0.15 % overshoot
