@@ -12,11 +12,12 @@ from __future__ import annotations
 import dataclasses
 import difflib
 import math
+import re
 import tomllib
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Literal
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -32,10 +33,9 @@ from mjformation.formation import (
     Vec3,
     Waypoints,
 )
+from mjformation.mpc import MPCConfig, MPCConfigError
 from mjformation.obstacles import Box
-
-if TYPE_CHECKING:
-    from mjformation.mpc import MPCConfig
+from mjformation.world import DEFAULT_PHYSICS_STEP, LANDING_HEIGHT
 
 SCENARIO_DIR = Path(__file__).with_name("scenarios")
 Z_DATUMS = ("landing", "world")
@@ -67,15 +67,15 @@ class VehicleSettings:
         z_datum: ``"landing"``: initial z is the height above the resting CoM height
             (``mjformation.world.LANDING_HEIGHT``), so z = 0 means resting on the floor, as in
             the paper; ``"world"``: initial z is the absolute CoM height.
-        protection_radius: radius l (m) of the sphere holding the whole vehicle plus margin;
-            obstacles are inflated by it.
+
+    The protection radius (TOML ``vehicles.protection_radius``) is kept in
+    ``Scenario.mpc.protection_radius``.
     """
 
     initial_positions: tuple[Vec3, ...]
     offsets: tuple[Vec3, ...]
     offset_switches: tuple[OffsetSwitch, ...] = ()
     z_datum: Literal["landing", "world"] = "landing"
-    protection_radius: float = 0.4
 
     @property
     def count(self) -> int:
@@ -192,57 +192,6 @@ class CommsSettings:
 
 
 @dataclass(frozen=True)
-class MPCSettings:
-    """Per-vehicle MPC settings (the paper's numbers are the defaults where it gives them).
-
-    Attributes:
-        N: prediction horizon (periods).
-        M: control horizon (periods), <= N.
-        eta: tracking weight, Q = eta I.
-        rho: input-increment weight, R = rho I.
-        tilt_max_deg: maximum tilt phi_max (deg).
-        thrust_min: minimum thrust magnitude (N).
-        thrust_max: maximum thrust magnitude (N).
-        pyramid_faces: faces of the polyhedral inner approximation of the thrust cone.
-        r_min: arena lower corner (m).
-        r_max: arena upper corner (m).
-        safety_distance: D, per-axis CoM separation between two vehicles (m).
-        detection_radius: only obstacles/neighbours closer than this enter the problem (m);
-            None = all.
-        constraint_stride: apply avoidance rows at every ``constraint_stride``-th step.
-    """
-
-    N: int = 70
-    M: int = 5
-    eta: float = 1.0
-    rho: float = 0.01
-    tilt_max_deg: float = 30.0
-    thrust_min: float = 2.0
-    thrust_max: float = 20.0
-    pyramid_faces: int = 8
-    r_min: Vec3 = (-4.0, -4.0, 0.15)
-    r_max: Vec3 = (4.0, 4.0, 12.0)
-    safety_distance: Vec3 = (0.8, 0.8, 0.8)
-    detection_radius: float | None = None
-    constraint_stride: int = 1
-
-
-@dataclass(frozen=True)
-class SolverSettings:
-    """Branch-and-bound settings.
-
-    Attributes:
-        node_limit: maximum nodes per solve (deterministic budget).
-        gap_tol: relative optimality gap at which a solve stops.
-        time_limit: wall-clock limit per solve (s); None (default) keeps runs deterministic.
-    """
-
-    node_limit: int = 200
-    gap_tol: float = 1e-6
-    time_limit: float | None = None
-
-
-@dataclass(frozen=True)
 class VideoSettings:
     """Rendering of MP4 videos.
 
@@ -272,8 +221,9 @@ class Scenario:
         obstacles: boxes in the world (static or moving).
         disturbances: external forces on the vehicles.
         comms: communication settings.
-        mpc: MPC settings.
-        solver: branch-and-bound settings.
+        mpc: every vehicle's MPC and branch-and-bound settings (TOML ``[mpc]``, ``[solver]``,
+            ``vehicles.protection_radius``; ``Ts`` = ``control_period``); ``mass`` is the
+            default, the simulation passes the compiled model's to :meth:`mpc_config`.
         video: video settings.
         duration: simulated time (s).
         physics_step: MuJoCo time step (s), divides ``control_period``.
@@ -291,11 +241,10 @@ class Scenario:
     obstacles: tuple[Box, ...] = ()
     disturbances: tuple[Disturbance, ...] = ()
     comms: CommsSettings = dataclasses.field(default_factory=CommsSettings)
-    mpc: MPCSettings = dataclasses.field(default_factory=MPCSettings)
-    solver: SolverSettings = dataclasses.field(default_factory=SolverSettings)
+    mpc: MPCConfig = dataclasses.field(default_factory=MPCConfig)
     video: VideoSettings = dataclasses.field(default_factory=VideoSettings)
     duration: float = 30.0
-    physics_step: float = 0.002
+    physics_step: float = DEFAULT_PHYSICS_STEP
     control_period: float = 0.02
     settle_s: float = 10.0
     seed: int = 0
@@ -315,7 +264,12 @@ class Scenario:
         return round(self.duration / self.control_period)
 
     def replace(self, **changes: Any) -> Scenario:
-        """A copy with ``changes`` (e.g. ``duration=5.0, seed=3``), validated again."""
+        """A copy with ``changes`` (e.g. ``duration=5.0, seed=3``), validated again.
+
+        A new ``control_period`` also becomes the MPC's ``Ts`` unless ``mpc`` is replaced too.
+        """
+        if "control_period" in changes and "mpc" not in changes:
+            changes["mpc"] = dataclasses.replace(self.mpc, Ts=changes["control_period"])
         return dataclasses.replace(self, **changes)
 
     def formation(self) -> Formation:
@@ -326,45 +280,24 @@ class Scenario:
         """Initial CoM positions in the world frame (n, 3), m (``z_datum`` resolved)."""
         positions = np.array(self.vehicles.initial_positions, dtype=float)
         if self.vehicles.z_datum == "landing":
-            positions[:, 2] += landing_height()
+            positions[:, 2] += LANDING_HEIGHT
         return positions
 
     def mpc_config(self, i: int, mass: float | None = None) -> MPCConfig:
-        """The MPC configuration of vehicle ``i``.
+        """The MPC configuration of vehicle ``i`` (the same settings for every vehicle).
 
         Args:
-            i: vehicle index.
+            i: vehicle index, checked against the vehicle count.
             mass: vehicle mass (kg), normally ``World.mass(i)`` read from the compiled model;
-                None keeps MPCConfig's default.
-        """
-        from mjformation.mpc import MPCConfig
+                None keeps ``MPCConfig``'s default.
 
+        Raises:
+            IndexError: ``i`` is not a vehicle of this scenario.
+            MPCConfigError: the hover thrust ``mass g`` lies outside the thrust limits.
+        """
         if not 0 <= i < self.n_vehicles:
             raise IndexError(f"vehicle index {i} outside 0..{self.n_vehicles - 1}")
-        m, s = self.mpc, self.solver
-        fields: dict[str, Any] = {
-            "Ts": self.control_period,
-            "N": m.N,
-            "M": m.M,
-            "eta": m.eta,
-            "rho": m.rho,
-            "tilt_max_deg": m.tilt_max_deg,
-            "thrust_min": m.thrust_min,
-            "thrust_max": m.thrust_max,
-            "pyramid_faces": m.pyramid_faces,
-            "r_min": np.array(m.r_min),
-            "r_max": np.array(m.r_max),
-            "protection_radius": self.vehicles.protection_radius,
-            "safety_distance": np.array(m.safety_distance),
-            "detection_radius": m.detection_radius,
-            "constraint_stride": m.constraint_stride,
-            "node_limit": s.node_limit,
-            "gap_tol": s.gap_tol,
-            "time_limit": s.time_limit,
-        }
-        if mass is not None:
-            fields["mass"] = mass
-        return MPCConfig(**fields)
+        return self.mpc if mass is None else dataclasses.replace(self.mpc, mass=mass)
 
     def neighbours(self) -> tuple[tuple[int, ...], ...]:
         """The neighbour graph: ``neighbours()[i]`` = vehicles heard by vehicle i."""
@@ -413,13 +346,6 @@ class Scenario:
             force=np.array([r[3] for r in rows], dtype=float).reshape(-1, 3),
             shaped=np.array([r[4] for r in rows], dtype=bool),
         )
-
-
-def landing_height() -> float:
-    """CoM height of a vehicle resting on the floor (m), from the compiled vehicle model."""
-    from mjformation.world import LANDING_HEIGHT
-
-    return float(LANDING_HEIGHT)
 
 
 # --------------------------------------------------------------------------- reading
@@ -489,6 +415,12 @@ class _Table:
         allowed = f"one of {list(choices)}" if choices else "a string"
         if not isinstance(value, str) or (choices and value not in choices):
             raise self.error(self.key(key), f"got {value!r}", allowed)
+        return value
+
+    def boolean(self, key: str, default: Any = _REQUIRED) -> Any:
+        present, value = self._lookup(key, default)
+        if present and not isinstance(value, bool):
+            raise self.error(self.key(key), f"got {_kind(value)}", "true or false")
         return value
 
     def vector(
@@ -626,7 +558,8 @@ def _read_reference(tab: _Table) -> Reference:
     return ref
 
 
-def _read_vehicles(tab: _Table) -> VehicleSettings:
+def _read_vehicles(tab: _Table) -> tuple[VehicleSettings, float]:
+    """The vehicles and their protection radius (m)."""
     positions = tab.vectors("initial_positions")
     n = len(positions)
     count = tab.integer("count", n, minimum=1)
@@ -659,12 +592,15 @@ def _read_vehicles(tab: _Table) -> VehicleSettings:
         offsets=offsets,
         offset_switches=tuple(switches),
         z_datum=tab.string("z_datum", "landing", Z_DATUMS),
-        protection_radius=tab.number(
-            "protection_radius", 0.4, check=_positive, allowed="a number > 0 (m)"
-        ),
+    )
+    radius = tab.number(
+        "protection_radius",
+        _MPC_DEFAULTS["protection_radius"],
+        check=_non_negative,
+        allowed="a number >= 0 (m)",
     )
     tab.close()
-    return vehicles
+    return vehicles, radius
 
 
 def _read_obstacles(tabs: list[_Table]) -> tuple[Box, ...]:
@@ -730,59 +666,68 @@ def _read_comms(tab: _Table, n: int) -> CommsSettings:
     return CommsSettings(delay, loss, graph)
 
 
-def _read_mpc(tab: _Table) -> MPCSettings:
-    d = MPCSettings()
-    n_steps = tab.integer("N", d.N, minimum=1)
-    settings = MPCSettings(
-        N=n_steps,
-        M=tab.integer("M", d.M, minimum=1, maximum=n_steps),
-        eta=tab.number("eta", d.eta, check=_positive, allowed="a number > 0"),
-        rho=tab.number("rho", d.rho, check=_positive, allowed="a number > 0"),
-        tilt_max_deg=tab.number(
+_MPC_DEFAULTS: dict[str, Any] = {f.name: f.default for f in dataclasses.fields(MPCConfig)}
+# MPCConfig field -> TOML path, for its own cross-field errors
+_MPC_PATHS = {"Ts": "control_period", "protection_radius": "vehicles.protection_radius"} | {
+    k: f"solver.{k}" for k in ("node_limit", "gap_tol", "time_limit")
+}
+
+
+def _read_mpc(
+    tab: _Table, solver: _Table, protection_radius: float, control_period: float
+) -> MPCConfig:
+    """``MPCConfig`` from ``[mpc]`` and ``[solver]``; defaults are ``MPCConfig``'s."""
+    d = _MPC_DEFAULTS
+    horizon = tab.integer("N", d["N"], minimum=1)
+    fields: dict[str, Any] = {
+        "Ts": control_period,
+        "N": horizon,
+        "M": tab.integer("M", d["M"], minimum=1, maximum=horizon),
+        "eta": tab.number("eta", d["eta"], check=_positive, allowed="a number > 0"),
+        "rho": tab.number("rho", d["rho"], check=_non_negative, allowed="a number >= 0"),
+        "tilt_max_deg": tab.number(
             "tilt_max_deg",
-            d.tilt_max_deg,
+            d["tilt_max_deg"],
             check=lambda a: 0.0 < a < 90.0,
             allowed="a number in (0, 90) (deg)",
         ),
-        thrust_min=tab.number("thrust_min", d.thrust_min, check=_non_negative, allowed=">= 0 N"),
-        thrust_max=tab.number("thrust_max", d.thrust_max, check=_positive, allowed="> 0 N"),
-        pyramid_faces=tab.integer("pyramid_faces", d.pyramid_faces, minimum=3),
-        r_min=tab.vector("r_min", d.r_min),
-        r_max=tab.vector("r_max", d.r_max),
-        safety_distance=tab.vector(
-            "safety_distance", d.safety_distance, check=_positive, allowed="> 0 (m)"
+        "thrust_min": tab.number("thrust_min", d["thrust_min"], check=_positive, allowed="> 0 N"),
+        "thrust_max": tab.number("thrust_max", d["thrust_max"], check=_positive, allowed="> 0 N"),
+        "pyramid_faces": tab.integer("pyramid_faces", d["pyramid_faces"], minimum=3),
+        "r_min": tab.vector("r_min", d["r_min"]),
+        "r_max": tab.vector("r_max", d["r_max"]),
+        "protection_radius": protection_radius,
+        "safety_distance": tab.vector(
+            "safety_distance", d["safety_distance"], check=_positive, allowed="> 0 (m)"
         ),
-        detection_radius=tab.number(
+        "max_speed": tab.number("max_speed", d["max_speed"], check=_positive, allowed="> 0 m/s"),
+        "detection_radius": tab.number(
             "detection_radius", None, check=_positive, allowed="a number > 0 (m); omit for all"
         ),
-        constraint_stride=tab.integer("constraint_stride", d.constraint_stride, minimum=1),
-    )
-    if settings.thrust_min >= settings.thrust_max:
-        raise tab.error(
-            tab.key("thrust_max"),
-            f"got {settings.thrust_max} N",
-            f"> thrust_min = {settings.thrust_min} N",
-        )
+        "constraint_stride": tab.integer("constraint_stride", d["constraint_stride"], minimum=1),
+        "prune_unreachable": tab.boolean("prune_unreachable", d["prune_unreachable"]),
+        "node_limit": solver.integer("node_limit", d["node_limit"], minimum=1),
+        "gap_tol": solver.number("gap_tol", d["gap_tol"], check=_positive, allowed="> 0"),
+        "time_limit": solver.number(
+            "time_limit", None, check=_positive, allowed="> 0 s; omit for none (deterministic)"
+        ),
+    }
     for axis in range(3):
-        if settings.r_max[axis] <= settings.r_min[axis]:
+        if fields["r_max"][axis] <= fields["r_min"][axis]:
             raise tab.error(
                 _fmt(tab.key("r_max"), axis),
-                f"got {settings.r_max[axis]} m",
-                f"> r_min[{axis}] = {settings.r_min[axis]} m (positive arena size)",
+                f"got {fields['r_max'][axis]} m",
+                f"> r_min[{axis}] = {fields['r_min'][axis]} m (positive arena size)",
             )
     tab.close()
-    return settings
-
-
-def _read_solver(tab: _Table) -> SolverSettings:
-    d = SolverSettings()
-    settings = SolverSettings(
-        node_limit=tab.integer("node_limit", d.node_limit, minimum=1),
-        gap_tol=tab.number("gap_tol", d.gap_tol, check=_non_negative, allowed="a number >= 0"),
-        time_limit=tab.number("time_limit", None, check=_positive, allowed="> 0 s; omit for none"),
-    )
-    tab.close()
-    return settings
+    solver.close()
+    try:
+        return MPCConfig(**fields)
+    except MPCConfigError as exc:
+        name = re.search(r"MPCConfig\.(\w+)", str(exc))
+        field = name.group(1) if name else "mpc"
+        path = _MPC_PATHS.get(field, f"mpc.{field}")
+        raise tab.error(path, str(exc), "values MPCConfig accepts (see docs/scenarios.md)") from exc
 
 
 def _read_video(tab: _Table) -> VideoSettings:
@@ -804,8 +749,9 @@ def _read_video(tab: _Table) -> VideoSettings:
 
 def _parse(data: dict[str, Any], file: str, stem: str) -> Scenario:
     top = _Table(data, "", file)
-    vehicles = _read_vehicles(top.table("vehicles"))
+    vehicles, protection_radius = _read_vehicles(top.table("vehicles"))
     n = vehicles.count
+    control_period = top.number("control_period", 0.02, check=_positive, allowed="a number > 0 (s)")
     scenario = Scenario(
         name=top.string("name", stem),
         description=top.string("description", ""),
@@ -815,14 +761,13 @@ def _parse(data: dict[str, Any], file: str, stem: str) -> Scenario:
         obstacles=_read_obstacles(top.tables("obstacles")),
         disturbances=tuple(_read_disturbance(t, n) for t in top.tables("disturbances")),
         comms=_read_comms(top.table("comms"), n),
-        mpc=_read_mpc(top.table("mpc")),
-        solver=_read_solver(top.table("solver")),
+        mpc=_read_mpc(top.table("mpc"), top.table("solver"), protection_radius, control_period),
         video=_read_video(top.table("video")),
         duration=top.number("duration", check=_positive, allowed="a number > 0 (s)"),
-        physics_step=top.number("physics_step", 0.002, check=_positive, allowed="a number > 0 (s)"),
-        control_period=top.number(
-            "control_period", 0.02, check=_positive, allowed="a number > 0 (s)"
+        physics_step=top.number(
+            "physics_step", DEFAULT_PHYSICS_STEP, check=_positive, allowed="a number > 0 (s)"
         ),
+        control_period=control_period,
         settle_s=top.number("settle_s", 10.0, check=_non_negative, allowed=">= 0 (s)"),
         seed=top.integer("seed", 0, minimum=0),
         integrator=top.string("integrator", None, INTEGRATORS),
@@ -900,12 +845,12 @@ def _check_scenario(s: Scenario) -> None:
                 f"z <= {r_max[2]} (z may be below r_min for take-off)",
             )
         for box in s.obstacles:
-            inflated = box.inflated(s.vehicles.protection_radius)
+            inflated = box.inflated(s.mpc.protection_radius)
             if np.all(p > inflated.lower) and np.all(p < inflated.upper):
                 raise fail(
                     path,
                     f"CoM {p.round(3).tolist()} m starts inside obstacle {box.name!r} "
-                    f"inflated by protection_radius {s.vehicles.protection_radius} m",
+                    f"inflated by protection_radius {s.mpc.protection_radius} m",
                     f"a position outside [{inflated.lower.round(6).tolist()}, "
                     f"{inflated.upper.round(6).tolist()}]",
                 )

@@ -11,10 +11,11 @@ from mjformation.config import (
     SCENARIO_DIR,
     ScenarioError,
     builtin_scenarios,
-    landing_height,
     load_scenario,
 )
 from mjformation.formation import Hover, Spiral
+from mjformation.mpc import MPCConfig
+from mjformation.world import LANDING_HEIGHT
 
 PAPER = (SCENARIO_DIR / "paper.toml").read_text()
 DOCS = Path(__file__).resolve().parents[1] / "docs" / "scenarios.md"
@@ -30,7 +31,7 @@ def test_paper_holds_the_printed_numbers() -> None:
     s = load_scenario("paper")
     assert s.reference == Spiral(center=(0.0, 0.0), radius=2.0, angular_rate=-0.2, z0=1.0)
     expected = np.array([[0.5, 0.5, 0.0], [-0.5, -0.5, 0.0], [1.5, 1.5, 0.0]])
-    expected[:, 2] = landing_height()  # z = 0 in the paper: resting on the floor
+    expected[:, 2] = LANDING_HEIGHT  # z = 0 in the paper: resting on the floor
     np.testing.assert_allclose(s.initial_positions(), expected, atol=1e-12)
     assert s.vehicles.offsets == ((0, 0, 0), (-1, -1, 0), (1, 1, 0))
     (box,) = s.obstacles
@@ -40,8 +41,8 @@ def test_paper_holds_the_printed_numbers() -> None:
     assert (s.mpc.tilt_max_deg, s.mpc.thrust_min, s.mpc.thrust_max) == (30.0, 2.0, 20.0)
     assert (s.duration, s.control_period, s.control_steps) == (30.0, 0.02, 1500)
     # D >= 2 l per axis, l = arm 0.2 m + propeller 0.1 m (plus margin)
-    assert s.vehicles.protection_radius >= 0.3
-    assert min(s.mpc.safety_distance) >= 2 * s.vehicles.protection_radius
+    assert s.mpc.protection_radius >= 0.3
+    assert min(s.mpc.safety_distance) >= 2 * s.mpc.protection_radius
 
 
 def test_paper_triangle_is_equilateral_not_colinear() -> None:
@@ -80,6 +81,18 @@ def test_swap_paths_cross_so_avoidance_is_needed() -> None:
     for i, j in ((0, 1), (0, 2), (1, 2)):
         conflict = np.all(np.abs(targets[i] - targets[j]) < d, axis=1)
         assert conflict.any(), f"the nominal paths of {i} and {j} never conflict"
+
+
+def test_mpc_config_carries_the_file_and_the_model_mass() -> None:
+    s = load_scenario("paper")
+    config = s.mpc_config(2, mass=1.1)
+    assert isinstance(config, MPCConfig)
+    assert (config.Ts, config.N, config.mass, config.protection_radius) == (0.02, 70, 1.1, 0.4)
+    assert config.r_min == (-4.0, -4.0, 0.15) and config.safety_distance == (0.8, 0.8, 0.8)
+    assert s.mpc_config(0).mass == MPCConfig().mass
+    with pytest.raises(IndexError):
+        s.mpc_config(3)
+    assert s.replace(control_period=0.04, physics_step=0.004).mpc_config(0).Ts == 0.04
 
 
 def test_replace_revalidates() -> None:
@@ -144,7 +157,7 @@ def test_wrong_type(tmp_path: Path) -> None:
 
 
 def test_nan(tmp_path: Path) -> None:
-    _rejects(tmp_path, PAPER.replace("rho = 0.01", "rho = nan"), "mpc.rho", "> 0")
+    _rejects(tmp_path, PAPER.replace("rho = 0.01", "rho = nan"), "mpc.rho", ">= 0")
 
 
 def test_infinite(tmp_path: Path) -> None:
@@ -196,6 +209,12 @@ def test_offset_switch_closer_than_the_safety_distance(tmp_path: Path) -> None:
 def test_targets_leaving_the_arena(tmp_path: Path) -> None:
     text = PAPER.replace("r_max = [4.0, 4.0, 12.0]", "r_max = [4.0, 4.0, 8.0]")
     _rejects(tmp_path, text, "reference", "mpc.r_max")
+
+
+def test_mpc_cross_field_error_names_the_file_key(tmp_path: Path) -> None:
+    # 18 N minimum thrust cannot fit under 20 N x cos(30 deg) = 17.3 N
+    text = PAPER.replace("thrust_min = 2.0", "thrust_min = 18.0")
+    _rejects(tmp_path, text, "mpc.thrust_min", "MPCConfig accepts")
 
 
 def test_disallowed_choice(tmp_path: Path) -> None:

@@ -1,0 +1,116 @@
+"""Message bus: delay in periods, seeded loss, stale plans kept, neighbour graph enforced."""
+
+import numpy as np
+import pytest
+
+from mjformation.comms import CommsError, MessageBus, all_to_all
+from mjformation.mpc import NeighbourPlan
+
+TS = 0.02
+
+
+def _plan(sender: int, k: int) -> NeighbourPlan:
+    """Plan of ``sender`` made in period ``k``; its first row encodes (sender, k)."""
+    return NeighbourPlan(sender, k * TS, np.full((3, 3), 100.0 * sender + k))
+
+
+def _stamps(plans: list[NeighbourPlan]) -> dict[int, int]:
+    return {p.sender: round(p.stamp / TS) for p in plans}
+
+
+def test_no_delay_delivers_in_the_same_period() -> None:
+    bus = MessageBus(3)
+    for i in range(3):
+        bus.send(_plan(i, 0))
+    assert _stamps(bus.receive(0, 0.0)) == {1: 0, 2: 0}
+    assert [p.sender for p in bus.receive(2, 0.0)] == [0, 1]
+
+
+def test_delay_holds_messages_for_whole_periods() -> None:
+    bus = MessageBus(2, delay_periods=3)
+    seen = []
+    for k in range(8):
+        bus.send(_plan(0, k))
+        seen.append(_stamps(bus.receive(1, k * TS)).get(0))
+    assert seen == [None, None, None, 0, 1, 2, 3, 4]
+
+
+def test_lost_messages_leave_the_stale_plan_in_place() -> None:
+    bus = MessageBus(2, loss_probability=0.5, seed=1)
+    held = []
+    for k in range(200):
+        bus.send(_plan(1, k))
+        held.append(_stamps(bus.receive(0, k * TS)).get(1, -1))
+    delivered = [k for k, h in enumerate(held) if h == k]
+    # what is held is always the newest delivered plan, never a newer undelivered one
+    for k, h in enumerate(held):
+        assert h == max([d for d in delivered if d <= k], default=-1)
+    assert bus.lost == 200 - len(delivered)
+    assert 0.4 < bus.lost / bus.sent < 0.6  # 200 Bernoulli(0.5): 3.5 sigma band
+
+
+def test_loss_is_reproducible_by_seed() -> None:
+    def pattern(seed: int) -> list[int]:
+        bus = MessageBus(3, loss_probability=0.2, seed=seed)
+        out = []
+        for k in range(100):
+            for i in range(3):
+                bus.send(_plan(i, k))
+            out.append(
+                sum(_stamps(bus.receive(i, k * TS)).get(j, -1) for i in range(3) for j in range(3))
+            )
+        return out
+
+    assert pattern(5) == pattern(5)
+    assert pattern(5) != pattern(6)
+
+
+def test_loss_rate_matches_the_probability() -> None:
+    bus = MessageBus(3, loss_probability=0.2, seed=0)
+    for k in range(1000):
+        for i in range(3):
+            bus.send(_plan(i, k))
+    assert bus.sent == 6000
+    assert bus.lost / bus.sent == pytest.approx(0.2, abs=0.02)  # sigma = 0.005
+
+
+def test_no_vehicle_hears_a_non_neighbour() -> None:
+    chain = ((1,), (0, 2), (1,))
+    bus = MessageBus(3, neighbours=chain)
+    for k in range(5):
+        for i in range(3):
+            bus.send(_plan(i, k))
+        for i in range(3):
+            assert sorted(_stamps(bus.receive(i, k * TS))) == list(chain[i])
+
+
+def test_directed_graph() -> None:
+    bus = MessageBus(2, neighbours=((1,), ()))  # 0 hears 1, 1 hears nobody
+    bus.send(_plan(0, 0))
+    bus.send(_plan(1, 0))
+    assert _stamps(bus.receive(0, 0.0)) == {1: 0}
+    assert bus.receive(1, 0.0) == []
+
+
+def test_all_to_all() -> None:
+    assert all_to_all(3) == ((1, 2), (0, 2), (0, 1))
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"delay_periods": -1},
+        {"loss_probability": 1.0},
+        {"neighbours": ((1,), (1,))},
+        {"neighbours": ((1,),)},
+        {"neighbours": ((2,), (0,))},
+    ],
+)
+def test_bad_configuration_is_rejected(kwargs) -> None:
+    with pytest.raises(CommsError):
+        MessageBus(2, **kwargs)
+
+
+def test_sender_must_be_a_vehicle() -> None:
+    with pytest.raises(CommsError, match="sender 2"):
+        MessageBus(2).send(_plan(2, 0))
