@@ -12,7 +12,7 @@ Rows are returned in OSQP form ``l <= A x <= u`` with ``x = [dU; binaries]``.
 * Position box ``r_min <= r <= r_max`` on the predicted outputs.
 * Exclusion boxes (obstacles (17)-(19), neighbours (33)-(35)): for a box ``[L, U]`` at step
   ``j`` the faces ``r_n >= U_n`` (face ``n``) and ``r_n <= L_n`` (face ``n + 3``) are relaxed by
-  ``M_p b_p``; the cardinality row ``sum_p b_p <= 5`` keeps at least one face.
+  ``M_p b_p``; the cardinality row ``sum_p b_p <= (faces - 1)`` keeps at least one face.
 """
 
 from __future__ import annotations
@@ -163,13 +163,15 @@ def arena_rows(
 
 @dataclass(frozen=True)
 class ExclusionGroups:
-    """Exclusion boxes that enter the MIQP, one disjunction each.
+    """Exclusion boxes that enter the MIQP, one "at least one face holds" group each.
 
     Attributes:
         steps: (g,) prediction step ``j`` (1..N) of each group.
         lower: (g, 3) box corner ``L`` (m, world frame), already inflated.
         upper: (g, 3) box corner ``U`` (m).
         big_m: (g, 6) big-M of each face (m), face order as :data:`N_FACES`.
+        active: (g, 6) faces that some reachable point satisfies; the others can never hold
+            and are left out. A group with one active face is a plain linear row.
         keys: one hashable label per group (who and which absolute step), for face hints.
     """
 
@@ -177,6 +179,7 @@ class ExclusionGroups:
     lower: Array
     upper: Array
     big_m: Array
+    active: NDArray[np.bool_]
     keys: tuple[tuple[str, int, int], ...]
 
     @property
@@ -185,7 +188,7 @@ class ExclusionGroups:
         return int(self.steps.size)
 
     def face_rows(self, model: PredictionModel, free: Array) -> tuple[Array, Array]:
-        """Face rows ``a_p' dU + M_p b_p >= lo_p`` as ``(a (g, 6, 3M), lo (g, 6))``."""
+        """Face rows ``a_p' dU >= lo_p`` (before big-M) as ``(a (g, 6, 3M), lo (g, 6))``."""
         Gs = model.G.reshape(model.N, 3, 3 * model.M)[self.steps - 1]
         F = free.reshape(model.N, 3)[self.steps - 1]
         a = np.concatenate([Gs, -Gs], axis=1)
@@ -193,9 +196,10 @@ class ExclusionGroups:
         return a, lo
 
     def slack(self, model: PredictionModel, free: Array, dU: Array) -> Array:
-        """(g, 6) slack of every face at ``dU`` (m); face ``p`` holds when its slack >= 0."""
+        """(g, 6) slack of every face at ``dU`` (m); a face holds when its slack is >= 0.
+        Inactive faces get ``-inf``."""
         a, lo = self.face_rows(model, free)
-        return np.einsum("gpk,k->gp", a, dU) - lo
+        return np.where(self.active, np.einsum("gpk,k->gp", a, dU) - lo, -np.inf)
 
 
 def exclusion_groups(
@@ -214,23 +218,29 @@ def exclusion_groups(
     Over the set the predictions can occupy, ``r_n`` lies in ``[lo_n, hi_n]`` with
     ``lo = max(r_min, reach_lo_j)`` and ``hi = min(r_max, reach_hi_j)``, so ``M = U_n - lo_n``
     relaxes face ``r_n >= U_n`` for every such point, and ``M = hi_n - L_n`` relaxes
-    ``r_n <= L_n``; :data:`BIG_M_PAD` is added for the solver's tolerance. A group where one
-    face has ``M <= 0`` holds for every reachable point: with ``prune`` it is left out, which
-    leaves the feasible set of ``dU`` and hence the optimum unchanged.
+    ``r_n <= L_n``; :data:`BIG_M_PAD` is added for the solver's tolerance.
+
+    With ``prune`` (both exact: the feasible set of ``dU``, hence the optimum, is unchanged):
+    a group where one face has ``M <= 0`` holds at every reachable point and is left out; a
+    face that no reachable point satisfies (``hi_n < U_n`` or ``lo_n > L_n``) is left out of its
+    group. A group with no satisfiable face keeps all six, and the MIQP is infeasible.
     """
     j = steps - 1
     lo = np.maximum(r_min, reach_lo[j])
     hi = np.minimum(r_max, reach_hi[j])
-    need = np.concatenate([upper - lo, hi - lower], axis=1)
+    need = np.concatenate([upper - lo, hi - lower], axis=1)  # relaxation each face needs
+    possible = np.concatenate([hi >= upper, lo <= lower], axis=1)
     keep = np.ones(steps.size, dtype=bool)
+    active = np.ones((steps.size, N_FACES), dtype=bool)
     if prune:
         keep = np.all(need > 0.0, axis=1)
-    big_m = np.maximum(need[keep], 0.0) + BIG_M_PAD
+        active = np.where(possible.any(axis=1, keepdims=True), possible, True)
     return ExclusionGroups(
         steps=steps[keep],
         lower=lower[keep],
         upper=upper[keep],
-        big_m=big_m,
+        big_m=np.maximum(need[keep], 0.0) + BIG_M_PAD,
+        active=active[keep],
         keys=tuple(k for k, flag in zip(keys, keep, strict=True) if flag),
     )
 

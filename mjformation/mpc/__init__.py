@@ -1,0 +1,29 @@
+"""The per-vehicle MPC of the paper (Section 3): model, constraints, controller.
+
+from mjformation.mpc import MPCConfig, MPCController
+mpc = MPCController(MPCConfig(), obstacles, index=0)
+mpc.reset(position, velocity)
+out = mpc.step(t, position, velocity, reference, neighbours)   # out.u, out.predicted
+"""
+
+from mjformation.mpc.controller import (
+    MPCConfig,
+    MPCConfigError,
+    MPCController,
+    MPCProblem,
+    MPCStep,
+    NeighbourPlan,
+    SolveStats,
+)
+from mjformation.mpc.model import PredictionModel
+
+__all__ = [
+    "MPCConfig",
+    "MPCConfigError",
+    "MPCController",
+    "MPCProblem",
+    "MPCStep",
+    "NeighbourPlan",
+    "PredictionModel",
+    "SolveStats",
+]
