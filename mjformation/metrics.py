@@ -7,8 +7,10 @@ distance between two geoms, negative when they penetrate), contacts are read fro
 ``mj_forward`` the current one.
 
 Clearances are capped at ``distmax`` (m): a pair further apart than ``distmax`` reports
-``distmax``. A numpy bounding-sphere test skips such pairs before the narrow phase, so the
-cost per physics step grows with the number of *near* geom pairs only.
+``distmax``. Bounding volumes (spheres around vehicle geoms, world-frame boxes around obstacle
+geoms) give a lower bound per geom pair; pairs whose bound exceeds the cap, or the best
+distance already found for their vehicle (pair), never reach the narrow phase, so the cost per
+physics step grows with the number of *near* geom pairs only and the result is exact.
 """
 
 from __future__ import annotations
@@ -68,52 +70,82 @@ class ClearanceMeter:
             np.asarray(world.vehicle_geom_ids(i), dtype=int) for i in range(self.n_vehicles)
         ]
         obstacle_geoms = np.asarray(world.obstacle_geom_ids, dtype=int)
-        # Every measured geom pair as (vehicle slot, geom a, geom b); slot k < n is vehicle k
-        # against the obstacles, slot n + p is vehicle pair p.
-        slots: list[int] = []
-        geom_a: list[int] = []
-        geom_b: list[int] = []
-        for i, geoms in enumerate(vehicle_geoms):
-            for a in geoms:
-                for b in obstacle_geoms:
-                    slots.append(i)
-                    geom_a.append(int(a))
-                    geom_b.append(int(b))
-        for p, (i, j) in enumerate(self.pairs):
-            for a in vehicle_geoms[i]:
-                for b in vehicle_geoms[j]:
-                    slots.append(self.n_vehicles + p)
-                    geom_a.append(int(a))
-                    geom_b.append(int(b))
-        self._slots = np.asarray(slots, dtype=int)
-        self._geom_a = np.asarray(geom_a, dtype=int)
-        self._geom_b = np.asarray(geom_b, dtype=int)
-        self._reach = (
-            self._model.geom_rbound[self._geom_a] + self._model.geom_rbound[self._geom_b] + distmax
-        )
+        # Every measured geom pair (a, b) with its result slot: slot i < n is vehicle i against
+        # the obstacles, slot n + p is vehicle pair p. Obstacle pairs come first.
+        obstacle_pairs = [
+            (i, int(a), int(b))
+            for i, geoms in enumerate(vehicle_geoms)
+            for a in geoms
+            for b in obstacle_geoms
+        ]
+        vehicle_pairs = [
+            (self.n_vehicles + p, int(a), int(b))
+            for p, (i, j) in enumerate(self.pairs)
+            for a in vehicle_geoms[i]
+            for b in vehicle_geoms[j]
+        ]
+        table = np.array(obstacle_pairs + vehicle_pairs, dtype=int).reshape(-1, 3)
+        self._n_obstacle_pairs = len(obstacle_pairs)
+        self._slots, self._geom_a, self._geom_b = table.T.copy()
+        self._radius_a = self._model.geom_rbound[self._geom_a]
+        self._radius_b = self._model.geom_rbound[self._geom_b]
         self._n_slots = self.n_vehicles + len(self.pairs)
 
+    def _lower_bounds(self) -> NDArray[np.float64]:
+        """A lower bound on the distance of every geom pair (m), from bounding volumes.
+
+        Vehicle geoms are bounded by spheres (``geom_rbound``); obstacle geoms by their
+        world-frame axis-aligned boxes (from ``geom_aabb``), which are exact for the
+        axis-aligned obstacle boxes. The bounds hold for penetration too: separating the
+        bounding volumes separates the geoms, so the signed distance of the geoms is at least
+        the (signed) one of their bounding volumes.
+        """
+        data, model = self._data, self._model
+        xpos = data.geom_xpos
+        centre_a = xpos[self._geom_a]
+        k = self._n_obstacle_pairs
+        lower = np.empty(self._slots.size)
+        if k:
+            b = self._geom_b[:k]
+            rot = data.geom_xmat[b].reshape(-1, 3, 3)
+            aabb = model.geom_aabb[b]  # (centre, half size) in the geom frame
+            centre_b = xpos[b] + np.einsum("kij,kj->ki", rot, aabb[:, :3])
+            half_b = np.einsum("kij,kj->ki", np.abs(rot), aabb[:, 3:])
+            # Signed distance of the sphere centre to the box (negative inside), minus radius.
+            q = np.abs(centre_a[:k] - centre_b) - half_b
+            signed = np.linalg.norm(np.maximum(q, 0.0), axis=1) + np.minimum(q.max(axis=1), 0.0)
+            lower[:k] = signed - self._radius_a[:k]
+        if k < lower.size:
+            gap = np.linalg.norm(centre_a[k:] - xpos[self._geom_b[k:]], axis=1)
+            lower[k:] = gap - self._radius_a[k:] - self._radius_b[k:]
+        return lower
+
     def measure(self) -> Clearances:
-        """Clearances of the configuration in ``data`` (see the module docstring)."""
-        result = np.full(self._n_slots, self.distmax)
+        """Clearances of the configuration in ``data`` (see the module docstring).
+
+        Candidate pairs (lower bound below the cap) are visited in increasing lower bound; a
+        pair whose bound is not below its slot's best distance so far cannot change the
+        result and is skipped, so the result equals the minimum over all pairs.
+        """
+        best = [self.distmax] * self._n_slots
         if self._slots.size:
-            xpos = self._data.geom_xpos
-            centre_gap = np.linalg.norm(xpos[self._geom_a] - xpos[self._geom_b], axis=1)
-            for k in np.flatnonzero(centre_gap < self._reach):
-                slot = self._slots[k]
-                dist = mujoco.mj_geomDistance(
-                    self._model,
-                    self._data,
-                    int(self._geom_a[k]),
-                    int(self._geom_b[k]),
-                    self.distmax,
-                    None,
-                )
-                if dist < result[slot]:
-                    result[slot] = dist
-        return Clearances(
-            obstacle=result[: self.n_vehicles].copy(), vehicles=result[self.n_vehicles :].copy()
-        )
+            lower = self._lower_bounds()
+            candidates = np.flatnonzero(lower < self.distmax)
+            order = candidates[np.argsort(lower[candidates], kind="stable")]
+            model, data, cap = self._model, self._data, self.distmax
+            for slot, a, b, bound in zip(
+                self._slots[order].tolist(),
+                self._geom_a[order].tolist(),
+                self._geom_b[order].tolist(),
+                lower[order].tolist(),
+                strict=True,
+            ):
+                if bound < best[slot]:
+                    dist = mujoco.mj_geomDistance(model, data, a, b, cap, None)
+                    if dist < best[slot]:
+                        best[slot] = dist
+        result = np.array(best)
+        return Clearances(obstacle=result[: self.n_vehicles], vehicles=result[self.n_vehicles :])
 
 
 @dataclass(frozen=True)
@@ -153,7 +185,8 @@ class ContactMonitor:
         for i in range(world.n_vehicles):
             owner[np.asarray(world.vehicle_geom_ids(i), dtype=int)] = i
         self._owner = owner
-        self._start_z = np.array([world.position(i)[2] for i in range(world.n_vehicles)])
+        self._z_idx = np.array([h.qpos_adr + 2 for h in world.vehicles], dtype=int)
+        self._start_z = world.data.qpos[self._z_idx].copy()
         self._airborne = np.zeros(world.n_vehicles, dtype=bool)
         self._active: set[tuple[int, int]] = set()
         self.events: list[ContactEvent] = []
@@ -170,12 +203,14 @@ class ContactMonitor:
             time: simulation time stamped on new events (s).
         """
         world = self._world
-        for i in np.flatnonzero(~self._airborne):
-            if world.position(int(i))[2] > self._start_z[i] + TAKEOFF_HEIGHT:
-                self._airborne[i] = True
+        data = world.data
+        if not self._airborne.all():
+            climbed = data.qpos[self._z_idx] > self._start_z + TAKEOFF_HEIGHT
+            self._airborne |= climbed
+        if data.ncon == 0 and not self._active:
+            return 0
         n = world.n_vehicles
         current: set[tuple[int, int]] = set()
-        data = world.data
         for c in range(data.ncon):
             g1 = int(data.contact.geom1[c])
             g2 = int(data.contact.geom2[c])

@@ -92,11 +92,13 @@ def test_pruned_clearance_matches_brute_force_on_random_poses(world: World) -> N
     m, d = world.model, world.data
     geoms = [world.vehicle_geom_ids(i) for i in range(2)]
     box_geom = int(world.obstacle_geom_ids[0])
-    for _ in range(40):
+    seen = []
+    for _ in range(60):
         for i in range(2):
             q = rng.normal(size=4)
             _place(world, i, BOX.center + rng.uniform(-1.2, 1.2, 3), q / np.linalg.norm(q))
         got = meter.measure()
+        seen.extend([*got.obstacle, *got.vehicles])
         for i in range(2):
             brute = min(
                 mujoco.mj_geomDistance(m, d, int(a), box_geom, 10.0, None) for a in geoms[i]
@@ -108,6 +110,10 @@ def test_pruned_clearance_matches_brute_force_on_random_poses(world: World) -> N
             for b in geoms[1]
         )
         assert got.vehicles[0] == pytest.approx(min(brute_v, 0.4), abs=1e-9)
+    # The poses cover penetration, near misses and the cap.
+    values = np.array(seen)
+    assert (values < 0).sum() >= 10 and ((values > 0) & (values < 0.4)).sum() >= 10
+    assert (values == 0.4).sum() >= 10
 
 
 def test_contacts_count_events_and_skip_floor_before_takeoff() -> None:
