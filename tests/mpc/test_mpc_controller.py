@@ -1,0 +1,200 @@
+"""Criteria 2, 3, 5 and 6 of issue 3 on point-mass double integrators (no MuJoCo), and the
+validation of :class:`MPCConfig`."""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+
+import numpy as np
+import pytest
+
+from mjformation.mpc import MPCConfig, MPCConfigError, MPCController, MPCStep, NeighbourPlan
+from mjformation.mpc.model import PredictionModel, discrete_double_integrator, interleave
+from mjformation.obstacles import Box
+
+# An arena around the scene, a 0.3 m protection radius; the paper's N, M, weights and limits.
+CONFIG = MPCConfig(
+    r_min=(-2.0, -3.0, 0.0),
+    r_max=(6.0, 3.0, 4.0),
+    protection_radius=0.3,
+    safety_distance=(0.6, 0.6, 0.6),
+)
+BOX = Box("obstacle", np.array([1.5, -0.4, 0.0]), np.array([2.5, 0.6, 2.0]))
+TOL = 1e-9
+
+
+class PointMass:
+    """Exact double integrator ``r'' = u`` with zero-order hold over ``Ts`` (world frame)."""
+
+    def __init__(self, position: np.ndarray, velocity: np.ndarray, Ts: float) -> None:
+        self.p, self.v, self.Ts = position.astype(float), velocity.astype(float), Ts
+        self.Ad, self.Bd, _ = discrete_double_integrator(Ts)
+
+    def advance(self, u: np.ndarray) -> None:
+        x = self.Ad @ interleave(self.p, self.v) + self.Bd @ u
+        self.p, self.v = x[0::2].copy(), x[1::2].copy()
+
+
+def segment_enters_box(
+    p: np.ndarray, v: np.ndarray, a: np.ndarray, T: float, lower: np.ndarray, upper: np.ndarray
+) -> bool:
+    """Whether ``p + v s + a s^2/2``, ``0 <= s <= T``, meets the open box ``(lower, upper)``.
+
+    Exact: between consecutive crossing times of the six face planes, membership is constant.
+    """
+    times = [0.0, T]
+    for n in range(3):
+        for level in (lower[n], upper[n]):
+            for root in np.roots([0.5 * a[n], v[n], p[n] - level]):
+                if abs(root.imag) < 1e-12 and 0.0 < root.real < T:
+                    times.append(float(root.real))
+    times.sort()
+    probes = times + [0.5 * (s0 + s1) for s0, s1 in itertools.pairwise(times)]
+    for s in probes:
+        x = p + v * s + 0.5 * a * s**2
+        if np.all(x > lower) and np.all(x < upper):
+            return True
+    return False
+
+
+def assert_thrust_within_limits(out: MPCStep, config: MPCConfig) -> None:
+    f = out.thrust_vector
+    np.testing.assert_allclose(
+        f, config.mass * (out.u + np.array([0.0, 0.0, config.g])), rtol=1e-15
+    )
+    magnitude = float(np.linalg.norm(f))
+    tilt = np.degrees(np.arccos(f[2] / magnitude))
+    assert tilt <= config.tilt_max_deg + 1e-9
+    assert config.thrust_min - TOL <= magnitude <= config.thrust_max + TOL
+
+
+def test_unconstrained_step_is_the_closed_form_minimizer() -> None:
+    config = CONFIG
+    mpc = MPCController(config, [], 0)
+    model = PredictionModel.build(config.Ts, config.N, config.M)
+    _, _, Cd = discrete_double_integrator(config.Ts)
+    p, v = np.array([1.0, 0.5, 1.2]), np.array([0.1, -0.05, 0.0])
+    mpc.reset(p, v)
+    x_prev, u_prev = interleave(p - v * config.Ts, v), np.zeros(3)
+    ref = np.tile([1.05, 0.45, 1.25], (config.N, 1))
+    state = PointMass(p, v, config.Ts)
+    for k in range(3):
+        x = interleave(state.p, state.v)
+        F = model.Phi @ np.concatenate([x - x_prev, Cd @ x])
+        H = config.eta * model.G.T @ model.G + config.rho * np.eye(3 * config.M)
+        dU = np.linalg.solve(H, -config.eta * model.G.T @ (F - ref.reshape(-1)))
+        out = mpc.step(k * config.Ts, state.p, state.v, ref)
+        assert out.stats.fallback is None
+        np.testing.assert_allclose(out.du, dU[:3], rtol=0, atol=1e-8)
+        np.testing.assert_allclose(out.u, u_prev + dU[:3], rtol=0, atol=1e-8)
+        x_prev, u_prev = x, out.u
+        state.advance(out.u)
+
+
+def test_obstacle_on_the_path_to_a_step_target() -> None:
+    config = CONFIG
+    mpc = MPCController(config, [BOX], 0)
+    start, target = np.array([0.0, 0.0, 1.0]), np.array([4.0, 0.0, 1.0])
+    state = PointMass(start, np.zeros(3), config.Ts)
+    mpc.reset(state.p, state.v)
+    grown = BOX.inflated(config.protection_radius)
+    ref = np.tile(target, (config.N, 1))
+    steps = round(10.0 / config.Ts)
+    for k in range(steps):
+        out = mpc.step(k * config.Ts, state.p, state.v, ref)
+        assert out.stats.fallback is None, (k, out.stats)
+        assert_thrust_within_limits(out, config)
+        assert not segment_enters_box(
+            state.p, state.v, out.u, config.Ts, grown.lower, grown.upper
+        ), f"period {k} cuts into the inflated box"
+        assert np.max(np.abs(state.v)) <= config.max_speed
+        state.advance(out.u)
+    assert np.linalg.norm(state.p - target) <= 0.02
+
+
+def test_head_on_swap_keeps_the_rectangular_separation() -> None:
+    config = CONFIG
+    starts = [np.array([0.0, 0.0, 1.0]), np.array([3.0, 0.1, 1.0])]
+    targets = [starts[1].copy(), starts[0].copy()]
+    mpcs = [MPCController(config, [], i) for i in range(2)]
+    states = [PointMass(s, np.zeros(3), config.Ts) for s in starts]
+    for mpc, state in zip(mpcs, states, strict=True):
+        mpc.reset(state.p, state.v)
+    # what each vehicle last broadcast; before the first period only its position is known
+    inbox = [NeighbourPlan(i, 0.0, states[i].p[None, :]) for i in range(2)]
+    D = np.asarray(config.safety_distance)
+    for k in range(round(6.0 / config.Ts)):
+        t = k * config.Ts
+        outs = [
+            mpcs[i].step(
+                t, states[i].p, states[i].v, np.tile(targets[i], (config.N, 1)), [inbox[1 - i]]
+            )
+            for i in range(2)
+        ]
+        for i in range(2):
+            assert outs[i].stats.fallback is None, (k, i, outs[i].stats)
+            assert_thrust_within_limits(outs[i], config)
+            states[i].advance(outs[i].u)
+        inbox = [NeighbourPlan(i, t, outs[i].predicted) for i in range(2)]
+        gap = np.abs(states[0].p - states[1].p)
+        assert np.any(gap >= D), f"period {k}: separation {gap} below D = {D} on every axis"
+    for i in range(2):
+        assert np.linalg.norm(states[i].p - targets[i]) <= 0.05
+
+
+def test_infeasible_period_falls_back_to_braking_then_recovers() -> None:
+    config = CONFIG
+    mpc = MPCController(config, [BOX], 0)
+    # Inflation: protection radius + corner margin max_speed Ts / 2 (static box).
+    inflation = config.protection_radius + config.max_speed * config.Ts / 2.0
+    face = BOX.lower[0] - inflation
+    # 12.5 mm inside the inflated -x face, leaving at 0.5 m/s: the first predicted sample
+    # cannot clear the face (at most 10 mm + 2 mm), so the first period is infeasible.
+    state = PointMass(np.array([face + 0.0125, 0.0, 1.0]), np.array([-0.5, 0.0, 0.0]), config.Ts)
+    mpc.reset(state.p, state.v)
+    ref = np.tile([0.0, 0.0, 1.0], (config.N, 1))
+    out = mpc.step(0.0, state.p, state.v, ref)
+    assert out.stats.status == "infeasible"
+    assert out.stats.fallback == "infeasible/brake"
+    assert_thrust_within_limits(out, config)
+    speed = np.linalg.norm(state.v)
+    state.advance(out.u)
+    assert np.linalg.norm(state.v) < speed  # braking
+    for k in range(1, 50):
+        out = mpc.step(k * config.Ts, state.p, state.v, ref)
+        assert out.stats.fallback is None, (k, out.stats)
+        assert out.stats.status == "optimal"
+        assert_thrust_within_limits(out, config)
+        state.advance(out.u)
+    assert state.p[0] < face
+
+
+@pytest.mark.parametrize(
+    ("changes", "field"),
+    [
+        ({"r_min": (0.0, 0.0)}, "r_min"),
+        ({"safety_distance": (0.8, np.nan, 0.8)}, "safety_distance"),
+        ({"N": 0}, "N"),
+        ({"M": 80}, "M"),
+        ({"Ts": -0.02}, "Ts"),
+        ({"tilt_max_deg": 95.0}, "tilt_max_deg"),
+        ({"thrust_min": 18.0}, "thrust_min"),
+        ({"mass": 2.5}, "mass"),
+        ({"pyramid_faces": 2}, "pyramid_faces"),
+        ({"r_max": (-5.0, 4.0, 12.0)}, "r_max"),
+        ({"safety_distance": (0.5, 0.8, 0.8)}, "safety_distance"),
+        ({"constraint_stride": 0}, "constraint_stride"),
+        ({"detection_radius": 0.0}, "detection_radius"),
+        ({"node_limit": 0}, "node_limit"),
+    ],
+)
+def test_config_errors_name_the_field(changes: dict[str, object], field: str) -> None:
+    with pytest.raises(MPCConfigError, match=rf"MPCConfig\.{field}\b"):
+        dataclasses.replace(MPCConfig(), **changes)
+
+
+def test_config_vectors_are_stored_as_tuples() -> None:
+    config = MPCConfig(r_min=np.array([-1.0, -2.0, 0.0]))
+    assert config.r_min == (-1.0, -2.0, 0.0)
+    assert config == MPCConfig(r_min=(-1, -2, 0))
