@@ -1,0 +1,606 @@
+"""The closed loop: n decentralized MPCs, a message bus, the attitude loops and MuJoCo.
+
+Once per control period ``Ts`` (:meth:`Simulation.step`), at ``t = k Ts``:
+
+1. every vehicle ``i`` receives its neighbours' latest plans from the bus (all receive before
+   anyone sends, so every vehicle decides on plans made in earlier periods, as on the paper's
+   separate computers);
+2. its MPC runs on its own position and velocity, its reference ``r_d + rho_i`` over the
+   horizon ``t + j Ts, j = 1..N`` and those plans only: no controller reads another vehicle's
+   state;
+3. every vehicle sends its predicted trajectory, stamped ``t``, on the bus;
+4. the command ``u`` becomes a thrust magnitude and attitude ``(F, R_des)`` (66)-(68), and for
+   every physics step of the period the disturbance forces are applied (``xfrc_applied``),
+   the :class:`~mjformation.vehicle.inner_loop.InnerLoop` turns ``(F, R_des)`` into rotor
+   thrusts from the current attitude, MuJoCo steps, and the metrics are recorded.
+
+Metrics are recorded at every physics step and describe the state at the start of that step
+(positions read before ``mj_step``; clearances and contacts from the kinematics ``mj_step``
+computes for that same state). Nothing in the loop depends on wall-clock time, so a run is
+bit-identical for the same scenario and seed; solve times are recorded, never used.
+
+Frames and units: world frame z-up, metres, seconds, newtons; quaternions (w, x, y, z).
+"""
+
+from __future__ import annotations
+
+import logging
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import mujoco
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from tqdm import tqdm
+
+from mjformation.config import Scenario
+from mjformation.formation import Formation, StructureShift
+from mjformation.metrics import (
+    DEFAULT_DISTMAX,
+    ClearanceMeter,
+    ContactEvent,
+    ContactMonitor,
+    quaternion_tilt_deg,
+    rms,
+    solver_summary,
+    thrust_tilt_deg,
+)
+from mjformation.mpc import MPCController, MPCStep, NeighbourPlan
+from mjformation.vehicle.attitude import thrust_and_attitude
+from mjformation.vehicle.inner_loop import InnerLoop
+from mjformation.world import World, build_world
+
+logger = logging.getLogger(__name__)
+
+PROGRESS_MIN_DURATION = 2.0
+"""Runs longer than this (simulated s) show a progress bar by default (when stderr is a TTY)."""
+
+
+class OverrideError(ValueError):
+    """Bad :class:`Overrides`: wrong shape, non-finite values or conflicting fields."""
+
+
+@dataclass(frozen=True)
+class Overrides:
+    """Commands that replace parts of the loop for one control period (the Gym env's hooks).
+
+    At most one of ``position_targets``, ``attitude_commands`` and ``rotor_thrusts`` may be
+    set; ``shift`` may only be combined with none of them (it acts on the formation reference).
+    ``forces`` combines with anything. Fields left None keep the scenario's behaviour.
+
+    Attributes:
+        shift: rigid displacement of the virtual structure for this period (replaces the
+            formation's shift): each MPC tracks ``r_d + rho_i + shift(t)`` and the logged
+            targets move with it. An env accumulates its actions into one shift and passes it
+            every period.
+        position_targets: (n, 3) world-frame CoM position targets (m); each MPC tracks its
+            target held constant over the horizon, with the usual avoidance constraints.
+        attitude_commands: n pairs ``(F, R_des)``: total thrust (N) and desired body-to-world
+            rotation (3, 3), flown by the attitude loops. The MPCs do
+            not run and send nothing this period.
+        rotor_thrusts: (n, 4) rotor thrusts (N, rotor order 0..3), held for every physics
+            step of the period (clamped by MuJoCo to the actuators' range). Neither the MPCs
+            nor the attitude loops run.
+        forces: (n, 3) extra world-frame external force on each CoM (N) during this period,
+            added to the scenario's disturbances (e.g. a scripted gust).
+    """
+
+    shift: StructureShift | None = None
+    position_targets: ArrayLike | None = None
+    attitude_commands: Sequence[tuple[float, ArrayLike]] | None = None
+    rotor_thrusts: ArrayLike | None = None
+    forces: ArrayLike | None = None
+
+
+@dataclass(frozen=True)
+class PeriodReport:
+    """What one control period did (returned by :meth:`Simulation.step`).
+
+    Attributes:
+        t_start: time at the start of the period (s).
+        t_end: time at its end (s).
+        mpc: each vehicle's MPC output, or None where no MPC ran (attitude/rotor overrides).
+        commanded_thrust: (n,) commanded thrust magnitude ``|f|`` (N).
+        commanded_tilt_deg: (n,) inclination of the commanded thrust (deg); nan under rotor
+            overrides.
+        clearance_obstacle: (n,) smallest vehicle-obstacle clearance over the period (m).
+        clearance_vehicles: (P,) smallest clearance of each vehicle pair over the period (m),
+            pairs in :attr:`Simulation.pairs` order.
+        new_contacts: contact events that started in this period.
+    """
+
+    t_start: float
+    t_end: float
+    mpc: tuple[MPCStep | None, ...]
+    commanded_thrust: NDArray[np.float64]
+    commanded_tilt_deg: NDArray[np.float64]
+    clearance_obstacle: NDArray[np.float64]
+    clearance_vehicles: NDArray[np.float64]
+    new_contacts: int
+
+
+@dataclass(frozen=True)
+class SolveRecord:
+    """One MPC solve.
+
+    Attributes:
+        time: control time of the solve (s).
+        vehicle: vehicle index.
+        status: solver status string.
+        solve_time_s: wall time of the solve (s).
+        nodes: branch-and-bound nodes.
+        fallback: name of the fallback used, or None.
+    """
+
+    time: float
+    vehicle: int
+    status: str
+    solve_time_s: float
+    nodes: int
+    fallback: str | None
+
+
+@dataclass(frozen=True)
+class SimLog:
+    """Arrays of a run. T = recorded physics steps, K = control periods, n vehicles, P pairs.
+
+    Attributes:
+        time: (T,) time of each recorded state (s).
+        position: (T, n, 3) CoM positions, world frame (m).
+        velocity: (T, n, 3) CoM velocities, world frame (m/s).
+        quaternion: (T, n, 4) attitudes, body to world (w, x, y, z).
+        tilt_deg: (T, n) realized inclination of the body z axis (deg).
+        target: (T, n, 3) desired CoM positions ``r_d + rho_i (+ shift)`` or the position
+            overrides (m).
+        disturbance: (T, n, 3) external force applied during the step, world frame (N).
+        clearance_obstacle: (T, n) vehicle-obstacle clearance (m), capped at ``distmax``.
+        clearance_vehicles: (T, P) vehicle-pair clearance (m), capped at ``distmax``.
+        pairs: the vehicle pairs (i, j), i < j, of ``clearance_vehicles``.
+        distmax: the clearance cap (m).
+        control_time: (K,) start of each control period (s).
+        thrust_vector: (K, n, 3) commanded thrust vector f, world frame (N).
+        commanded_thrust: (K, n) ``|f|`` (N).
+        commanded_tilt_deg: (K, n) inclination of f (deg); nan under rotor overrides.
+    """
+
+    time: NDArray[np.float64]
+    position: NDArray[np.float64]
+    velocity: NDArray[np.float64]
+    quaternion: NDArray[np.float64]
+    tilt_deg: NDArray[np.float64]
+    target: NDArray[np.float64]
+    disturbance: NDArray[np.float64]
+    clearance_obstacle: NDArray[np.float64]
+    clearance_vehicles: NDArray[np.float64]
+    pairs: list[tuple[int, int]]
+    distmax: float
+    control_time: NDArray[np.float64]
+    thrust_vector: NDArray[np.float64]
+    commanded_thrust: NDArray[np.float64]
+    commanded_tilt_deg: NDArray[np.float64]
+
+    def tracking_error(self) -> NDArray[np.float64]:
+        """(T, n) distance of each CoM from its target (m)."""
+        return np.asarray(np.linalg.norm(self.position - self.target, axis=-1))
+
+    def formation_error(self) -> NDArray[np.float64]:
+        """(T, n, 3) shape error: each vehicle's position relative to the formation centroid,
+        minus the same for the targets (m). Zero when the formation holds its shape, wherever
+        the structure is."""
+        actual = self.position - self.position.mean(axis=1, keepdims=True)
+        desired = self.target - self.target.mean(axis=1, keepdims=True)
+        return np.asarray(actual - desired)
+
+
+class Simulation:
+    """One scenario in closed loop (see the module docstring for the order of events).
+
+    Args:
+        scenario: a validated scenario.
+        seed: seed of every random draw (message loss, gusts); None = ``scenario.seed``.
+        distmax: clearance cap (m), see :class:`~mjformation.metrics.ClearanceMeter`.
+
+    Attributes:
+        scenario: the scenario.
+        seed: the seed in use.
+        world: the MuJoCo world.
+        formation: the virtual structure (reference and offsets).
+        controllers: one MPC per vehicle.
+        inner_loops: one attitude loop + mixer per vehicle.
+        pairs: vehicle pairs (i, j), i < j, of the vehicle clearances.
+        predictions: each vehicle's latest predicted CoM trajectory (N+1, 3), m (for video).
+        contact_events: every contact event so far.
+        solves: every MPC solve so far.
+    """
+
+    def __init__(
+        self, scenario: Scenario, seed: int | None = None, distmax: float = DEFAULT_DISTMAX
+    ) -> None:
+        self.scenario = scenario
+        self.seed = scenario.seed if seed is None else int(seed)
+        self.world: World = build_world(
+            list(scenario.initial_positions()),
+            obstacles=list(scenario.obstacles),
+            physics_step=scenario.physics_step,
+            control_period=scenario.control_period,
+            integrator=scenario.integrator,
+        )
+        world = self.world
+        self.n = world.n_vehicles
+        self.formation: Formation = scenario.formation()
+        self.configs = [scenario.mpc_config(i, mass=world.mass(i)) for i in range(self.n)]
+        self.controllers = [
+            MPCController(self.configs[i], list(scenario.obstacles), i) for i in range(self.n)
+        ]
+        self.inner_loops = [InnerLoop(world, i) for i in range(self.n)]
+        self.clearance_meter = ClearanceMeter(world, distmax)
+        self.pairs = self.clearance_meter.pairs
+        floor = mujoco.mj_name2id(world.model, mujoco.mjtObj.mjOBJ_GEOM, "floor")
+        self._floor_geom = None if floor < 0 else floor
+        self._pos_idx = np.array([[h.qpos_adr + k for k in range(3)] for h in world.vehicles])
+        self._vel_idx = np.array([[h.qvel_adr + k for k in range(3)] for h in world.vehicles])
+        self._quat_idx = np.array([[h.qpos_adr + 3 + k for k in range(4)] for h in world.vehicles])
+        self.reset()
+
+    # ------------------------------------------------------------------ lifecycle
+
+    def reset(self, seed: int | None = None) -> None:
+        """Back to t = 0: world, controllers, bus, disturbances and logs.
+
+        Args:
+            seed: new seed for the random draws; None keeps :attr:`seed`.
+        """
+        if seed is not None:
+            self.seed = int(seed)
+        self.world.reset()
+        self.bus = self.scenario.message_bus(self.seed)
+        self.disturbances = self.scenario.disturbance_schedule(self.seed)
+        self.contacts = ContactMonitor(self.world, self._floor_geom)
+        for i, controller in enumerate(self.controllers):
+            controller.reset(self.world.position(i), self.world.velocity(i))
+        self.k = 0
+        self.predictions: list[NDArray[np.float64]] = [
+            np.tile(self.world.position(i), (self.configs[i].N + 1, 1)) for i in range(self.n)
+        ]
+        self.solves: list[SolveRecord] = []
+        self._trail: list[NDArray[np.float64]] = []
+        self.wall_time_s = 0.0
+        self._steps: dict[str, list[NDArray[np.float64]]] = {key: [] for key in _STEP_KEYS}
+        self._periods: dict[str, list[NDArray[np.float64]]] = {key: [] for key in _PERIOD_KEYS}
+
+    @property
+    def time(self) -> float:
+        """Current control time ``k Ts`` (s)."""
+        return self.k * self.scenario.control_period
+
+    def trails(self) -> list[NDArray[np.float64]]:
+        """Each vehicle's flown CoM path (K + 1, 3), world frame (m), oldest first: its
+        position at the start of every control period so far, then now (for video)."""
+        now = self.world.data.qpos[self._pos_idx]
+        path = np.array([*self._trail, now])
+        return [path[:, i] for i in range(self.n)]
+
+    @property
+    def contact_events(self) -> list[ContactEvent]:
+        """Every contact event so far."""
+        return self.contacts.events
+
+    # ------------------------------------------------------------------ one period
+
+    def step(self, overrides: Overrides | None = None) -> PeriodReport:
+        """Advance one control period (``steps_per_period`` physics steps).
+
+        Args:
+            overrides: optional replacement commands for this period (see :class:`Overrides`).
+
+        Raises:
+            OverrideError: malformed or conflicting overrides.
+        """
+        wall_start = time.perf_counter()
+        o = overrides if overrides is not None else Overrides()
+        world, n = self.world, self.n
+        ts = self.scenario.control_period
+        t = self.k * ts
+        spp = world.steps_per_period
+        step_times = t + np.arange(spp, dtype=float) * world.physics_step
+        formation = self.formation if o.shift is None else self.formation.with_shift(o.shift)
+        targets_now = self._period_targets(o, formation, step_times)
+        self._trail.append(world.data.qpos[self._pos_idx])
+
+        mpc_steps: list[MPCStep | None] = [None] * n
+        commands: list[tuple[float, NDArray[np.float64]]] = []
+        thrust_vectors = np.zeros((n, 3))
+        rotor: NDArray[np.float64] | None = None
+        if o.rotor_thrusts is not None:
+            rotor = _checked(o.rotor_thrusts, (n, 4), "rotor_thrusts")
+            for i in range(n):
+                thrust_vectors[i] = rotor[i].sum() * world.rotation(i)[:, 2]
+        elif o.attitude_commands is not None:
+            commands = self._attitude_commands(o.attitude_commands)
+            for i, (magnitude, r_des) in enumerate(commands):
+                thrust_vectors[i] = magnitude * r_des[:, 2]
+        else:
+            mpc_steps = list(self._solve_all(t, formation, o))
+            for i, s in enumerate(mpc_steps):
+                assert s is not None
+                cfg = self.configs[i]
+                commands.append(thrust_and_attitude(s.u, cfg.mass, cfg.g))
+                thrust_vectors[i] = s.thrust_vector
+        extra = np.zeros((n, 3)) if o.forces is None else _checked(o.forces, (n, 3), "forces")
+
+        period_clear_o = np.full(n, np.inf)
+        period_clear_v = np.full(len(self.pairs), np.inf)
+        new_contacts = 0
+        data, model = world.data, world.model
+        for s_idx in range(spp):
+            state_time = float(step_times[s_idx])
+            push = self.disturbances.forces(float(data.time)) + extra
+            for i in range(n):
+                world.apply_force(i, push[i])
+                if rotor is not None:
+                    world.set_rotor_thrusts(i, rotor[i])
+                else:
+                    self.inner_loops[i].apply(*commands[i])
+            world.move_obstacles()
+            position = data.qpos[self._pos_idx]
+            velocity = data.qvel[self._vel_idx]
+            quaternion = data.qpos[self._quat_idx]
+            mujoco.mj_step(model, data)
+            clear = self.clearance_meter.measure()
+            new_contacts += self.contacts.update(state_time)
+            np.minimum(period_clear_o, clear.obstacle, out=period_clear_o)
+            np.minimum(period_clear_v, clear.vehicles, out=period_clear_v)
+            rec = self._steps
+            rec["time"].append(np.array(state_time))
+            rec["position"].append(position)
+            rec["velocity"].append(velocity)
+            rec["quaternion"].append(quaternion)
+            rec["tilt_deg"].append(quaternion_tilt_deg(quaternion))
+            rec["target"].append(targets_now[:, s_idx])
+            rec["disturbance"].append(push)
+            rec["clearance_obstacle"].append(clear.obstacle)
+            rec["clearance_vehicles"].append(clear.vehicles)
+
+        thrust = np.linalg.norm(thrust_vectors, axis=1)
+        tilt = np.array([thrust_tilt_deg(f) for f in thrust_vectors])
+        if rotor is not None:
+            tilt[:] = np.nan
+        self._periods["control_time"].append(np.array(t))
+        self._periods["thrust_vector"].append(thrust_vectors)
+        self._periods["commanded_thrust"].append(thrust)
+        self._periods["commanded_tilt_deg"].append(tilt)
+        self.k += 1
+        self.wall_time_s += time.perf_counter() - wall_start
+        return PeriodReport(
+            t_start=t,
+            t_end=self.k * ts,
+            mpc=tuple(mpc_steps),
+            commanded_thrust=thrust,
+            commanded_tilt_deg=tilt,
+            clearance_obstacle=period_clear_o,
+            clearance_vehicles=period_clear_v,
+            new_contacts=new_contacts,
+        )
+
+    def _period_targets(
+        self, o: Overrides, formation: Formation, step_times: NDArray[np.float64]
+    ) -> NDArray[np.float64]:
+        """(n, S, 3) targets logged at the period's physics-step times (m)."""
+        conflicting = [
+            name
+            for name in ("position_targets", "attitude_commands", "rotor_thrusts")
+            if getattr(o, name) is not None
+        ]
+        if len(conflicting) > 1 or (conflicting and o.shift is not None):
+            given = conflicting + (["shift"] if o.shift is not None else [])
+            raise OverrideError(
+                f"overrides {given} conflict: set at most one of position_targets, "
+                "attitude_commands, rotor_thrusts, or shift alone"
+            )
+        if o.position_targets is not None:
+            goal = _checked(o.position_targets, (self.n, 3), "position_targets")
+            return np.repeat(goal[:, None, :], step_times.size, axis=1)
+        return np.stack([formation.target(i, step_times) for i in range(self.n)])
+
+    def _solve_all(self, t: float, formation: Formation, o: Overrides) -> list[MPCStep]:
+        """Every vehicle's MPC at time ``t``, then every vehicle's broadcast."""
+        inbox = [self.bus.receive(i, t) for i in range(self.n)]
+        goals = (
+            None
+            if o.position_targets is None
+            else _checked(o.position_targets, (self.n, 3), "position_targets")
+        )
+        steps = []
+        for i, controller in enumerate(self.controllers):
+            cfg = self.configs[i]
+            if goals is None:
+                horizon = t + cfg.Ts * np.arange(1, cfg.N + 1)
+                reference = formation.target(i, horizon)
+            else:
+                reference = np.tile(goals[i], (cfg.N, 1))
+            s = controller.step(
+                t, self.world.position(i), self.world.velocity(i), reference, inbox[i]
+            )
+            steps.append(s)
+            stats = s.stats
+            self.solves.append(
+                SolveRecord(t, i, stats.status, stats.solve_time_s, stats.nodes, stats.fallback)
+            )
+            if stats.fallback is not None:
+                logger.debug(
+                    "t=%.2f s vehicle %d: fallback %s (%s)", t, i, stats.fallback, stats.status
+                )
+        for i, s in enumerate(steps):
+            self.predictions[i] = s.predicted
+            self.bus.send(NeighbourPlan(sender=i, stamp=t, positions=s.predicted))
+        return steps
+
+    def _attitude_commands(
+        self, commands: Sequence[tuple[float, ArrayLike]]
+    ) -> list[tuple[float, NDArray[np.float64]]]:
+        if len(commands) != self.n:
+            raise OverrideError(
+                f"attitude_commands needs one (F, R_des) per vehicle ({self.n}), "
+                f"got {len(commands)}"
+            )
+        out = []
+        for i, (force, r_des) in enumerate(commands):
+            rot = _checked(r_des, (3, 3), f"attitude_commands[{i}] R_des")
+            if not np.isfinite(force) or force < 0.0:
+                raise OverrideError(
+                    f"attitude_commands[{i}] F must be a finite thrust >= 0 N, got {force}"
+                )
+            out.append((float(force), rot))
+        return out
+
+    # ------------------------------------------------------------------ runs
+
+    def run(
+        self,
+        duration: float | None = None,
+        progress: bool | None = None,
+        frame_callback: Callable[[Simulation], None] | None = None,
+    ) -> SimLog:
+        """Run control periods until ``duration`` (s, default the scenario's) is reached.
+
+        Args:
+            duration: total simulated time from t = 0 (s); rounded to whole periods.
+            progress: show a tqdm bar on stderr; None = only when stderr is a terminal and
+                the run is longer than :data:`PROGRESS_MIN_DURATION`.
+            frame_callback: called with the simulation after every period (e.g. to capture
+                video frames); its time is excluded from :attr:`wall_time_s`.
+
+        Returns:
+            The log of the whole run so far.
+        """
+        total = self.scenario.duration if duration is None else float(duration)
+        periods = max(0, round(total / self.scenario.control_period) - self.k)
+        if progress is None:
+            progress = sys.stderr.isatty() and total > PROGRESS_MIN_DURATION
+        with tqdm(
+            total=periods,
+            disable=not progress,
+            desc=self.scenario.name,
+            unit="period",
+            file=sys.stderr,
+            leave=False,
+        ) as bar:
+            for _ in range(periods):
+                self.step()
+                if frame_callback is not None:
+                    frame_callback(self)
+                bar.update(1)
+        return self.log
+
+    @property
+    def log(self) -> SimLog:
+        """The run so far as arrays (copied)."""
+        n, p = self.n, len(self.pairs)
+
+        def stack(rec: dict[str, list[NDArray[np.float64]]], key: str, shape: tuple[int, ...]):
+            return np.array(rec[key]) if rec[key] else np.zeros((0, *shape))
+
+        s, c = self._steps, self._periods
+        return SimLog(
+            time=stack(s, "time", ()),
+            position=stack(s, "position", (n, 3)),
+            velocity=stack(s, "velocity", (n, 3)),
+            quaternion=stack(s, "quaternion", (n, 4)),
+            tilt_deg=stack(s, "tilt_deg", (n,)),
+            target=stack(s, "target", (n, 3)),
+            disturbance=stack(s, "disturbance", (n, 3)),
+            clearance_obstacle=stack(s, "clearance_obstacle", (n,)),
+            clearance_vehicles=stack(s, "clearance_vehicles", (p,)),
+            pairs=list(self.pairs),
+            distmax=self.clearance_meter.distmax,
+            control_time=stack(c, "control_time", ()),
+            thrust_vector=stack(c, "thrust_vector", (n, 3)),
+            commanded_thrust=stack(c, "commanded_thrust", (n,)),
+            commanded_tilt_deg=stack(c, "commanded_tilt_deg", (n,)),
+        )
+
+    def summary(self) -> dict[str, Any]:
+        """The run's summary with the issue-5 keys (see docs); JSON-serializable.
+
+        Errors are RMS over vehicles and recorded states from ``settle_s`` on:
+        ``tracking_rms_error_m`` of ``|r_i - target_i|``, ``formation_rms_error_m`` of the
+        shape error (:meth:`SimLog.formation_error`). Clearances are capped at ``distmax``.
+        ``real_time_factor`` is simulated seconds per wall second of :meth:`step` (frame
+        callbacks, i.e. rendering, excluded).
+        """
+        log = self.log
+        settle = self.scenario.settle_s
+        settled = log.time >= settle
+        duration = self.k * self.scenario.control_period
+        thrust = log.commanded_thrust
+        return {
+            "scenario": self.scenario.name,
+            "seed": self.seed,
+            "duration_s": duration,
+            "control_steps": self.k,
+            "contacts": self.contacts.count,
+            "min_clearance_obstacle_m": _min(log.clearance_obstacle),
+            "min_clearance_vehicles_m": _min(log.clearance_vehicles),
+            "max_tilt_deg": _max(log.tilt_deg),
+            "max_commanded_tilt_deg": _max(log.commanded_tilt_deg),
+            "thrust_command_min_n": _min(thrust),
+            "thrust_command_max_n": _max(thrust),
+            "formation_rms_error_m": _finite(rms(log.formation_error()[settled])),
+            "tracking_rms_error_m": _finite(rms(log.tracking_error()[settled])),
+            "settle_s": settle,
+            "solver": solver_summary(
+                [r.status for r in self.solves],
+                [r.solve_time_s for r in self.solves],
+                [r.nodes for r in self.solves],
+                [r.fallback for r in self.solves],
+            ),
+            "wall_time_s": self.wall_time_s,
+            "real_time_factor": duration / self.wall_time_s if self.wall_time_s > 0 else None,
+            "n_vehicles": self.n,
+            "physics_step_s": self.world.physics_step,
+            "clearance_cap_m": self.clearance_meter.distmax,
+            "messages": {"sent": self.bus.sent, "lost": self.bus.lost},
+            "contact_events": [
+                {"time_s": e.time, "vehicle": e.vehicle, "other": e.other}
+                for e in self.contacts.events
+            ],
+        }
+
+
+_STEP_KEYS = (
+    "time",
+    "position",
+    "velocity",
+    "quaternion",
+    "tilt_deg",
+    "target",
+    "disturbance",
+    "clearance_obstacle",
+    "clearance_vehicles",
+)
+_PERIOD_KEYS = ("control_time", "thrust_vector", "commanded_thrust", "commanded_tilt_deg")
+
+
+def _checked(value: ArrayLike, shape: tuple[int, ...], name: str) -> NDArray[np.float64]:
+    array = np.asarray(value, dtype=float)
+    if array.shape != shape or not np.all(np.isfinite(array)):
+        raise OverrideError(f"{name} must be finite with shape {shape}, got shape {array.shape}")
+    return array
+
+
+def _finite(value: float) -> float | None:
+    """``value``, or None (JSON null) when it is nan (e.g. no state after ``settle_s``)."""
+    return value if np.isfinite(value) else None
+
+
+def _min(values: NDArray[np.float64]) -> float | None:
+    finite = values[np.isfinite(values)]
+    return float(finite.min()) if finite.size else None
+
+
+def _max(values: NDArray[np.float64]) -> float | None:
+    finite = values[np.isfinite(values)]
+    return float(finite.max()) if finite.size else None
