@@ -15,6 +15,7 @@ physics step grows with the number of *near* geom pairs only and the result is e
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from itertools import combinations
@@ -29,6 +30,10 @@ if TYPE_CHECKING:
 
 DEFAULT_DISTMAX = 1.0
 """Clearance cap (m): distances beyond it are reported as this value."""
+
+CONTACT_DEBOUNCE = 0.5
+"""A touch within this time (s) of the same pair's last touch continues that contact event
+(the bounces of one impact are one collision)."""
 
 TAKEOFF_HEIGHT = 0.05
 """Climb above the starting CoM height (m) after which a vehicle counts as airborne."""
@@ -166,12 +171,17 @@ class ContactEvent:
 class ContactMonitor:
     """Counts contacts involving a vehicle, read from ``data.contact`` after each step.
 
-    A contact is counted once when it starts (two vehicles, or a vehicle and a non-vehicle
-    geom, touching where they did not at the previous update), so a vehicle resting on a box
-    for a second is one contact, not five hundred, and two vehicles touching is one contact
-    (recorded on the higher-index vehicle). Contacts between geoms of the same vehicle are
-    ignored. Contacts with ``floor_geom_id`` are ignored for a vehicle
-    until it is airborne: its CoM has climbed :data:`TAKEOFF_HEIGHT` above where it started.
+    A contact event starts when two vehicles, or a vehicle and a non-vehicle geom, touch
+    after not touching for :data:`CONTACT_DEBOUNCE`: a vehicle resting on a box for a
+    second, or bouncing on it, is one event, not five hundred, and two vehicles touching is
+    one event (recorded on the higher-index vehicle). Contacts between geoms of the same
+    vehicle are ignored.
+
+    A vehicle whose collision geometry starts within :data:`TAKEOFF_HEIGHT` of the floor geom
+    is on the ground: its floor contacts are ignored until it is airborne, i.e. its CoM has
+    climbed :data:`TAKEOFF_HEIGHT` above where it started. A vehicle starting higher is
+    airborne from the start. Build the monitor while ``world.data`` holds the kinematics of
+    the initial state (as after ``World.reset``).
 
     Args:
         world: the built world.
@@ -187,8 +197,17 @@ class ContactMonitor:
         self._owner = owner
         self._z_idx = np.array([h.qpos_adr + 2 for h in world.vehicles], dtype=int)
         self._start_z = world.data.qpos[self._z_idx].copy()
-        self._airborne = np.zeros(world.n_vehicles, dtype=bool)
-        self._active: set[tuple[int, int]] = set()
+        self._airborne = np.ones(world.n_vehicles, dtype=bool)
+        if self._floor >= 0:
+            for i in range(world.n_vehicles):
+                height = min(
+                    mujoco.mj_geomDistance(
+                        world.model, world.data, int(g), self._floor, TAKEOFF_HEIGHT, None
+                    )
+                    for g in world.vehicle_geom_ids(i)
+                )
+                self._airborne[i] = height >= TAKEOFF_HEIGHT
+        self._last_touch: dict[tuple[int, int], float] = {}
         self.events: list[ContactEvent] = []
 
     @property
@@ -207,7 +226,7 @@ class ContactMonitor:
         if not self._airborne.all():
             climbed = data.qpos[self._z_idx] > self._start_z + TAKEOFF_HEIGHT
             self._airborne |= climbed
-        if data.ncon == 0 and not self._active:
+        if data.ncon == 0:
             return 0
         n = world.n_vehicles
         current: set[tuple[int, int]] = set()
@@ -225,11 +244,16 @@ class ContactMonitor:
                     continue
                 # Other vehicles are keyed by index, everything else by geom id (offset by n).
                 current.add((int(i), int(j) if j >= 0 else n + theirs))
-        new = sorted(current - self._active)
+        new = sorted(
+            pair
+            for pair in current
+            if time - self._last_touch.get(pair, -math.inf) > CONTACT_DEBOUNCE
+        )
+        for pair in current:
+            self._last_touch[pair] = time
         for vehicle, key in new:
             other = f"quad{key}" if key < n else self._geom_name(key - n)
             self.events.append(ContactEvent(time=time, vehicle=vehicle, other=other))
-        self._active = current
         return len(new)
 
     def _geom_name(self, geom_id: int) -> str:

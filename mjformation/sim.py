@@ -300,36 +300,38 @@ class Simulation:
             OverrideError: malformed or conflicting overrides.
         """
         wall_start = time.perf_counter()
-        o = overrides if overrides is not None else Overrides()
+        o = self._validated(overrides if overrides is not None else Overrides())
         world, n = self.world, self.n
         ts = self.scenario.control_period
         t = self.k * ts
         spp = world.steps_per_period
         step_times = t + np.arange(spp, dtype=float) * world.physics_step
         formation = self.formation if o.shift is None else self.formation.with_shift(o.shift)
-        targets_now = self._period_targets(o, formation, step_times)
+        if o.position_targets is None:
+            targets_now = np.stack([formation.target(i, step_times) for i in range(n)])
+        else:
+            targets_now = np.repeat(np.asarray(o.position_targets)[:, None, :], spp, axis=1)
         self._trail.append(world.data.qpos[self._pos_idx])
 
         mpc_steps: list[MPCStep | None] = [None] * n
         commands: list[tuple[float, NDArray[np.float64]]] = []
         thrust_vectors = np.zeros((n, 3))
-        rotor: NDArray[np.float64] | None = None
-        if o.rotor_thrusts is not None:
-            rotor = _checked(o.rotor_thrusts, (n, 4), "rotor_thrusts")
+        rotor = None if o.rotor_thrusts is None else np.asarray(o.rotor_thrusts)
+        if rotor is not None:
             for i in range(n):
                 thrust_vectors[i] = rotor[i].sum() * world.rotation(i)[:, 2]
         elif o.attitude_commands is not None:
-            commands = self._attitude_commands(o.attitude_commands)
+            commands = [(float(f), np.asarray(r)) for f, r in o.attitude_commands]
             for i, (magnitude, r_des) in enumerate(commands):
                 thrust_vectors[i] = magnitude * r_des[:, 2]
         else:
-            mpc_steps = list(self._solve_all(t, formation, o))
+            mpc_steps = list(self._solve_all(t, formation, o.position_targets))
             for i, s in enumerate(mpc_steps):
                 assert s is not None
                 cfg = self.configs[i]
                 commands.append(thrust_and_attitude(s.u, cfg.mass, cfg.g))
                 thrust_vectors[i] = s.thrust_vector
-        extra = np.zeros((n, 3)) if o.forces is None else _checked(o.forces, (n, 3), "forces")
+        extra = np.zeros((n, 3)) if o.forces is None else np.asarray(o.forces)
 
         period_clear_o = np.full(n, np.inf)
         period_clear_v = np.full(len(self.pairs), np.inf)
@@ -337,7 +339,7 @@ class Simulation:
         data, model = world.data, world.model
         for s_idx in range(spp):
             state_time = float(step_times[s_idx])
-            push = self.disturbances.forces(float(data.time)) + extra
+            push = self.disturbances.forces(state_time) + extra
             for i in range(n):
                 world.apply_force(i, push[i])
                 if rotor is not None:
@@ -385,34 +387,43 @@ class Simulation:
             new_contacts=new_contacts,
         )
 
-    def _period_targets(
-        self, o: Overrides, formation: Formation, step_times: NDArray[np.float64]
-    ) -> NDArray[np.float64]:
-        """(n, S, 3) targets logged at the period's physics-step times (m)."""
-        conflicting = [
+    def _validated(self, o: Overrides) -> Overrides:
+        """``o`` with every array checked and converted (nothing is simulated on error)."""
+        given = [
             name
             for name in ("position_targets", "attitude_commands", "rotor_thrusts")
             if getattr(o, name) is not None
         ]
-        if len(conflicting) > 1 or (conflicting and o.shift is not None):
-            given = conflicting + (["shift"] if o.shift is not None else [])
+        if len(given) > 1 or (given and o.shift is not None):
+            names = given + (["shift"] if o.shift is not None else [])
             raise OverrideError(
-                f"overrides {given} conflict: set at most one of position_targets, "
+                f"overrides {names} conflict: set at most one of position_targets, "
                 "attitude_commands, rotor_thrusts, or shift alone"
             )
-        if o.position_targets is not None:
-            goal = _checked(o.position_targets, (self.n, 3), "position_targets")
-            return np.repeat(goal[:, None, :], step_times.size, axis=1)
-        return np.stack([formation.target(i, step_times) for i in range(self.n)])
-
-    def _solve_all(self, t: float, formation: Formation, o: Overrides) -> list[MPCStep]:
-        """Every vehicle's MPC at time ``t``, then every vehicle's broadcast."""
-        inbox = [self.bus.receive(i, t) for i in range(self.n)]
-        goals = (
-            None
+        n = self.n
+        return Overrides(
+            shift=o.shift,
+            position_targets=None
             if o.position_targets is None
-            else _checked(o.position_targets, (self.n, 3), "position_targets")
+            else _checked(o.position_targets, (n, 3), "position_targets"),
+            attitude_commands=None
+            if o.attitude_commands is None
+            else self._attitude_commands(o.attitude_commands),
+            rotor_thrusts=None
+            if o.rotor_thrusts is None
+            else _checked(o.rotor_thrusts, (n, 4), "rotor_thrusts"),
+            forces=None if o.forces is None else _checked(o.forces, (n, 3), "forces"),
         )
+
+    def _solve_all(self, t: float, formation: Formation, goals: ArrayLike | None) -> list[MPCStep]:
+        """Every vehicle's MPC at time ``t``, then every vehicle's broadcast.
+
+        Args:
+            t: control time (s).
+            formation: the virtual structure to track.
+            goals: (n, 3) position targets replacing the formation's, or None.
+        """
+        inbox = [self.bus.receive(i, t) for i in range(self.n)]
         steps = []
         for i, controller in enumerate(self.controllers):
             cfg = self.configs[i]
@@ -420,7 +431,7 @@ class Simulation:
                 horizon = t + cfg.Ts * np.arange(1, cfg.N + 1)
                 reference = formation.target(i, horizon)
             else:
-                reference = np.tile(goals[i], (cfg.N, 1))
+                reference = np.tile(np.asarray(goals)[i], (cfg.N, 1))
             s = controller.step(
                 t, self.world.position(i), self.world.velocity(i), reference, inbox[i]
             )

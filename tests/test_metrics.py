@@ -129,9 +129,13 @@ def test_contacts_count_events_and_skip_floor_before_takeoff() -> None:
     _place(world, 0, np.array([0.0, 0.0, LANDING_HEIGHT - 0.001]))
     assert monitor.update(0.2) == 1
     assert monitor.update(0.3) == 0  # still touching: the same event
+    _place(world, 0, np.array([0.0, 0.0, 0.3]))
+    assert monitor.update(0.35) == 0
+    _place(world, 0, np.array([0.0, 0.0, LANDING_HEIGHT - 0.001]))
+    assert monitor.update(0.36) == 0  # a bounce within CONTACT_DEBOUNCE: the same event
     # Vehicle 0 pushed into the box: one more event, naming the box.
     _place(world, 0, np.array([BOX.lower[0] - 0.1, 1.95, 2.15]))
-    assert monitor.update(0.4) == 1
+    assert monitor.update(0.5) == 1
     assert monitor.count == 2
     assert (monitor.events[1].vehicle, monitor.events[1].other) == (0, "obstacle")
     # Vehicle 1 (still on the floor, never airborne) shares no event.

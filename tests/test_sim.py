@@ -1,0 +1,115 @@
+"""The closed loop against physics, through the low-level overrides (no MPC needed)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from mjformation.config import Scenario, StepForce, load_scenario
+from mjformation.sim import OverrideError, Overrides, Simulation
+from mjformation.world import LANDING_HEIGHT
+
+AIRBORNE = ((0.5, 0.5, 4.0), (-0.5, -0.5, 4.0), (1.5, 1.5, 4.5))
+"""Initial CoM positions (m, world z) away from the floor, the box and each other."""
+
+
+def _airborne(disturbances: tuple[StepForce, ...] = ()) -> Scenario:
+    base = load_scenario("paper")
+    vehicles = dataclasses.replace(base.vehicles, initial_positions=AIRBORNE, z_datum="world")
+    return base.replace(vehicles=vehicles, disturbances=disturbances)
+
+
+@pytest.fixture(scope="module")
+def sim() -> Simulation:
+    return Simulation(_airborne((StepForce(vehicles=(1,), force=(0.0, 0.5, 0.0), start=0.2),)))
+
+
+def _hover_rotors(sim: Simulation) -> np.ndarray:
+    return np.array([[sim.world.mass(i) * sim.world.gravity / 4.0] * 4 for i in range(sim.n)])
+
+
+def test_rotor_hover_holds_and_a_step_force_accelerates_by_f_over_m(sim: Simulation) -> None:
+    sim.reset()
+    start = sim.world.data.qpos[sim._pos_idx].copy()
+    hover = Overrides(rotor_thrusts=_hover_rotors(sim))
+    for _ in range(50):  # 1 s
+        report = sim.step(hover)
+    assert report.t_end == pytest.approx(1.0)
+    moved = sim.log.position[-1] - start
+    # Vehicles 0 and 2 hover exactly; vehicle 1 is pushed by 0.5 N along +y from t = 0.2 s:
+    # y = F / (2 m) (t - 0.2)^2 at the last recorded state, t = 1 - h.
+    t_last = float(sim.log.time[-1])
+    expected = 0.5 / (2.0 * sim.world.mass(1)) * (t_last - 0.2) ** 2
+    assert np.abs(moved[[0, 2]]).max() < 1e-9
+    assert moved[1, 1] == pytest.approx(expected, rel=1e-3)
+    assert np.abs(moved[1, [0, 2]]).max() < 1e-9
+    # The log holds the applied force at every physics step.
+    pushed = sim.log.disturbance[:, 1, 1]
+    assert np.all(pushed[sim.log.time >= 0.2 + 1e-9] == 0.5)
+    assert np.all(pushed[sim.log.time < 0.2 - 1e-9] == 0.0)
+    assert sim.summary()["contacts"] == 0
+
+
+def test_attitude_command_gives_the_commanded_vertical_acceleration(sim: Simulation) -> None:
+    sim.reset()
+    accel = 1.0  # m/s^2 upwards, upright
+    commands = [(sim.world.mass(i) * (sim.world.gravity + accel), np.eye(3)) for i in range(3)]
+    for _ in range(25):  # 0.5 s
+        sim.step(Overrides(attitude_commands=commands))
+    log = sim.log
+    climb = log.position[:, 0, 2] - log.position[0, 0, 2]
+    np.testing.assert_allclose(climb, 0.5 * accel * log.time**2, atol=1e-6)
+    np.testing.assert_allclose(log.commanded_thrust[:, 0], commands[0][0], rtol=1e-12)
+    assert np.all(log.commanded_tilt_deg == 0.0)
+    assert np.abs(log.tilt_deg).max() < 1e-6
+
+
+def test_log_is_one_row_per_physics_step(sim: Simulation) -> None:
+    sim.reset()
+    for _ in range(3):
+        sim.step(Overrides(rotor_thrusts=_hover_rotors(sim)))
+    log = sim.log
+    spp = sim.world.steps_per_period
+    assert log.position.shape == (3 * spp, 3, 3)
+    assert log.clearance_vehicles.shape == (3 * spp, 3)
+    np.testing.assert_allclose(log.time, np.arange(3 * spp) * sim.world.physics_step, atol=1e-12)
+    np.testing.assert_allclose(log.control_time, [0.0, 0.02, 0.04], atol=1e-12)
+    # Rotor overrides command no attitude: the commanded tilt is undefined.
+    assert np.all(np.isnan(log.commanded_tilt_deg))
+    # The targets are the formation's at the logged times.
+    formation = sim.formation
+    np.testing.assert_allclose(log.target[:, 2], formation.target(2, log.time), atol=1e-12)
+
+
+def test_free_fall_lands_on_the_floor_and_the_box_when_physics_says() -> None:
+    sim = Simulation(_airborne())
+    off = Overrides(rotor_thrusts=np.zeros((3, 4)))
+    for _ in range(50):  # 1 s with the rotors off
+        sim.step(off)
+    log = sim.log
+    g, h = sim.world.gravity, sim.world.physics_step
+    t_fall = log.time[log.time < 0.5]
+    drop = log.position[0, 0, 2] - log.position[: t_fall.size, 0, 2]
+    np.testing.assert_allclose(drop, 0.5 * g * t_fall**2, atol=1e-9)
+    # Vehicles 0 and 1 hit the floor, vehicle 2 (above the box) its top face, each once, when
+    # the lowest point of the legs (LANDING_HEIGHT below the CoM) reaches the surface.
+    events = {e.vehicle: e for e in sim.contact_events}
+    assert len(sim.contact_events) == sim.summary()["contacts"] == 3
+    assert [events[i].other for i in range(3)] == ["floor", "floor", "obstacle"]
+    surface = [0.0, 0.0, float(sim.scenario.obstacles[0].upper[2])]
+    for i in range(3):
+        height = AIRBORNE[i][2] - LANDING_HEIGHT - surface[i]
+        assert events[i].time == pytest.approx(np.sqrt(2.0 * height / g), abs=2 * h)
+
+
+def test_overrides_are_checked(sim: Simulation) -> None:
+    sim.reset()
+    with pytest.raises(OverrideError, match="conflict"):
+        sim.step(Overrides(position_targets=np.zeros((3, 3)), rotor_thrusts=np.zeros((3, 4))))
+    with pytest.raises(OverrideError, match="rotor_thrusts"):
+        sim.step(Overrides(rotor_thrusts=np.zeros((2, 4))))
+    with pytest.raises(OverrideError, match="F must be"):
+        sim.step(Overrides(attitude_commands=[(-1.0, np.eye(3))] * 3))
+    assert sim.k == 0  # nothing was simulated
