@@ -16,6 +16,7 @@ class Status(enum.Enum):
     FEASIBLE = "feasible"  # a limit was hit; best incumbent returned with a true gap
     INFEASIBLE = "infeasible"  # no integer-feasible point exists
     NO_SOLUTION = "no_solution"  # a limit was hit before any incumbent was found
+    UNBOUNDED = "unbounded"  # the continuous relaxation is unbounded below
 
 
 @dataclass(frozen=True)
@@ -27,7 +28,8 @@ class MIQPResult:
         x: best integer-feasible point, or None when status is INFEASIBLE / NO_SOLUTION.
         objective: objective at ``x`` (inf when there is none).
         bound: proven lower bound on the optimum (-inf when none).
-        gap: relative gap ``(objective - bound) / max(1, |objective|)``; 0 when optimal.
+        gap: relative gap ``(objective - bound) / max(1, |objective|)``; at most the solver's
+            ``gap_tol`` when optimal, inf without an incumbent.
         nodes: branch-and-bound nodes whose QP was solved.
         qp_iterations: total ADMM iterations over all node solves.
         solve_time: wall time of the solve (s).

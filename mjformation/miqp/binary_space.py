@@ -1,0 +1,124 @@
+"""Branching on single binaries of the full MIQP (the generic search space).
+
+The OSQP workspace holds ``[A; E_B]``: the MIQP rows and one row ``x_j`` per binary, whose
+bounds ``[0, 1]`` become ``[v, v]`` when the node fixes ``x_j = v``. The most fractional free
+binary is branched on, rounding direction first.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+from numpy.typing import NDArray
+
+from mjformation.miqp.dual_bound import LagrangianBound
+from mjformation.miqp.exact_qp import ExactSolution, ExactSolveError, solve_exact
+from mjformation.miqp.node_qp import NodeQP
+from mjformation.miqp.problem import MIQP
+from mjformation.miqp.search_space import Decisions, Leaf
+
+
+class BinarySpace:
+    """Generic binary branching for ``prob``.
+
+    Args:
+        prob: the MIQP.
+        int_tol: distance to 0/1 under which a relaxed binary counts as integral.
+        feas_tol: acceptance tolerance of leaves in the original rows.
+    """
+
+    def __init__(self, prob: MIQP, int_tol: float, feas_tol: float) -> None:
+        self._prob = prob
+        self._int_tol = int_tol
+        self._feas_tol = feas_tol
+        self._bin = prob.binary
+        nb = self._bin.size
+        m = prob.m
+        self._m = m
+        e_b = sp.csc_matrix((np.ones(nb), (np.arange(nb), self._bin)), shape=(nb, prob.n))
+        a_aug = sp.vstack([prob.A, e_b], format="csc")
+        self._l0 = np.concatenate([prob.l, np.zeros(nb)])
+        self._u0 = np.concatenate([prob.u, np.ones(nb)])
+        box_rows = np.full(prob.n, -1, dtype=np.int64)
+        box_rows[self._bin] = m + np.arange(nb)
+        self.qp = NodeQP(prob.P, prob.q, a_aug, self._l0, self._u0)
+        self.bound = LagrangianBound(prob.P, prob.q, a_aug, box_rows)
+        self._p_dense = prob.P.toarray()
+        self._a_dense = a_aug.toarray()
+        self._cont = np.setdiff1d(np.arange(prob.n), self._bin)
+
+    def root(self) -> Decisions:
+        """All binaries free."""
+        return np.full(self._bin.size, -1, dtype=np.int64)
+
+    def node_bounds(self, decisions: Decisions) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Binary rows fixed where decided."""
+        l = self._l0.copy()
+        u = self._u0.copy()
+        fixed = np.flatnonzero(decisions >= 0)
+        l[self._m + fixed] = decisions[fixed]
+        u[self._m + fixed] = decisions[fixed]
+        return l, u
+
+    def is_complete(self, decisions: Decisions) -> bool:
+        """Every binary fixed."""
+        return bool(np.all(decisions >= 0))
+
+    def candidate(self, x: NDArray[np.float64], decisions: Decisions) -> Decisions | None:
+        """Rounded binaries when every free one is within ``int_tol`` of 0 or 1."""
+        xb = x[self._bin]
+        rounded = np.clip(np.rint(xb), 0, 1).astype(np.int64)
+        free = decisions < 0
+        if np.any(np.abs(xb[free] - rounded[free]) > self._int_tol):
+            return None
+        return np.where(free, rounded, decisions)
+
+    def leaf(self, decisions: Decisions) -> Leaf | None:
+        """Continuous QP with the binaries fixed, solved exactly, checked in the MIQP rows."""
+        prob = self._prob
+        x = np.zeros(prob.n)
+        x[self._bin] = decisions
+        if self._cont.size:
+            c = self._cont
+            rows = np.flatnonzero(np.any(self._a_dense[: self._m, c] != 0.0, axis=1))
+            shift = self._a_dense[rows] @ x
+            sol = solve_exact(
+                self._p_dense[np.ix_(c, c)],
+                prob.q[c] + self._p_dense[np.ix_(c, self._bin)] @ x[self._bin],
+                self._a_dense[np.ix_(rows, c)],
+                prob.l[rows] - shift,
+                prob.u[rows] - shift,
+            )
+            if sol is None:
+                return None
+            x[c] = sol.x
+        violation = prob.max_violation(x)
+        if violation > self._feas_tol:
+            raise ExactSolveError(f"leaf point violates the MIQP rows by {violation:.3g}")
+        return Leaf(x, prob.objective(x))
+
+    def exact_node(self, decisions: Decisions) -> ExactSolution | None:
+        """Dense exact solve of the node relaxation."""
+        l, u = self.node_bounds(decisions)
+        return solve_exact(self._p_dense, self._prob.q, self._a_dense, l, u)
+
+    def branch(self, x: NDArray[np.float64], decisions: Decisions) -> list[Decisions]:
+        """Two children on the most fractional free binary, the nearer value first."""
+        free = np.flatnonzero(decisions < 0)
+        xb = np.clip(x[self._bin[free]], 0.0, 1.0)
+        j = int(free[np.argmax(np.minimum(xb, 1.0 - xb))])
+        first = int(np.clip(np.rint(x[self._bin[j]]), 0, 1))
+        children = []
+        for value in (first, 1 - first):
+            child = decisions.copy()
+            child[j] = value
+            children.append(child)
+        return children
+
+    def decisions_of(self, x: NDArray[np.float64]) -> Decisions | None:
+        """The point's binaries, rounded."""
+        return np.clip(np.rint(x[self._bin]), 0, 1).astype(np.int64)
+
+    def hinted(self) -> Decisions | None:
+        """Face hints do not apply to binary branching."""
+        return None

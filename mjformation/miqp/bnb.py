@@ -1,0 +1,370 @@
+"""Exact, anytime branch-and-bound for mixed-binary QPs over OSQP.
+
+Algorithm (see :class:`BranchAndBound`):
+
+* Search space: with :class:`~mjformation.miqp.problem.Disjunction` hints that pass
+  :func:`~mjformation.miqp.condense.condense`, branch on which face holds over the condensed
+  continuous QP; otherwise branch on single binaries of the full MIQP.
+* Relaxations: one OSQP workspace per solve, factored once; a node updates bounds and
+  warm-starts from its parent. Nodes are evaluated lazily (children inherit the parent's
+  bound and are solved when popped).
+* Bounds: weak duality from OSQP's dual iterate (:mod:`mjformation.miqp.dual_bound`), valid
+  whatever OSQP's accuracy; along OSQP's infeasibility certificate for infeasible nodes. A
+  node whose bound does not settle it is re-solved exactly (DAQP active set) before it is
+  declared infeasible or, when its relaxed point looks integer-feasible but the bound does
+  not close it, to tighten the bound.
+* Incumbents: every leaf QP (binaries or faces fixed) is solved exactly and the point is
+  accepted only if it satisfies the original MIQP rows and integrality to ``feas_tol``.
+* Node selection: depth-first dive (hinted face or rounding direction first) until the first
+  incumbent, best-bound after that (ties: deeper first, then creation order).
+* Limits: ``node_limit`` (deterministic) and ``time_limit`` (the only wall-clock decision).
+"""
+
+from __future__ import annotations
+
+import heapq
+import logging
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from mjformation.miqp.binary_space import BinarySpace
+from mjformation.miqp.condense import NotCondensable, condense
+from mjformation.miqp.exact_qp import ExactSolution, ExactSolveError
+from mjformation.miqp.face_space import FaceSpace
+from mjformation.miqp.node_qp import NodeStatus
+from mjformation.miqp.problem import MIQP
+from mjformation.miqp.result import MIQPResult, Status
+from mjformation.miqp.search_space import Decisions, Leaf, SearchSpace
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class _Node:
+    """An open node: its decisions, a valid lower bound and the parent's iterate."""
+
+    bound: float
+    depth: int
+    decisions: Decisions
+    warm_x: NDArray[np.float64] | None
+    warm_y: NDArray[np.float64] | None
+
+
+class _Search:
+    """Mutable state of one solve: incumbent, open nodes, bookkeeping of closed bounds."""
+
+    def __init__(self, prob: MIQP, space: SearchSpace, gap_tol: float) -> None:
+        self.prob = prob
+        self.space = space
+        self.gap_tol = gap_tol
+        self.ub = np.inf
+        self.x_best: NDArray[np.float64] | None = None
+        self.closed_min = np.inf  # min valid bound over nodes closed so far
+        self.unresolved_min = np.inf  # nodes neither solved nor proven infeasible
+        self.nodes = 0
+        self.iterations = 0
+        self.unbounded = False
+        self._heap: list[tuple[float, int, int, _Node]] = []
+        self._seq = 0
+        self.dive: _Node | None = None
+
+    def tol(self) -> float:
+        """Absolute pruning tolerance ``gap_tol * max(1, |ub|)``."""
+        return self.gap_tol * max(1.0, abs(self.ub)) if np.isfinite(self.ub) else 0.0
+
+    def offer(self, leaf: Leaf | None) -> None:
+        """Take ``leaf`` as incumbent if it improves on the current one."""
+        if leaf is not None and leaf.objective < self.ub:
+            self.ub = leaf.objective
+            self.x_best = leaf.x
+
+    def close(self, bound: float) -> None:
+        """Record a node closed with valid lower bound ``bound``."""
+        self.closed_min = min(self.closed_min, bound)
+
+    def push(self, node: _Node) -> None:
+        """Queue ``node`` for best-bound selection."""
+        self._seq += 1
+        heapq.heappush(self._heap, (node.bound, -node.depth, self._seq, node))
+
+    def pop(self) -> _Node | None:
+        """Next node: the dive child if any, else the best bound; None when none is left."""
+        if self.dive is not None:
+            node, self.dive = self.dive, None
+            return node
+        if not self._heap:
+            return None
+        return heapq.heappop(self._heap)[3]
+
+    def open_min(self) -> float:
+        """Smallest bound among open nodes."""
+        bounds = [entry[0] for entry in self._heap]
+        if self.dive is not None:
+            bounds.append(self.dive.bound)
+        return min(bounds, default=np.inf)
+
+    def process(self, node: _Node) -> None:
+        """Solve ``node``'s relaxation; close it, improve the incumbent or branch."""
+        space = self.space
+        if node.bound >= self.ub - self.tol():
+            self.close(node.bound)
+            return
+        l, u = space.node_bounds(node.decisions)
+        sol = space.qp.solve(l, u, node.warm_x, node.warm_y)
+        self.nodes += 1
+        self.iterations += sol.iterations
+        x, y = sol.x, sol.y
+        if sol.status is NodeStatus.UNBOUNDED:
+            self.unbounded = True
+            return
+        if sol.status is NodeStatus.INFEASIBLE:
+            lb = max(node.bound, space.bound.farkas(sol.y, l, u))
+            if lb >= self.ub - self.tol():
+                self.close(lb)
+                return
+        else:
+            lb = max(node.bound, space.bound.evaluate(y, l, u))
+        if sol.status is not NodeStatus.SOLVED:
+            resolved, exact = self._exact(node.decisions)
+            if resolved and exact is None:
+                return  # infeasible, proven by the active-set solve
+            if exact is not None:
+                x, y = exact.x, exact.y
+                lb = max(lb, space.bound.evaluate(y, l, u))
+        if lb >= self.ub - self.tol():
+            self.close(lb)
+            return
+        if space.is_complete(node.decisions):
+            self._close_complete(node.decisions, lb)
+            return
+        cand = space.candidate(x, node.decisions)
+        if cand is not None:
+            leaf = self._leaf(cand)
+            if self._settled(lb, leaf):
+                return
+            resolved, exact = self._exact(node.decisions)
+            if resolved and exact is None:
+                return
+            if exact is not None:
+                lb = max(lb, space.bound.evaluate(exact.y, l, u))
+                x = exact.x
+                cand_exact = space.candidate(x, node.decisions)
+                if cand_exact is not None and not np.array_equal(cand_exact, cand):
+                    leaf = self._leaf(cand_exact)
+                if self._settled(lb, leaf):
+                    return
+        self._branch(node, x, y, lb)
+
+    def _exact(self, decisions: Decisions) -> tuple[bool, ExactSolution | None]:
+        """Exact node solve: (True, solution or None if infeasible), (False, None) if failed."""
+        try:
+            return True, self.space.exact_node(decisions)
+        except ExactSolveError as err:
+            logger.info("exact node solve failed: %s", err)
+            return False, None
+
+    def seed_leaf(self, decisions: Decisions) -> None:
+        """Offer the exact leaf of complete ``decisions`` (from a hint or the caller)."""
+        self._leaf(decisions)
+
+    def _leaf(self, decisions: Decisions) -> Leaf | None:
+        """Exact leaf solve offered as incumbent; None when infeasible or unresolved."""
+        try:
+            leaf = self.space.leaf(decisions)
+        except ExactSolveError as err:
+            logger.info("candidate leaf rejected: %s", err)
+            return None
+        self.offer(leaf)
+        return leaf
+
+    def _settled(self, lb: float, leaf: Leaf | None) -> bool:
+        """Close the node if ``lb`` prunes it or ``leaf`` attains it."""
+        if lb >= self.ub - self.tol() or (leaf is not None and leaf.objective <= lb + self.tol()):
+            self.close(lb)
+            return True
+        return False
+
+    def _close_complete(self, decisions: Decisions, lb: float) -> None:
+        """A node with nothing undecided: its relaxation is the leaf QP, solved exactly."""
+        try:
+            leaf = self.space.leaf(decisions)
+        except ExactSolveError as err:
+            logger.warning("leaf QP unresolved (%s); its bound %.6g stays open", err, lb)
+            self.unresolved_min = min(self.unresolved_min, lb)
+            return
+        if leaf is not None:
+            self.offer(leaf)
+            self.close(leaf.objective)
+
+    def _branch(
+        self, node: _Node, x: NDArray[np.float64], y: NDArray[np.float64], lb: float
+    ) -> None:
+        """Queue the children; dive into the first while there is no incumbent."""
+        children = self.space.branch(x, node.decisions)
+        nodes = [_Node(lb, node.depth + 1, dec, x, y) for dec in children]
+        if np.isinf(self.ub):
+            self.dive = nodes[0]
+            nodes = nodes[1:]
+        for child in nodes:
+            self.push(child)
+
+
+class BranchAndBound:
+    """Exact branch-and-bound MIQP solver over OSQP (see the module docstring).
+
+    Args:
+        time_limit: wall-clock budget (s) or None; when hit, the best incumbent is returned
+            as FEASIBLE with its true gap (NO_SOLUTION without one).
+        gap_tol: relative optimality gap ``(ub - lb) / max(1, |ub|)`` at which nodes are pruned.
+        node_limit: maximal number of node QP solves, or None (deterministic limit).
+        int_tol: distance to 0/1 under which a relaxed binary counts as integral.
+        sat_tol: row violation under which a relaxed point counts as satisfying a face.
+        feas_tol: acceptance tolerance of incumbents in the original rows and integrality.
+        use_disjunctions: branch on faces when the MIQP's disjunction hints allow it.
+    """
+
+    def __init__(
+        self,
+        time_limit: float | None = None,
+        gap_tol: float = 1e-6,
+        node_limit: int | None = None,
+        int_tol: float = 1e-5,
+        sat_tol: float = 1e-5,
+        feas_tol: float = 1e-6,
+        use_disjunctions: bool = True,
+    ) -> None:
+        if time_limit is not None and not time_limit > 0.0:
+            raise ValueError(f"BranchAndBound: time_limit must be > 0 s or None, got {time_limit}")
+        if node_limit is not None and node_limit < 1:
+            raise ValueError(f"BranchAndBound: node_limit must be >= 1 or None, got {node_limit}")
+        if not gap_tol >= 0.0:
+            raise ValueError(f"BranchAndBound: gap_tol must be >= 0, got {gap_tol}")
+        self.time_limit = time_limit
+        self.gap_tol = gap_tol
+        self.node_limit = node_limit
+        self.int_tol = int_tol
+        self.sat_tol = sat_tol
+        self.feas_tol = feas_tol
+        self.use_disjunctions = use_disjunctions
+
+    def _space(self, prob: MIQP, face_hint: Sequence[int] | None) -> SearchSpace:
+        """Face space when the disjunctions condense the MIQP, binary space otherwise."""
+        if self.use_disjunctions and prob.disjunctions:
+            try:
+                cond = condense(prob)
+            except NotCondensable as err:
+                logger.info("binary branching: disjunctions not usable (%s)", err)
+            else:
+                hint = _check_hint(prob, face_hint)
+                return FaceSpace(prob, cond, hint, self.sat_tol, self.feas_tol)
+        return BinarySpace(prob, self.int_tol, self.feas_tol)
+
+    def solve(
+        self,
+        prob: MIQP,
+        incumbent: ArrayLike | None = None,
+        face_hint: Sequence[int] | None = None,
+    ) -> MIQPResult:
+        """Solve ``prob``.
+
+        Args:
+            prob: the MIQP.
+            incumbent: (n,) full point believed feasible; used (after its leaf is re-solved
+                exactly) when it passes the ``feas_tol`` check, ignored otherwise.
+            face_hint: (len(prob.disjunctions),) face expected to hold per disjunction,
+                -1 = unknown; orders the first dive and seeds an incumbent.
+
+        Raises:
+            ValueError: when ``incumbent`` or ``face_hint`` has the wrong shape or values.
+        """
+        start = time.perf_counter()
+        space = self._space(prob, face_hint)
+        search = _Search(prob, space, self.gap_tol)
+        if incumbent is not None:
+            self._seed(search, prob, incumbent)
+        hinted = space.hinted()
+        if hinted is not None:
+            search.seed_leaf(hinted)
+        search.dive = _Node(-np.inf, 0, space.root(), None, None)
+        exhausted = True
+        while True:
+            if self.node_limit is not None and search.nodes >= self.node_limit:
+                exhausted = False
+                break
+            if self.time_limit is not None and time.perf_counter() - start > self.time_limit:
+                exhausted = False
+                break
+            node = search.pop()
+            if node is None:
+                break
+            search.process(node)
+            if search.unbounded:
+                break
+        return _result(search, exhausted, time.perf_counter() - start)
+
+    def _seed(self, search: _Search, prob: MIQP, incumbent: ArrayLike) -> None:
+        """Use the caller's point and the exact solve of its leaf as first incumbents."""
+        x = np.asarray(incumbent, dtype=float).reshape(-1)
+        if x.shape != (prob.n,):
+            raise ValueError(f"solve: incumbent has shape {x.shape}, expected ({prob.n},)")
+        if not np.all(np.isfinite(x)) or prob.max_violation(x) > self.feas_tol:
+            logger.info("caller's incumbent is infeasible; ignored")
+            return
+        x = x.copy()
+        x[prob.binary] = np.rint(x[prob.binary])
+        if prob.max_violation(x) <= self.feas_tol:
+            search.offer(Leaf(x, prob.objective(x)))
+        decisions = search.space.decisions_of(x)
+        if decisions is not None:
+            search.seed_leaf(decisions)
+
+
+def _check_hint(prob: MIQP, face_hint: Sequence[int] | None) -> NDArray[np.int64]:
+    """Validated face hint, all -1 when None."""
+    n_dis = len(prob.disjunctions)
+    if face_hint is None:
+        return np.full(n_dis, -1, dtype=np.int64)
+    hint = np.asarray(face_hint, dtype=np.int64).reshape(-1)
+    if hint.shape != (n_dis,):
+        raise ValueError(f"solve: face_hint has {hint.size} entries, expected {n_dis}")
+    sizes = np.array([d.binaries.size for d in prob.disjunctions])
+    if np.any(hint < -1) or np.any(hint >= sizes):
+        raise ValueError("solve: face_hint entries must be -1 or a face index of the disjunction")
+    return hint
+
+
+def _result(search: _Search, exhausted: bool, elapsed: float) -> MIQPResult:
+    """Status, bound and gap from the final search state."""
+    ub = search.ub
+    bound = min(search.closed_min, search.unresolved_min, search.open_min(), ub)
+    resolved = exhausted and np.isinf(search.unresolved_min)
+    if search.unbounded:
+        status, bound = Status.UNBOUNDED, -np.inf
+    elif np.isfinite(ub):
+        optimal = resolved or _gap(ub, bound) <= search.gap_tol
+        status = Status.OPTIMAL if optimal else Status.FEASIBLE
+    elif resolved:
+        status, bound = Status.INFEASIBLE, np.inf
+    else:
+        status = Status.NO_SOLUTION
+    return MIQPResult(
+        status=status,
+        x=search.x_best if np.isfinite(ub) else None,
+        objective=float(ub),
+        bound=float(bound),
+        gap=_gap(ub, bound),
+        nodes=search.nodes,
+        qp_iterations=search.iterations,
+        solve_time=elapsed,
+    )
+
+
+def _gap(ub: float, bound: float) -> float:
+    """Relative gap; inf without an incumbent or a finite bound."""
+    if not (np.isfinite(ub) and np.isfinite(bound)):
+        return np.inf
+    return max(0.0, ub - bound) / max(1.0, abs(ub))

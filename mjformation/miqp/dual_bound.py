@@ -1,0 +1,141 @@
+"""Weak-duality lower bounds for convex QPs from any dual vector.
+
+For ``min 1/2 x'Px + q'x  s.t.  l <= A x <= u`` and any ``y`` (OSQP's sign convention:
+``y_i > 0`` pushes on the upper bound, ``y_i < 0`` on the lower one) the Lagrangian dual
+
+    g(y) = min_x 1/2 x'Px + (q + A'y)'x  -  sum_i (u_i max(y_i, 0) - l_i max(-y_i, 0))
+
+is a lower bound on the QP's optimum (weak duality), whatever solver produced ``y`` and however
+inaccurate it is. This is what lets branch-and-bound prune on OSQP's approximate answers and
+stay exact. Components of ``y`` that push on an infinite bound are zeroed (any ``y`` is valid).
+
+Variables whose rows and columns of ``P`` are zero and that have a one-entry "box row" (the
+binaries' ``0 <= x_j <= 1`` rows) are minimised over their box in closed form. On the remaining
+variables the inner minimum is ``-1/2 c'P^+ c`` when ``c = q + A'y`` lies in the range of
+``P`` and ``-inf`` otherwise; for a singular ``P`` (or cost-free variables without a box) the
+bound first moves ``y`` by the least-norm correction that puts ``c`` in that range, accepting a
+residual of at most ``null_tol * (1 + |c|)`` (the one margin in this module, at round-off level).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.linalg as la
+import scipy.sparse as sp
+from numpy.typing import NDArray
+
+
+class LagrangianBound:
+    """Evaluates ``g(y)`` for one QP matrix set, factored once.
+
+    Args:
+        P: (n, n) symmetric positive semidefinite cost matrix.
+        q: (n,) linear cost.
+        A: (m, n) constraint matrix (the rows whose bounds change from node to node).
+        box_rows: (n,) index of a row ``x_j`` (coefficient 1, no other entry) of ``A`` for
+            variable ``j``, or -1. Used for cost-free variables only.
+        null_tol: relative tolerance on the range-space residual (see module docstring).
+    """
+
+    def __init__(
+        self,
+        P: sp.csc_matrix,
+        q: NDArray[np.float64],
+        A: sp.csc_matrix,
+        box_rows: NDArray[np.int64],
+        null_tol: float = 1e-10,
+    ) -> None:
+        n = q.size
+        self._q = q
+        self._At = sp.csr_matrix(A.T)
+        self._null_tol = null_tol
+        dense_p = P.toarray()
+        cost_free = ~np.any(dense_p != 0.0, axis=0)
+        boxed = cost_free & (box_rows >= 0)
+        self._box_vars = np.flatnonzero(boxed)
+        self._box_rows = box_rows[self._box_vars]
+        self._other_rows = np.setdiff1d(np.arange(A.shape[0]), self._box_rows)
+        self._support = np.flatnonzero(~cost_free)
+        free_vars = np.flatnonzero(cost_free & (box_rows < 0))
+        p_ss = dense_p[np.ix_(self._support, self._support)]
+        self._chol: tuple[NDArray[np.float64], bool] | None = None
+        self._pinv: NDArray[np.float64] | None = None
+        null_basis = np.zeros((self._support.size, 0))
+        if self._support.size:
+            w, v = la.eigh(p_ss)
+            tol = 1e-12 * max(1.0, float(np.max(np.abs(w))))
+            if np.min(w) > tol:
+                self._chol = la.cho_factor(p_ss)
+            else:
+                keep = w > tol
+                self._pinv = (v[:, keep] / w[keep]) @ v[:, keep].T
+                null_basis = v[:, ~keep]
+        # K: directions along which c must vanish for the inner minimum to be finite.
+        k_cols = null_basis.shape[1] + free_vars.size
+        self._K = np.zeros((n, k_cols))
+        self._K[np.ix_(self._support, np.arange(null_basis.shape[1]))] = null_basis
+        self._K[free_vars, null_basis.shape[1] + np.arange(free_vars.size)] = 1.0
+        self._correction: NDArray[np.float64] | None = None
+        if k_cols:
+            kat = (A @ self._K).T  # (k, m)
+            kat[:, self._box_rows] = 0.0
+            self._correction = np.linalg.pinv(kat)  # (m, k)
+
+    def evaluate(
+        self, y: NDArray[np.float64], l: NDArray[np.float64], u: NDArray[np.float64]
+    ) -> float:
+        """``g(y)`` for row bounds ``l, u``; ``-inf`` when no finite bound follows from ``y``."""
+        y = np.where((y > 0.0) & np.isinf(u), 0.0, y)
+        y = np.where((y < 0.0) & np.isinf(l), 0.0, y)
+        y[self._box_rows] = 0.0
+        c = self._q + self._At @ y
+        if self._correction is not None:
+            resid = self._K.T @ c
+            scale = self._null_tol * (1.0 + float(np.max(np.abs(c))))
+            if np.max(np.abs(resid)) > scale:
+                y = y - self._correction @ resid
+                bad_sign = ((y > 0.0) & np.isinf(u)) | ((y < 0.0) & np.isinf(l))
+                c = self._q + self._At @ y
+                if np.any(bad_sign) or np.max(np.abs(self._K.T @ c)) > scale:
+                    return -np.inf
+        value = 0.0
+        if self._support.size:
+            c_s = c[self._support]
+            if self._chol is not None:
+                value -= 0.5 * float(c_s @ la.cho_solve(self._chol, c_s))
+            else:
+                assert self._pinv is not None
+                value -= 0.5 * float(c_s @ (self._pinv @ c_s))
+        if self._box_vars.size:
+            c_b = c[self._box_vars]
+            lo = l[self._box_rows]
+            hi = u[self._box_rows]
+            if np.any((c_b > 0.0) & np.isinf(lo)) or np.any((c_b < 0.0) & np.isinf(hi)):
+                return -np.inf
+            value += float(np.sum(np.where(c_b > 0.0, c_b * lo, np.where(c_b < 0.0, c_b * hi, 0))))
+        rows = self._other_rows
+        yr = y[rows]
+        pos = yr > 0.0
+        neg = yr < 0.0
+        value -= float(np.sum(u[rows][pos] * yr[pos]) + np.sum(l[rows][neg] * yr[neg]))
+        return value
+
+    def farkas(
+        self, d: NDArray[np.float64], l: NDArray[np.float64], u: NDArray[np.float64]
+    ) -> float:
+        """Best bound along an (approximate) infeasibility certificate ``d``: ``max_t g(t d)``.
+
+        ``g(t d)`` is concave in ``t``; it is sampled at ``t = 10^k`` until it decreases. Valid
+        whatever ``d`` is: each sample is a weak-duality bound. Huge when ``d`` proves
+        infeasibility, because ``g`` then grows linearly in ``t`` along it.
+        """
+        scale = float(np.max(np.abs(d), initial=0.0))
+        if scale == 0.0:
+            return -np.inf
+        best = -np.inf
+        for k in range(-3, 31):
+            value = self.evaluate(d * (10.0**k / scale), l, u)
+            if value < best:
+                break
+            best = value
+        return best

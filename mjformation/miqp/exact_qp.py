@@ -1,0 +1,78 @@
+"""High-accuracy dense QP solves (DAQP, a dual active-set method) for leaves and bound checks.
+
+ADMM answers to a tolerance; an active-set method ends on an exact KKT point of its final
+working set (to round-off and ``primal_tol``). Branch-and-bound uses it where a decision must
+be exact: the continuous QP of a leaf (binaries or faces fixed), whose solution becomes the
+incumbent, and a node whose OSQP answer was not good enough to decide it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import daqp
+import numpy as np
+from numpy.typing import NDArray
+
+#: DAQP's representation of an absent bound.
+_DAQP_INF = 1e30
+#: Primal feasibility tolerance of the exact solves (well inside the 1e-6 acceptance test).
+PRIMAL_TOL = 1e-9
+
+
+class ExactSolveError(ArithmeticError):
+    """The exact solver stopped without an answer, or its answer failed verification."""
+
+
+@dataclass(frozen=True)
+class ExactSolution:
+    """An exact QP solve.
+
+    Attributes:
+        x: (n,) optimal point.
+        y: (m,) multipliers (OSQP sign convention: positive on upper bounds).
+        objective: ``1/2 x'Px + q'x``.
+        iterations: active-set iterations.
+    """
+
+    x: NDArray[np.float64]
+    y: NDArray[np.float64]
+    objective: float
+    iterations: int
+
+
+def solve_exact(
+    P: NDArray[np.float64],
+    q: NDArray[np.float64],
+    A: NDArray[np.float64],
+    l: NDArray[np.float64],
+    u: NDArray[np.float64],
+) -> ExactSolution | None:
+    """Solve ``min 1/2 x'Px + q'x  s.t.  l <= A x <= u`` densely; None when infeasible.
+
+    Raises:
+        ExactSolveError: when DAQP stops for another reason (iteration limit, unbounded);
+            the message names DAQP's exit flag.
+    """
+    sense = np.where(l == u, 5, 0).astype(np.int32)
+    x, _, flag, info = daqp.solve(
+        np.ascontiguousarray(P, dtype=float),
+        np.ascontiguousarray(q, dtype=float),
+        np.ascontiguousarray(A, dtype=float),
+        np.minimum(u, _DAQP_INF).astype(float),
+        np.maximum(l, -_DAQP_INF).astype(float),
+        sense,
+        primal_tol=PRIMAL_TOL,
+        iter_limit=100000,
+    )
+    if flag == -1:
+        return None
+    if flag != 1:
+        raise ExactSolveError(f"exact QP solve: DAQP exit flag {flag} (expected 1 = optimal)")
+    x = np.array(x, dtype=float)
+    return ExactSolution(
+        x=x,
+        y=np.array(info["lam"], dtype=float),
+        objective=float(0.5 * x @ (P @ x) + q @ x),
+        iterations=int(info["iterations"]),
+    )

@@ -1,0 +1,144 @@
+"""Branching on which face of each big-M disjunction holds, over the condensed QP.
+
+The node QP is the continuous QP of :mod:`mjformation.miqp.condense`: rows without binaries
+always, every face row relaxed, the faces chosen by the node enforced. A disjunction whose
+faces the relaxed point already satisfies needs no decision: when that holds for all
+undecided disjunctions the point is integer-feasible (binaries: chosen face 0, others 1).
+Otherwise the most violated disjunction is split into one child per face, the caller's hinted
+face first, then the least violated.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from mjformation.miqp.condense import Condensation
+from mjformation.miqp.dual_bound import LagrangianBound
+from mjformation.miqp.exact_qp import ExactSolution, ExactSolveError, solve_exact
+from mjformation.miqp.node_qp import NodeQP
+from mjformation.miqp.problem import MIQP
+from mjformation.miqp.search_space import Decisions, Leaf
+
+
+class FaceSpace:
+    """Face branching for a condensable MIQP.
+
+    Args:
+        prob: the MIQP.
+        cond: its condensation.
+        face_hint: (D,) expected face per disjunction, -1 where unknown.
+        sat_tol: row violation under which a relaxed point counts as satisfying a face.
+        feas_tol: acceptance tolerance of leaves in the original MIQP rows.
+    """
+
+    def __init__(
+        self,
+        prob: MIQP,
+        cond: Condensation,
+        face_hint: NDArray[np.int64],
+        sat_tol: float,
+        feas_tol: float,
+    ) -> None:
+        self._prob = prob
+        self._c = cond
+        self._hint = face_hint
+        self._sat_tol = sat_tol
+        self._feas_tol = feas_tol
+        self._n_dis = cond.table.shape[0]
+        self._valid = cond.table >= 0
+        self._safe_table = np.where(self._valid, cond.table, 0)
+        self._a_face = cond.A.tocsr()[cond.face_row]
+        self.qp = NodeQP(cond.P, cond.q, cond.A, cond.l_base, cond.u_base)
+        self.bound = LagrangianBound(
+            cond.P, cond.q, cond.A, np.full(cond.q.size, -1, dtype=np.int64)
+        )
+        self._p_dense = cond.P.toarray()
+        self._a_dense = cond.A.toarray()
+
+    def root(self) -> Decisions:
+        """No face chosen."""
+        return np.full(self._n_dis, -1, dtype=np.int64)
+
+    def node_bounds(self, decisions: Decisions) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Relaxed face rows, the chosen faces enforced."""
+        c = self._c
+        l = c.l_base.copy()
+        u = c.u_base.copy()
+        decided = np.flatnonzero(decisions >= 0)
+        faces = c.table[decided, decisions[decided]]
+        l[c.face_row[faces]] = c.face_l[faces]
+        u[c.face_row[faces]] = c.face_u[faces]
+        return l, u
+
+    def is_complete(self, decisions: Decisions) -> bool:
+        """Every disjunction has a chosen face."""
+        return bool(np.all(decisions >= 0))
+
+    def _violations(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
+        """(D, K) violation of each face's enforced row at ``x``; inf on padding."""
+        ax = self._a_face @ x
+        viol = np.maximum(np.maximum(self._c.face_l - ax, ax - self._c.face_u), 0.0)
+        return np.where(self._valid, viol[self._safe_table], np.inf)
+
+    def candidate(self, x: NDArray[np.float64], decisions: Decisions) -> Decisions | None:
+        """Satisfied faces for all undecided disjunctions (hinted face preferred), or None."""
+        viol = self._violations(x)
+        und = np.flatnonzero(decisions < 0)
+        if und.size and np.max(np.min(viol[und], axis=1)) > self._sat_tol:
+            return None
+        complete = decisions.copy()
+        complete[und] = np.argmin(viol[und], axis=1)
+        hint = self._hint[und]
+        has_hint = hint >= 0
+        rows = und[has_hint]
+        ok = viol[rows, hint[has_hint]] <= self._sat_tol
+        complete[rows[ok]] = hint[has_hint][ok]
+        return complete
+
+    def leaf(self, decisions: Decisions) -> Leaf | None:
+        """Condensed QP with the faces fixed, solved exactly, mapped back and checked."""
+        l, u = self.node_bounds(decisions)
+        sol = solve_exact(self._p_dense, self._c.q, self._a_dense, l, u)
+        if sol is None:
+            return None
+        x = self._c.full_x(self._prob, sol.x, decisions)
+        violation = self._prob.max_violation(x)
+        if violation > self._feas_tol:
+            raise ExactSolveError(f"leaf point violates the MIQP rows by {violation:.3g}")
+        return Leaf(x, self._prob.objective(x))
+
+    def exact_node(self, decisions: Decisions) -> ExactSolution | None:
+        """Dense exact solve of the node relaxation."""
+        l, u = self.node_bounds(decisions)
+        return solve_exact(self._p_dense, self._c.q, self._a_dense, l, u)
+
+    def branch(self, x: NDArray[np.float64], decisions: Decisions) -> list[Decisions]:
+        """One child per face of the most violated undecided disjunction."""
+        viol = self._violations(x)
+        und = np.flatnonzero(decisions < 0)
+        k = int(und[np.argmax(np.min(viol[und], axis=1))])
+        order = [int(p) for p in np.argsort(viol[k], kind="stable") if self._valid[k, p]]
+        hint = int(self._hint[k])
+        if hint >= 0 and hint in order:
+            order.remove(hint)
+            order.insert(0, hint)
+        children = []
+        for p in order:
+            child = decisions.copy()
+            child[k] = p
+            children.append(child)
+        return children
+
+    def decisions_of(self, x: NDArray[np.float64]) -> Decisions | None:
+        """First face with binary 0 in each disjunction; None if a disjunction has none."""
+        relaxed = np.where(self._valid, x[self._c.face_binary[self._safe_table]] > 0.5, True)
+        if np.any(np.all(relaxed, axis=1)):
+            return None
+        return np.argmin(relaxed, axis=1).astype(np.int64)
+
+    def hinted(self) -> Decisions | None:
+        """The hint when it names a face for every disjunction."""
+        if np.any(self._hint < 0):
+            return None
+        return self._hint.copy()

@@ -1,0 +1,125 @@
+"""Node relaxations on one OSQP workspace: set up and factored once, then bounds-only updates.
+
+Every branch-and-bound node of a problem has the same ``P``, ``q`` and ``A``; only ``l`` and
+``u`` change. OSQP's KKT factorisation therefore happens once in :class:`NodeQP`'s constructor;
+each node updates the bounds, warm-starts from its parent's primal-dual pair and solves.
+Settings are fixed (no time-based adaptive-rho interval, OSQP time limit left off), so the same node
+sequence gives the same iterates: results never depend on wall-clock time.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+
+import numpy as np
+import osqp
+import scipy.sparse as sp
+from numpy.typing import NDArray
+
+#: OSQP settings of the node solves. ``adaptive_rho_interval`` is fixed: OSQP's default (0)
+#: derives it from the measured setup time, which would make iterates machine-load dependent.
+OSQP_SETTINGS: dict[str, float | int | bool] = {
+    "verbose": False,
+    "eps_abs": 1e-6,
+    "eps_rel": 1e-6,
+    "eps_prim_inf": 1e-6,
+    "eps_dual_inf": 1e-6,
+    "max_iter": 4000,
+    "polishing": True,
+    "polish_refine_iter": 5,
+    "warm_starting": True,
+    "adaptive_rho": True,
+    "adaptive_rho_interval": 25,
+    "check_termination": 5,
+}
+
+
+class NodeStatus(enum.Enum):
+    """What a node solve established."""
+
+    SOLVED = "solved"  # x, y usable (possibly to a loose tolerance)
+    INFEASIBLE = "infeasible"  # OSQP returned a primal infeasibility certificate in y
+    UNBOUNDED = "unbounded"  # OSQP returned a dual infeasibility certificate
+    FAILED = "failed"  # iteration limit or numerical trouble; y still a valid dual guess
+
+
+@dataclass(frozen=True)
+class NodeSolution:
+    """One node solve.
+
+    Attributes:
+        status: see :class:`NodeStatus`.
+        x: (n,) primal iterate.
+        y: (m,) dual iterate, or the infeasibility certificate when INFEASIBLE.
+        iterations: ADMM iterations spent.
+    """
+
+    status: NodeStatus
+    x: NDArray[np.float64]
+    y: NDArray[np.float64]
+    iterations: int
+
+
+_SOLVED = {osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE}
+_INFEASIBLE = {
+    osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE,
+    osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE_INACCURATE,
+}
+_UNBOUNDED = {
+    osqp.SolverStatus.OSQP_DUAL_INFEASIBLE,
+    osqp.SolverStatus.OSQP_DUAL_INFEASIBLE_INACCURATE,
+}
+
+
+class NodeQP:
+    """OSQP workspace for ``min 1/2 x'Px + q'x  s.t.  l <= A x <= u`` with varying ``l, u``.
+
+    Args:
+        P: (n, n) cost matrix (its upper triangle is passed to OSQP).
+        q: (n,) linear cost.
+        A: (m, n) constraint matrix.
+        l, u: (m,) initial bounds (may hold +-inf).
+    """
+
+    def __init__(
+        self,
+        P: sp.csc_matrix,
+        q: NDArray[np.float64],
+        A: sp.csc_matrix,
+        l: NDArray[np.float64],
+        u: NDArray[np.float64],
+    ) -> None:
+        self.n = q.size
+        self.m = l.size
+        self._solver = osqp.OSQP()
+        self._solver.setup(sp.triu(P, format="csc"), q, sp.csc_matrix(A), l, u, **OSQP_SETTINGS)
+
+    def solve(
+        self,
+        l: NDArray[np.float64],
+        u: NDArray[np.float64],
+        x0: NDArray[np.float64] | None,
+        y0: NDArray[np.float64] | None,
+    ) -> NodeSolution:
+        """Solve with bounds ``l, u``, warm-started from ``(x0, y0)`` when given."""
+        self._solver.update(l=l, u=u)
+        if x0 is not None and y0 is not None:
+            self._solver.warm_start(x=x0, y=y0)
+        else:
+            self._solver.warm_start(x=np.zeros(self.n), y=np.zeros(self.m))
+        res = self._solver.solve(raise_error=False)
+        status = osqp.SolverStatus(res.info.status_val)
+        iters = int(res.info.iter)
+        if status in _INFEASIBLE:
+            return NodeSolution(
+                NodeStatus.INFEASIBLE, np.zeros(self.n), np.array(res.prim_inf_cert), iters
+            )
+        if status in _UNBOUNDED:
+            return NodeSolution(
+                NodeStatus.UNBOUNDED, np.array(res.dual_inf_cert), np.zeros(self.m), iters
+            )
+        x = np.nan_to_num(np.array(res.x, dtype=float))
+        y = np.nan_to_num(np.array(res.y, dtype=float))
+        kind = NodeStatus.SOLVED if status in _SOLVED else NodeStatus.FAILED
+        return NodeSolution(kind, x, y, iters)

@@ -1,0 +1,86 @@
+"""What branch-and-bound needs from a way of splitting a MIQP into nodes.
+
+Two implementations: :class:`~mjformation.miqp.binary_space.BinarySpace` branches on single
+binaries of the full MIQP; :class:`~mjformation.miqp.face_space.FaceSpace` branches on which
+face of a big-M disjunction holds, over the condensed continuous QP. A node is described by an
+integer ``decisions`` array (-1 = undecided); its relaxation is one OSQP bounds update.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from mjformation.miqp.dual_bound import LagrangianBound
+from mjformation.miqp.exact_qp import ExactSolution
+from mjformation.miqp.node_qp import NodeQP
+
+Decisions = NDArray[np.int64]
+
+
+@dataclass(frozen=True)
+class Leaf:
+    """An integer-feasible MIQP point, verified in the original rows.
+
+    Attributes:
+        x: (n,) full MIQP point (continuous and binaries).
+        objective: MIQP objective at ``x``.
+    """
+
+    x: NDArray[np.float64]
+    objective: float
+
+
+class SearchSpace(Protocol):
+    """Node relaxations, integer-feasibility detection, leaves and branching."""
+
+    qp: NodeQP
+    bound: LagrangianBound
+
+    def root(self) -> Decisions:
+        """Decisions of the root node (all undecided)."""
+        ...
+
+    def node_bounds(self, decisions: Decisions) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Row bounds ``l, u`` of the node's relaxation on ``qp``."""
+        ...
+
+    def is_complete(self, decisions: Decisions) -> bool:
+        """Whether nothing is left undecided (the relaxation is the leaf QP)."""
+        ...
+
+    def candidate(self, x: NDArray[np.float64], decisions: Decisions) -> Decisions | None:
+        """Complete decisions that the relaxed point ``x`` already satisfies, or None."""
+        ...
+
+    def leaf(self, decisions: Decisions) -> Leaf | None:
+        """Exact solve of the leaf QP of complete ``decisions``; None if it is infeasible.
+
+        Raises:
+            ExactSolveError: when the exact solve fails or its point is not feasible to the
+                acceptance tolerance in the MIQP rows.
+        """
+        ...
+
+    def exact_node(self, decisions: Decisions) -> ExactSolution | None:
+        """High-accuracy solve of the node relaxation; None when it is infeasible.
+
+        Raises:
+            ExactSolveError: when the exact solver stops without an answer.
+        """
+        ...
+
+    def branch(self, x: NDArray[np.float64], decisions: Decisions) -> list[Decisions]:
+        """Children covering the node, the one to dive into first."""
+        ...
+
+    def decisions_of(self, x: NDArray[np.float64]) -> Decisions | None:
+        """Complete decisions matching a full MIQP point, or None if it matches none."""
+        ...
+
+    def hinted(self) -> Decisions | None:
+        """Complete decisions from the caller's face hint, or None when there is none."""
+        ...
