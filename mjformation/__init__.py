@@ -13,3 +13,10 @@ if os.environ["MUJOCO_GL"] == "egl":
     os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 
 __version__ = "0.1.0"
+
+# Gymnasium registration (after MUJOCO_GL above: the environment renders through MuJoCo).
+# The episode length comes from the scenario's duration inside the environment.
+from gymnasium.envs.registration import register, registry
+
+if "mjformation/Formation-v0" not in registry:
+    register(id="mjformation/Formation-v0", entry_point="mjformation.env:FormationEnv")

@@ -1,0 +1,402 @@
+"""Gymnasium environment: fly a scenario's formation, at one of four levels of control.
+
+Registered by ``import mjformation`` as ``"mjformation/Formation-v0"``::
+
+    env = gymnasium.make("mjformation/Formation-v0", scenario="paper", render_mode="rgb_array")
+
+One ``step`` is one control period ``Ts`` of :class:`~mjformation.sim.Simulation` (20 ms): the
+action is turned into that period's :class:`~mjformation.sim.Overrides`, the decentralized
+MPCs (when the mode uses them), attitude loops and MuJoCo run, and the period's metrics give
+``info``, the reward and the termination. Frames and units: world frame z-up, metres, seconds,
+newtons, radians; quaternions (w, x, y, z), body to world.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any, Literal
+
+import gymnasium
+import numpy as np
+from gymnasium import spaces
+from numpy.typing import ArrayLike, NDArray
+
+from mjformation.config import Scenario, load_scenario
+from mjformation.formation import StructureShift
+from mjformation.render import FrameRenderer
+from mjformation.sim import Overrides, PeriodReport, Simulation
+
+ControlMode = Literal["formation", "position", "thrust_attitude", "rotor"]
+CONTROL_MODES: tuple[ControlMode, ...] = ("formation", "position", "thrust_attitude", "rotor")
+
+CONTACT_PENALTY = 10.0
+"""Reward lost per new contact event (a collision, or touching the floor after take-off)."""
+
+ARENA_PENALTY = 10.0
+"""Reward lost in the step in which a vehicle leaves the arena."""
+
+WARNING_CLEARANCE = 0.2
+"""Clearance (m, on the collision geometry) below which the safety term starts to cost."""
+
+POSITION_MARGIN = 10.0
+"""Observed positions are bounded by the arena grown by this much on every side (m)."""
+
+SPEED_LIMIT = 50.0
+"""Bound on each observed velocity component (m/s)."""
+
+BODY_RATE_LIMIT = 200.0
+"""Bound on each observed body-rate component (rad/s)."""
+
+Observation = dict[str, NDArray[np.float32]]
+
+
+class FormationEnv(gymnasium.Env[dict[str, Any], NDArray[np.float32]]):
+    """A formation of n multirotors in MuJoCo, one control period ``Ts`` per step.
+
+    Args:
+        scenario: built-in scenario name (``mjformation/scenarios/*.toml``), path to a
+            scenario file, or a :class:`~mjformation.config.Scenario`.
+        control_mode: what the action commands (see Actions).
+        render_mode: ``None`` or ``"rgb_array"`` (offscreen, ``MUJOCO_GL``).
+        duration: episode length (s); None = the scenario's ``duration``.
+        max_shift: largest displacement of the formation reference per axis in ``formation``
+            mode (m).
+        solve_times_in_info: add each MPC's wall-clock solve time to ``info``. Off by
+            default: wall time differs between identical runs, so it would make ``info``
+            non-deterministic (``gymnasium.utils.env_checker.check_env`` rejects that).
+        width, height, camera: rendered frame size (pixels) and scene camera (``"wide"`` or
+            ``"follow"``); None = the scenario's ``[video]`` settings.
+
+    Actions (``Box(-1, 1)``, float32, affine in each component; ``n`` vehicles):
+        - ``formation``, shape (3,): shift of the whole virtual structure, ``a * max_shift``
+          (m, world frame). Every vehicle's MPC tracks ``r_d(t) + rho_i(t) + shift``; the zero
+          action flies the scenario's own reference, so a script can take over at any step.
+        - ``position``, shape (n, 3): CoM target of each vehicle, mapped from [-1, 1] onto the
+          scenario's arena ``[r_min, r_max]`` (m); each MPC flies to its target (held over
+          the horizon) with the obstacle and collision constraints in force.
+        - ``thrust_attitude``, shape (n, 4): per vehicle total thrust ``F`` from
+          ``[thrust_min, thrust_max]`` (N), roll and pitch ``a * tilt_max`` (rad) and yaw
+          ``a * pi`` (rad), giving ``R_des = Rz(yaw) Ry(pitch) Rx(roll)`` (body to world); the
+          PD attitude loop and mixer fly it, no MPC runs.
+        - ``rotor``, shape (n, 4): thrust of each rotor (N, order 0..3), mapped from [-1, 1]
+          onto the actuators' ``ctrlrange``; neither MPC nor attitude loop runs.
+
+    Observations (``Dict`` of float32 ``Box`` spaces, physical units, state at the end of
+    the step):
+        - ``position`` (n, 3): CoM positions, world frame (m).
+        - ``velocity`` (n, 3): CoM velocities, world frame (m/s).
+        - ``quaternion`` (n, 4): attitudes (w, x, y, z), body to world, in [-1, 1].
+        - ``angular_velocity`` (n, 3): body rates, body frame (rad/s).
+        - ``target`` (n, 3): each vehicle's formation target ``r_d(t) + rho_i(t)`` (m), the
+          point the reward measures tracking against (the scenario's, never shifted).
+        - ``obstacles`` (m, 6): each box's lower then upper corner at time t (m).
+
+    Reward (each term in ``info["reward_terms"]``, their sum returned):
+        - ``tracking``: minus the mean distance of the vehicles from their targets (m).
+        - ``safety``: minus the sum over vehicle-obstacle and vehicle-pair clearances ``c``
+          of ``max(0, 1 - c / WARNING_CLEARANCE)``, clearances the period's minimum on the
+          collision geometry.
+        - ``contact``: ``-CONTACT_PENALTY`` per contact event that started in the period.
+        - ``arena``: ``-ARENA_PENALTY`` when a vehicle has left the arena.
+
+    Termination: ``terminated`` on a new contact (a collision, or the floor after take-off)
+    or when a CoM leaves the arena (outside ``[r_min, r_max]`` in x or y, or above
+    ``r_max`` in z; the floor bounds it below). ``truncated`` when the simulated time reaches
+    ``duration``, after ``round(duration / Ts)`` steps; the registration sets no
+    ``max_episode_steps``, so gymnasium's ``TimeLimit`` only applies when one is passed to
+    ``gymnasium.make`` (it can then only shorten the episode).
+
+    ``info``: ``time`` (s); ``clearance_obstacle`` (n,) and ``clearance_vehicles`` (P,), the
+    period's minimum clearances (m, capped at 1 m), pairs in ``info["pairs"]`` order;
+    ``contacts`` (new contact events) and ``contacts_total``; ``out_of_arena`` (n,) bools;
+    ``solver_status`` (n,) strings (``"not_run"`` when no MPC ran), ``solver_nodes``,
+    ``solver_fallback`` (None or the fallback's name); ``solve_time_s`` (n,) wall seconds when
+    ``solve_times_in_info``; ``reward_terms``.
+
+    Randomness: ``reset(seed=...)`` seeds ``np_random``, from which each episode draws the
+    simulation seed (gusts, message loss); the scenario's own ``seed`` is not used. Two
+    environments reset with the same seed and given the same actions return identical
+    observations, rewards and infos.
+    """
+
+    # Gymnasium reads a class-level dict before construction; each instance gets its own copy.
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 50}  # noqa: RUF012
+    """Render modes; ``render_fps`` becomes ``1 / Ts`` of the scenario on each instance."""
+
+    def __init__(
+        self,
+        scenario: str | Path | Scenario = "paper",
+        control_mode: ControlMode = "formation",
+        render_mode: str | None = None,
+        duration: float | None = None,
+        max_shift: float = 2.0,
+        solve_times_in_info: bool = False,
+        width: int | None = None,
+        height: int | None = None,
+        camera: str | None = None,
+    ) -> None:
+        if control_mode not in CONTROL_MODES:
+            raise ValueError(f"control_mode must be one of {CONTROL_MODES}, got {control_mode!r}")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode must be None or one of {self.metadata['render_modes']}, "
+                f"got {render_mode!r}"
+            )
+        if not (math.isfinite(max_shift) and max_shift > 0.0):
+            raise ValueError(f"max_shift must be a positive distance (m), got {max_shift}")
+        loaded = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+        if duration is not None:
+            if not (math.isfinite(duration) and duration >= loaded.control_period):
+                raise ValueError(
+                    f"duration must be at least one control period ({loaded.control_period} s), "
+                    f"got {duration}"
+                )
+            # settle_s (when formation errors start to count) must lie inside the run.
+            settle = loaded.settle_s if loaded.settle_s < duration else 0.0
+            loaded = loaded.replace(duration=float(duration), settle_s=settle)
+        self.scenario = loaded
+        self.control_mode: ControlMode = control_mode
+        self.render_mode = render_mode
+        self.max_shift = float(max_shift)
+        self.solve_times_in_info = solve_times_in_info
+        self.metadata = {**self.metadata, "render_fps": 1.0 / loaded.control_period}
+        self.max_steps = loaded.control_steps
+        video = loaded.video
+        self._frame_size = (width or video.width, height or video.height)
+        self._camera = camera or video.camera
+
+        self.sim = Simulation(loaded)
+        world = self.sim.world
+        n, m = world.n_vehicles, len(world.obstacles)
+        self.n_vehicles = n
+        mpc = loaded.mpc
+        self._arena_low = np.asarray(mpc.r_min, dtype=float)
+        self._arena_high = np.asarray(mpc.r_max, dtype=float)
+        self._tilt_max = math.radians(mpc.tilt_max_deg)
+        self._thrust_range = (mpc.thrust_min, mpc.thrust_max)
+        self._rotor_low = np.array([world.rotor_limits(i)[0] for i in range(n)])
+        self._rotor_high = np.array([world.rotor_limits(i)[1] for i in range(n)])
+
+        action_shape = {
+            "formation": (3,),
+            "position": (n, 3),
+            "thrust_attitude": (n, 4),
+            "rotor": (n, 4),
+        }[control_mode]
+        self.action_space = spaces.Box(-1.0, 1.0, shape=action_shape, dtype=np.float32)
+        low = self._arena_low - POSITION_MARGIN
+        high = self._arena_high + POSITION_MARGIN
+        self._observation_boxes = {
+            "position": _box(np.tile(low, (n, 1)), np.tile(high, (n, 1))),
+            "velocity": _box(np.full((n, 3), -SPEED_LIMIT), np.full((n, 3), SPEED_LIMIT)),
+            "quaternion": _box(np.full((n, 4), -1.0), np.ones((n, 4))),
+            "angular_velocity": _box(
+                np.full((n, 3), -BODY_RATE_LIMIT), np.full((n, 3), BODY_RATE_LIMIT)
+            ),
+            "target": _box(np.tile(low, (n, 1)), np.tile(high, (n, 1))),
+            "obstacles": _box(np.tile(np.r_[low, low], (m, 1)), np.tile(np.r_[high, high], (m, 1))),
+        }
+        self.observation_space = spaces.Dict(dict(self._observation_boxes))
+        self._pushes: list[tuple[int, NDArray[np.float64], float]] = []
+        self._trails: list[list[NDArray[np.float64]]] = [[] for _ in range(n)]
+        self._renderer: FrameRenderer | None = None
+
+    # ------------------------------------------------------------------ Gymnasium API
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[Observation, dict[str, Any]]:
+        """Back to t = 0; the simulation seed is drawn from ``np_random``. No options."""
+        super().reset(seed=seed)
+        self.sim.reset(seed=int(self.np_random.integers(2**31 - 1)))
+        self._pushes = []
+        self._trails = [[self.sim.world.position(i)] for i in range(self.n_vehicles)]
+        return self._observation(), {"time": self.sim.time}
+
+    def step(self, action: ArrayLike) -> tuple[Observation, float, bool, bool, dict[str, Any]]:
+        """One control period with ``action`` (see the class docstring)."""
+        report = self.sim.step(self._overrides(np.asarray(action, dtype=float)))
+        world = self.sim.world
+        positions = np.array([world.position(i) for i in range(self.n_vehicles)])
+        for i, trail in enumerate(self._trails):
+            trail.append(positions[i])
+        out_of_arena = (
+            np.any(positions[:, :2] < self._arena_low[:2], axis=1)
+            | np.any(positions[:, :2] > self._arena_high[:2], axis=1)
+            | (positions[:, 2] > self._arena_high[2])
+        )
+        terms = self._reward_terms(report, positions, out_of_arena)
+        terminated = bool(report.new_contacts > 0 or out_of_arena.any())
+        truncated = not terminated and self.sim.k >= self.max_steps
+        info = self._info(report, out_of_arena, terms)
+        return self._observation(), float(sum(terms.values())), terminated, truncated, info
+
+    def render(self) -> NDArray[np.uint8] | None:
+        """The current frame (height, width, 3) uint8 when ``render_mode="rgb_array"``.
+
+        Draws each vehicle's flown path this episode and, in the MPC modes, its predicted
+        horizon, plus each obstacle's box inflated by the protection radius.
+        """
+        if self.render_mode is None:
+            return None
+        if self._renderer is None:
+            width, height = self._frame_size
+            self._renderer = FrameRenderer(
+                self.sim.world,
+                width=width,
+                height=height,
+                camera=self._camera,
+                safety_margin=self.scenario.mpc.protection_radius,
+            )
+        uses_mpc = self.control_mode in ("formation", "position")
+        predictions = self.sim.predictions if uses_mpc else []
+        return self._renderer.render([np.array(t) for t in self._trails], predictions).copy()
+
+    def close(self) -> None:
+        """Free the renderer; may be called more than once."""
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    # ------------------------------------------------------------------ scripting
+
+    def push(self, vehicle: int, force: ArrayLike, duration: float) -> None:
+        """Add an external force on a vehicle's CoM for the next ``duration`` seconds.
+
+        Args:
+            vehicle: vehicle index.
+            force: world-frame force (N), added to the scenario's disturbances.
+            duration: how long it acts from the current time (s), > 0; rounded up to whole
+                control periods. Cleared by ``reset``.
+        """
+        if not 0 <= vehicle < self.n_vehicles:
+            raise ValueError(f"vehicle must be in 0..{self.n_vehicles - 1}, got {vehicle}")
+        value = np.asarray(force, dtype=float)
+        if value.shape != (3,) or not np.all(np.isfinite(value)):
+            raise ValueError(f"force must be 3 finite newtons (world frame), got {force!r}")
+        if not (math.isfinite(duration) and duration > 0.0):
+            raise ValueError(f"duration must be a positive time (s), got {duration}")
+        self._pushes.append((vehicle, value, self.sim.time + duration))
+
+    # ------------------------------------------------------------------ internals
+
+    def _overrides(self, action: NDArray[np.float64]) -> Overrides:
+        """The period's overrides from a normalized action (see the class docstring)."""
+        if action.shape != self.action_space.shape or not np.all(np.isfinite(action)):
+            raise ValueError(
+                f"action must be finite with shape {self.action_space.shape}, got shape "
+                f"{action.shape}"
+            )
+        a = np.clip(action, -1.0, 1.0)
+        forces = self._push_forces()
+        if self.control_mode == "formation":
+            shift = StructureShift(offset=tuple(a * self.max_shift))
+            return Overrides(shift=shift, forces=forces)
+        if self.control_mode == "position":
+            centre = 0.5 * (self._arena_low + self._arena_high)
+            half = 0.5 * (self._arena_high - self._arena_low)
+            return Overrides(position_targets=centre + a * half, forces=forces)
+        fraction = 0.5 * (a + 1.0)
+        if self.control_mode == "rotor":
+            thrusts = (
+                self._rotor_low[:, None] + fraction * (self._rotor_high - self._rotor_low)[:, None]
+            )
+            return Overrides(rotor_thrusts=thrusts, forces=forces)
+        low, high = self._thrust_range
+        commands = [
+            (
+                low + fraction[i, 0] * (high - low),
+                _rotation_zyx(a[i, 1] * self._tilt_max, a[i, 2] * self._tilt_max, a[i, 3] * np.pi),
+            )
+            for i in range(self.n_vehicles)
+        ]
+        return Overrides(attitude_commands=commands, forces=forces)
+
+    def _push_forces(self) -> NDArray[np.float64] | None:
+        """(n, 3) scripted forces for the coming period (N), None when there are none."""
+        t = self.sim.time
+        self._pushes = [p for p in self._pushes if p[2] > t + 1e-9]
+        if not self._pushes:
+            return None
+        forces = np.zeros((self.n_vehicles, 3))
+        for vehicle, force, _ in self._pushes:
+            forces[vehicle] += force
+        return forces
+
+    def _targets(self) -> NDArray[np.float64]:
+        """(n, 3) formation targets ``r_d(t) + rho_i(t)`` at the current time (m)."""
+        t = np.array([self.sim.time])
+        return np.array([self.sim.formation.target(i, t)[0] for i in range(self.n_vehicles)])
+
+    def _observation(self) -> Observation:
+        """The current state, clipped to the observation space (see the class docstring)."""
+        world = self.sim.world
+        idx = range(self.n_vehicles)
+        t = self.sim.time
+        corners = [np.concatenate(box.at(t)) for box in world.obstacles]
+        values = {
+            "position": [world.position(i) for i in idx],
+            "velocity": [world.velocity(i) for i in idx],
+            "quaternion": [world.quaternion(i) for i in idx],
+            "angular_velocity": [world.angular_velocity(i) for i in idx],
+            "target": self._targets(),
+            "obstacles": np.reshape(corners, (len(corners), 6)),
+        }
+        boxes = self._observation_boxes
+        return {
+            key: np.clip(np.asarray(value, dtype=np.float32), boxes[key].low, boxes[key].high)
+            for key, value in values.items()
+        }
+
+    def _reward_terms(
+        self, report: PeriodReport, positions: NDArray[np.float64], out_of_arena: NDArray[np.bool_]
+    ) -> dict[str, float]:
+        distance = np.linalg.norm(positions - self._targets(), axis=1)
+        clearances = np.concatenate((report.clearance_obstacle, report.clearance_vehicles))
+        return {
+            "tracking": 0.0 - float(distance.mean()),
+            "safety": 0.0 - float(np.maximum(0.0, 1.0 - clearances / WARNING_CLEARANCE).sum()),
+            "contact": 0.0 - CONTACT_PENALTY * report.new_contacts,
+            "arena": -ARENA_PENALTY if out_of_arena.any() else 0.0,
+        }
+
+    def _info(
+        self, report: PeriodReport, out_of_arena: NDArray[np.bool_], terms: dict[str, float]
+    ) -> dict[str, Any]:
+        stats = [None if s is None else s.stats for s in report.mpc]
+        info: dict[str, Any] = {
+            "time": report.t_end,
+            "clearance_obstacle": report.clearance_obstacle.copy(),
+            "clearance_vehicles": report.clearance_vehicles.copy(),
+            "pairs": list(self.sim.pairs),
+            "contacts": report.new_contacts,
+            "contacts_total": self.sim.contacts.count,
+            "out_of_arena": out_of_arena,
+            "solver_status": tuple("not_run" if s is None else s.status for s in stats),
+            "solver_nodes": np.array([0 if s is None else s.nodes for s in stats]),
+            "solver_fallback": tuple(None if s is None else s.fallback for s in stats),
+            "reward_terms": terms,
+        }
+        if self.solve_times_in_info:
+            info["solve_time_s"] = np.array([0.0 if s is None else s.solve_time_s for s in stats])
+        return info
+
+
+def _box(low: NDArray[np.float64], high: NDArray[np.float64]) -> spaces.Box:
+    """A float32 Box with the given bounds."""
+    return spaces.Box(low.astype(np.float32), high.astype(np.float32), dtype=np.float32)
+
+
+def _rotation_zyx(roll: float, pitch: float, yaw: float) -> NDArray[np.float64]:
+    """Body-to-world rotation ``Rz(yaw) Ry(pitch) Rx(roll)`` (3, 3) from angles in radians."""
+    cr, sr = math.cos(roll), math.sin(roll)
+    cp, sp = math.cos(pitch), math.sin(pitch)
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    return np.array(
+        [
+            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+            [-sp, cp * sr, cp * cr],
+        ]
+    )

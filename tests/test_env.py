@@ -1,0 +1,216 @@
+"""The Gymnasium environment: API conformance, action mappings against physics, determinism."""
+
+from __future__ import annotations
+
+import warnings
+
+import gymnasium
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import mjformation  # noqa: F401  (registers mjformation/Formation-v0)
+from mjformation.config import Gusts, Scenario, load_scenario
+from mjformation.env import ARENA_PENALTY, CONTACT_PENALTY, CONTROL_MODES, FormationEnv
+
+ENV_ID = "mjformation/Formation-v0"
+SMALL = {"width": 160, "height": 120}
+G = 9.81  # m/s^2, the scene's gravity
+
+
+def _open_sky() -> Scenario:
+    """``paper`` without its obstacle (vehicle 2 starts right under it)."""
+    return load_scenario("paper").replace(obstacles=())
+
+
+def _gusty() -> Scenario:
+    """``paper`` without obstacle, with seeded random gusts on every vehicle."""
+    gusts = Gusts(vehicles=(0, 1, 2), max_force=2.0, mean_interval=0.1, gust_duration=0.2)
+    return _open_sky().replace(disturbances=(gusts,))
+
+
+def _hover_thrust_action(env: FormationEnv) -> float:
+    """Normalized thrust action whose F equals the vehicle's weight m g (N)."""
+    low, high = env.scenario.mpc.thrust_min, env.scenario.mpc.thrust_max
+    return 2.0 * (env.sim.world.mass(0) * G - low) / (high - low) - 1.0
+
+
+@pytest.mark.parametrize("mode", CONTROL_MODES)
+def test_check_env_passes_without_warning(mode: str) -> None:
+    """Gymnasium's checker, every warning turned into an error, rendering included."""
+    env = gymnasium.make(
+        ENV_ID, scenario="paper", control_mode=mode, duration=0.2, render_mode="rgb_array", **SMALL
+    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(env.unwrapped)
+        env.reset(seed=0)
+        frame = env.render()
+    env.close()
+    assert isinstance(frame, np.ndarray)
+    assert frame.shape == (120, 160, 3) and frame.dtype == np.uint8
+
+
+def test_registration_takes_the_episode_length_from_the_scenario() -> None:
+    """30 s paper scenario at Ts = 20 ms: 1500 steps; no TimeLimit unless asked for."""
+    env = gymnasium.make(ENV_ID, scenario="paper", render_mode="rgb_array")
+    assert env.spec is not None
+    assert env.spec.entry_point == "mjformation.env:FormationEnv"
+    assert env.spec.max_episode_steps is None
+    unwrapped = env.unwrapped
+    assert isinstance(unwrapped, FormationEnv)
+    assert unwrapped.max_steps == 1500
+    assert unwrapped.metadata["render_fps"] == pytest.approx(50.0)
+    assert unwrapped.action_space.shape == (3,)
+    env.close()
+
+
+def test_truncation_at_duration_and_time_limit() -> None:
+    """0.1 s = 5 steps: truncated exactly at step 5; max_episode_steps=3 cuts at 3."""
+    for limit, expected in ((None, 5), (3, 3)):
+        env = gymnasium.make(
+            ENV_ID, scenario="paper", control_mode="thrust_attitude", duration=0.1,
+            max_episode_steps=limit,
+        )  # fmt: skip
+        env.reset(seed=0)
+        action = np.zeros(env.action_space.shape, dtype=np.float32)
+        flags = [env.step(action)[3] for _ in range(expected)]
+        assert flags == [False] * (expected - 1) + [True]
+        env.close()
+
+
+def test_same_seed_same_episode_and_seed_matters() -> None:
+    """Gusts drawn from the reset seed: two envs with seed 7 and the same actions agree bit for
+    bit over a whole 1 s episode; seed 8 gives other gusts. (The MPC modes' determinism is
+    checked by check_env; a whole gusty MPC episode costs minutes.)"""
+
+    def episode(seed: int) -> list[dict[str, np.ndarray]]:
+        env = FormationEnv(_gusty(), control_mode="thrust_attitude", duration=1.0)
+        env.action_space.seed(seed)
+        observations = [env.reset(seed=seed)[0]]
+        truncated = False
+        while not truncated:
+            action = 0.05 * env.action_space.sample()
+            action[:, 0] = _hover_thrust_action(env) + 0.1
+            obs, _, terminated, truncated, _ = env.step(action)
+            assert not terminated
+            observations.append(obs)
+        env.close()
+        return observations
+
+    first, second, other = episode(7), episode(7), episode(8)
+    assert len(first) == 51
+    for a, b in zip(first, second, strict=True):
+        assert a.keys() == b.keys()
+        assert all(np.array_equal(a[k], b[k]) for k in a)
+    assert not np.array_equal(first[-1]["velocity"], other[-1]["velocity"])
+
+
+def test_thrust_attitude_mode_flies_the_commanded_thrust() -> None:
+    """Level attitude and F = 11 N (action 0) on a 1 kg vehicle: it climbs at
+    (F - m g) / m = 1.19 m/s^2, so z rises 0.5 a t^2 = 0.149 m in 0.5 s (within 1 %)."""
+    env = FormationEnv("paper", control_mode="thrust_attitude", duration=1.0)
+    obs, _ = env.reset(seed=0)
+    z0 = obs["position"][:, 2].copy()
+    for _ in range(25):
+        obs, *_ = env.step(np.zeros((3, 4), dtype=np.float32))
+    mass = env.sim.world.mass(0)
+    climb = 0.5 * (11.0 - mass * G) / mass * 0.5**2
+    np.testing.assert_allclose(obs["position"][:, 2] - z0, climb, rtol=0.01)  # measured 1e-7
+    np.testing.assert_allclose(obs["quaternion"][:, 0], 1.0, atol=1e-4)  # stays level
+
+
+def test_rotor_mode_maps_onto_the_actuator_range_and_arena_exit_terminates() -> None:
+    """Action +1 commands every rotor its ctrlrange maximum; full thrust climbs out of the top
+    of the arena (z > r_max), which terminates the episode with the arena penalty."""
+    env = FormationEnv(_open_sky(), control_mode="rotor")
+    env.reset(seed=0)
+    world = env.sim.world
+    top = env.scenario.mpc.r_max[2]
+    full = np.ones((3, 4), dtype=np.float32)
+    terminated, steps = False, 0
+    while not terminated:
+        obs, _, terminated, truncated, info = env.step(full)
+        steps += 1
+        assert not truncated and steps < 200
+    assert world.rotor_thrusts(0) == pytest.approx([world.rotor_limits(0)[1]] * 4)
+    assert info["out_of_arena"].all() and np.all(obs["position"][:, 2] > top)
+    assert info["reward_terms"]["arena"] == -ARENA_PENALTY
+    assert info["contacts_total"] == 0
+    assert obs["obstacles"].shape == (0, 6)
+    # Rest to z > r_max at a = 4 T_max / m - g: t = sqrt(2 (r_max - z0) / a), within a step.
+    accel = 4 * world.rotor_limits(0)[1] / world.mass(0) - G
+    z0 = env.scenario.initial_positions()[0, 2]
+    assert steps * env.scenario.control_period == pytest.approx(
+        np.sqrt(2 * (top - z0) / accel), abs=0.03
+    )
+
+
+def test_floor_contact_after_take_off_terminates() -> None:
+    """Climb for 0.2 s, cut the rotors: the fall onto the floor is a contact, terminated."""
+    env = FormationEnv("paper", control_mode="rotor")
+    env.reset(seed=0)
+    for _ in range(10):
+        *_, terminated, _, _ = env.step(np.ones((3, 4), dtype=np.float32))
+        assert not terminated
+    off = -np.ones((3, 4), dtype=np.float32)
+    for _ in range(100):
+        _, reward, terminated, _, info = env.step(off)
+        if terminated:
+            break
+    assert terminated and info["contacts"] >= 1
+    assert info["reward_terms"]["contact"] == -CONTACT_PENALTY * info["contacts"]
+    assert reward == pytest.approx(sum(info["reward_terms"].values()))
+
+
+def test_formation_and_position_actions_set_the_mpc_targets() -> None:
+    """formation: the target moves by a * max_shift; position: a = 0 is the arena centre."""
+    env = FormationEnv("paper", control_mode="formation", max_shift=2.0)
+    env.reset(seed=0)
+    env.step(np.array([0.5, -0.25, 0.0], dtype=np.float32))
+    log = env.sim.log
+    own = np.array([env.sim.formation.target(i, log.time[-1:])[0] for i in range(3)])
+    np.testing.assert_allclose(log.target[-1] - own, np.tile([1.0, -0.5, 0.0], (3, 1)))
+    assert all(s in ("optimal", "feasible") for s in env.step(np.zeros(3))[4]["solver_status"])
+
+    env = FormationEnv("paper", control_mode="position")
+    env.reset(seed=0)
+    env.step(np.zeros((3, 3), dtype=np.float32))
+    centre = 0.5 * (np.array(env.scenario.mpc.r_min) + np.array(env.scenario.mpc.r_max))
+    np.testing.assert_allclose(env.sim.log.target[-1], np.tile(centre, (3, 1)))
+
+
+def test_push_accelerates_only_the_pushed_vehicle() -> None:
+    """2 N along +x for 0.2 s on a hovering 1 kg vehicle: its x velocity grows by
+    F t / m = 0.4 m/s (within 1 %, the attitude loop keeps it level); the others not at all."""
+
+    def fly(push: bool) -> np.ndarray:
+        env = FormationEnv("paper", control_mode="thrust_attitude")
+        env.reset(seed=0)
+        action = np.zeros((3, 4), dtype=np.float32)
+        for _ in range(10):  # lift off the floor first (no friction in the air)
+            env.step(action)
+        action[:, 0] = _hover_thrust_action(env)
+        if push:
+            env.push(0, (2.0, 0.0, 0.0), duration=0.2)
+        for _ in range(10):
+            obs, *_ = env.step(action)
+        return obs["velocity"]
+
+    gained = fly(push=True) - fly(push=False)
+    assert gained[0, 0] == pytest.approx(0.4, rel=0.01)  # measured 1e-7
+    assert np.all(gained[1:] == 0.0)
+
+
+def test_bad_arguments_name_the_field() -> None:
+    with pytest.raises(ValueError, match="control_mode must be one of"):
+        FormationEnv("paper", control_mode="velocity")  # type: ignore[arg-type]
+    env = FormationEnv("paper", control_mode="rotor")
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=r"action must be finite with shape \(3, 4\)"):
+        env.step(np.zeros(3, dtype=np.float32))
+    with pytest.raises(ValueError, match=r"vehicle must be in 0\.\.2"):
+        env.push(3, (1.0, 0.0, 0.0), 0.1)
+    assert env.render() is None  # render_mode None
+    env.close()
+    env.close()
