@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 
 import numpy as np
 import pytest
 
+from mjformation import plots
 from mjformation.config import Scenario, StepForce, load_scenario
 from mjformation.sim import OverrideError, Overrides, Simulation
 from mjformation.world import LANDING_HEIGHT
@@ -113,3 +115,43 @@ def test_overrides_are_checked(sim: Simulation) -> None:
     with pytest.raises(OverrideError, match="F must be"):
         sim.step(Overrides(attitude_commands=[(-1.0, np.eye(3))] * 3))
     assert sim.k == 0  # nothing was simulated
+
+
+def test_figures_draw_the_log_and_the_limits(sim: Simulation, tmp_path: Path) -> None:
+    sim.reset()
+    commands = [(sim.world.mass(i) * 11.0, np.eye(3)) for i in range(3)]
+    for _ in range(5):
+        sim.step(Overrides(attitude_commands=commands))
+    log = sim.log
+    limits = plots.Limits(tilt_max_deg=30.0, thrust_min=2.0, thrust_max=20.0)
+    fig = plots.thrust(log, limits)
+    for i, ax in enumerate(fig.axes):
+        ys = [np.asarray(line.get_ydata()) for line in ax.lines]
+        assert any(np.array_equal(y, [2.0, 2.0]) for y in ys)  # f_min
+        assert any(np.array_equal(y, [20.0, 20.0]) for y in ys)  # f_max
+        assert any(np.array_equal(y, log.commanded_thrust[:, i]) for y in ys)
+    paths = plots.write_figures(log, sim.scenario.obstacles, tmp_path, limits)
+    assert [p.name for p in paths] == [
+        "fig7_trajectories_3d.png",
+        "fig8_projections.png",
+        "fig9_tilt.png",
+        "fig10_thrust.png",
+        "clearance.png",
+    ]
+    assert all(p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in paths)
+
+
+def test_box_faces_close_the_box() -> None:
+    lower, upper = np.array([1.4, 1.4, 1.4]), np.array([1.9, 2.5, 2.9])
+    faces = plots._box_faces(lower, upper)
+    assert len(faces) == 6
+    planes = set()
+    for face in faces:
+        corners = np.array(face)
+        # All four corners on one face plane, and consecutive corners along one edge.
+        axis = [k for k in range(3) if np.all(corners[:, k] == corners[0, k])]
+        assert len(axis) == 1 and corners[0, axis[0]] in (lower[axis[0]], upper[axis[0]])
+        planes.add((axis[0], corners[0, axis[0]]))
+        steps = np.abs(np.diff(np.vstack([corners, corners[:1]]), axis=0)) > 0
+        assert np.all(steps.sum(axis=1) == 1)
+    assert len(planes) == 6

@@ -1,0 +1,100 @@
+"""Closed-loop benchmark: every built-in scenario at full length, one after another.
+
+    python -m benchmarks.closed_loop [--scenarios NAME ...] [--duration S] [--out FILE.json]
+
+Runs each scenario (plus ``paper-triangle-lossy``: ``paper-triangle`` with a 1-period message
+delay and 20 % message loss, issue 5's robustness case) in one process on one core, the MPCs
+of the vehicles run one after another, prints a table (contacts, clearances, errors, solve
+time percentiles, real-time factor) and writes every summary to
+``benchmarks/results/closed_loop.json``. Rendering is not involved.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import platform
+import sys
+from pathlib import Path
+from typing import Any
+
+from mjformation.config import Scenario, builtin_scenarios, load_scenario
+from mjformation.sim import Simulation
+
+RESULTS = Path(__file__).resolve().parent / "results" / "closed_loop.json"
+
+LOSSY = "paper-triangle-lossy"
+"""paper-triangle with delay_periods = 1 and loss_probability = 0.2."""
+
+
+def scenario(name: str) -> Scenario:
+    """A built-in scenario by name, or the lossy paper-triangle variant."""
+    if name != LOSSY:
+        return load_scenario(name)
+    base = load_scenario("paper-triangle")
+    comms = dataclasses.replace(base.comms, delay_periods=1, loss_probability=0.2)
+    return base.replace(name=LOSSY, comms=comms)
+
+
+def run(name: str, duration: float | None) -> dict[str, Any]:
+    """The summary of one full run (progress bar on a terminal)."""
+    sim = Simulation(scenario(name))
+    sim.run(duration)
+    return sim.summary()
+
+
+def _cell(value: Any, digits: int) -> str:
+    return "n/a" if value is None else f"{value:.{digits}f}"
+
+
+def table(summaries: list[dict[str, Any]]) -> str:
+    """The results as a Markdown table."""
+    head = (
+        "| scenario | s | contacts | clear. obst. (m) | clear. veh. (m) | tracking RMS (m) "
+        "| formation RMS (m) | max tilt cmd (deg) | thrust cmd (N) | solve p50 / p99 (ms) "
+        "| fallbacks | RTF |"
+    )
+    rows = [head, "|" + "---|" * 12]
+    for s in summaries:
+        t = s["solver"]["time_ms"]
+        rows.append(
+            f"| {s['scenario']} | {s['duration_s']:.0f} | {s['contacts']} "
+            f"| {_cell(s['min_clearance_obstacle_m'], 3)} "
+            f"| {_cell(s['min_clearance_vehicles_m'], 3)} "
+            f"| {_cell(s['tracking_rms_error_m'], 4)} | {_cell(s['formation_rms_error_m'], 4)} "
+            f"| {_cell(s['max_commanded_tilt_deg'], 1)} "
+            f"| {_cell(s['thrust_command_min_n'], 2)}-{_cell(s['thrust_command_max_n'], 2)} "
+            f"| {_cell(t['p50'], 1)} / {_cell(t['p99'], 1)} | {s['solver']['fallbacks']} "
+            f"| {_cell(s['real_time_factor'], 2)} |"
+        )
+    return "\n".join(rows)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point; returns the exit status."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument(
+        "--scenarios", nargs="+", default=[*builtin_scenarios(), LOSSY], help="names to run"
+    )
+    parser.add_argument("--duration", type=float, help="override every duration (s)")
+    parser.add_argument("--out", type=Path, default=RESULTS, help="JSON output file")
+    args = parser.parse_args(argv)
+    summaries = []
+    for name in args.scenarios:
+        summary = run(name, args.duration)
+        summaries.append(summary)
+        print(f"{name}: done in {summary['wall_time_s']:.1f} s", file=sys.stderr)
+    print(table(summaries))
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    record = {
+        "machine": {"python": platform.python_version(), "processor": platform.machine()},
+        "summaries": summaries,
+    }
+    args.out.write_text(json.dumps(record, indent=2) + "\n", encoding="utf-8")
+    print(f"wrote {args.out}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
