@@ -46,6 +46,9 @@ class BinarySpace:
         self._p_dense = prob.P.toarray()
         self._a_dense = a_aug.toarray()
         self._cont = np.setdiff1d(np.arange(prob.n), self._bin)
+        touches_cont = np.any(self._a_dense[:m, self._cont] != 0.0, axis=1)
+        self._cont_rows = np.flatnonzero(touches_cont)
+        self._fixed_rows = np.flatnonzero(~touches_cont)
 
     def root(self) -> Decisions:
         """All binaries free."""
@@ -78,9 +81,15 @@ class BinarySpace:
         prob = self._prob
         x = np.zeros(prob.n)
         x[self._bin] = decisions
+        fixed_rows = self._fixed_rows
+        ax = self._a_dense[fixed_rows] @ x
+        if np.any(ax < prob.l[fixed_rows] - self._feas_tol) or np.any(
+            ax > prob.u[fixed_rows] + self._feas_tol
+        ):
+            return None  # a row on binaries only is violated
         if self._cont.size:
             c = self._cont
-            rows = np.flatnonzero(np.any(self._a_dense[: self._m, c] != 0.0, axis=1))
+            rows = self._cont_rows
             shift = self._a_dense[rows] @ x
             sol = solve_exact(
                 self._p_dense[np.ix_(c, c)],

@@ -3,8 +3,11 @@
 Every branch-and-bound node of a problem has the same ``P``, ``q`` and ``A``; only ``l`` and
 ``u`` change. OSQP's KKT factorisation therefore happens once in :class:`NodeQP`'s constructor;
 each node updates the bounds, warm-starts from its parent's primal-dual pair and solves.
-Settings are fixed (no time-based adaptive-rho interval, OSQP time limit left off), so the same node
-sequence gives the same iterates: results never depend on wall-clock time.
+The workspace carries one extra row ``0 = 0``: it keeps OSQP's polish active set non-empty
+(OSQP 1.1 writes a line to stdout, whatever ``verbose`` says, when that set is empty), and it
+is stripped from every returned dual. Settings are fixed (adaptive-rho interval fixed rather
+than derived from the measured setup time, no OSQP time limit), so the same node sequence
+gives the same iterates: results never depend on wall-clock time.
 """
 
 from __future__ import annotations
@@ -93,7 +96,15 @@ class NodeQP:
         self.n = q.size
         self.m = l.size
         self._solver = osqp.OSQP()
-        self._solver.setup(sp.triu(P, format="csc"), q, sp.csc_matrix(A), l, u, **OSQP_SETTINGS)
+        a_ext = sp.vstack([sp.csc_matrix(A), sp.csc_matrix((1, self.n))], format="csc")
+        self._solver.setup(
+            sp.triu(P, format="csc"), q, a_ext, self._ext(l), self._ext(u), **OSQP_SETTINGS
+        )
+
+    @staticmethod
+    def _ext(bounds: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Bounds with the ``0 = 0`` row appended."""
+        return np.append(bounds, 0.0)
 
     def solve(
         self,
@@ -103,23 +114,26 @@ class NodeQP:
         y0: NDArray[np.float64] | None,
     ) -> NodeSolution:
         """Solve with bounds ``l, u``, warm-started from ``(x0, y0)`` when given."""
-        self._solver.update(l=l, u=u)
+        self._solver.update(l=self._ext(l), u=self._ext(u))
         if x0 is not None and y0 is not None:
-            self._solver.warm_start(x=x0, y=y0)
+            self._solver.warm_start(x=x0, y=self._ext(y0))
         else:
-            self._solver.warm_start(x=np.zeros(self.n), y=np.zeros(self.m))
+            self._solver.warm_start(x=np.zeros(self.n), y=np.zeros(self.m + 1))
         res = self._solver.solve(raise_error=False)
         status = osqp.SolverStatus(res.info.status_val)
         iters = int(res.info.iter)
         if status in _INFEASIBLE:
             return NodeSolution(
-                NodeStatus.INFEASIBLE, np.zeros(self.n), np.array(res.prim_inf_cert), iters
+                NodeStatus.INFEASIBLE,
+                np.zeros(self.n),
+                np.array(res.prim_inf_cert[: self.m]),
+                iters,
             )
         if status in _UNBOUNDED:
             return NodeSolution(
                 NodeStatus.UNBOUNDED, np.array(res.dual_inf_cert), np.zeros(self.m), iters
             )
         x = np.nan_to_num(np.array(res.x, dtype=float))
-        y = np.nan_to_num(np.array(res.y, dtype=float))
+        y = np.nan_to_num(np.array(res.y[: self.m], dtype=float))
         kind = NodeStatus.SOLVED if status in _SOLVED else NodeStatus.FAILED
         return NodeSolution(kind, x, y, iters)

@@ -1,0 +1,1 @@
+"""Solver and closed-loop benchmarks, run on demand (``python -m benchmarks.<name>``)."""

@@ -1,0 +1,146 @@
+"""Face branching on big-M disjunctions: same MIQP, same optimum as binary branching and as
+Gurobi / SCIP; hints; structure checks."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+from miqp_cases import brute_force, obstacle_miqp
+
+from mjformation.miqp import MIQP, BranchAndBound, Disjunction, Status
+from mjformation.miqp.condense import NotCondensable, condense
+
+REL = 1e-6
+
+
+def _gurobi(prob: MIQP) -> float:
+    gp = pytest.importorskip("gurobipy")
+    with gp.Env(params={"OutputFlag": 0, "Threads": 1}) as env, gp.Model(env=env) as model:
+        vtype = [gp.GRB.CONTINUOUS] * prob.n
+        for j in prob.binary:
+            vtype[j] = gp.GRB.BINARY
+        x = model.addMVar(prob.n, lb=-gp.GRB.INFINITY, vtype=vtype)
+        model.setObjective(0.5 * (x @ prob.P @ x) + prob.q @ x)
+        a = prob.A.tocsr()
+        lo, hi = np.isfinite(prob.l), np.isfinite(prob.u)
+        model.addConstr(a[lo] @ x >= prob.l[lo])
+        model.addConstr(a[hi] @ x <= prob.u[hi])
+        model.Params.MIPGap = 1e-9
+        model.optimize()
+        assert model.Status == gp.GRB.OPTIMAL
+        return float(model.ObjVal)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_face_branching_matches_binary_branching_and_gurobi(seed: int) -> None:
+    """Two points, two boxes (32 binaries): all three optima agree to 1e-6 relative."""
+    prob = obstacle_miqp(seed, points=2, boxes=2)
+    faces = BranchAndBound().solve(prob)
+    binary = BranchAndBound(use_disjunctions=False).solve(prob)
+    ref = _gurobi(prob)
+    for res in (faces, binary):
+        assert res.status is Status.OPTIMAL and res.x is not None
+        assert prob.max_violation(res.x) <= 1e-6
+        assert res.objective == pytest.approx(ref, rel=REL, abs=REL)
+
+
+def test_face_branching_matches_brute_force_in_3d() -> None:
+    """One point in space, one box (6 binaries): enumeration agrees."""
+    prob = obstacle_miqp(4, points=1, boxes=1, dim=3)
+    res = BranchAndBound().solve(prob)
+    assert res.status is Status.OPTIMAL
+    assert res.objective == pytest.approx(brute_force(prob), rel=REL, abs=REL)
+
+
+def test_larger_instance_matches_scip() -> None:
+    """Six points, five boxes (240 binaries, beyond Gurobi's free licence): SCIP agrees."""
+    ps = pytest.importorskip("pyscipopt")
+    prob = obstacle_miqp(2, points=6, boxes=5)
+    res = BranchAndBound().solve(prob)
+    assert res.status is Status.OPTIMAL and res.x is not None
+    model = ps.Model()
+    model.hideOutput()
+    model.setParam("limits/gap", 1e-9)
+    model.setParam("numerics/feastol", 1e-9)
+    binary = set(prob.binary.tolist())
+    x = [model.addVar(vtype="B") if j in binary else model.addVar(lb=None) for j in range(prob.n)]
+    a = prob.A.tocsr()
+    for r in range(prob.m):
+        row = a[r].tocoo()
+        expr = ps.quicksum(v * x[j] for j, v in zip(row.col, row.data, strict=True))
+        if np.isfinite(prob.l[r]):
+            model.addCons(expr >= prob.l[r])
+        if np.isfinite(prob.u[r]):
+            model.addCons(expr <= prob.u[r])
+    n_c = prob.n - prob.binary.size
+    w, v = np.linalg.eigh(prob.P.toarray()[:n_c, :n_c])
+    z = [ps.quicksum(np.sqrt(w[k]) * v[j, k] * x[j] for j in range(n_c)) for k in range(n_c)]
+    t = model.addVar(lb=None)
+    lin = ps.quicksum(prob.q[j] * x[j] for j in range(n_c))
+    model.addCons(0.5 * ps.quicksum(zk * zk for zk in z) + lin <= t)
+    model.setObjective(t)
+    model.optimize()
+    assert model.getStatus() == "optimal"
+    assert res.objective == pytest.approx(model.getObjVal(), rel=REL, abs=REL)
+
+
+def test_hints_change_the_path_not_the_optimum() -> None:
+    """Right, wrong and partial face hints all give the same optimum; the right one seeds
+    the incumbent so the tree needs no more nodes than without it."""
+    prob = obstacle_miqp(3, points=4, boxes=3)
+    plain = BranchAndBound().solve(prob)
+    assert plain.status is Status.OPTIMAL and plain.x is not None
+    right = [int(np.argmin(plain.x[d.binaries])) for d in prob.disjunctions]
+    wrong = [(f + 1) % 4 for f in right]
+    partial = [f if k % 2 else -1 for k, f in enumerate(right)]
+    for hint in (right, wrong, partial):
+        res = BranchAndBound().solve(prob, face_hint=hint)
+        assert res.status is Status.OPTIMAL
+        assert res.objective == pytest.approx(plain.objective, rel=REL, abs=REL)
+    assert BranchAndBound().solve(prob, face_hint=right).nodes <= plain.nodes
+
+
+def test_node_limit_on_disjunctions_returns_true_gap() -> None:
+    """With a one-node budget the answer is FEASIBLE/OPTIMAL with a bound below the optimum."""
+    prob = obstacle_miqp(5, points=6, boxes=5)
+    full = BranchAndBound().solve(prob)
+    res = BranchAndBound(node_limit=1).solve(prob)
+    assert res.bound <= full.objective + REL * abs(full.objective)
+    if res.x is not None:
+        assert prob.max_violation(res.x) <= 1e-6
+        assert res.objective >= full.objective - REL * abs(full.objective)
+
+
+def test_structure_checks() -> None:
+    """Missing cardinality rows, two-sided faces and costed binaries are not condensed,
+    and the solver still answers exactly by binary branching."""
+    good = obstacle_miqp(1, points=1, boxes=1)
+    condense(good)
+    a = good.A.toarray()
+    card = np.flatnonzero(
+        np.all(a[:, :2] == 0.0, axis=1) & (np.isfinite(good.u)) & np.isinf(good.l)
+    )
+    keep = np.setdiff1d(np.arange(good.m), card)
+    # Dropping the cardinality row allows "no face": not condensable.
+    no_card = MIQP(
+        good.P,
+        good.q,
+        sp.csc_matrix(a[keep]),
+        good.l[keep],
+        good.u[keep],
+        good.binary,
+        tuple(Disjunction(d.binaries, np.searchsorted(keep, d.rows)) for d in good.disjunctions),
+    )
+    with pytest.raises(NotCondensable, match="forbidding all faces"):
+        condense(no_card)
+    res = BranchAndBound().solve(no_card)
+    assert res.status is Status.OPTIMAL
+    assert res.objective == pytest.approx(brute_force(no_card), rel=REL, abs=REL)
+    q = good.q.copy()
+    q[good.binary[0]] = 0.1
+    costed = MIQP(good.P, q, good.A, good.l, good.u, good.binary, good.disjunctions)
+    with pytest.raises(NotCondensable, match="carry cost"):
+        condense(costed)
+    res = BranchAndBound().solve(costed)
+    assert res.objective == pytest.approx(brute_force(costed), rel=REL, abs=REL)
