@@ -172,6 +172,8 @@ class ExclusionGroups:
         big_m: (g, 6) big-M of each face (m), face order as :data:`N_FACES`.
         active: (g, 6) faces that some reachable point satisfies; the others can never hold
             and are left out. A group with one active face is a plain linear row.
+        satisfiable: (g,) whether some reachable point satisfies some face; when one group
+            is not, the MIQP is infeasible.
         keys: one hashable label per group (who and which absolute step), for face hints.
     """
 
@@ -180,6 +182,7 @@ class ExclusionGroups:
     upper: Array
     big_m: Array
     active: NDArray[np.bool_]
+    satisfiable: NDArray[np.bool_]
     keys: tuple[tuple[str, int, int], ...]
 
     @property
@@ -230,17 +233,19 @@ def exclusion_groups(
     hi = np.minimum(r_max, reach_hi[j])
     need = np.concatenate([upper - lo, hi - lower], axis=1)  # relaxation each face needs
     possible = np.concatenate([hi >= upper, lo <= lower], axis=1)
+    satisfiable: NDArray[np.bool_] = np.any(possible, axis=1)
     keep = np.ones(steps.size, dtype=bool)
     active = np.ones((steps.size, N_FACES), dtype=bool)
     if prune:
         keep = np.all(need > 0.0, axis=1)
-        active = np.where(possible.any(axis=1, keepdims=True), possible, True)
+        active = np.where(satisfiable[:, None], possible, True)
     return ExclusionGroups(
         steps=steps[keep],
         lower=lower[keep],
         upper=upper[keep],
         big_m=np.maximum(need[keep], 0.0) + BIG_M_PAD,
         active=active[keep],
+        satisfiable=satisfiable[keep],
         keys=tuple(k for k, flag in zip(keys, keep, strict=True) if flag),
     )
 

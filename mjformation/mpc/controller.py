@@ -253,6 +253,7 @@ class MPCStep:
         predicted: (N+1, 3) predicted positions at ``t + j Ts``, ``j = 0..N`` (m); broadcast.
         stats: solver statistics.
         du: applied increment ``u(k) - u(k-1)`` (3,) (m/s^2).
+        inputs: (M, 3) planned inputs ``u(k) .. u(k+M-1)`` (m/s^2); held after ``M``.
     """
 
     u: Array
@@ -260,6 +261,7 @@ class MPCStep:
     predicted: Array
     stats: SolveStats
     du: Array
+    inputs: Array
 
 
 @dataclass(frozen=True)
@@ -479,24 +481,27 @@ class MPCController:
         nc = 3 * self.config.M
         status, nodes, iters, solver_time = Status.OPTIMAL.value, 0, 0, 0.0
         fallback: str | None = None
+        solved: Array | None = None
         if self._feasible(prob, prob.unconstrained, obstacles_only=False):
-            dU = prob.unconstrained
+            solved = prob.unconstrained
+        elif not prob.groups.satisfiable.all():
+            status = Status.INFEASIBLE.value  # no reachable point clears one of the boxes
         else:
             res = self.solver.solve(prob.miqp, incumbent=prob.incumbent, face_hint=prob.face_hint)
             status, nodes, iters = res.status.value, res.nodes, res.qp_iterations
             solver_time = res.solve_time
             if res.x is not None and res.status in (Status.OPTIMAL, Status.FEASIBLE):
-                dU = res.x[:nc]
-            elif prob.shifted is not None and self._feasible(
-                prob, prob.shifted, obstacles_only=True
-            ):
-                dU, fallback = prob.shifted, f"{status}/{FALLBACK_SHIFTED}"
-            else:
-                brake = self.thrust.toward(np.zeros(3), -v / self.config.Ts)
-                dU = np.concatenate([brake - self._u_prev, np.zeros(nc - 3)])
-                fallback = f"{status}/{FALLBACK_BRAKE}"
-            if fallback is not None:
-                log.info("vehicle %d at t = %.3f s: fallback %s", self.index, t, fallback)
+                solved = res.x[:nc]
+        if solved is not None:
+            dU = solved
+        elif prob.shifted is not None and self._feasible(prob, prob.shifted, obstacles_only=True):
+            dU, fallback = prob.shifted, f"{status}/{FALLBACK_SHIFTED}"
+        else:
+            brake = self.thrust.toward(np.zeros(3), -v / self.config.Ts)
+            dU = np.concatenate([brake - self._u_prev, np.zeros(nc - 3)])
+            fallback = f"{status}/{FALLBACK_BRAKE}"
+        if fallback is not None:
+            log.info("vehicle %d at t = %.3f s: fallback %s", self.index, t, fallback)
         # Solver tolerance may leave u a hair outside the polytope: pull it onto the boundary.
         u = self.thrust.toward(np.zeros(3), self._u_prev + dU[:3])
         dU = np.concatenate([u - self._u_prev, dU[3:]])
@@ -506,6 +511,7 @@ class MPCController:
         self._faces = {key: int(f) for key, f in zip(prob.groups.keys, faces, strict=True)}
         self._plan = None if fallback is not None and fallback.endswith(FALLBACK_BRAKE) else dU
         du = u - self._u_prev
+        inputs = self.model.inputs(self._u_prev, dU)
         self._u_prev = u
         self._prev_position, self._prev_velocity = p.copy(), v.copy()
         stats = SolveStats(
@@ -520,7 +526,7 @@ class MPCController:
             solver_time_s=solver_time,
         )
         f = self.config.mass * (u + np.array([0.0, 0.0, self.config.g]))
-        return MPCStep(u=u, thrust_vector=f, predicted=predicted, stats=stats, du=du)
+        return MPCStep(u=u, thrust_vector=f, predicted=predicted, stats=stats, du=du, inputs=inputs)
 
     def _feasible(self, prob: MPCProblem, dU: Array, obstacles_only: bool) -> bool:
         """Whether ``dU`` meets the thrust and arena rows and some face of every (obstacle)
