@@ -497,8 +497,13 @@ class MPCController:
         elif prob.shifted is not None and self._feasible(prob, prob.shifted, obstacles_only=True):
             dU, fallback = prob.shifted, f"{status}/{FALLBACK_SHIFTED}"
         else:
+            # Brake as hard as the polytope allows without reversing within one period; the
+            # broadcast plan brakes for that period and then hovers (u = 0).
             brake = self.thrust.toward(np.zeros(3), -v / self.config.Ts)
-            dU = np.concatenate([brake - self._u_prev, np.zeros(nc - 3)])
+            dU = np.zeros(nc)
+            dU[:3] = brake - self._u_prev
+            if nc > 3:
+                dU[3:6] = -brake
             fallback = f"{status}/{FALLBACK_BRAKE}"
         if fallback is not None:
             log.info("vehicle %d at t = %.3f s: fallback %s", self.index, t, fallback)
