@@ -199,7 +199,6 @@ class FormationEnv(gymnasium.Env[dict[str, Any], NDArray[np.float32]]):
         }
         self.observation_space = spaces.Dict(dict(self._observation_boxes))
         self._pushes: list[tuple[int, NDArray[np.float64], float]] = []
-        self._trails: list[list[NDArray[np.float64]]] = [[] for _ in range(n)]
         self._renderer: FrameRenderer | None = None
 
     # ------------------------------------------------------------------ Gymnasium API
@@ -211,7 +210,6 @@ class FormationEnv(gymnasium.Env[dict[str, Any], NDArray[np.float32]]):
         super().reset(seed=seed)
         self.sim.reset(seed=int(self.np_random.integers(2**31 - 1)))
         self._pushes = []
-        self._trails = [[self.sim.world.position(i)] for i in range(self.n_vehicles)]
         return self._observation(), {"time": self.sim.time}
 
     def step(self, action: ArrayLike) -> tuple[Observation, float, bool, bool, dict[str, Any]]:
@@ -219,8 +217,6 @@ class FormationEnv(gymnasium.Env[dict[str, Any], NDArray[np.float32]]):
         report = self.sim.step(self._overrides(np.asarray(action, dtype=float)))
         world = self.sim.world
         positions = np.array([world.position(i) for i in range(self.n_vehicles)])
-        for i, trail in enumerate(self._trails):
-            trail.append(positions[i])
         out_of_arena = (
             np.any(positions[:, :2] < self._arena_low[:2], axis=1)
             | np.any(positions[:, :2] > self._arena_high[:2], axis=1)
@@ -251,7 +247,7 @@ class FormationEnv(gymnasium.Env[dict[str, Any], NDArray[np.float32]]):
             )
         uses_mpc = self.control_mode in ("formation", "position")
         predictions = self.sim.predictions if uses_mpc else []
-        return self._renderer.render([np.array(t) for t in self._trails], predictions).copy()
+        return self._renderer.render(self.sim.trails(), predictions).copy()
 
     def close(self) -> None:
         """Free the renderer; may be called more than once."""
@@ -278,6 +274,15 @@ class FormationEnv(gymnasium.Env[dict[str, Any], NDArray[np.float32]]):
         if not (math.isfinite(duration) and duration > 0.0):
             raise ValueError(f"duration must be a positive time (s), got {duration}")
         self._pushes.append((vehicle, value, self.sim.time + duration))
+
+    def position_action(self, targets: ArrayLike) -> NDArray[np.float32]:
+        """The ``position``-mode action that commands CoM ``targets`` (n, 3) (m, world frame);
+        targets outside the arena map outside [-1, 1] and are clipped by ``step``."""
+        goal = np.asarray(targets, dtype=float)
+        if goal.shape != (self.n_vehicles, 3):
+            raise ValueError(f"targets must have shape ({self.n_vehicles}, 3), got {goal.shape}")
+        scaled = 2.0 * (goal - self._arena_low) / (self._arena_high - self._arena_low) - 1.0
+        return scaled.astype(np.float32)
 
     # ------------------------------------------------------------------ internals
 

@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
 import warnings
+from pathlib import Path
 
 import gymnasium
 import numpy as np
@@ -12,6 +16,7 @@ from gymnasium.utils.env_checker import check_env
 import mjformation  # noqa: F401  (registers mjformation/Formation-v0)
 from mjformation.config import Gusts, Scenario, load_scenario
 from mjformation.env import ARENA_PENALTY, CONTACT_PENALTY, CONTROL_MODES, FormationEnv
+from mjformation.render import read_video
 
 ENV_ID = "mjformation/Formation-v0"
 SMALL = {"width": 160, "height": 120}
@@ -214,3 +219,29 @@ def test_bad_arguments_name_the_field() -> None:
     assert env.render() is None  # render_mode None
     env.close()
     env.close()
+
+
+def test_scripted_flight_example_runs_headless(tmp_path: Path) -> None:
+    """The example as a user runs it from a fresh clone (no MUJOCO_GL set, no display): exit
+    status 0 (no contact other than touchdowns) and a 1 s x 30 fps MP4 that is not blank."""
+    script = Path(__file__).resolve().parents[1] / "examples" / "scripted_flight.py"
+    env = {
+        k: v
+        for k, v in os.environ.items()
+        if k not in ("MUJOCO_GL", "PYOPENGL_PLATFORM", "DISPLAY", "WAYLAND_DISPLAY")
+    }
+    output = tmp_path / "flight.mp4"
+    args = ["--output", str(output), "--duration", "1", "--no-progress"]
+    result = subprocess.run(
+        [sys.executable, str(script), *args, "--width", "160", "--height", "120"],
+        env=env,
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert "other contacts: 0" in result.stdout
+    video, info = read_video(output)
+    assert video.shape == (30, 120, 160, 3) and info.fps == pytest.approx(30.0)
+    assert float(video[-1].std()) > 10.0
