@@ -22,6 +22,7 @@ is recorded in :attr:`SolveStats.fallback`, nothing is raised.
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
 import time
@@ -266,27 +267,29 @@ class MPCStep:
 
 @dataclass(frozen=True)
 class MPCProblem:
-    """One period's optimization problem and what the controller derives from it.
+    """One period's optimization problem; the MIQP itself is assembled on first access, so
+    periods settled by the unconstrained minimizer never build it.
 
     Attributes:
-        miqp: the MIQP over ``x = [dU (3M,); binaries (6 per group)]``.
-        face_hint: per disjunction, the face expected to hold (-1 = unknown).
-        incumbent: the previous plan shifted by one step as a full ``x``, when it satisfies
-            every row; else None.
-        cost_constant: ``(F - Rd)' Q (F - Rd)``; cost (65) = ``miqp.objective(x) + this``.
+        model: the prediction model.
+        hessian: (3M, 3M) ``H`` with cost (65) ``= dU' H dU + 2 lin' dU + cost_constant``.
+        lin: (3M,) linear term of the cost (m).
+        cost_constant: ``(F - Rd)' Q (F - Rd)`` (m^2).
         xi: (9,) incremental state ``[x(k) - x(k-1); y(k)]``.
         free: (3N,) free response ``F = Phi xi`` (m).
         thrust: thrust-polytope rows on ``dU``.
         arena: arena rows on ``dU``.
-        groups: exclusion boxes, one disjunction each.
+        groups: exclusion boxes, one "at least one face" group each.
         obstacle_groups: mask (g,) of the groups that come from obstacles.
         unconstrained: (3M,) minimizer of (65) without constraints.
         shifted: (3M,) previous plan shifted by one step, or None after reset/braking.
+        face_guess: (g,) face (0..5) expected to hold per group: the previous period's face at
+            the same absolute step, else the face the shifted plan satisfies best, else -1.
     """
 
-    miqp: MIQP
-    face_hint: tuple[int, ...]
-    incumbent: Array | None
+    model: PredictionModel
+    hessian: Array
+    lin: Array
     cost_constant: float
     xi: Array
     free: Array
@@ -296,6 +299,96 @@ class MPCProblem:
     obstacle_groups: NDArray[np.bool_]
     unconstrained: Array
     shifted: Array | None
+    face_guess: NDArray[np.int64]
+
+    @functools.cached_property
+    def _layout(self) -> tuple[MIQP, tuple[int, ...], Array | None]:
+        return _assemble(self)
+
+    @property
+    def miqp(self) -> MIQP:
+        """The MIQP over ``x = [dU (3M,); one binary per active face of each group with two
+        or more active faces]``; groups with one active face are plain rows."""
+        return self._layout[0]
+
+    @property
+    def face_hint(self) -> tuple[int, ...]:
+        """Per disjunction of :attr:`miqp`, the position of the guessed face among its rows
+        (-1 = unknown)."""
+        return self._layout[1]
+
+    @property
+    def incumbent(self) -> Array | None:
+        """The shifted plan as a full ``x`` when it satisfies every row, else None."""
+        return self._layout[2]
+
+    def cost(self, dU: Array) -> float:
+        """Cost (65) of the increments ``dU`` (m^2)."""
+        return float(dU @ self.hessian @ dU + 2.0 * self.lin @ dU + self.cost_constant)
+
+
+def _assemble(prob: MPCProblem) -> tuple[MIQP, tuple[int, ...], Array | None]:
+    """Rows ``[thrust; arena; single faces; disjunction faces; cardinality]`` over
+    ``x = [dU; binaries]``, the face hints and the shifted plan as incumbent."""
+    groups, thrust, arena = prob.groups, prob.thrust, prob.arena
+    nc = prob.lin.size
+    a, lo = groups.face_rows(prob.model, prob.free)
+    n_active = groups.active.sum(axis=1)
+    one = np.flatnonzero(n_active == 1)  # a single face left: a plain row, no binary
+    one_face = np.argmax(groups.active[one], axis=1)
+    multi = np.flatnonzero(n_active > 1)
+    mg, mf = np.nonzero(groups.active[multi])  # binaries: (group in multi, face), sorted
+    gi, nb, nd = multi[mg], mg.size, multi.size
+    first_face = thrust.A.shape[0] + arena.A.shape[0] + one.size
+    face_row = first_face + np.arange(nb)
+    local_col = np.arange(nb)
+    bin_part = sp.csc_matrix(
+        (
+            np.concatenate([groups.big_m[gi, mf], np.ones(nb)]),
+            (np.concatenate([face_row, first_face + nb + mg]), np.tile(local_col, 2)),
+        ),
+        shape=(first_face + nb + nd, nb),
+    )
+    A_cont = np.vstack([thrust.A, arena.A, a[one, one_face], a[gi, mf], np.zeros((nd, nc))])
+    A = sp.hstack([sp.csc_matrix(A_cont), bin_part], format="csc")
+    lower = np.concatenate([thrust.l, arena.l, lo[one, one_face], lo[gi, mf], np.full(nd, -np.inf)])
+    upper = np.concatenate(
+        [thrust.u, arena.u, np.full(one.size + nb, np.inf), n_active[multi] - 1.0]
+    )
+    P = sp.block_diag([2.0 * prob.hessian, sp.csc_matrix((nb, nb))])
+    q = np.concatenate([2.0 * prob.lin, np.zeros(nb)])
+    bounds = np.searchsorted(mg, np.arange(nd + 1))  # binaries of disjunction k
+    disjunctions = tuple(
+        Disjunction(
+            binaries=nc + local_col[bounds[k] : bounds[k + 1]],
+            rows=face_row[bounds[k] : bounds[k + 1]],
+        )
+        for k in range(nd)
+    )
+    miqp = MIQP(P, q, A, lower, upper, binary=nc + local_col, disjunctions=disjunctions)
+    guess = prob.face_guess
+    hint = tuple(
+        int(groups.active[g, : guess[g]].sum())
+        if guess[g] >= 0 and groups.active[g, guess[g]]
+        else -1
+        for g in multi
+    )
+    incumbent = None
+    if prob.shifted is not None:
+        slack = groups.slack(prob.model, prob.free, prob.shifted)
+        if _meets(thrust, arena, slack, prob.shifted):
+            binaries = np.ones(nb)
+            binaries[mf == np.argmax(slack, axis=1)[gi]] = 0.0
+            incumbent = np.concatenate([prob.shifted, binaries])
+    return miqp, hint, incumbent
+
+
+def _meets(thrust: Rows, arena: Rows, slack: Array, dU: Array) -> bool:
+    """Whether ``dU`` meets the thrust and arena rows and, per group, the face with ``slack``
+    (g, 6) >= 0, all to :data:`VALID_TOL`."""
+    if max(thrust.violation(dU), arena.violation(dU)) > VALID_TOL:
+        return False
+    return bool(np.all(slack.max(axis=1, initial=-np.inf) >= -VALID_TOL))
 
 
 class MPCController:
@@ -396,64 +489,14 @@ class MPCController:
         if self._plan is not None:
             shifted = np.concatenate([self._plan[3:], np.zeros(3)])
 
-        nc = 3 * c.M
-        a, lo = groups.face_rows(model, free)
-        n_active = groups.active.sum(axis=1)
-        one = np.flatnonzero(n_active == 1)  # a single face left: a plain row, no binary
-        one_face = np.argmax(groups.active[one], axis=1)
-        multi = np.flatnonzero(n_active > 1)
-        mg, mf = np.nonzero(groups.active[multi])  # binaries: (group in multi, face), sorted
-        gi, nb, nd = multi[mg], mg.size, multi.size
-        first_face = thrust.A.shape[0] + arena.A.shape[0] + one.size
-        face_row = first_face + np.arange(nb)
-        local_col = np.arange(nb)
-        bin_part = sp.csc_matrix(
-            (
-                np.concatenate([groups.big_m[gi, mf], np.ones(nb)]),
-                (np.concatenate([face_row, first_face + nb + mg]), np.tile(local_col, 2)),
-            ),
-            shape=(first_face + nb + nd, nb),
-        )
-        A_cont = np.vstack([thrust.A, arena.A, a[one, one_face], a[gi, mf], np.zeros((nd, nc))])
-        A = sp.hstack([sp.csc_matrix(A_cont), bin_part], format="csc")
-        lower = np.concatenate(
-            [thrust.l, arena.l, lo[one, one_face], lo[gi, mf], np.full(nd, -np.inf)]
-        )
-        upper = np.concatenate(
-            [thrust.u, arena.u, np.full(one.size + nb, np.inf), n_active[multi] - 1.0]
-        )
-        P = sp.block_diag([2.0 * self._hessian, sp.csc_matrix((nb, nb))])
-        q = np.concatenate([2.0 * lin, np.zeros(nb)])
-        bounds = np.searchsorted(mg, np.arange(nd + 1))  # binaries of disjunction k
-        disjunctions = tuple(
-            Disjunction(
-                binaries=nc + local_col[bounds[k] : bounds[k + 1]],
-                rows=face_row[bounds[k] : bounds[k + 1]],
-            )
-            for k in range(nd)
-        )
-        miqp = MIQP(P, q, A, lower, upper, binary=nc + local_col, disjunctions=disjunctions)
-
-        # Face hints (previous period's faces at the same absolute step, else the face the
-        # shifted plan satisfies best), as positions among each disjunction's active faces.
         guess = np.array([self._faces.get(key, -1) for key in groups.keys], dtype=np.int64)
-        incumbent = None
         if shifted is not None:
-            slack = groups.slack(model, free, shifted)
-            shifted_faces = np.argmax(slack, axis=1)
-            guess = np.where(guess < 0, shifted_faces, guess)
-            if self._meets(thrust, arena, slack, shifted):
-                binaries = np.ones(nb)
-                binaries[mf == shifted_faces[gi]] = 0.0
-                incumbent = np.concatenate([shifted, binaries])
-        hint = []
-        for g in multi:
-            face = int(guess[g])
-            hint.append(int(groups.active[g, :face].sum()) if groups.active[g, face] else -1)
+            best = np.argmax(groups.slack(model, free, shifted), axis=1)
+            guess = np.where(guess < 0, best, guess)
         return MPCProblem(
-            miqp=miqp,
-            face_hint=tuple(hint),
-            incumbent=incumbent,
+            model=model,
+            hessian=self._hessian,
+            lin=lin,
             cost_constant=cost_constant,
             xi=xi,
             free=free,
@@ -463,6 +506,7 @@ class MPCController:
             obstacle_groups=is_obstacle,
             unconstrained=unconstrained,
             shifted=shifted,
+            face_guess=guess,
         )
 
     def step(
@@ -482,12 +526,14 @@ class MPCController:
         status, nodes, iters, solver_time = Status.OPTIMAL.value, 0, 0, 0.0
         fallback: str | None = None
         solved: Array | None = None
+        binaries, rows = 0, 0
         if self._feasible(prob, prob.unconstrained, obstacles_only=False):
             solved = prob.unconstrained
         elif not prob.groups.satisfiable.all():
             status = Status.INFEASIBLE.value  # no reachable point clears one of the boxes
         else:
             res = self.solver.solve(prob.miqp, incumbent=prob.incumbent, face_hint=prob.face_hint)
+            binaries, rows = int(prob.miqp.binary.size), prob.miqp.m
             status, nodes, iters = res.status.value, res.nodes, res.qp_iterations
             solver_time = res.solve_time
             if res.x is not None and res.status in (Status.OPTIMAL, Status.FEASIBLE):
@@ -511,7 +557,6 @@ class MPCController:
         u = self.thrust.toward(np.zeros(3), self._u_prev + dU[:3])
         dU = np.concatenate([u - self._u_prev, dU[3:]])
         predicted = np.vstack([p, self.model.positions(prob.xi, dU)])
-        objective = float(prob.miqp.objective(np.concatenate([dU, np.zeros(prob.miqp.n - nc)])))
         faces = np.argmax(prob.groups.slack(self.model, prob.free, dU), axis=1)
         self._faces = {key: int(f) for key, f in zip(prob.groups.keys, faces, strict=True)}
         self._plan = None if fallback is not None and fallback.endswith(FALLBACK_BRAKE) else dU
@@ -524,10 +569,10 @@ class MPCController:
             solve_time_s=time.perf_counter() - start,
             nodes=nodes,
             qp_iterations=iters,
-            objective=objective + prob.cost_constant,
+            objective=prob.cost(dU),
             fallback=fallback,
-            binaries=int(prob.miqp.binary.size),
-            rows=prob.miqp.m,
+            binaries=binaries,
+            rows=rows,
             solver_time_s=solver_time,
         )
         f = self.config.mass * (u + np.array([0.0, 0.0, self.config.g]))
@@ -539,13 +584,7 @@ class MPCController:
         slack = prob.groups.slack(self.model, prob.free, dU)
         if obstacles_only:
             slack = slack[prob.obstacle_groups]
-        return self._meets(prob.thrust, prob.arena, slack, dU)
-
-    @staticmethod
-    def _meets(thrust: Rows, arena: Rows, slack: Array, dU: Array) -> bool:
-        if max(thrust.violation(dU), arena.violation(dU)) > VALID_TOL:
-            return False
-        return bool(np.all(slack.max(axis=1, initial=-np.inf) >= -VALID_TOL))
+        return _meets(prob.thrust, prob.arena, slack, dU)
 
     def _groups(
         self,
