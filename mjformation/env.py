@@ -92,6 +92,11 @@ class FormationEnv(gymnasium.Env[dict[str, Any], NDArray[np.float32]]):
           point the reward measures tracking against (the scenario's, never shifted).
         - ``obstacles`` (m, 6): each box's lower then upper corner at time t (m).
 
+        Each is clipped to its bounds: positions to the arena grown by ``POSITION_MARGIN``,
+        velocities to ``SPEED_LIMIT``, body rates to ``BODY_RATE_LIMIT`` per component: bounds
+        well beyond what a vehicle reaches inside the arena (full thrust straight up from the
+        floor leaves it through the top at about 23 m/s).
+
     Reward (each term in ``info["reward_terms"]``, their sum returned):
         - ``tracking``: minus the mean distance of the vehicles from their targets (m).
         - ``safety``: minus the sum over vehicle-obstacle and vehicle-pair clearances ``c``
@@ -113,6 +118,9 @@ class FormationEnv(gymnasium.Env[dict[str, Any], NDArray[np.float32]]):
     ``solver_status`` (n,) strings (``"not_run"`` when no MPC ran), ``solver_nodes``,
     ``solver_fallback`` (None or the fallback's name); ``solve_time_s`` (n,) wall seconds when
     ``solve_times_in_info``; ``reward_terms``.
+
+    Scripting: :meth:`push` adds a timed external force on one vehicle (a gust);
+    :meth:`position_action` turns CoM targets in metres into a ``position``-mode action.
 
     Randomness: ``reset(seed=...)`` seeds ``np_random``, from which each episode draws the
     simulation seed (gusts, message loss); the scenario's own ``seed`` is not used. Two
