@@ -113,6 +113,32 @@ def test_obstacle_on_the_path_to_a_step_target() -> None:
     assert np.linalg.norm(state.p - target) <= 0.02
 
 
+@pytest.mark.parametrize("faces", [4, 8, 16])
+def test_thrust_polytope_is_inside_the_limits_and_tight_at_its_vertices(faces: int) -> None:
+    config = dataclasses.replace(CONFIG, pyramid_faces=faces)
+    poly = MPCController(config, [], 0).thrust
+    gravity = np.array([0.0, 0.0, config.g])
+    rng = np.random.default_rng(3)
+    u = rng.uniform(poly.u_lower, poly.u_upper, size=(20000, 3))
+    inside = u[np.all(u @ poly.H.T <= poly.h, axis=1)]
+    assert len(inside) > 2000
+    f = config.mass * (inside + gravity)
+    magnitude = np.linalg.norm(f, axis=1)
+    assert np.all(np.degrees(np.arccos(f[:, 2] / magnitude)) <= config.tilt_max_deg)
+    assert np.all((magnitude >= config.thrust_min) & (magnitude <= config.thrust_max))
+    # vertices on the true limits: full thrust at full tilt on an edge (azimuth 0), full
+    # thrust straight up (both leave through a cap when scaled up), full tilt at f_z = f_min
+    # (leaves through the floor when scaled down)
+    tilt = np.radians(config.tilt_max_deg)
+    for f_vertex, scale in (
+        (config.thrust_max * np.array([np.sin(tilt), 0.0, np.cos(tilt)]), 1.0 + 1e-6),
+        (np.array([0.0, 0.0, config.thrust_max]), 1.0 + 1e-6),
+        (config.thrust_min * np.array([np.tan(tilt), 0.0, 1.0]), 1.0 - 1e-6),
+    ):
+        assert abs(poly.violation(f_vertex / config.mass - gravity)) <= 1e-12
+        assert poly.violation(scale * f_vertex / config.mass - gravity) > 0.0
+
+
 def test_head_on_swap_keeps_the_rectangular_separation() -> None:
     config = CONFIG
     starts = [np.array([0.0, 0.0, 1.0]), np.array([3.0, 0.1, 1.0])]
