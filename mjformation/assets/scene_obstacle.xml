@@ -12,7 +12,7 @@
     <global offwidth="1280" offheight="720" azimuth="-60" elevation="-25"/>
     <headlight ambient="0.3 0.3 0.3" diffuse="0.5 0.5 0.5" specular="0.1 0.1 0.1"/>
     <map znear="0.01" zfar="200"/>
-    <quality shadowsize="4096"/>
+    <quality shadowsize="1024"/>
   </visual>
 
   <default>

@@ -1,0 +1,3 @@
+"""Import mjformation first so MUJOCO_GL=egl is set before any test module imports mujoco."""
+
+import mjformation  # noqa: F401
