@@ -13,6 +13,7 @@ from numpy.typing import NDArray
 
 from mjformation.miqp.dual_bound import LagrangianBound
 from mjformation.miqp.exact_qp import ExactSolution, ExactSolveError, solve_exact
+from mjformation.miqp.node_dense import DenseNodeQP
 from mjformation.miqp.node_qp import NodeQP
 from mjformation.miqp.problem import MIQP
 from mjformation.miqp.search_space import Decisions, Leaf
@@ -41,7 +42,7 @@ class BinarySpace:
         self._u0 = np.concatenate([prob.u, np.ones(nb)])
         box_rows = np.full(prob.n, -1, dtype=np.int64)
         box_rows[self._bin] = m + np.arange(nb)
-        self.qp = NodeQP(prob.P, prob.q, a_aug, self._l0, self._u0)
+        self.qp: NodeQP | DenseNodeQP = NodeQP(prob.P, prob.q, a_aug, self._l0, self._u0)
         self.bound = LagrangianBound(prob.P, prob.q, a_aug, box_rows)
         self._p_dense = prob.P.toarray()
         self._a_dense = a_aug.toarray()

@@ -42,6 +42,9 @@ from mjformation.miqp.search_space import Decisions, Leaf, SearchSpace
 
 logger = logging.getLogger(__name__)
 
+#: Largest condensed QP (continuous variables) that "auto" hands to the dense node solver.
+DENSE_MAX_VARS = 60
+
 
 @dataclass(frozen=True)
 class _Node:
@@ -128,6 +131,8 @@ class _Search:
                 return
         else:
             lb = max(node.bound, space.bound.evaluate(y, l, u))
+        if sol.status is NodeStatus.INFEASIBLE and sol.exact:
+            return  # infeasible, proven by the active-set node solve
         if sol.status is not NodeStatus.SOLVED:
             resolved, exact = self._exact(node.decisions)
             if resolved and exact is None:
@@ -146,17 +151,18 @@ class _Search:
             leaf = self._leaf(cand)
             if self._settled(lb, leaf):
                 return
-            resolved, exact = self._exact(node.decisions)
-            if resolved and exact is None:
-                return
-            if exact is not None:
-                lb = max(lb, space.bound.evaluate(exact.y, l, u))
-                x = exact.x
-                cand_exact = space.candidate(x, node.decisions)
-                if cand_exact is not None and not np.array_equal(cand_exact, cand):
-                    leaf = self._leaf(cand_exact)
-                if self._settled(lb, leaf):
+            if not sol.exact:
+                resolved, exact = self._exact(node.decisions)
+                if resolved and exact is None:
                     return
+                if exact is not None:
+                    lb = max(lb, space.bound.evaluate(exact.y, l, u))
+                    x = exact.x
+                    cand_exact = space.candidate(x, node.decisions)
+                    if cand_exact is not None and not np.array_equal(cand_exact, cand):
+                        leaf = self._leaf(cand_exact)
+                    if self._settled(lb, leaf):
+                        return
         self._branch(node, x, y, lb)
 
     def _exact(self, decisions: Decisions) -> tuple[bool, ExactSolution | None]:
@@ -225,6 +231,10 @@ class BranchAndBound:
         sat_tol: row violation under which a relaxed point counts as satisfying a face.
         feas_tol: acceptance tolerance of incumbents in the original rows and integrality.
         use_disjunctions: branch on faces when the MIQP's disjunction hints allow it.
+        node_solver: node relaxations of the face search by "dense" (DAQP active set,
+            exact, warm-started from the parent's active set), "osqp", or "auto" (dense when
+            the condensed QP has at most :data:`DENSE_MAX_VARS` variables). Binary
+            branching always uses OSQP.
     """
 
     def __init__(
@@ -236,6 +246,7 @@ class BranchAndBound:
         sat_tol: float = 1e-5,
         feas_tol: float = 1e-6,
         use_disjunctions: bool = True,
+        node_solver: str = "auto",
     ) -> None:
         if time_limit is not None and not time_limit > 0.0:
             raise ValueError(f"BranchAndBound: time_limit must be > 0 s or None, got {time_limit}")
@@ -249,7 +260,13 @@ class BranchAndBound:
         self.int_tol = int_tol
         self.sat_tol = sat_tol
         self.feas_tol = feas_tol
+        if node_solver not in ("auto", "dense", "osqp"):
+            raise ValueError(
+                "BranchAndBound: node_solver must be 'auto', 'dense' or 'osqp', "
+                f"got {node_solver!r}"
+            )
         self.use_disjunctions = use_disjunctions
+        self.node_solver = node_solver
 
     def _space(self, prob: MIQP, face_hint: Sequence[int] | None) -> SearchSpace:
         """Face space when the disjunctions condense the MIQP, binary space otherwise."""
@@ -260,7 +277,10 @@ class BranchAndBound:
                 logger.info("binary branching: disjunctions not usable (%s)", err)
             else:
                 hint = _check_hint(prob, face_hint)
-                return FaceSpace(prob, cond, hint, self.sat_tol, self.feas_tol)
+                dense = self.node_solver == "dense" or (
+                    self.node_solver == "auto" and cond.q.size <= DENSE_MAX_VARS
+                )
+                return FaceSpace(prob, cond, hint, self.sat_tol, self.feas_tol, dense)
         return BinarySpace(prob, self.int_tol, self.feas_tol)
 
     def solve(

@@ -8,9 +8,9 @@ disjunction "for every group, at least one face holds":
 
     feasible (x_c, b)  <=>  every relaxed row holds (b = 1) and, per group, some face row holds.
 
-:func:`condense` checks that structure and returns the continuous QP data; a node of the
-face search enforces the chosen faces' rows and the relaxed rows of all others (the exact
-projection of ``b in {0, 1}``, since ``b = 0`` implies the relaxed row). A face-complete point
+:func:`condense` checks that structure and returns the continuous QP data. With one face
+chosen per disjunction, enforcing the chosen rows and the relaxed rows of all others is the
+exact projection of ``b in {0, 1}`` (``b = 0`` implies the relaxed row). A face-complete point
 maps back to binaries by "chosen face 0, others 1".
 """
 
@@ -38,8 +38,8 @@ class Condensation:
 
     Attributes:
         cont: (n_c,) indices of the continuous variables in the MIQP.
-        P, q: condensed cost over ``x[cont]``.
-        A: (m_c, n_c) rows: first the rows without binaries, then one row per face.
+        P, q: condensed cost over ``x[cont]`` (dense: condensed QPs are small).
+        A: (m_c, n_c) dense rows: first the rows without binaries, then one row per face.
         l_base, u_base: (m_c,) bounds with every face relaxed (``b = 1``).
         face_row: (F,) row of each face in ``A``.
         face_l, face_u: (F,) bounds of each face when enforced (``b = 0``).
@@ -48,9 +48,9 @@ class Condensation:
     """
 
     cont: NDArray[np.int64]
-    P: sp.csc_matrix
+    P: NDArray[np.float64]
     q: NDArray[np.float64]
-    A: sp.csc_matrix
+    A: NDArray[np.float64]
     l_base: NDArray[np.float64]
     u_base: NDArray[np.float64]
     face_row: NDArray[np.int64]
@@ -78,23 +78,20 @@ def condense(prob: MIQP) -> Condensation:
     if not prob.disjunctions:
         raise NotCondensable("MIQP has no disjunctions")
     binary = prob.binary
+    sizes = np.array([d.binaries.size for d in prob.disjunctions])
+    face_binary = np.concatenate([np.asarray(d.binaries) for d in prob.disjunctions])
+    face_rows = np.concatenate([np.asarray(d.rows) for d in prob.disjunctions])
+    group = np.repeat(np.arange(sizes.size), sizes)
+    table = np.full((sizes.size, int(sizes.max())), -1, dtype=np.int64)
+    starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    table[group, np.arange(face_binary.size) - starts[group]] = np.arange(face_binary.size)
     owner = np.full(prob.n, -1)
-    face_of_binary = np.full(prob.n, -1)
-    face_binary: list[int] = []
-    face_rows_miqp: list[int] = []
-    table = np.full((len(prob.disjunctions), max(d.binaries.size for d in prob.disjunctions)), -1)
-    for k, dis in enumerate(prob.disjunctions):
-        for p, (b, r) in enumerate(zip(dis.binaries, dis.rows, strict=True)):
-            if owner[b] >= 0:
-                raise NotCondensable(f"binary {b} belongs to two disjunctions ({owner[b]}, {k})")
-            owner[b] = k
-            face_of_binary[b] = len(face_binary)
-            table[k, p] = len(face_binary)
-            face_binary.append(int(b))
-            face_rows_miqp.append(int(r))
+    if np.unique(face_binary).size != face_binary.size:
+        raise NotCondensable("a binary belongs to two disjunctions (or twice to one)")
+    owner[face_binary] = group
     if np.any(owner[binary] < 0):
         raise NotCondensable(f"binary {int(binary[owner[binary] < 0][0])} is in no disjunction")
-    if len(set(face_rows_miqp)) != len(face_rows_miqp):
+    if np.unique(face_rows).size != face_rows.size:
         raise NotCondensable("a row is the face of two binaries")
     p_csc = prob.P.tocsc()
     if p_csc[:, binary].nnz or np.any(prob.q[binary] != 0.0):
@@ -102,83 +99,91 @@ def condense(prob: MIQP) -> Condensation:
     cont = np.setdiff1d(np.arange(prob.n), binary)
     if cont.size == 0:
         raise NotCondensable("no continuous variables")
-    a_csr = prob.A.tocsr()
-    a_bin = a_csr[:, binary].tocsr()
-    a_cont = a_csr[:, cont].tocsr()
+    a_csc = prob.A.tocsc()
+    a_bin = a_csc[:, binary].tocsr()
+    a_bin.sum_duplicates()
+    a_cont = a_csc[:, cont].toarray()
     is_face = np.zeros(prob.m, dtype=bool)
-    is_face[face_rows_miqp] = True
+    is_face[face_rows] = True
     bin_row_nnz = np.diff(a_bin.indptr)
-    plain_rows = np.flatnonzero((bin_row_nnz == 0) & ~is_face)
-    face_l = np.empty(len(face_binary))
-    face_u = np.empty(len(face_binary))
-    relax_l = np.empty(len(face_binary))
-    relax_u = np.empty(len(face_binary))
-    for f, (b, r) in enumerate(zip(face_binary, face_rows_miqp, strict=True)):
-        cols = binary[a_bin.indices[a_bin.indptr[r] : a_bin.indptr[r + 1]]]
-        if cols.size != 1 or cols[0] != b:
-            raise NotCondensable(f"face row {r} must hold exactly its own binary {b}")
-        big_m = float(a_csr[r, b])
-        lo, hi = prob.l[r], prob.u[r]
-        face_l[f], face_u[f] = lo, hi
-        if np.isinf(hi) and big_m > 0.0:
-            relax_l[f], relax_u[f] = lo - big_m, hi
-        elif np.isinf(lo) and big_m < 0.0:
-            relax_l[f], relax_u[f] = lo, hi - big_m
-        else:
-            raise NotCondensable(f"face row {r} is not a one-sided row relaxed by its big-M")
-    guarded: set[int] = set()
-    for r in np.flatnonzero((bin_row_nnz > 0) & ~is_face):
-        k, rejects_none = _check_pattern_row(prob, a_csr, a_cont, owner, table, face_binary, int(r))
-        if rejects_none:
-            guarded.add(k)
-    unguarded = sorted(set(range(len(prob.disjunctions))) - guarded)
-    if unguarded:
+    bad = bin_row_nnz[face_rows] != 1
+    first = a_bin.indptr[face_rows]
+    col = binary[a_bin.indices[np.minimum(first, max(a_bin.nnz - 1, 0))]] if a_bin.nnz else first
+    bad |= col != face_binary
+    if np.any(bad):
+        f = int(np.argmax(bad))
         raise NotCondensable(
-            f"disjunction {unguarded[0]} has no row forbidding all faces relaxed "
-            "(add the cardinality row sum b <= K - 1)"
+            f"face row {face_rows[f]} must hold exactly its binary {face_binary[f]}"
         )
-    n_plain = plain_rows.size
-    A = sp.vstack([a_cont[plain_rows], a_cont[face_rows_miqp]], format="csc")
+    big_m = a_bin.data[first]
+    face_l, face_u = prob.l[face_rows], prob.u[face_rows]
+    geq = np.isinf(face_u) & (big_m > 0.0)
+    leq = np.isinf(face_l) & (big_m < 0.0)
+    if not np.all(geq | leq):
+        f = int(np.argmin(geq | leq))
+        raise NotCondensable(f"face row {face_rows[f]} is not one-sided and relaxed by its big-M")
+    relax_l = np.where(geq, face_l - big_m, face_l)
+    relax_u = np.where(leq, face_u - big_m, face_u)
+    _check_pattern_rows(
+        prob, a_bin, a_cont, owner[binary], sizes, np.flatnonzero((bin_row_nnz > 0) & ~is_face)
+    )
+    plain_rows = np.flatnonzero((bin_row_nnz == 0) & ~is_face)
     return Condensation(
         cont=cont,
-        P=p_csc[cont][:, cont].tocsc(),
+        P=p_csc[:, cont].toarray()[cont],
         q=prob.q[cont].copy(),
-        A=A,
+        A=a_cont[np.concatenate([plain_rows, face_rows])],
         l_base=np.concatenate([prob.l[plain_rows], relax_l]),
         u_base=np.concatenate([prob.u[plain_rows], relax_u]),
-        face_row=n_plain + np.arange(len(face_binary)),
+        face_row=plain_rows.size + np.arange(face_binary.size),
         face_l=face_l,
         face_u=face_u,
         table=table,
-        face_binary=np.asarray(face_binary, dtype=np.int64),
+        face_binary=face_binary.astype(np.int64),
     )
 
 
-def _check_pattern_row(
+def _check_pattern_rows(
     prob: MIQP,
-    a_csr: sp.csr_matrix,
-    a_cont: sp.csr_matrix,
+    a_bin: sp.csr_matrix,
+    a_cont: NDArray[np.float64],
     owner: NDArray[np.int64],
-    table: NDArray[np.int64],
-    face_binary: list[int],
-    r: int,
-) -> tuple[int, bool]:
-    """Check a binary-only row: it must accept every single-face pattern.
+    sizes: NDArray[np.int64],
+    rows: NDArray[np.int64],
+) -> None:
+    """Binary-only rows must accept every single-face pattern (that face's binary 0, the
+    rest of its disjunction 1), and each disjunction needs one that rejects "all 1".
 
-    Returns:
-        (disjunction of the row, whether the row rejects the all-relaxed pattern).
+    ``owner``: disjunction of each binary column of ``a_bin``.
     """
-    if a_cont[r].nnz:
+    if rows.size == 0:
+        raise NotCondensable("no row forbidding all faces relaxed (add sum b <= K - 1 rows)")
+    mixed = np.any(a_cont[rows] != 0.0, axis=1)
+    if np.any(mixed):
+        r = int(rows[np.argmax(mixed)])
         raise NotCondensable(f"row {r} mixes continuous variables and non-face binaries")
-    row = a_csr[r].toarray().ravel()
-    groups = np.unique(owner[np.flatnonzero(row)])
-    if groups.size != 1:
+    sub = a_bin[rows]
+    starts = sub.indptr[:-1]
+    groups = owner[sub.indices]
+    g_min = np.minimum.reduceat(groups, starts)
+    g_max = np.maximum.reduceat(groups, starts)
+    if np.any(g_min != g_max):
+        r = int(rows[np.argmax(g_min != g_max)])
         raise NotCondensable(f"row {r} couples binaries of several disjunctions")
-    k = int(groups[0])
-    bins = np.asarray(face_binary)[table[k][table[k] >= 0]]
-    ones = float(np.sum(row[bins]))
-    for b in bins:
-        value = ones - row[b]
-        if value < prob.l[r] - _PATTERN_TOL or value > prob.u[r] + _PATTERN_TOL:
-            raise NotCondensable(f"row {r} forbids enforcing a single face of disjunction {k}")
-    return k, bool(ones < prob.l[r] - _PATTERN_TOL or ones > prob.u[r] + _PATTERN_TOL)
+    ones = np.add.reduceat(sub.data, starts)  # row value with every face relaxed
+    partial = np.diff(sub.indptr) < sizes[g_min]  # faces absent from the row: coefficient 0
+    c_max = np.maximum(np.maximum.reduceat(sub.data, starts), np.where(partial, 0.0, -np.inf))
+    c_min = np.minimum(np.minimum.reduceat(sub.data, starts), np.where(partial, 0.0, np.inf))
+    lo, hi = prob.l[rows], prob.u[rows]
+    bad = (ones - c_max < lo - _PATTERN_TOL) | (ones - c_min > hi + _PATTERN_TOL)
+    if np.any(bad):
+        r = int(rows[np.argmax(bad)])
+        raise NotCondensable(f"row {r} forbids enforcing a single face of its disjunction")
+    rejects = (ones < lo - _PATTERN_TOL) | (ones > hi + _PATTERN_TOL)
+    guarded = np.zeros(sizes.size, dtype=bool)
+    guarded[g_min[rejects]] = True
+    if not np.all(guarded):
+        raise NotCondensable(
+            f"disjunction {int(np.argmin(guarded))} has no row forbidding all faces relaxed "
+            "(add the cardinality row sum b <= K - 1)"
+        )

@@ -39,17 +39,17 @@ class LagrangianBound:
 
     def __init__(
         self,
-        P: sp.csc_matrix,
+        P: sp.spmatrix | NDArray[np.float64],
         q: NDArray[np.float64],
-        A: sp.csc_matrix,
+        A: sp.spmatrix | NDArray[np.float64],
         box_rows: NDArray[np.int64],
         null_tol: float = 1e-10,
     ) -> None:
         n = q.size
         self._q = q
-        self._At = sp.csr_matrix(A.T)
+        self._At = sp.csr_matrix(A.T) if sp.issparse(A) else np.ascontiguousarray(A.T)
         self._null_tol = null_tol
-        dense_p = P.toarray()
+        dense_p = P.toarray() if sp.issparse(P) else np.asarray(P)
         cost_free = ~np.any(dense_p != 0.0, axis=0)
         boxed = cost_free & (box_rows >= 0)
         self._box_vars = np.flatnonzero(boxed)

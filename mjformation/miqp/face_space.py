@@ -1,21 +1,26 @@
 """Branching on which face of each big-M disjunction holds, over the condensed QP.
 
 The node QP is the continuous QP of :mod:`mjformation.miqp.condense`: rows without binaries
-always, every face row relaxed, the faces chosen by the node enforced. A disjunction whose
-faces the relaxed point already satisfies needs no decision: when that holds for all
-undecided disjunctions the point is integer-feasible (binaries: chosen face 0, others 1).
-Otherwise the most violated disjunction is split into one child per face, the caller's hinted
-face first, then the least violated.
+always, the faces chosen by the node enforced, all other face rows dropped (their big-M
+relaxed form only shrinks the relaxation; leaving it out keeps the node bound valid and the
+solve small). Leaves keep the relaxed rows, so incumbents satisfy every MIQP row.
+A disjunction whose faces the relaxed point already satisfies needs no decision: when that
+holds for all undecided disjunctions the point is integer-feasible (binaries: chosen face 0,
+others 1). Otherwise a violated disjunction is split into one child per face, the caller's
+hinted face first. Each child inherits a bound raised by the one-row dual step
+``delta^2 / (2 a'P^-1 a)`` (see :meth:`FaceSpace.branch`).
 """
 
 from __future__ import annotations
 
 import numpy as np
+import scipy.sparse as sp
 from numpy.typing import NDArray
 
 from mjformation.miqp.condense import Condensation
 from mjformation.miqp.dual_bound import LagrangianBound
 from mjformation.miqp.exact_qp import ExactSolution, ExactSolveError, solve_exact
+from mjformation.miqp.node_dense import DenseNodeQP
 from mjformation.miqp.node_qp import NodeQP
 from mjformation.miqp.problem import MIQP
 from mjformation.miqp.search_space import Decisions, Leaf
@@ -30,6 +35,7 @@ class FaceSpace:
         face_hint: (D,) expected face per disjunction, -1 where unknown.
         sat_tol: row violation under which a relaxed point counts as satisfying a face.
         feas_tol: acceptance tolerance of leaves in the original MIQP rows.
+        dense_nodes: solve node relaxations with the dense active-set solver instead of OSQP.
     """
 
     def __init__(
@@ -39,6 +45,7 @@ class FaceSpace:
         face_hint: NDArray[np.int64],
         sat_tol: float,
         feas_tol: float,
+        dense_nodes: bool,
     ) -> None:
         self._prob = prob
         self._c = cond
@@ -48,23 +55,39 @@ class FaceSpace:
         self._n_dis = cond.table.shape[0]
         self._valid = cond.table >= 0
         self._safe_table = np.where(self._valid, cond.table, 0)
-        self._a_face = cond.A.tocsr()[cond.face_row]
-        self.qp = NodeQP(cond.P, cond.q, cond.A, cond.l_base, cond.u_base)
+        self._a_face = cond.A[cond.face_row]
+        # Node relaxations drop the relaxed face rows (a weaker, still valid relaxation);
+        # leaves keep them (``l_base``, ``u_base``).
+        self._node_l = cond.l_base.copy()
+        self._node_u = cond.u_base.copy()
+        self._node_l[cond.face_row] = -np.inf
+        self._node_u[cond.face_row] = np.inf
+        self.qp: NodeQP | DenseNodeQP = (
+            DenseNodeQP(cond.P, cond.q, cond.A)
+            if dense_nodes
+            else NodeQP(
+                sp.csc_matrix(cond.P), cond.q, sp.csc_matrix(cond.A), self._node_l, self._node_u
+            )
+        )
         self.bound = LagrangianBound(
             cond.P, cond.q, cond.A, np.full(cond.q.size, -1, dtype=np.int64)
         )
-        self._p_dense = cond.P.toarray()
-        self._a_dense = cond.A.toarray()
 
     def root(self) -> Decisions:
         """No face chosen."""
         return np.full(self._n_dis, -1, dtype=np.int64)
 
     def node_bounds(self, decisions: Decisions) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Relaxed face rows, the chosen faces enforced."""
+        """Rows without binaries and the chosen faces; other face rows dropped (free)."""
+        return self._bounds(decisions, self._node_l, self._node_u)
+
+    def _bounds(
+        self, decisions: Decisions, l0: NDArray[np.float64], u0: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """``l0, u0`` with the chosen faces' rows enforced."""
         c = self._c
-        l = c.l_base.copy()
-        u = c.u_base.copy()
+        l = l0.copy()
+        u = u0.copy()
         decided = np.flatnonzero(decisions >= 0)
         faces = c.table[decided, decisions[decided]]
         l[c.face_row[faces]] = c.face_l[faces]
@@ -97,9 +120,10 @@ class FaceSpace:
         return complete
 
     def leaf(self, decisions: Decisions) -> Leaf | None:
-        """Condensed QP with the faces fixed, solved exactly, mapped back and checked."""
-        l, u = self.node_bounds(decisions)
-        sol = solve_exact(self._p_dense, self._c.q, self._a_dense, l, u)
+        """Condensed QP with the faces fixed and the others' big-M rows relaxed (``b = 1``),
+        solved exactly, mapped back and checked."""
+        l, u = self._bounds(decisions, self._c.l_base, self._c.u_base)
+        sol = solve_exact(self._c.P, self._c.q, self._c.A, l, u)
         if sol is None:
             return None
         x = self._c.full_x(self._prob, sol.x, decisions)
@@ -111,7 +135,7 @@ class FaceSpace:
     def exact_node(self, decisions: Decisions) -> ExactSolution | None:
         """Dense exact solve of the node relaxation."""
         l, u = self.node_bounds(decisions)
-        return solve_exact(self._p_dense, self._c.q, self._a_dense, l, u)
+        return solve_exact(self._c.P, self._c.q, self._c.A, l, u)
 
     def branch(self, x: NDArray[np.float64], decisions: Decisions) -> list[Decisions]:
         """One child per face of the most violated undecided disjunction."""

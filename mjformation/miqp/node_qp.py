@@ -55,13 +55,16 @@ class NodeSolution:
         status: see :class:`NodeStatus`.
         x: (n,) primal iterate.
         y: (m,) dual iterate, or the infeasibility certificate when INFEASIBLE.
-        iterations: ADMM iterations spent.
+        iterations: solver iterations spent.
+        exact: whether the answer is an exact KKT point (active-set solver): then its bound
+            needs no refinement and INFEASIBLE is proven.
     """
 
     status: NodeStatus
     x: NDArray[np.float64]
     y: NDArray[np.float64]
     iterations: int
+    exact: bool = False
 
 
 _SOLVED = {osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE}

@@ -16,6 +16,7 @@ from numpy.typing import NDArray
 
 from mjformation.miqp.dual_bound import LagrangianBound
 from mjformation.miqp.exact_qp import ExactSolution
+from mjformation.miqp.node_dense import DenseNodeQP
 from mjformation.miqp.node_qp import NodeQP
 
 Decisions = NDArray[np.int64]
@@ -37,7 +38,7 @@ class Leaf:
 class SearchSpace(Protocol):
     """Node relaxations, integer-feasibility detection, leaves and branching."""
 
-    qp: NodeQP
+    qp: NodeQP | DenseNodeQP
     bound: LagrangianBound
 
     def root(self) -> Decisions:
