@@ -35,6 +35,7 @@ from mjformation.obstacles import Box
 
 GAP = 1e-6
 TIME_LIMIT = 60.0
+SCIP_TIME_LIMIT = 30.0
 RESULTS = Path(__file__).parent / "results" / "mpc_miqp.json"
 OBSTACLE = Box("obstacle", np.array([-0.5, -0.5, 1.0]), np.array([0.5, 0.5, 3.0]))
 #: (start, target) per vehicle (m): vehicle 0 through the box, 1 and 2 across its path.
@@ -86,7 +87,7 @@ def run(periods: int, scip_every: int) -> list[Row]:
                 solve_cplex(prob.miqp, GAP, TIME_LIMIT),
             ]
             if k % scip_every == 0:
-                refs.append(solve_scip(prob.miqp, GAP, TIME_LIMIT))
+                refs.append(solve_scip(prob.miqp, GAP, SCIP_TIME_LIMIT))
             violation = prob.miqp.max_violation(ours.x) if ours.x is not None else np.inf
             rows.append(Row(name, k, ours, refs, violation))
             if k == 0:

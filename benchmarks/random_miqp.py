@@ -4,8 +4,9 @@ Problem ``(n, m, p)``: ``n`` variables of which the first ``p`` are binary, ``m`
 ``P = Pt Pt'`` with ``Pt`` (n x n) of density 0.7, ``q`` standard normal, ``A`` (m x n) of
 density 0.7 with standard normal entries, ``l ~ U[-2, -1]``, ``u ~ U[2, 3]``. Ten instances per
 size, seeded. Every instance is solved by our branch-and-bound, Gurobi (Threads = 1, within its
-200-variable licence), SCIP and CPLEX CE (within 1000 x 1000); the table reports the objective
-agreement with each reference and the time ratio ours / reference (median and p95).
+200-variable licence) and CPLEX CE (within 1000 x 1000), the first three of each size by SCIP
+(20 s limit); the table reports the objective agreement with each reference and the time ratio
+ours / reference (median and p95).
 
     .venv/bin/python -m benchmarks.random_miqp            # all sizes
     .venv/bin/python -m benchmarks.random_miqp --quick    # three sizes, three instances each
@@ -36,6 +37,10 @@ SIZES: tuple[tuple[int, int, int], ...] = (
 QUICK_SIZES = (SIZES[0], SIZES[3], SIZES[-1])
 GAP = 1e-6
 TIME_LIMIT = 60.0
+#: SCIP is orders of magnitude slower on these: it runs on the first instances of each size,
+#: with its own time limit (a capped SCIP time only flatters SCIP in the ratio).
+SCIP_INSTANCES = 3
+SCIP_TIME_LIMIT = 20.0
 RESULTS = Path(__file__).parent / "results" / "random_miqp.json"
 
 
@@ -60,7 +65,9 @@ def run(sizes: tuple[tuple[int, int, int], ...], instances: int) -> list[Row]:
         for k in range(instances):
             prob = random_miqp(n, m, p, seed=1000 * n + k)
             ours = solver.solve(prob)
-            refs = [f(prob, GAP, TIME_LIMIT) for f in (solve_gurobi, solve_scip, solve_cplex)]
+            refs = [solve_gurobi(prob, GAP, TIME_LIMIT), solve_cplex(prob, GAP, TIME_LIMIT)]
+            if k < SCIP_INSTANCES:
+                refs.append(solve_scip(prob, GAP, SCIP_TIME_LIMIT))
             violation = prob.max_violation(ours.x) if ours.x is not None else np.inf
             rows.append(Row(f"({n},{m},{p})", k, ours, refs, violation))
             print(rows[-1].line(), flush=True)

@@ -77,6 +77,11 @@ class BinarySpace:
             return None
         return np.where(free, rounded, decisions)
 
+    def rounded(self, x: NDArray[np.float64], decisions: Decisions) -> Decisions:
+        """Free binaries rounded to the nearer of 0 and 1."""
+        rounded = np.clip(np.rint(x[self._bin]), 0, 1).astype(np.int64)
+        return np.where(decisions < 0, rounded, decisions)
+
     def leaf(self, decisions: Decisions) -> Leaf | None:
         """Continuous QP with the binaries fixed, solved exactly, checked in the MIQP rows."""
         prob = self._prob
@@ -112,8 +117,9 @@ class BinarySpace:
         l, u = self.node_bounds(decisions)
         return solve_exact(self._p_dense, self._prob.q, self._a_dense, l, u)
 
-    def branch(self, x: NDArray[np.float64], decisions: Decisions) -> list[Decisions]:
-        """Two children on the most fractional free binary, the nearer value first."""
+    def branch(self, x: NDArray[np.float64], decisions: Decisions) -> list[tuple[Decisions, float]]:
+        """Two children on the most fractional free binary, the nearer value first (no bound
+        increment: the binary's box row already carries its multiplier)."""
         free = np.flatnonzero(decisions < 0)
         xb = np.clip(x[self._bin[free]], 0.0, 1.0)
         j = int(free[np.argmax(np.minimum(xb, 1.0 - xb))])
@@ -122,7 +128,7 @@ class BinarySpace:
         for value in (first, 1 - first):
             child = decisions.copy()
             child[j] = value
-            children.append(child)
+            children.append((child, 0.0))
         return children
 
     def decisions_of(self, x: NDArray[np.float64]) -> Decisions | None:

@@ -13,8 +13,9 @@ Algorithm (see :class:`BranchAndBound`):
   node whose bound does not settle it is re-solved exactly (DAQP active set) before it is
   declared infeasible or, when its relaxed point looks integer-feasible but the bound does
   not close it, to tighten the bound.
-* Incumbents: every leaf QP (binaries or faces fixed) is solved exactly and the point is
-  accepted only if it satisfies the original MIQP rows and integrality to ``feas_tol``.
+* Incumbents: the caller's point, the hinted faces, and (until there is one) rounding of
+  every relaxed point. Every leaf QP (binaries or faces fixed) is solved exactly and the point
+  is accepted only if it satisfies the original MIQP rows and integrality to ``feas_tol``.
 * Node selection: depth-first dive (hinted face or rounding direction first) until the first
   incumbent, best-bound after that (ties: deeper first, then creation order).
 * Limits: ``node_limit`` (deterministic) and ``time_limit`` (the only wall-clock decision).
@@ -147,6 +148,8 @@ class _Search:
             self._close_complete(node.decisions, lb)
             return
         cand = space.candidate(x, node.decisions)
+        if cand is None and np.isinf(self.ub):
+            self._leaf(space.rounded(x, node.decisions))  # rounding heuristic
         if cand is not None:
             leaf = self._leaf(cand)
             if self._settled(lb, leaf):
@@ -209,10 +212,19 @@ class _Search:
     def _branch(
         self, node: _Node, x: NDArray[np.float64], y: NDArray[np.float64], lb: float
     ) -> None:
-        """Queue the children; dive into the first while there is no incumbent."""
-        children = self.space.branch(x, node.decisions)
-        nodes = [_Node(lb, node.depth + 1, dec, x, y) for dec in children]
-        if np.isinf(self.ub):
+        """Queue the children (pruning those whose raised bound already exceeds the incumbent);
+        dive into the first while there is no incumbent."""
+        l, u = self.space.node_bounds(node.decisions)
+        g, x_dual = self.space.bound.evaluate_with_minimizer(y, l, u)
+        children = self.space.branch(x if x_dual is None else x_dual, node.decisions)
+        nodes = []
+        for dec, gain in children:
+            bound = lb if x_dual is None else max(lb, g + gain)
+            if bound >= self.ub - self.tol():
+                self.close(bound)
+                continue
+            nodes.append(_Node(bound, node.depth + 1, dec, x, y))
+        if nodes and np.isinf(self.ub):
             self.dive = nodes[0]
             nodes = nodes[1:]
         for child in nodes:

@@ -49,7 +49,7 @@ class LagrangianBound:
         self._q = q
         self._At = sp.csr_matrix(A.T) if sp.issparse(A) else np.ascontiguousarray(A.T)
         self._null_tol = null_tol
-        dense_p = P.toarray() if sp.issparse(P) else np.asarray(P)
+        dense_p = np.asarray(P.toarray()) if sp.issparse(P) else np.asarray(P)  # type: ignore[union-attr]
         cost_free = ~np.any(dense_p != 0.0, axis=0)
         boxed = cost_free & (box_rows >= 0)
         self._box_vars = np.flatnonzero(boxed)
@@ -58,14 +58,14 @@ class LagrangianBound:
         self._support = np.flatnonzero(~cost_free)
         free_vars = np.flatnonzero(cost_free & (box_rows < 0))
         p_ss = dense_p[np.ix_(self._support, self._support)]
-        self._chol: tuple[NDArray[np.float64], bool] | None = None
-        self._pinv: NDArray[np.float64] | None = None
+        self._p_inv: NDArray[np.float64] | None = None  # P_SS^-1 when positive definite
+        self._pinv: NDArray[np.float64] | None = None  # pseudo-inverse when singular
         null_basis = np.zeros((self._support.size, 0))
         if self._support.size:
             w, v = la.eigh(p_ss)
             tol = 1e-12 * max(1.0, float(np.max(np.abs(w))))
             if np.min(w) > tol:
-                self._chol = la.cho_factor(p_ss)
+                self._p_inv = (v / w) @ v.T
             else:
                 keep = w > tol
                 self._pinv = (v[:, keep] / w[keep]) @ v[:, keep].T
@@ -85,6 +85,16 @@ class LagrangianBound:
         self, y: NDArray[np.float64], l: NDArray[np.float64], u: NDArray[np.float64]
     ) -> float:
         """``g(y)`` for row bounds ``l, u``; ``-inf`` when no finite bound follows from ``y``."""
+        return self.evaluate_with_minimizer(y, l, u)[0]
+
+    def evaluate_with_minimizer(
+        self, y: NDArray[np.float64], l: NDArray[np.float64], u: NDArray[np.float64]
+    ) -> tuple[float, NDArray[np.float64] | None]:
+        """``g(y)`` and the Lagrangian's minimiser ``x(y) = -P^-1 (q + A'y)``.
+
+        The minimiser is returned only when ``P`` is positive definite on all variables
+        (else None); it is what one-row dual steps from ``g(y)`` are measured at.
+        """
         y = np.where((y > 0.0) & np.isinf(u), 0.0, y)
         y = np.where((y < 0.0) & np.isinf(l), 0.0, y)
         y[self._box_rows] = 0.0
@@ -97,12 +107,16 @@ class LagrangianBound:
                 bad_sign = ((y > 0.0) & np.isinf(u)) | ((y < 0.0) & np.isinf(l))
                 c = self._q + self._At @ y
                 if np.any(bad_sign) or np.max(np.abs(self._K.T @ c)) > scale:
-                    return -np.inf
+                    return -np.inf, None
         value = 0.0
+        minimizer = None
         if self._support.size:
             c_s = c[self._support]
-            if self._chol is not None:
-                value -= 0.5 * float(c_s @ la.cho_solve(self._chol, c_s))
+            if self._p_inv is not None:
+                h_c = self._p_inv @ c_s
+                value -= 0.5 * float(c_s @ h_c)
+                if self._support.size == c.size:
+                    minimizer = -h_c
             else:
                 assert self._pinv is not None
                 value -= 0.5 * float(c_s @ (self._pinv @ c_s))
@@ -111,14 +125,14 @@ class LagrangianBound:
             lo = l[self._box_rows]
             hi = u[self._box_rows]
             if np.any((c_b > 0.0) & np.isinf(lo)) or np.any((c_b < 0.0) & np.isinf(hi)):
-                return -np.inf
+                return -np.inf, None
             value += float(np.sum(np.where(c_b > 0.0, c_b * lo, np.where(c_b < 0.0, c_b * hi, 0))))
         rows = self._other_rows
         yr = y[rows]
         pos = yr > 0.0
         neg = yr < 0.0
         value -= float(np.sum(u[rows][pos] * yr[pos]) + np.sum(l[rows][neg] * yr[neg]))
-        return value
+        return value, minimizer
 
     def farkas(
         self, d: NDArray[np.float64], l: NDArray[np.float64], u: NDArray[np.float64]

@@ -14,6 +14,7 @@ hinted face first. Each child inherits a bound raised by the one-row dual step
 from __future__ import annotations
 
 import numpy as np
+import scipy.linalg as la
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
@@ -72,6 +73,13 @@ class FaceSpace:
         self.bound = LagrangianBound(
             cond.P, cond.q, cond.A, np.full(cond.q.size, -1, dtype=np.int64)
         )
+        try:
+            factor = la.cho_factor(cond.P)
+        except la.LinAlgError:
+            self._face_norm: NDArray[np.float64] | None = None  # no one-row dual steps
+        else:
+            p_inv = la.cho_solve(factor, np.eye(cond.q.size))
+            self._face_norm = np.sum((self._a_face @ p_inv) * self._a_face, axis=1)
 
     def root(self) -> Decisions:
         """No face chosen."""
@@ -119,6 +127,20 @@ class FaceSpace:
         complete[rows[ok]] = hint[has_hint][ok]
         return complete
 
+    def rounded(self, x: NDArray[np.float64], decisions: Decisions) -> Decisions:
+        """Per undecided disjunction: a face ``x`` satisfies (hinted one preferred), else the
+        hinted face, else the least violated one."""
+        viol = self._violations(x)
+        und = np.flatnonzero(decisions < 0)
+        complete = decisions.copy()
+        complete[und] = np.argmin(viol[und], axis=1)
+        hint = self._hint[und]
+        satisfied = np.min(viol[und], axis=1) <= self._sat_tol
+        hint_ok = viol[und, np.maximum(hint, 0)] <= self._sat_tol
+        use_hint = (hint >= 0) & (hint_ok | ~satisfied)
+        complete[und[use_hint]] = hint[use_hint]
+        return complete
+
     def leaf(self, decisions: Decisions) -> Leaf | None:
         """Condensed QP with the faces fixed and the others' big-M rows relaxed (``b = 1``),
         solved exactly, mapped back and checked."""
@@ -137,12 +159,23 @@ class FaceSpace:
         l, u = self.node_bounds(decisions)
         return solve_exact(self._c.P, self._c.q, self._c.A, l, u)
 
-    def branch(self, x: NDArray[np.float64], decisions: Decisions) -> list[Decisions]:
-        """One child per face of the most violated undecided disjunction."""
+    def branch(self, x: NDArray[np.float64], decisions: Decisions) -> list[tuple[Decisions, float]]:
+        """One child per face of the undecided disjunction whose best child gains most.
+
+        Adding face row ``a'x >= b`` (violated by ``delta`` at the Lagrangian minimiser
+        ``x = x(y)``) to the node raises the dual by ``max_t t delta - t^2 a'P^-1 a / 2
+        = delta^2 / (2 a'P^-1 a)`` at ``(y, t)``: a valid bound for the child before it is
+        solved. Children: hinted face first, then by increasing gain.
+        """
         viol = self._violations(x)
         und = np.flatnonzero(decisions < 0)
-        k = int(und[np.argmax(np.min(viol[und], axis=1))])
-        order = [int(p) for p in np.argsort(viol[k], kind="stable") if self._valid[k, p]]
+        if self._face_norm is None:
+            gain = np.where(self._valid, viol, np.inf)
+        else:
+            norm = self._face_norm[self._safe_table]
+            gain = np.where(self._valid, viol**2 / (2.0 * np.maximum(norm, 1e-300)), np.inf)
+        k = int(und[np.argmax(np.min(gain[und], axis=1))])
+        order = [int(p) for p in np.argsort(gain[k], kind="stable") if self._valid[k, p]]
         hint = int(self._hint[k])
         if hint >= 0 and hint in order:
             order.remove(hint)
@@ -151,7 +184,7 @@ class FaceSpace:
         for p in order:
             child = decisions.copy()
             child[k] = p
-            children.append(child)
+            children.append((child, float(gain[k, p]) if self._face_norm is not None else 0.0))
         return children
 
     def decisions_of(self, x: NDArray[np.float64]) -> Decisions | None:

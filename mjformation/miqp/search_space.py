@@ -57,6 +57,10 @@ class SearchSpace(Protocol):
         """Complete decisions that the relaxed point ``x`` already satisfies, or None."""
         ...
 
+    def rounded(self, x: NDArray[np.float64], decisions: Decisions) -> Decisions:
+        """Complete decisions near the relaxed point ``x`` (rounding heuristic)."""
+        ...
+
     def leaf(self, decisions: Decisions) -> Leaf | None:
         """Exact solve of the leaf QP of complete ``decisions``; None if it is infeasible.
 
@@ -74,8 +78,9 @@ class SearchSpace(Protocol):
         """
         ...
 
-    def branch(self, x: NDArray[np.float64], decisions: Decisions) -> list[Decisions]:
-        """Children covering the node, the one to dive into first."""
+    def branch(self, x: NDArray[np.float64], decisions: Decisions) -> list[tuple[Decisions, float]]:
+        """Children covering the node, the one to dive into first, each with a valid bound
+        increment over ``g(y)`` when ``x`` is the Lagrangian minimiser ``x(y)``."""
         ...
 
     def decisions_of(self, x: NDArray[np.float64]) -> Decisions | None:
