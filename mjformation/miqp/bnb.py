@@ -73,6 +73,7 @@ class _Search:
         self.iterations = 0
         self.unbounded = False
         self._heap: list[tuple[float, int, int, _Node]] = []
+        self._leaves: dict[bytes, Leaf | None] = {}  # exact leaf solves by decisions
         self._seq = 0
         self.dive: _Node | None = None
 
@@ -166,7 +167,7 @@ class _Search:
                         leaf = self._leaf(cand_exact)
                     if self._settled(lb, leaf):
                         return
-        self._branch(node, x, y, lb)
+        self._branch(node, x, y, l, u, lb)
 
     def _exact(self, decisions: Decisions) -> tuple[bool, ExactSolution | None]:
         """Exact node solve: (True, solution or None if infeasible), (False, None) if failed."""
@@ -181,12 +182,17 @@ class _Search:
         self._leaf(decisions)
 
     def _leaf(self, decisions: Decisions) -> Leaf | None:
-        """Exact leaf solve offered as incumbent; None when infeasible or unresolved."""
+        """Exact leaf solve (once per decisions) offered as incumbent; None when infeasible
+        or unresolved."""
+        key = decisions.tobytes()
+        if key in self._leaves:
+            return self._leaves[key]
         try:
             leaf = self.space.leaf(decisions)
         except ExactSolveError as err:
             logger.info("candidate leaf rejected: %s", err)
-            return None
+            leaf = None
+        self._leaves[key] = leaf
         self.offer(leaf)
         return leaf
 
@@ -210,11 +216,16 @@ class _Search:
             self.close(leaf.objective)
 
     def _branch(
-        self, node: _Node, x: NDArray[np.float64], y: NDArray[np.float64], lb: float
+        self,
+        node: _Node,
+        x: NDArray[np.float64],
+        y: NDArray[np.float64],
+        l: NDArray[np.float64],
+        u: NDArray[np.float64],
+        lb: float,
     ) -> None:
         """Queue the children (pruning those whose raised bound already exceeds the incumbent);
         dive into the first while there is no incumbent."""
-        l, u = self.space.node_bounds(node.decisions)
         g, x_dual = self.space.bound.evaluate_with_minimizer(y, l, u)
         children = self.space.branch(x if x_dual is None else x_dual, node.decisions)
         nodes = []
