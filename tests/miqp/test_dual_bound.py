@@ -35,15 +35,17 @@ def test_bound_is_valid_for_any_dual_and_tight_at_the_optimum(
     seed: int, rank: int, noise: float
 ) -> None:
     """g(y*) equals the optimum (positive definite P) and g(y* + noise) never exceeds it,
-    for singular P too."""
+    for singular P too (there against the objective of the regularised optimum, a feasible
+    point, so an upper bound on the optimum)."""
     P, q, A, l, u = _qp(seed, rank)
-    sol = exact_qp(P + (1e-9 if rank < 4 else 0.0) * np.eye(4), q, A, l, u)
+    reg = 0.0 if rank == 4 else 1e-6
+    sol = exact_qp(P + reg * np.eye(4), q, A, l, u)
     assert sol is not None
     opt = 0.5 * sol[1] @ P @ sol[1] + q @ sol[1]
     bound = LagrangianBound(sp.csc_matrix(P), q, sp.csc_matrix(A), NO_BOX)
 
     _, _, flag, info = daqp.solve(
-        P + 1e-9 * np.eye(4),
+        P + reg * np.eye(4),
         q,
         A,
         np.minimum(u, 1e30),
