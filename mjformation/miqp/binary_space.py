@@ -26,9 +26,11 @@ class BinarySpace:
         prob: the MIQP.
         int_tol: distance to 0/1 under which a relaxed binary counts as integral.
         feas_tol: acceptance tolerance of leaves in the original rows.
+        dense_nodes: solve node relaxations with the dense active-set solver instead of OSQP
+            (only used when ``P`` is positive definite).
     """
 
-    def __init__(self, prob: MIQP, int_tol: float, feas_tol: float) -> None:
+    def __init__(self, prob: MIQP, int_tol: float, feas_tol: float, dense_nodes: bool) -> None:
         self._prob = prob
         self._int_tol = int_tol
         self._feas_tol = feas_tol
@@ -42,10 +44,14 @@ class BinarySpace:
         self._u0 = np.concatenate([prob.u, np.ones(nb)])
         box_rows = np.full(prob.n, -1, dtype=np.int64)
         box_rows[self._bin] = m + np.arange(nb)
-        self.qp: NodeQP | DenseNodeQP = NodeQP(prob.P, prob.q, a_aug, self._l0, self._u0)
         self.bound = LagrangianBound(prob.P, prob.q, a_aug, box_rows)
         self._p_dense = prob.P.toarray()
         self._a_dense = a_aug.toarray()
+        self.qp: NodeQP | DenseNodeQP = (
+            DenseNodeQP(self._p_dense, prob.q, self._a_dense)
+            if dense_nodes and self.bound.definite
+            else NodeQP(prob.P, prob.q, a_aug, self._l0, self._u0)
+        )
         self._cont = np.setdiff1d(np.arange(prob.n), self._bin)
         touches_cont = np.any(self._a_dense[:m, self._cont] != 0.0, axis=1)
         self._cont_rows = np.flatnonzero(touches_cont)

@@ -44,7 +44,7 @@ from mjformation.miqp.search_space import Decisions, Leaf, SearchSpace
 logger = logging.getLogger(__name__)
 
 #: Largest condensed QP (continuous variables) that "auto" hands to the dense node solver.
-DENSE_MAX_VARS = 60
+DENSE_MAX_VARS = 200
 
 
 @dataclass(frozen=True)
@@ -254,10 +254,10 @@ class BranchAndBound:
         sat_tol: row violation under which a relaxed point counts as satisfying a face.
         feas_tol: acceptance tolerance of incumbents in the original rows and integrality.
         use_disjunctions: branch on faces when the MIQP's disjunction hints allow it.
-        node_solver: node relaxations of the face search by "dense" (DAQP active set,
-            exact, warm-started from the parent's active set), "osqp", or "auto" (dense when
-            the condensed QP has at most :data:`DENSE_MAX_VARS` variables). Binary
-            branching always uses OSQP.
+        node_solver: node relaxations by "dense" (DAQP active set, exact, warm-started from
+            the parent's active set), "osqp" (set up once, bounds updated, warm-started), or
+            "auto": dense when the searched QP (condensed, or the full MIQP with a positive
+            definite ``P``) has at most :data:`DENSE_MAX_VARS` variables, OSQP otherwise.
     """
 
     def __init__(
@@ -304,7 +304,10 @@ class BranchAndBound:
                     self.node_solver == "auto" and cond.q.size <= DENSE_MAX_VARS
                 )
                 return FaceSpace(prob, cond, hint, self.sat_tol, self.feas_tol, dense)
-        return BinarySpace(prob, self.int_tol, self.feas_tol)
+        dense = self.node_solver == "dense" or (
+            self.node_solver == "auto" and prob.n <= DENSE_MAX_VARS
+        )
+        return BinarySpace(prob, self.int_tol, self.feas_tol, dense)
 
     def solve(
         self,

@@ -58,17 +58,20 @@ class LagrangianBound:
         self._support = np.flatnonzero(~cost_free)
         free_vars = np.flatnonzero(cost_free & (box_rows < 0))
         p_ss = dense_p[np.ix_(self._support, self._support)]
-        self._p_inv: NDArray[np.float64] | None = None  # P_SS^-1 when positive definite
-        self._pinv: NDArray[np.float64] | None = None  # pseudo-inverse when singular
+        # P_SS^-1 when positive definite (Cholesky), else its pseudo-inverse (eigh).
+        self._h: NDArray[np.float64] | None = None
+        self._definite = False
         null_basis = np.zeros((self._support.size, 0))
         if self._support.size:
-            w, v = la.eigh(p_ss)
-            tol = 1e-12 * max(1.0, float(np.max(np.abs(w))))
-            if np.min(w) > tol:
-                self._p_inv = (v / w) @ v.T
+            chol = _cholesky(p_ss)
+            if chol is not None:
+                eye = np.eye(self._support.size)
+                self._h = la.cho_solve((chol, True), eye, check_finite=False)
+                self._definite = True
             else:
-                keep = w > tol
-                self._pinv = (v[:, keep] / w[keep]) @ v[:, keep].T
+                w, v = la.eigh(p_ss)
+                keep = w > 1e-12 * max(1.0, float(np.max(np.abs(w))))
+                self._h = (v[:, keep] / w[keep]) @ v[:, keep].T
                 null_basis = v[:, ~keep]
         # K: directions along which c must vanish for the inner minimum to be finite.
         k_cols = null_basis.shape[1] + free_vars.size
@@ -80,6 +83,11 @@ class LagrangianBound:
             kat = (A @ self._K).T  # (k, m)
             kat[:, self._box_rows] = 0.0
             self._correction = np.linalg.pinv(kat)  # (m, k)
+
+    @property
+    def definite(self) -> bool:
+        """Whether ``P`` is positive definite on all variables (then ``x(y)`` exists)."""
+        return self._definite and self._support.size == self._q.size
 
     def evaluate(
         self, y: NDArray[np.float64], l: NDArray[np.float64], u: NDArray[np.float64]
@@ -112,14 +120,11 @@ class LagrangianBound:
         minimizer = None
         if self._support.size:
             c_s = c[self._support]
-            if self._p_inv is not None:
-                h_c = self._p_inv @ c_s
-                value -= 0.5 * float(c_s @ h_c)
-                if self._support.size == c.size:
-                    minimizer = -h_c
-            else:
-                assert self._pinv is not None
-                value -= 0.5 * float(c_s @ (self._pinv @ c_s))
+            assert self._h is not None
+            h_c = self._h @ c_s
+            value -= 0.5 * float(c_s @ h_c)
+            if self.definite:
+                minimizer = -h_c
         if self._box_vars.size:
             c_b = c[self._box_vars]
             lo = l[self._box_rows]
@@ -153,3 +158,15 @@ class LagrangianBound:
                 break
             best = value
         return best
+
+
+def _cholesky(p: NDArray[np.float64]) -> NDArray[np.float64] | None:
+    """Lower Cholesky factor of ``p`` when it is numerically positive definite, else None."""
+    try:
+        factor = la.cholesky(p, lower=True, check_finite=False)
+    except la.LinAlgError:
+        return None
+    diag = np.abs(np.diag(factor))
+    if np.min(diag) ** 2 <= 1e-12 * max(1.0, float(np.max(diag)) ** 2):
+        return None
+    return factor

@@ -34,12 +34,15 @@ def _gurobi(prob: MIQP) -> float:
 
 @pytest.mark.parametrize("seed", range(6))
 def test_face_branching_matches_binary_branching_and_gurobi(seed: int) -> None:
-    """Two points, two boxes (32 binaries): all three optima agree to 1e-6 relative."""
+    """Two points, two boxes (32 binaries): face and binary branching (each with OSQP and
+    dense node solves) and Gurobi agree to 1e-6 relative."""
     prob = obstacle_miqp(seed, points=2, boxes=2)
     faces = BranchAndBound().solve(prob)
+    faces_osqp = BranchAndBound(node_solver="osqp").solve(prob)
     binary = BranchAndBound(use_disjunctions=False).solve(prob)
+    binary_osqp = BranchAndBound(use_disjunctions=False, node_solver="osqp").solve(prob)
     ref = _gurobi(prob)
-    for res in (faces, binary):
+    for res in (faces, faces_osqp, binary, binary_osqp):
         assert res.status is Status.OPTIMAL and res.x is not None
         assert prob.max_violation(res.x) <= 1e-6
         assert res.objective == pytest.approx(ref, rel=REL, abs=REL)

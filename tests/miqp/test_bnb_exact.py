@@ -23,16 +23,22 @@ problems = st.builds(
     psd_only=st.booleans(),
 )
 SETTINGS = settings(
-    max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow], derandomize=True
+    max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow], derandomize=True
 )
 
 
 @SETTINGS
 @given(problems)
 def test_objective_equals_brute_force(prob) -> None:  # type: ignore[no-untyped-def]
-    """OPTIMAL with the enumerated optimum to 1e-6 relative, or INFEASIBLE when it is."""
+    """OPTIMAL with the enumerated optimum to 1e-6 relative, or INFEASIBLE when it is; with
+    both node solvers (OSQP and the dense active set)."""
     best = brute_force(prob)
-    res = BranchAndBound().solve(prob)
+    for node_solver in ("osqp", "dense"):
+        _check_optimal(prob, best, BranchAndBound(node_solver=node_solver).solve(prob))
+
+
+def _check_optimal(prob, best: float, res) -> None:  # type: ignore[no-untyped-def]
+    """``res`` is the exact answer for ``prob`` whose enumerated optimum is ``best``."""
     if np.isinf(best):
         assert res.status is Status.INFEASIBLE
         assert res.x is None and res.bound == np.inf
@@ -50,7 +56,14 @@ def test_objective_equals_brute_force(prob) -> None:  # type: ignore[no-untyped-
 def test_node_limit_returns_feasible_incumbent_and_true_gap(prob, limit: int) -> None:  # type: ignore[no-untyped-def]
     """A node limit yields a feasible incumbent whose gap brackets the true optimum."""
     best = brute_force(prob)
-    res = BranchAndBound(node_limit=limit).solve(prob)
+    for node_solver in ("osqp", "dense"):
+        _check_limited(
+            prob, best, limit, BranchAndBound(node_limit=limit, node_solver=node_solver).solve(prob)
+        )
+
+
+def _check_limited(prob, best: float, limit: int, res) -> None:  # type: ignore[no-untyped-def]
+    """``res`` (node limit ``limit``) is honest about ``prob`` whose optimum is ``best``."""
     assert res.nodes <= limit
     if res.status is Status.INFEASIBLE:
         assert np.isinf(best)
