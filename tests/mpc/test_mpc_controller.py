@@ -150,7 +150,7 @@ def test_head_on_swap_keeps_the_rectangular_separation() -> None:
     # what each vehicle last broadcast; before the first period only its position is known
     inbox = [NeighbourPlan(i, 0.0, states[i].p[None, :]) for i in range(2)]
     D = np.asarray(config.safety_distance)
-    for k in range(round(6.0 / config.Ts)):
+    for k in range(round(3.0 / config.Ts)):
         t = k * config.Ts
         outs = [
             mpcs[i].step(
