@@ -246,3 +246,22 @@ def test_infeasible_period_from_a_neighbour_keeps_the_shifted_plan() -> None:
     state.advance(out.u)
     out = mpc.step(2 * config.Ts, state.p, state.v, ref)
     assert out.stats.fallback is None and out.stats.status == "optimal"
+
+
+def test_detection_radius_and_stride_select_the_constrained_boxes() -> None:
+    p, v = np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0])
+    ref = np.tile([4.0, 0.0, 1.0], (CONFIG.N, 1))
+    neighbour = NeighbourPlan(1, 0.0, np.tile([0.0, 2.5, 1.0], (CONFIG.N + 1, 1)))
+
+    def groups(**changes: object) -> list[tuple[str, int, int]]:
+        mpc = MPCController(dataclasses.replace(CONFIG, **changes), [BOX], 0)
+        mpc.reset(p, v)
+        return list(mpc.problem(0.0, p, v, ref, [neighbour]).groups.keys)
+
+    every = groups()
+    assert {key[0] for key in every} == {"obstacle", "neighbour"}
+    # the box is 1.15 m away (inflated), the neighbour 2.5 m: a 2 m sphere only sees the box
+    assert {key[0] for key in groups(detection_radius=2.0)} == {"obstacle"}
+    assert groups(detection_radius=1.0) == []
+    strided = groups(constraint_stride=7)
+    assert strided and all(step % 7 == 0 for _, _, step in strided)
