@@ -38,20 +38,25 @@ class BinarySpace:
         nb = self._bin.size
         m = prob.m
         self._m = m
-        e_b = sp.csc_matrix((np.ones(nb), (np.arange(nb), self._bin)), shape=(nb, prob.n))
-        a_aug = sp.vstack([prob.A, e_b], format="csc")
+        e_b = np.zeros((nb, prob.n))
+        e_b[np.arange(nb), self._bin] = 1.0
+        self._a_dense = np.vstack([prob.A.toarray(), e_b])
+        self._p_dense = prob.P.toarray()
         self._l0 = np.concatenate([prob.l, np.zeros(nb)])
         self._u0 = np.concatenate([prob.u, np.ones(nb)])
         box_rows = np.full(prob.n, -1, dtype=np.int64)
         box_rows[self._bin] = m + np.arange(nb)
-        self.bound = LagrangianBound(prob.P, prob.q, a_aug, box_rows)
-        self._p_dense = prob.P.toarray()
-        self._a_dense = a_aug.toarray()
-        self.qp: NodeQP | DenseNodeQP = (
-            DenseNodeQP(self._p_dense, prob.q, self._a_dense)
-            if dense_nodes and self.bound.definite
-            else NodeQP(prob.P, prob.q, a_aug, self._l0, self._u0)
+        dense = (
+            LagrangianBound(self._p_dense, prob.q, self._a_dense, box_rows) if dense_nodes else None
         )
+        self.qp: NodeQP | DenseNodeQP
+        if dense is not None and dense.definite:
+            self.bound = dense
+            self.qp = DenseNodeQP(self._p_dense, prob.q, self._a_dense)
+        else:
+            a_aug = sp.csc_matrix(self._a_dense)
+            self.bound = LagrangianBound(prob.P, prob.q, a_aug, box_rows)
+            self.qp = NodeQP(prob.P, prob.q, a_aug, self._l0, self._u0)
         self._cont = np.setdiff1d(np.arange(prob.n), self._bin)
         touches_cont = np.any(self._a_dense[:m, self._cont] != 0.0, axis=1)
         self._cont_rows = np.flatnonzero(touches_cont)
