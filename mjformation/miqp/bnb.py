@@ -149,7 +149,7 @@ class _Search:
             self._close_complete(node.decisions, lb)
             return
         cand = space.candidate(x, node.decisions)
-        if cand is None and np.isinf(self.ub):
+        if cand is None and np.isinf(self.ub) and node.depth == 0:
             self._leaf(space.rounded(x, node.decisions))  # rounding heuristic
         if cand is not None:
             leaf = self._leaf(cand)
