@@ -48,13 +48,15 @@ class LagrangianBound:
         n = q.size
         self._q = q
         self._At = sp.csr_matrix(A.T) if sp.issparse(A) else np.ascontiguousarray(A.T)
+        self._dense_at = None if sp.issparse(A) else np.asarray(self._At)
         self._null_tol = null_tol
         dense_p = np.asarray(P.toarray()) if sp.issparse(P) else np.asarray(P)  # type: ignore[union-attr]
         cost_free = ~np.any(dense_p != 0.0, axis=0)
         boxed = cost_free & (box_rows >= 0)
         self._box_vars = np.flatnonzero(boxed)
         self._box_rows = box_rows[self._box_vars]
-        self._other_rows = np.setdiff1d(np.arange(A.shape[0]), self._box_rows)
+        self._is_box_row = np.zeros(A.shape[0], dtype=bool)
+        self._is_box_row[self._box_rows] = True
         self._support = np.flatnonzero(~cost_free)
         free_vars = np.flatnonzero(cost_free & (box_rows < 0))
         p_ss = dense_p[np.ix_(self._support, self._support)]
@@ -103,19 +105,32 @@ class LagrangianBound:
         The minimiser is returned only when ``P`` is positive definite on all variables
         (else None); it is what one-row dual steps from ``g(y)`` are measured at.
         """
-        y = np.where((y > 0.0) & np.isinf(u), 0.0, y)
-        y = np.where((y < 0.0) & np.isinf(l), 0.0, y)
-        y[self._box_rows] = 0.0
-        c = self._q + self._At @ y
+        # Only the nonzero components matter (active-set duals are sparse); those pushing on
+        # an infinite bound or on a folded box row are dropped.
+        nz = np.flatnonzero(y)
+        y_nz, l_nz, u_nz = y[nz], l[nz], u[nz]
+        keep = ~self._is_box_row[nz] & ~((y_nz > 0.0) & np.isinf(u_nz))
+        keep &= ~((y_nz < 0.0) & np.isinf(l_nz))
+        nz, y_nz, l_nz, u_nz = nz[keep], y_nz[keep], l_nz[keep], u_nz[keep]
+        if self._dense_at is not None:
+            c = self._q + self._dense_at[:, nz] @ y_nz
+        else:
+            y_full = np.zeros(y.size)
+            y_full[nz] = y_nz
+            c = self._q + self._At @ y_full
         if self._correction is not None:
             resid = self._K.T @ c
             scale = self._null_tol * (1.0 + float(np.max(np.abs(c))))
             if np.max(np.abs(resid)) > scale:
-                y = y - self._correction @ resid
-                bad_sign = ((y > 0.0) & np.isinf(u)) | ((y < 0.0) & np.isinf(l))
-                c = self._q + self._At @ y
+                y_full = np.zeros(y.size)
+                y_full[nz] = y_nz
+                y_full -= self._correction @ resid
+                bad_sign = ((y_full > 0.0) & np.isinf(u)) | ((y_full < 0.0) & np.isinf(l))
+                c = self._q + self._At @ y_full
                 if np.any(bad_sign) or np.max(np.abs(self._K.T @ c)) > scale:
                     return -np.inf, None
+                nz = np.flatnonzero(y_full)
+                y_nz, l_nz, u_nz = y_full[nz], l[nz], u[nz]
         value = 0.0
         minimizer = None
         if self._support.size:
@@ -132,11 +147,9 @@ class LagrangianBound:
             if np.any((c_b > 0.0) & np.isinf(lo)) or np.any((c_b < 0.0) & np.isinf(hi)):
                 return -np.inf, None
             value += float(np.sum(np.where(c_b > 0.0, c_b * lo, np.where(c_b < 0.0, c_b * hi, 0))))
-        rows = self._other_rows
-        yr = y[rows]
-        pos = yr > 0.0
-        neg = yr < 0.0
-        value -= float(np.sum(u[rows][pos] * yr[pos]) + np.sum(l[rows][neg] * yr[neg]))
+        pos = y_nz > 0.0
+        neg = y_nz < 0.0
+        value -= float(np.sum(u_nz[pos] * y_nz[pos]) + np.sum(l_nz[neg] * y_nz[neg]))
         return value, minimizer
 
     def farkas(
