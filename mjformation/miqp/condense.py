@@ -86,17 +86,19 @@ def condense(prob: MIQP) -> Condensation:
     starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
     table[group, np.arange(face_binary.size) - starts[group]] = np.arange(face_binary.size)
     owner = np.full(prob.n, -1)
-    if np.unique(face_binary).size != face_binary.size:
+    if np.bincount(face_binary, minlength=prob.n).max() > 1:
         raise NotCondensable("a binary belongs to two disjunctions (or twice to one)")
     owner[face_binary] = group
     if np.any(owner[binary] < 0):
         raise NotCondensable(f"binary {int(binary[owner[binary] < 0][0])} is in no disjunction")
-    if np.unique(face_rows).size != face_rows.size:
+    if np.bincount(face_rows, minlength=prob.m).max() > 1:
         raise NotCondensable("a row is the face of two binaries")
     p_csc = prob.P.tocsc()
     if p_csc[:, binary].nnz or np.any(prob.q[binary] != 0.0):
         raise NotCondensable("binaries carry cost (P or q entries)")
-    cont = np.setdiff1d(np.arange(prob.n), binary)
+    is_cont = np.ones(prob.n, dtype=bool)
+    is_cont[binary] = False
+    cont = np.flatnonzero(is_cont)
     if cont.size == 0:
         raise NotCondensable("no continuous variables")
     a_csc = prob.A.tocsc()
