@@ -701,6 +701,12 @@ def _read_mpc(
             "safety_distance", d["safety_distance"], check=_positive, allowed="> 0 (m)"
         ),
         "max_speed": tab.number("max_speed", d["max_speed"], check=_positive, allowed="> 0 m/s"),
+        "disturbance_max": tab.number(
+            "disturbance_max",
+            None,
+            check=_non_negative,
+            allowed="a number >= 0 (m/s^2); omit for the paper's unbounded estimate",
+        ),
         "detection_radius": tab.number(
             "detection_radius", None, check=_positive, allowed="a number > 0 (m); omit for all"
         ),

@@ -29,6 +29,9 @@ Array = NDArray[np.float64]
 BIG_M_PAD = 0.1
 """Slack (m) added to every big-M beyond the largest violation the arena allows."""
 
+RECOVER_DEPTH = 0.01
+"""Depth (m) inside the reachable box to which a recovery level moves an unclearable face."""
+
 N_FACES = 6
 """Faces of an axis-aligned exclusion box: ``r_x >= U_x, r_y >= U_y, r_z >= U_z`` then
 ``r_x <= L_x, r_y <= L_y, r_z <= L_z`` (the order of (17)-(18))."""
@@ -215,6 +218,7 @@ def exclusion_groups(
     reach_lo: Array,
     reach_hi: Array,
     prune: bool,
+    recover: bool = False,
 ) -> ExclusionGroups:
     """Big-M per face from the arena intersected with the reachable box, and pruning.
 
@@ -227,10 +231,16 @@ def exclusion_groups(
     a group where one face has ``M <= 0`` holds at every reachable point and is left out; a
     face that no reachable point satisfies (``hi_n < U_n`` or ``lo_n > L_n``) is left out of its
     group. A group with no satisfiable face keeps all six, and the MIQP is infeasible.
+
+    With ``recover`` (a recovery level, not the paper's problem) a group with no satisfiable
+    face instead has its most reachable face moved to :data:`RECOVER_DEPTH` inside the
+    reachable box, so that face can hold and the plan leaves the box as fast as it can.
     """
     j = steps - 1
     lo = np.maximum(r_min, reach_lo[j])
     hi = np.minimum(r_max, reach_hi[j])
+    if recover:
+        lower, upper = _recovered(lower, upper, lo, hi)
     need = np.concatenate([upper - lo, hi - lower], axis=1)  # relaxation each face needs
     possible = np.concatenate([hi >= upper, lo <= lower], axis=1)
     satisfiable: NDArray[np.bool_] = np.any(possible, axis=1)
@@ -248,6 +258,25 @@ def exclusion_groups(
         satisfiable=satisfiable[keep],
         keys=tuple(k for k, flag in zip(keys, keep, strict=True) if flag),
     )
+
+
+def _recovered(lower: Array, upper: Array, lo: Array, hi: Array) -> tuple[Array, Array]:
+    """Boxes ``[lower, upper]`` (g, 3) whose faces are all beyond the reachable ``[lo, hi]``
+    (g, 3), with the least-violated face moved :data:`RECOVER_DEPTH` inside ``[lo, hi]``."""
+    deficit = np.concatenate([upper - hi, lo - lower], axis=1)  # > 0: face unreachable
+    stuck = np.flatnonzero(np.all(deficit > 0.0, axis=1))
+    if stuck.size == 0:
+        return lower, upper
+    lower, upper = lower.copy(), upper.copy()
+    face = np.argmin(deficit[stuck], axis=1)
+    up, axis = face < 3, face % 3
+    g_up, a_up = stuck[up], axis[up]
+    depth = np.minimum(RECOVER_DEPTH, 0.5 * (hi - lo)[g_up, a_up])
+    upper[g_up, a_up] = hi[g_up, a_up] - depth
+    g_lo, a_lo = stuck[~up], axis[~up]
+    depth = np.minimum(RECOVER_DEPTH, 0.5 * (hi - lo)[g_lo, a_lo])
+    lower[g_lo, a_lo] = lo[g_lo, a_lo] + depth
+    return lower, upper
 
 
 def corner_margin(max_speed: float, other_speed: Array, segment: float) -> Array:

@@ -99,6 +99,11 @@ class MPCConfig:
         max_speed: per-axis speed bound (m/s) used for the corner-cutting margins between
             samples (see :func:`~mjformation.mpc.constraints.corner_margin`); the guarantee
             on the continuous path holds while the vehicle flies slower than this.
+        disturbance_max: bound (m/s^2, per axis) on the disturbance the incremental model
+            infers each period, ``(v(k) - v(k-1)) / Ts - u(k-1)``. The paper's model (None)
+            takes it whole, so the attitude loop's lag during an abrupt manoeuvre reads as a
+            large disturbance, the prediction overshoots and the MIQP can become infeasible;
+            a bound above the sustained disturbances keeps the integral action for those.
         detection_radius: only obstacles and neighbours closer than this (m) enter the MIQP;
             None (default) = all, as in the paper.
         constraint_stride: avoidance rows only at every ``constraint_stride``-th prediction
@@ -126,6 +131,7 @@ class MPCConfig:
     protection_radius: float = 0.4
     safety_distance: Vec3 = (0.8, 0.8, 0.8)
     max_speed: float = 5.0
+    disturbance_max: float | None = None
     detection_radius: float | None = None
     constraint_stride: int = 1
     prune_unreachable: bool = True
@@ -182,6 +188,13 @@ class MPCConfig:
             raise MPCConfigError(
                 f"MPCConfig.safety_distance {self.safety_distance} must be >= 2 "
                 f"protection_radius = {2.0 * self.protection_radius} m on every axis"
+            )
+        if self.disturbance_max is not None and not (
+            math.isfinite(self.disturbance_max) and self.disturbance_max >= 0
+        ):
+            raise MPCConfigError(
+                f"MPCConfig.disturbance_max must be a finite number >= 0 (m/s^2) or None, "
+                f"got {self.disturbance_max!r}"
             )
         if self.detection_radius is not None and not self.detection_radius > 0:
             raise MPCConfigError(
@@ -383,6 +396,29 @@ def _assemble(prob: MPCProblem) -> tuple[MIQP, tuple[int, ...], Array | None]:
     return miqp, hint, incumbent
 
 
+@dataclass(frozen=True)
+class _Outcome:
+    """What the solves of one period took (summed over recovery levels)."""
+
+    status: str
+    nodes: int = 0
+    qp_iterations: int = 0
+    solver_time_s: float = 0.0
+    binaries: int = 0
+    rows: int = 0
+
+    def plus(self, other: _Outcome) -> _Outcome:
+        """Counters of both; the first status (the paper's problem) is kept."""
+        return _Outcome(
+            self.status,
+            self.nodes + other.nodes,
+            self.qp_iterations + other.qp_iterations,
+            self.solver_time_s + other.solver_time_s,
+            max(self.binaries, other.binaries),
+            max(self.rows, other.rows),
+        )
+
+
 def _meets(thrust: Rows, arena: Rows, slack: Array, dU: Array) -> bool:
     """Whether ``dU`` meets the thrust and arena rows and, per group, the face with ``slack``
     (g, 6) >= 0, all to :data:`VALID_TOL`."""
@@ -447,6 +483,8 @@ class MPCController:
         velocity: ArrayLike,
         reference: ArrayLike,
         neighbours: Sequence[NeighbourPlan] = (),
+        neighbour_horizon: int | None = None,
+        recover: bool = False,
     ) -> MPCProblem:
         """Build this period's MIQP without changing the controller's state.
 
@@ -456,6 +494,10 @@ class MPCController:
             velocity: measured CoM velocity (3,) (m/s, world).
             reference: (N, 3) desired positions at ``t + j Ts``, ``j = 1..N`` (m).
             neighbours: latest plans received from other vehicles.
+            neighbour_horizon: constrain neighbours only up to this prediction step
+                (None = all N steps, the paper's problem). Used by the recovery levels.
+            recover: shrink every exclusion box that no reachable point can clear just enough
+                that its most reachable face can hold (recovery level, see :meth:`step`).
         """
         if not self._ready:
             raise RuntimeError("MPCController.step: call reset(position, velocity) first")
@@ -469,7 +511,12 @@ class MPCController:
                 f"of positions at t + j Ts, j = 1..N; got shape {ref.shape}"
             )
         x = interleave(p, v)
-        x_prev = interleave(self._prev_position, self._prev_velocity)
+        v_prev = self._prev_velocity
+        if c.disturbance_max is not None:
+            inferred = (v - v_prev) / c.Ts - self._u_prev
+            bounded = np.clip(inferred, -c.disturbance_max, c.disturbance_max)
+            v_prev = v - (self._u_prev + bounded) * c.Ts
+        x_prev = interleave(self._prev_position, v_prev)
         xi = np.concatenate([x - x_prev, p])
         free = model.free_response(xi)
         reach_lo, reach_hi = reachable_box(model, self.thrust, free, self._u_prev)
@@ -479,7 +526,9 @@ class MPCController:
 
         thrust = thrust_rows(self.thrust, model, self._u_prev)
         arena = arena_rows(model, free, r_min, r_max, reach_lo, reach_hi, prune)
-        groups, is_obstacle = self._groups(t, p, neighbours, r_min, r_max, reach_lo, reach_hi)
+        groups, is_obstacle = self._groups(
+            t, p, neighbours, r_min, r_max, reach_lo, reach_hi, neighbour_horizon, recover
+        )
 
         err = free - ref.reshape(-1)
         lin = c.eta * model.G.T @ err  # (65) = dU'H dU + 2 lin'dU + const
@@ -517,27 +566,37 @@ class MPCController:
         reference: ArrayLike,
         neighbours: Sequence[NeighbourPlan] = (),
     ) -> MPCStep:
-        """One control period at time ``t`` (s); arguments as :meth:`problem`."""
+        """One control period at time ``t`` (s); arguments as :meth:`problem`.
+
+        When the paper's MIQP is infeasible or the solver stops without a feasible point, the
+        controller recovers in levels, each recorded in :attr:`SolveStats.fallback`:
+
+        1. neighbours constrained over a shorter horizon (``N/2``, ``N/4``, ``N/8`` steps): far
+           steps of a one-period-old neighbour plan are the least reliable and the neighbour
+           replans them anyway;
+        2. the shortest horizon with unclearable exclusion boxes shrunk to what the thrust
+           limits can still clear (after a disturbance pushed the vehicle into a margin);
+        3. the previous plan shifted by one step, if it still meets thrust, arena, obstacles;
+        4. braking within the thrust limits.
+        """
         start = time.perf_counter()
         prob = self.problem(t, position, velocity, reference, neighbours)
         p = _state_vec("position", position)
         v = _state_vec("velocity", velocity)
         nc = 3 * self.config.M
-        status, nodes, iters, solver_time = Status.OPTIMAL.value, 0, 0, 0.0
         fallback: str | None = None
-        solved: Array | None = None
-        binaries, rows = 0, 0
-        if self._feasible(prob, prob.unconstrained, obstacles_only=False):
-            solved = prob.unconstrained
-        elif not prob.groups.satisfiable.all():
-            status = Status.INFEASIBLE.value  # no reachable point clears one of the boxes
-        else:
-            res = self.solver.solve(prob.miqp, incumbent=prob.incumbent, face_hint=prob.face_hint)
-            binaries, rows = int(prob.miqp.binary.size), prob.miqp.m
-            status, nodes, iters = res.status.value, res.nodes, res.qp_iterations
-            solver_time = res.solve_time
-            if res.x is not None and res.status in (Status.OPTIMAL, Status.FEASIBLE):
-                solved = res.x[:nc]
+        solved, outcome = self._solve(prob)
+        status = outcome.status
+        if solved is None:
+            for horizon, recover in self._recovery_levels():
+                retry = self.problem(t, p, v, reference, neighbours, horizon, recover)
+                solved, extra = self._solve(retry)
+                outcome = outcome.plus(extra)
+                if solved is not None:
+                    prob = retry
+                    level = "recovered" if recover else "neighbour-horizon"
+                    fallback = f"{status}/{level}-{horizon}"
+                    break
         if solved is not None:
             dU = solved
         elif prob.shifted is not None and self._feasible(prob, prob.shifted, obstacles_only=True):
@@ -567,16 +626,43 @@ class MPCController:
         stats = SolveStats(
             status=status,
             solve_time_s=time.perf_counter() - start,
-            nodes=nodes,
-            qp_iterations=iters,
+            nodes=outcome.nodes,
+            qp_iterations=outcome.qp_iterations,
             objective=prob.cost(dU),
             fallback=fallback,
-            binaries=binaries,
-            rows=rows,
-            solver_time_s=solver_time,
+            binaries=outcome.binaries,
+            rows=outcome.rows,
+            solver_time_s=outcome.solver_time_s,
         )
         f = self.config.mass * (u + np.array([0.0, 0.0, self.config.g]))
         return MPCStep(u=u, thrust_vector=f, predicted=predicted, stats=stats, du=du, inputs=inputs)
+
+    def _solve(self, prob: MPCProblem) -> tuple[Array | None, _Outcome]:
+        """The optimal ``dU`` of ``prob`` (None when there is none) and what it took."""
+        nc = 3 * self.config.M
+        if self._feasible(prob, prob.unconstrained, obstacles_only=False):
+            return prob.unconstrained, _Outcome(Status.OPTIMAL.value)
+        if not prob.groups.satisfiable.all():
+            # No reachable point clears one of the boxes.
+            return None, _Outcome(Status.INFEASIBLE.value)
+        res = self.solver.solve(prob.miqp, incumbent=prob.incumbent, face_hint=prob.face_hint)
+        outcome = _Outcome(
+            res.status.value,
+            res.nodes,
+            res.qp_iterations,
+            res.solve_time,
+            int(prob.miqp.binary.size),
+            prob.miqp.m,
+        )
+        if res.x is not None and res.status in (Status.OPTIMAL, Status.FEASIBLE):
+            return res.x[:nc], outcome
+        return None, outcome
+
+    def _recovery_levels(self) -> list[tuple[int, bool]]:
+        """(neighbour horizon, recover) of each recovery level, shortest horizon >= M."""
+        c = self.config
+        horizons = sorted({max(c.N // d, c.M) for d in (2, 4, 8)}, reverse=True)
+        return [(h, False) for h in horizons] + [(horizons[-1], True)]
 
     def _feasible(self, prob: MPCProblem, dU: Array, obstacles_only: bool) -> bool:
         """Whether ``dU`` meets the thrust and arena rows and some face of every (obstacle)
@@ -595,8 +681,11 @@ class MPCController:
         r_max: Array,
         reach_lo: Array,
         reach_hi: Array,
+        neighbour_horizon: int | None,
+        recover: bool,
     ) -> tuple[ExclusionGroups, NDArray[np.bool_]]:
-        """Exclusion boxes per obstacle and neighbour at the constrained steps."""
+        """Exclusion boxes per obstacle and neighbour at the constrained steps (neighbours
+        only up to ``neighbour_horizon``), shrunk when ``recover`` (see :meth:`problem`)."""
         c = self.config
         k0 = round(t / c.Ts)
         steps = self._steps
@@ -616,20 +705,22 @@ class MPCController:
             uppers.append(box.upper + shift + grow)
             keys += [("obstacle", o, k0 + int(j)) for j in steps]
             n_sets += 1
+        near = steps if neighbour_horizon is None else steps[steps <= neighbour_horizon]
+        all_steps = [np.tile(steps, n_sets)]
         for plan in neighbours:
             if plan.sender == self.index:
                 continue
             rhat = align_plan(plan.positions, plan.stamp, t, c.Ts, c.N)
             if np.linalg.norm(rhat[0] - p) > radius:
                 continue
-            centre = rhat[steps - 1]
+            centre = rhat[near - 1]
             lowers.append(centre - self._neighbour_halfsize)
             uppers.append(centre + self._neighbour_halfsize)
-            keys += [("neighbour", plan.sender, k0 + int(j)) for j in steps]
-            n_sets += 1
+            keys += [("neighbour", plan.sender, k0 + int(j)) for j in near]
+            all_steps.append(near)
         groups = exclusion_groups(
             keys,
-            np.tile(steps, n_sets),
+            np.concatenate(all_steps),
             np.vstack(lowers) if lowers else np.zeros((0, 3)),
             np.vstack(uppers) if uppers else np.zeros((0, 3)),
             r_min,
@@ -637,6 +728,7 @@ class MPCController:
             reach_lo,
             reach_hi,
             c.prune_unreachable,
+            recover,
         )
         is_obstacle = np.array([key[0] == "obstacle" for key in groups.keys], dtype=bool)
         return groups, is_obstacle

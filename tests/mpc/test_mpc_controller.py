@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from mjformation.mpc import MPCConfig, MPCConfigError, MPCController, MPCStep, NeighbourPlan
+from mjformation.mpc.constraints import ThrustPolytope
 from mjformation.mpc.model import PredictionModel, discrete_double_integrator, interleave
 from mjformation.obstacles import Box
 
@@ -169,7 +170,7 @@ def test_head_on_swap_keeps_the_rectangular_separation() -> None:
         assert np.linalg.norm(states[i].p - targets[i]) <= 0.05
 
 
-def test_infeasible_period_falls_back_to_braking_then_recovers() -> None:
+def test_infeasible_period_recovers_out_of_the_margin_then_solves_normally() -> None:
     config = CONFIG
     mpc = MPCController(config, [BOX], 0)
     # Inflation: protection radius + corner margin max_speed Ts / 2 (static box).
@@ -182,11 +183,12 @@ def test_infeasible_period_falls_back_to_braking_then_recovers() -> None:
     ref = np.tile([0.0, 0.0, 1.0], (config.N, 1))
     out = mpc.step(0.0, state.p, state.v, ref)
     assert out.stats.status == "infeasible"
-    assert out.stats.fallback == "infeasible/brake"
+    # The recovery level shrinks the unclearable face to what the thrust limits can clear.
+    assert out.stats.fallback == "infeasible/recovered-8"
     assert_thrust_within_limits(out, config)
-    speed = np.linalg.norm(state.v)
+    # Out of the face hard: at least half the polytope's largest -x acceleration.
+    assert out.u[0] < 0.5 * config_min_ux(config)
     state.advance(out.u)
-    assert np.linalg.norm(state.v) < speed  # braking
     for k in range(1, 50):
         out = mpc.step(k * config.Ts, state.p, state.v, ref)
         assert out.stats.fallback is None, (k, out.stats)
@@ -194,6 +196,19 @@ def test_infeasible_period_falls_back_to_braking_then_recovers() -> None:
         assert_thrust_within_limits(out, config)
         state.advance(out.u)
     assert state.p[0] < face
+
+
+def config_min_ux(config: MPCConfig) -> float:
+    """Most negative x acceleration the thrust polytope allows (m/s^2)."""
+    poly = ThrustPolytope.build(
+        config.mass,
+        config.g,
+        config.tilt_max_deg,
+        config.thrust_min,
+        config.thrust_max,
+        config.pyramid_faces,
+    )
+    return float(poly.u_lower[0])
 
 
 @pytest.mark.parametrize(
