@@ -707,6 +707,12 @@ def _read_mpc(
             check=_non_negative,
             allowed="a number >= 0 (m/s^2); omit for the paper's unbounded estimate",
         ),
+        "disturbance_filter_s": tab.number(
+            "disturbance_filter_s",
+            d["disturbance_filter_s"],
+            check=_non_negative,
+            allowed="a number >= 0 (s); 0 for the paper's unfiltered estimate",
+        ),
         "detection_radius": tab.number(
             "detection_radius", None, check=_positive, allowed="a number > 0 (m); omit for all"
         ),

@@ -87,8 +87,8 @@ def test_mpc_config_carries_the_file_and_the_model_mass() -> None:
     s = load_scenario("paper")
     config = s.mpc_config(2, mass=1.1)
     assert isinstance(config, MPCConfig)
-    assert (config.Ts, config.N, config.mass, config.protection_radius) == (0.02, 70, 1.1, 0.4)
-    assert config.r_min == (-4.0, -4.0, 0.15) and config.safety_distance == (0.8, 0.8, 0.8)
+    assert (config.Ts, config.N, config.mass, config.protection_radius) == (0.02, 70, 1.1, 0.35)
+    assert config.r_min == (-4.0, -4.0, 0.15) and config.safety_distance == (0.7, 0.7, 0.7)
     assert s.mpc_config(0).mass == MPCConfig().mass
     with pytest.raises(IndexError):
         s.mpc_config(3)

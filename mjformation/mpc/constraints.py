@@ -240,7 +240,8 @@ def exclusion_groups(
     lo = np.maximum(r_min, reach_lo[j])
     hi = np.minimum(r_max, reach_hi[j])
     if recover:
-        lower, upper = _recovered(lower, upper, lo, hi)
+        sets = np.unique([key[:2] for key in keys], axis=0, return_inverse=True)[1].reshape(-1)
+        lower, upper = _recovered(lower, upper, lo, hi, sets)
     need = np.concatenate([upper - lo, hi - lower], axis=1)  # relaxation each face needs
     possible = np.concatenate([hi >= upper, lo <= lower], axis=1)
     satisfiable: NDArray[np.bool_] = np.any(possible, axis=1)
@@ -260,23 +261,28 @@ def exclusion_groups(
     )
 
 
-def _recovered(lower: Array, upper: Array, lo: Array, hi: Array) -> tuple[Array, Array]:
-    """Boxes ``[lower, upper]`` (g, 3) whose faces are all beyond the reachable ``[lo, hi]``
-    (g, 3), with the least-violated face moved :data:`RECOVER_DEPTH` inside ``[lo, hi]``."""
+def _recovered(
+    lower: Array, upper: Array, lo: Array, hi: Array, sets: NDArray[np.int64]
+) -> tuple[Array, Array]:
+    """Boxes ``[lower, upper]`` (g, 3) shrunk where no face is reachable within ``[lo, hi]``.
+
+    In each group whose faces all lie beyond the reachable box, the least-violated face is
+    moved :data:`RECOVER_DEPTH` inside the reachable box; the same face of every other group of
+    the same exclusion box (``sets``: one id per obstacle or neighbour) is moved by as much, so
+    the shrunk box is one consistent, smaller box over the horizon.
+    """
     deficit = np.concatenate([upper - hi, lo - lower], axis=1)  # > 0: face unreachable
     stuck = np.flatnonzero(np.all(deficit > 0.0, axis=1))
     if stuck.size == 0:
         return lower, upper
-    lower, upper = lower.copy(), upper.copy()
     face = np.argmin(deficit[stuck], axis=1)
-    up, axis = face < 3, face % 3
-    g_up, a_up = stuck[up], axis[up]
-    depth = np.minimum(RECOVER_DEPTH, 0.5 * (hi - lo)[g_up, a_up])
-    upper[g_up, a_up] = hi[g_up, a_up] - depth
-    g_lo, a_lo = stuck[~up], axis[~up]
-    depth = np.minimum(RECOVER_DEPTH, 0.5 * (hi - lo)[g_lo, a_lo])
-    lower[g_lo, a_lo] = lo[g_lo, a_lo] + depth
-    return lower, upper
+    width = (hi - lo)[stuck, face % 3]
+    shrink = np.zeros((sets.max() + 1, 6))
+    np.maximum.at(
+        shrink, (sets[stuck], face), deficit[stuck, face] + np.minimum(RECOVER_DEPTH, width / 2)
+    )
+    per_group = shrink[sets]
+    return lower + per_group[:, 3:], upper - per_group[:, :3]
 
 
 def corner_margin(max_speed: float, other_speed: Array, segment: float) -> Array:

@@ -104,6 +104,9 @@ class MPCConfig:
             takes it whole, so the attitude loop's lag during an abrupt manoeuvre reads as a
             large disturbance, the prediction overshoots and the MIQP can become infeasible;
             a bound above the sustained disturbances keeps the integral action for those.
+        disturbance_filter_s: time constant (s) of a first-order low-pass on that inferred
+            disturbance; 0 (default) = the paper's model. Unity gain at rest, so the integral
+            action still removes a sustained disturbance.
         detection_radius: only obstacles and neighbours closer than this (m) enter the MIQP;
             None (default) = all, as in the paper.
         constraint_stride: avoidance rows only at every ``constraint_stride``-th prediction
@@ -132,6 +135,7 @@ class MPCConfig:
     safety_distance: Vec3 = (0.8, 0.8, 0.8)
     max_speed: float = 5.0
     disturbance_max: float | None = None
+    disturbance_filter_s: float = 0.0
     detection_radius: float | None = None
     constraint_stride: int = 1
     prune_unreachable: bool = True
@@ -195,6 +199,11 @@ class MPCConfig:
             raise MPCConfigError(
                 f"MPCConfig.disturbance_max must be a finite number >= 0 (m/s^2) or None, "
                 f"got {self.disturbance_max!r}"
+            )
+        if not (math.isfinite(self.disturbance_filter_s) and self.disturbance_filter_s >= 0):
+            raise MPCConfigError(
+                f"MPCConfig.disturbance_filter_s must be a finite number >= 0 (s), "
+                f"got {self.disturbance_filter_s!r}"
             )
         if self.detection_radius is not None and not self.detection_radius > 0:
             raise MPCConfigError(
@@ -461,6 +470,7 @@ class MPCController:
         self._prev_position = np.zeros(3)
         self._prev_velocity = np.zeros(3)
         self._u_prev = np.zeros(3)
+        self._disturbance = np.zeros(3)
         self._plan: Array | None = None
         self._faces: dict[tuple[str, int, int], int] = {}
 
@@ -472,6 +482,7 @@ class MPCController:
         self._prev_position = p - v * self.config.Ts
         self._prev_velocity = v
         self._u_prev = np.zeros(3)
+        self._disturbance = np.zeros(3)
         self._plan = None
         self._faces = {}
         self._ready = True
@@ -511,11 +522,9 @@ class MPCController:
                 f"of positions at t + j Ts, j = 1..N; got shape {ref.shape}"
             )
         x = interleave(p, v)
-        v_prev = self._prev_velocity
-        if c.disturbance_max is not None:
-            inferred = (v - v_prev) / c.Ts - self._u_prev
-            bounded = np.clip(inferred, -c.disturbance_max, c.disturbance_max)
-            v_prev = v - (self._u_prev + bounded) * c.Ts
+        # The previous velocity as the model sees it: its change over one period is u(k-1)
+        # plus the disturbance estimate (the paper's model takes the measured change whole).
+        v_prev = v - (self._u_prev + self._disturbance_estimate(v)) * c.Ts
         x_prev = interleave(self._prev_position, v_prev)
         xi = np.concatenate([x - x_prev, p])
         free = model.free_response(xi)
@@ -602,9 +611,10 @@ class MPCController:
         elif prob.shifted is not None and self._feasible(prob, prob.shifted, obstacles_only=True):
             dU, fallback = prob.shifted, f"{status}/{FALLBACK_SHIFTED}"
         else:
-            # Brake as hard as the polytope allows without reversing within one period; the
-            # broadcast plan brakes for that period and then hovers (u = 0).
-            brake = self.thrust.toward(np.zeros(3), -v / self.config.Ts)
+            # Brake as hard as the polytope allows without reversing within one period, against
+            # the estimated disturbance too; the broadcast plan then hovers (u = 0).
+            disturbance = self._disturbance_estimate(v)
+            brake = self.thrust.toward(np.zeros(3), -v / self.config.Ts - disturbance)
             dU = np.zeros(nc)
             dU[:3] = brake - self._u_prev
             if nc > 3:
@@ -621,6 +631,7 @@ class MPCController:
         self._plan = None if fallback is not None and fallback.endswith(FALLBACK_BRAKE) else dU
         du = u - self._u_prev
         inputs = self.model.inputs(self._u_prev, dU)
+        self._disturbance = self._disturbance_estimate(v)
         self._u_prev = u
         self._prev_position, self._prev_velocity = p.copy(), v.copy()
         stats = SolveStats(
@@ -636,6 +647,18 @@ class MPCController:
         )
         f = self.config.mass * (u + np.array([0.0, 0.0, self.config.g]))
         return MPCStep(u=u, thrust_vector=f, predicted=predicted, stats=stats, du=du, inputs=inputs)
+
+    def _disturbance_estimate(self, velocity: Array) -> Array:
+        """Disturbance acceleration (3,) (m/s^2, world) the incremental model is given this
+        period: the inferred ``(v(k) - v(k-1)) / Ts - u(k-1)``, low-passed with time constant
+        ``disturbance_filter_s`` and bounded by ``disturbance_max``."""
+        c = self.config
+        inferred = (velocity - self._prev_velocity) / c.Ts - self._u_prev
+        gain = c.Ts / (c.disturbance_filter_s + c.Ts)
+        estimate = self._disturbance + gain * (inferred - self._disturbance)
+        if c.disturbance_max is not None:
+            estimate = np.clip(estimate, -c.disturbance_max, c.disturbance_max)
+        return estimate
 
     def _solve(self, prob: MPCProblem) -> tuple[Array | None, _Outcome]:
         """The optimal ``dU`` of ``prob`` (None when there is none) and what it took."""

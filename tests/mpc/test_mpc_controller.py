@@ -241,7 +241,7 @@ def test_config_vectors_are_stored_as_tuples() -> None:
     assert config == MPCConfig(r_min=(-1, -2, 0))
 
 
-def test_infeasible_period_from_a_neighbour_keeps_the_shifted_plan() -> None:
+def test_infeasible_period_from_a_neighbour_recovers_away_from_it() -> None:
     config = CONFIG
     mpc = MPCController(config, [BOX], 0)
     state = PointMass(np.array([0.0, 0.0, 1.0]), np.zeros(3), config.Ts)
@@ -249,15 +249,15 @@ def test_infeasible_period_from_a_neighbour_keeps_the_shifted_plan() -> None:
     ref = np.tile([0.5, -1.0, 1.5], (config.N, 1))
     previous = mpc.step(0.0, state.p, state.v, ref)
     state.advance(previous.u)
-    # A neighbour reported on top of us for the whole horizon: no input clears D in time.
+    # A neighbour reported on top of us for the whole horizon: no input clears D in time, so
+    # the recovery level shrinks its box to what the thrust limits can clear and flies out.
     intruder = NeighbourPlan(1, config.Ts, np.tile(state.p, (config.N + 1, 1)))
     out = mpc.step(config.Ts, state.p, state.v, ref, [intruder])
     assert out.stats.status == "infeasible"
-    assert out.stats.fallback == "infeasible/shifted-plan"
+    assert out.stats.fallback == "infeasible/recovered-8"
     assert_thrust_within_limits(out, config)
-    # the command is the previous plan's second input u(k+1), and the plan moves on with it
-    np.testing.assert_allclose(out.u, previous.inputs[1], rtol=0, atol=1e-12)
-    np.testing.assert_allclose(out.inputs[:-1], previous.inputs[1:], rtol=0, atol=1e-12)
+    gap = np.abs(out.predicted - state.p).max(axis=1)  # rectangular separation per step
+    assert np.all(np.diff(gap[1:]) > 0.0)  # moving away at every predicted step
     state.advance(out.u)
     out = mpc.step(2 * config.Ts, state.p, state.v, ref)
     assert out.stats.fallback is None and out.stats.status == "optimal"
