@@ -33,6 +33,7 @@ class Reference:
         time: the solver's own solve time (s).
         optimal: whether it proved optimality within the gap.
         skipped: reason the instance was not run (size limit), else None.
+        infeasible: whether it proved the MIQP infeasible.
     """
 
     solver: str
@@ -40,6 +41,7 @@ class Reference:
     time: float
     optimal: bool
     skipped: str | None = None
+    infeasible: bool = False
 
 
 def _rows(prob: MIQP) -> tuple[np.ndarray, np.ndarray]:
@@ -67,7 +69,11 @@ def solve_gurobi(prob: MIQP, gap: float, time_limit: float) -> Reference:
         model.optimize()
         objective = model.ObjVal if model.SolCount else np.nan
         return Reference(
-            "gurobi", float(objective), float(model.Runtime), model.Status == gp.GRB.OPTIMAL
+            "gurobi",
+            float(objective),
+            float(model.Runtime),
+            model.Status == gp.GRB.OPTIMAL,
+            infeasible=model.Status == gp.GRB.INFEASIBLE,
         )
 
 
@@ -117,7 +123,8 @@ def solve_scip(
     elapsed = time.perf_counter() - start
     objective = model.getObjVal() if model.getNSols() else np.nan
     optimal = model.getStatus() in ("optimal", "gaplimit")
-    return Reference("scip", float(objective), elapsed, optimal)
+    infeasible = model.getStatus() == "infeasible"
+    return Reference("scip", float(objective), elapsed, optimal, infeasible=infeasible)
 
 
 def solve_cplex(prob: MIQP, gap: float, time_limit: float) -> Reference:
@@ -175,4 +182,6 @@ def solve_cplex(prob: MIQP, gap: float, time_limit: float) -> Reference:
     sol = c.solution
     has = sol.is_primal_feasible()
     optimal = sol.get_status() in (101, 102)  # MIP_optimal, MIP_optimal_tolerance
-    return Reference("cplex", float(sol.get_objective_value()) if has else np.nan, elapsed, optimal)
+    infeasible = sol.get_status() == 103  # MIP_infeasible
+    objective = float(sol.get_objective_value()) if has else np.nan
+    return Reference("cplex", objective, elapsed, optimal, infeasible=infeasible)

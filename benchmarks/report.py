@@ -53,6 +53,7 @@ class Row:
                     "objective": r.objective,
                     "time_s": r.time,
                     "optimal": r.optimal,
+                    "infeasible": r.infeasible,
                     "skipped": r.skipped,
                 }
                 for r in self.refs
@@ -81,7 +82,11 @@ def summarize(rows: list[Row]) -> list[dict[str, object]]:
             "ours_max_violation": max(r.violation for r in mine),
         }
         refs: dict[str, object] = {}
+        infeasible = [r for r in mine if r.ours.status.value == "infeasible"]
+        entry["ours_infeasible"] = len(infeasible)
         for s in solvers:
+            ran = [ref for r in infeasible for ref in r.refs if ref.solver == s and not ref.skipped]
+            entry[f"{s}_confirms_infeasible"] = f"{sum(ref.infeasible for ref in ran)}/{len(ran)}"
             pairs = [
                 (r.ours, ref)
                 for r in mine
@@ -109,16 +114,18 @@ def summarize(rows: list[Row]) -> list[dict[str, object]]:
 
 
 def print_table(summary: list[dict[str, object]]) -> None:
-    """The table of objective agreement and time ratios (ours / reference)."""
+    """The table of objective agreement and time ratios (ours / reference); "infeas." counts
+    instances we proved infeasible (each reference's confirmation is in the JSON summary)."""
     first = summary[0]["refs"]
     assert isinstance(first, dict)
     solvers = list(first)
-    head = f"{'size':>16} {'ours med/p99 ms':>17}"
+    head = f"{'size':>16} {'infeas.':>7} {'ours med/p99 ms':>17}"
     for s in solvers:
         head += f" | {s + ' agree':>12} {'med ms':>8} {'ratio med':>9} {'p95':>7}"
     print(head)
     for e in summary:
-        line = f"{e['group']:>16} {e['ours_median_ms']:8.2f}/{e['ours_p99_ms']:<8.2f}"
+        line = f"{e['group']:>16} {e['ours_infeasible']:>7} "
+        line += f"{e['ours_median_ms']:8.2f}/{e['ours_p99_ms']:<8.2f}"
         refs = e["refs"]
         assert isinstance(refs, dict)
         for s in solvers:
