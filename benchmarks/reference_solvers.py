@@ -33,7 +33,8 @@ class Reference:
         time: the solver's own solve time (s).
         optimal: whether it proved optimality within the gap.
         skipped: reason the instance was not run (size limit), else None.
-        infeasible: whether it proved the MIQP infeasible.
+        infeasible: whether it proved the MIQP infeasible ("infeasible or unbounded" counts:
+            our MIQPs are bounded below).
     """
 
     solver: str
@@ -73,7 +74,7 @@ def solve_gurobi(prob: MIQP, gap: float, time_limit: float) -> Reference:
             float(objective),
             float(model.Runtime),
             model.Status == gp.GRB.OPTIMAL,
-            infeasible=model.Status == gp.GRB.INFEASIBLE,
+            infeasible=model.Status in (gp.GRB.INFEASIBLE, gp.GRB.INF_OR_UNBD),
         )
 
 
@@ -182,6 +183,6 @@ def solve_cplex(prob: MIQP, gap: float, time_limit: float) -> Reference:
     sol = c.solution
     has = sol.is_primal_feasible()
     optimal = sol.get_status() in (101, 102)  # MIP_optimal, MIP_optimal_tolerance
-    infeasible = sol.get_status() == 103  # MIP_infeasible
+    infeasible = sol.get_status() in (103, 119)  # MIP_infeasible, MIP_infeasible_or_unbounded
     objective = float(sol.get_objective_value()) if has else np.nan
     return Reference("cplex", objective, elapsed, optimal, infeasible=infeasible)
