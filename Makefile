@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 export MUJOCO_GL ?= egl
 export PYOPENGL_PLATFORM ?= egl
 
-.PHONY: demo test lint bench bench-random bench-mpc clean
+.PHONY: demo test lint bench bench-random bench-mpc bench-closed-loop clean
 
 $(STAMP): pyproject.toml
 	@test -x $(VENV)/bin/python || $(PYTHON) -m venv $(VENV)
@@ -35,7 +35,10 @@ bench-random: $(VENV)/.bench-installed
 bench-mpc: $(VENV)/.bench-installed
 	$(VENV)/bin/python -m benchmarks.mpc_miqp
 
-bench: bench-random bench-mpc
+bench-closed-loop: $(STAMP)
+	$(VENV)/bin/python -m benchmarks.closed_loop
+
+bench: bench-random bench-mpc bench-closed-loop
 
 clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache
