@@ -12,6 +12,11 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 if os.environ["MUJOCO_GL"] == "egl":
     os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 
+# One BLAS thread unless the user chose: the MPC's algebra is on 15-variable dense QPs, where
+# threads only add overhead (15-50 ms instead of microseconds on a loaded 2-core machine) and
+# may reorder sums between runs. Takes effect when mjformation is imported before numpy.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
 __version__ = "0.1.0"
 
 # Gymnasium registration (after MUJOCO_GL above: the environment renders through MuJoCo).
