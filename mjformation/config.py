@@ -713,6 +713,16 @@ def _read_mpc(
             check=_non_negative,
             allowed="a number >= 0 (s); 0 for the paper's unfiltered estimate",
         ),
+        "disturbance_from_thrust": tab.boolean(
+            "disturbance_from_thrust", d["disturbance_from_thrust"]
+        ),
+        "obstacle_tightening": tab.number(
+            "obstacle_tightening",
+            d["obstacle_tightening"],
+            check=_non_negative,
+            allowed="a number >= 0 (m); 0 for the paper's problem",
+        ),
+        "tightening_steps": tab.integer("tightening_steps", d["tightening_steps"], minimum=1),
         "detection_radius": tab.number(
             "detection_radius", None, check=_positive, allowed="a number > 0 (m); omit for all"
         ),

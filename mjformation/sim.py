@@ -243,6 +243,8 @@ class Simulation:
         self._pos_idx = np.array([[h.qpos_adr + k for k in range(3)] for h in world.vehicles])
         self._vel_idx = np.array([[h.qvel_adr + k for k in range(3)] for h in world.vehicles])
         self._quat_idx = np.array([[h.qpos_adr + 3 + k for k in range(4)] for h in world.vehicles])
+        self._rotor_idx = np.array([list(h.actuator_ids) for h in world.vehicles])
+        self._body_idx = np.array([h.body_id for h in world.vehicles])
         self.reset()
 
     # ------------------------------------------------------------------ lifecycle
@@ -262,6 +264,7 @@ class Simulation:
         for i, controller in enumerate(self.controllers):
             controller.reset(self.world.position(i), self.world.velocity(i))
         self.k = 0
+        self._realized_thrust: NDArray[np.float64] | None = None
         self.predictions: list[NDArray[np.float64]] = [
             np.tile(self.world.position(i), (self.configs[i].N + 1, 1)) for i in range(self.n)
         ]
@@ -337,6 +340,7 @@ class Simulation:
         period_clear_v = np.full(len(self.pairs), np.inf)
         new_contacts = 0
         data, model = world.data, world.model
+        realized = np.zeros((n, 3))
         for s_idx in range(spp):
             state_time = float(step_times[s_idx])
             push = self.disturbances.forces(state_time) + extra
@@ -351,6 +355,10 @@ class Simulation:
             velocity = data.qvel[self._vel_idx]
             quaternion = data.qpos[self._quat_idx]
             mujoco.mj_step(model, data)
+            # Thrust of this step: the rotor forces along the body z axis, both of the state
+            # the step started from (what each vehicle's own sensors see).
+            body_z = data.xmat[self._body_idx][:, 2::3]
+            realized += data.actuator_force[self._rotor_idx].sum(axis=1)[:, None] * body_z
             clear = self.clearance_meter.measure()
             new_contacts += self.contacts.update(state_time)
             np.minimum(period_clear_o, clear.obstacle, out=period_clear_o)
@@ -370,6 +378,7 @@ class Simulation:
         tilt = np.array([thrust_tilt_deg(f) for f in thrust_vectors])
         if rotor is not None:
             tilt[:] = np.nan
+        self._realized_thrust = realized / spp
         self._periods["control_time"].append(np.array(t))
         self._periods["thrust_vector"].append(thrust_vectors)
         self._periods["commanded_thrust"].append(thrust)
@@ -432,8 +441,9 @@ class Simulation:
                 reference = formation.target(i, horizon)
             else:
                 reference = np.tile(np.asarray(goals)[i], (cfg.N, 1))
+            realized = None if self._realized_thrust is None else self._realized_thrust[i]
             s = controller.step(
-                t, self.world.position(i), self.world.velocity(i), reference, inbox[i]
+                t, self.world.position(i), self.world.velocity(i), reference, inbox[i], realized
             )
             steps.append(s)
             stats = s.stats

@@ -232,9 +232,9 @@ def exclusion_groups(
     face that no reachable point satisfies (``hi_n < U_n`` or ``lo_n > L_n``) is left out of its
     group. A group with no satisfiable face keeps all six, and the MIQP is infeasible.
 
-    With ``recover`` (a recovery level, not the paper's problem) a group with no satisfiable
-    face instead has its most reachable face moved to :data:`RECOVER_DEPTH` inside the
-    reachable box, so that face can hold and the plan leaves the box as fast as it can.
+    With ``recover`` (a recovery level, not the paper's problem) exclusion boxes that no
+    reachable point can clear at some step are shrunk first (see :func:`_recovered`), so one
+    face can hold and the plan leaves the margin as fast as the thrust limits allow.
     """
     j = steps - 1
     lo = np.maximum(r_min, reach_lo[j])
@@ -266,23 +266,29 @@ def _recovered(
 ) -> tuple[Array, Array]:
     """Boxes ``[lower, upper]`` (g, 3) shrunk where no face is reachable within ``[lo, hi]``.
 
-    In each group whose faces all lie beyond the reachable box, the least-violated face is
-    moved :data:`RECOVER_DEPTH` inside the reachable box; the same face of every other group of
-    the same exclusion box (``sets``: one id per obstacle or neighbour) is moved by as much, so
-    the shrunk box is one consistent, smaller box over the horizon.
+    Per exclusion box (``sets``: one id per obstacle or neighbour, groups in step order) one
+    face is moved: the one whose worst deficit over the unclearable steps is smallest. At each
+    unclearable step it is moved :data:`RECOVER_DEPTH` inside the reachable box; earlier steps
+    are moved at least as far as later ones and steps after the last unclearable one not at
+    all, so the plan must leave the margin at the rate the thrust limits allow.
     """
     deficit = np.concatenate([upper - hi, lo - lower], axis=1)  # > 0: face unreachable
-    stuck = np.flatnonzero(np.all(deficit > 0.0, axis=1))
-    if stuck.size == 0:
+    stuck = np.all(deficit > 0.0, axis=1)
+    if not stuck.any():
         return lower, upper
-    face = np.argmin(deficit[stuck], axis=1)
-    width = (hi - lo)[stuck, face % 3]
-    shrink = np.zeros((sets.max() + 1, 6))
-    np.maximum.at(
-        shrink, (sets[stuck], face), deficit[stuck, face] + np.minimum(RECOVER_DEPTH, width / 2)
-    )
-    per_group = shrink[sets]
-    return lower + per_group[:, 3:], upper - per_group[:, :3]
+    lower, upper = lower.copy(), upper.copy()
+    for box in np.unique(sets[stuck]):
+        groups = np.flatnonzero(sets == box)
+        face = int(np.argmin(deficit[groups][stuck[groups]].max(axis=0)))
+        axis = face % 3
+        depth = np.maximum(RECOVER_DEPTH, 0.5 * (hi - lo)[groups, axis])
+        need = np.where(stuck[groups], deficit[groups, face] + depth, 0.0)
+        shrink = np.maximum.accumulate(need[::-1])[::-1]  # non-increasing along the horizon
+        if face < 3:
+            upper[groups, axis] -= shrink
+        else:
+            lower[groups, axis] += shrink
+    return lower, upper
 
 
 def corner_margin(max_speed: float, other_speed: Array, segment: float) -> Array:

@@ -107,6 +107,19 @@ class MPCConfig:
         disturbance_filter_s: time constant (s) of a first-order low-pass on that inferred
             disturbance; 0 (default) = the paper's model. Unity gain at rest, so the integral
             action still removes a sustained disturbance.
+        disturbance_from_thrust: infer the disturbance from the thrust the vehicle realized
+            over the last period (its own rotor thrusts along its measured body z axis, passed
+            to :meth:`MPCController.step` as ``realized_thrust``) instead of from the commanded
+            ``u(k-1)``: ``(v(k) - v(k-1)) / Ts - (f_realized / m - g e3)``. The attitude
+            loop's lag then no longer reads as a disturbance. False (default) = the paper's
+            model; also used whenever no ``thrust`` is given.
+        obstacle_tightening: extra inflation (m) of every obstacle at the later prediction
+            steps, ramped linearly from 0 at step 1 to its full value at step
+            ``tightening_steps + 1`` (0, default = the paper's problem). The plan then rides
+            that far outside the inflated box, and the model errors of one period (attitude
+            lag) eat into the ramp instead of making the first steps' rows bind, where a
+            millimetre costs metres per second squared of input (see docs).
+        tightening_steps: prediction steps over which the tightening ramps up (>= 1).
         detection_radius: only obstacles and neighbours closer than this (m) enter the MIQP;
             None (default) = all, as in the paper.
         constraint_stride: avoidance rows only at every ``constraint_stride``-th prediction
@@ -136,6 +149,9 @@ class MPCConfig:
     max_speed: float = 5.0
     disturbance_max: float | None = None
     disturbance_filter_s: float = 0.0
+    disturbance_from_thrust: bool = False
+    obstacle_tightening: float = 0.0
+    tightening_steps: int = 10
     detection_radius: float | None = None
     constraint_stride: int = 1
     prune_unreachable: bool = True
@@ -153,7 +169,8 @@ class MPCConfig:
                 raise MPCConfigError(f"MPCConfig.{name} must be a finite number > 0, got {value!r}")
         if not (isinstance(self.rho, int | float) and math.isfinite(self.rho) and self.rho >= 0):
             raise MPCConfigError(f"MPCConfig.rho must be a finite number >= 0, got {self.rho!r}")
-        for name, low in (("N", 1), ("M", 1), ("pyramid_faces", 3), ("constraint_stride", 1)):
+        integers = (("N", 1), ("M", 1), ("pyramid_faces", 3), ("constraint_stride", 1))
+        for name, low in (*integers, ("tightening_steps", 1)):
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < low:
                 raise MPCConfigError(f"MPCConfig.{name} must be an integer >= {low}, got {value!r}")
@@ -204,6 +221,11 @@ class MPCConfig:
             raise MPCConfigError(
                 f"MPCConfig.disturbance_filter_s must be a finite number >= 0 (s), "
                 f"got {self.disturbance_filter_s!r}"
+            )
+        if not (math.isfinite(self.obstacle_tightening) and self.obstacle_tightening >= 0):
+            raise MPCConfigError(
+                f"MPCConfig.obstacle_tightening must be a finite number >= 0 (m), "
+                f"got {self.obstacle_tightening!r}"
             )
         if self.detection_radius is not None and not self.detection_radius > 0:
             raise MPCConfigError(
@@ -466,6 +488,8 @@ class MPCController:
             c.protection_radius + corner_margin(c.max_speed, box.velocity, segment)
             for box in self.obstacles
         ]
+        ramp = np.minimum(1.0, (self._steps - 1) / c.tightening_steps)
+        self._tightening = (c.obstacle_tightening * ramp)[:, None]
         self._ready = False
         self._prev_position = np.zeros(3)
         self._prev_velocity = np.zeros(3)
@@ -496,6 +520,7 @@ class MPCController:
         neighbours: Sequence[NeighbourPlan] = (),
         neighbour_horizon: int | None = None,
         recover: bool = False,
+        realized_thrust: ArrayLike | None = None,
     ) -> MPCProblem:
         """Build this period's MIQP without changing the controller's state.
 
@@ -509,6 +534,9 @@ class MPCController:
                 (None = all N steps, the paper's problem). Used by the recovery levels.
             recover: shrink every exclusion box that no reachable point can clear just enough
                 that its most reachable face can hold (recovery level, see :meth:`step`).
+            realized_thrust: thrust vector (3,) (N, world) the vehicle realized over the last
+                period, averaged; used with ``disturbance_from_thrust`` (None: the commanded
+                one).
         """
         if not self._ready:
             raise RuntimeError("MPCController.step: call reset(position, velocity) first")
@@ -524,7 +552,7 @@ class MPCController:
         x = interleave(p, v)
         # The previous velocity as the model sees it: its change over one period is u(k-1)
         # plus the disturbance estimate (the paper's model takes the measured change whole).
-        v_prev = v - (self._u_prev + self._disturbance_estimate(v)) * c.Ts
+        v_prev = v - (self._u_prev + self._disturbance_estimate(v, realized_thrust)) * c.Ts
         x_prev = interleave(self._prev_position, v_prev)
         xi = np.concatenate([x - x_prev, p])
         free = model.free_response(xi)
@@ -574,6 +602,7 @@ class MPCController:
         velocity: ArrayLike,
         reference: ArrayLike,
         neighbours: Sequence[NeighbourPlan] = (),
+        realized_thrust: ArrayLike | None = None,
     ) -> MPCStep:
         """One control period at time ``t`` (s); arguments as :meth:`problem`.
 
@@ -589,7 +618,9 @@ class MPCController:
         4. braking within the thrust limits.
         """
         start = time.perf_counter()
-        prob = self.problem(t, position, velocity, reference, neighbours)
+        prob = self.problem(
+            t, position, velocity, reference, neighbours, realized_thrust=realized_thrust
+        )
         p = _state_vec("position", position)
         v = _state_vec("velocity", velocity)
         nc = 3 * self.config.M
@@ -598,7 +629,9 @@ class MPCController:
         status = outcome.status
         if solved is None:
             for horizon, recover in self._recovery_levels():
-                retry = self.problem(t, p, v, reference, neighbours, horizon, recover)
+                retry = self.problem(
+                    t, p, v, reference, neighbours, horizon, recover, realized_thrust
+                )
                 solved, extra = self._solve(retry)
                 outcome = outcome.plus(extra)
                 if solved is not None:
@@ -613,7 +646,7 @@ class MPCController:
         else:
             # Brake as hard as the polytope allows without reversing within one period, against
             # the estimated disturbance too; the broadcast plan then hovers (u = 0).
-            disturbance = self._disturbance_estimate(v)
+            disturbance = self._disturbance_estimate(v, realized_thrust)
             brake = self.thrust.toward(np.zeros(3), -v / self.config.Ts - disturbance)
             dU = np.zeros(nc)
             dU[:3] = brake - self._u_prev
@@ -631,7 +664,7 @@ class MPCController:
         self._plan = None if fallback is not None and fallback.endswith(FALLBACK_BRAKE) else dU
         du = u - self._u_prev
         inputs = self.model.inputs(self._u_prev, dU)
-        self._disturbance = self._disturbance_estimate(v)
+        self._disturbance = self._disturbance_estimate(v, realized_thrust)
         self._u_prev = u
         self._prev_position, self._prev_velocity = p.copy(), v.copy()
         stats = SolveStats(
@@ -648,12 +681,17 @@ class MPCController:
         f = self.config.mass * (u + np.array([0.0, 0.0, self.config.g]))
         return MPCStep(u=u, thrust_vector=f, predicted=predicted, stats=stats, du=du, inputs=inputs)
 
-    def _disturbance_estimate(self, velocity: Array) -> Array:
+    def _disturbance_estimate(self, velocity: Array, realized: ArrayLike | None) -> Array:
         """Disturbance acceleration (3,) (m/s^2, world) the incremental model is given this
-        period: the inferred ``(v(k) - v(k-1)) / Ts - u(k-1)``, low-passed with time constant
-        ``disturbance_filter_s`` and bounded by ``disturbance_max``."""
+        period: the inferred ``(v(k) - v(k-1)) / Ts - u(k-1)`` (with ``disturbance_from_thrust``
+        and a ``realized`` thrust f (N), ``u(k-1)`` replaced by ``f / m - g e3``), low-passed
+        with time constant ``disturbance_filter_s`` and bounded by ``disturbance_max``."""
         c = self.config
-        inferred = (velocity - self._prev_velocity) / c.Ts - self._u_prev
+        applied = self._u_prev
+        if c.disturbance_from_thrust and realized is not None:
+            f = _state_vec("realized_thrust", realized)
+            applied = f / c.mass - np.array([0.0, 0.0, c.g])
+        inferred = (velocity - self._prev_velocity) / c.Ts - applied
         gain = c.Ts / (c.disturbance_filter_s + c.Ts)
         estimate = self._disturbance + gain * (inferred - self._disturbance)
         if c.disturbance_max is not None:
@@ -724,8 +762,8 @@ class MPCController:
             if _box_distance(p, lo0 - grow, hi0 + grow) > radius:
                 continue
             shift = np.outer(times, box.velocity)
-            lowers.append(box.lower + shift - grow)
-            uppers.append(box.upper + shift + grow)
+            lowers.append(box.lower + shift - grow - self._tightening)
+            uppers.append(box.upper + shift + grow + self._tightening)
             keys += [("obstacle", o, k0 + int(j)) for j in steps]
             n_sets += 1
         near = steps if neighbour_horizon is None else steps[steps <= neighbour_horizon]
