@@ -228,6 +228,8 @@ def config_min_ux(config: MPCConfig) -> float:
         ({"constraint_stride": 0}, "constraint_stride"),
         ({"detection_radius": 0.0}, "detection_radius"),
         ({"node_limit": 0}, "node_limit"),
+        ({"obstacle_tightening": -0.01}, "obstacle_tightening"),
+        ({"tightening_steps": 0}, "tightening_steps"),
     ],
 )
 def test_config_errors_name_the_field(changes: dict[str, object], field: str) -> None:
@@ -280,3 +282,42 @@ def test_detection_radius_and_stride_select_the_constrained_boxes() -> None:
     assert groups(detection_radius=1.0) == []
     strided = groups(constraint_stride=7)
     assert strided and all(step % 7 == 0 for _, _, step in strided)
+
+
+def test_disturbance_from_the_realized_thrust_is_the_true_one_despite_the_lag() -> None:
+    config = dataclasses.replace(CONFIG, disturbance_from_thrust=True)
+    mpc = MPCController(config, [], 0)
+    p, v = np.array([0.0, 0.0, 1.0]), np.zeros(3)
+    mpc.reset(p, v)
+    ref = np.tile([1.0, 0.0, 1.0], (config.N, 1))
+    out = mpc.step(0.0, p, v, ref)
+    # The vehicle realized only part of the command (attitude lag), and a push acted.
+    push = np.array([0.7, -0.2, 0.1])
+    realized_u = 0.3 * out.u
+    g = np.array([0.0, 0.0, config.g])
+    thrust = config.mass * (realized_u + g)
+    v_next = v + (realized_u + push) * config.Ts
+    mpc.step(config.Ts, p + v_next * config.Ts, v_next, ref, realized_thrust=thrust)
+    np.testing.assert_allclose(mpc._disturbance, push, atol=1e-12)
+    # Without the key (the paper's model) the missing thrust reads as a disturbance.
+    paper = MPCController(CONFIG, [], 0)
+    paper.reset(p, v)
+    paper.step(0.0, p, v, ref)
+    paper.step(config.Ts, p + v_next * config.Ts, v_next, ref, realized_thrust=thrust)
+    np.testing.assert_allclose(paper._disturbance, push - 0.7 * out.u, atol=1e-12)
+
+
+def test_obstacle_tightening_ramps_from_the_first_step() -> None:
+    p, v = np.array([0.0, 0.0, 1.0]), np.zeros(3)
+    ref = np.tile([4.0, 0.0, 1.0], (CONFIG.N, 1))
+
+    def lower_x(**changes: object) -> np.ndarray:
+        config = dataclasses.replace(CONFIG, prune_unreachable=False, **changes)
+        mpc = MPCController(config, [BOX], 0)
+        mpc.reset(p, v)
+        return mpc.problem(0.0, p, v, ref).groups.lower[:, 0]
+
+    paper = lower_x()
+    extra = paper - lower_x(obstacle_tightening=0.05, tightening_steps=4)
+    np.testing.assert_allclose(extra[:6], [0.0, 0.0125, 0.025, 0.0375, 0.05, 0.05], atol=1e-12)
+    np.testing.assert_allclose(extra[6:], 0.05, atol=1e-12)
