@@ -68,21 +68,22 @@ def test_paper_is_safe_within_limits_and_converges_to_the_formation() -> None:
 def test_obstacle_on_path_every_vehicle_goes_around_and_rejects_the_push() -> None:
     scenario = load_scenario("obstacle-on-path")
     assert any(d.force[0] >= 1.0 for d in scenario.disturbances)  # the sustained >= 1 N push
-    sim, summary, log = _run(scenario, scenario.duration)
+    _, summary, log = _run(scenario, scenario.duration)
     _assert_safe(summary)
     _assert_commands_within_limits(log, scenario)
     box = scenario.obstacles[0]
-    for i in range(sim.n):
-        # The target passes through the box: the vehicle must leave it to go around.
-        inside = np.all((log.target[:, i] > box.lower) & (log.target[:, i] < box.upper), axis=1)
-        assert inside.any()
-        passed = log.time[inside].max()
-        # After the obstacle is passed (plus 3 s to converge) the error is below 2 cm,
-        # with the 1.5 N push still on: integral action.
-        late = log.time > passed + 3.0
-        assert late.sum() > 100
-        assert np.all(np.linalg.norm(log.disturbance[late, i], axis=1) >= 1.0)
-        assert log.tracking_error()[late, i].max() < 0.02
+    inside = np.all((log.target > box.lower) & (log.target < box.upper), axis=2)  # (K, n)
+    # Every vehicle's target passes through the box: every vehicle must go around it.
+    assert inside.any(axis=0).all()
+    # The obstacle is passed when the formation has passed it: the last target leaves the
+    # box. While one vehicle detours, its neighbours 1 m away make room (collision rows), so
+    # their tracking error is not yet the steady one. After that, plus 3 s to converge, every
+    # vehicle's error stays below 2 cm with the 1.5 N push still on: integral action.
+    passed = log.time[inside.any(axis=1)].max()
+    late = log.time > passed + 3.0
+    assert late.sum() > 100
+    assert np.all(np.linalg.norm(log.disturbance[late], axis=2) >= 1.0)
+    assert log.tracking_error()[late].max() < 0.02
 
 
 def test_swap_keeps_the_vehicles_apart() -> None:
