@@ -196,11 +196,16 @@ class MPCConfig:
                 f"MPCConfig.mass: hover thrust m g = {hover:.4g} N must lie strictly between "
                 f"thrust_min = {self.thrust_min} N and thrust_max = {self.thrust_max} N"
             )
-        if not (math.isfinite(self.protection_radius) and self.protection_radius >= 0):
-            raise MPCConfigError(
-                f"MPCConfig.protection_radius must be a finite number >= 0 (m), "
-                f"got {self.protection_radius!r}"
-            )
+        for name, unit in (
+            ("protection_radius", "m"),
+            ("disturbance_filter_s", "s"),
+            ("obstacle_tightening", "m"),
+        ):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise MPCConfigError(
+                    f"MPCConfig.{name} must be a finite number >= 0 ({unit}), got {value!r}"
+                )
         if np.any(np.asarray(self.r_max) <= np.asarray(self.r_min)):
             raise MPCConfigError(
                 f"MPCConfig.r_max {self.r_max} must exceed r_min {self.r_min} on every axis"
@@ -216,16 +221,6 @@ class MPCConfig:
             raise MPCConfigError(
                 f"MPCConfig.disturbance_max must be a finite number >= 0 (m/s^2) or None, "
                 f"got {self.disturbance_max!r}"
-            )
-        if not (math.isfinite(self.disturbance_filter_s) and self.disturbance_filter_s >= 0):
-            raise MPCConfigError(
-                f"MPCConfig.disturbance_filter_s must be a finite number >= 0 (s), "
-                f"got {self.disturbance_filter_s!r}"
-            )
-        if not (math.isfinite(self.obstacle_tightening) and self.obstacle_tightening >= 0):
-            raise MPCConfigError(
-                f"MPCConfig.obstacle_tightening must be a finite number >= 0 (m), "
-                f"got {self.obstacle_tightening!r}"
             )
         if self.detection_radius is not None and not self.detection_radius > 0:
             raise MPCConfigError(
