@@ -137,6 +137,11 @@ def tilt(log: SimLog, limits: Limits) -> Figure:
         ax.axhline(limits.tilt_max_deg, color="r", linestyle="--", label="phi_max")
         ax.set_ylabel(f"phi{i + 1} (deg)")
         ax.grid(True, alpha=0.3)
+    return _finish_per_vehicle(fig, axes)
+
+
+def _finish_per_vehicle(fig: Figure, axes: np.ndarray) -> Figure:
+    """Legend on the top panel, time axis on the bottom one, tight layout."""
     axes[0].legend(loc="upper right")
     axes[-1].set_xlabel("t (s)")
     fig.tight_layout()
@@ -153,10 +158,7 @@ def thrust(log: SimLog, limits: Limits) -> Figure:
         ax.axhline(limits.thrust_max, color="r", linestyle="--")
         ax.set_ylabel(f"f{i + 1} (N)")
         ax.grid(True, alpha=0.3)
-    axes[0].legend(loc="upper right")
-    axes[-1].set_xlabel("t (s)")
-    fig.tight_layout()
-    return fig
+    return _finish_per_vehicle(fig, axes)
 
 
 def clearance(log: SimLog) -> Figure:

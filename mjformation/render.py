@@ -15,6 +15,7 @@ shipped by imageio-ffmpeg.
 
 from __future__ import annotations
 
+import abc
 import itertools
 import logging
 import math
@@ -23,7 +24,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Self
 
 import imageio_ffmpeg
 import mediapy
@@ -91,7 +92,26 @@ def _subsample(points: ArrayLike, max_points: int) -> NDArray[np.float64]:
     return array[keep]
 
 
-class FrameRenderer:
+class _ClosedOnExit(abc.ABC):
+    """``with`` support for objects holding a GL context: ``close()`` on leaving the block."""
+
+    @abc.abstractmethod
+    def close(self) -> None:
+        """Free the GL context; may be called more than once."""
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+
+class FrameRenderer(_ClosedOnExit):
     """Renders annotated frames of a `World` offscreen.
 
     Args:
@@ -185,17 +205,6 @@ class FrameRenderer:
             self._renderer.close()
             self._renderer = None
 
-    def __enter__(self) -> FrameRenderer:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
-
     def _draw_safety_boxes(self, scene: mujoco.MjvScene) -> None:
         if self._safety_margin <= 0.0:
             return
@@ -238,7 +247,7 @@ class FrameRenderer:
         return geom
 
 
-class VideoRecorder:
+class VideoRecorder(_ClosedOnExit):
     """Samples frames of a simulation at a fixed video rate and writes them as an MP4.
 
     Frame k (k = 1, 2, ...) shows the simulation at time ``k / fps`` (s), taken at the first
@@ -319,17 +328,6 @@ class VideoRecorder:
     def close(self) -> None:
         """Free the GL context; the captured frames stay available. May be called twice."""
         self._renderer.close()
-
-    def __enter__(self) -> VideoRecorder:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
 
 
 @dataclass(frozen=True)
