@@ -16,6 +16,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from mjformation.errors import FieldError
+
 Vec3 = tuple[float, float, float]
 
 
@@ -83,7 +85,7 @@ class Spiral(Reference):
         if not all(math.isfinite(v) for v in (*values, self.climb_rate)):
             raise ValueError(f"Spiral parameters must be finite, got {self}")
         if self.radius <= 0.0:
-            raise ValueError(f"Spiral radius must be > 0 m, got {self.radius}")
+            raise FieldError("radius", f"Spiral radius must be > 0 m, got {self.radius}", "> 0 (m)")
 
     def positions(self, times: ArrayLike) -> NDArray[np.float64]:
         t = _times(times)
@@ -153,12 +155,18 @@ class Waypoints(Reference):
         points = tuple(_vec3(p, f"Waypoints point {k}") for k, p in enumerate(self.points))
         times = tuple(float(t) for t in self.times)
         if len(points) < 2 or len(times) != len(points):
-            raise ValueError(
+            raise FieldError(
+                "points",
                 f"Waypoints need >= 2 points and one time per point, got {len(points)} points "
-                f"and {len(times)} times"
+                f"and {len(times)} times",
+                "at least 2 points, one time each",
             )
         if not all(math.isfinite(t) for t in times) or np.any(np.diff(times) <= 0.0):
-            raise ValueError(f"Waypoints times must be finite and strictly increasing: {times}")
+            raise FieldError(
+                "times",
+                f"Waypoints times must be finite and strictly increasing: {times}",
+                "strictly increasing times (s)",
+            )
         object.__setattr__(self, "points", points)
         object.__setattr__(self, "times", times)
 
@@ -191,9 +199,13 @@ class OffsetSwitch:
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.time) and self.time >= 0.0):
-            raise ValueError(f"OffsetSwitch time must be finite and >= 0 s, got {self.time}")
+            raise FieldError(
+                "time", f"OffsetSwitch time must be finite and >= 0 s, got {self.time}", ">= 0 (s)"
+            )
         if not (math.isfinite(self.duration) and self.duration > 0.0):
-            raise ValueError(f"OffsetSwitch duration must be > 0 s, got {self.duration}")
+            raise FieldError(
+                "duration", f"OffsetSwitch duration must be > 0 s, got {self.duration}", "> 0 (s)"
+            )
         offsets = tuple(_vec3(o, f"OffsetSwitch offset {i}") for i, o in enumerate(self.offsets))
         object.__setattr__(self, "offsets", offsets)
 
@@ -257,9 +269,11 @@ class Formation:
             if k > 0:
                 prev = self.switches[k - 1]
                 if sw.time < prev.time + prev.duration:
-                    raise ValueError(
+                    raise FieldError(
+                        f"switches[{k}].time",
                         f"Formation switch {k} starts at {sw.time} s, before switch {k - 1} "
-                        f"ends at {prev.time + prev.duration} s: order them and do not overlap"
+                        f"ends at {prev.time + prev.duration} s: order them and do not overlap",
+                        f">= {prev.time + prev.duration} s (time order, no overlap)",
                     )
 
     @property

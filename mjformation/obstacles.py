@@ -7,6 +7,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from mjformation.errors import FieldError
+
 
 @dataclass(frozen=True)
 class Box:
@@ -28,12 +30,16 @@ class Box:
         for attr in ("lower", "upper", "velocity"):
             value = np.asarray(getattr(self, attr), dtype=float)
             if value.shape != (3,) or not np.all(np.isfinite(value)):
-                raise ValueError(f"Box {self.name!r}: {attr} must be 3 finite numbers, got {value}")
+                raise FieldError(
+                    attr, f"Box {self.name!r}: {attr} must be 3 finite numbers, got {value}"
+                )
             object.__setattr__(self, attr, value)
         if np.any(self.upper <= self.lower):
-            raise ValueError(
+            raise FieldError(
+                "upper",
                 f"Box {self.name!r}: upper {self.upper} must exceed lower {self.lower} "
-                "on every axis; swap or correct the corners"
+                "on every axis; swap or correct the corners",
+                "upper > lower on every axis (positive size)",
             )
 
     @property

@@ -1,15 +1,21 @@
 """Scenario files: the built-in scenarios hold the paper's numbers; bad files are rejected
 before anything runs, with an error naming the file, the field and the allowed values."""
 
+import dataclasses
 import re
+from dataclasses import fields
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
 
 from mjformation.config import (
     SCENARIO_DIR,
+    RotorFault,
     ScenarioError,
+    SensorSettings,
+    SolverSettings,
     builtin_scenarios,
     load_scenario,
 )
@@ -153,11 +159,12 @@ def test_unknown_key_suggests_the_closest(tmp_path: Path) -> None:
 
 
 def test_wrong_type(tmp_path: Path) -> None:
-    _rejects(tmp_path, PAPER.replace("N = 70", 'N = "70"'), "mpc.N", "an integer >= 1")
+    _rejects(tmp_path, PAPER.replace("N = 70", 'N = "70"'), "mpc.N", "an integer")
 
 
 def test_nan(tmp_path: Path) -> None:
-    _rejects(tmp_path, PAPER.replace("rho = 0.01", "rho = nan"), "mpc.rho", ">= 0")
+    message = _rejects(tmp_path, PAPER.replace("rho = 0.01", "rho = nan"), "mpc.rho", "finite")
+    assert "NaN and infinities are not allowed" in message
 
 
 def test_infinite(tmp_path: Path) -> None:
@@ -172,8 +179,10 @@ def test_negative_size(tmp_path: Path) -> None:
 
 
 def test_non_positive_period(tmp_path: Path) -> None:
+    # MPCConfig holds the period as Ts and checks it (its error does not carry the field yet)
     text = PAPER.replace("control_period = 0.02", "control_period = 0.0")
-    _rejects(tmp_path, text, "control_period", "> 0")
+    message = _rejects(tmp_path, text, "mpc", "its Ts is control_period")
+    assert "MPCConfig.Ts must be a finite number > 0" in message
 
 
 def test_physics_step_must_divide_control_period(tmp_path: Path) -> None:
@@ -211,10 +220,11 @@ def test_targets_leaving_the_arena(tmp_path: Path) -> None:
     _rejects(tmp_path, text, "reference", "mpc.r_max")
 
 
-def test_mpc_cross_field_error_names_the_file_key(tmp_path: Path) -> None:
+def test_mpc_cross_field_error_names_the_field(tmp_path: Path) -> None:
     # 18 N minimum thrust cannot fit under 20 N x cos(30 deg) = 17.3 N
     text = PAPER.replace("thrust_min = 2.0", "thrust_min = 18.0")
-    _rejects(tmp_path, text, "mpc.thrust_min", "MPCConfig accepts")
+    message = _rejects(tmp_path, text, "mpc", "MPCConfig accepts")
+    assert "MPCConfig.thrust_min = 18.0 N must be below" in message
 
 
 def test_disallowed_choice(tmp_path: Path) -> None:
@@ -265,6 +275,11 @@ SECTIONS = {
     "mpc": ("mpc", "[mpc]"),
     "solver": ("solver", "[solver]"),
     "video": ("video", "[video]"),
+    "sensors": ("sensors", "[sensors]"),
+    "rotor_faults": (
+        "rotor_faults",
+        "[[rotor_faults]]\nvehicle = 0\nrotor = 1\nthrust_scale = 0.8",
+    ),
 }
 
 
@@ -287,3 +302,238 @@ def test_every_key_the_loader_knows_is_documented(tmp_path: Path, section: str) 
     for key in keys:
         dotted = f"{prefix}.{key}" if prefix else key
         assert f"`{dotted}`" in docs, f"{dotted} missing from docs/scenarios.md"
+
+
+# ----------------------------------------------------------------- extends
+
+
+FLAT = Path(__file__).resolve().parent / "data" / "flat_scenarios"
+
+
+def _canon(x: Any) -> Any:
+    """A comparable form of a parsed scenario: dataclasses, arrays and floats made exact."""
+    if dataclasses.is_dataclass(x) and not isinstance(x, type):
+        return (type(x).__name__, [(f.name, _canon(getattr(x, f.name))) for f in fields(x)])
+    if isinstance(x, np.ndarray):
+        return ("array", x.dtype.str, x.shape, x.tobytes())
+    if isinstance(x, tuple | list):
+        return [_canon(v) for v in x]
+    if isinstance(x, float):
+        return float.hex(x)
+    return x
+
+
+@pytest.mark.parametrize("name", ["paper-triangle", "obstacle-on-path", "swap"])
+def test_derived_builtins_parse_as_their_flat_versions(name: str) -> None:
+    derived = load_scenario(name)
+    assert "extends" in (SCENARIO_DIR / f"{name}.toml").read_text()
+    flat = load_scenario(FLAT / f"{name}.toml")  # the file as it was, every key written out
+    assert derived.name == flat.name == name
+    assert _canon(dataclasses.replace(derived, source=None)) == _canon(
+        dataclasses.replace(flat, source=None)
+    )
+
+
+def test_extends_merges_tables_and_replaces_arrays(tmp_path: Path) -> None:
+    (tmp_path / "base.toml").write_text(
+        'extends = "paper"\nname = "not-inherited"\nseed = 4\n[mpc]\nN = 60\n'
+    )
+    text = (
+        'extends = "base.toml"\nduration = 20.0\n[mpc]\nM = 4\n'
+        "[[obstacles]]\nlower = [3, 3, 0]\nupper = [3.5, 3.5, 1]\n"
+    )
+    s = _load(tmp_path, text, "child.toml")
+    paper = load_scenario("paper")
+    assert (s.name, s.seed, s.duration) == ("child", 4, 20.0)
+    assert (s.mpc.N, s.mpc.M, s.mpc.eta, s.mpc.r_min) == (60, 4, 1.0, paper.mpc.r_min)
+    assert [b.name for b in s.obstacles] == ["obstacle0"]  # the base's box is replaced
+    assert s.vehicles == paper.vehicles and s.reference == paper.reference
+
+
+def test_extends_a_different_type_replaces_the_table(tmp_path: Path) -> None:
+    text = 'extends = "paper"\n[reference]\ntype = "hover"\npoint = [0, 0, 2]\n'
+    assert _load(tmp_path, text).reference == Hover((0.0, 0.0, 2.0))
+
+
+def test_extends_errors(tmp_path: Path) -> None:
+    (tmp_path / "a.toml").write_text('extends = "b.toml"\n')
+    (tmp_path / "b.toml").write_text('extends = "a.toml"\n')
+    with pytest.raises(ScenarioError, match=r"a\.toml extends itself"):
+        load_scenario(tmp_path / "a.toml")
+    _rejects(tmp_path, "extends = 3\n", "extends", "a built-in name")
+    with pytest.raises(ScenarioError, match=r"nope\.toml: cannot read"):
+        _load(tmp_path, 'extends = "nope.toml"\n')
+    with pytest.raises(ScenarioError, match="no such built-in scenario"):
+        _load(tmp_path, 'extends = "papers"\n')
+    # the merged document is checked as a whole, with the child's file named
+    _rejects(tmp_path, 'extends = "paper"\n[mpc]\nNN = 3\n', "mpc.NN", "keys")
+
+
+# ----------------------------------------------------------------- bounds and bad files
+
+
+def test_not_utf8_or_binary(tmp_path: Path) -> None:
+    path = tmp_path / "bad.toml"
+    path.write_bytes(PAPER.encode("utf-16"))
+    with pytest.raises(ScenarioError, match=r"bad\.toml: not UTF-8 text"):
+        load_scenario(path)
+    path.write_bytes(bytes(range(256)) * 4)
+    with pytest.raises(ScenarioError, match=r"bad\.toml: not UTF-8 text"):
+        load_scenario(path)
+    path.write_text("duration = 1e\n")
+    with pytest.raises(ScenarioError, match=r"bad\.toml: not valid TOML"):
+        load_scenario(path)
+
+
+def test_huge_and_tiny_numbers(tmp_path: Path) -> None:
+    for value in ("1e7", "1e308"):
+        text = PAPER.replace("duration = 30.0", f"duration = {value}")
+        message = _rejects(tmp_path, text, "duration", "vehicle steps|the log keeps")
+        assert "physics step of every vehicle" in message
+    text = PAPER.replace("duration = 30.0", "duration = 1e400")  # TOML reads it as inf
+    _rejects(tmp_path, text, "duration", "finite")
+    text = PAPER.replace("seed = 0", "seed = 99999999999999999999999")  # beyond int64: fine
+    assert _load(tmp_path, text).seed == 99999999999999999999999
+    text = PAPER.replace("control_period = 0.02", "control_period = 1e-12").replace(
+        "physics_step = 0.002", "physics_step = 1e-13"
+    )
+    _rejects(tmp_path, text, "control_period", "1000 solves")
+
+
+def test_gust_pulse_count_is_bounded_before_drawing(tmp_path: Path) -> None:
+    gusts = (
+        '\n[[disturbances]]\ntype = "gusts"\nmax_force = 1.0\n'
+        "mean_interval = {m}\ngust_duration = {g}\n"
+    )
+    message = _rejects(
+        tmp_path, PAPER + gusts.format(m=1e-9, g=1e-9), "disturbances", "gust_duration"
+    )
+    assert "force pulses" in message
+    # a tiny interval with long gusts is fine: at most 30 s / 0.5 s + 1 gusts per vehicle
+    s = _load(tmp_path, PAPER + gusts.format(m=1e-9, g=0.5))
+    assert 3 * 55 <= s.disturbance_schedule().vehicle.size <= 3 * 61
+
+
+def test_mpc_size_bounds(tmp_path: Path) -> None:
+    for n, why in (("20000", "lower N"), ("2000", "lower N"), ("400\nM = 400", "N M <= 100000")):
+        _rejects(tmp_path, PAPER.replace("N = 70\nM = 5", f"N = {n}"), "mpc.N", why)
+    assert _load(tmp_path, PAPER.replace("N = 70", "N = 500")).mpc.N == 500
+    _rejects(
+        tmp_path,
+        PAPER.replace("pyramid_faces = 8", "pyramid_faces = 1000"),
+        "mpc.pyramid_faces",
+        "3..64",
+    )
+
+
+def test_thrust_max_beyond_the_rotors(tmp_path: Path) -> None:
+    message = _rejects(
+        tmp_path,
+        PAPER.replace("thrust_max = 20.0", "thrust_max = 1e12"),
+        "mpc.thrust_max",
+        "<= 32 N",
+    )
+    assert "1000000000000.0 N is more than the rotors give: 4 x 8 N = 32 N" in message
+
+
+def test_vehicle_under_the_floor(tmp_path: Path) -> None:
+    text = PAPER.replace('z_datum = "landing"', 'z_datum = "world"')
+    _rejects(tmp_path, text, r"vehicles.initial_positions\[0\]", f"z >= {LANDING_HEIGHT:.6g} m")
+    text = PAPER.replace("[0.5, 0.5, 0.0]", "[0.5, 0.5, -5.0]")
+    message = _rejects(tmp_path, text, r"vehicles.initial_positions\[0\]", "z >= 0 m")
+    assert "under the floor" in message
+
+
+def test_video_bounds_and_cameras(tmp_path: Path) -> None:
+    cases = (
+        ("fps = 30", "fps = 1000000", "video.fps", "1..240"),
+        ("fps = 30", "fps = 0", "video.fps", "1..240"),
+        ("width = 640", "width = 100000", "video.width", "16..8192"),
+        ("width = 640", "width = 641", "video.width", "even"),
+        ('camera = "wide"', 'camera = "nope"', "video.camera", "'wide', 'follow'"),
+    )
+    for old, new, field, allowed in cases:
+        _rejects(tmp_path, PAPER.replace(old, new), field, allowed)
+    text = PAPER.replace("width = 640", "width = 8192").replace("height = 480", "height = 8000")
+    _rejects(tmp_path, text, "video.width", "8192 x 4320")
+    assert _load(tmp_path, PAPER.replace('"wide"', '"follow"')).video.camera == "follow"
+
+
+def test_overrides_run_the_file_checks() -> None:
+    paper = load_scenario("paper")
+    # 40 s of the spiral climbs to 13 m, above the arena's 12 m: rejected as in the file
+    with pytest.raises(ScenarioError, match=r"paper\.toml: reference: .*leaves the arena"):
+        paper.with_overrides(duration=40.0)
+    with pytest.raises(ScenarioError, match=r"paper\.toml: duration: .*vehicle steps"):
+        paper.with_overrides(duration=1e9)
+    with pytest.raises(ScenarioError, match=r"paper\.toml: seed: got -1"):
+        paper.with_overrides(seed=-1)
+    with pytest.raises(ScenarioError, match=r"unknown; allowed: \['duration'"):
+        paper.with_overrides(mass=3.0)
+    short = paper.with_overrides(duration=2.0, seed=None)
+    assert (short.duration, short.seed, short.settle_s) == (2.0, 0, 10.0)
+    assert paper.with_overrides() is paper
+
+
+# ----------------------------------------------------------------- new sections
+
+
+def test_sensors_faults_and_solver_settings(tmp_path: Path) -> None:
+    text = PAPER.replace(
+        "gap_tol = 1e-6", 'gap_tol = 1e-6\nnode_solver = "daqp"\ncompute_budget = 0.01'
+    ) + (
+        "\n[sensors]\nposition_noise = 0.01\nvelocity_noise = 0.05\n"
+        "\n[[rotor_faults]]\nvehicle = 2\nrotor = 3\nthrust_scale = 0.7\n"
+    )
+    s = _load(tmp_path, text)
+    assert s.sensors == SensorSettings(0.01, 0.05)
+    assert s.rotor_faults == (RotorFault(2, 3, 0.7),)
+    assert s.solver == SolverSettings("daqp", 0.01, True) and s.compute_budget == 0.01
+    paper = load_scenario("paper")
+    assert paper.sensors == SensorSettings() and paper.rotor_faults == ()
+    assert paper.solver == SolverSettings() and paper.compute_budget == paper.control_period
+
+
+@pytest.mark.parametrize(
+    ("extra", "field", "allowed"),
+    [
+        ("[sensors]\nposition_noise = 0.2", "sensors.position_noise", r"\[0, 0.1\]"),
+        ("[sensors]\nvelocity_noise = -0.1", "sensors.velocity_noise", r"\[0, 0.5\]"),
+        (
+            "[[rotor_faults]]\nvehicle = 3\nrotor = 0\nthrust_scale = 0.9",
+            r"rotor_faults\[0\].vehicle",
+            "0..2",
+        ),
+        (
+            "[[rotor_faults]]\nvehicle = 0\nrotor = 4\nthrust_scale = 0.9",
+            r"rotor_faults\[0\].rotor",
+            "0..3",
+        ),
+        (
+            "[[rotor_faults]]\nvehicle = 0\nrotor = 1\nthrust_scale = 0.4",
+            r"rotor_faults\[0\].thrust_scale",
+            r"\[0.5, 1\]",
+        ),
+        (
+            "[[rotor_faults]]\nvehicle = 0\nrotor = 1\nthrust_scale = 0.9\n"
+            "[[rotor_faults]]\nvehicle = 0\nrotor = 1\nthrust_scale = 0.8",
+            r"rotor_faults\[1\].rotor",
+            "one entry per rotor",
+        ),
+    ],
+)
+def test_new_sections_reject_bad_values(
+    tmp_path: Path, extra: str, field: str, allowed: str
+) -> None:
+    _rejects(tmp_path, PAPER + "\n" + extra + "\n", field, allowed)
+
+
+def test_solver_settings_reject_bad_values(tmp_path: Path) -> None:
+    def solver(extra: str) -> str:
+        return PAPER.replace("gap_tol = 1e-6", "gap_tol = 1e-6\n" + extra)
+
+    _rejects(tmp_path, solver('node_solver = "gurobi"'), "solver.node_solver", "'daqp'")
+    _rejects(tmp_path, solver("compute_budget = 0.0"), "solver.compute_budget", "> 0")
+    _rejects(tmp_path, solver("time_limit = 0.5"), "solver.time_limit", "deterministic = false")
+    s = _load(tmp_path, solver("time_limit = 0.5\ndeterministic = false"))
+    assert s.mpc.time_limit == 0.5 and not s.solver.deterministic

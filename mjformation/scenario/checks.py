@@ -1,0 +1,217 @@
+"""Rules across the fields of a scenario, and the bounds on what a run costs.
+
+Each function raises :class:`~mjformation.errors.FieldError` whose field is the TOML path;
+``Scenario`` adds the file. Rules of a single domain type live in that type.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from mjformation import disturbances, world
+from mjformation.errors import FieldError
+from mjformation.mpc.model import PredictionModel
+from mjformation.scenario import limits
+
+if TYPE_CHECKING:
+    from mjformation.config import Scenario
+
+
+def _number(value: object, field: str, allowed: str, low: float = 0.0) -> float:
+    """``value`` as a finite float > ``low``."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise FieldError(field, f"got {value!r}", allowed)
+    if not (math.isfinite(value) and value > low):
+        raise FieldError(field, f"got {value}", allowed)
+    return float(value)
+
+
+def check_timing(s: Scenario) -> None:
+    """Control period, physics step, duration, settle time and seed; the run's size."""
+    period = _number(s.control_period, "control_period", "a number > 0 (s)")
+    if period < limits.MIN_CONTROL_PERIOD:
+        raise FieldError(
+            "control_period",
+            f"got {period} s",
+            f">= {limits.MIN_CONTROL_PERIOD} s ({limits.CONTROL_PERIOD_REASON})",
+        )
+    step = _number(s.physics_step, "physics_step", "a number > 0 (s)")
+    try:
+        world.steps_per_period(step, period)
+    except world.TimingError as exc:
+        raise FieldError("physics_step", str(exc), "control_period / k for a whole k") from exc
+    duration = _number(s.duration, "duration", f">= control_period = {period} s")
+    if duration < period:
+        raise FieldError("duration", f"got {duration} s", f">= control_period = {period} s")
+    vehicle_steps = s.n_vehicles * duration / step
+    if vehicle_steps > limits.MAX_VEHICLE_STEPS:
+        longest = limits.MAX_VEHICLE_STEPS * step / s.n_vehicles
+        raise FieldError(
+            "duration",
+            f"{duration} s x {s.n_vehicles} vehicles at physics_step {step} s "
+            f"= {vehicle_steps:.3g} vehicle steps",
+            f"<= {longest:.6g} s ({limits.LOG_REASON})",
+        )
+    settle = _number(s.settle_s, "settle_s", "a number >= 0 (s)", low=-math.inf)
+    if settle < 0.0:
+        raise FieldError("settle_s", f"got {settle}", "a number >= 0 (s)")
+    if isinstance(s.seed, bool) or not isinstance(s.seed, int) or s.seed < 0:
+        raise FieldError("seed", f"got {s.seed!r}", "an integer >= 0")
+    if s.integrator is not None and s.integrator not in world.INTEGRATORS:
+        raise FieldError("integrator", f"got {s.integrator!r}", f"one of {list(world.INTEGRATORS)}")
+
+
+def check_indices(s: Scenario) -> None:
+    """Vehicle indices of the disturbances, faults and the neighbour graph; pulse count."""
+    n = s.n_vehicles
+    for k, dist in enumerate(s.disturbances):
+        if any(v >= n for v in dist.vehicles):
+            raise FieldError(
+                f"disturbances[{k}].vehicles",
+                f"got {list(dist.vehicles)}",
+                f"indices in 0..{n - 1}",
+            )
+    pulses = disturbances.max_pulses(s.disturbances, s.duration)
+    if pulses > disturbances.MAX_PULSES:
+        raise FieldError(
+            "disturbances",
+            f"up to {pulses} force pulses over {s.duration} s",
+            f"at most {disturbances.MAX_PULSES} (every pulse is weighed at each physics step): "
+            "longer gust_duration, fewer vehicles or a shorter start..end",
+        )
+    for k, fault in enumerate(s.rotor_faults):
+        if fault.vehicle >= n:
+            raise FieldError(f"rotor_faults[{k}].vehicle", f"got {fault.vehicle}", f"0..{n - 1}")
+    if s.comms.neighbours is not None and len(s.comms.neighbours) != n:
+        raise FieldError("comms.neighbours", f"{len(s.comms.neighbours)} rows", f"{n} rows")
+
+
+def check_mpc_size(s: Scenario) -> None:
+    """Horizon, pyramid and thrust limit against what they cost and what the rotors give."""
+    c = s.mpc
+    if c.N * c.M > limits.MAX_HORIZON_PRODUCT:
+        raise FieldError(
+            "mpc.N",
+            f"N M = {c.N} x {c.M} = {c.N * c.M}",
+            f"N M <= {limits.MAX_HORIZON_PRODUCT} (the prediction matrix is 3N x 3M)",
+        )
+    if c.pyramid_faces > limits.MAX_PYRAMID_FACES:
+        raise FieldError(
+            "mpc.pyramid_faces",
+            f"got {c.pyramid_faces}",
+            f"3..{limits.MAX_PYRAMID_FACES} (thrust loss 1 - cos(pi/K) is 0.12 % at 64)",
+        )
+    G = PredictionModel.build(c.Ts, c.N, c.M).G
+    eig = np.linalg.eigvalsh(c.eta * G.T @ G + c.rho * np.eye(3 * c.M))
+    condition = math.inf if eig[0] <= 0.0 else float(eig[-1] / eig[0])
+    if condition > limits.MAX_HESSIAN_CONDITION:
+        raise FieldError(
+            "mpc.N",
+            f"N = {c.N}: the cost Hessian eta G'G + rho I has condition number {condition:.3g}",
+            f"<= {limits.MAX_HESSIAN_CONDITION:.0e}; lower N, raise rho or shorten "
+            "control_period (it grows like N^5 Ts^4)",
+        )
+    total = limits.rotors_total_thrust()
+    if c.thrust_max > total:
+        raise FieldError(
+            "mpc.thrust_max",
+            f"{c.thrust_max} N is more than the rotors give: {limits.rotor_count()} x "
+            f"{total / limits.rotor_count():g} N = {total:g} N (quadrotor.xml ctrlrange)",
+            f"<= {total:g} N",
+        )
+    if s.solver.deterministic and c.time_limit is not None:
+        raise FieldError(
+            "solver.time_limit",
+            "a wall-clock limit while solver.deterministic = true",
+            "no time_limit, or solver.deterministic = false",
+        )
+
+
+def check_start(s: Scenario) -> None:
+    """Initial positions inside the arena, outside the inflated obstacles and each other."""
+    positions = s.initial_positions()
+    d = np.array(s.mpc.safety_distance)
+    r_min, r_max = np.array(s.mpc.r_min), np.array(s.mpc.r_max)
+    radius = s.mpc.protection_radius
+    for i, p in enumerate(positions):
+        path = f"vehicles.initial_positions[{i}]"
+        if np.any(p[:2] < r_min[:2]) or np.any(p[:2] > r_max[:2]) or p[2] > r_max[2]:
+            raise FieldError(
+                path,
+                f"CoM {p.round(3).tolist()} m is outside the arena",
+                f"x, y within mpc.r_min..mpc.r_max {r_min[:2].tolist()}..{r_max[:2].tolist()}, "
+                f"z <= {r_max[2]} (z may be below r_min for take-off)",
+            )
+        for box in s.obstacles:
+            inflated = box.inflated(radius)
+            if np.all(p > inflated.lower) and np.all(p < inflated.upper):
+                raise FieldError(
+                    path,
+                    f"CoM {p.round(3).tolist()} m starts inside obstacle {box.name!r} "
+                    f"inflated by protection_radius {radius} m",
+                    f"a position outside [{inflated.lower.round(6).tolist()}, "
+                    f"{inflated.upper.round(6).tolist()}]",
+                )
+        for j in range(i):
+            gap = np.abs(p - positions[j])
+            if np.all(gap < d):
+                raise FieldError(
+                    path,
+                    f"vehicles {j} and {i} start {gap.round(3).tolist()} m apart per axis, "
+                    "inside each other's safety box",
+                    f"separation >= mpc.safety_distance {d.tolist()} m on at least one axis",
+                )
+
+
+_FORMATION_PATHS = {"offsets": "vehicles.offsets", "switches": "vehicles.offset_switch"}
+"""TOML path of the ``Formation`` fields."""
+
+
+def check_formation(s: Scenario) -> None:
+    """Offsets apart by the safety distance in every formation; targets inside the arena."""
+    try:
+        formation = s.formation()
+    except FieldError as exc:
+        head, bracket, rest = exc.field.partition("[")
+        path = _FORMATION_PATHS.get(head, "vehicles") + bracket + rest
+        raise FieldError(path, str(exc), exc.allowed) from exc
+    d = np.array(s.mpc.safety_distance)
+    for k, offsets in enumerate(formation.offset_sets()):
+        base = "vehicles.offsets" if k == 0 else f"vehicles.offset_switch[{k - 1}].offsets"
+        rho = np.array(offsets)
+        for i in range(len(rho)):
+            for j in range(i):
+                gap = np.abs(rho[i] - rho[j])
+                if np.all(gap < d):
+                    raise FieldError(
+                        f"{base}[{i}]",
+                        f"offsets of vehicles {j} and {i} are "
+                        f"{gap.round(3).tolist()} m apart per axis",
+                        f"separation >= mpc.safety_distance {d.tolist()} m on at least one axis",
+                    )
+    r_min, r_max = np.array(s.mpc.r_min), np.array(s.mpc.r_max)
+    times = np.arange(s.control_steps + 1) * s.control_period
+    for i in range(s.n_vehicles):
+        target = formation.target(i, times)
+        outside = np.any((target < r_min) | (target > r_max), axis=1)
+        if np.any(outside):
+            k = int(np.argmax(outside))
+            raise FieldError(
+                "reference",
+                f"vehicle {i}'s target {target[k].round(3).tolist()} m at "
+                f"t = {times[k]:.2f} s leaves the arena",
+                f"targets within mpc.r_min {r_min.tolist()} .. mpc.r_max {r_max.tolist()} "
+                "(move the reference, the offsets, or the arena)",
+            )
+
+
+def check_scenario(s: Scenario) -> None:
+    """Every cross-field rule, cheapest and most basic first."""
+    check_timing(s)
+    check_indices(s)
+    check_mpc_size(s)
+    check_start(s)
+    check_formation(s)

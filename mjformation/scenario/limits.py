@@ -1,0 +1,112 @@
+"""Bounds on scenario values, each derived from what the value costs, and the vehicle and scene
+facts the checks read from the compiled MuJoCo models (never copied).
+
+Every bound comes with the reason that the error message quotes.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import mujoco
+import numpy as np
+
+from mjformation import world
+
+# --- time and memory of a run
+
+MIN_CONTROL_PERIOD = 1e-3
+"""s. Each control period runs one MIQP per vehicle (milliseconds of CPU each): below 1 ms a
+simulated second costs more than 1000 solves per vehicle."""
+CONTROL_PERIOD_REASON = (
+    "each period solves one MIQP per vehicle; below 1 ms a simulated second costs more than "
+    "1000 solves per vehicle"
+)
+
+LOG_BYTES_PER_VEHICLE_STEP = 850
+"""Bytes the simulation log holds per vehicle per physics step (measured with tracemalloc on
+``paper``: 1.27 MB per simulated second for 3 vehicles at 2 ms, 844 B)."""
+MAX_LOG_BYTES = 2 * 1024**3
+"""Memory the run's log may take (B)."""
+MAX_VEHICLE_STEPS = MAX_LOG_BYTES // LOG_BYTES_PER_VEHICLE_STEP
+"""Vehicles x physics steps of one run: ~3.1e6, e.g. 3 vehicles x 2040 s at 2 ms."""
+LOG_REASON = (
+    f"the log keeps every physics step of every vehicle (~{LOG_BYTES_PER_VEHICLE_STEP} B each), "
+    f"so vehicles x duration / physics_step is bounded by {MAX_VEHICLE_STEPS:.3g} "
+    f"({MAX_LOG_BYTES / 1024**3:.0f} GiB)"
+)
+
+# --- MPC size
+
+MAX_HORIZON_PRODUCT = 100_000
+"""Largest ``N M``: the prediction matrix G is 3N x 3M (72 N M bytes, 7.2 MB at the bound) and the
+check below factors the 3M x 3M cost Hessian."""
+MAX_HESSIAN_CONDITION = 1e10
+"""Largest condition number of the cost Hessian ``eta G'G + rho I``. It grows like N^5 Ts^4;
+at 1e10 a solve with it loses up to 1e10 x 2.2e-16 = 2e-6 relative accuracy, the size of the
+default gap tolerance (N = 1000 at 20 ms: 4e9; N = 2000: 1.3e11; N = 20000: 5e17, no longer
+positive definite in floating point)."""
+MAX_PYRAMID_FACES = 64
+"""The inscribed pyramid's thrust loss is 1 - cos(pi / K): 0.12 % at K = 64; more faces only add
+rows to every MIQP."""
+
+# --- video
+
+MIN_IMAGE_SIDE = 16
+MAX_IMAGE_SIDE = 8192
+IMAGE_SIDE_REASON = "H.264 level 6.2's largest frame side; the GL renderbuffer here allows 16384"
+MAX_IMAGE_PIXELS = 8192 * 4320
+IMAGE_PIXELS_REASON = (
+    "H.264 level 6.2's largest frame, 139264 macroblocks = 8192 x 4320; "
+    "each frame takes width x height x 3 bytes"
+)
+MIN_FPS = 1
+MAX_FPS = 240
+FPS_REASON = (
+    "frames per simulated second; each is rendered and encoded, and 240 Hz is the fastest "
+    "common display"
+)
+
+# --- sensors and faults
+
+MAX_POSITION_NOISE = 0.1
+POSITION_NOISE_REASON = (
+    "m; 0.1 m is twice the 0.05 m margin between the protection radius and the vehicle's size"
+)
+MAX_VELOCITY_NOISE = 0.5
+VELOCITY_NOISE_REASON = (
+    "m/s; the MPC infers its disturbance from velocity differences over one period, which "
+    "amplify the noise by sqrt(2) / Ts (70x at 20 ms): 0.5 m/s already reads as 3.5 g"
+)
+MIN_THRUST_SCALE = 0.5
+THRUST_SCALE_REASON = (
+    "fraction of the commanded thrust the motor delivers: a weakened motor; a dead or nearly "
+    "dead rotor is a different vehicle (a quadrotor cannot hover on three)"
+)
+
+
+def landing_height() -> float:
+    """CoM height (m) of a vehicle resting on the floor (``mjformation.world.LANDING_HEIGHT``)."""
+    return world.LANDING_HEIGHT
+
+
+@functools.cache
+def _quadrotor() -> mujoco.MjModel:
+    return mujoco.MjModel.from_xml_path(str(world.QUADROTOR_XML))
+
+
+def rotor_count() -> int:
+    """Rotors (thrust actuators) of one vehicle, from the compiled quadrotor model."""
+    return int(_quadrotor().nu)
+
+
+def rotors_total_thrust() -> float:
+    """Sum of the rotors' largest thrusts (N): the upper ends of the actuators' ``ctrlrange``."""
+    return float(np.sum(_quadrotor().actuator_ctrlrange[:, 1]))
+
+
+@functools.cache
+def scene_cameras() -> tuple[str, ...]:
+    """Names of the cameras in the scene (``assets/scene_obstacle.xml``, compiled)."""
+    model = mujoco.MjModel.from_xml_path(str(world.SCENE_XML))
+    return tuple(model.camera(i).name for i in range(model.ncam))

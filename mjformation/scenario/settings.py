@@ -1,0 +1,207 @@
+"""Settings of a scenario that have no home in another domain type; each checks its fields.
+
+Units: m, s, pixels. Errors are :class:`~mjformation.errors.FieldError` naming the field.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+from mjformation.errors import FieldError
+from mjformation.formation import OffsetSwitch, Vec3
+from mjformation.scenario import limits
+
+Z_DATUMS = ("landing", "world")
+NODE_SOLVERS = ("auto", "daqp", "osqp")
+
+
+@dataclass(frozen=True)
+class VehicleSettings:
+    """Vehicles of the formation.
+
+    Attributes:
+        initial_positions: (n, 3) initial CoM positions (m); z per ``z_datum``.
+        offsets: (n, 3) formation offsets ``rho_i`` from t = 0 (m).
+        offset_switches: scheduled formation changes (time order, non-overlapping; checked by
+            :class:`~mjformation.formation.Formation`).
+        z_datum: ``"landing"``: initial z is the height above the resting CoM height
+            (``mjformation.world.LANDING_HEIGHT``), so z = 0 means resting on the floor, as in
+            the paper; ``"world"``: initial z is the absolute CoM height.
+
+    The protection radius (TOML ``vehicles.protection_radius``) is kept in
+    ``Scenario.mpc.protection_radius``.
+    """
+
+    initial_positions: tuple[Vec3, ...]
+    offsets: tuple[Vec3, ...]
+    offset_switches: tuple[OffsetSwitch, ...] = ()
+    z_datum: Literal["landing", "world"] = "landing"
+
+    def __post_init__(self) -> None:
+        n = len(self.initial_positions)
+        if n < 1:
+            raise FieldError("initial_positions", "no vehicle", "one [x, y, z] per vehicle")
+        if len(self.offsets) != n:
+            raise FieldError("offsets", f"got {len(self.offsets)} offsets", f"{n} offsets")
+        for k, switch in enumerate(self.offset_switches):
+            if len(switch.offsets) != n:
+                raise FieldError(
+                    f"offset_switch[{k}].offsets", f"got {len(switch.offsets)}", f"{n} offsets"
+                )
+        if self.z_datum not in Z_DATUMS:
+            raise FieldError("z_datum", f"got {self.z_datum!r}", f"one of {list(Z_DATUMS)}")
+        floor = 0.0 if self.z_datum == "landing" else limits.landing_height()
+        for i, p in enumerate(self.initial_positions):
+            if not p[2] >= floor - 1e-9:
+                raise FieldError(
+                    f"initial_positions[{i}]",
+                    f"z = {p[2]} m puts the vehicle under the floor (z_datum = "
+                    f"{self.z_datum!r}; resting CoM height {limits.landing_height():.4f} m)",
+                    f"z >= {floor:.6g} m",
+                )
+
+    @property
+    def count(self) -> int:
+        """Number of vehicles n."""
+        return len(self.initial_positions)
+
+
+@dataclass(frozen=True)
+class CommsSettings:
+    """Communication between vehicles (checked by :class:`~mjformation.comms.MessageBus`).
+
+    Attributes:
+        delay_periods: delivery delay in control periods.
+        loss_probability: chance that one receiver misses one message, in [0, 1).
+        neighbours: ``neighbours[i]`` = vehicles whose plans vehicle i receives; None =
+            all-to-all.
+    """
+
+    delay_periods: int = 0
+    loss_probability: float = 0.0
+    neighbours: tuple[tuple[int, ...], ...] | None = None
+
+
+@dataclass(frozen=True)
+class VideoSettings:
+    """Rendering of MP4 videos.
+
+    Attributes:
+        width: frame width (pixels, even).
+        height: frame height (pixels, even).
+        fps: frames per simulated second, 1..240.
+        camera: a camera of the scene (``"wide"``, ``"follow"``; see
+            :func:`~mjformation.scenario.limits.scene_cameras`).
+    """
+
+    width: int = 640
+    height: int = 480
+    fps: int = 30
+    camera: str = "wide"
+
+    def __post_init__(self) -> None:
+        for key in ("width", "height"):
+            value = getattr(self, key)
+            if not limits.MIN_IMAGE_SIDE <= value <= limits.MAX_IMAGE_SIDE or value % 2:
+                raise FieldError(
+                    key,
+                    f"got {value}",
+                    f"an even number in {limits.MIN_IMAGE_SIDE}..{limits.MAX_IMAGE_SIDE} "
+                    f"(H.264 yuv420p; {limits.IMAGE_SIDE_REASON})",
+                )
+        if self.width * self.height > limits.MAX_IMAGE_PIXELS:
+            raise FieldError(
+                "width",
+                f"{self.width} x {self.height} = {self.width * self.height} pixels",
+                f"at most {limits.MAX_IMAGE_PIXELS} pixels ({limits.IMAGE_PIXELS_REASON})",
+            )
+        if not limits.MIN_FPS <= self.fps <= limits.MAX_FPS:
+            raise FieldError(
+                "fps",
+                f"got {self.fps}",
+                f"{limits.MIN_FPS}..{limits.MAX_FPS} ({limits.FPS_REASON})",
+            )
+        cameras = limits.scene_cameras()
+        if self.camera not in cameras:
+            raise FieldError(
+                "camera", f"no camera {self.camera!r} in the scene", str(list(cameras))
+            )
+
+
+@dataclass(frozen=True)
+class SensorSettings:
+    """Measurement noise on what each vehicle's MPC is fed (white, Gaussian, per axis).
+
+    Attributes:
+        position_noise: standard deviation of the measured CoM position (m).
+        velocity_noise: standard deviation of the measured CoM velocity (m/s).
+    """
+
+    position_noise: float = 0.0
+    velocity_noise: float = 0.0
+
+    def __post_init__(self) -> None:
+        for key, most, reason in (
+            ("position_noise", limits.MAX_POSITION_NOISE, limits.POSITION_NOISE_REASON),
+            ("velocity_noise", limits.MAX_VELOCITY_NOISE, limits.VELOCITY_NOISE_REASON),
+        ):
+            value = getattr(self, key)
+            if not (math.isfinite(value) and 0.0 <= value <= most):
+                raise FieldError(key, f"got {value}", f"a number in [0, {most}] ({reason})")
+
+
+@dataclass(frozen=True)
+class RotorFault:
+    """A motor that delivers only part of its commanded thrust; the attitude loop does not know.
+
+    Attributes:
+        vehicle: index of the vehicle (checked against the vehicle count by the scenario).
+        rotor: rotor index, 0..3 (the quadrotor's ``thrust0`` .. ``thrust3`` actuators).
+        thrust_scale: delivered / commanded thrust of that rotor, in [0.5, 1].
+    """
+
+    vehicle: int
+    rotor: int
+    thrust_scale: float
+
+    def __post_init__(self) -> None:
+        if self.vehicle < 0:
+            raise FieldError("vehicle", f"got {self.vehicle}", "a vehicle index >= 0")
+        rotors = limits.rotor_count()
+        if not 0 <= self.rotor < rotors:
+            raise FieldError("rotor", f"got {self.rotor}", f"0..{rotors - 1}")
+        low = limits.MIN_THRUST_SCALE
+        if not (math.isfinite(self.thrust_scale) and low <= self.thrust_scale <= 1.0):
+            raise FieldError(
+                "thrust_scale",
+                f"got {self.thrust_scale}",
+                f"a number in [{low}, 1] ({limits.THRUST_SCALE_REASON})",
+            )
+
+
+@dataclass(frozen=True)
+class SolverSettings:
+    """How each period's MIQP is solved, beyond the branch-and-bound limits in ``MPCConfig``.
+
+    Attributes:
+        node_solver: QP solver of the branch-and-bound nodes: ``"auto"``, ``"daqp"``, ``"osqp"``.
+        compute_budget: wall-clock budget per vehicle per control period (s); None = one
+            control period. Used only when ``deterministic`` is false.
+        deterministic: True: the node budget alone stops a solve, no decision depends on wall
+            time, so a run is reproducible on any machine.
+    """
+
+    node_solver: str = "auto"
+    compute_budget: float | None = None
+    deterministic: bool = True
+
+    def __post_init__(self) -> None:
+        if self.node_solver not in NODE_SOLVERS:
+            raise FieldError(
+                "node_solver", f"got {self.node_solver!r}", f"one of {list(NODE_SOLVERS)}"
+            )
+        budget = self.compute_budget
+        if budget is not None and not (math.isfinite(budget) and budget > 0.0):
+            raise FieldError("compute_budget", f"got {budget}", "a number > 0 (s)")
