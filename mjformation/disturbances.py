@@ -17,10 +17,11 @@ from mjformation.errors import FieldError
 
 Vec3 = tuple[float, float, float]
 
-MAX_PULSES = 20_000
+MAX_PULSES = 10_000
 """Most force pulses a schedule may hold. :meth:`DisturbanceSchedule.forces` weighs every
-pulse at each physics step (about 25 us per 1000 pulses), so 20 000 pulses add about 0.5 ms to
-every 2 ms step; a gust schedule that needs more should use longer gusts."""
+pulse at each physics step (about 50 us per 1000 pulses, measured on a loaded 2-core machine),
+so 10 000 pulses add about 0.5 ms to every physics step; a gust schedule that needs more should
+use longer gusts."""
 
 
 def _finite(value: float, field: str, allowed: str, low: float, strict: bool) -> None:

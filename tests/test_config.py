@@ -361,9 +361,9 @@ def test_extends_errors(tmp_path: Path) -> None:
     with pytest.raises(ScenarioError, match=r"a\.toml extends itself"):
         load_scenario(tmp_path / "a.toml")
     _rejects(tmp_path, "extends = 3\n", "extends", "a built-in name")
-    with pytest.raises(ScenarioError, match=r"nope\.toml: cannot read"):
+    with pytest.raises(ScenarioError, match=r"bad\.toml: extends: .*nope\.toml: no such file"):
         _load(tmp_path, 'extends = "nope.toml"\n')
-    with pytest.raises(ScenarioError, match="no such built-in scenario"):
+    with pytest.raises(ScenarioError, match=r"bad\.toml: extends: papers: no such built-in"):
         _load(tmp_path, 'extends = "papers"\n')
     # the merged document is checked as a whole, with the child's file named
     _rejects(tmp_path, 'extends = "paper"\n[mpc]\nNN = 3\n', "mpc.NN", "keys")
@@ -398,6 +398,23 @@ def test_huge_and_tiny_numbers(tmp_path: Path) -> None:
         "physics_step = 0.002", "physics_step = 1e-13"
     )
     _rejects(tmp_path, text, "control_period", "1000 solves")
+    text = PAPER.replace("physics_step = 0.002", "physics_step = 1e-6")
+    _rejects(tmp_path, text, "physics_step", "at most 1000, physics_step >= 2e-05 s")
+
+
+def test_fuzz_findings(tmp_path: Path) -> None:
+    # a ratio control_period / physics_step of inf (OverflowError when rounded)
+    text = PAPER.replace("physics_step = 0.002", "physics_step = 5e-324")
+    _rejects(tmp_path, text, "physics_step", "at most 1000")
+    # corner margins max_speed x Ts overflowing in the controller (RuntimeWarning)
+    text = PAPER.replace("max_speed = 5.0", "max_speed = 1e308")
+    _rejects(tmp_path, text, "mpc.max_speed", "corner-cutting margins")
+    _rejects(tmp_path, PAPER.replace("eta = 1.0", "eta = 1e308"), "mpc.eta", "finite")
+    text = PAPER.replace("r_min = [-4.0, -4.0, 0.15]", "r_min = [-1e308, -4.0, 0.15]")
+    assert (
+        _load(tmp_path, text.replace("[4.0, 4.0, 12.0]", "[1e308, 4.0, 12.0]")).mpc.r_max[0]
+        == 1e308
+    )
 
 
 def test_gust_pulse_count_is_bounded_before_drawing(tmp_path: Path) -> None:

@@ -39,6 +39,14 @@ def check_timing(s: Scenario) -> None:
             f">= {limits.MIN_CONTROL_PERIOD} s ({limits.CONTROL_PERIOD_REASON})",
         )
     step = _number(s.physics_step, "physics_step", "a number > 0 (s)")
+    if not period / step <= limits.MAX_STEPS_PER_PERIOD + 0.5:  # before rounding the ratio
+        raise FieldError(
+            "physics_step",
+            f"{period / step:.3g} physics steps per control period",
+            f"at most {limits.MAX_STEPS_PER_PERIOD}, physics_step >= "
+            f"{period / limits.MAX_STEPS_PER_PERIOD:.3g} s (each step runs every vehicle's "
+            "attitude loop)",
+        )
     try:
         world.steps_per_period(step, period)
     except world.TimingError as exc:
@@ -89,6 +97,9 @@ def check_indices(s: Scenario) -> None:
         raise FieldError("comms.neighbours", f"{len(s.comms.neighbours)} rows", f"{n} rows")
 
 
+_WEIGHTS = "weights whose cost Hessian eta G'G + rho I is finite (overflows; scale both down)"
+
+
 def check_mpc_size(s: Scenario) -> None:
     """Horizon, pyramid and thrust limit against what they cost and what the rotors give."""
     c = s.mpc
@@ -105,7 +116,11 @@ def check_mpc_size(s: Scenario) -> None:
             f"3..{limits.MAX_PYRAMID_FACES} (thrust loss 1 - cos(pi/K) is 0.12 % at 64)",
         )
     G = PredictionModel.build(c.Ts, c.N, c.M).G
-    eig = np.linalg.eigvalsh(c.eta * G.T @ G + c.rho * np.eye(3 * c.M))
+    with np.errstate(over="ignore", invalid="ignore"):
+        hessian = c.eta * G.T @ G + c.rho * np.eye(3 * c.M)
+    if not np.all(np.isfinite(hessian)):
+        raise FieldError("mpc.eta", f"eta = {c.eta}, rho = {c.rho}", _WEIGHTS)
+    eig = np.linalg.eigvalsh(hessian)
     condition = math.inf if eig[0] <= 0.0 else float(eig[-1] / eig[0])
     if condition > limits.MAX_HESSIAN_CONDITION:
         raise FieldError(
@@ -113,6 +128,15 @@ def check_mpc_size(s: Scenario) -> None:
             f"N = {c.N}: the cost Hessian eta G'G + rho I has condition number {condition:.3g}",
             f"<= {limits.MAX_HESSIAN_CONDITION:.0e}; lower N, raise rho or shorten "
             "control_period (it grows like N^5 Ts^4)",
+        )
+    with np.errstate(over="ignore"):
+        extent = float(np.min(np.subtract(c.r_max, c.r_min)))
+    if c.max_speed * c.Ts > extent:
+        raise FieldError(
+            "mpc.max_speed",
+            f"{c.max_speed} m/s x control_period {c.Ts} s = {c.max_speed * c.Ts:.3g} m",
+            f"<= {extent / c.Ts:.6g} m/s: the corner-cutting margins grow with max_speed x Ts "
+            f"and beyond the arena's smallest side ({extent:.6g} m) no plan is feasible",
         )
     total = limits.rotors_total_thrust()
     if c.thrust_max > total:

@@ -23,6 +23,10 @@ CONTROL_PERIOD_REASON = (
     "1000 solves per vehicle"
 )
 
+MAX_STEPS_PER_PERIOD = 1000
+"""Physics steps per control period: each one runs every vehicle's attitude loop in Python
+(tens of microseconds), so 1000 steps (20 us at 20 ms) already cost tens of ms per period."""
+
 LOG_BYTES_PER_VEHICLE_STEP = 850
 """Bytes the simulation log holds per vehicle per physics step (measured with tracemalloc on
 ``paper``: 1.27 MB per simulated second for 3 vehicles at 2 ms, 844 B)."""

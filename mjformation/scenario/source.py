@@ -88,8 +88,14 @@ def _base_path(value: Any, path: Path) -> Path:
             "or a path relative to this file"
         )
     if Path(value).suffix or "/" in value:
-        return path.parent / value
-    return locate(value)
+        base = path.parent / value
+        if not base.is_file():
+            raise ScenarioError(f"{path}: extends: {base}: no such file")
+        return base
+    try:
+        return locate(value)
+    except ScenarioError as exc:
+        raise ScenarioError(f"{path}: extends: {exc}") from exc
 
 
 def read_document(path: Path, chain: tuple[Path, ...] = ()) -> dict[str, Any]:
