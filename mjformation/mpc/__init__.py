@@ -6,16 +6,11 @@ mpc.reset(position, velocity)
 out = mpc.step(t, position, velocity, reference, neighbours)   # out.u, out.predicted
 """
 
-from mjformation.mpc.controller import (
-    MPCConfig,
-    MPCConfigError,
-    MPCController,
-    MPCProblem,
-    MPCStep,
-    NeighbourPlan,
-    SolveStats,
-)
+from mjformation.mpc.config import MPCConfig, MPCConfigError
+from mjformation.mpc.controller import MPCController, MPCStep, SolveStats
+from mjformation.mpc.messages import NeighbourPlan
 from mjformation.mpc.model import PredictionModel
+from mjformation.mpc.problem import MPCProblem
 
 __all__ = [
     "MPCConfig",

@@ -22,7 +22,6 @@ is recorded in :attr:`SolveStats.fallback`, nothing is raised.
 
 from __future__ import annotations
 
-import functools
 import logging
 import math
 import time
@@ -31,13 +30,12 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg
-import scipy.sparse as sp
 from numpy.typing import ArrayLike, NDArray
 
-from mjformation.miqp import MIQP, BranchAndBound, Disjunction, Status
+from mjformation.miqp import BranchAndBound, Status
+from mjformation.mpc.config import MPCConfig
 from mjformation.mpc.constraints import (
     ExclusionGroups,
-    Rows,
     ThrustPolytope,
     align_plan,
     arena_rows,
@@ -46,213 +44,16 @@ from mjformation.mpc.constraints import (
     reachable_box,
     thrust_rows,
 )
+from mjformation.mpc.messages import NeighbourPlan
 from mjformation.mpc.model import PredictionModel, interleave
+from mjformation.mpc.problem import MPCProblem, meets
 from mjformation.obstacles import Box
 
 log = logging.getLogger(__name__)
 
 Array = NDArray[np.float64]
-Vec3 = tuple[float, float, float]
-
-VALID_TOL = 1e-9
-"""Row violation (m, or m/s^2 for thrust rows) up to which a given ``dU`` counts as feasible."""
-
 FALLBACK_SHIFTED = "shifted-plan"
 FALLBACK_BRAKE = "brake"
-
-
-class MPCConfigError(ValueError):
-    """An :class:`MPCConfig` field is out of range; the message names the field and the fix."""
-
-
-def _vec3(name: str, value: ArrayLike) -> Vec3:
-    arr = np.asarray(value, dtype=float)
-    if arr.shape != (3,) or not np.all(np.isfinite(arr)):
-        raise MPCConfigError(
-            f"MPCConfig.{name} must be 3 finite numbers (x, y, z), got {np.asarray(value)!r}"
-        )
-    return (float(arr[0]), float(arr[1]), float(arr[2]))
-
-
-@dataclass(frozen=True)
-class MPCConfig:
-    """Settings of one vehicle's MPC (world frame, SI units).
-
-    Attributes:
-        Ts: control period (s).
-        N: prediction horizon (periods).
-        M: control horizon (periods), ``1 <= M <= N``.
-        eta: output weight, ``Q = eta I`` (1/m^2).
-        rho: increment weight, ``R = rho I`` (s^4/m^2).
-        mass: vehicle mass (kg).
-        g: gravity (m/s^2).
-        tilt_max_deg: tilt limit ``phi_max`` (deg), in (0, 90).
-        thrust_min: thrust magnitude lower limit ``f_min`` (N).
-        thrust_max: thrust magnitude upper limit ``f_max`` (N).
-        pyramid_faces: faces ``K >= 3`` of the pyramid inscribed in the tilt cone.
-        r_min: arena lower corner (m). A vehicle below it (e.g. on the floor before take-off)
-            may not move further out: on that axis the bound is its current coordinate.
-        r_max: arena upper corner (m), with the same rule.
-        protection_radius: radius ``l`` of the sphere holding the vehicle (m); obstacles are
-            inflated by it.
-        safety_distance: ``D``, per-axis CoM separation from each neighbour (m), ``>= 2 l``.
-        max_speed: per-axis speed bound (m/s) used for the corner-cutting margins between
-            samples (see :func:`~mjformation.mpc.constraints.corner_margin`); the guarantee
-            on the continuous path holds while the vehicle flies slower than this.
-        disturbance_max: bound (m/s^2, per axis) on the disturbance the incremental model
-            infers each period, ``(v(k) - v(k-1)) / Ts - u(k-1)``. The paper's model (None)
-            takes it whole, so the attitude loop's lag during an abrupt manoeuvre reads as a
-            large disturbance, the prediction overshoots and the MIQP can become infeasible;
-            a bound above the sustained disturbances keeps the integral action for those.
-        disturbance_filter_s: time constant (s) of a first-order low-pass on that inferred
-            disturbance; 0 (default) = the paper's model. Unity gain at rest, so the integral
-            action still removes a sustained disturbance.
-        disturbance_from_thrust: infer the disturbance from the thrust the vehicle realized
-            over the last period (its own rotor thrusts along its measured body z axis, passed
-            to :meth:`MPCController.step` as ``realized_thrust``) instead of from the commanded
-            ``u(k-1)``: ``(v(k) - v(k-1)) / Ts - (f_realized / m - g e3)``. The attitude
-            loop's lag then no longer reads as a disturbance. False (default) = the paper's
-            model; also used whenever no ``thrust`` is given.
-        obstacle_tightening: extra inflation (m) of every obstacle at the later prediction
-            steps, ramped linearly from 0 at step 1 to its full value at step
-            ``tightening_steps + 1`` (0, default = the paper's problem). The plan then rides
-            that far outside the inflated box, and the model errors of one period (attitude
-            lag) eat into the ramp instead of making the first steps' rows bind, where a
-            millimetre costs metres per second squared of input (see docs).
-        tightening_steps: prediction steps over which the tightening ramps up (>= 1).
-        detection_radius: only obstacles and neighbours closer than this (m) enter the MIQP;
-            None (default) = all, as in the paper.
-        constraint_stride: avoidance rows only at every ``constraint_stride``-th prediction
-            step (1 = every step, as in the paper); the margins grow with the gap.
-        prune_unreachable: leave out disjunctions and arena rows that hold for every input
-            the thrust limits allow (exact, on by default).
-        node_limit: branch-and-bound node budget per period (deterministic).
-        time_limit: optional wall-clock limit per solve (s); None keeps runs deterministic.
-        gap_tol: relative optimality gap at which the solver stops.
-    """
-
-    Ts: float = 0.02
-    N: int = 70
-    M: int = 5
-    eta: float = 1.0
-    rho: float = 0.01
-    mass: float = 1.0
-    g: float = 9.81
-    tilt_max_deg: float = 30.0
-    thrust_min: float = 2.0
-    thrust_max: float = 20.0
-    pyramid_faces: int = 8
-    r_min: Vec3 = (-4.0, -4.0, 0.0)
-    r_max: Vec3 = (4.0, 4.0, 12.0)
-    protection_radius: float = 0.4
-    safety_distance: Vec3 = (0.8, 0.8, 0.8)
-    max_speed: float = 5.0
-    disturbance_max: float | None = None
-    disturbance_filter_s: float = 0.0
-    disturbance_from_thrust: bool = False
-    obstacle_tightening: float = 0.0
-    tightening_steps: int = 10
-    detection_radius: float | None = None
-    constraint_stride: int = 1
-    prune_unreachable: bool = True
-    node_limit: int = 2000
-    time_limit: float | None = None
-    gap_tol: float = 1e-6
-
-    def __post_init__(self) -> None:
-        for name in ("r_min", "r_max", "safety_distance"):
-            object.__setattr__(self, name, _vec3(name, getattr(self, name)))
-        positive = ("Ts", "eta", "mass", "g", "thrust_min", "thrust_max", "max_speed", "gap_tol")
-        for name in positive:
-            value = getattr(self, name)
-            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
-                raise MPCConfigError(f"MPCConfig.{name} must be a finite number > 0, got {value!r}")
-        if not (isinstance(self.rho, int | float) and math.isfinite(self.rho) and self.rho >= 0):
-            raise MPCConfigError(f"MPCConfig.rho must be a finite number >= 0, got {self.rho!r}")
-        integers = (("N", 1), ("M", 1), ("pyramid_faces", 3), ("constraint_stride", 1))
-        for name, low in (*integers, ("tightening_steps", 1)):
-            value = getattr(self, name)
-            if not isinstance(value, int) or isinstance(value, bool) or value < low:
-                raise MPCConfigError(f"MPCConfig.{name} must be an integer >= {low}, got {value!r}")
-        if self.M > self.N:
-            raise MPCConfigError(f"MPCConfig.M = {self.M} must not exceed N = {self.N}")
-        if not isinstance(self.node_limit, int) or self.node_limit < 1:
-            raise MPCConfigError(
-                f"MPCConfig.node_limit must be an integer >= 1, got {self.node_limit!r}"
-            )
-        if not 0.0 < self.tilt_max_deg < 90.0:
-            raise MPCConfigError(
-                f"MPCConfig.tilt_max_deg must lie in (0, 90) deg, got {self.tilt_max_deg!r}"
-            )
-        cap = self.thrust_max * math.cos(math.radians(self.tilt_max_deg))
-        if self.thrust_min >= cap:
-            raise MPCConfigError(
-                f"MPCConfig.thrust_min = {self.thrust_min} N must be below "
-                f"thrust_max cos(tilt_max_deg) = {cap:.4g} N"
-            )
-        hover = self.mass * self.g
-        if not self.thrust_min < hover < self.thrust_max:
-            raise MPCConfigError(
-                f"MPCConfig.mass: hover thrust m g = {hover:.4g} N must lie strictly between "
-                f"thrust_min = {self.thrust_min} N and thrust_max = {self.thrust_max} N"
-            )
-        for name, unit in (
-            ("protection_radius", "m"),
-            ("disturbance_filter_s", "s"),
-            ("obstacle_tightening", "m"),
-        ):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0):
-                raise MPCConfigError(
-                    f"MPCConfig.{name} must be a finite number >= 0 ({unit}), got {value!r}"
-                )
-        if np.any(np.asarray(self.r_max) <= np.asarray(self.r_min)):
-            raise MPCConfigError(
-                f"MPCConfig.r_max {self.r_max} must exceed r_min {self.r_min} on every axis"
-            )
-        if min(self.safety_distance) < 2.0 * self.protection_radius:
-            raise MPCConfigError(
-                f"MPCConfig.safety_distance {self.safety_distance} must be >= 2 "
-                f"protection_radius = {2.0 * self.protection_radius} m on every axis"
-            )
-        if self.disturbance_max is not None and not (
-            math.isfinite(self.disturbance_max) and self.disturbance_max >= 0
-        ):
-            raise MPCConfigError(
-                f"MPCConfig.disturbance_max must be a finite number >= 0 (m/s^2) or None, "
-                f"got {self.disturbance_max!r}"
-            )
-        if self.detection_radius is not None and not self.detection_radius > 0:
-            raise MPCConfigError(
-                f"MPCConfig.detection_radius must be > 0 (m) or None, got {self.detection_radius!r}"
-            )
-        if self.time_limit is not None and not self.time_limit > 0:
-            raise MPCConfigError(
-                f"MPCConfig.time_limit must be > 0 (s) or None, got {self.time_limit!r}"
-            )
-
-
-@dataclass(frozen=True)
-class NeighbourPlan:
-    """What a vehicle broadcasts: its predicted CoM positions.
-
-    Attributes:
-        sender: index of the broadcasting vehicle.
-        stamp: time (s) of ``positions[0]``.
-        positions: (K, 3) predicted positions (m, world frame) at ``stamp + j Ts``.
-    """
-
-    sender: int
-    stamp: float
-    positions: Array
-
-    def __post_init__(self) -> None:
-        pos = np.asarray(self.positions, dtype=float)
-        if pos.ndim != 2 or pos.shape[0] < 1 or pos.shape[1] != 3 or not np.all(np.isfinite(pos)):
-            raise ValueError(
-                f"NeighbourPlan.positions must be a finite (K >= 1, 3) array, got shape {pos.shape}"
-            )
-        object.__setattr__(self, "positions", pos)
 
 
 @dataclass(frozen=True)
@@ -305,124 +106,6 @@ class MPCStep:
 
 
 @dataclass(frozen=True)
-class MPCProblem:
-    """One period's optimization problem; the MIQP itself is assembled on first access, so
-    periods settled by the unconstrained minimizer never build it.
-
-    Attributes:
-        model: the prediction model.
-        hessian: (3M, 3M) ``H`` with cost (65) ``= dU' H dU + 2 lin' dU + cost_constant``.
-        lin: (3M,) linear term of the cost (m).
-        cost_constant: ``(F - Rd)' Q (F - Rd)`` (m^2).
-        xi: (9,) incremental state ``[x(k) - x(k-1); y(k)]``.
-        free: (3N,) free response ``F = Phi xi`` (m).
-        thrust: thrust-polytope rows on ``dU``.
-        arena: arena rows on ``dU``.
-        groups: exclusion boxes, one "at least one face" group each.
-        obstacle_groups: mask (g,) of the groups that come from obstacles.
-        unconstrained: (3M,) minimizer of (65) without constraints.
-        shifted: (3M,) previous plan shifted by one step, or None after reset/braking.
-        face_guess: (g,) face (0..5) expected to hold per group: the previous period's face at
-            the same absolute step, else the face the shifted plan satisfies best, else -1.
-    """
-
-    model: PredictionModel
-    hessian: Array
-    lin: Array
-    cost_constant: float
-    xi: Array
-    free: Array
-    thrust: Rows
-    arena: Rows
-    groups: ExclusionGroups
-    obstacle_groups: NDArray[np.bool_]
-    unconstrained: Array
-    shifted: Array | None
-    face_guess: NDArray[np.int64]
-
-    @functools.cached_property
-    def _layout(self) -> tuple[MIQP, tuple[int, ...], Array | None]:
-        return _assemble(self)
-
-    @property
-    def miqp(self) -> MIQP:
-        """The MIQP over ``x = [dU (3M,); one binary per active face of each group with two
-        or more active faces]``; groups with one active face are plain rows."""
-        return self._layout[0]
-
-    @property
-    def face_hint(self) -> tuple[int, ...]:
-        """Per disjunction of :attr:`miqp`, the position of the guessed face among its rows
-        (-1 = unknown)."""
-        return self._layout[1]
-
-    @property
-    def incumbent(self) -> Array | None:
-        """The shifted plan as a full ``x`` when it satisfies every row, else None."""
-        return self._layout[2]
-
-    def cost(self, dU: Array) -> float:
-        """Cost (65) of the increments ``dU`` (m^2)."""
-        return float(dU @ self.hessian @ dU + 2.0 * self.lin @ dU + self.cost_constant)
-
-
-def _assemble(prob: MPCProblem) -> tuple[MIQP, tuple[int, ...], Array | None]:
-    """Rows ``[thrust; arena; single faces; disjunction faces; cardinality]`` over
-    ``x = [dU; binaries]``, the face hints and the shifted plan as incumbent."""
-    groups, thrust, arena = prob.groups, prob.thrust, prob.arena
-    nc = prob.lin.size
-    a, lo = groups.face_rows(prob.model, prob.free)
-    n_active = groups.active.sum(axis=1)
-    one = np.flatnonzero(n_active == 1)  # a single face left: a plain row, no binary
-    one_face = np.argmax(groups.active[one], axis=1)
-    multi = np.flatnonzero(n_active > 1)
-    mg, mf = np.nonzero(groups.active[multi])  # binaries: (group in multi, face), sorted
-    gi, nb, nd = multi[mg], mg.size, multi.size
-    first_face = thrust.A.shape[0] + arena.A.shape[0] + one.size
-    face_row = first_face + np.arange(nb)
-    local_col = np.arange(nb)
-    bin_part = sp.csc_matrix(
-        (
-            np.concatenate([groups.big_m[gi, mf], np.ones(nb)]),
-            (np.concatenate([face_row, first_face + nb + mg]), np.tile(local_col, 2)),
-        ),
-        shape=(first_face + nb + nd, nb),
-    )
-    A_cont = np.vstack([thrust.A, arena.A, a[one, one_face], a[gi, mf], np.zeros((nd, nc))])
-    A = sp.hstack([sp.csc_matrix(A_cont), bin_part], format="csc")
-    lower = np.concatenate([thrust.l, arena.l, lo[one, one_face], lo[gi, mf], np.full(nd, -np.inf)])
-    upper = np.concatenate(
-        [thrust.u, arena.u, np.full(one.size + nb, np.inf), n_active[multi] - 1.0]
-    )
-    P = sp.block_diag([2.0 * prob.hessian, sp.csc_matrix((nb, nb))])
-    q = np.concatenate([2.0 * prob.lin, np.zeros(nb)])
-    bounds = np.searchsorted(mg, np.arange(nd + 1))  # binaries of disjunction k
-    disjunctions = tuple(
-        Disjunction(
-            binaries=nc + local_col[bounds[k] : bounds[k + 1]],
-            rows=face_row[bounds[k] : bounds[k + 1]],
-        )
-        for k in range(nd)
-    )
-    miqp = MIQP(P, q, A, lower, upper, binary=nc + local_col, disjunctions=disjunctions)
-    guess = prob.face_guess
-    hint = tuple(
-        int(groups.active[g, : guess[g]].sum())
-        if guess[g] >= 0 and groups.active[g, guess[g]]
-        else -1
-        for g in multi
-    )
-    incumbent = None
-    if prob.shifted is not None:
-        slack = groups.slack(prob.model, prob.free, prob.shifted)
-        if _meets(thrust, arena, slack, prob.shifted):
-            binaries = np.ones(nb)
-            binaries[mf == np.argmax(slack, axis=1)[gi]] = 0.0
-            incumbent = np.concatenate([prob.shifted, binaries])
-    return miqp, hint, incumbent
-
-
-@dataclass(frozen=True)
 class _Outcome:
     """What the solves of one period took (summed over recovery levels)."""
 
@@ -443,14 +126,6 @@ class _Outcome:
             max(self.binaries, other.binaries),
             max(self.rows, other.rows),
         )
-
-
-def _meets(thrust: Rows, arena: Rows, slack: Array, dU: Array) -> bool:
-    """Whether ``dU`` meets the thrust and arena rows and, per group, the face with ``slack``
-    (g, 6) >= 0, all to :data:`VALID_TOL`."""
-    if max(thrust.violation(dU), arena.violation(dU)) > VALID_TOL:
-        return False
-    return bool(np.all(slack.max(axis=1, initial=-np.inf) >= -VALID_TOL))
 
 
 class MPCController:
@@ -726,7 +401,7 @@ class MPCController:
         slack = prob.groups.slack(self.model, prob.free, dU)
         if obstacles_only:
             slack = slack[prob.obstacle_groups]
-        return _meets(prob.thrust, prob.arena, slack, dU)
+        return meets(prob.thrust, prob.arena, slack, dU)
 
     def _groups(
         self,

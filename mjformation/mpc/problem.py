@@ -1,0 +1,150 @@
+"""One period's optimization problem of a vehicle's MPC and its big-M MIQP form.
+
+The cost (65) over the 3M increments ``dU``, the thrust-polytope and arena rows, and one
+"at least one face" group per (obstacle or neighbour, step); :attr:`MPCProblem.miqp` writes
+them as a big-M MIQP over ``[dU; binaries]`` for :class:`~mjformation.miqp.BranchAndBound`.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from numpy.typing import NDArray
+
+from mjformation.miqp import MIQP, Disjunction
+from mjformation.mpc.constraints import ExclusionGroups, Rows
+from mjformation.mpc.model import PredictionModel
+
+Array = NDArray[np.float64]
+
+VALID_TOL = 1e-9
+"""Row violation (m, or m/s^2 for thrust rows) up to which a given ``dU`` counts as feasible."""
+
+
+@dataclass(frozen=True)
+class MPCProblem:
+    """One period's optimization problem; the MIQP itself is assembled on first access, so
+    periods settled by the unconstrained minimizer never build it.
+
+    Attributes:
+        model: the prediction model.
+        hessian: (3M, 3M) ``H`` with cost (65) ``= dU' H dU + 2 lin' dU + cost_constant``.
+        lin: (3M,) linear term of the cost (m).
+        cost_constant: ``(F - Rd)' Q (F - Rd)`` (m^2).
+        xi: (9,) incremental state ``[x(k) - x(k-1); y(k)]``.
+        free: (3N,) free response ``F = Phi xi`` (m).
+        thrust: thrust-polytope rows on ``dU``.
+        arena: arena rows on ``dU``.
+        groups: exclusion boxes, one "at least one face" group each.
+        obstacle_groups: mask (g,) of the groups that come from obstacles.
+        unconstrained: (3M,) minimizer of (65) without constraints.
+        shifted: (3M,) previous plan shifted by one step, or None after reset/braking.
+        face_guess: (g,) face (0..5) expected to hold per group: the previous period's face at
+            the same absolute step, else the face the shifted plan satisfies best, else -1.
+    """
+
+    model: PredictionModel
+    hessian: Array
+    lin: Array
+    cost_constant: float
+    xi: Array
+    free: Array
+    thrust: Rows
+    arena: Rows
+    groups: ExclusionGroups
+    obstacle_groups: NDArray[np.bool_]
+    unconstrained: Array
+    shifted: Array | None
+    face_guess: NDArray[np.int64]
+
+    @functools.cached_property
+    def _layout(self) -> tuple[MIQP, tuple[int, ...], Array | None]:
+        return _assemble(self)
+
+    @property
+    def miqp(self) -> MIQP:
+        """The MIQP over ``x = [dU (3M,); one binary per active face of each group with two
+        or more active faces]``; groups with one active face are plain rows."""
+        return self._layout[0]
+
+    @property
+    def face_hint(self) -> tuple[int, ...]:
+        """Per disjunction of :attr:`miqp`, the position of the guessed face among its rows
+        (-1 = unknown)."""
+        return self._layout[1]
+
+    @property
+    def incumbent(self) -> Array | None:
+        """The shifted plan as a full ``x`` when it satisfies every row, else None."""
+        return self._layout[2]
+
+    def cost(self, dU: Array) -> float:
+        """Cost (65) of the increments ``dU`` (m^2)."""
+        return float(dU @ self.hessian @ dU + 2.0 * self.lin @ dU + self.cost_constant)
+
+
+def _assemble(prob: MPCProblem) -> tuple[MIQP, tuple[int, ...], Array | None]:
+    """Rows ``[thrust; arena; single faces; disjunction faces; cardinality]`` over
+    ``x = [dU; binaries]``, the face hints and the shifted plan as incumbent."""
+    groups, thrust, arena = prob.groups, prob.thrust, prob.arena
+    nc = prob.lin.size
+    a, lo = groups.face_rows(prob.model, prob.free)
+    n_active = groups.active.sum(axis=1)
+    one = np.flatnonzero(n_active == 1)  # a single face left: a plain row, no binary
+    one_face = np.argmax(groups.active[one], axis=1)
+    multi = np.flatnonzero(n_active > 1)
+    mg, mf = np.nonzero(groups.active[multi])  # binaries: (group in multi, face), sorted
+    gi, nb, nd = multi[mg], mg.size, multi.size
+    first_face = thrust.A.shape[0] + arena.A.shape[0] + one.size
+    face_row = first_face + np.arange(nb)
+    local_col = np.arange(nb)
+    bin_part = sp.csc_matrix(
+        (
+            np.concatenate([groups.big_m[gi, mf], np.ones(nb)]),
+            (np.concatenate([face_row, first_face + nb + mg]), np.tile(local_col, 2)),
+        ),
+        shape=(first_face + nb + nd, nb),
+    )
+    A_cont = np.vstack([thrust.A, arena.A, a[one, one_face], a[gi, mf], np.zeros((nd, nc))])
+    A = sp.hstack([sp.csc_matrix(A_cont), bin_part], format="csc")
+    lower = np.concatenate([thrust.l, arena.l, lo[one, one_face], lo[gi, mf], np.full(nd, -np.inf)])
+    upper = np.concatenate(
+        [thrust.u, arena.u, np.full(one.size + nb, np.inf), n_active[multi] - 1.0]
+    )
+    P = sp.block_diag([2.0 * prob.hessian, sp.csc_matrix((nb, nb))])
+    q = np.concatenate([2.0 * prob.lin, np.zeros(nb)])
+    bounds = np.searchsorted(mg, np.arange(nd + 1))  # binaries of disjunction k
+    disjunctions = tuple(
+        Disjunction(
+            binaries=nc + local_col[bounds[k] : bounds[k + 1]],
+            rows=face_row[bounds[k] : bounds[k + 1]],
+        )
+        for k in range(nd)
+    )
+    miqp = MIQP(P, q, A, lower, upper, binary=nc + local_col, disjunctions=disjunctions)
+    guess = prob.face_guess
+    hint = tuple(
+        int(groups.active[g, : guess[g]].sum())
+        if guess[g] >= 0 and groups.active[g, guess[g]]
+        else -1
+        for g in multi
+    )
+    incumbent = None
+    if prob.shifted is not None:
+        slack = groups.slack(prob.model, prob.free, prob.shifted)
+        if meets(thrust, arena, slack, prob.shifted):
+            binaries = np.ones(nb)
+            binaries[mf == np.argmax(slack, axis=1)[gi]] = 0.0
+            incumbent = np.concatenate([prob.shifted, binaries])
+    return miqp, hint, incumbent
+
+
+def meets(thrust: Rows, arena: Rows, slack: Array, dU: Array) -> bool:
+    """Whether ``dU`` meets the thrust and arena rows and, per group, the face with ``slack``
+    (g, 6) >= 0, all to :data:`VALID_TOL`."""
+    if max(thrust.violation(dU), arena.violation(dU)) > VALID_TOL:
+        return False
+    return bool(np.all(slack.max(axis=1, initial=-np.inf) >= -VALID_TOL))
