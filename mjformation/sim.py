@@ -41,6 +41,7 @@ from mjformation.formation import Formation, StructureShift
 from mjformation.metrics import (
     DEFAULT_DISTMAX,
     ClearanceMeter,
+    Clearances,
     ContactEvent,
     ContactMonitor,
     quaternion_tilt_deg,
@@ -195,6 +196,24 @@ class SimLog:
         return np.asarray(actual - desired)
 
 
+@dataclass
+class _PeriodMeasures:
+    """Running minima over one period's physics steps, and its new contacts."""
+
+    obstacle: NDArray[np.float64]
+    vehicles: NDArray[np.float64]
+    new_contacts: int = 0
+
+    @classmethod
+    def start(cls, n: int, pairs: int) -> _PeriodMeasures:
+        return cls(np.full(n, np.inf), np.full(pairs, np.inf))
+
+    def add(self, clear: Clearances, new_contacts: int) -> None:
+        np.minimum(self.obstacle, clear.obstacle, out=self.obstacle)
+        np.minimum(self.vehicles, clear.vehicles, out=self.vehicles)
+        self.new_contacts += new_contacts
+
+
 class Simulation:
     """One scenario in closed loop (see the module docstring for the order of events).
 
@@ -294,7 +313,9 @@ class Simulation:
     # ------------------------------------------------------------------ one period
 
     def step(self, overrides: Overrides | None = None) -> PeriodReport:
-        """Advance one control period (``steps_per_period`` physics steps).
+        """Advance one control period (``steps_per_period`` physics steps), in phases: plan
+        (receive, every MPC, broadcast), substeps (attitude loops and physics, measured at
+        every step), record.
 
         Args:
             overrides: optional replacement commands for this period (see :class:`Overrides`).
@@ -304,23 +325,55 @@ class Simulation:
         """
         wall_start = time.perf_counter()
         o = self._validated(overrides if overrides is not None else Overrides())
-        world, n = self.world, self.n
-        ts = self.scenario.control_period
-        t = self.k * ts
-        spp = world.steps_per_period
-        step_times = t + np.arange(spp, dtype=float) * world.physics_step
+        t = self.k * self.scenario.control_period
+        step_times = (
+            t + np.arange(self.world.steps_per_period, dtype=float) * self.world.physics_step
+        )
         formation = self.formation if o.shift is None else self.formation.with_shift(o.shift)
-        if o.position_targets is None:
-            targets_now = np.stack([formation.target(i, step_times) for i in range(n)])
-        else:
-            targets_now = np.repeat(np.asarray(o.position_targets)[:, None, :], spp, axis=1)
-        self._trail.append(world.data.qpos[self._pos_idx])
+        self._trail.append(self.world.data.qpos[self._pos_idx])
+        mpc_steps, commands, thrust_vectors = self._plan(t, formation, o)
+        targets = self._targets(formation, o, step_times)
+        period = self._substeps(step_times, commands, o, targets)
+        thrust = np.linalg.norm(thrust_vectors, axis=1)
+        tilt = np.array([thrust_tilt_deg(f) for f in thrust_vectors])
+        if o.rotor_thrusts is not None:
+            tilt[:] = np.nan
+        self._periods["control_time"].append(np.array(t))
+        self._periods["thrust_vector"].append(thrust_vectors)
+        self._periods["commanded_thrust"].append(thrust)
+        self._periods["commanded_tilt_deg"].append(tilt)
+        self.k += 1
+        self.wall_time_s += time.perf_counter() - wall_start
+        return PeriodReport(
+            t_start=t,
+            t_end=self.k * self.scenario.control_period,
+            mpc=tuple(mpc_steps),
+            commanded_thrust=thrust,
+            commanded_tilt_deg=tilt,
+            clearance_obstacle=period.obstacle,
+            clearance_vehicles=period.vehicles,
+            new_contacts=period.new_contacts,
+        )
 
+    def _targets(
+        self, formation: Formation, o: Overrides, step_times: NDArray[np.float64]
+    ) -> NDArray[np.float64]:
+        """(n, steps, 3) logged targets at the period's physics steps (m)."""
+        if o.position_targets is None:
+            return np.stack([formation.target(i, step_times) for i in range(self.n)])
+        return np.repeat(np.asarray(o.position_targets)[:, None, :], step_times.size, axis=1)
+
+    def _plan(
+        self, t: float, formation: Formation, o: Overrides
+    ) -> tuple[list[MPCStep | None], list[tuple[float, NDArray[np.float64]]], NDArray[np.float64]]:
+        """Plan phase: each vehicle's MPC output (None where overridden), its attitude-loop
+        command ``(F, R_des)`` and its commanded thrust vector (n, 3) (N, world)."""
+        n, world = self.n, self.world
         mpc_steps: list[MPCStep | None] = [None] * n
         commands: list[tuple[float, NDArray[np.float64]]] = []
         thrust_vectors = np.zeros((n, 3))
-        rotor = None if o.rotor_thrusts is None else np.asarray(o.rotor_thrusts)
-        if rotor is not None:
+        if o.rotor_thrusts is not None:
+            rotor = np.asarray(o.rotor_thrusts)
             for i in range(n):
                 thrust_vectors[i] = rotor[i].sum() * world.rotation(i)[:, 2]
         elif o.attitude_commands is not None:
@@ -334,15 +387,24 @@ class Simulation:
                 cfg = self.configs[i]
                 commands.append(thrust_and_attitude(s.u, cfg.mass, cfg.g))
                 thrust_vectors[i] = s.thrust_vector
-        extra = np.zeros((n, 3)) if o.forces is None else np.asarray(o.forces)
+        return mpc_steps, commands, thrust_vectors
 
-        period_clear_o = np.full(n, np.inf)
-        period_clear_v = np.full(len(self.pairs), np.inf)
-        new_contacts = 0
+    def _substeps(
+        self,
+        step_times: NDArray[np.float64],
+        commands: list[tuple[float, NDArray[np.float64]]],
+        o: Overrides,
+        targets: NDArray[np.float64],
+    ) -> _PeriodMeasures:
+        """Substep phase: for every physics step, disturbances, attitude loops (or rotor
+        overrides), physics, then the measurements of the step, recorded."""
+        world, n = self.world, self.n
         data, model = world.data, world.model
+        rotor = None if o.rotor_thrusts is None else np.asarray(o.rotor_thrusts)
+        extra = np.zeros((n, 3)) if o.forces is None else np.asarray(o.forces)
+        measures = _PeriodMeasures.start(n, len(self.pairs))
         realized = np.zeros((n, 3))
-        for s_idx in range(spp):
-            state_time = float(step_times[s_idx])
+        for s_idx, state_time in enumerate(step_times.tolist()):
             push = self.disturbances.forces(state_time) + extra
             for i in range(n):
                 world.apply_force(i, push[i])
@@ -360,41 +422,19 @@ class Simulation:
             body_z = data.xmat[self._body_idx][:, 2::3]
             realized += data.actuator_force[self._rotor_idx].sum(axis=1)[:, None] * body_z
             clear = self.clearance_meter.measure()
-            new_contacts += self.contacts.update(state_time)
-            np.minimum(period_clear_o, clear.obstacle, out=period_clear_o)
-            np.minimum(period_clear_v, clear.vehicles, out=period_clear_v)
+            measures.add(clear, self.contacts.update(state_time))
             rec = self._steps
             rec["time"].append(np.array(state_time))
             rec["position"].append(position)
             rec["velocity"].append(velocity)
             rec["quaternion"].append(quaternion)
             rec["tilt_deg"].append(quaternion_tilt_deg(quaternion))
-            rec["target"].append(targets_now[:, s_idx])
+            rec["target"].append(targets[:, s_idx])
             rec["disturbance"].append(push)
             rec["clearance_obstacle"].append(clear.obstacle)
             rec["clearance_vehicles"].append(clear.vehicles)
-
-        thrust = np.linalg.norm(thrust_vectors, axis=1)
-        tilt = np.array([thrust_tilt_deg(f) for f in thrust_vectors])
-        if rotor is not None:
-            tilt[:] = np.nan
-        self._realized_thrust = realized / spp
-        self._periods["control_time"].append(np.array(t))
-        self._periods["thrust_vector"].append(thrust_vectors)
-        self._periods["commanded_thrust"].append(thrust)
-        self._periods["commanded_tilt_deg"].append(tilt)
-        self.k += 1
-        self.wall_time_s += time.perf_counter() - wall_start
-        return PeriodReport(
-            t_start=t,
-            t_end=self.k * ts,
-            mpc=tuple(mpc_steps),
-            commanded_thrust=thrust,
-            commanded_tilt_deg=tilt,
-            clearance_obstacle=period_clear_o,
-            clearance_vehicles=period_clear_v,
-            new_contacts=new_contacts,
-        )
+        self._realized_thrust = realized / step_times.size
+        return measures
 
     def _validated(self, o: Overrides) -> Overrides:
         """``o`` with every array checked and converted (nothing is simulated on error)."""
