@@ -415,6 +415,12 @@ def test_fuzz_findings(tmp_path: Path) -> None:
         _load(tmp_path, text.replace("[4.0, 4.0, 12.0]", "[1e308, 4.0, 12.0]")).mpc.r_max[0]
         == 1e308
     )
+    # huge offsets: the targets overflow to inf (a RuntimeWarning in the message): outside
+    swap = (SCENARIO_DIR / "swap.toml").read_text()
+    start = swap.replace(
+        "[[-1.5, 0.0, 0.0], [1.5, 0.1, 0.2]", "[[-1e308, 0.0, 0.0], [1.5, 0.1, 0.2]"
+    )
+    _rejects(tmp_path, start, "reference", "targets within")
 
 
 def test_gust_pulse_count_is_bounded_before_drawing(tmp_path: Path) -> None:

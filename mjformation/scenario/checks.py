@@ -20,6 +20,11 @@ if TYPE_CHECKING:
     from mjformation.config import Scenario
 
 
+def _vec(values: np.ndarray) -> str:
+    """A vector for a message, 6 significant digits (no overflow for huge values)."""
+    return "[" + ", ".join(f"{v:.6g}" for v in values) + "]"
+
+
 def _number(value: object, field: str, allowed: str, low: float = 0.0) -> float:
     """``value`` as a finite float > ``low``."""
     if isinstance(value, bool) or not isinstance(value, int | float):
@@ -165,7 +170,7 @@ def check_start(s: Scenario) -> None:
         if np.any(p[:2] < r_min[:2]) or np.any(p[:2] > r_max[:2]) or p[2] > r_max[2]:
             raise FieldError(
                 path,
-                f"CoM {p.round(3).tolist()} m is outside the arena",
+                f"CoM {_vec(p)} m is outside the arena",
                 f"x, y within mpc.r_min..mpc.r_max {r_min[:2].tolist()}..{r_max[:2].tolist()}, "
                 f"z <= {r_max[2]} (z may be below r_min for take-off)",
             )
@@ -174,17 +179,16 @@ def check_start(s: Scenario) -> None:
             if np.all(p > inflated.lower) and np.all(p < inflated.upper):
                 raise FieldError(
                     path,
-                    f"CoM {p.round(3).tolist()} m starts inside obstacle {box.name!r} "
+                    f"CoM {_vec(p)} m starts inside obstacle {box.name!r} "
                     f"inflated by protection_radius {radius} m",
-                    f"a position outside [{inflated.lower.round(6).tolist()}, "
-                    f"{inflated.upper.round(6).tolist()}]",
+                    f"a position outside [{_vec(inflated.lower)}, {_vec(inflated.upper)}]",
                 )
         for j in range(i):
             gap = np.abs(p - positions[j])
             if np.all(gap < d):
                 raise FieldError(
                     path,
-                    f"vehicles {j} and {i} start {gap.round(3).tolist()} m apart per axis, "
+                    f"vehicles {j} and {i} start {_vec(gap)} m apart per axis, "
                     "inside each other's safety box",
                     f"separation >= mpc.safety_distance {d.tolist()} m on at least one axis",
                 )
@@ -212,20 +216,19 @@ def check_formation(s: Scenario) -> None:
                 if np.all(gap < d):
                     raise FieldError(
                         f"{base}[{i}]",
-                        f"offsets of vehicles {j} and {i} are "
-                        f"{gap.round(3).tolist()} m apart per axis",
+                        f"offsets of vehicles {j} and {i} are {_vec(gap)} m apart per axis",
                         f"separation >= mpc.safety_distance {d.tolist()} m on at least one axis",
                     )
     r_min, r_max = np.array(s.mpc.r_min), np.array(s.mpc.r_max)
     times = np.arange(s.control_steps + 1) * s.control_period
     for i in range(s.n_vehicles):
         target = formation.target(i, times)
-        outside = np.any((target < r_min) | (target > r_max), axis=1)
+        outside = ~np.all((target >= r_min) & (target <= r_max), axis=1)  # NaN: outside
         if np.any(outside):
             k = int(np.argmax(outside))
             raise FieldError(
                 "reference",
-                f"vehicle {i}'s target {target[k].round(3).tolist()} m at "
+                f"vehicle {i}'s target {_vec(target[k])} m at "
                 f"t = {times[k]:.2f} s leaves the arena",
                 f"targets within mpc.r_min {r_min.tolist()} .. mpc.r_max {r_max.tolist()} "
                 "(move the reference, the offsets, or the arena)",
@@ -237,5 +240,6 @@ def check_scenario(s: Scenario) -> None:
     check_timing(s)
     check_indices(s)
     check_mpc_size(s)
-    check_start(s)
-    check_formation(s)
+    with np.errstate(over="ignore", invalid="ignore"):  # huge coordinates: inf, NaN
+        check_start(s)
+        check_formation(s)
