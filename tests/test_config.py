@@ -560,3 +560,26 @@ def test_solver_settings_reject_bad_values(tmp_path: Path) -> None:
     _rejects(tmp_path, solver("time_limit = 0.5"), "solver.time_limit", "deterministic = false")
     s = _load(tmp_path, solver("time_limit = 0.5\ndeterministic = false"))
     assert s.mpc.time_limit == 0.5 and not s.solver.deterministic
+
+
+def test_domain_errors_are_reported_at_their_toml_path(tmp_path: Path) -> None:
+    """Rules of Formation, OffsetSwitch, Waypoints and Box, raised by those types."""
+    switch = "[[vehicles.offset_switch]]\ntime = {t}\nduration = 2.0\noffsets = {o}\n\n"
+    rho = "[[0, 0, 0], [-1, -1, 0], [1, 1, 0]]"
+    two = switch.format(t=5.0, o=rho) + switch.format(t=6.0, o=rho)
+    message = _rejects(
+        tmp_path,
+        PAPER.replace("[reference]", two + "[reference]"),
+        r"vehicles.offset_switch\[1\].time",
+        r">= 7.0 s \(time order, no overlap\)",
+    )
+    assert "Formation switch 1 starts at 6.0 s" in message
+    text = PAPER.replace("[reference]", switch.format(t=-1.0, o=rho) + "[reference]")
+    _rejects(tmp_path, text, r"vehicles.offset_switch\[0\].time", ">= 0")
+    waypoints = (
+        '[reference]\ntype = "waypoints"\npoints = [[0, 0, 1], [0, 0, 2]]\ntimes = [5, 5]\n\n'
+    )
+    _rejects(
+        tmp_path, PAPER.replace(REFERENCE, waypoints), "reference.times", "strictly increasing"
+    )
+    _rejects(tmp_path, PAPER.replace("radius = 2.0", "radius = 0.0"), "reference.radius", "> 0")
