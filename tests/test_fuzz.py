@@ -171,7 +171,34 @@ def _swap_type(value: Any) -> Any:
     return [value]
 
 
+SECTIONS: list[tuple[str, Any]] = [
+    (
+        "disturbances",
+        {"type": "gusts", "max_force": 1.0, "mean_interval": 0.5, "gust_duration": 0.2},
+    ),
+    ("disturbances", {"type": "constant", "vehicles": [0], "force": [0.5, 0.0, 0.0]}),
+    ("rotor_faults", {"vehicle": 0, "rotor": 1, "thrust_scale": 0.8}),
+    ("sensors", {"position_noise": 0.01, "velocity_noise": 0.02}),
+    ("solver", {"node_solver": "osqp", "compute_budget": 0.02, "deterministic": False}),
+    ("video", {"width": 320, "height": 240, "fps": 24, "camera": "follow"}),
+    ("comms", {"delay_periods": 2, "loss_probability": 0.3, "neighbours": [[1], [0, 2], [1]]}),
+]
+"""Sections the built-in files lack, inserted so that their values get mutated too."""
+
+
+def _insert(doc: dict[str, Any], data: st.DataObject) -> str:
+    key, section = data.draw(st.sampled_from(SECTIONS))
+    section = _copy(section)
+    if key in ("disturbances", "rotor_faults"):
+        doc[key] = [*doc.get(key, []), section]
+    else:
+        doc[key] = section
+    return f"insert {key}"
+
+
 def _mutate(doc: dict[str, Any], data: st.DataObject) -> str:
+    if data.draw(st.integers(0, 4)) == 0:
+        return _insert(doc, data)
     paths = list(_paths(doc))
     path = data.draw(st.sampled_from(paths))
     parent = doc
