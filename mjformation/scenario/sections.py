@@ -8,6 +8,8 @@ the TOML path.
 from __future__ import annotations
 
 import dataclasses
+import typing
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -34,6 +36,17 @@ _MPC_PATHS = {"Ts": "control_period", "protection_radius": "vehicles.protection_
     k: f"solver.{k}" for k in ("node_limit", "gap_tol", "time_limit")
 }
 """TOML path of the ``MPCConfig`` fields that do not live in ``[mpc]``."""
+_NOT_IN_FILES = ("mass", "g")
+"""``MPCConfig`` fields read from the compiled model, not from a scenario file."""
+_MPC_HINTS = typing.get_type_hints(MPCConfig)
+_BY_TYPE: dict[Any, Callable[[Table, str, Any], Any]] = {
+    float: Table.number,
+    int: Table.integer,
+    bool: Table.boolean,
+    tuple[float, float, float]: Table.vector,
+    float | None: Table.number,
+}
+"""Getter of each annotated ``MPCConfig`` field type."""
 _MPC_ALLOWED = "values MPCConfig accepts (docs/scenarios.md); " + ", ".join(
     f"its {k} is {v}" for k, v in _MPC_PATHS.items()
 )
@@ -156,18 +169,16 @@ def read_comms(tab: Table, n: int) -> CommsSettings:
 
 
 def _mpc_fields(tab: Table) -> dict[str, Any]:
-    d = MPC_DEFAULTS
-    numbers: tuple[str, ...] = ("eta", "rho", "tilt_max_deg", "thrust_min", "thrust_max")
-    numbers += ("max_speed", "disturbance_filter_s", "obstacle_tightening")
-    fields: dict[str, Any] = {k: tab.number(k, d[k]) for k in numbers}
-    for key in ("N", "M", "pyramid_faces", "tightening_steps", "constraint_stride"):
-        fields[key] = tab.integer(key, d[key])
-    for key in ("r_min", "r_max", "safety_distance"):
-        fields[key] = tab.vector(key, d[key])
-    for key in ("disturbance_max", "detection_radius"):
-        fields[key] = tab.number(key, None)
-    for key in ("disturbance_from_thrust", "prune_unreachable"):
-        fields[key] = tab.boolean(key, d[key])
+    """Every ``MPCConfig`` field that lives in ``[mpc]``, read by its annotated type: a new
+    ``MPCConfig`` field is read without a change here."""
+    fields: dict[str, Any] = {}
+    for f in dataclasses.fields(MPCConfig):
+        if f.name in _MPC_PATHS or f.name in _NOT_IN_FILES:
+            continue
+        hint = _MPC_HINTS[f.name]
+        if hint not in _BY_TYPE:
+            raise TypeError(f"MPCConfig.{f.name}: no TOML reader for {hint} (add one here)")
+        fields[f.name] = _BY_TYPE[hint](tab, f.name, f.default)
     return fields
 
 
