@@ -22,12 +22,15 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from mjformation.errors import FieldError
+
 if TYPE_CHECKING:
     from mjformation.mpc import NeighbourPlan
 
 
-class CommsError(ValueError):
-    """A bad bus configuration or a message that breaks the bus's rules."""
+class CommsError(FieldError):
+    """A bad bus configuration or a message that breaks the bus's rules; ``field`` names the
+    argument."""
 
 
 @dataclass(frozen=True)
@@ -74,22 +77,38 @@ class MessageBus:
         control_period: float = 0.02,
     ) -> None:
         if n < 1:
-            raise CommsError(f"n must be >= 1 vehicle, got {n}")
+            raise CommsError("n", f"n must be >= 1 vehicle, got {n}", ">= 1")
         if delay_periods < 0:
-            raise CommsError(f"delay_periods must be an integer >= 0, got {delay_periods}")
+            raise CommsError(
+                "delay_periods",
+                f"delay_periods must be an integer >= 0, got {delay_periods}",
+                "an integer >= 0",
+            )
         if not 0.0 <= loss_probability < 1.0:
-            raise CommsError(f"loss_probability must lie in [0, 1), got {loss_probability}")
+            raise CommsError(
+                "loss_probability",
+                f"loss_probability must lie in [0, 1), got {loss_probability}",
+                "a number in [0, 1)",
+            )
         if not control_period > 0.0:
-            raise CommsError(f"control_period must be > 0 s, got {control_period}")
+            raise CommsError(
+                "control_period", f"control_period must be > 0 s, got {control_period}", "> 0 (s)"
+            )
         graph = all_to_all(n) if neighbours is None else tuple(tuple(s) for s in neighbours)
         if len(graph) != n:
-            raise CommsError(f"neighbours needs one list per vehicle ({n}), got {len(graph)}")
+            raise CommsError(
+                "neighbours",
+                f"neighbours needs one list per vehicle ({n}), got {len(graph)}",
+                f'"all" or {n} arrays of neighbour indices (neighbours[i] = the vehicles i hears)',
+            )
         for i, heard in enumerate(graph):
             bad = [j for j in heard if not 0 <= j < n or j == i]
             if bad or len(set(heard)) != len(heard):
                 raise CommsError(
+                    f"neighbours[{i}]",
                     f"neighbours[{i}] = {list(heard)}: entries must be distinct vehicle indices "
-                    f"in 0..{n - 1} other than {i}"
+                    f"in 0..{n - 1} other than {i}",
+                    f"distinct vehicle indices in 0..{n - 1} other than {i}",
                 )
         self.n = n
         self.delay_periods = delay_periods
@@ -112,7 +131,9 @@ class MessageBus:
     def send(self, plan: NeighbourPlan) -> None:
         """Broadcast ``plan`` (stamped with the time it was made) to the sender's listeners."""
         if not 0 <= plan.sender < self.n:
-            raise CommsError(f"plan.sender {plan.sender} outside 0..{self.n - 1}")
+            raise CommsError(
+                "sender", f"plan.sender {plan.sender} outside 0..{self.n - 1}", f"0..{self.n - 1}"
+            )
         k = self.period(plan.stamp)
         message = Message(plan, k, k + self.delay_periods)
         for r in self._listeners[plan.sender]:
@@ -128,7 +149,7 @@ class MessageBus:
         Ordered by sender index; a neighbour that never got through is absent.
         """
         if not 0 <= i < self.n:
-            raise CommsError(f"vehicle index {i} outside 0..{self.n - 1}")
+            raise CommsError("i", f"vehicle index {i} outside 0..{self.n - 1}", f"0..{self.n - 1}")
         now = self.period(t)
         pending: list[Message] = []
         latest = self._latest[i]

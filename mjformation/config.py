@@ -234,7 +234,7 @@ def _parse(data: dict[str, Any], file: str, stem: str) -> Scenario:
         reference=sections.read_reference(top.table("reference")),
         obstacles=sections.read_obstacles(top.tables("obstacles")),
         disturbances=tuple(sections.read_disturbance(t, n) for t in top.tables("disturbances")),
-        comms=sections.read_comms(top.table("comms"), n),
+        comms=sections.read_comms(top.table("comms")),
         mpc=mpc,
         video=sections.read_video(top.table("video")),
         sensors=sections.read_sensors(top.table("sensors")),

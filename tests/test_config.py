@@ -583,3 +583,15 @@ def test_domain_errors_are_reported_at_their_toml_path(tmp_path: Path) -> None:
         tmp_path, PAPER.replace(REFERENCE, waypoints), "reference.times", "strictly increasing"
     )
     _rejects(tmp_path, PAPER.replace("radius = 2.0", "radius = 0.0"), "reference.radius", "> 0")
+
+
+def test_comms_rules_are_the_message_bus_own(tmp_path: Path) -> None:
+    text = PAPER.replace("loss_probability = 0.0", "loss_probability = 1.0")
+    message = _rejects(tmp_path, text, "comms.loss_probability", r"\[0, 1\)")
+    assert "loss_probability must lie in [0, 1), got 1.0" in message
+    text = PAPER.replace("delay_periods = 0", "delay_periods = -1")
+    _rejects(tmp_path, text, "comms.delay_periods", "an integer >= 0")
+    text = PAPER.replace('neighbours = "all"', "neighbours = [[1], [0]]")
+    _rejects(tmp_path, text, "comms.neighbours", "3 arrays")
+    text = PAPER.replace('neighbours = "all"', 'neighbours = [[1], [0], ["2"]]')
+    _rejects(tmp_path, text, r"comms.neighbours\[2\]\[0\]", "an integer")

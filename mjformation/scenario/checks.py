@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from mjformation import disturbances, world
+from mjformation.comms import CommsError
 from mjformation.errors import FieldError
 from mjformation.mpc.model import PredictionModel
 from mjformation.scenario import limits
@@ -78,7 +79,7 @@ def check_timing(s: Scenario) -> None:
 
 
 def check_indices(s: Scenario) -> None:
-    """Vehicle indices of the disturbances, faults and the neighbour graph; pulse count."""
+    """Vehicle indices of the disturbances and faults, pulse count, the message bus."""
     n = s.n_vehicles
     for k, dist in enumerate(s.disturbances):
         if any(v >= n for v in dist.vehicles):
@@ -98,8 +99,10 @@ def check_indices(s: Scenario) -> None:
     for k, fault in enumerate(s.rotor_faults):
         if fault.vehicle >= n:
             raise FieldError(f"rotor_faults[{k}].vehicle", f"got {fault.vehicle}", f"0..{n - 1}")
-    if s.comms.neighbours is not None and len(s.comms.neighbours) != n:
-        raise FieldError("comms.neighbours", f"{len(s.comms.neighbours)} rows", f"{n} rows")
+    try:
+        s.message_bus()
+    except CommsError as exc:
+        raise FieldError(f"comms.{exc.field}", str(exc), exc.allowed) from exc
 
 
 _WEIGHTS = "weights whose cost Hessian eta G'G + rho I is finite (overflows; scale both down)"

@@ -148,24 +148,28 @@ def read_disturbance(tab: Table, n: int) -> Disturbance:
     return dist
 
 
-def read_comms(tab: Table, n: int) -> CommsSettings:
-    delay = tab.integer("delay_periods", 0, minimum=0)
-    loss = tab.number("loss_probability", 0.0)
-    if not 0.0 <= loss < 1.0:
-        raise tab.error(tab.key("loss_probability"), f"got {loss}", "a number in [0, 1)")
+def read_comms(tab: Table) -> CommsSettings:
+    """``[comms]`` by TOML type; ``MessageBus`` checks the values (see ``Scenario``)."""
     raw = tab.lookup("neighbours", "all")[1]
     path = tab.key("neighbours")
     graph: tuple[tuple[int, ...], ...] | None = None
-    if isinstance(raw, list) and len(raw) == n:
-        graph = tuple(tab.as_indices(row, join(path, i), n, i) for i, row in enumerate(raw))
+    if isinstance(raw, list) and all(isinstance(row, list) for row in raw):
+        graph = tuple(
+            tuple(tab.as_integer(v, join(join(path, i), k)) for k, v in enumerate(row))
+            for i, row in enumerate(raw)
+        )
     elif raw != "all":
         raise tab.error(
             path,
             f"got {kind(raw)}",
-            f'"all" or {n} arrays of neighbour indices (neighbours[i] = the vehicles i hears)',
+            '"all" or one array of neighbour indices per vehicle (neighbours[i] = the vehicles '
+            "i hears)",
         )
+    settings = CommsSettings(
+        tab.integer("delay_periods", 0), tab.number("loss_probability", 0.0), graph
+    )
     tab.close()
-    return CommsSettings(delay, loss, graph)
+    return settings
 
 
 def _mpc_fields(tab: Table) -> dict[str, Any]:
