@@ -43,7 +43,7 @@ from mjformation.scenario.settings import (
 )
 from mjformation.scenario.source import SCENARIO_DIR, builtin_scenarios, locate, read_document
 from mjformation.scenario.table import Table
-from mjformation.world import DEFAULT_PHYSICS_STEP, INTEGRATORS, LANDING_HEIGHT
+from mjformation.world import DEFAULT_PHYSICS_STEP, LANDING_HEIGHT
 
 __all__ = [
     "SCENARIO_DIR",
@@ -243,8 +243,8 @@ def _parse(data: dict[str, Any], file: str, stem: str) -> Scenario:
         duration=top.number("duration"),
         physics_step=top.number("physics_step", DEFAULT_PHYSICS_STEP),
         settle_s=top.number("settle_s", 10.0),
-        seed=top.integer("seed", 0, minimum=0),
-        integrator=top.string("integrator", None, tuple(INTEGRATORS)),
+        seed=top.integer("seed", 0),
+        integrator=top.string("integrator", None),
     )
     top.close()
     return Scenario(**fields)

@@ -79,9 +79,9 @@ class Table:
         present, value = self.lookup(key, default)
         return self.as_number(value, self.key(key)) if present else value
 
-    def integer(self, key: str, default: Any = REQUIRED, minimum: int | None = None) -> Any:
+    def integer(self, key: str, default: Any = REQUIRED) -> Any:
         present, value = self.lookup(key, default)
-        return self.as_integer(value, self.key(key), minimum) if present else value
+        return self.as_integer(value, self.key(key)) if present else value
 
     def string(self, key: str, default: Any = REQUIRED, choices: Sequence[str] = ()) -> Any:
         present, value = self.lookup(key, default)
@@ -148,12 +148,9 @@ class Table:
             )
         return number
 
-    def as_integer(self, value: Any, path: str, minimum: int | None = None) -> int:
-        allowed = "an integer" + ("" if minimum is None else f" >= {minimum}")
+    def as_integer(self, value: Any, path: str) -> int:
         if isinstance(value, bool) or not isinstance(value, int):
-            raise self.error(path, f"expected an integer, got {kind(value)}", allowed)
-        if minimum is not None and value < minimum:
-            raise self.error(path, f"got {value}", allowed)
+            raise self.error(path, f"expected an integer, got {kind(value)}", "an integer")
         return value
 
     def as_vector(self, value: Any, path: str, size: int) -> tuple[float, ...]:
