@@ -126,7 +126,7 @@ def read_obstacles(tabs: list[Table]) -> tuple[Box, ...]:
 
 def read_disturbance(tab: Table, n: int) -> Disturbance:
     kind_ = tab.string("type", choices=DISTURBANCE_TYPES)
-    vehicles = tab.indices("vehicles", n, tuple(range(n)))
+    vehicles = tab.integers("vehicles", tuple(range(n)))
     dist: Disturbance
     with tab.domain():
         if kind_ == "constant":

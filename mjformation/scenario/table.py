@@ -111,9 +111,14 @@ class Table:
             raise self.error(path, f"got {kind(value)}", f"a non-empty array of {size}-arrays")
         return tuple(self.as_vector(v, join(path, k), size) for k, v in enumerate(value))
 
-    def indices(self, key: str, n: int, default: Any = REQUIRED) -> Any:
+    def integers(self, key: str, default: Any = REQUIRED) -> Any:
         present, value = self.lookup(key, default)
-        return self.as_indices(value, self.key(key), n, None) if present else value
+        if not present:
+            return value
+        path = self.key(key)
+        if not isinstance(value, list):
+            raise self.error(path, f"got {kind(value)}", "an array of integers")
+        return tuple(self.as_integer(v, join(path, k)) for k, v in enumerate(value))
 
     def table(self, key: str) -> Table:
         return Table(self.lookup(key, {})[1], self.key(key), self.file)
@@ -157,14 +162,3 @@ class Table:
         if not isinstance(value, list) or len(value) != size:
             raise self.error(path, f"got {kind(value)}", f"an array of {size} finite numbers")
         return tuple(self.as_number(v, join(path, k)) for k, v in enumerate(value))
-
-    def as_indices(self, value: Any, path: str, n: int, exclude: int | None) -> tuple[int, ...]:
-        allowed = f"an array of distinct vehicle indices in 0..{n - 1}" + (
-            "" if exclude is None else f" other than {exclude}"
-        )
-        if not isinstance(value, list):
-            raise self.error(path, f"got {kind(value)}", allowed)
-        out = tuple(self.as_integer(v, join(path, k)) for k, v in enumerate(value))
-        if len(set(out)) != len(out) or exclude in out or any(not 0 <= v < n for v in out):
-            raise self.error(path, f"got {list(out)}", allowed)
-        return out
