@@ -471,14 +471,16 @@ def test_video_bounds_and_cameras(tmp_path: Path) -> None:
     cases = (
         ("fps = 30", "fps = 1000000", "video.fps", "1..240"),
         ("fps = 30", "fps = 0", "video.fps", "1..240"),
-        ("width = 640", "width = 100000", "video.width", "16..8192"),
+        ("width = 640", "width = 100000", "video.width", "16..4096"),
         ("width = 640", "width = 641", "video.width", "even"),
         ('camera = "wide"', 'camera = "nope"', "video.camera", "'wide', 'follow'"),
     )
     for old, new, field, allowed in cases:
         _rejects(tmp_path, PAPER.replace(old, new), field, allowed)
-    text = PAPER.replace("width = 640", "width = 8192").replace("height = 480", "height = 8000")
-    _rejects(tmp_path, text, "video.width", "8192 x 4320")
+    text = PAPER.replace("width = 640", "width = 4096").replace("height = 480", "height = 4096")
+    _rejects(tmp_path, text, "video.width", "4096 x 2304")
+    text = PAPER.replace("width = 640", "width = 4096").replace("height = 480", "height = 2304")
+    assert _load(tmp_path, text).video.width == 4096
     assert _load(tmp_path, PAPER.replace('"wide"', '"follow"')).video.camera == "follow"
 
 

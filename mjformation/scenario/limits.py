@@ -57,12 +57,13 @@ rows to every MIQP."""
 # --- video
 
 MIN_IMAGE_SIDE = 16
-MAX_IMAGE_SIDE = 8192
-IMAGE_SIDE_REASON = "H.264 level 6.2's largest frame side; the GL renderbuffer here allows 16384"
-MAX_IMAGE_PIXELS = 8192 * 4320
+MAX_IMAGE_SIDE = 4096
+IMAGE_SIDE_REASON = "H.264 level 5.2's widest frame, which hardware decoders play"
+MAX_IMAGE_PIXELS = 4096 * 2304
 IMAGE_PIXELS_REASON = (
-    "H.264 level 6.2's largest frame, 139264 macroblocks = 8192 x 4320; "
-    "each frame takes width x height x 3 bytes"
+    "H.264 level 5.2's largest frame, 36864 macroblocks = 4096 x 2304; MuJoCo's offscreen "
+    "buffer under EGL (llvmpipe) took 0.8 GB to render it, 2.4 GB at 8192 x 4320, and is "
+    "incomplete at 16384 wide"
 )
 MIN_FPS = 1
 MAX_FPS = 240
