@@ -37,7 +37,7 @@ def _number(value: object, field: str, allowed: str, low: float = 0.0) -> float:
 
 def check_timing(s: Scenario) -> None:
     """Control period, physics step, duration, settle time and seed; the run's size."""
-    period = _number(s.control_period, "control_period", "a number > 0 (s)")
+    period = s.control_period  # MPCConfig checks Ts > 0
     if period < limits.MIN_CONTROL_PERIOD:
         raise FieldError(
             "control_period",
