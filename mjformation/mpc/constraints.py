@@ -29,9 +29,6 @@ Array = NDArray[np.float64]
 BIG_M_PAD = 0.1
 """Slack (m) added to every big-M beyond the largest violation the arena allows."""
 
-RECOVER_DEPTH = 0.01
-"""Depth (m) inside the reachable box to which a recovery level moves an unclearable face."""
-
 N_FACES = 6
 """Faces of an axis-aligned exclusion box: ``r_x >= U_x, r_y >= U_y, r_z >= U_z`` then
 ``r_x <= L_x, r_y <= L_y, r_z <= L_z`` (the order of (17)-(18))."""
@@ -112,6 +109,15 @@ class Rows:
     l: Array
     u: Array
 
+    @classmethod
+    def stack(cls, *blocks: Rows) -> Rows:
+        """All ``blocks`` as one block, in order."""
+        return cls(
+            A=np.vstack([b.A for b in blocks]),
+            l=np.concatenate([b.l for b in blocks]),
+            u=np.concatenate([b.u for b in blocks]),
+        )
+
     def violation(self, dU: Array) -> float:
         """Largest violation at ``dU`` (0 when satisfied)."""
         ax = self.A @ dU
@@ -119,10 +125,10 @@ class Rows:
 
 
 def thrust_rows(poly: ThrustPolytope, model: PredictionModel, u_prev: Array) -> Rows:
-    """Thrust polytope on ``u(k+i) = u(k-1) + sum_{l<=i} du(k+l)``, ``i = 0..M-1``."""
-    M = model.M
-    A = np.vstack([poly.H @ model.S[3 * i : 3 * i + 3] for i in range(M)])
-    upper = np.tile(poly.h - poly.H @ u_prev, M)
+    """Thrust polytope on the input of every move, ``u(k-1) + sum of the increments so far``."""
+    m = int(model.moves.size)
+    A = np.vstack([poly.H @ model.S[3 * i : 3 * i + 3] for i in range(m)])
+    upper = np.tile(poly.h - poly.H @ u_prev, m)
     return Rows(A=A, l=np.full(upper.size, -np.inf), u=upper)
 
 
@@ -138,6 +144,47 @@ def reachable_box(
     F = free.reshape(model.N, 3)
     gain = model.reach_gain[:, None]
     return F + gain * (poly.u_lower - u_prev), F + gain * (poly.u_upper - u_prev)
+
+
+def terminal_rest_rows(model: PredictionModel, xi: Array, velocity: Array) -> Rows:
+    """``v(k+N) = 0``: the plan ends at rest (m/s), so it can be held there forever."""
+    free = model.free_velocity(xi, velocity)[-3:]
+    return Rows(A=model.Gv[-3:], l=-free, u=-free)
+
+
+def speed_rows(
+    model: PredictionModel,
+    poly: ThrustPolytope,
+    xi: Array,
+    velocity: Array,
+    u_prev: Array,
+    max_speed: float,
+) -> Rows:
+    """``|v_n(k+j)| <= max_speed`` per axis and step (m/s): the premise of the corner-cutting
+    margins. Rows that no input within the thrust limits can violate are left out (exact)."""
+    free = model.free_velocity(xi, velocity).reshape(model.N, 3)
+    gain = model.Ts * np.arange(1, model.N + 1)[:, None]
+    need = (free + gain * (poly.u_upper - u_prev) > max_speed) | (
+        free + gain * (poly.u_lower - u_prev) < -max_speed
+    )
+    idx = np.flatnonzero(need.reshape(-1))
+    F = free.reshape(-1)[idx]
+    return Rows(A=model.Gv[idx], l=-max_speed - F, u=max_speed - F)
+
+
+def slew_rows(model: PredictionModel, max_du: float) -> Rows:
+    """``|du_n(k+i)| <= max_du`` per axis and control step (m/s^2 per period): the thrust
+    vector the attitude loop must follow changes at a bounded rate."""
+    size = model.n_inputs
+    return Rows(A=np.eye(size), l=np.full(size, -max_du), u=np.full(size, max_du))
+
+
+def tube_rows(model: PredictionModel, free: Array, promised: Array, radius: Array) -> Rows:
+    """``|y(k+j) - c(k+j)| <= radius_j`` per axis at every step: stay within the tube round
+    the committed positions ``promised`` (N, 3) (m), radii ``radius`` (N,) (m)."""
+    c = promised.reshape(-1) - free
+    r = np.repeat(radius, 3)
+    return Rows(A=model.G, l=c - r, u=c + r)
 
 
 def arena_rows(
@@ -195,7 +242,7 @@ class ExclusionGroups:
 
     def face_rows(self, model: PredictionModel, free: Array) -> tuple[Array, Array]:
         """Face rows ``a_p' dU >= lo_p`` (before big-M) as ``(a (g, 6, 3M), lo (g, 6))``."""
-        Gs = model.G.reshape(model.N, 3, 3 * model.M)[self.steps - 1]
+        Gs = model.G.reshape(model.N, 3, model.n_inputs)[self.steps - 1]
         F = free.reshape(model.N, 3)[self.steps - 1]
         a = np.concatenate([Gs, -Gs], axis=1)
         lo = np.concatenate([self.upper - F, F - self.lower], axis=1)
@@ -218,7 +265,6 @@ def exclusion_groups(
     reach_lo: Array,
     reach_hi: Array,
     prune: bool,
-    recover: bool = False,
 ) -> ExclusionGroups:
     """Big-M per face from the arena intersected with the reachable box, and pruning.
 
@@ -231,17 +277,10 @@ def exclusion_groups(
     a group where one face has ``M <= 0`` holds at every reachable point and is left out; a
     face that no reachable point satisfies (``hi_n < U_n`` or ``lo_n > L_n``) is left out of its
     group. A group with no satisfiable face keeps all six, and the MIQP is infeasible.
-
-    With ``recover`` (a recovery level, not the paper's problem) exclusion boxes that no
-    reachable point can clear at some step are shrunk first (see :func:`_recovered`), so one
-    face can hold and the plan leaves the margin as fast as the thrust limits allow.
     """
     j = steps - 1
     lo = np.maximum(r_min, reach_lo[j])
     hi = np.minimum(r_max, reach_hi[j])
-    if recover:
-        sets = np.unique([key[:2] for key in keys], axis=0, return_inverse=True)[1].reshape(-1)
-        lower, upper = _recovered(lower, upper, lo, hi, sets)
     need = np.concatenate([upper - lo, hi - lower], axis=1)  # relaxation each face needs
     possible = np.concatenate([hi >= upper, lo <= lower], axis=1)
     satisfiable: NDArray[np.bool_] = np.any(possible, axis=1)
@@ -259,36 +298,6 @@ def exclusion_groups(
         satisfiable=satisfiable[keep],
         keys=tuple(k for k, flag in zip(keys, keep, strict=True) if flag),
     )
-
-
-def _recovered(
-    lower: Array, upper: Array, lo: Array, hi: Array, sets: NDArray[np.int64]
-) -> tuple[Array, Array]:
-    """Boxes ``[lower, upper]`` (g, 3) shrunk where no face is reachable within ``[lo, hi]``.
-
-    Per exclusion box (``sets``: one id per obstacle or neighbour, groups in step order) one
-    face is moved: the one whose worst deficit over the unclearable steps is smallest. At each
-    unclearable step it is moved :data:`RECOVER_DEPTH` inside the reachable box; earlier steps
-    are moved at least as far as later ones and steps after the last unclearable one not at
-    all, so the plan must leave the margin at the rate the thrust limits allow.
-    """
-    deficit = np.concatenate([upper - hi, lo - lower], axis=1)  # > 0: face unreachable
-    stuck = np.all(deficit > 0.0, axis=1)
-    if not stuck.any():
-        return lower, upper
-    lower, upper = lower.copy(), upper.copy()
-    for box in np.unique(sets[stuck]):
-        groups = np.flatnonzero(sets == box)
-        face = int(np.argmin(deficit[groups][stuck[groups]].max(axis=0)))
-        axis = face % 3
-        depth = np.maximum(RECOVER_DEPTH, 0.5 * (hi - lo)[groups, axis])
-        need = np.where(stuck[groups], deficit[groups, face] + depth, 0.0)
-        shrink = np.maximum.accumulate(need[::-1])[::-1]  # non-increasing along the horizon
-        if face < 3:
-            upper[groups, axis] -= shrink
-        else:
-            lower[groups, axis] += shrink
-    return lower, upper
 
 
 def corner_margin(max_speed: float, other_speed: Array, segment: float) -> Array:

@@ -1,4 +1,4 @@
-"""What a vehicle's MPC broadcasts to its neighbours: its predicted CoM trajectory."""
+"""What a vehicle's MPC broadcasts to its neighbours: its committed CoM trajectory."""
 
 from __future__ import annotations
 
@@ -12,17 +12,26 @@ Array = NDArray[np.float64]
 
 @dataclass(frozen=True)
 class NeighbourPlan:
-    """What a vehicle broadcasts: its predicted CoM positions.
+    """What a vehicle broadcasts every period: its committed plan (see
+    :mod:`mjformation.mpc.commitment`).
 
     Attributes:
         sender: index of the broadcasting vehicle.
-        stamp: time (s) of ``positions[0]``.
-        positions: (K, 3) predicted positions (m, world frame) at ``stamp + j Ts``.
+        stamp: time (s) the message was sent.
+        positions: (K, 3) committed positions (m, world frame) at ``origin + j Ts``; at rest
+            from the last one on.
+        origin: time (s) of ``positions[0]``; None = ``stamp``.
     """
 
     sender: int
     stamp: float
     positions: Array
+    origin: float | None = None
+
+    @property
+    def start(self) -> float:
+        """Time (s) of ``positions[0]``."""
+        return self.stamp if self.origin is None else self.origin
 
     def __post_init__(self) -> None:
         pos = np.asarray(self.positions, dtype=float)

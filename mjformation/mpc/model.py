@@ -80,6 +80,11 @@ class PredictionModel:
             absolute inputs ``u(k) .. u(k+M-1)`` relative to ``u(k-1)``.
         reach_gain: (N,) position change of any axis at step ``j`` per unit change of that
             axis' input, all ``M`` inputs moved together: ``(j Ts)^2 / 2`` for this model (s^2).
+        Gv: (3N, 3m) velocity response: ``v(k+j) = v(k) + j dv(k) + (Gv dU)_j`` with
+            ``dv(k) = v(k) - v(k-1)`` the velocity part of ``xi`` (s).
+        moves: (m,) the prediction steps at which ``dU`` holds an increment: ``0 .. M-1``,
+            then the optional late ``brake_step`` (``m = M`` or ``M + 1``). Matrices with a
+            ``3M`` dimension above have ``3m`` with the late move.
     """
 
     Ts: float
@@ -89,14 +94,26 @@ class PredictionModel:
     Phi: Array
     S: Array
     reach_gain: Array
+    Gv: Array
+    moves: NDArray[np.int64]
+
+    @property
+    def n_inputs(self) -> int:
+        """Length of ``dU``: 3 per move."""
+        return 3 * int(self.moves.size)
 
     @classmethod
-    def build(cls, Ts: float, N: int, M: int) -> PredictionModel:
-        """Build ``G``, ``Phi`` and ``S`` for period ``Ts`` (s), horizons ``N >= M >= 1``."""
+    def build(cls, Ts: float, N: int, M: int, brake_step: int | None = None) -> PredictionModel:
+        """Build the matrices for period ``Ts`` (s), horizons ``N >= M >= 1``, and optionally
+        one late increment at step ``brake_step`` (``M <= brake_step < N``)."""
         if not (Ts > 0 and np.isfinite(Ts)):
             raise ValueError(f"PredictionModel: Ts = {Ts} must be a positive number of seconds")
         if not 1 <= M <= N:
             raise ValueError(f"PredictionModel: need 1 <= M <= N, got M = {M}, N = {N}")
+        if brake_step is not None and not M <= brake_step < N:
+            raise ValueError(
+                f"PredictionModel: need M <= brake_step < N, got {brake_step} (M = {M}, N = {N})"
+            )
         At, Bt, Ct = incremental_model(Ts)
         Phi = np.zeros((3 * N, 9))
         markov = np.zeros((N, 3, 3))  # C~ A~^i B~, i = 0..N-1
@@ -105,14 +122,20 @@ class PredictionModel:
             markov[i] = Ct @ power @ Bt
             power = At @ power
             Phi[3 * i : 3 * i + 3] = Ct @ power
-        G = np.zeros((3 * N, 3 * M))
+        moves = np.arange(M) if brake_step is None else np.append(np.arange(M), brake_step)
+        G = np.zeros((3 * N, 3 * moves.size))
         for j in range(N):
-            for i in range(min(j + 1, M)):
-                G[3 * j : 3 * j + 3, 3 * i : 3 * i + 3] = markov[j - i]
-        S = np.kron(np.tril(np.ones((M, M))), np.eye(3)).astype(np.float64)
-        # Moving every u(k+i) of axis 0 by one unit is dU = e_0 (x) (1, 0, ..., 0).
+            for c, i in enumerate(moves):
+                if i <= j:
+                    G[3 * j : 3 * j + 3, 3 * c : 3 * c + 3] = markov[j - i]
+        S = np.kron(np.tril(np.ones((moves.size, moves.size))), np.eye(3)).astype(np.float64)
+        # Moving every input of axis 0 by one unit is dU = e_0 (x) (1, 0, ..., 0).
         reach_gain = G[0::3, 0].copy()
-        return cls(Ts=Ts, N=N, M=M, G=G, Phi=Phi, S=S, reach_gain=reach_gain)
+        # dv(k+i) = dv(k) + Ts sum_{l < i} du(k+l), so v(k+j) - v(k) - j dv(k)
+        # = Ts sum_l (j - l) du(k+l) over the moves l < j.
+        lag = np.arange(1, N + 1)[:, None] - moves[None, :]
+        Gv = np.kron(Ts * np.maximum(lag, 0), np.eye(3))
+        return cls(Ts=Ts, N=N, M=M, G=G, Phi=Phi, S=S, reach_gain=reach_gain, Gv=Gv, moves=moves)
 
     def free_response(self, xi: Array) -> Array:
         """``F = Phi xi`` (3N,): predicted positions with ``u`` held at ``u(k-1)`` (m)."""
@@ -122,6 +145,15 @@ class PredictionModel:
         """Predicted positions ``y(k+1) .. y(k+N)`` as (N, 3) (m) for increments ``dU`` (3M,)."""
         return (self.G @ dU + self.Phi @ xi).reshape(self.N, 3)
 
+    def free_velocity(self, xi: Array, velocity: Array) -> Array:
+        """(3N,) predicted velocities ``v(k+1) .. v(k+N)`` with ``u`` held (m/s), from ``xi``
+        and the current velocity (3,)."""
+        dv = xi[1:6:2]
+        steps = np.arange(1, self.N + 1)[:, None]
+        return (velocity + steps * dv).reshape(-1)
+
     def inputs(self, u_prev: Array, dU: Array) -> Array:
-        """Absolute inputs ``u(k) .. u(k+M-1)`` as (M, 3) (m/s^2)."""
-        return (np.tile(u_prev, self.M) + self.S @ dU).reshape(self.M, 3)
+        """Absolute inputs at the moves as (m, 3) (m/s^2): ``u(k) .. u(k+M-1)``, then the
+        input from the late move on."""
+        m = int(self.moves.size)
+        return (np.tile(u_prev, m) + self.S @ dU).reshape(m, 3)

@@ -36,10 +36,9 @@ class MPCProblem:
         cost_constant: ``(F - Rd)' Q (F - Rd)`` (m^2).
         xi: (9,) incremental state ``[x(k) - x(k-1); y(k)]``.
         free: (3N,) free response ``F = Phi xi`` (m).
-        thrust: thrust-polytope rows on ``dU``.
-        arena: arena rows on ``dU``.
+        rows: every plain row on ``dU``: thrust polytope, arena, and per the problem's kind
+            terminal rest and speed (a commit) or the tube round the committed plan.
         groups: exclusion boxes, one "at least one face" group each.
-        obstacle_groups: mask (g,) of the groups that come from obstacles.
         unconstrained: (3M,) minimizer of (65) without constraints.
         shifted: (3M,) previous plan shifted by one step, or None after reset/braking.
         face_guess: (g,) face (0..5) expected to hold per group: the previous period's face at
@@ -52,10 +51,8 @@ class MPCProblem:
     cost_constant: float
     xi: Array
     free: Array
-    thrust: Rows
-    arena: Rows
+    rows: Rows
     groups: ExclusionGroups
-    obstacle_groups: NDArray[np.bool_]
     unconstrained: Array
     shifted: Array | None
     face_guess: NDArray[np.int64]
@@ -87,9 +84,9 @@ class MPCProblem:
 
 
 def _assemble(prob: MPCProblem) -> tuple[MIQP, tuple[int, ...], Array | None]:
-    """Rows ``[thrust; arena; single faces; disjunction faces; cardinality]`` over
+    """Rows ``[plain rows; single faces; disjunction faces; cardinality]`` over
     ``x = [dU; binaries]``, the face hints and the shifted plan as incumbent."""
-    groups, thrust, arena = prob.groups, prob.thrust, prob.arena
+    groups, rows = prob.groups, prob.rows
     nc = prob.lin.size
     a, lo = groups.face_rows(prob.model, prob.free)
     n_active = groups.active.sum(axis=1)
@@ -98,7 +95,7 @@ def _assemble(prob: MPCProblem) -> tuple[MIQP, tuple[int, ...], Array | None]:
     multi = np.flatnonzero(n_active > 1)
     mg, mf = np.nonzero(groups.active[multi])  # binaries: (group in multi, face), sorted
     gi, nb, nd = multi[mg], mg.size, multi.size
-    first_face = thrust.A.shape[0] + arena.A.shape[0] + one.size
+    first_face = rows.A.shape[0] + one.size
     face_row = first_face + np.arange(nb)
     local_col = np.arange(nb)
     bin_part = sp.csc_matrix(
@@ -108,12 +105,10 @@ def _assemble(prob: MPCProblem) -> tuple[MIQP, tuple[int, ...], Array | None]:
         ),
         shape=(first_face + nb + nd, nb),
     )
-    A_cont = np.vstack([thrust.A, arena.A, a[one, one_face], a[gi, mf], np.zeros((nd, nc))])
+    A_cont = np.vstack([rows.A, a[one, one_face], a[gi, mf], np.zeros((nd, nc))])
     A = sp.hstack([sp.csc_matrix(A_cont), bin_part], format="csc")
-    lower = np.concatenate([thrust.l, arena.l, lo[one, one_face], lo[gi, mf], np.full(nd, -np.inf)])
-    upper = np.concatenate(
-        [thrust.u, arena.u, np.full(one.size + nb, np.inf), n_active[multi] - 1.0]
-    )
+    lower = np.concatenate([rows.l, lo[one, one_face], lo[gi, mf], np.full(nd, -np.inf)])
+    upper = np.concatenate([rows.u, np.full(one.size + nb, np.inf), n_active[multi] - 1.0])
     P = sp.block_diag([2.0 * prob.hessian, sp.csc_matrix((nb, nb))])
     q = np.concatenate([2.0 * prob.lin, np.zeros(nb)])
     bounds = np.searchsorted(mg, np.arange(nd + 1))  # binaries of disjunction k
@@ -135,16 +130,16 @@ def _assemble(prob: MPCProblem) -> tuple[MIQP, tuple[int, ...], Array | None]:
     incumbent = None
     if prob.shifted is not None:
         slack = groups.slack(prob.model, prob.free, prob.shifted)
-        if meets(thrust, arena, slack, prob.shifted):
+        if meets(rows, slack, prob.shifted):
             binaries = np.ones(nb)
             binaries[mf == np.argmax(slack, axis=1)[gi]] = 0.0
             incumbent = np.concatenate([prob.shifted, binaries])
     return miqp, hint, incumbent
 
 
-def meets(thrust: Rows, arena: Rows, slack: Array, dU: Array) -> bool:
-    """Whether ``dU`` meets the thrust and arena rows and, per group, the face with ``slack``
+def meets(rows: Rows, slack: Array, dU: Array) -> bool:
+    """Whether ``dU`` meets the plain ``rows`` and, per group, the face with ``slack``
     (g, 6) >= 0, all to :data:`VALID_TOL`."""
-    if max(thrust.violation(dU), arena.violation(dU)) > VALID_TOL:
+    if rows.violation(dU) > VALID_TOL:
         return False
     return bool(np.all(slack.max(axis=1, initial=-np.inf) >= -VALID_TOL))

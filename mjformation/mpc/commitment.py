@@ -1,0 +1,93 @@
+"""Committed plans and the schedule on which vehicles may change them.
+
+Every vehicle always holds a *committed plan*: CoM positions at whole control periods that end
+at rest (velocity 0 at the last step, held there forever), checked against every neighbour's
+committed plan and every obstacle when it was made. It broadcasts that plan every period and
+flies within ``tube_radius`` of it (the tube QP of :mod:`mjformation.mpc.controller`), so its
+neighbours can plan around the plan alone.
+
+A vehicle replaces its plan only in its own commit slot of a fixed round-robin schedule
+(:class:`CommitSchedule`), and only when it holds, for every neighbour, a message sent at or
+after that neighbour's last slot: its view of every committed plan is then exact, and no other
+vehicle changes its plan while this one's new plan travels (slots are ``latency`` periods
+apart). Two committed plans are therefore never made against each other's stale versions, which
+is what lets symmetric set-ups collide when every vehicle replans at once. See docs/safety.md.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+Array = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class CommitSchedule:
+    """Round-robin commit slots: vehicle ``i`` may commit in the periods ``k`` with
+    ``k mod (n latency) == i latency``.
+
+    Attributes:
+        n: number of vehicles.
+        latency: periods from a send to the first period a receiver acts on it (>= 1): with
+            every vehicle receiving before anyone sends, ``max(1, delay_periods)``.
+    """
+
+    n: int
+    latency: int = 1
+
+    def __post_init__(self) -> None:
+        if self.n < 1 or self.latency < 1:
+            raise ValueError(
+                f"CommitSchedule: need n >= 1 vehicles and latency >= 1 period, "
+                f"got n = {self.n}, latency = {self.latency}"
+            )
+
+    @classmethod
+    def for_bus(cls, n: int, delay_periods: int) -> CommitSchedule:
+        """The schedule for ``n`` vehicles on a bus with ``delay_periods`` of delay."""
+        return cls(n, max(1, delay_periods))
+
+    @property
+    def cycle(self) -> int:
+        """Periods between two slots of the same vehicle."""
+        return self.n * self.latency
+
+    def is_slot(self, vehicle: int, k: int) -> bool:
+        """Whether period ``k`` is ``vehicle``'s commit slot."""
+        return k % self.cycle == vehicle * self.latency
+
+    def last_slot(self, vehicle: int, k: int) -> int:
+        """The last slot of ``vehicle`` strictly before period ``k`` (-1: none yet, the
+        pre-flight plan holds)."""
+        offset = vehicle * self.latency
+        if k <= offset:
+            return -1
+        return offset + ((k - 1 - offset) // self.cycle) * self.cycle
+
+
+@dataclass(frozen=True)
+class CommittedPlan:
+    """A plan a vehicle has promised to fly within its tube.
+
+    Attributes:
+        period: control period index ``k_c`` of ``positions[0]``.
+        positions: (K, 3) CoM positions (m, world) at periods ``k_c .. k_c + K - 1``; at rest
+            from the last one on.
+    """
+
+    period: int
+    positions: Array
+
+    @classmethod
+    def rest(cls, period: int, position: Array) -> CommittedPlan:
+        """Rest at ``position`` (3,) from ``period`` on (the pre-flight plan)."""
+        return cls(period, np.asarray(position, dtype=float).reshape(1, 3))
+
+    def at(self, k: int, steps: int) -> Array:
+        """(steps, 3) promised positions at periods ``k + 1 .. k + steps`` (m): the plan, then
+        its rest point (and its first point before ``k_c``)."""
+        idx = np.clip(k - self.period + np.arange(1, steps + 1), 0, len(self.positions) - 1)
+        return self.positions[idx]

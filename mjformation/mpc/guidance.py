@@ -1,0 +1,176 @@
+"""Guidance round boxes: the cost-to-go that keeps a vehicle from being trapped.
+
+The MIQP is exact over its 1.4 s horizon, but its cost only sees that horizon: when a box lies
+between the vehicle and its target, pressing against the box face is the horizon's optimum and
+the vehicle stalls there (a local trap, worse in symmetric swaps where every vehicle blocks
+another). In the spirit of Bellingham, Richards & How (2002), whose receding-horizon MILP ends
+in a cost-to-go from a shortest path round the obstacles, the commit problem here tracks a
+reference re-drawn along the shortest path round the boxes: a visibility graph over the box
+corners, searched by Dijkstra. The path only shapes the cost; every constraint stays in the
+MIQP, so safety never depends on it.
+
+Symmetric set-ups have equal-length paths on both sides; every path node not to the right of
+the direct line (seen from above along the direction of travel) costs
+:data:`KEEP_RIGHT_PENALTY` more, so vehicles meeting head-on both keep right and pass.
+Frames: world, metres.
+"""
+
+from __future__ import annotations
+
+import heapq
+from collections.abc import Sequence
+
+import numpy as np
+from numpy.typing import NDArray
+
+Array = NDArray[np.float64]
+
+CORNER_CLEARANCE = 0.05
+"""Distance (m) outside each box at which the path's corner nodes lie."""
+KEEP_RIGHT_PENALTY = 0.05
+"""Extra length (m) of a path through a corner on the left of the direct line."""
+_EPS = 1e-9
+
+
+def blocked(start: Array, goal: Array, lowers: Array, uppers: Array) -> NDArray[np.bool_]:
+    """Which boxes ``[lowers, uppers]`` (b, 3) each segment ``start -> goal`` crosses: for
+    ``goal`` (m, 3) (or (3,)) the result is (m, b) (or (b,)). Slab test on the open boxes."""
+    d = np.asarray(goal)[..., None, :] - start  # (m, b, 3) or (b, 3)
+    moving = np.abs(d) > _EPS
+    safe = np.where(moving, d, 1.0)
+    t1 = (lowers - start) / safe
+    t2 = (uppers - start) / safe
+    inside = (start > lowers) & (start < uppers)
+    lo = np.where(moving, np.minimum(t1, t2), np.where(inside, -np.inf, np.inf))
+    hi = np.where(moving, np.maximum(t1, t2), np.inf)
+    enter = np.max(lo, axis=-1)
+    leave = np.min(hi, axis=-1)
+    return np.asarray((enter < leave - _EPS) & (leave > _EPS) & (enter < 1.0 - _EPS))
+
+
+def shortest_path(start: Array, goal: Array, lowers: Array, uppers: Array) -> Array | None:
+    """Corner and edge points (m) of the shortest path ``start -> goal`` round the boxes, start and
+    goal included, or None when there is none. A box that contains ``start`` is shrunk to
+    leave it outside (the vehicle may sit on a box face, within the solver's tolerance); a
+    goal inside a box (a target passing through an obstacle) is moved to the nearest point
+    outside it, so the vehicle shadows its target round the box instead of waiting at the
+    face it first met."""
+    lowers, uppers = _excluding(lowers, uppers, start)
+    goal = _pushed_out(goal, lowers, uppers)
+    if not blocked(start, goal, lowers, uppers).any():
+        return np.vstack([start, goal])
+    corners = _corners(lowers - CORNER_CLEARANCE, uppers + CORNER_CLEARANCE)
+    corners = corners[~_inside_any(corners, lowers, uppers)]
+    nodes = np.vstack([start, goal, corners])
+    penalty = _left_penalty(start, goal, nodes)
+    order = _dijkstra(nodes, penalty, lowers, uppers)
+    return None if order is None else nodes[order]
+
+
+def along(path: Array, distances: Array) -> Array:
+    """Points (len(distances), 3) at arc lengths ``distances`` (m) along ``path``, clipped to
+    its end."""
+    seg = np.diff(path, axis=0)
+    length = np.linalg.norm(seg, axis=1)
+    cum = np.concatenate([[0.0], np.cumsum(length)])
+    s = np.clip(distances, 0.0, cum[-1])
+    i = np.clip(np.searchsorted(cum, s, side="right") - 1, 0, len(seg) - 1)
+    w = np.where(length[i] > 0, (s - cum[i]) / np.where(length[i] > 0, length[i], 1.0), 0.0)
+    return np.asarray(path[i] + w[:, None] * seg[i])
+
+
+def _contains(lowers: Array, uppers: Array, p: Array) -> NDArray[np.bool_]:
+    return np.all((p > lowers) & (p < uppers), axis=1)
+
+
+def _excluding(lowers: Array, uppers: Array, p: Array) -> tuple[Array, Array]:
+    """The boxes, each one containing ``p`` shrunk along its shallowest axis so that ``p``
+    lies :data:`CORNER_CLEARANCE` outside."""
+    lowers, uppers = lowers.copy(), uppers.copy()
+    for b in np.flatnonzero(_contains(lowers, uppers, p)):
+        depth = np.concatenate([p - lowers[b], uppers[b] - p])
+        face = int(np.argmin(depth))
+        if face < 3:
+            lowers[b, face] = p[face] + CORNER_CLEARANCE
+        else:
+            uppers[b, face - 3] = p[face - 3] - CORNER_CLEARANCE
+    return lowers, uppers
+
+
+def _pushed_out(p: Array, lowers: Array, uppers: Array) -> Array:
+    """``p`` moved out of every box containing it, through the nearest face, to
+    :data:`CORNER_CLEARANCE` outside (a few passes for overlapping boxes)."""
+    p = p.copy()
+    for _ in range(3):
+        inside = np.flatnonzero(_contains(lowers, uppers, p))
+        if inside.size == 0:
+            break
+        b = inside[0]
+        depth = np.concatenate([p - lowers[b], uppers[b] - p])
+        face = int(np.argmin(depth))
+        if face < 3:
+            p[face] = lowers[b, face] - CORNER_CLEARANCE
+        else:
+            p[face - 3] = uppers[b, face - 3] + CORNER_CLEARANCE
+    return p
+
+
+def _inside_any(points: Array, lowers: Array, uppers: Array) -> NDArray[np.bool_]:
+    p = points[:, None, :]
+    return np.any(np.all((p > lowers[None]) & (p < uppers[None]), axis=2), axis=1)
+
+
+def _corners(lowers: Array, uppers: Array) -> Array:
+    """The 8 corners and 12 edge midpoints of every box, (20 b, 3): a path round a box's side
+    passes an edge, and the midpoints keep it level when it need not climb."""
+    pick = np.array([[(c >> a) & 1 for a in range(3)] for c in range(8)], dtype=float)
+    points = []
+    for lo, hi in zip(lowers, uppers, strict=True):
+        corners = lo + pick * (hi - lo)
+        mids = [corners[pick[:, a] == 0] + (hi[a] - lo[a]) / 2 * np.eye(3)[a] for a in range(3)]
+        points.append(np.vstack([corners, *mids]))
+    return np.vstack(points)
+
+
+def _left_penalty(start: Array, goal: Array, nodes: Array) -> Array:
+    """Keep-right tie-break: :data:`KEEP_RIGHT_PENALTY` for nodes not right of the direct
+    line seen from above (on it, e.g. straight over or under a box, counts as not right)."""
+    d = goal - start
+    side = d[0] * (nodes[:, 1] - start[1]) - d[1] * (nodes[:, 0] - start[0])
+    return np.where(side > -1e-6, KEEP_RIGHT_PENALTY, 0.0)
+
+
+def _dijkstra(nodes: Array, penalty: Array, lowers: Array, uppers: Array) -> Sequence[int] | None:
+    """Node indices of the shortest path from node 0 to node 1 on the visibility graph."""
+    count = len(nodes)
+    dist = np.full(count, np.inf)
+    prev = np.full(count, -1)
+    dist[0] = 0.0
+    heap = [(0.0, 0)]
+    done = np.zeros(count, dtype=bool)
+    while heap:
+        d, a = heapq.heappop(heap)
+        if done[a]:
+            continue
+        done[a] = True
+        if a == 1:
+            break
+        todo = np.flatnonzero(~done)
+        for b in todo[_visible(nodes[a], nodes[todo], lowers, uppers)]:
+            cost = d + float(np.linalg.norm(nodes[b] - nodes[a])) + penalty[b]
+            if cost < dist[b]:
+                dist[b], prev[b] = cost, a
+                heapq.heappush(heap, (cost, int(b)))
+    if not np.isfinite(dist[1]):
+        return None
+    order = [1]
+    while order[-1] != 0:
+        order.append(int(prev[order[-1]]))
+    return order[::-1]
+
+
+def _visible(a: Array, others: Array, lowers: Array, uppers: Array) -> NDArray[np.bool_]:
+    """Which of ``others`` (m, 3) the segment from ``a`` reaches without crossing a box."""
+    if len(lowers) == 0:
+        return np.ones(len(others), dtype=bool)
+    return np.asarray(~blocked(a, others, lowers, uppers).any(axis=1))
