@@ -147,12 +147,17 @@ def _fmt(value: Any, unit: str = "", digits: int = 3) -> str:
 
 
 def _print_summary(s: dict[str, Any]) -> None:
-    solver = s["solver"]
+    plan = s["planning"]
+    compute = plan["compute_ms"]
+    rules = s["rules"]
     rows = [
         ("scenario", f"{s['scenario']} (seed {s['seed']}, {s['duration_s']:.2f} s)"),
         ("contacts", _fmt(s["contacts"])),
         ("min clearance obstacle", _fmt(s["min_clearance_obstacle_m"], " m")),
         ("min clearance vehicles", _fmt(s["min_clearance_vehicles_m"], " m")),
+        ("CoM rule margin obstacle", _fmt(rules["obstacle_margin_min_m"], " m")),
+        ("CoM rule margin separation", _fmt(rules["separation_margin_min_m"], " m")),
+        ("left the arena", ", ".join(map(str, s["left_arena"])) or "none"),
         ("max tilt realized", _fmt(s["max_tilt_deg"], " deg", 1)),
         ("max tilt commanded", _fmt(s["max_commanded_tilt_deg"], " deg", 1)),
         (
@@ -162,15 +167,15 @@ def _print_summary(s: dict[str, Any]) -> None:
         ),
         (f"formation RMS after {s['settle_s']:g} s", _fmt(s["formation_rms_error_m"], " m", 4)),
         (f"tracking RMS after {s['settle_s']:g} s", _fmt(s["tracking_rms_error_m"], " m", 4)),
+        ("reached", " ".join("yes" if v["reached"] else "NO" for v in s["vehicles"])),
+        ("stall events", _fmt(sum(v["stall_events"] for v in s["vehicles"]))),
+        ("plans", f"{plan['source_counts']}, commits {plan['commit_counts']}"),
+        ("recovery periods", _fmt(plan["recovery_periods"])),
         (
-            "solves",
-            f"{solver['solves']} {solver['status_counts']}, {solver['fallbacks']} fallbacks",
-        ),
-        (
-            "solve time",
-            f"p50 {_fmt(solver['time_ms']['p50'], '', 1)} / "
-            f"p99 {_fmt(solver['time_ms']['p99'], '', 1)} / "
-            f"max {_fmt(solver['time_ms']['max'], ' ms', 1)}",
+            "planning time",
+            f"p50 {_fmt(compute['p50'], '', 1)} / p99 {_fmt(compute['p99'], '', 1)} / "
+            f"max {_fmt(compute['max'], ' ms', 1)}, {plan['deadline_misses']} over "
+            f"{1e3 * plan['budget_s']:g} ms",
         ),
         ("real-time factor", _fmt(s["real_time_factor"], "", 2)),
     ]

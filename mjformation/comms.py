@@ -122,6 +122,14 @@ class MessageBus:
                 continue
             self._in_flight[r].append(message)
 
+    def announce(self, plan: NeighbourPlan) -> None:
+        """Deliver ``plan`` to the sender's listeners at once and without loss: the pre-flight
+        exchange of rest positions on the ground, before the lossy link is used."""
+        k = self.period(plan.stamp)
+        message = Message(plan, k, k)
+        for r in self._listeners[plan.sender]:
+            self._latest[r][plan.sender] = message
+
     def receive(self, i: int, t: float) -> list[NeighbourPlan]:
         """The newest plan delivered to vehicle ``i`` by time ``t`` (s) from each neighbour.
 

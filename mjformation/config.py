@@ -669,7 +669,8 @@ def _read_comms(tab: _Table, n: int) -> CommsSettings:
 _MPC_DEFAULTS: dict[str, Any] = {f.name: f.default for f in dataclasses.fields(MPCConfig)}
 # MPCConfig field -> TOML path, for its own cross-field errors
 _MPC_PATHS = {"Ts": "control_period", "protection_radius": "vehicles.protection_radius"} | {
-    k: f"solver.{k}" for k in ("node_limit", "gap_tol", "time_limit")
+    k: f"solver.{k}"
+    for k in ("node_limit", "gap_tol", "compute_budget", "deterministic", "node_solver")
 }
 
 
@@ -730,8 +731,15 @@ def _read_mpc(
         "prune_unreachable": tab.boolean("prune_unreachable", d["prune_unreachable"]),
         "node_limit": solver.integer("node_limit", d["node_limit"], minimum=1),
         "gap_tol": solver.number("gap_tol", d["gap_tol"], check=_positive, allowed="> 0"),
-        "time_limit": solver.number(
-            "time_limit", None, check=_positive, allowed="> 0 s; omit for none (deterministic)"
+        "compute_budget": solver.number(
+            "compute_budget", None, check=_positive, allowed="> 0 s; omit for control_period"
+        ),
+        "deterministic": solver.boolean("deterministic", d["deterministic"]),
+        "node_solver": solver.string(
+            "node_solver", d["node_solver"], choices=("auto", "daqp", "osqp")
+        ),
+        "tube_radius": tab.number(
+            "tube_radius", d["tube_radius"], check=_non_negative, allowed="a number >= 0 (m)"
         ),
     }
     for axis in range(3):

@@ -116,7 +116,8 @@ class FormationEnv(gymnasium.Env[dict[str, Any], NDArray[np.float32]]):
     period's minimum clearances (m, capped at 1 m), pairs in ``info["pairs"]`` order;
     ``contacts`` (new contact events) and ``contacts_total``; ``out_of_arena`` (n,) bools;
     ``solver_status`` (n,) strings (``"not_run"`` when no MPC ran), ``solver_nodes``,
-    ``solver_fallback`` (None or the fallback's name); ``solve_time_s`` (n,) wall seconds when
+    ``plan_source`` (where each command came from: committed, tube, tube-widened, brake);
+    ``solve_time_s`` (n,) wall seconds when
     ``solve_times_in_info``; ``reward_terms``.
 
     Scripting: :meth:`push` adds a timed external force on one vehicle (a gust);
@@ -386,13 +387,13 @@ class FormationEnv(gymnasium.Env[dict[str, Any], NDArray[np.float32]]):
             "contacts": report.new_contacts,
             "contacts_total": self.sim.contacts.count,
             "out_of_arena": out_of_arena,
-            "solver_status": tuple("not_run" if s is None else s.status for s in stats),
+            "solver_status": tuple("not_run" if s is None else s.status.value for s in stats),
             "solver_nodes": np.array([0 if s is None else s.nodes for s in stats]),
-            "solver_fallback": tuple(None if s is None else s.fallback for s in stats),
+            "plan_source": tuple("not_run" if s is None else s.source.value for s in stats),
             "reward_terms": terms,
         }
         if self.solve_times_in_info:
-            info["solve_time_s"] = np.array([0.0 if s is None else s.solve_time_s for s in stats])
+            info["solve_time_s"] = np.array([0.0 if s is None else s.compute_time_s for s in stats])
         return info
 
 

@@ -16,7 +16,6 @@ physics step grows with the number of *near* geom pairs only and the result is e
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 from dataclasses import dataclass
 from itertools import combinations
 from typing import TYPE_CHECKING
@@ -294,39 +293,3 @@ def rms(errors: NDArray[np.float64]) -> float:
         return float("nan")
     squared = np.sum(values**2, axis=-1) if values.ndim > 1 else values**2
     return float(np.sqrt(np.mean(squared)))
-
-
-def solver_summary(
-    statuses: Sequence[str],
-    solve_times_s: Sequence[float],
-    nodes: Sequence[int],
-    fallbacks: Sequence[str | None],
-) -> dict[str, object]:
-    """The summary's ``solver`` entry from per-solve records of all vehicles.
-
-    Returns ``{solves, status_counts, fallbacks, time_ms: {p50, p99, max},
-    nodes: {p50, max}}``; ``fallbacks`` counts solves whose command came from a fallback.
-    """
-    times_ms = np.asarray(solve_times_s, dtype=float) * 1e3
-    node_counts = np.asarray(nodes, dtype=float)
-    counts: dict[str, int] = {}
-    for status in statuses:
-        counts[status] = counts.get(status, 0) + 1
-
-    def pct(values: NDArray[np.float64], q: float) -> float:
-        return float(np.percentile(values, q)) if values.size else float("nan")
-
-    return {
-        "solves": len(statuses),
-        "status_counts": dict(sorted(counts.items())),
-        "fallbacks": sum(1 for f in fallbacks if f is not None),
-        "time_ms": {
-            "p50": pct(times_ms, 50),
-            "p99": pct(times_ms, 99),
-            "max": float(times_ms.max()) if times_ms.size else float("nan"),
-        },
-        "nodes": {
-            "p50": pct(node_counts, 50),
-            "max": int(node_counts.max()) if node_counts.size else 0,
-        },
-    }

@@ -46,10 +46,12 @@ from mjformation.metrics import (
     ContactMonitor,
     quaternion_tilt_deg,
     rms,
-    solver_summary,
     thrust_tilt_deg,
 )
-from mjformation.mpc import MPCController, MPCStep, NeighbourPlan
+from mjformation.mpc import CommitSchedule, MPCController, MPCStep, SolveStats
+from mjformation.progress import VehicleProgress, vehicle_progress
+from mjformation.rules import RuleMeter, mutual_pairs
+from mjformation.summary import ContactRecord, PlanningStats, RunSummary
 from mjformation.vehicle.attitude import thrust_and_attitude
 from mjformation.vehicle.inner_loop import InnerLoop
 from mjformation.world import World, build_world
@@ -125,23 +127,17 @@ class PeriodReport:
 
 @dataclass(frozen=True)
 class SolveRecord:
-    """One MPC solve.
+    """One vehicle's planning in one period.
 
     Attributes:
-        time: control time of the solve (s).
+        time: control time (s).
         vehicle: vehicle index.
-        status: solver status string.
-        solve_time_s: wall time of the solve (s).
-        nodes: branch-and-bound nodes.
-        fallback: name of the fallback used, or None.
+        stats: what the planning did.
     """
 
     time: float
     vehicle: int
-    status: str
-    solve_time_s: float
-    nodes: int
-    fallback: str | None
+    stats: SolveStats
 
 
 @dataclass(frozen=True)
@@ -251,8 +247,10 @@ class Simulation:
         self.n = world.n_vehicles
         self.formation: Formation = scenario.formation()
         self.configs = [scenario.mpc_config(i, mass=world.mass(i)) for i in range(self.n)]
+        self.schedule = CommitSchedule.for_bus(self.n, scenario.comms.delay_periods)
         self.controllers = [
-            MPCController(self.configs[i], list(scenario.obstacles), i) for i in range(self.n)
+            MPCController(self.configs[i], list(scenario.obstacles), i, self.schedule)
+            for i in range(self.n)
         ]
         self.inner_loops = [InnerLoop(world, i) for i in range(self.n)]
         self.clearance_meter = ClearanceMeter(world, distmax)
@@ -282,12 +280,28 @@ class Simulation:
         self.contacts = ContactMonitor(self.world, self._floor_geom)
         for i, controller in enumerate(self.controllers):
             controller.reset(self.world.position(i), self.world.velocity(i))
+            self.bus.announce(controller.broadcast(0.0))
         self.k = 0
         self._realized_thrust: NDArray[np.float64] | None = None
         self.predictions: list[NDArray[np.float64]] = [
             np.tile(self.world.position(i), (self.configs[i].N + 1, 1)) for i in range(self.n)
         ]
         self.solves: list[SolveRecord] = []
+        cfg = self.configs[0]
+        self.rules = RuleMeter(
+            self.scenario.obstacles,
+            cfg.protection_radius,
+            cfg.safety_distance,
+            mutual_pairs(self.scenario.neighbours()),
+        )
+        start = self.world.data.qpos[self._pos_idx]
+        grow = cfg.protection_radius
+        self._arena = (
+            np.minimum(cfg.r_min, start.min(axis=0)) - grow,
+            np.asarray(cfg.r_max) + grow,
+        )
+        self._left_arena = np.zeros(self.n, dtype=bool)
+        self._realized_range = (np.full(self.n, np.inf), np.full(self.n, -np.inf))
         self._trail: list[NDArray[np.float64]] = []
         self.wall_time_s = 0.0
         self._steps: dict[str, list[NDArray[np.float64]]] = {key: [] for key in _STEP_KEYS}
@@ -416,11 +430,18 @@ class Simulation:
             position = data.qpos[self._pos_idx]
             velocity = data.qvel[self._vel_idx]
             quaternion = data.qpos[self._quat_idx]
+            self.rules.update(state_time, position)
+            self._left_arena |= np.any(
+                (position < self._arena[0]) | (position > self._arena[1]), axis=1
+            )
             mujoco.mj_step(model, data)
             # Thrust of this step: the rotor forces along the body z axis, both of the state
             # the step started from (what each vehicle's own sensors see).
             body_z = data.xmat[self._body_idx][:, 2::3]
-            realized += data.actuator_force[self._rotor_idx].sum(axis=1)[:, None] * body_z
+            total = data.actuator_force[self._rotor_idx].sum(axis=1)
+            realized += total[:, None] * body_z
+            np.minimum(self._realized_range[0], total, out=self._realized_range[0])
+            np.maximum(self._realized_range[1], total, out=self._realized_range[1])
             clear = self.clearance_meter.measure()
             measures.add(clear, self.contacts.update(state_time))
             rec = self._steps
@@ -486,17 +507,10 @@ class Simulation:
                 t, self.world.position(i), self.world.velocity(i), reference, inbox[i], realized
             )
             steps.append(s)
-            stats = s.stats
-            self.solves.append(
-                SolveRecord(t, i, stats.status, stats.solve_time_s, stats.nodes, stats.fallback)
-            )
-            if stats.fallback is not None:
-                logger.debug(
-                    "t=%.2f s vehicle %d: fallback %s (%s)", t, i, stats.fallback, stats.status
-                )
+            self.solves.append(SolveRecord(t, i, s.stats))
         for i, s in enumerate(steps):
             self.predictions[i] = s.predicted
-            self.bus.send(NeighbourPlan(sender=i, stamp=t, positions=s.predicted))
+            self.bus.send(self.controllers[i].broadcast(t))
         return steps
 
     def _attitude_commands(
@@ -583,52 +597,65 @@ class Simulation:
             commanded_tilt_deg=stack(c, "commanded_tilt_deg", (n,)),
         )
 
-    def summary(self) -> dict[str, Any]:
-        """The run's summary with the issue-5 keys (see docs); JSON-serializable.
+    def record(self) -> RunSummary:
+        """The run's typed summary (see :class:`~mjformation.summary.RunSummary`).
 
         Errors are RMS over vehicles and recorded states from ``settle_s`` on:
         ``tracking_rms_error_m`` of ``|r_i - target_i|``, ``formation_rms_error_m`` of the
-        shape error (:meth:`SimLog.formation_error`). Clearances are capped at ``distmax``.
-        ``real_time_factor`` is simulated seconds per wall second of :meth:`step` (frame
-        callbacks, i.e. rendering, excluded).
+        shape error (:meth:`SimLog.formation_error`). ``real_time_factor`` is simulated seconds
+        per wall second of :meth:`step` (frame callbacks, i.e. rendering, excluded).
         """
         log = self.log
-        settle = self.scenario.settle_s
-        settled = log.time >= settle
+        settled = log.time >= self.scenario.settle_s
         duration = self.k * self.scenario.control_period
-        thrust = log.commanded_thrust
-        return {
-            "scenario": self.scenario.name,
-            "seed": self.seed,
-            "duration_s": duration,
-            "control_steps": self.k,
-            "contacts": self.contacts.count,
-            "min_clearance_obstacle_m": _min(log.clearance_obstacle),
-            "min_clearance_vehicles_m": _min(log.clearance_vehicles),
-            "max_tilt_deg": _max(log.tilt_deg),
-            "max_commanded_tilt_deg": _max(log.commanded_tilt_deg),
-            "thrust_command_min_n": _min(thrust),
-            "thrust_command_max_n": _max(thrust),
-            "formation_rms_error_m": _finite(rms(log.formation_error()[settled])),
-            "tracking_rms_error_m": _finite(rms(log.tracking_error()[settled])),
-            "settle_s": settle,
-            "solver": solver_summary(
-                [r.status for r in self.solves],
-                [r.solve_time_s for r in self.solves],
-                [r.nodes for r in self.solves],
-                [r.fallback for r in self.solves],
+        cfg = self.configs[0]
+        return RunSummary(
+            scenario=self.scenario.name,
+            seed=self.seed,
+            duration_s=duration,
+            control_steps=self.k,
+            n_vehicles=self.n,
+            physics_step_s=self.world.physics_step,
+            contacts=self.contacts.count,
+            contact_events=tuple(
+                ContactRecord(e.time, e.vehicle, e.other) for e in self.contacts.events
             ),
-            "wall_time_s": self.wall_time_s,
-            "real_time_factor": duration / self.wall_time_s if self.wall_time_s > 0 else None,
-            "n_vehicles": self.n,
-            "physics_step_s": self.world.physics_step,
-            "clearance_cap_m": self.clearance_meter.distmax,
-            "messages": {"sent": self.bus.sent, "lost": self.bus.lost},
-            "contact_events": [
-                {"time_s": e.time, "vehicle": e.vehicle, "other": e.other}
-                for e in self.contacts.events
-            ],
-        }
+            min_clearance_obstacle_m=_min(log.clearance_obstacle),
+            min_clearance_vehicles_m=_min(log.clearance_vehicles),
+            clearance_cap_m=self.clearance_meter.distmax,
+            rules=self.rules.margins(),
+            left_arena=tuple(int(i) for i in np.flatnonzero(self._left_arena)),
+            max_tilt_deg=_max(log.tilt_deg),
+            max_commanded_tilt_deg=_max(log.commanded_tilt_deg),
+            tilt_limit_deg=cfg.tilt_max_deg,
+            thrust_command_min_n=_min(log.commanded_thrust),
+            thrust_command_max_n=_max(log.commanded_thrust),
+            realized_thrust_min_n=_min(self._realized_range[0]),
+            realized_thrust_max_n=_max(self._realized_range[1]),
+            formation_rms_error_m=_finite(rms(log.formation_error()[settled])),
+            tracking_rms_error_m=_finite(rms(log.tracking_error()[settled])),
+            settle_s=self.scenario.settle_s,
+            vehicles=self._progress(log),
+            planning=PlanningStats.of([r.stats for r in self.solves], cfg.budget),
+            messages_sent=self.bus.sent,
+            messages_lost=self.bus.lost,
+            wall_time_s=self.wall_time_s,
+            real_time_factor=duration / self.wall_time_s if self.wall_time_s > 0 else None,
+        )
+
+    def summary(self) -> dict[str, Any]:
+        """:meth:`record` in its JSON form."""
+        return self.record().as_dict()
+
+    def _progress(self, log: SimLog) -> tuple[VehicleProgress, ...]:
+        """Liveness per vehicle from the tracking error at the start of every period (and at
+        the last recorded state)."""
+        spp = self.world.steps_per_period
+        idx = np.unique(np.append(np.arange(0, log.time.size, spp), log.time.size - 1))
+        if log.time.size == 0:
+            idx = np.zeros(0, dtype=np.int64)
+        error = log.tracking_error()[idx]
+        return tuple(vehicle_progress(log.time[idx], error[:, i]) for i in range(self.n))
 
 
 _STEP_KEYS = (

@@ -6,19 +6,30 @@ mpc.reset(position, velocity)
 out = mpc.step(t, position, velocity, reference, neighbours)   # out.u, out.predicted
 """
 
+from mjformation.mpc.commitment import CommitSchedule, CommittedPlan
 from mjformation.mpc.config import MPCConfig, MPCConfigError
-from mjformation.mpc.controller import MPCController, MPCStep, SolveStats
+from mjformation.mpc.controller import (
+    CommitOutcome,
+    MPCController,
+    MPCStep,
+    PlanSource,
+    SolveStats,
+)
 from mjformation.mpc.messages import NeighbourPlan
 from mjformation.mpc.model import PredictionModel
 from mjformation.mpc.problem import MPCProblem
 
 __all__ = [
+    "CommitOutcome",
+    "CommitSchedule",
+    "CommittedPlan",
     "MPCConfig",
     "MPCConfigError",
     "MPCController",
     "MPCProblem",
     "MPCStep",
     "NeighbourPlan",
+    "PlanSource",
     "PredictionModel",
     "SolveStats",
 ]

@@ -6,7 +6,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
 Vec3 = tuple[float, float, float]
 
@@ -32,6 +32,10 @@ class MPCConfig:
         Ts: control period (s).
         N: prediction horizon (periods).
         M: control horizon (periods), ``1 <= M <= N``.
+        brake_periods: periods before the horizon's end at which the plan gets one more
+            input increment (a late move), so a plan that must end at rest can keep tracking
+            a moving reference and brake at the end instead of decelerating from step M on;
+            None = the paper's M moves only.
         eta: output weight, ``Q = eta I`` (1/m^2).
         rho: increment weight, ``R = rho I`` (s^4/m^2).
         mass: vehicle mass (kg).
@@ -76,14 +80,34 @@ class MPCConfig:
             step (1 = every step, as in the paper); the margins grow with the gap.
         prune_unreachable: leave out disjunctions and arena rows that hold for every input
             the thrust limits allow (exact, on by default).
-        node_limit: branch-and-bound node budget per period (deterministic).
-        time_limit: optional wall-clock limit per solve (s); None keeps runs deterministic.
+        tube_radius: per-axis distance (m) within which a vehicle promises to fly round its
+            committed plan once the plan is ``tube_ramp_steps`` periods old; obstacles are
+            inflated by the promise and neighbour boxes by both vehicles' promises at commits.
+        tube_start: the promise (m) at the commit itself; it grows linearly to
+            ``tube_radius`` over ``tube_ramp_steps`` periods. A fresh plan starts where the
+            vehicle is, so only the one-period model error separates them; the room between
+            the two promises is what lets the next commit start from a slightly deviated state.
+        tube_ramp_steps: periods over which the promise grows (>= 1).
+        max_du: bound (m/s^2 per period, per axis) on every input increment, so the thrust
+            direction the attitude loop tracks turns at a bounded rate (realized tilt stays
+            near the commanded one); None = the paper's problem (no bound).
+        guidance_speed: speed (m/s) of the reference re-drawn along the shortest path round
+            the boxes when they block the way (:mod:`mjformation.mpc.guidance`); None = the
+            paper's reference, unchanged.
+        node_limit: branch-and-bound node budget per solve (the deterministic budget).
+        compute_budget: wall-clock budget (s) of one period's planning; None = ``Ts``. Deadline
+            misses are counted against it.
+        deterministic: True: the solver stops at ``node_limit`` only, so runs are
+            reproducible; False: it also stops when the compute budget is spent and the best
+            incumbent (or the committed plan) is flown.
+        node_solver: the branch-and-bound's node QP solver ("auto", "daqp" or "osqp").
         gap_tol: relative optimality gap at which the solver stops.
     """
 
     Ts: float = 0.02
     N: int = 70
     M: int = 5
+    brake_periods: int | None = 25
     eta: float = 1.0
     rho: float = 0.01
     mass: float = 1.0
@@ -94,8 +118,8 @@ class MPCConfig:
     pyramid_faces: int = 8
     r_min: Vec3 = (-4.0, -4.0, 0.0)
     r_max: Vec3 = (4.0, 4.0, 12.0)
-    protection_radius: float = 0.4
-    safety_distance: Vec3 = (0.8, 0.8, 0.8)
+    protection_radius: float = 0.35
+    safety_distance: Vec3 = (0.7, 0.7, 0.7)
     max_speed: float = 5.0
     disturbance_max: float | None = None
     disturbance_filter_s: float = 0.0
@@ -105,8 +129,15 @@ class MPCConfig:
     detection_radius: float | None = None
     constraint_stride: int = 1
     prune_unreachable: bool = True
+    tube_radius: float = 0.05
+    tube_start: float = 0.01
+    tube_ramp_steps: int = 10
+    max_du: float | None = 1.0
+    guidance_speed: float | None = 1.0
     node_limit: int = 2000
-    time_limit: float | None = None
+    compute_budget: float | None = None
+    deterministic: bool = True
+    node_solver: str = "auto"
     gap_tol: float = 1e-6
 
     def __post_init__(self) -> None:
@@ -120,12 +151,17 @@ class MPCConfig:
         if not (isinstance(self.rho, int | float) and math.isfinite(self.rho) and self.rho >= 0):
             raise MPCConfigError(f"MPCConfig.rho must be a finite number >= 0, got {self.rho!r}")
         integers = (("N", 1), ("M", 1), ("pyramid_faces", 3), ("constraint_stride", 1))
-        for name, low in (*integers, ("tightening_steps", 1)):
+        for name, low in (*integers, ("tightening_steps", 1), ("tube_ramp_steps", 1)):
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < low:
                 raise MPCConfigError(f"MPCConfig.{name} must be an integer >= {low}, got {value!r}")
         if self.M > self.N:
             raise MPCConfigError(f"MPCConfig.M = {self.M} must not exceed N = {self.N}")
+        if self.brake_periods is not None and not 1 <= self.brake_periods <= self.N - self.M:
+            raise MPCConfigError(
+                f"MPCConfig.brake_periods must be an integer in 1..N - M = {self.N - self.M} "
+                f"or None, got {self.brake_periods!r}"
+            )
         if not isinstance(self.node_limit, int) or self.node_limit < 1:
             raise MPCConfigError(
                 f"MPCConfig.node_limit must be an integer >= 1, got {self.node_limit!r}"
@@ -148,6 +184,8 @@ class MPCConfig:
             )
         for name, unit in (
             ("protection_radius", "m"),
+            ("tube_radius", "m"),
+            ("tube_start", "m"),
             ("disturbance_filter_s", "s"),
             ("obstacle_tightening", "m"),
         ):
@@ -159,6 +197,11 @@ class MPCConfig:
         if np.any(np.asarray(self.r_max) <= np.asarray(self.r_min)):
             raise MPCConfigError(
                 f"MPCConfig.r_max {self.r_max} must exceed r_min {self.r_min} on every axis"
+            )
+        if self.tube_start > self.tube_radius:
+            raise MPCConfigError(
+                f"MPCConfig.tube_start = {self.tube_start} m must not exceed "
+                f"tube_radius = {self.tube_radius} m"
             )
         if min(self.safety_distance) < 2.0 * self.protection_radius:
             raise MPCConfigError(
@@ -176,7 +219,31 @@ class MPCConfig:
             raise MPCConfigError(
                 f"MPCConfig.detection_radius must be > 0 (m) or None, got {self.detection_radius!r}"
             )
-        if self.time_limit is not None and not self.time_limit > 0:
+        if self.max_du is not None and not self.max_du > 0:
             raise MPCConfigError(
-                f"MPCConfig.time_limit must be > 0 (s) or None, got {self.time_limit!r}"
+                f"MPCConfig.max_du must be > 0 (m/s^2 per period) or None, got {self.max_du!r}"
             )
+        if self.guidance_speed is not None and not self.guidance_speed > 0:
+            raise MPCConfigError(
+                f"MPCConfig.guidance_speed must be > 0 (m/s) or None, got {self.guidance_speed!r}"
+            )
+        if self.compute_budget is not None and not self.compute_budget > 0:
+            raise MPCConfigError(
+                f"MPCConfig.compute_budget must be > 0 (s) or None, got {self.compute_budget!r}"
+            )
+
+    @property
+    def brake_step(self) -> int | None:
+        """Prediction step of the late move, or None."""
+        return None if self.brake_periods is None else self.N - self.brake_periods
+
+    def promise(self, age: NDArray[np.int64]) -> NDArray[np.float64]:
+        """Per-axis tube radius (m) round a committed plan at ``age`` periods after its
+        commit (array in, array out)."""
+        grow = np.minimum(1.0, np.maximum(age, 0) / self.tube_ramp_steps)
+        return self.tube_start + (self.tube_radius - self.tube_start) * grow
+
+    @property
+    def budget(self) -> float:
+        """The compute budget of one period (s)."""
+        return self.Ts if self.compute_budget is None else self.compute_budget

@@ -1,27 +1,28 @@
-"""One vehicle's MPC (Section 3.5): build the big-M MIQP each period, solve it, recede.
+"""One vehicle's MPC (Section 3.5) flying committed plans.
 
 Each period the controller predicts ``Y = G dU + F`` from the measured state and the previous
 state and input, minimizes the cost (65) ``(Y - Rd)' Q (Y - Rd) + dU' R dU`` over the 3M
-increments subject to the thrust polytope, the arena box, and one big-M disjunction per
-(obstacle, step) and per (neighbour, step), and applies ``u(k) = u(k-1) + du*(k)``.
+increments and applies ``u(k) = u(k-1) + du*(k)``. What constrains ``dU`` depends on the period
+(see :mod:`mjformation.mpc.commitment` and docs/safety.md):
 
-Exact shortcuts (they never change the optimum):
+* in the vehicle's commit slot, with an up-to-date view of every neighbour: the paper's MIQP
+  (thrust polytope, arena, one big-M disjunction per (obstacle, step) and per (neighbour, step)
+  round the neighbours' *committed* plans) plus a speed bound and a terminal rest state; its
+  solution becomes the new committed plan;
+* otherwise, or when that MIQP has no solution within the budget: the tube QP, which tracks the
+  committed plan itself (same weights) within the promised tube (and avoids moving obstacles).
+  The committed plan, shifted, is a point of it, so there is no infeasible period while the
+  vehicle stays in its tube; when a disturbance has pushed it out, a funnel closing back onto
+  the tube replaces it (a recovery period, recorded), and braking is the last resort.
 
-* the unconstrained minimizer of (65) is tried first; when it satisfies every row (some face
-  of every disjunction), it is the MIQP's optimum and no solver runs;
-* with ``prune_unreachable`` (default) a disjunction or an arena row is left out when, for every
-  input sequence the thrust limits allow, it holds anyway (the per-step reachable box lies
-  beyond one face); the feasible set of ``dU``, hence the optimum, is unchanged.
-
-When the MIQP is infeasible, or the solver stops at its node/time limit without a feasible
-point, the controller commands the previous plan shifted by one step if it still respects the
-thrust limits, the arena and every obstacle (its neighbours planned around exactly that plan,
-which stays what it broadcasts), else a braking command within the thrust limits; the reason
-is recorded in :attr:`SolveStats.fallback`, nothing is raised.
+Exact shortcuts (they never change the optimum): the unconstrained minimizer is tried first;
+rows and disjunctions that no input within the thrust limits can violate are left out
+(``prune_unreachable``).
 """
 
 from __future__ import annotations
 
+import enum
 import logging
 import math
 import time
@@ -33,16 +34,22 @@ import scipy.linalg
 from numpy.typing import ArrayLike, NDArray
 
 from mjformation.miqp import BranchAndBound, Status
+from mjformation.mpc import guidance
+from mjformation.mpc.commitment import CommitSchedule, CommittedPlan
 from mjformation.mpc.config import MPCConfig
 from mjformation.mpc.constraints import (
     ExclusionGroups,
+    Rows,
     ThrustPolytope,
-    align_plan,
     arena_rows,
     corner_margin,
     exclusion_groups,
     reachable_box,
+    slew_rows,
+    speed_rows,
+    terminal_rest_rows,
     thrust_rows,
+    tube_rows,
 )
 from mjformation.mpc.messages import NeighbourPlan
 from mjformation.mpc.model import PredictionModel, interleave
@@ -52,36 +59,69 @@ from mjformation.obstacles import Box
 log = logging.getLogger(__name__)
 
 Array = NDArray[np.float64]
-FALLBACK_SHIFTED = "shifted-plan"
-FALLBACK_BRAKE = "brake"
+
+RETURN_SPEED = 0.5
+"""Speed (m/s) at which a recovery period's funnel closes back onto the tube: its radius at
+step ``j`` is ``max(promise, deviation + tube_start - RETURN_SPEED j Ts)``."""
+
+
+class PlanSource(enum.Enum):
+    """Where the command of a period came from."""
+
+    COMMITTED = "committed"
+    """A new plan, committed this period."""
+    TUBE = "tube"
+    """The tube QP round the committed plan."""
+    TUBE_WIDENED = "tube-widened"
+    """The tube QP with a widened tube: the vehicle had left its tube (a recovery period)."""
+    BRAKE = "brake"
+    """No plan: braking within the thrust limits (a recovery period)."""
+
+
+class CommitOutcome(enum.Enum):
+    """What happened to the vehicle's chance to commit a new plan this period."""
+
+    NOT_SLOT = "not-slot"
+    COMMITTED = "committed"
+    STALE = "stale"
+    """A neighbour's latest message predates its last slot (a loss): no commit."""
+    INFEASIBLE = "infeasible"
+    NO_SOLUTION = "no-solution"
+    """The solver stopped at its budget without a feasible point."""
 
 
 @dataclass(frozen=True)
 class SolveStats:
-    """What one period's solve did.
+    """What one period's planning did.
 
     Attributes:
-        status: "optimal", "feasible", "infeasible" or "no_solution" (the solver's status;
-            "optimal" also when the unconstrained minimizer was feasible).
-        solve_time_s: wall time of the whole period: building and solving (s).
-        nodes: branch-and-bound nodes (0 when no solver ran).
-        qp_iterations: ADMM iterations over all nodes.
-        objective: cost (65) of the commanded plan (m^2).
-        fallback: None, or ``"<status>/shifted-plan"`` / ``"<status>/brake"``.
-        binaries: binary variables in the MIQP (6 per disjunction).
-        rows: constraint rows in the MIQP.
-        solver_time_s: wall time inside the MIQP solver (s), 0 when none ran.
+        status: status of the solve whose plan is flown (OPTIMAL also when the unconstrained
+            minimizer was feasible; INFEASIBLE when braking).
+        source: where the command came from.
+        commit: the outcome of this period's commit slot.
+        compute_time_s: wall time of the whole period's planning (s).
+        solver_time_s: wall time inside the branch-and-bound (s), 0 when none ran.
+        nodes: branch-and-bound nodes over the period's solves.
+        qp_iterations: node QP iterations over the period's solves.
+        objective: cost (65) of the flown plan (m^2).
+        tube_deviation_m: largest per-axis distance of the measured position from the committed
+            plan at this period (m).
     """
 
-    status: str
-    solve_time_s: float
+    status: Status
+    source: PlanSource
+    commit: CommitOutcome
+    compute_time_s: float
+    solver_time_s: float
     nodes: int
     qp_iterations: int
     objective: float
-    fallback: str | None
-    binaries: int = 0
-    rows: int = 0
-    solver_time_s: float = 0.0
+    tube_deviation_m: float
+
+    @property
+    def recovery(self) -> bool:
+        """Whether the vehicle flew a recovery command (widened tube or braking)."""
+        return self.source in (PlanSource.TUBE_WIDENED, PlanSource.BRAKE)
 
 
 @dataclass(frozen=True)
@@ -91,71 +131,106 @@ class MPCStep:
     Attributes:
         u: commanded input ``u(k)`` (3,) (m/s^2), the paper's ``u = f/m - g e3``.
         thrust_vector: ``f = m (u + g e3)`` (3,) (N, world frame).
-        predicted: (N+1, 3) predicted positions at ``t + j Ts``, ``j = 0..N`` (m); broadcast.
-        stats: solver statistics.
+        predicted: (N+1, 3) the flown plan's positions at ``t + j Ts``, ``j = 0..N`` (m).
+        committed: the committed plan after this period (what the vehicle broadcasts).
+        stats: planning statistics.
         du: applied increment ``u(k) - u(k-1)`` (3,) (m/s^2).
-        inputs: (M, 3) planned inputs ``u(k) .. u(k+M-1)`` (m/s^2); held after ``M``.
     """
 
     u: Array
     thrust_vector: Array
     predicted: Array
+    committed: CommittedPlan
     stats: SolveStats
     du: Array
-    inputs: Array
+
+
+@dataclass(frozen=True)
+class _State:
+    """This period's measurement and model state (world frame, m, m/s, m/s^2)."""
+
+    k: int
+    p: Array
+    v: Array
+    xi: Array
+    free: Array
+    reach_lo: Array
+    reach_hi: Array
+    r_min: Array
+    r_max: Array
+    disturbance: Array
 
 
 @dataclass(frozen=True)
 class _Outcome:
-    """What the solves of one period took (summed over recovery levels)."""
+    """What the solves of one period took (counters summed)."""
 
-    status: str
+    status: Status
     nodes: int = 0
     qp_iterations: int = 0
     solver_time_s: float = 0.0
-    binaries: int = 0
-    rows: int = 0
 
     def plus(self, other: _Outcome) -> _Outcome:
-        """Counters of both; the first status (the paper's problem) is kept."""
+        """Counters of both, the status of ``other`` (the later solve)."""
         return _Outcome(
-            self.status,
+            other.status,
             self.nodes + other.nodes,
             self.qp_iterations + other.qp_iterations,
             self.solver_time_s + other.solver_time_s,
-            max(self.binaries, other.binaries),
-            max(self.rows, other.rows),
         )
 
 
 class MPCController:
     """The MPC of vehicle ``index`` against static or moving box ``obstacles``.
 
-    Call :meth:`reset` once with the initial state, then :meth:`step` every ``Ts``.
+    Args:
+        config: the MPC settings.
+        obstacles: the boxes to avoid.
+        index: this vehicle's index (its commit slot in ``schedule``).
+        schedule: the formation's commit schedule; None = a lone vehicle (every period).
+
+    Call :meth:`reset` once with the initial state, announce :meth:`preflight_plan` to the
+    neighbours (:meth:`broadcast` before the first period), then call :meth:`step` every
+    ``Ts`` and send :meth:`broadcast` after it.
     """
 
-    def __init__(self, config: MPCConfig, obstacles: Sequence[Box], index: int) -> None:
-        self.config = config
+    def __init__(
+        self,
+        config: MPCConfig,
+        obstacles: Sequence[Box],
+        index: int,
+        schedule: CommitSchedule | None = None,
+    ) -> None:
+        self.config = c = config
         self.obstacles: tuple[Box, ...] = tuple(obstacles)
         self.index = index
-        c = config
-        self.model = PredictionModel.build(c.Ts, c.N, c.M)
+        self.schedule = CommitSchedule(1) if schedule is None else schedule
+        self._slot = 0 if schedule is None else index
+        self.model = PredictionModel.build(c.Ts, c.N, c.M, c.brake_step)
         self.thrust = ThrustPolytope.build(
             c.mass, c.g, c.tilt_max_deg, c.thrust_min, c.thrust_max, c.pyramid_faces
         )
         self.solver = BranchAndBound(
-            time_limit=c.time_limit, gap_tol=c.gap_tol, node_limit=c.node_limit
+            gap_tol=c.gap_tol, node_limit=c.node_limit, node_solver=c.node_solver
         )
         G = self.model.G
-        self._hessian = c.eta * G.T @ G + c.rho * np.eye(3 * c.M)  # (65) = dU'H dU + ...
+        self._hessian = c.eta * G.T @ G + c.rho * np.eye(
+            self.model.n_inputs
+        )  # (65) = dU'H dU + ...
         self._hessian_factor = scipy.linalg.cho_factor(self._hessian)
-        self._steps = np.arange(c.constraint_stride, c.N + 1, c.constraint_stride)
-        segment = c.constraint_stride * c.Ts
-        self._neighbour_halfsize = np.asarray(c.safety_distance) + corner_margin(
-            c.max_speed, np.full(3, c.max_speed), segment
+        # Avoidance rows every stride-th step, and always at the terminal (rest) step.
+        self._steps = np.union1d(np.arange(c.constraint_stride, c.N + 1, c.constraint_stride), c.N)
+        gaps = np.diff(np.concatenate([[0], self._steps]))
+        segment = float(gaps.max()) * c.Ts
+        own = c.promise(self._steps)[:, None]  # a commit's own promise at its steps
+        self._own_promise = own
+        self._neighbour_halfsize = (
+            np.asarray(c.safety_distance)
+            + own
+            + corner_margin(c.max_speed, np.full(3, c.max_speed), segment)
         )
         self._obstacle_inflation = [
-            c.protection_radius + corner_margin(c.max_speed, box.velocity, segment)
+            c.protection_radius + own + corner_margin(c.max_speed, box.velocity, segment)
             for box in self.obstacles
         ]
         ramp = np.minimum(1.0, (self._steps - 1) / c.tightening_steps)
@@ -167,10 +242,14 @@ class MPCController:
         self._disturbance = np.zeros(3)
         self._plan: Array | None = None
         self._faces: dict[tuple[str, int, int], int] = {}
+        self._committed = CommittedPlan.rest(0, np.zeros(3))
 
-    def reset(self, position: ArrayLike, velocity: ArrayLike) -> None:
-        """Start from ``position`` (m) and ``velocity`` (m/s), world frame, with
-        ``u(k-1) = 0`` (hover thrust) and the previous state consistent with it."""
+    # ------------------------------------------------------------------ lifecycle
+
+    def reset(self, position: ArrayLike, velocity: ArrayLike, period: int = 0) -> None:
+        """Start at control period ``period`` from ``position`` (m) and ``velocity`` (m/s),
+        world frame, with ``u(k-1) = 0`` (hover thrust), the previous state consistent with it,
+        and the pre-flight committed plan: rest at ``position``."""
         p = _state_vec("position", position)
         v = _state_vec("velocity", velocity)
         self._prev_position = p - v * self.config.Ts
@@ -179,7 +258,22 @@ class MPCController:
         self._disturbance = np.zeros(3)
         self._plan = None
         self._faces = {}
+        self._committed = CommittedPlan.rest(period, p)
         self._ready = True
+
+    @property
+    def committed(self) -> CommittedPlan:
+        """The plan this vehicle has promised to fly within its tube."""
+        return self._committed
+
+    def broadcast(self, t: float) -> NeighbourPlan:
+        """The message sent at time ``t`` (s): the committed plan."""
+        c = self._committed
+        return NeighbourPlan(
+            sender=self.index, stamp=t, positions=c.positions, origin=c.period * self.config.Ts
+        )
+
+    # ------------------------------------------------------------------ one period
 
     def problem(
         self,
@@ -188,82 +282,27 @@ class MPCController:
         velocity: ArrayLike,
         reference: ArrayLike,
         neighbours: Sequence[NeighbourPlan] = (),
-        neighbour_horizon: int | None = None,
-        recover: bool = False,
         realized_thrust: ArrayLike | None = None,
+        commit: bool = True,
     ) -> MPCProblem:
-        """Build this period's MIQP without changing the controller's state.
+        """This period's problem without changing the controller's state.
 
         Args:
             t: current time (s).
             position: measured CoM position (3,) (m, world).
             velocity: measured CoM velocity (3,) (m/s, world).
             reference: (N, 3) desired positions at ``t + j Ts``, ``j = 1..N`` (m).
-            neighbours: latest plans received from other vehicles.
-            neighbour_horizon: constrain neighbours only up to this prediction step
-                (None = all N steps, the paper's problem). Used by the recovery levels.
-            recover: shrink every exclusion box that no reachable point can clear just enough
-                that its most reachable face can hold (recovery level, see :meth:`step`).
+            neighbours: latest committed plans received from other vehicles.
             realized_thrust: thrust vector (3,) (N, world) the vehicle realized over the last
                 period, averaged; used with ``disturbance_from_thrust`` (None: the commanded
                 one).
+            commit: True: the commit MIQP (against ``neighbours``); False: the tube QP.
         """
-        if not self._ready:
-            raise RuntimeError("MPCController.step: call reset(position, velocity) first")
-        c, model = self.config, self.model
-        p = _state_vec("position", position)
-        v = _state_vec("velocity", velocity)
-        ref = np.asarray(reference, dtype=float)
-        if ref.shape != (c.N, 3) or not np.all(np.isfinite(ref)):
-            raise ValueError(
-                f"MPCController.step: reference must be a finite (N, 3) = ({c.N}, 3) array "
-                f"of positions at t + j Ts, j = 1..N; got shape {ref.shape}"
-            )
-        x = interleave(p, v)
-        # The previous velocity as the model sees it: its change over one period is u(k-1)
-        # plus the disturbance estimate (the paper's model takes the measured change whole).
-        v_prev = v - (self._u_prev + self._disturbance_estimate(v, realized_thrust)) * c.Ts
-        x_prev = interleave(self._prev_position, v_prev)
-        xi = np.concatenate([x - x_prev, p])
-        free = model.free_response(xi)
-        reach_lo, reach_hi = reachable_box(model, self.thrust, free, self._u_prev)
-        r_min = np.minimum(np.asarray(c.r_min), p)
-        r_max = np.maximum(np.asarray(c.r_max), p)
-        prune = c.prune_unreachable
-
-        thrust = thrust_rows(self.thrust, model, self._u_prev)
-        arena = arena_rows(model, free, r_min, r_max, reach_lo, reach_hi, prune)
-        groups, is_obstacle = self._groups(
-            t, p, neighbours, r_min, r_max, reach_lo, reach_hi, neighbour_horizon, recover
-        )
-
-        err = free - ref.reshape(-1)
-        lin = c.eta * model.G.T @ err  # (65) = dU'H dU + 2 lin'dU + const
-        cost_constant = float(c.eta * err @ err)
-        unconstrained = -scipy.linalg.cho_solve(self._hessian_factor, lin)
-        shifted = None
-        if self._plan is not None:
-            shifted = np.concatenate([self._plan[3:], np.zeros(3)])
-
-        guess = np.array([self._faces.get(key, -1) for key in groups.keys], dtype=np.int64)
-        if shifted is not None:
-            best = np.argmax(groups.slack(model, free, shifted), axis=1)
-            guess = np.where(guess < 0, best, guess)
-        return MPCProblem(
-            model=model,
-            hessian=self._hessian,
-            lin=lin,
-            cost_constant=cost_constant,
-            xi=xi,
-            free=free,
-            thrust=thrust,
-            arena=arena,
-            groups=groups,
-            obstacle_groups=is_obstacle,
-            unconstrained=unconstrained,
-            shifted=shifted,
-            face_guess=guess,
-        )
+        state = self._estimate(t, position, velocity, realized_thrust)
+        ref = self._reference(reference)
+        if commit:
+            return self._commit_problem(state, ref, neighbours)
+        return self._tube_problem(state, self._tube_radius(state.k))
 
     def step(
         self,
@@ -274,82 +313,267 @@ class MPCController:
         neighbours: Sequence[NeighbourPlan] = (),
         realized_thrust: ArrayLike | None = None,
     ) -> MPCStep:
-        """One control period at time ``t`` (s); arguments as :meth:`problem`.
-
-        When the paper's MIQP is infeasible or the solver stops without a feasible point, the
-        controller recovers in levels, each recorded in :attr:`SolveStats.fallback`:
-
-        1. neighbours constrained over a shorter horizon (``N/2``, ``N/4``, ``N/8`` steps): far
-           steps of a one-period-old neighbour plan are the least reliable and the neighbour
-           replans them anyway;
-        2. the shortest horizon with unclearable exclusion boxes shrunk to what the thrust
-           limits can still clear (after a disturbance pushed the vehicle into a margin);
-        3. the previous plan shifted by one step, if it still meets thrust, arena, obstacles;
-        4. braking within the thrust limits.
-        """
+        """One control period at time ``t`` (s); arguments as :meth:`problem`."""
         start = time.perf_counter()
-        prob = self.problem(
-            t, position, velocity, reference, neighbours, realized_thrust=realized_thrust
-        )
-        p = _state_vec("position", position)
-        v = _state_vec("velocity", velocity)
-        nc = 3 * self.config.M
-        fallback: str | None = None
-        solved, outcome = self._solve(prob)
-        status = outcome.status
-        if solved is None:
-            for horizon, recover in self._recovery_levels():
-                retry = self.problem(
-                    t, p, v, reference, neighbours, horizon, recover, realized_thrust
-                )
-                solved, extra = self._solve(retry)
-                outcome = outcome.plus(extra)
-                if solved is not None:
-                    prob = retry
-                    level = "recovered" if recover else "neighbour-horizon"
-                    fallback = f"{status}/{level}-{horizon}"
-                    break
-        if solved is not None:
-            dU = solved
-        elif prob.shifted is not None and self._feasible(prob, prob.shifted, obstacles_only=True):
-            dU, fallback = prob.shifted, f"{status}/{FALLBACK_SHIFTED}"
-        else:
-            # Brake as hard as the polytope allows without reversing within one period, against
-            # the estimated disturbance too; the broadcast plan then hovers (u = 0).
-            disturbance = self._disturbance_estimate(v, realized_thrust)
-            brake = self.thrust.toward(np.zeros(3), -v / self.config.Ts - disturbance)
-            dU = np.zeros(nc)
-            dU[:3] = brake - self._u_prev
-            if nc > 3:
-                dU[3:6] = -brake
-            fallback = f"{status}/{FALLBACK_BRAKE}"
-        if fallback is not None:
-            log.info("vehicle %d at t = %.3f s: fallback %s", self.index, t, fallback)
+        state = self._estimate(t, position, velocity, realized_thrust)
+        ref = self._reference(reference)
+        commit = self._commit_chance(state.k, neighbours)
+        dU: Array | None = None
+        outcome = _Outcome(Status.INFEASIBLE)
+        source = PlanSource.COMMITTED
+        prob = None
+        if commit is None:
+            prob = self._commit_problem(state, self._guided(state, ref, neighbours), neighbours)
+            dU, outcome = self._solve(prob, start)
+            commit = CommitOutcome.COMMITTED if dU is not None else _failed(outcome.status)
+        deviation = self._deviation(state)
+        if dU is None:
+            dU, prob, source, outcome = self._fly_tube(state, deviation, outcome, start)
+        assert prob is not None
+        return self._finish(state, prob, dU, source, commit, outcome, deviation, start)
+
+    def _fly_tube(
+        self, state: _State, deviation: float, outcome: _Outcome, start: float
+    ) -> tuple[Array, MPCProblem, PlanSource, _Outcome]:
+        """The tube QP's plan, else a funnel's back onto the tube, else braking."""
+        c = self.config
+        tube = self._tube_radius(state.k)
+        steps = np.arange(1, c.N + 1)
+        funnel = np.maximum(tube, deviation + c.tube_start - RETURN_SPEED * c.Ts * steps)
+        prob = self._tube_problem(state, tube)
+        for source, radius in ((PlanSource.TUBE, tube), (PlanSource.TUBE_WIDENED, funnel)):
+            if radius is funnel:
+                prob = self._tube_problem(state, funnel)
+            dU, extra = self._solve(prob, start)
+            outcome = outcome.plus(extra)
+            if dU is not None:
+                return dU, prob, source, outcome
+        return self._brake(state), prob, PlanSource.BRAKE, outcome.plus(_Outcome(Status.INFEASIBLE))
+
+    def _tube_radius(self, k: int) -> Array:
+        """(N,) the promised tube radius round the committed plan at periods ``k+1 .. k+N``."""
+        age = k - self._committed.period + np.arange(1, self.config.N + 1)
+        return self.config.promise(age)
+
+    def _finish(
+        self,
+        state: _State,
+        prob: MPCProblem,
+        dU: Array,
+        source: PlanSource,
+        commit: CommitOutcome,
+        outcome: _Outcome,
+        deviation: float,
+        start: float,
+    ) -> MPCStep:
+        """Apply ``dU``: new committed plan (on a commit), controller state, the step."""
+        c = self.config
         # Solver tolerance may leave u a hair outside the polytope: pull it onto the boundary.
         u = self.thrust.toward(np.zeros(3), self._u_prev + dU[:3])
         dU = np.concatenate([u - self._u_prev, dU[3:]])
-        predicted = np.vstack([p, self.model.positions(prob.xi, dU)])
+        predicted = np.vstack([state.p, self.model.positions(state.xi, dU)])
+        if source is PlanSource.COMMITTED:
+            self._committed = CommittedPlan(state.k, predicted)
         faces = np.argmax(prob.groups.slack(self.model, prob.free, dU), axis=1)
         self._faces = {key: int(f) for key, f in zip(prob.groups.keys, faces, strict=True)}
-        self._plan = None if fallback is not None and fallback.endswith(FALLBACK_BRAKE) else dU
+        self._plan = None if source is PlanSource.BRAKE else dU
         du = u - self._u_prev
-        inputs = self.model.inputs(self._u_prev, dU)
-        self._disturbance = self._disturbance_estimate(v, realized_thrust)
+        self._disturbance = state.disturbance
         self._u_prev = u
-        self._prev_position, self._prev_velocity = p.copy(), v.copy()
+        self._prev_position, self._prev_velocity = state.p.copy(), state.v.copy()
         stats = SolveStats(
-            status=status,
-            solve_time_s=time.perf_counter() - start,
+            status=outcome.status,
+            source=source,
+            commit=commit,
+            compute_time_s=time.perf_counter() - start,
+            solver_time_s=outcome.solver_time_s,
             nodes=outcome.nodes,
             qp_iterations=outcome.qp_iterations,
             objective=prob.cost(dU),
-            fallback=fallback,
-            binaries=outcome.binaries,
-            rows=outcome.rows,
-            solver_time_s=outcome.solver_time_s,
+            tube_deviation_m=deviation,
         )
-        f = self.config.mass * (u + np.array([0.0, 0.0, self.config.g]))
-        return MPCStep(u=u, thrust_vector=f, predicted=predicted, stats=stats, du=du, inputs=inputs)
+        if stats.recovery:
+            log.info("vehicle %d, period %d: recovery (%s)", self.index, state.k, source.value)
+        f = c.mass * (u + np.array([0.0, 0.0, c.g]))
+        return MPCStep(u, f, predicted, self._committed, stats, du)
+
+    # ------------------------------------------------------------------ pieces
+
+    def _commit_chance(self, k: int, neighbours: Sequence[NeighbourPlan]) -> CommitOutcome | None:
+        """None when this period may commit, else why not."""
+        schedule = self.schedule
+        if not schedule.is_slot(self._slot, k):
+            return CommitOutcome.NOT_SLOT
+        for plan in neighbours:
+            if plan.sender == self.index:
+                continue
+            sent = round(plan.stamp / self.config.Ts)
+            if sent < schedule.last_slot(plan.sender, k):
+                return CommitOutcome.STALE
+        return None
+
+    def _estimate(
+        self, t: float, position: ArrayLike, velocity: ArrayLike, realized: ArrayLike | None
+    ) -> _State:
+        """The period's state: measurement, incremental state, free response, reachable box
+        and the arena (a vehicle outside it may not move further out)."""
+        if not self._ready:
+            raise RuntimeError("MPCController.step: call reset(position, velocity) first")
+        c = self.config
+        p = _state_vec("position", position)
+        v = _state_vec("velocity", velocity)
+        disturbance = self._disturbance_estimate(v, realized)
+        # The previous velocity as the model sees it: its change over one period is u(k-1)
+        # plus the disturbance estimate (the paper's model takes the measured change whole).
+        v_prev = v - (self._u_prev + disturbance) * c.Ts
+        xi = np.concatenate([interleave(p, v) - interleave(self._prev_position, v_prev), p])
+        free = self.model.free_response(xi)
+        reach_lo, reach_hi = reachable_box(self.model, self.thrust, free, self._u_prev)
+        r_min = np.minimum(np.asarray(c.r_min), p)
+        r_max = np.maximum(np.asarray(c.r_max), p)
+        k = round(t / c.Ts)
+        return _State(k, p, v, xi, free, reach_lo, reach_hi, r_min, r_max, disturbance)
+
+    def _reference(self, reference: ArrayLike) -> Array:
+        c = self.config
+        ref = np.asarray(reference, dtype=float)
+        if ref.shape != (c.N, 3) or not np.all(np.isfinite(ref)):
+            raise ValueError(
+                f"MPCController.step: reference must be a finite (N, 3) = ({c.N}, 3) array "
+                f"of positions at t + j Ts, j = 1..N; got shape {ref.shape}"
+            )
+        return ref
+
+    def _deviation(self, state: _State) -> float:
+        """Largest per-axis distance (m) of the measured position from the committed one."""
+        promised = self._committed.at(state.k - 1, 1)[0]
+        return float(np.max(np.abs(state.p - promised)))
+
+    def _guided(self, state: _State, ref: Array, neighbours: Sequence[NeighbourPlan]) -> Array:
+        """The reference re-drawn along the shortest path round the boxes when they block
+        the way to its horizon-end point (see :mod:`mjformation.mpc.guidance`)."""
+        c = self.config
+        if c.guidance_speed is None:
+            return ref
+        t = state.k * c.Ts
+        lowers, uppers = [], []
+        for o, box in enumerate(self.obstacles):
+            lo, hi = box.at(t)
+            grow = float(np.max(self._obstacle_inflation[o]))
+            lowers.append(lo - grow)
+            uppers.append(hi + grow)
+        half = np.max(self._neighbour_halfsize, axis=0) + c.tube_radius  # the end step's box
+        for plan in neighbours:
+            if plan.sender != self.index:
+                end = CommittedPlan(round(plan.start / c.Ts), plan.positions).at(state.k, c.N)[-1]
+                lowers.append(end - half)
+                uppers.append(end + half)
+        if not lowers:
+            return ref
+        path = guidance.shortest_path(state.p, ref[-1], np.array(lowers), np.array(uppers))
+        if path is None or len(path) == 2:
+            return ref
+        return guidance.along(path, c.guidance_speed * c.Ts * np.arange(1.0, c.N + 1.0))
+
+    def _common_rows(self, state: _State) -> list[Rows]:
+        c, model = self.config, self.model
+        slew = [] if c.max_du is None else [slew_rows(model, c.max_du)]
+        return [
+            *slew,
+            thrust_rows(self.thrust, model, self._u_prev),
+            arena_rows(
+                model,
+                state.free,
+                state.r_min,
+                state.r_max,
+                state.reach_lo,
+                state.reach_hi,
+                c.prune_unreachable,
+            ),
+            speed_rows(model, self.thrust, state.xi, state.v, self._u_prev, c.max_speed),
+        ]
+
+    def _commit_problem(
+        self, state: _State, ref: Array, neighbours: Sequence[NeighbourPlan]
+    ) -> MPCProblem:
+        """The commit MIQP: paper's rows against obstacles and neighbours' committed plans,
+        speed bound and terminal rest."""
+        rows = Rows.stack(
+            *self._common_rows(state), terminal_rest_rows(self.model, state.xi, state.v)
+        )
+        groups = self._groups(state, neighbours, moving_only=False)
+        return self._assembled(state, ref, rows, groups)
+
+    def _tube_problem(self, state: _State, radius: Array) -> MPCProblem:
+        """The tube QP: track the committed plan (cost (65) with it as the reference) within
+        ``radius`` (N,) of it; moving obstacles only (the tube is clear of the static ones by
+        construction)."""
+        promised = self._committed.at(state.k, self.config.N)
+        rows = Rows.stack(
+            *self._common_rows(state), tube_rows(self.model, state.free, promised, radius)
+        )
+        groups = self._groups(state, (), moving_only=True)
+        return self._assembled(state, promised, rows, groups)
+
+    def _assembled(
+        self, state: _State, ref: Array, rows: Rows, groups: ExclusionGroups
+    ) -> MPCProblem:
+        c, model = self.config, self.model
+        err = state.free - ref.reshape(-1)
+        lin = c.eta * model.G.T @ err  # (65) = dU'H dU + 2 lin'dU + const
+        shifted = None
+        if self._plan is not None:  # the M moves shifted; the late move kept
+            m = 3 * c.M
+            shifted = np.concatenate([self._plan[3:m], np.zeros(3), self._plan[m:]])
+        guess = np.array([self._faces.get(key, -1) for key in groups.keys], dtype=np.int64)
+        if shifted is not None:
+            best = np.argmax(groups.slack(model, state.free, shifted), axis=1)
+            guess = np.where(guess < 0, best, guess)
+        return MPCProblem(
+            model=model,
+            hessian=self._hessian,
+            lin=lin,
+            cost_constant=float(c.eta * err @ err),
+            xi=state.xi,
+            free=state.free,
+            rows=rows,
+            groups=groups,
+            unconstrained=-scipy.linalg.cho_solve(self._hessian_factor, lin),
+            shifted=shifted,
+            face_guess=guess,
+        )
+
+    def _solve(self, prob: MPCProblem, start: float) -> tuple[Array | None, _Outcome]:
+        """The best ``dU`` of ``prob`` within the budget (None when there is none)."""
+        c = self.config
+        if meets(
+            prob.rows,
+            prob.groups.slack(self.model, prob.free, prob.unconstrained),
+            prob.unconstrained,
+        ):
+            return prob.unconstrained, _Outcome(Status.OPTIMAL)
+        if not prob.groups.satisfiable.all():
+            return None, _Outcome(Status.INFEASIBLE)  # no reachable point clears a box
+        self.solver.time_limit = None
+        if not c.deterministic:
+            self.solver.time_limit = max(1e-4, c.budget - (time.perf_counter() - start))
+        res = self.solver.solve(prob.miqp, incumbent=prob.incumbent, face_hint=prob.face_hint)
+        outcome = _Outcome(res.status, res.nodes, res.qp_iterations, res.solve_time)
+        if res.x is not None and res.status in (Status.OPTIMAL, Status.FEASIBLE):
+            return res.x[: self.model.n_inputs], outcome
+        return None, outcome
+
+    def _brake(self, state: _State) -> Array:
+        """Brake as hard as the polytope allows without reversing within one period, against
+        the estimated disturbance too; the plan then holds ``u``."""
+        c = self.config
+        brake = self.thrust.toward(np.zeros(3), -state.v / c.Ts - state.disturbance)
+        step = brake - self._u_prev
+        if c.max_du is not None:
+            step = np.clip(step, -c.max_du, c.max_du)
+        dU = np.zeros(self.model.n_inputs)
+        dU[:3] = step
+        return dU
 
     def _disturbance_estimate(self, velocity: Array, realized: ArrayLike | None) -> Array:
         """Disturbance acceleration (3,) (m/s^2, world) the incremental model is given this
@@ -368,101 +592,58 @@ class MPCController:
             estimate = np.clip(estimate, -c.disturbance_max, c.disturbance_max)
         return estimate
 
-    def _solve(self, prob: MPCProblem) -> tuple[Array | None, _Outcome]:
-        """The optimal ``dU`` of ``prob`` (None when there is none) and what it took."""
-        nc = 3 * self.config.M
-        if self._feasible(prob, prob.unconstrained, obstacles_only=False):
-            return prob.unconstrained, _Outcome(Status.OPTIMAL.value)
-        if not prob.groups.satisfiable.all():
-            # No reachable point clears one of the boxes.
-            return None, _Outcome(Status.INFEASIBLE.value)
-        res = self.solver.solve(prob.miqp, incumbent=prob.incumbent, face_hint=prob.face_hint)
-        outcome = _Outcome(
-            res.status.value,
-            res.nodes,
-            res.qp_iterations,
-            res.solve_time,
-            int(prob.miqp.binary.size),
-            prob.miqp.m,
-        )
-        if res.x is not None and res.status in (Status.OPTIMAL, Status.FEASIBLE):
-            return res.x[:nc], outcome
-        return None, outcome
-
-    def _recovery_levels(self) -> list[tuple[int, bool]]:
-        """(neighbour horizon, recover) of each recovery level, shortest horizon >= M."""
-        c = self.config
-        horizons = sorted({max(c.N // d, c.M) for d in (2, 4, 8)}, reverse=True)
-        return [(h, False) for h in horizons] + [(horizons[-1], True)]
-
-    def _feasible(self, prob: MPCProblem, dU: Array, obstacles_only: bool) -> bool:
-        """Whether ``dU`` meets the thrust and arena rows and some face of every (obstacle)
-        group, to :data:`VALID_TOL`."""
-        slack = prob.groups.slack(self.model, prob.free, dU)
-        if obstacles_only:
-            slack = slack[prob.obstacle_groups]
-        return meets(prob.thrust, prob.arena, slack, dU)
-
     def _groups(
-        self,
-        t: float,
-        p: Array,
-        neighbours: Sequence[NeighbourPlan],
-        r_min: Array,
-        r_max: Array,
-        reach_lo: Array,
-        reach_hi: Array,
-        neighbour_horizon: int | None,
-        recover: bool,
-    ) -> tuple[ExclusionGroups, NDArray[np.bool_]]:
-        """Exclusion boxes per obstacle and neighbour at the constrained steps (neighbours
-        only up to ``neighbour_horizon``), shrunk when ``recover`` (see :meth:`problem`)."""
+        self, state: _State, neighbours: Sequence[NeighbourPlan], moving_only: bool
+    ) -> ExclusionGroups:
+        """Exclusion boxes per obstacle and per neighbour's committed plan at the constrained
+        steps."""
         c = self.config
-        k0 = round(t / c.Ts)
         steps = self._steps
+        t = state.k * c.Ts
         times = t + steps * c.Ts
         radius = math.inf if c.detection_radius is None else c.detection_radius
         keys: list[tuple[str, int, int]] = []
         lowers: list[Array] = []
         uppers: list[Array] = []
-        n_sets = 0
         for o, box in enumerate(self.obstacles):
+            if moving_only and not np.any(box.velocity):
+                continue
             grow = self._obstacle_inflation[o]
             lo0, hi0 = box.at(t)
-            if _box_distance(p, lo0 - grow, hi0 + grow) > radius:
+            if _box_distance(state.p, lo0 - grow.max(), hi0 + grow.max()) > radius:
                 continue
             shift = np.outer(times, box.velocity)
             lowers.append(box.lower + shift - grow - self._tightening)
             uppers.append(box.upper + shift + grow + self._tightening)
-            keys += [("obstacle", o, k0 + int(j)) for j in steps]
-            n_sets += 1
-        near = steps if neighbour_horizon is None else steps[steps <= neighbour_horizon]
-        all_steps = [np.tile(steps, n_sets)]
+            keys += [("obstacle", o, state.k + int(j)) for j in steps]
         for plan in neighbours:
             if plan.sender == self.index:
                 continue
-            rhat = align_plan(plan.positions, plan.stamp, t, c.Ts, c.N)
-            if np.linalg.norm(rhat[0] - p) > radius:
+            origin = round(plan.start / c.Ts)
+            promised = CommittedPlan(origin, plan.positions).at(state.k, c.N)
+            if np.linalg.norm(promised[0] - state.p) > radius:
                 continue
-            centre = rhat[near - 1]
-            lowers.append(centre - self._neighbour_halfsize)
-            uppers.append(centre + self._neighbour_halfsize)
-            keys += [("neighbour", plan.sender, k0 + int(j)) for j in near]
-            all_steps.append(near)
-        groups = exclusion_groups(
+            centre = promised[steps - 1]
+            grow = self._neighbour_halfsize + c.promise(state.k + steps - origin)[:, None]
+            lowers.append(centre - grow)
+            uppers.append(centre + grow)
+            keys += [("neighbour", plan.sender, state.k + int(j)) for j in steps]
+        n_sets = len(lowers)
+        return exclusion_groups(
             keys,
-            np.concatenate(all_steps),
+            np.tile(steps, n_sets),
             np.vstack(lowers) if lowers else np.zeros((0, 3)),
             np.vstack(uppers) if uppers else np.zeros((0, 3)),
-            r_min,
-            r_max,
-            reach_lo,
-            reach_hi,
+            state.r_min,
+            state.r_max,
+            state.reach_lo,
+            state.reach_hi,
             c.prune_unreachable,
-            recover,
         )
-        is_obstacle = np.array([key[0] == "obstacle" for key in groups.keys], dtype=bool)
-        return groups, is_obstacle
+
+
+def _failed(status: Status) -> CommitOutcome:
+    return CommitOutcome.INFEASIBLE if status is Status.INFEASIBLE else CommitOutcome.NO_SOLUTION
 
 
 def _state_vec(name: str, value: ArrayLike) -> Array:
