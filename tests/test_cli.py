@@ -9,6 +9,7 @@ import pytest
 
 from mjformation.cli import EXIT_USAGE, main
 from mjformation.config import builtin_scenarios
+from mjformation.summary import SCHEMA_VERSION
 
 SUMMARY_KEYS = {
     "scenario",
@@ -25,11 +26,14 @@ SUMMARY_KEYS = {
     "formation_rms_error_m",
     "tracking_rms_error_m",
     "settle_s",
-    "solver",
+    "planning",
+    "rules",
+    "vehicles",
+    "left_arena",
     "wall_time_s",
     "real_time_factor",
 }
-"""Issue 5's summary keys (more may be added, none renamed)."""
+"""Summary keys of schema version 2 (more may be added; renaming one bumps the version)."""
 
 
 def test_unknown_scenario_is_a_usage_error(capsys: pytest.CaptureFixture[str]) -> None:
@@ -69,8 +73,8 @@ def test_run_writes_the_summary_with_the_issue_keys(
     assert summary.keys() >= SUMMARY_KEYS
     assert (summary["scenario"], summary["seed"], summary["control_steps"]) == ("paper", 3, 5)
     assert summary["duration_s"] == pytest.approx(0.1)
-    assert set(summary["solver"]) == {"solves", "status_counts", "fallbacks", "time_ms", "nodes"}
-    assert set(summary["solver"]["time_ms"]) == {"p50", "p99", "max"}
-    assert set(summary["solver"]["nodes"]) == {"p50", "max"}
-    assert summary["solver"]["solves"] == 15  # 3 vehicles x 5 periods
+    assert summary["schema_version"] == SCHEMA_VERSION
+    assert set(summary["planning"]["compute_ms"]) == {"p50", "p99", "max"}
+    assert summary["planning"]["periods"] == 15  # 3 vehicles x 5 periods
+    assert len(summary["vehicles"]) == 3
     assert "min clearance obstacle" in capsys.readouterr().out

@@ -13,7 +13,6 @@ from mjformation.metrics import (
     ContactMonitor,
     quaternion_tilt_deg,
     rms,
-    solver_summary,
     thrust_tilt_deg,
     tilt_deg,
 )
@@ -162,17 +161,6 @@ def test_tilt_functions() -> None:
     assert thrust_tilt_deg([0.0, 0.0, 9.81]) == 0.0
 
 
-def test_rms_and_solver_summary() -> None:
+def test_rms() -> None:
     assert rms(np.array([[3.0, 4.0], [0.0, 0.0]])) == pytest.approx(math.sqrt(12.5))
     assert math.isnan(rms(np.zeros((0, 3))))
-    summary = solver_summary(
-        ["optimal"] * 99 + ["feasible"],
-        [k * 1e-3 for k in range(1, 101)],
-        list(range(100)),
-        [None] * 98 + ["previous", "hover"],
-    )
-    assert summary["solves"] == 100
-    assert summary["status_counts"] == {"feasible": 1, "optimal": 99}
-    assert summary["fallbacks"] == 2
-    assert summary["time_ms"] == pytest.approx({"p50": 50.5, "p99": 99.01, "max": 100.0})
-    assert summary["nodes"] == {"p50": 49.5, "max": 99}

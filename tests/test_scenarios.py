@@ -34,6 +34,7 @@ DETERMINISM_DURATION = 0.2
 """s: 10 periods, enough for message losses and gusts to act (checked by the test)."""
 
 WALL_KEYS = ("wall_time_s", "real_time_factor")
+"""Summary keys that depend on the machine's speed (with the planning's compute figures)."""
 
 
 def _run(scenario: Scenario, duration: float) -> tuple[Simulation, dict[str, Any], SimLog]:
@@ -98,7 +99,7 @@ def test_paper_triangle_has_no_contact_with_delay_and_loss() -> None:
     base = load_scenario("paper-triangle")
     comms = dataclasses.replace(base.comms, delay_periods=1, loss_probability=0.2)
     _, summary, _ = _run(base.replace(comms=comms), LOSSY_DURATION)
-    assert summary["messages"]["lost"] > 0.1 * summary["messages"]["sent"]
+    assert summary["messages_lost"] > 0.1 * summary["messages_sent"]
     _assert_safe(summary)
 
 
@@ -109,10 +110,12 @@ def test_same_seed_gives_the_same_run_and_another_seed_does_not() -> None:
     scenario = base.replace(comms=comms, disturbances=(gusts,))
     runs = [_run(scenario, DETERMINISM_DURATION) for _ in range(2)]
     (_, first, log_a), (_, second, log_b) = runs
-    assert first["messages"]["lost"] > 0 and np.abs(log_a.disturbance).max() > 0.0
-    for key in WALL_KEYS:
-        first.pop(key), second.pop(key)
-    first["solver"].pop("time_ms"), second["solver"].pop("time_ms")
+    assert first["messages_lost"] > 0 and np.abs(log_a.disturbance).max() > 0.0
+    for summary in (first, second):
+        for key in WALL_KEYS:
+            summary.pop(key)
+        for key in ("compute_ms", "deadline_misses"):
+            summary.pop(key), summary["planning"].pop(key)
     assert first == second
     for field in dataclasses.fields(SimLog):
         a, b = getattr(log_a, field.name), getattr(log_b, field.name)

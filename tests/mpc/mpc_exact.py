@@ -44,13 +44,20 @@ def solve_gurobi(prob: MIQP) -> tuple[str, float, np.ndarray | None]:
     return "optimal", float(model.ObjVal), np.asarray(x.X)
 
 
+SCIP_GAP = 1e-7
+"""Relative optimality gap SCIP must prove."""
+
+
 def solve_scip(prob: MIQP) -> tuple[str, float, np.ndarray | None]:
-    """Solve ``prob`` to proven optimality with SCIP (epigraph variable for the quadratic)."""
+    """Solve ``prob`` with SCIP (epigraph variable for the quadratic) to a proven relative
+    gap of :data:`SCIP_GAP`: its spatial branch-and-bound on the epigraph closes the last
+    digits of these MIQPs (terminal equality rows) only after minutes. The returned objective
+    is then within ``SCIP_GAP`` of the optimum, 10x tighter than the tests' 1e-6."""
     import pyscipopt
 
     model = pyscipopt.Model()
     model.hideOutput()
-    model.setParam("limits/gap", 0.0)
+    model.setParam("limits/gap", SCIP_GAP)
     model.setParam("limits/absgap", 0.0)
     model.setParam("numerics/feastol", 1e-9)
     is_bin = np.zeros(prob.n, dtype=bool)
@@ -79,7 +86,7 @@ def solve_scip(prob: MIQP) -> tuple[str, float, np.ndarray | None]:
     status = model.getStatus()
     if status == "infeasible":
         return "infeasible", np.inf, None
-    if status != "optimal":
+    if status not in ("optimal", "gaplimit"):
         raise RuntimeError(f"SCIP stopped with status {status}")
     sol = model.getBestSol()
     xs = np.array([model.getSolVal(sol, v) for v in x])

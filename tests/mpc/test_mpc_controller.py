@@ -1,4 +1,5 @@
-"""Criteria 2, 3, 5 and 6 of issue 3 on point-mass double integrators (no MuJoCo), and the
+"""The MPC on point-mass double integrators (no MuJoCo): closed form, obstacle, swaps under
+the commit schedule, committed-plan safety, stale views, infeasible commits; and the
 validation of :class:`MPCConfig`."""
 
 from __future__ import annotations
@@ -9,7 +10,16 @@ import itertools
 import numpy as np
 import pytest
 
-from mjformation.mpc import MPCConfig, MPCConfigError, MPCController, MPCStep, NeighbourPlan
+from mjformation.mpc import (
+    CommitOutcome,
+    CommitSchedule,
+    MPCConfig,
+    MPCConfigError,
+    MPCController,
+    MPCStep,
+    NeighbourPlan,
+    PlanSource,
+)
 from mjformation.mpc.constraints import ThrustPolytope
 from mjformation.mpc.model import PredictionModel, discrete_double_integrator, interleave
 from mjformation.obstacles import Box
@@ -71,24 +81,36 @@ def assert_thrust_within_limits(out: MPCStep, config: MPCConfig) -> None:
 
 
 def test_unconstrained_step_is_the_closed_form_minimizer() -> None:
-    config = CONFIG
+    """A lone vehicle commits every period: cost (65) subject only to the terminal rest rows
+    (the slew bound off, targets near) has the closed-form KKT solution."""
+    config = dataclasses.replace(CONFIG, max_du=None)
     mpc = MPCController(config, [], 0)
-    model = PredictionModel.build(config.Ts, config.N, config.M)
+    model = PredictionModel.build(config.Ts, config.N, config.M, config.brake_step)
     _, _, Cd = discrete_double_integrator(config.Ts)
     p, v = np.array([1.0, 0.5, 1.2]), np.array([0.1, -0.05, 0.0])
     mpc.reset(p, v)
     x_prev, u_prev = interleave(p - v * config.Ts, v), np.zeros(3)
     ref = np.tile([1.05, 0.45, 1.25], (config.N, 1))
     state = PointMass(p, v, config.Ts)
+    n = model.n_inputs
     for k in range(3):
         x = interleave(state.p, state.v)
-        F = model.Phi @ np.concatenate([x - x_prev, Cd @ x])
-        H = config.eta * model.G.T @ model.G + config.rho * np.eye(3 * config.M)
-        dU = np.linalg.solve(H, -config.eta * model.G.T @ (F - ref.reshape(-1)))
+        xi = np.concatenate([x - x_prev, Cd @ x])
+        F = model.Phi @ xi
+        H = config.eta * model.G.T @ model.G + config.rho * np.eye(n)
+        A = model.Gv[-3:]
+        b = -model.free_velocity(xi, state.v)[-3:]
+        kkt = np.block([[H, A.T], [A, np.zeros((3, 3))]])
+        rhs = np.concatenate([-config.eta * model.G.T @ (F - ref.reshape(-1)), b])
+        dU = np.linalg.solve(kkt, rhs)[:n]
         out = mpc.step(k * config.Ts, state.p, state.v, ref)
-        assert out.stats.fallback is None
+        assert out.stats.source is PlanSource.COMMITTED
         np.testing.assert_allclose(out.du, dU[:3], rtol=0, atol=1e-8)
         np.testing.assert_allclose(out.u, u_prev + dU[:3], rtol=0, atol=1e-8)
+        # the committed plan ends at rest
+        np.testing.assert_allclose(
+            out.committed.positions[-1], out.committed.positions[-2], atol=1e-3
+        )
         x_prev, u_prev = x, out.u
         state.advance(out.u)
 
@@ -102,14 +124,17 @@ def test_obstacle_on_the_path_to_a_step_target() -> None:
     grown = BOX.inflated(config.protection_radius)
     ref = np.tile(target, (config.N, 1))
     steps = round(10.0 / config.Ts)
+    u_prev = np.zeros(3)
     for k in range(steps):
         out = mpc.step(k * config.Ts, state.p, state.v, ref)
-        assert out.stats.fallback is None, (k, out.stats)
+        assert out.stats.source is PlanSource.COMMITTED, (k, out.stats)
         assert_thrust_within_limits(out, config)
+        assert np.max(np.abs(out.u - u_prev)) <= config.max_du + TOL  # slew bound
         assert not segment_enters_box(
             state.p, state.v, out.u, config.Ts, grown.lower, grown.upper
         ), f"period {k} cuts into the inflated box"
         assert np.max(np.abs(state.v)) <= config.max_speed
+        u_prev = out.u
         state.advance(out.u)
     assert np.linalg.norm(state.p - target) <= 0.02
 
@@ -140,62 +165,138 @@ def test_thrust_polytope_is_inside_the_limits_and_tight_at_its_vertices(faces: i
         assert poly.violation(scale * f_vertex / config.mass - gravity) > 0.0
 
 
-def test_head_on_swap_keeps_the_rectangular_separation() -> None:
+def fly(
+    starts: list[np.ndarray], targets: list[np.ndarray], seconds: float, delay: int = 1
+) -> tuple[list[PointMass], list[list[MPCStep]]]:
+    """Point masses under their MPCs with a commit schedule; plans reach the others ``delay``
+    periods after they are sent (the pre-flight rest plans at once)."""
     config = CONFIG
-    starts = [np.array([0.0, 0.0, 1.0]), np.array([3.0, 0.1, 1.0])]
-    targets = [starts[1].copy(), starts[0].copy()]
-    mpcs = [MPCController(config, [], i) for i in range(2)]
+    n = len(starts)
+    schedule = CommitSchedule.for_bus(n, delay)
+    mpcs = [MPCController(config, [], i, schedule) for i in range(n)]
     states = [PointMass(s, np.zeros(3), config.Ts) for s in starts]
+    sent: list[list[NeighbourPlan]] = []
     for mpc, state in zip(mpcs, states, strict=True):
         mpc.reset(state.p, state.v)
-    # what each vehicle last broadcast; before the first period only its position is known
-    inbox = [NeighbourPlan(i, 0.0, states[i].p[None, :]) for i in range(2)]
+    inbox = [mpc.broadcast(0.0) for mpc in mpcs]
+    history: list[list[MPCStep]] = []
     D = np.asarray(config.safety_distance)
-    for k in range(round(3.0 / config.Ts)):
+    for k in range(round(seconds / config.Ts)):
         t = k * config.Ts
+        if k >= delay and k - delay < len(sent):
+            inbox = sent[k - delay]
         outs = [
-            mpcs[i].step(
-                t, states[i].p, states[i].v, np.tile(targets[i], (config.N, 1)), [inbox[1 - i]]
-            )
-            for i in range(2)
+            mpcs[i].step(t, states[i].p, states[i].v, np.tile(targets[i], (config.N, 1)), inbox)
+            for i in range(n)
         ]
-        for i in range(2):
-            assert outs[i].stats.fallback is None, (k, i, outs[i].stats)
+        for i in range(n):
+            assert not outs[i].stats.recovery, (k, i, outs[i].stats)
             assert_thrust_within_limits(outs[i], config)
             states[i].advance(outs[i].u)
-        inbox = [NeighbourPlan(i, t, outs[i].predicted) for i in range(2)]
-        gap = np.abs(states[0].p - states[1].p)
-        assert np.any(gap >= D), f"period {k}: separation {gap} below D = {D} on every axis"
-    for i in range(2):
-        assert np.linalg.norm(states[i].p - targets[i]) <= 0.05
+        sent.append([mpc.broadcast(t) for mpc in mpcs])
+        history.append(outs)
+        for i, j in itertools.combinations(range(n), 2):
+            gap = np.abs(states[i].p - states[j].p)
+            assert np.any(gap >= D), f"period {k}: {i}-{j} separation {gap} below D = {D}"
+    return states, history
 
 
-def test_infeasible_period_recovers_out_of_the_margin_then_solves_normally() -> None:
+def test_head_on_swap_keeps_the_rectangular_separation() -> None:
+    starts = [np.array([0.0, 0.0, 1.0]), np.array([3.0, 0.0, 1.0])]  # exactly head-on
+    targets = [starts[1].copy(), starts[0].copy()]
+    states, _ = fly(starts, targets, 5.0)
+    for state, target in zip(states, targets, strict=True):
+        assert np.linalg.norm(state.p - target) <= 0.05
+
+
+def test_four_way_swap_with_three_periods_of_delay() -> None:
+    """Symmetric under a quarter turn, one height: safe (checked every period) and live."""
+    r = 1.5
+    starts = [np.array(p, dtype=float) for p in ([-r, 0, 1], [r, 0, 1], [0, -r, 1], [0, r, 1])]
+    targets = [starts[1], starts[0], starts[3], starts[2]]
+    states, history = fly(starts, targets, 10.0, delay=3)
+    for state, target in zip(states, targets, strict=True):
+        assert np.linalg.norm(state.p - target) <= 0.05
+    commits = [out.stats.commit for outs in history for out in outs]
+    assert commits.count(CommitOutcome.COMMITTED) > 0
+    # one slot per vehicle every n * latency = 12 periods
+    slots = [
+        k for k, outs in enumerate(history) if outs[0].stats.commit is not CommitOutcome.NOT_SLOT
+    ]
+    assert slots[:3] == [0, 12, 24]
+
+
+def test_committed_plans_stay_safe_against_each_other() -> None:
+    """At every period the two committed plans, sampled on their common periods, keep the
+    rectangular separation D plus both promises on some axis (the premise of docs/safety.md)."""
+    starts = [np.array([0.0, 0.0, 1.0]), np.array([3.0, 0.0, 1.0])]
+    targets = [starts[1].copy(), starts[0].copy()]
+    _, history = fly(starts, targets, 4.0)
+    D = np.asarray(CONFIG.safety_distance)
+    for k, outs in enumerate(history):
+        a, b = (out.committed for out in outs)
+        pa, pb = a.at(k, CONFIG.N + 20), b.at(k, CONFIG.N + 20)
+        steps = k + np.arange(1, CONFIG.N + 21)
+        margin = (
+            D
+            + CONFIG.promise(steps - a.period)[:, None]
+            + CONFIG.promise(steps - b.period)[:, None]
+        )
+        ok = np.any(np.abs(pa - pb) >= margin - 1e-6, axis=1)
+        assert ok.all(), f"period {k}: committed plans conflict at steps {np.flatnonzero(~ok)}"
+
+
+def test_stale_view_of_a_neighbour_forbids_the_commit() -> None:
+    config = CONFIG
+    schedule = CommitSchedule(2)
+    mpc = MPCController(config, [], 0, schedule)
+    p = np.array([0.0, 0.0, 1.0])
+    mpc.reset(p, np.zeros(3))
+    ref = np.tile([1.0, 0.0, 1.0], (config.N, 1))
+    far = np.array([[0.0, 3.0, 1.0]])
+    # period 2 is vehicle 0's slot; vehicle 1's last slot was period 1: a message sent at
+    # period 0 may predate its commit, one sent at period 1 does not.
+    stale = NeighbourPlan(1, 0.0, far)
+    fresh = NeighbourPlan(1, config.Ts, far)
+    assert schedule.is_slot(0, 2) and schedule.last_slot(1, 2) == 1
+    out = mpc.step(2 * config.Ts, p, np.zeros(3), ref, [stale])
+    assert out.stats.commit is CommitOutcome.STALE and out.stats.source is PlanSource.TUBE
+    assert out.committed.period == 0  # the pre-flight plan holds
+    mpc.reset(p, np.zeros(3))
+    out = mpc.step(2 * config.Ts, p, np.zeros(3), ref, [fresh])
+    assert out.stats.commit is CommitOutcome.COMMITTED and out.committed.period == 2
+
+
+def test_commit_schedule_slots() -> None:
+    schedule = CommitSchedule.for_bus(3, delay_periods=2)
+    assert schedule.cycle == 6
+    assert [k for k in range(13) if schedule.is_slot(1, k)] == [2, 8]
+    assert schedule.last_slot(1, 2) == -1 and schedule.last_slot(1, 3) == 2
+    assert schedule.last_slot(0, 7) == 6 and schedule.last_slot(2, 10) == 4
+    assert CommitSchedule.for_bus(3, delay_periods=0).latency == 1
+
+
+def test_infeasible_commit_keeps_the_committed_plan_and_flies_its_tube() -> None:
+    """Inside the inflated margin of a box no commit is feasible; the vehicle keeps its
+    (safe) committed plan, every period has a command within the limits, none is braking."""
     config = CONFIG
     mpc = MPCController(config, [BOX], 0)
-    # Inflation: protection radius + corner margin max_speed Ts / 2 (static box).
-    inflation = config.protection_radius + config.max_speed * config.Ts / 2.0
-    face = BOX.lower[0] - inflation
-    # 12.5 mm inside the inflated -x face, leaving at 0.5 m/s: the first predicted sample
-    # cannot clear the face (at most 10 mm + 2 mm), so the first period is infeasible.
-    state = PointMass(np.array([face + 0.0125, 0.0, 1.0]), np.array([-0.5, 0.0, 0.0]), config.Ts)
+    state = PointMass(np.array([0.0, 0.0, 1.0]), np.zeros(3), config.Ts)
     mpc.reset(state.p, state.v)
-    ref = np.tile([0.0, 0.0, 1.0], (config.N, 1))
+    ref = np.tile([0.5, -1.0, 1.5], (config.N, 1))
     out = mpc.step(0.0, state.p, state.v, ref)
-    assert out.stats.status == "infeasible"
-    # The recovery level shrinks the unclearable face to what the thrust limits can clear.
-    assert out.stats.fallback == "infeasible/recovered-8"
-    assert_thrust_within_limits(out, config)
-    # Out of the face hard: at least half the polytope's largest -x acceleration.
-    assert out.u[0] < 0.5 * config_min_ux(config)
     state.advance(out.u)
-    for k in range(1, 50):
-        out = mpc.step(k * config.Ts, state.p, state.v, ref)
-        assert out.stats.fallback is None, (k, out.stats)
-        assert out.stats.status == "optimal"
-        assert_thrust_within_limits(out, config)
-        state.advance(out.u)
-    assert state.p[0] < face
+    before = out.committed
+    # A neighbour reported on top of us for the whole horizon: no plan clears it.
+    intruder = NeighbourPlan(1, config.Ts, np.tile(state.p, (config.N + 1, 1)))
+    out = mpc.step(config.Ts, state.p, state.v, ref, [intruder])
+    assert out.stats.commit is CommitOutcome.INFEASIBLE
+    assert out.stats.source is PlanSource.TUBE
+    assert out.committed is before
+    assert_thrust_within_limits(out, config)
+    promised = before.at(1, config.N)
+    radius = config.promise(1 + np.arange(1, config.N + 1) - before.period)
+    assert np.all(np.abs(out.predicted[1:] - promised) <= radius[:, None] + TOL)
 
 
 def config_min_ux(config: MPCConfig) -> float:
@@ -230,6 +331,12 @@ def config_min_ux(config: MPCConfig) -> float:
         ({"node_limit": 0}, "node_limit"),
         ({"obstacle_tightening": -0.01}, "obstacle_tightening"),
         ({"tightening_steps": 0}, "tightening_steps"),
+        ({"tube_start": 0.1}, "tube_start"),
+        ({"tube_ramp_steps": 0}, "tube_ramp_steps"),
+        ({"brake_periods": 70}, "brake_periods"),
+        ({"max_du": 0.0}, "max_du"),
+        ({"guidance_speed": -1.0}, "guidance_speed"),
+        ({"compute_budget": 0.0}, "compute_budget"),
     ],
 )
 def test_config_errors_name_the_field(changes: dict[str, object], field: str) -> None:
@@ -241,28 +348,6 @@ def test_config_vectors_are_stored_as_tuples() -> None:
     config = MPCConfig(r_min=np.array([-1.0, -2.0, 0.0]))
     assert config.r_min == (-1.0, -2.0, 0.0)
     assert config == MPCConfig(r_min=(-1, -2, 0))
-
-
-def test_infeasible_period_from_a_neighbour_recovers_away_from_it() -> None:
-    config = CONFIG
-    mpc = MPCController(config, [BOX], 0)
-    state = PointMass(np.array([0.0, 0.0, 1.0]), np.zeros(3), config.Ts)
-    mpc.reset(state.p, state.v)
-    ref = np.tile([0.5, -1.0, 1.5], (config.N, 1))
-    previous = mpc.step(0.0, state.p, state.v, ref)
-    state.advance(previous.u)
-    # A neighbour reported on top of us for the whole horizon: no input clears D in time, so
-    # the recovery level shrinks its box to what the thrust limits can clear and flies out.
-    intruder = NeighbourPlan(1, config.Ts, np.tile(state.p, (config.N + 1, 1)))
-    out = mpc.step(config.Ts, state.p, state.v, ref, [intruder])
-    assert out.stats.status == "infeasible"
-    assert out.stats.fallback == "infeasible/recovered-8"
-    assert_thrust_within_limits(out, config)
-    gap = np.abs(out.predicted - state.p).max(axis=1)  # rectangular separation per step
-    assert np.all(np.diff(gap[1:]) > 0.0)  # moving away at every predicted step
-    state.advance(out.u)
-    out = mpc.step(2 * config.Ts, state.p, state.v, ref)
-    assert out.stats.fallback is None and out.stats.status == "optimal"
 
 
 def test_detection_radius_and_stride_select_the_constrained_boxes() -> None:

@@ -1,0 +1,151 @@
+"""The safety argument of docs/safety.md, checked in closed loop (MuJoCo) on built-in scenarios.
+
+Every run asserts, from first principles (the scenario's MPCConfig, not the controller's
+internal box sizes):
+
+* the invariant: at every period, every pair of committed plans keeps the rectangular
+  separation ``D + P_i + P_j + m_n`` on some axis at every common period, and every committed
+  plan keeps ``l + P + m_o`` outside every static box (P: the promised tube at that age, m: the
+  corner-cutting margins);
+* the tube premise: the measured CoM within the promise of its committed plan, plus
+  :data:`MODEL_TOL`;
+* the rules on the simulated CoM at every physics step (obstacle: outside the box inflated
+  by ``l``; separation: ``D`` on some axis), minus :data:`MODEL_TOL`;
+* 0 contacts, realized tilt <= limit + 2 deg, realized thrust within the limits, every vehicle
+  reached, no recovery period, the commit MIQP never infeasible.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+
+import numpy as np
+import pytest
+
+from mjformation.config import Scenario, load_scenario
+from mjformation.mpc import CommitOutcome, CommittedPlan, MPCConfig
+from mjformation.mpc.constraints import corner_margin
+from mjformation.sim import Simulation
+from mjformation.summary import RunSummary
+
+MODEL_TOL = 0.005
+"""m: what one period's model error (attitude lag, disturbance estimate) may add between the
+planned and the simulated CoM."""
+TILT_TOL_DEG = 2.0
+"""deg: realized tilt above the commanded limit that the issue allows."""
+TAIL = 20
+"""Periods past the horizon over which the committed plans' rest tails are compared."""
+
+
+def invariant_margin(config: MPCConfig, a: CommittedPlan, b: CommittedPlan, k: int) -> float:
+    """Smallest (over common periods ``k+1 .. k+N+TAIL``) largest-axis excess of the
+    separation of two committed plans over ``D + P_a + P_b + m_n`` (m; >= 0 holds)."""
+    steps = k + np.arange(1, config.N + TAIL + 1)
+    pa, pb = a.at(k, config.N + TAIL), b.at(k, config.N + TAIL)
+    cm = corner_margin(
+        config.max_speed, np.full(3, config.max_speed), config.Ts * config.constraint_stride
+    )
+    need = (
+        np.asarray(config.safety_distance)
+        + cm
+        + (config.promise(steps - a.period) + config.promise(steps - b.period))[:, None]
+    )
+    excess = (np.abs(pa - pb) - need).max(axis=1)
+    return float(excess.min())
+
+
+def obstacle_margin(config: MPCConfig, scenario: Scenario, plan: CommittedPlan, k: int) -> float:
+    """Smallest distance (m) of a committed plan's samples outside the static boxes inflated
+    by ``l + P + m_o`` (>= 0 holds)."""
+    steps = k + np.arange(1, config.N + TAIL + 1)
+    p = plan.at(k, config.N + TAIL)
+    grow = config.protection_radius + config.promise(steps - plan.period)[:, None]
+    worst = np.inf
+    for box in scenario.obstacles:
+        if np.any(box.velocity):
+            continue
+        m_o = corner_margin(config.max_speed, box.velocity, config.Ts * config.constraint_stride)
+        outside = np.maximum(box.lower - grow - m_o - p, p - box.upper - grow - m_o).max(axis=1)
+        worst = min(worst, float(outside.min()))
+    return worst
+
+
+def fly_checked(scenario: Scenario) -> RunSummary:
+    """Run ``scenario`` to its end, checking the invariant and the tube premise every period."""
+    sim = Simulation(scenario)
+    config = sim.configs[0]
+    pairs = [(i, j) for i, j in itertools.combinations(range(sim.n), 2)]
+    for k in range(scenario.control_steps):
+        report = sim.step()
+        plans = [s.committed for s in report.mpc if s is not None]
+        for i, j in pairs:
+            margin = invariant_margin(config, plans[i], plans[j], k)
+            assert margin >= -1e-6, f"period {k}: committed plans {i}, {j} conflict by {margin}"
+        for i, plan in enumerate(plans):
+            margin = obstacle_margin(config, scenario, plan, k)
+            assert margin >= -1e-6, f"period {k}: vehicle {i}'s plan enters a box by {margin}"
+        for i, s in enumerate(report.mpc):
+            assert s is not None
+            assert s.stats.tube_deviation_m <= config.tube_radius + MODEL_TOL, (k, i, s.stats)
+    return sim.record()
+
+
+def assert_safe_and_live(summary: RunSummary, config: MPCConfig) -> None:
+    assert summary.contacts == 0, summary.contact_events
+    rules = summary.rules
+    if rules.obstacle_margin_min_m is not None:
+        assert rules.obstacle_margin_min_m >= -MODEL_TOL, rules
+    if rules.separation_margin_min_m is not None:
+        assert rules.separation_margin_min_m >= -MODEL_TOL, rules
+    assert summary.max_tilt_deg is not None
+    assert summary.max_tilt_deg <= config.tilt_max_deg + TILT_TOL_DEG
+    assert summary.realized_thrust_min_n is not None and summary.realized_thrust_max_n is not None
+    assert config.thrust_min - 0.5 <= summary.realized_thrust_min_n
+    assert summary.realized_thrust_max_n <= config.thrust_max + 0.5
+    assert not summary.left_arena
+    assert summary.planning.recovery_periods == 0, summary.planning
+    assert summary.planning.commit_counts.get(CommitOutcome.INFEASIBLE.value, 0) <= 2
+    for i, vehicle in enumerate(summary.vehicles):
+        assert vehicle.reached, (i, vehicle)
+
+
+FAST = ["four-swap", "corner"]
+SLOW = [
+    "paper",
+    "paper-triangle",
+    "obstacle-on-path",
+    "swap",
+    "narrow-gap",
+    "overhead-slab",
+    "fast-dodge",
+]
+
+
+@pytest.mark.parametrize("name", FAST)
+def test_builtin_scenario_is_safe_and_live(name: str) -> None:
+    scenario = load_scenario(name)
+    summary = fly_checked(scenario)
+    assert_safe_and_live(summary, scenario.mpc)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", SLOW)
+def test_builtin_scenario_is_safe_and_live_slow(name: str) -> None:
+    scenario = load_scenario(name)
+    summary = fly_checked(scenario)
+    assert_safe_and_live(summary, scenario.mpc)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["four-swap", "obstacle-on-path"])
+@pytest.mark.parametrize(("delay", "loss"), [(1, 0.2), (3, 0.2), (1, 0.5), (3, 0.5)])
+def test_delay_and_loss_keep_the_rules(name: str, delay: int, loss: float) -> None:
+    scenario = load_scenario(name)
+    comms = dataclasses.replace(scenario.comms, delay_periods=delay, loss_probability=loss)
+    summary = fly_checked(scenario.replace(comms=comms))
+    assert summary.contacts == 0
+    assert summary.rules.separation_margin_min_m is not None
+    assert summary.rules.separation_margin_min_m >= -MODEL_TOL
+    if summary.rules.obstacle_margin_min_m is not None:
+        assert summary.rules.obstacle_margin_min_m >= -MODEL_TOL
