@@ -86,8 +86,12 @@ def _run(args: argparse.Namespace) -> int:
 
     # Imported here so that `mjformation scenarios` and input errors answer at once.
     from mjformation.sim import Simulation
+    from mjformation.world import steps_per_period
 
-    sim = Simulation(scenario, seed=args.seed)
+    # One logged state per control period: memory grows by ~25 kB per simulated second; the
+    # summary's extrema still cover every physics step.
+    per_period = steps_per_period(scenario.physics_step, scenario.control_period)
+    sim = Simulation(scenario, seed=args.seed, log_every=per_period)
     recorder = None
     if args.video is not None:
         from mjformation.render import RenderError, VideoRecorder

@@ -48,10 +48,11 @@ from mjformation.metrics import (
     rms,
     thrust_tilt_deg,
 )
-from mjformation.mpc import CommitSchedule, MPCController, MPCStep, SolveStats
+from mjformation.mpc import CommitSchedule, MPCController, MPCStep
 from mjformation.progress import VehicleProgress, vehicle_progress
 from mjformation.rules import RuleMeter, mutual_pairs
-from mjformation.summary import ContactRecord, PlanningStats, RunSummary
+from mjformation.simlog import Recorder, SimLog
+from mjformation.summary import ContactRecord, PlanningTally, RunSummary
 from mjformation.vehicle.attitude import thrust_and_attitude
 from mjformation.vehicle.inner_loop import InnerLoop
 from mjformation.world import World, build_world
@@ -125,73 +126,6 @@ class PeriodReport:
     new_contacts: int
 
 
-@dataclass(frozen=True)
-class SolveRecord:
-    """One vehicle's planning in one period.
-
-    Attributes:
-        time: control time (s).
-        vehicle: vehicle index.
-        stats: what the planning did.
-    """
-
-    time: float
-    vehicle: int
-    stats: SolveStats
-
-
-@dataclass(frozen=True)
-class SimLog:
-    """Arrays of a run. T = recorded physics steps, K = control periods, n vehicles, P pairs.
-
-    Attributes:
-        time: (T,) time of each recorded state (s).
-        position: (T, n, 3) CoM positions, world frame (m).
-        velocity: (T, n, 3) CoM velocities, world frame (m/s).
-        quaternion: (T, n, 4) attitudes, body to world (w, x, y, z).
-        tilt_deg: (T, n) realized inclination of the body z axis (deg).
-        target: (T, n, 3) desired CoM positions ``r_d + rho_i (+ shift)`` or the position
-            overrides (m).
-        disturbance: (T, n, 3) external force applied during the step, world frame (N).
-        clearance_obstacle: (T, n) vehicle-obstacle clearance (m), capped at ``distmax``.
-        clearance_vehicles: (T, P) vehicle-pair clearance (m), capped at ``distmax``.
-        pairs: the vehicle pairs (i, j), i < j, of ``clearance_vehicles``.
-        distmax: the clearance cap (m).
-        control_time: (K,) start of each control period (s).
-        thrust_vector: (K, n, 3) commanded thrust vector f, world frame (N).
-        commanded_thrust: (K, n) ``|f|`` (N).
-        commanded_tilt_deg: (K, n) inclination of f (deg); nan under rotor overrides.
-    """
-
-    time: NDArray[np.float64]
-    position: NDArray[np.float64]
-    velocity: NDArray[np.float64]
-    quaternion: NDArray[np.float64]
-    tilt_deg: NDArray[np.float64]
-    target: NDArray[np.float64]
-    disturbance: NDArray[np.float64]
-    clearance_obstacle: NDArray[np.float64]
-    clearance_vehicles: NDArray[np.float64]
-    pairs: list[tuple[int, int]]
-    distmax: float
-    control_time: NDArray[np.float64]
-    thrust_vector: NDArray[np.float64]
-    commanded_thrust: NDArray[np.float64]
-    commanded_tilt_deg: NDArray[np.float64]
-
-    def tracking_error(self) -> NDArray[np.float64]:
-        """(T, n) distance of each CoM from its target (m)."""
-        return np.asarray(np.linalg.norm(self.position - self.target, axis=-1))
-
-    def formation_error(self) -> NDArray[np.float64]:
-        """(T, n, 3) shape error: each vehicle's position relative to the formation centroid,
-        minus the same for the targets (m). Zero when the formation holds its shape, wherever
-        the structure is."""
-        actual = self.position - self.position.mean(axis=1, keepdims=True)
-        desired = self.target - self.target.mean(axis=1, keepdims=True)
-        return np.asarray(actual - desired)
-
-
 @dataclass
 class _PeriodMeasures:
     """Running minima over one period's physics steps, and its new contacts."""
@@ -217,6 +151,9 @@ class Simulation:
         scenario: a validated scenario.
         seed: seed of every random draw (message loss, gusts); None = ``scenario.seed``.
         distmax: clearance cap (m), see :class:`~mjformation.metrics.ClearanceMeter`.
+        log_every: record the state every this-many physics steps (1: every step; memory
+            then grows by about 1 MB per simulated second for three vehicles). The summary's
+            extrema and rule margins cover every step whatever the rate.
 
     Attributes:
         scenario: the scenario.
@@ -228,13 +165,18 @@ class Simulation:
         pairs: vehicle pairs (i, j), i < j, of the vehicle clearances.
         predictions: each vehicle's latest predicted CoM trajectory (N+1, 3), m (for video).
         contact_events: every contact event so far.
-        solves: every MPC solve so far.
+        planning: running statistics of every vehicle's planning.
     """
 
     def __init__(
-        self, scenario: Scenario, seed: int | None = None, distmax: float = DEFAULT_DISTMAX
+        self,
+        scenario: Scenario,
+        seed: int | None = None,
+        distmax: float = DEFAULT_DISTMAX,
+        log_every: int = 1,
     ) -> None:
         self.scenario = scenario
+        self.log_every = log_every
         self.seed = scenario.seed if seed is None else int(seed)
         self.world: World = build_world(
             list(scenario.initial_positions()),
@@ -286,7 +228,7 @@ class Simulation:
         self.predictions: list[NDArray[np.float64]] = [
             np.tile(self.world.position(i), (self.configs[i].N + 1, 1)) for i in range(self.n)
         ]
-        self.solves: list[SolveRecord] = []
+        self.planning = PlanningTally()
         cfg = self.configs[0]
         self.rules = RuleMeter(
             self.scenario.obstacles,
@@ -302,10 +244,10 @@ class Simulation:
         )
         self._left_arena = np.zeros(self.n, dtype=bool)
         self._realized_range = (np.full(self.n, np.inf), np.full(self.n, -np.inf))
-        self._trail: list[NDArray[np.float64]] = []
         self.wall_time_s = 0.0
-        self._steps: dict[str, list[NDArray[np.float64]]] = {key: [] for key in _STEP_KEYS}
-        self._periods: dict[str, list[NDArray[np.float64]]] = {key: [] for key in _PERIOD_KEYS}
+        self.recorder = Recorder(
+            self.n, list(self.pairs), self.clearance_meter.distmax, self.log_every
+        )
 
     @property
     def time(self) -> float:
@@ -316,7 +258,7 @@ class Simulation:
         """Each vehicle's flown CoM path (K + 1, 3), world frame (m), oldest first: its
         position at the start of every control period so far, then now (for video)."""
         now = self.world.data.qpos[self._pos_idx]
-        path = np.array([*self._trail, now])
+        path = np.concatenate([self.recorder.trail(), now[None]])
         return [path[:, i] for i in range(self.n)]
 
     @property
@@ -344,7 +286,7 @@ class Simulation:
             t + np.arange(self.world.steps_per_period, dtype=float) * self.world.physics_step
         )
         formation = self.formation if o.shift is None else self.formation.with_shift(o.shift)
-        self._trail.append(self.world.data.qpos[self._pos_idx])
+        self.recorder.period_start(self.world.data.qpos[self._pos_idx])
         mpc_steps, commands, thrust_vectors = self._plan(t, formation, o)
         targets = self._targets(formation, o, step_times)
         period = self._substeps(step_times, commands, o, targets)
@@ -352,10 +294,7 @@ class Simulation:
         tilt = np.array([thrust_tilt_deg(f) for f in thrust_vectors])
         if o.rotor_thrusts is not None:
             tilt[:] = np.nan
-        self._periods["control_time"].append(np.array(t))
-        self._periods["thrust_vector"].append(thrust_vectors)
-        self._periods["commanded_thrust"].append(thrust)
-        self._periods["commanded_tilt_deg"].append(tilt)
+        self.recorder.period(t, thrust_vectors, thrust, tilt)
         self.k += 1
         self.wall_time_s += time.perf_counter() - wall_start
         return PeriodReport(
@@ -444,16 +383,16 @@ class Simulation:
             np.maximum(self._realized_range[1], total, out=self._realized_range[1])
             clear = self.clearance_meter.measure()
             measures.add(clear, self.contacts.update(state_time))
-            rec = self._steps
-            rec["time"].append(np.array(state_time))
-            rec["position"].append(position)
-            rec["velocity"].append(velocity)
-            rec["quaternion"].append(quaternion)
-            rec["tilt_deg"].append(quaternion_tilt_deg(quaternion))
-            rec["target"].append(targets[:, s_idx])
-            rec["disturbance"].append(push)
-            rec["clearance_obstacle"].append(clear.obstacle)
-            rec["clearance_vehicles"].append(clear.vehicles)
+            self.recorder.state(
+                state_time,
+                position,
+                velocity,
+                quaternion,
+                quaternion_tilt_deg(quaternion),
+                targets[:, s_idx],
+                push,
+                clear,
+            )
         self._realized_thrust = realized / step_times.size
         return measures
 
@@ -507,7 +446,7 @@ class Simulation:
                 t, self.world.position(i), self.world.velocity(i), reference, inbox[i], realized
             )
             steps.append(s)
-            self.solves.append(SolveRecord(t, i, s.stats))
+            self.planning.add(s.stats)
         for i, s in enumerate(steps):
             self.predictions[i] = s.predicted
             self.bus.send(self.controllers[i].broadcast(t))
@@ -572,30 +511,8 @@ class Simulation:
 
     @property
     def log(self) -> SimLog:
-        """The run so far as arrays (copied)."""
-        n, p = self.n, len(self.pairs)
-
-        def stack(rec: dict[str, list[NDArray[np.float64]]], key: str, shape: tuple[int, ...]):
-            return np.array(rec[key]) if rec[key] else np.zeros((0, *shape))
-
-        s, c = self._steps, self._periods
-        return SimLog(
-            time=stack(s, "time", ()),
-            position=stack(s, "position", (n, 3)),
-            velocity=stack(s, "velocity", (n, 3)),
-            quaternion=stack(s, "quaternion", (n, 4)),
-            tilt_deg=stack(s, "tilt_deg", (n,)),
-            target=stack(s, "target", (n, 3)),
-            disturbance=stack(s, "disturbance", (n, 3)),
-            clearance_obstacle=stack(s, "clearance_obstacle", (n,)),
-            clearance_vehicles=stack(s, "clearance_vehicles", (p,)),
-            pairs=list(self.pairs),
-            distmax=self.clearance_meter.distmax,
-            control_time=stack(c, "control_time", ()),
-            thrust_vector=stack(c, "thrust_vector", (n, 3)),
-            commanded_thrust=stack(c, "commanded_thrust", (n,)),
-            commanded_tilt_deg=stack(c, "commanded_tilt_deg", (n,)),
-        )
+        """The run so far as arrays (copied), at the recording rate (see ``log_every``)."""
+        return self.recorder.log()
 
     def record(self) -> RunSummary:
         """The run's typed summary (see :class:`~mjformation.summary.RunSummary`).
@@ -620,12 +537,12 @@ class Simulation:
             contact_events=tuple(
                 ContactRecord(e.time, e.vehicle, e.other) for e in self.contacts.events
             ),
-            min_clearance_obstacle_m=_min(log.clearance_obstacle),
-            min_clearance_vehicles_m=_min(log.clearance_vehicles),
+            min_clearance_obstacle_m=_min(self.recorder.extrema.clearance_obstacle),
+            min_clearance_vehicles_m=_min(self.recorder.extrema.clearance_vehicles),
             clearance_cap_m=self.clearance_meter.distmax,
             rules=self.rules.margins(),
             left_arena=tuple(int(i) for i in np.flatnonzero(self._left_arena)),
-            max_tilt_deg=_max(log.tilt_deg),
+            max_tilt_deg=_max(self.recorder.extrema.tilt_deg),
             max_commanded_tilt_deg=_max(log.commanded_tilt_deg),
             tilt_limit_deg=cfg.tilt_max_deg,
             thrust_command_min_n=_min(log.commanded_thrust),
@@ -636,7 +553,7 @@ class Simulation:
             tracking_rms_error_m=_finite(rms(log.tracking_error()[settled])),
             settle_s=self.scenario.settle_s,
             vehicles=self._progress(log),
-            planning=PlanningStats.of([r.stats for r in self.solves], cfg.budget),
+            planning=self.planning.stats(cfg.budget),
             messages_sent=self.bus.sent,
             messages_lost=self.bus.lost,
             wall_time_s=self.wall_time_s,
@@ -656,20 +573,6 @@ class Simulation:
             idx = np.zeros(0, dtype=np.int64)
         error = log.tracking_error()[idx]
         return tuple(vehicle_progress(log.time[idx], error[:, i]) for i in range(self.n))
-
-
-_STEP_KEYS = (
-    "time",
-    "position",
-    "velocity",
-    "quaternion",
-    "tilt_deg",
-    "target",
-    "disturbance",
-    "clearance_obstacle",
-    "clearance_vehicles",
-)
-_PERIOD_KEYS = ("control_time", "thrust_vector", "commanded_thrust", "commanded_tilt_deg")
 
 
 def _checked(value: ArrayLike, shape: tuple[int, ...], name: str) -> NDArray[np.float64]:

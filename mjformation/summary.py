@@ -10,11 +10,11 @@ from __future__ import annotations
 
 import dataclasses
 from collections import Counter
-from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from mjformation.mpc import SolveStats
 from mjformation.progress import VehicleProgress
@@ -33,7 +33,7 @@ class Percentiles:
     max: float
 
     @classmethod
-    def of(cls, values: Sequence[float]) -> Percentiles:
+    def of(cls, values: NDArray[np.float64]) -> Percentiles:
         """The percentiles of ``values``."""
         a = np.asarray(values, dtype=float)
         if a.size == 0:
@@ -69,21 +69,48 @@ class PlanningStats:
     nodes_max: int
     max_tube_deviation_m: float
 
-    @classmethod
-    def of(cls, stats: Sequence[SolveStats], budget_s: float) -> PlanningStats:
-        """The statistics of the per-period ``stats`` against the compute budget (s)."""
-        times = [s.compute_time_s for s in stats]
-        return cls(
-            periods=len(stats),
-            status_counts=dict(sorted(Counter(s.status.value for s in stats).items())),
-            source_counts=dict(sorted(Counter(s.source.value for s in stats).items())),
-            commit_counts=dict(sorted(Counter(s.commit.value for s in stats).items())),
-            recovery_periods=sum(1 for s in stats if s.recovery),
-            deadline_misses=sum(1 for t in times if t > budget_s),
+
+class PlanningTally:
+    """Running counts of every vehicle-period's planning: constant memory per period (one
+    float for its compute time), the rest counters."""
+
+    def __init__(self) -> None:
+        self.status: Counter[str] = Counter()
+        self.source: Counter[str] = Counter()
+        self.commit: Counter[str] = Counter()
+        self.recovery = 0
+        self.nodes_max = 0
+        self.tube_max = 0.0
+        self._times = np.zeros(1024)
+        self._count = 0
+
+    def add(self, stats: SolveStats) -> None:
+        """Count one vehicle-period."""
+        self.status[stats.status.value] += 1
+        self.source[stats.source.value] += 1
+        self.commit[stats.commit.value] += 1
+        self.recovery += int(stats.recovery)
+        self.nodes_max = max(self.nodes_max, stats.nodes)
+        self.tube_max = max(self.tube_max, stats.tube_deviation_m)
+        if self._count == self._times.size:
+            self._times = np.concatenate([self._times, np.zeros_like(self._times)])
+        self._times[self._count] = stats.compute_time_s
+        self._count += 1
+
+    def stats(self, budget_s: float) -> PlanningStats:
+        """The statistics so far against the compute budget ``budget_s`` (s)."""
+        times = self._times[: self._count]
+        return PlanningStats(
+            periods=self._count,
+            status_counts=dict(sorted(self.status.items())),
+            source_counts=dict(sorted(self.source.items())),
+            commit_counts=dict(sorted(self.commit.items())),
+            recovery_periods=self.recovery,
+            deadline_misses=int(np.count_nonzero(times > budget_s)),
             budget_s=budget_s,
-            compute_ms=Percentiles.of([1e3 * t for t in times]),
-            nodes_max=max((s.nodes for s in stats), default=0),
-            max_tube_deviation_m=max((s.tube_deviation_m for s in stats), default=0.0),
+            compute_ms=Percentiles.of(1e3 * times),
+            nodes_max=self.nodes_max,
+            max_tube_deviation_m=self.tube_max,
         )
 
 
