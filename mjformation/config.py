@@ -37,7 +37,6 @@ from mjformation.scenario.settings import (
     CommsSettings,
     RotorFault,
     SensorSettings,
-    SolverSettings,
     VehicleSettings,
     VideoSettings,
 )
@@ -56,7 +55,6 @@ __all__ = [
     "Scenario",
     "ScenarioError",
     "SensorSettings",
-    "SolverSettings",
     "StepForce",
     "VehicleSettings",
     "VideoSettings",
@@ -81,14 +79,13 @@ class Scenario:
         obstacles: boxes in the world (static or moving).
         disturbances: external forces on the vehicles.
         comms: communication settings.
-        mpc: every vehicle's MPC and branch-and-bound settings (TOML ``[mpc]``, the limits in
-            ``[solver]``, ``vehicles.protection_radius``; ``Ts`` is ``control_period``, kept
-            only here); ``mass`` is the default, the simulation passes the compiled model's to
+        mpc: every vehicle's MPC and branch-and-bound settings (TOML ``[mpc]``, ``[solver]``,
+            ``vehicles.protection_radius``; ``Ts`` is ``control_period``, kept only here);
+            ``mass`` is the default, the simulation passes the compiled model's to
             :meth:`mpc_config`.
         video: video settings.
         sensors: measurement noise fed to the MPC (TOML ``[sensors]``).
         rotor_faults: motors delivering part of their thrust (TOML ``[[rotor_faults]]``).
-        solver: node solver, compute budget and determinism (TOML ``[solver]``).
         duration: simulated time (s).
         physics_step: MuJoCo time step (s), divides ``control_period``.
         settle_s: time after which formation errors are scored (s); none are when it is
@@ -109,7 +106,6 @@ class Scenario:
     video: VideoSettings = dataclasses.field(default_factory=VideoSettings)
     sensors: SensorSettings = dataclasses.field(default_factory=SensorSettings)
     rotor_faults: tuple[RotorFault, ...] = ()
-    solver: SolverSettings = dataclasses.field(default_factory=SolverSettings)
     duration: float = 30.0
     physics_step: float = DEFAULT_PHYSICS_STEP
     settle_s: float = 10.0
@@ -127,12 +123,6 @@ class Scenario:
     def control_period(self) -> float:
         """Ts (s): the MPC's period, ``mpc.Ts``."""
         return self.mpc.Ts
-
-    @property
-    def compute_budget(self) -> float:
-        """Wall-clock budget per vehicle per period (s): ``solver.compute_budget`` or Ts."""
-        budget = self.solver.compute_budget
-        return self.control_period if budget is None else budget
 
     @property
     def n_vehicles(self) -> int:
@@ -239,7 +229,6 @@ def _parse(data: dict[str, Any], file: str, stem: str) -> Scenario:
         video=sections.read_video(top.table("video")),
         sensors=sections.read_sensors(top.table("sensors")),
         rotor_faults=sections.read_rotor_faults(top.tables("rotor_faults")),
-        solver=sections.read_solver(solver),
         duration=top.number("duration"),
         physics_step=top.number("physics_step", DEFAULT_PHYSICS_STEP),
         settle_s=top.number("settle_s", 10.0),

@@ -15,7 +15,6 @@ from mjformation.config import (
     RotorFault,
     ScenarioError,
     SensorSettings,
-    SolverSettings,
     builtin_scenarios,
     load_scenario,
 )
@@ -28,7 +27,17 @@ DOCS = Path(__file__).resolve().parents[1] / "docs" / "scenarios.md"
 
 
 def test_builtins_are_the_four_scenarios() -> None:
-    assert builtin_scenarios() == ["obstacle-on-path", "paper", "paper-triangle", "swap"]
+    assert builtin_scenarios() == [
+        "corner",
+        "fast-dodge",
+        "four-swap",
+        "narrow-gap",
+        "obstacle-on-path",
+        "overhead-slab",
+        "paper",
+        "paper-triangle",
+        "swap",
+    ]
     for name in builtin_scenarios():
         assert load_scenario(name).name == name
 
@@ -241,7 +250,7 @@ def test_neighbour_must_be_another_vehicle(tmp_path: Path) -> None:
 
 
 def test_unknown_builtin_lists_the_builtins() -> None:
-    with pytest.raises(ScenarioError, match=r"no such built-in scenario; allowed: \['obstacle"):
+    with pytest.raises(ScenarioError, match=r"no such built-in scenario; allowed: \['corner"):
         load_scenario("papers")
 
 
@@ -438,7 +447,7 @@ def test_gust_pulse_count_is_bounded_before_drawing(tmp_path: Path) -> None:
 
 
 def test_mpc_size_bounds(tmp_path: Path) -> None:
-    for n, why in (("20000", "lower N"), ("2000", "lower N"), ("400\nM = 400", "N M <= 100000")):
+    for n, why in (("20000", "lower N"), ("2000", "lower N"), ("1000\nM = 200", "N M <= 100000")):
         _rejects(tmp_path, PAPER.replace("N = 70\nM = 5", f"N = {n}"), "mpc.N", why)
     assert _load(tmp_path, PAPER.replace("N = 70", "N = 500")).mpc.N == 500
     _rejects(
@@ -513,10 +522,16 @@ def test_sensors_faults_and_solver_settings(tmp_path: Path) -> None:
     s = _load(tmp_path, text)
     assert s.sensors == SensorSettings(0.01, 0.05)
     assert s.rotor_faults == (RotorFault(2, 3, 0.7),)
-    assert s.solver == SolverSettings("daqp", 0.01, True) and s.compute_budget == 0.01
+    assert (s.mpc.node_solver, s.mpc.compute_budget, s.mpc.deterministic) == ("daqp", 0.01, True)
+    assert s.mpc.budget == 0.01
     paper = load_scenario("paper")
     assert paper.sensors == SensorSettings() and paper.rotor_faults == ()
-    assert paper.solver == SolverSettings() and paper.compute_budget == paper.control_period
+    assert (paper.mpc.node_solver, paper.mpc.deterministic, paper.mpc.compute_budget) == (
+        "auto",
+        True,
+        None,
+    )
+    assert paper.mpc.budget == paper.control_period
 
 
 @pytest.mark.parametrize(
@@ -558,10 +573,10 @@ def test_solver_settings_reject_bad_values(tmp_path: Path) -> None:
         return PAPER.replace("gap_tol = 1e-6", "gap_tol = 1e-6\n" + extra)
 
     _rejects(tmp_path, solver('node_solver = "gurobi"'), "solver.node_solver", "'daqp'")
-    _rejects(tmp_path, solver("compute_budget = 0.0"), "solver.compute_budget", "> 0")
-    _rejects(tmp_path, solver("time_limit = 0.5"), "solver.time_limit", "deterministic = false")
-    s = _load(tmp_path, solver("time_limit = 0.5\ndeterministic = false"))
-    assert s.mpc.time_limit == 0.5 and not s.solver.deterministic
+    message = _rejects(tmp_path, solver("compute_budget = 0.0"), "mpc", "solver.compute_budget")
+    assert "MPCConfig.compute_budget must be > 0" in message
+    _rejects(tmp_path, solver("deterministic = 1"), "solver.deterministic", "true or false")
+    assert not _load(tmp_path, solver("deterministic = false")).mpc.deterministic
 
 
 def test_domain_errors_are_reported_at_their_toml_path(tmp_path: Path) -> None:

@@ -17,6 +17,8 @@ from mjformation.errors import FieldError
 from mjformation.mpc.model import PredictionModel
 from mjformation.scenario import limits
 
+NODE_SOLVERS = ("auto", "daqp", "osqp")
+
 if TYPE_CHECKING:
     from mjformation.config import Scenario
 
@@ -146,6 +148,10 @@ def check_mpc_size(s: Scenario) -> None:
             f"<= {extent / c.Ts:.6g} m/s: the corner-cutting margins grow with max_speed x Ts "
             f"and beyond the arena's smallest side ({extent:.6g} m) no plan is feasible",
         )
+    if c.node_solver not in NODE_SOLVERS:  # MPCConfig does not check it (yet)
+        raise FieldError(
+            "solver.node_solver", f"got {c.node_solver!r}", f"one of {list(NODE_SOLVERS)}"
+        )
     total = limits.rotors_total_thrust()
     if c.thrust_max > total:
         raise FieldError(
@@ -153,12 +159,6 @@ def check_mpc_size(s: Scenario) -> None:
             f"{c.thrust_max} N is more than the rotors give: {limits.rotor_count()} x "
             f"{total / limits.rotor_count():g} N = {total:g} N (quadrotor.xml ctrlrange)",
             f"<= {total:g} N",
-        )
-    if s.solver.deterministic and c.time_limit is not None:
-        raise FieldError(
-            "solver.time_limit",
-            "a wall-clock limit while solver.deterministic = true",
-            "no time_limit, or solver.deterministic = false",
         )
 
 

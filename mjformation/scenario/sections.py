@@ -23,7 +23,6 @@ from mjformation.scenario.settings import (
     CommsSettings,
     RotorFault,
     SensorSettings,
-    SolverSettings,
     VehicleSettings,
     VideoSettings,
 )
@@ -32,8 +31,9 @@ from mjformation.scenario.table import Table, join, kind
 REFERENCE_TYPES = ("spiral", "line", "waypoints", "hover")
 DISTURBANCE_TYPES = ("constant", "step", "gusts")
 MPC_DEFAULTS: dict[str, Any] = {f.name: f.default for f in dataclasses.fields(MPCConfig)}
+_SOLVER_KEYS = ("node_limit", "gap_tol", "compute_budget", "deterministic", "node_solver")
 _MPC_PATHS = {"Ts": "control_period", "protection_radius": "vehicles.protection_radius"} | {
-    k: f"solver.{k}" for k in ("node_limit", "gap_tol", "time_limit")
+    k: f"solver.{k}" for k in _SOLVER_KEYS
 }
 """TOML path of the ``MPCConfig`` fields that do not live in ``[mpc]``."""
 _NOT_IN_FILES = ("mass", "g")
@@ -43,8 +43,10 @@ _BY_TYPE: dict[Any, Callable[[Table, str, Any], Any]] = {
     float: Table.number,
     int: Table.integer,
     bool: Table.boolean,
+    str: Table.string,
     tuple[float, float, float]: Table.vector,
     float | None: Table.number,
+    int | None: Table.integer,
 }
 """Getter of each annotated ``MPCConfig`` field type."""
 _MPC_ALLOWED = "values MPCConfig accepts (docs/scenarios.md); " + ", ".join(
@@ -172,34 +174,32 @@ def read_comms(tab: Table) -> CommsSettings:
     return settings
 
 
-def _mpc_fields(tab: Table) -> dict[str, Any]:
-    """Every ``MPCConfig`` field that lives in ``[mpc]``, read by its annotated type: a new
-    ``MPCConfig`` field is read without a change here."""
+def _mpc_fields(tab: Table, solver: Table) -> dict[str, Any]:
+    """Every ``MPCConfig`` field read from the file, by its annotated type: ``[solver]``'s
+    from that table, the others from ``[mpc]``; a new ``MPCConfig`` field is read without a
+    change here."""
     fields: dict[str, Any] = {}
     for f in dataclasses.fields(MPCConfig):
-        if f.name in _MPC_PATHS or f.name in _NOT_IN_FILES:
+        if f.name in _NOT_IN_FILES or (f.name in _MPC_PATHS and f.name not in _SOLVER_KEYS):
             continue
         hint = _MPC_HINTS[f.name]
         if hint not in _BY_TYPE:
             raise TypeError(f"MPCConfig.{f.name}: no TOML reader for {hint} (add one here)")
-        fields[f.name] = _BY_TYPE[hint](tab, f.name, f.default)
+        source = solver if f.name in _SOLVER_KEYS else tab
+        fields[f.name] = _BY_TYPE[hint](source, f.name, f.default)
     return fields
 
 
 def read_mpc(
     tab: Table, solver: Table, protection_radius: float, control_period: float
 ) -> MPCConfig:
-    """``MPCConfig`` from ``[mpc]``, ``[solver]``'s limits and the two top-level values."""
-    d = MPC_DEFAULTS
-    fields = _mpc_fields(tab)
-    fields |= {
+    """``MPCConfig`` from ``[mpc]``, ``[solver]`` and the two top-level values."""
+    fields = _mpc_fields(tab, solver) | {
         "Ts": control_period,
         "protection_radius": protection_radius,
-        "node_limit": solver.integer("node_limit", d["node_limit"]),
-        "gap_tol": solver.number("gap_tol", d["gap_tol"]),
-        "time_limit": solver.number("time_limit", None),
     }
     tab.close()
+    solver.close()
     try:
         return MPCConfig(**fields)
     except MPCConfigError as exc:
@@ -208,18 +208,6 @@ def read_mpc(
         field = getattr(exc, "field", None)
         path = "mpc" if field is None else _MPC_PATHS.get(field, f"mpc.{field}")
         raise tab.error(path, str(exc), _MPC_ALLOWED) from exc
-
-
-def read_solver(tab: Table) -> SolverSettings:
-    """``[solver]``'s own settings (read after :func:`read_mpc` took the limits)."""
-    with tab.domain():
-        settings = SolverSettings(
-            node_solver=tab.string("node_solver", "auto"),
-            compute_budget=tab.number("compute_budget", None),
-            deterministic=tab.boolean("deterministic", True),
-        )
-    tab.close()
-    return settings
 
 
 def read_video(tab: Table) -> VideoSettings:

@@ -14,7 +14,6 @@ from mjformation.formation import OffsetSwitch, Vec3
 from mjformation.scenario import limits
 
 Z_DATUMS = ("landing", "world")
-NODE_SOLVERS = ("auto", "daqp", "osqp")
 
 
 @dataclass(frozen=True)
@@ -179,29 +178,3 @@ class RotorFault:
                 f"got {self.thrust_scale}",
                 f"a number in [{low}, 1] ({limits.THRUST_SCALE_REASON})",
             )
-
-
-@dataclass(frozen=True)
-class SolverSettings:
-    """How each period's MIQP is solved, beyond the branch-and-bound limits in ``MPCConfig``.
-
-    Attributes:
-        node_solver: QP solver of the branch-and-bound nodes: ``"auto"``, ``"daqp"``, ``"osqp"``.
-        compute_budget: wall-clock budget per vehicle per control period (s); None = one
-            control period. Used only when ``deterministic`` is false.
-        deterministic: True: the node budget alone stops a solve, no decision depends on wall
-            time, so a run is reproducible on any machine.
-    """
-
-    node_solver: str = "auto"
-    compute_budget: float | None = None
-    deterministic: bool = True
-
-    def __post_init__(self) -> None:
-        if self.node_solver not in NODE_SOLVERS:
-            raise FieldError(
-                "node_solver", f"got {self.node_solver!r}", f"one of {list(NODE_SOLVERS)}"
-            )
-        budget = self.compute_budget
-        if budget is not None and not (math.isfinite(budget) and budget > 0.0):
-            raise FieldError("compute_budget", f"got {budget}", "a number > 0 (s)")
