@@ -25,7 +25,6 @@ import pytest
 
 from mjformation.config import Scenario, load_scenario
 from mjformation.mpc import CommitOutcome, CommittedPlan, MPCConfig
-from mjformation.mpc.constraints import corner_margin
 from mjformation.sim import Simulation
 from mjformation.summary import RunSummary
 
@@ -38,14 +37,18 @@ TAIL = 20
 """Periods past the horizon over which the committed plans' rest tails are compared."""
 
 
+def sample_gap_margin(config: MPCConfig, relative_speed: float) -> float:
+    """Per-axis distance (m) two points may close between samples ``constraint_stride`` periods
+    apart at ``relative_speed`` (m/s): each point of a gap is within half of it of a sample."""
+    return relative_speed * config.constraint_stride * config.Ts / 2.0
+
+
 def invariant_margin(config: MPCConfig, a: CommittedPlan, b: CommittedPlan, k: int) -> float:
     """Smallest (over common periods ``k+1 .. k+N+TAIL``) largest-axis excess of the
     separation of two committed plans over ``D + P_a + P_b + m_n`` (m; >= 0 holds)."""
     steps = k + np.arange(1, config.N + TAIL + 1)
     pa, pb = a.at(k, config.N + TAIL), b.at(k, config.N + TAIL)
-    cm = corner_margin(
-        config.max_speed, np.full(3, config.max_speed), config.Ts * config.constraint_stride
-    )
+    cm = sample_gap_margin(config, 2.0 * config.max_speed)
     need = (
         np.asarray(config.safety_distance)
         + cm
@@ -65,7 +68,7 @@ def obstacle_margin(config: MPCConfig, scenario: Scenario, plan: CommittedPlan, 
     for box in scenario.obstacles:
         if np.any(box.velocity):
             continue
-        m_o = corner_margin(config.max_speed, box.velocity, config.Ts * config.constraint_stride)
+        m_o = sample_gap_margin(config, config.max_speed)
         outside = np.maximum(box.lower - grow - m_o - p, p - box.upper - grow - m_o).max(axis=1)
         worst = min(worst, float(outside.min()))
     return worst
