@@ -4,8 +4,10 @@
 
 Runs each scenario (plus ``paper-triangle-lossy``: ``paper-triangle`` with a 1-period message
 delay and 20 % message loss, issue 5's robustness case) in one process on one core, the MPCs
-of the vehicles run one after another, prints a table (contacts, clearances, errors, solve
-time percentiles, real-time factor) and writes every summary to
+of the vehicles run one after another, prints a table (contacts, CoM rule margins,
+clearances, realized and commanded tilt, realized thrust, reached / stalls, recovery periods,
+planning time percentiles against the 20 ms deadline, real-time factor) and writes every
+summary to
 ``benchmarks/results/closed_loop.json``. Rendering is not involved.
 """
 
@@ -49,23 +51,29 @@ def _cell(value: Any, digits: int) -> str:
 
 
 def table(summaries: list[dict[str, Any]]) -> str:
-    """The results as a Markdown table."""
+    """The results as a Markdown table: safety, realized limits, liveness, planning cost."""
     head = (
-        "| scenario | s | contacts | clear. obst. (m) | clear. veh. (m) | tracking RMS (m) "
-        "| formation RMS (m) | max tilt cmd (deg) | thrust cmd (N) | solve p50 / p99 (ms) "
-        "| fallbacks | RTF |"
+        "| scenario | s | contacts | CoM margin obst. / sep. (m) | clear. obst. / veh. (m) "
+        "| tilt realized / cmd (deg) | thrust realized (N) | reached | stalls | recovery "
+        "| planning p50 / p99 / max (ms) | deadline misses | RTF |"
     )
-    rows = [head, "|" + "---|" * 12]
+    rows = [head, "|" + "---|" * 13]
     for s in summaries:
-        t = s["solver"]["time_ms"]
+        plan, rules, vehicles = s["planning"], s["rules"], s["vehicles"]
+        t = plan["compute_ms"]
+        reached = sum(1 for v in vehicles if v["reached"])
         rows.append(
             f"| {s['scenario']} | {s['duration_s']:.0f} | {s['contacts']} "
-            f"| {_cell(s['min_clearance_obstacle_m'], 3)} "
-            f"| {_cell(s['min_clearance_vehicles_m'], 3)} "
-            f"| {_cell(s['tracking_rms_error_m'], 4)} | {_cell(s['formation_rms_error_m'], 4)} "
-            f"| {_cell(s['max_commanded_tilt_deg'], 1)} "
-            f"| {_cell(s['thrust_command_min_n'], 2)}-{_cell(s['thrust_command_max_n'], 2)} "
-            f"| {_cell(t['p50'], 1)} / {_cell(t['p99'], 1)} | {s['solver']['fallbacks']} "
+            f"| {_cell(rules['obstacle_margin_min_m'], 3)} / "
+            f"{_cell(rules['separation_margin_min_m'], 3)} "
+            f"| {_cell(s['min_clearance_obstacle_m'], 3)} / "
+            f"{_cell(s['min_clearance_vehicles_m'], 3)} "
+            f"| {_cell(s['max_tilt_deg'], 1)} / {_cell(s['max_commanded_tilt_deg'], 1)} "
+            f"| {_cell(s['realized_thrust_min_n'], 1)}-{_cell(s['realized_thrust_max_n'], 1)} "
+            f"| {reached}/{len(vehicles)} | {sum(v['stall_events'] for v in vehicles)} "
+            f"| {plan['recovery_periods']} "
+            f"| {_cell(t['p50'], 1)} / {_cell(t['p99'], 1)} / {_cell(t['max'], 1)} "
+            f"| {plan['deadline_misses']} / {plan['periods']} "
             f"| {_cell(s['real_time_factor'], 2)} |"
         )
     return "\n".join(rows)
