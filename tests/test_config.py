@@ -397,8 +397,8 @@ def test_not_utf8_or_binary(tmp_path: Path) -> None:
 def test_huge_and_tiny_numbers(tmp_path: Path) -> None:
     for value in ("1e7", "1e308"):
         text = PAPER.replace("duration = 30.0", f"duration = {value}")
-        message = _rejects(tmp_path, text, "duration", "vehicle steps|the log keeps")
-        assert "physics step of every vehicle" in message
+        message = _rejects(tmp_path, text, "duration", "one state per control period")
+        assert "vehicle periods" in message
     text = PAPER.replace("duration = 30.0", "duration = 1e400")  # TOML reads it as inf
     _rejects(tmp_path, text, "duration", "finite")
     text = PAPER.replace("seed = 0", "seed = 99999999999999999999999")  # beyond int64: fine
@@ -498,7 +498,7 @@ def test_overrides_run_the_file_checks() -> None:
     # 40 s of the spiral climbs to 13 m, above the arena's 12 m: rejected as in the file
     with pytest.raises(ScenarioError, match=r"paper\.toml: reference: .*leaves the arena"):
         paper.with_overrides(duration=40.0)
-    with pytest.raises(ScenarioError, match=r"paper\.toml: duration: .*vehicle steps"):
+    with pytest.raises(ScenarioError, match=r"paper\.toml: duration: .*vehicle periods"):
         paper.with_overrides(duration=1e9)
     with pytest.raises(ScenarioError, match=r"paper\.toml: seed: got -1"):
         paper.with_overrides(seed=-1)

@@ -62,13 +62,13 @@ def check_timing(s: Scenario) -> None:
     duration = _number(s.duration, "duration", f">= control_period = {period} s")
     if duration < period:
         raise FieldError("duration", f"got {duration} s", f">= control_period = {period} s")
-    vehicle_steps = s.n_vehicles * duration / step
-    if vehicle_steps > limits.MAX_VEHICLE_STEPS:
-        longest = limits.MAX_VEHICLE_STEPS * step / s.n_vehicles
+    vehicle_periods = s.n_vehicles * duration / period
+    if vehicle_periods > limits.MAX_VEHICLE_PERIODS:
+        longest = limits.MAX_VEHICLE_PERIODS * period / s.n_vehicles
         raise FieldError(
             "duration",
-            f"{duration} s x {s.n_vehicles} vehicles at physics_step {step} s "
-            f"= {vehicle_steps:.3g} vehicle steps",
+            f"{duration} s x {s.n_vehicles} vehicles at control_period {period} s "
+            f"= {vehicle_periods:.3g} vehicle periods",
             f"<= {longest:.6g} s ({limits.LOG_REASON})",
         )
     settle = _number(s.settle_s, "settle_s", "a number >= 0 (s)", low=-math.inf)

@@ -27,17 +27,19 @@ MAX_STEPS_PER_PERIOD = 1000
 """Physics steps per control period: each one runs every vehicle's attitude loop in Python
 (tens of microseconds), so 1000 steps (20 us at 20 ms) already cost tens of ms per period."""
 
-LOG_BYTES_PER_VEHICLE_STEP = 850
-"""Bytes the simulation log holds per vehicle per physics step (measured with tracemalloc on
-``paper``: 1.27 MB per simulated second for 3 vehicles at 2 ms, 844 B)."""
-MAX_LOG_BYTES = 2 * 1024**3
-"""Memory the run's log may take (B)."""
-MAX_VEHICLE_STEPS = MAX_LOG_BYTES // LOG_BYTES_PER_VEHICLE_STEP
-"""Vehicles x physics steps of one run: ~3.1e6, e.g. 3 vehicles x 2040 s at 2 ms."""
+LOG_BYTES_PER_VEHICLE_PERIOD = 400
+"""Bytes a run's record grows by per vehicle per control period when it logs one state per
+period, as the command line does (measured with tracemalloc on ``paper``, 3 vehicles: 56 kB per
+simulated second, 375 B, the arrays' doubling included). Logging every physics step
+(``Simulation(log_every=1)``) costs about ten times more: the caller's choice."""
+MAX_LOG_BYTES = 1024**3
+"""Memory the run's record may take (B)."""
+MAX_VEHICLE_PERIODS = MAX_LOG_BYTES // LOG_BYTES_PER_VEHICLE_PERIOD
+"""Vehicles x control periods of one run: ~2.7e6, e.g. 3 vehicles x 17900 s at 20 ms."""
 LOG_REASON = (
-    f"the log keeps every physics step of every vehicle (~{LOG_BYTES_PER_VEHICLE_STEP} B each), "
-    f"so vehicles x duration / physics_step is bounded by {MAX_VEHICLE_STEPS:.3g} "
-    f"({MAX_LOG_BYTES / 1024**3:.0f} GiB)"
+    f"the record keeps at least one state per control period per vehicle "
+    f"(~{LOG_BYTES_PER_VEHICLE_PERIOD} B), so vehicles x duration / control_period is bounded "
+    f"by {MAX_VEHICLE_PERIODS:.3g} ({MAX_LOG_BYTES / 1024**3:.0f} GiB)"
 )
 
 # --- MPC size
