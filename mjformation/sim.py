@@ -187,6 +187,11 @@ class Simulation:
         )
         world = self.world
         self.n = world.n_vehicles
+        for fault in scenario.rotor_faults:
+            # The motor delivers thrust_scale of its command: its gain, not its range (the
+            # attitude loop and the command stay unaware; actuator_force shows the truth).
+            actuator = world.vehicles[fault.vehicle].actuator_ids[fault.rotor]
+            world.model.actuator_gainprm[actuator, 0] *= fault.thrust_scale
         self.formation: Formation = scenario.formation()
         self.configs = [scenario.mpc_config(i, mass=world.mass(i)) for i in range(self.n)]
         self.schedule = CommitSchedule.for_bus(self.n, scenario.comms.delay_periods)
@@ -219,6 +224,7 @@ class Simulation:
         self.world.reset()
         self.bus = self.scenario.message_bus(self.seed)
         self.disturbances = self.scenario.disturbance_schedule(self.seed)
+        self._sensor_rng = np.random.default_rng(np.random.SeedSequence([self.seed, 2]))
         self.contacts = ContactMonitor(self.world, self._floor_geom)
         for i, controller in enumerate(self.controllers):
             controller.reset(self.world.position(i), self.world.velocity(i))
@@ -424,6 +430,17 @@ class Simulation:
             forces=None if o.forces is None else _checked(o.forces, (n, 3), "forces"),
         )
 
+    def _measured(self, i: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Vehicle ``i``'s CoM position (m) and velocity (m/s) as its sensors report them:
+        the true ones plus white Gaussian noise (``[sensors]``; drawn only when set)."""
+        position, velocity = self.world.position(i), self.world.velocity(i)
+        noise = self.scenario.sensors
+        if noise.position_noise > 0.0:
+            position = position + self._sensor_rng.normal(0.0, noise.position_noise, 3)
+        if noise.velocity_noise > 0.0:
+            velocity = velocity + self._sensor_rng.normal(0.0, noise.velocity_noise, 3)
+        return position, velocity
+
     def _solve_all(self, t: float, formation: Formation, goals: ArrayLike | None) -> list[MPCStep]:
         """Every vehicle's MPC at time ``t``, then every vehicle's broadcast.
 
@@ -442,9 +459,8 @@ class Simulation:
             else:
                 reference = np.tile(np.asarray(goals)[i], (cfg.N, 1))
             realized = None if self._realized_thrust is None else self._realized_thrust[i]
-            s = controller.step(
-                t, self.world.position(i), self.world.velocity(i), reference, inbox[i], realized
-            )
+            position, velocity = self._measured(i)
+            s = controller.step(t, position, velocity, reference, inbox[i], realized)
             steps.append(s)
             self.planning.add(s.stats)
         for i, s in enumerate(steps):

@@ -10,6 +10,7 @@ import pytest
 
 from mjformation import plots
 from mjformation.config import Scenario, StepForce, load_scenario
+from mjformation.scenario.settings import RotorFault, SensorSettings
 from mjformation.sim import OverrideError, Overrides, Simulation
 from mjformation.world import LANDING_HEIGHT
 
@@ -155,3 +156,30 @@ def test_box_faces_close_the_box() -> None:
         steps = np.abs(np.diff(np.vstack([corners, corners[:1]]), axis=0)) > 0
         assert np.all(steps.sum(axis=1) == 1)
     assert len(planes) == 6
+
+
+def test_rotor_fault_delivers_its_share_and_the_attitude_loop_is_not_told() -> None:
+
+    base = load_scenario("paper")
+    sim = Simulation(base.replace(rotor_faults=(RotorFault(vehicle=1, rotor=2, thrust_scale=0.7),)))
+    sim.run(0.2, progress=False)
+    data, world = sim.world.data, sim.world
+    acts = world.vehicles[1].actuator_ids
+    np.testing.assert_allclose(
+        data.actuator_force[acts], data.ctrl[acts] * np.array([1.0, 1.0, 0.7, 1.0]), rtol=1e-12
+    )
+    healthy = world.vehicles[0].actuator_ids
+    np.testing.assert_allclose(data.actuator_force[healthy], data.ctrl[healthy], rtol=1e-12)
+
+
+def test_sensor_noise_reaches_the_mpc_only_and_is_seeded() -> None:
+
+    noisy = load_scenario("paper").replace(sensors=SensorSettings(0.01, 0.02))
+    runs = [Simulation(noisy) for _ in range(2)]
+    for sim in runs:
+        sim.run(0.2, progress=False)
+    clean = Simulation(load_scenario("paper"))
+    clean.run(0.2, progress=False)
+    a, b = (sim.log.position for sim in runs)
+    assert np.array_equal(a, b)  # same seed, same noise
+    assert not np.array_equal(a, clean.log.position)  # the MPC flew on noisy measurements
