@@ -134,6 +134,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     recorder = VideoRecorder(
         sim.world,
+        args.output,
         width=args.width,
         height=args.height,
         fps=args.fps,
@@ -162,12 +163,12 @@ def main(argv: Sequence[str] | None = None) -> int:
             min_clearance = min(min_clearance, *info["clearance_vehicles"])
             recorder.capture(sim.time, sim.trails(), sim.predictions)
             progress.update(1)
-        recorder.write(args.output)
+        recorder.finish()
     env.close()
 
     touchdowns = [e for e in sim.contact_events if e.other == "floor"]
     others = [e for e in sim.contact_events if e.other != "floor"]
-    print(f"flew {sim.time:.2f} s of {args.duration:.2f} s, {len(recorder.frames)} frames")
+    print(f"flew {sim.time:.2f} s of {args.duration:.2f} s, {recorder.frame_count} frames")
     print(f"touchdowns: {[(e.vehicle, round(e.time, 2)) for e in touchdowns]}")
     print(f"other contacts: {len(others)}, min vehicle clearance {min_clearance:.3f} m")
     print(f"video: {args.output}")

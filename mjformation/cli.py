@@ -5,35 +5,97 @@
     mjformation scenarios
 
 SCENARIO is a built-in name (``mjformation scenarios`` lists them) or a path to a TOML
-scenario file. Bad input (a scenario that fails validation, a bad duration, no GL backend for
-``--video``) prints one ``error:`` line naming the fix and exits with status 2.
+scenario file. ``--duration`` and ``--seed`` go through the same validation as the file.
+
+Exit status (:mod:`mjformation.outcome`): 0 completed safely, 2 bad input (a scenario that
+fails validation, a bad option, an output path that cannot be written, no GL backend for
+``--video``; one ``error:`` line naming the fix), 3 unsafe, 4 diverged, 5 an output could not
+be written, 130 aborted (Ctrl-C).
+
+Outputs (:mod:`mjformation.outputs`): every path is checked before anything is simulated;
+each file is written under a temporary name next to its final one and the set is moved into
+place at the end, so no final name holds a partial file and old and new runs never mix. The
+summary does not depend on the video: it is written when the video fails. The first Ctrl-C
+stops the run at the end of the current control period and writes a summary marked
+``aborted`` with what was simulated (and the plots; no video, and an earlier run's video is
+removed); a second Ctrl-C quits at once and leaves the earlier run's files untouched.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import logging
-import math
+import os
+import signal
 import sys
+import threading
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from types import FrameType, TracebackType
+from typing import TYPE_CHECKING, Any
 
-from mjformation.config import ScenarioError, builtin_scenarios, load_scenario
+from mjformation.config import Scenario, ScenarioError, builtin_scenarios, load_scenario
+from mjformation.outcome import EXIT_CODES, EXIT_OUTPUT, EXIT_USAGE, RunStatus, assess
+from mjformation.outputs import OutputError, OutputSet
 
-EXIT_USAGE = 2
-"""Exit status for bad input: scenario errors, bad options, no rendering backend."""
+if TYPE_CHECKING:
+    from mjformation.render import VideoRecorder
+    from mjformation.sim import Simulation
+
+__all__ = ["EXIT_USAGE", "main"]
+
+logger = logging.getLogger(__name__)
 
 
 class _UsageError(Exception):
     """Bad command-line input; the message is printed as ``error: ...``."""
 
 
+class _Stop(Exception):
+    """Raised at a control-period boundary to end the run after a Ctrl-C."""
+
+
+class _Interrupts:
+    """SIGINT while running: the first asks the run to stop at the end of the current control
+    period (``requested``), a second raises KeyboardInterrupt at once. Only installed in the
+    main thread (Python delivers signals there only)."""
+
+    def __init__(self) -> None:
+        self.requested = False
+        self._previous: Any = None
+
+    def __enter__(self) -> _Interrupts:
+        if threading.current_thread() is threading.main_thread():
+            self._previous = signal.signal(signal.SIGINT, self._handle)
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, self._previous)
+
+    def _handle(self, signum: int, frame: FrameType | None) -> None:
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+        print(
+            "\ninterrupted: stopping after this control period (Ctrl-C again: quit now)",
+            file=sys.stderr,
+        )
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="mjformation",
         description="Decentralized MPC of a multirotor formation, simulated in MuJoCo.",
+        epilog="exit status: 0 completed, 2 bad input, 3 unsafe, 4 diverged, "
+        "5 output not written, 130 aborted",
     )
     sub = parser.add_subparsers(dest="command", required=True)
     run = sub.add_parser("run", help="simulate a scenario")
@@ -61,9 +123,12 @@ def main(argv: Sequence[str] | None = None) -> int:
             _list_scenarios()
             return 0
         return _run(args)
-    except (ScenarioError, _UsageError) as err:
+    except (ScenarioError, _UsageError, OutputError) as err:
         print(f"error: {err}", file=sys.stderr)
         return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("aborted: nothing written, earlier outputs left as they were", file=sys.stderr)
+        return EXIT_CODES[RunStatus.ABORTED]
 
 
 def _list_scenarios() -> None:
@@ -71,71 +136,151 @@ def _list_scenarios() -> None:
         print(f"{name:20s} {load_scenario(name).description}")
 
 
-def _run(args: argparse.Namespace) -> int:
+def _scenario(args: argparse.Namespace) -> Scenario:
+    """The scenario with the command-line overrides, validated as the file is."""
     scenario = load_scenario(args.scenario)
-    duration = scenario.duration if args.duration is None else args.duration
-    if not (math.isfinite(duration) and duration >= scenario.control_period):
-        raise _UsageError(
-            f"--duration {args.duration}: must be a number of seconds >= the control period "
-            f"{scenario.control_period} s"
-        )
-    if args.seed is not None and args.seed < 0:
-        raise _UsageError(f"--seed {args.seed}: must be an integer >= 0")
     if args.video is not None and args.video.suffix.lower() != ".mp4":
         raise _UsageError(f"--video {args.video}: the file name must end in .mp4")
-
-    # Imported here so that `mjformation scenarios` and input errors answer at once.
-    from mjformation.sim import Simulation
-
-    sim = Simulation(scenario, seed=args.seed)
-    recorder = None
-    if args.video is not None:
-        from mjformation.render import RenderError, VideoRecorder
-
+    for option, key, value in (
+        ("--duration", "duration", args.duration),
+        ("--seed", "seed", args.seed),
+    ):
+        if value is None:
+            continue
+        changes: dict[str, Any] = {key: value}
+        if key == "duration" and not scenario.settle_s < value:
+            changes["settle_s"] = 0.0  # settle_s must lie inside the run: score all of it
         try:
-            recorder = VideoRecorder(
-                sim.world,
-                width=scenario.video.width,
-                height=scenario.video.height,
-                fps=scenario.video.fps,
-                camera=scenario.video.camera,
-                safety_margin=scenario.mpc.protection_radius,
-            )
-        except RenderError as err:
-            raise _UsageError(str(err)) from err
+            scenario = scenario.replace(**changes)
+        except ScenarioError as err:
+            raise _UsageError(f"{option} {value}: {err}") from err
+    return scenario
 
-    def capture(s: Simulation) -> None:
-        assert recorder is not None
-        if recorder.frames_due(s.time):
-            recorder.capture(s.time, s.trails(), s.predictions)
 
+def _run(args: argparse.Namespace) -> int:
+    scenario = _scenario(args)
+    outputs = OutputSet()
     try:
-        sim.run(
-            duration,
-            progress=False if args.no_progress else None,
-            frame_callback=None if recorder is None else capture,
-        )
-        if recorder is not None:
-            recorder.write(args.video)
-    finally:
-        if recorder is not None:
-            recorder.close()
+        temps = {
+            option: reserve(path, option)
+            for option, path, reserve in (
+                ("--summary", args.summary, outputs.file),
+                ("--video", args.video, outputs.file),
+                ("--plots", args.plots, outputs.directory),
+            )
+            if path is not None
+        }
+        # Imported here so that `mjformation scenarios` and input errors answer at once.
+        from mjformation.sim import Simulation
 
-    summary = sim.summary()
-    _print_summary(summary)
-    if args.summary is not None:
-        args.summary.parent.mkdir(parents=True, exist_ok=True)
-        args.summary.write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
-        print(f"summary: {args.summary}")
-    if args.plots is not None:
+        with _Interrupts() as interrupts:
+            sim = Simulation(scenario)
+            recorder = _recorder(sim, temps.get("--video"))
+            errors = _simulate(sim, recorder, interrupts, args.no_progress)
+            aborted = interrupts.requested
+            if recorder is not None and not aborted and "--video" not in errors:
+                outputs.complete(temps["--video"])
+            summary = sim.summary()
+            if aborted:
+                summary |= assess(summary, aborted=True).to_json()
+            _print_summary(summary)
+            errors |= _write_outputs(sim, summary, temps, outputs)
+            for option, path in outputs.commit():
+                print(f"{option[2:]}: {path}")
+    finally:
+        outputs.discard()
+    for option, message in errors.items():
+        print(f"error: {option}: {message}", file=sys.stderr)
+    if aborted:
+        return EXIT_CODES[RunStatus.ABORTED]
+    return EXIT_OUTPUT if errors else EXIT_CODES[RunStatus(summary["status"])]
+
+
+def _recorder(sim: Simulation, temp: Path | None) -> VideoRecorder | None:
+    """The video recorder streaming into ``temp``, or None without --video."""
+    if temp is None:
+        return None
+    from mjformation.render import RenderError, VideoRecorder
+
+    video = sim.scenario.video
+    try:
+        return VideoRecorder(
+            sim.world,
+            temp,
+            width=video.width,
+            height=video.height,
+            fps=video.fps,
+            camera=video.camera,
+            safety_margin=sim.scenario.mpc.protection_radius,
+        )
+    except (RenderError, ValueError) as err:
+        raise _UsageError(f"--video: {err}") from err
+
+
+def _simulate(
+    sim: Simulation, recorder: VideoRecorder | None, interrupts: _Interrupts, quiet: bool
+) -> dict[str, str]:
+    """Run to the end, to a divergence, or to a Ctrl-C; finish the video unless aborted.
+
+    Returns the failed outputs as {option: message} (the video only, here).
+    """
+    from mjformation.render import VideoError
+    from mjformation.world import DivergenceError
+
+    video_failed: list[str] = []
+
+    def after_period(s: Simulation) -> None:
+        if interrupts.requested:
+            raise _Stop
+        if recorder is not None and not video_failed and recorder.frames_due(s.time):
+            try:
+                recorder.capture(s.time, s.trails(), s.predictions)
+            except VideoError as err:  # e.g. disk full: the run and its summary go on
+                video_failed.append(str(err))
+                recorder.close()
+
+    with contextlib.ExitStack() as stack:  # the recorder is closed however the run ends
+        if recorder is not None:
+            stack.enter_context(recorder)
+        try:
+            sim.run(progress=False if quiet else None, frame_callback=after_period)
+        except _Stop:
+            pass
+        except DivergenceError as err:
+            logger.info("run stopped: %s", err)
+        if recorder is not None and not (interrupts.requested or video_failed):
+            try:
+                recorder.finish()
+            except (VideoError, ValueError, OSError) as err:
+                video_failed.append(str(err))
+    return {"--video": video_failed[0]} if video_failed else {}
+
+
+def _write_outputs(
+    sim: Simulation, summary: dict[str, Any], temps: dict[str, Path], outputs: OutputSet
+) -> dict[str, str]:
+    """Write the summary, then the plots, into their temporaries; returns the failures."""
+    errors: dict[str, str] = {}
+    if "--summary" in temps:
+        try:
+            with temps["--summary"].open("w", encoding="utf-8") as file:
+                file.write(json.dumps(summary, indent=2) + "\n")
+                file.flush()
+                os.fsync(file.fileno())
+            outputs.complete(temps["--summary"])
+        except OSError as err:
+            errors["--summary"] = f"could not write ({err.strerror}); no summary file written"
+    if "--plots" in temps:
         from mjformation.plots import Limits, write_figures
 
-        limits = Limits(scenario.mpc.tilt_max_deg, scenario.mpc.thrust_min, scenario.mpc.thrust_max)
-        for path in write_figures(sim.log, scenario.obstacles, args.plots, limits):
-            print(f"plot: {path}")
-    if args.video is not None:
-        print(f"video: {args.video}")
-    return 0
+        mpc = sim.scenario.mpc
+        limits = Limits(mpc.tilt_max_deg, mpc.thrust_min, mpc.thrust_max)
+        try:
+            write_figures(sim.log, sim.scenario.obstacles, temps["--plots"], limits)
+            outputs.complete(temps["--plots"])
+        except OSError as err:
+            errors["--plots"] = f"could not write ({err.strerror}); no new figures written"
+    return errors
 
 
 def _fmt(value: Any, unit: str = "", digits: int = 3) -> str:
@@ -150,6 +295,8 @@ def _print_summary(s: dict[str, Any]) -> None:
     solver = s["solver"]
     rows = [
         ("scenario", f"{s['scenario']} (seed {s['seed']}, {s['duration_s']:.2f} s)"),
+        ("status", s["status"]),
+        *(("", reason) for reason in s["status_reasons"]),
         ("contacts", _fmt(s["contacts"])),
         ("min clearance obstacle", _fmt(s["min_clearance_obstacle_m"], " m")),
         ("min clearance vehicles", _fmt(s["min_clearance_vehicles_m"], " m")),

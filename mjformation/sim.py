@@ -49,9 +49,10 @@ from mjformation.metrics import (
     thrust_tilt_deg,
 )
 from mjformation.mpc import MPCController, MPCStep, NeighbourPlan
+from mjformation.outcome import assess
 from mjformation.vehicle.attitude import thrust_and_attitude
 from mjformation.vehicle.inner_loop import InnerLoop
-from mjformation.world import World, build_world
+from mjformation.world import DivergenceError, World, build_world
 
 logger = logging.getLogger(__name__)
 
@@ -264,6 +265,7 @@ class Simulation:
         for i, controller in enumerate(self.controllers):
             controller.reset(self.world.position(i), self.world.velocity(i))
         self.k = 0
+        self.divergence: str | None = None  # issue 11: cause and time, once diverged
         self._realized_thrust: NDArray[np.float64] | None = None
         self.predictions: list[NDArray[np.float64]] = [
             np.tile(self.world.position(i), (self.configs[i].N + 1, 1)) for i in range(self.n)
@@ -355,6 +357,11 @@ class Simulation:
             velocity = data.qvel[self._vel_idx]
             quaternion = data.qpos[self._quat_idx]
             mujoco.mj_step(model, data)
+            # Issue 11: stop at the first sign of divergence (the world disables auto-reset).
+            cause = world.divergence(self.scenario.mpc.r_min, self.scenario.mpc.r_max)
+            if cause is not None:
+                self.divergence = f"t = {state_time:.3f} s: {cause}"
+                raise DivergenceError(self.divergence)
             # Thrust of this step: the rotor forces along the body z axis, both of the state
             # the step started from (what each vehicle's own sensors see).
             body_z = data.xmat[self._body_idx][:, 2::3]
@@ -557,7 +564,7 @@ class Simulation:
         settled = log.time >= settle
         duration = self.k * self.scenario.control_period
         thrust = log.commanded_thrust
-        return {
+        summary: dict[str, Any] = {
             "scenario": self.scenario.name,
             "seed": self.seed,
             "duration_s": duration,
@@ -588,7 +595,9 @@ class Simulation:
                 {"time_s": e.time, "vehicle": e.vehicle, "other": e.other}
                 for e in self.contacts.events
             ],
+            "divergence": self.divergence,  # issue 11
         }
+        return summary | assess(summary).to_json()  # issue 11: "status", "status_reasons"
 
 
 _STEP_KEYS = (

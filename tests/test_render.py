@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+import tracemalloc
 from pathlib import Path
 
 import mujoco
@@ -48,11 +49,12 @@ def test_mp4_decodes_with_duration_times_fps_frames(
     """0.4 s captured once per control period: exactly 0.4 s x fps H.264 yuv420p frames (60 fps
     repeats frames of the 50 Hz loop), not blank, differing over time (each stored frame is a
     copy, not a view of the render buffer)."""
-    with VideoRecorder(world, fps=fps, camera="follow", **SMALL) as recorder:
+    with VideoRecorder(world, tmp_path / "out.mp4", fps=fps, camera="follow", **SMALL) as recorder:
         for k in range(21):  # t = 0, 0.02, ..., 0.4 s
             _place(world, k * TS)
             recorder.capture(k * TS)
-        path = recorder.write(tmp_path / "out.mp4")
+        assert not (tmp_path / "out.mp4").exists()  # nothing under the final name until done
+        path = recorder.finish()
     video, info = read_video(path)
     assert video.shape == (frames, 120, 160, 3)
     assert (info.codec, info.pixel_format, info.width, info.height) == ("h264", "yuv420p", 160, 120)
@@ -90,17 +92,54 @@ def test_safety_box_is_drawn_around_the_obstacle(world: World) -> None:
     assert _changed_pixels(without, with_box) > 80  # measured 192
 
 
-def test_bad_arguments_name_the_field(world: World) -> None:
+def test_bad_arguments_name_the_field(world: World, tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="width must be a positive even"):
         FrameRenderer(world, width=161, height=120)
     with pytest.raises(ValueError, match=r"camera 'top' is not in the scene.*'wide'"):
         FrameRenderer(world, camera="top", **SMALL)
     with pytest.raises(ValueError, match="fps must be a positive"):
-        VideoRecorder(world, fps=0.0, **SMALL)
-    with VideoRecorder(world, **SMALL) as recorder:
+        VideoRecorder(world, tmp_path / "unused.mp4", fps=0.0, **SMALL)
+    with VideoRecorder(world, tmp_path / "unused.mp4", **SMALL) as recorder:
         assert recorder.capture(0.02) == 0  # the first frame is due at 1/30 s
         with pytest.raises(ValueError, match="no frames to write"):
-            recorder.write("unused.mp4")
+            recorder.finish()
+    assert list(tmp_path.iterdir()) == []  # the closed recorder left no temporary
+
+
+def test_frames_are_streamed_not_held(world: World, tmp_path: Path) -> None:
+    """120 frames of 320 x 240 (27.6 MB of RGB) go to ffmpeg as they are rendered: Python's
+    allocations grow by less than 3 MB (measured 0.3 MB; holding the frames costs 27.6 MB)."""
+    with VideoRecorder(world, tmp_path / "long.mp4", width=320, height=240) as recorder:
+        tracemalloc.start()
+        try:
+            for k in range(1, 121):
+                recorder.capture(k / recorder.fps)
+            _, peak = tracemalloc.get_traced_memory()
+        finally:
+            tracemalloc.stop()
+        recorder.finish()
+    assert recorder.frame_count == 120
+    assert peak < 3e6, f"{peak / 1e6:.1f} MB allocated while capturing"
+    video, _ = read_video(tmp_path / "long.mp4")
+    assert video.shape == (120, 240, 320, 3)
+
+
+def test_closing_before_finish_kills_ffmpeg_and_leaves_no_file(
+    world: World, tmp_path: Path
+) -> None:
+    """An interrupted recording (close without finish, as on Ctrl-C or an error): neither the
+    final MP4 nor a temporary remains, and the encoder process is gone."""
+    recorder = VideoRecorder(world, tmp_path / "cut.mp4", **SMALL)
+    for k in range(1, 31):
+        recorder.capture(k / recorder.fps)
+    encoder = recorder._encoder
+    assert encoder is not None and encoder._process is not None
+    process = encoder._process
+    assert [p.name for p in tmp_path.iterdir()] != []  # the temporary being written
+    recorder.close()
+    recorder.close()
+    assert process.poll() is not None  # ffmpeg was killed and reaped
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_missing_gl_backend_raises_render_error_naming_the_fix() -> None:
