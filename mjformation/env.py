@@ -15,26 +15,28 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 import gymnasium
 import numpy as np
 from gymnasium import spaces
+from gymnasium.error import ResetNeeded
 from numpy.typing import ArrayLike, NDArray
 
+from mjformation.actions import CONTROL_MODES, ActionMap, ControlMode
 from mjformation.config import Scenario, load_scenario
-from mjformation.formation import StructureShift
 from mjformation.render import FrameRenderer
-from mjformation.sim import Overrides, PeriodReport, Simulation
-
-ControlMode = Literal["formation", "position", "thrust_attitude", "rotor"]
-CONTROL_MODES: tuple[ControlMode, ...] = ("formation", "position", "thrust_attitude", "rotor")
+from mjformation.sim import PeriodReport, Simulation
+from mjformation.world import DivergenceError
 
 CONTACT_PENALTY = 10.0
 """Reward lost per new contact event (a collision, or touching the floor after take-off)."""
 
 ARENA_PENALTY = 10.0
 """Reward lost in the step in which a vehicle leaves the arena."""
+
+DIVERGENCE_PENALTY = 10.0
+"""Reward lost in the step in which the physics diverges (the episode ends there)."""
 
 WARNING_CLEARANCE = 0.2
 """Clearance (m, on the collision geometry) below which the safety term starts to cost."""
@@ -105,10 +107,14 @@ class FormationEnv(gymnasium.Env[dict[str, Any], NDArray[np.float32]]):
         - ``contact``: ``-CONTACT_PENALTY`` per contact event that started in the period.
         - ``arena``: ``-ARENA_PENALTY`` when a vehicle has left the arena.
 
-    Termination: ``terminated`` on a new contact (a collision, or the floor after take-off)
-    or when a CoM leaves the arena (outside ``[r_min, r_max]`` in x or y, or above
-    ``r_max`` in z; the floor bounds it below). ``truncated`` when the simulated time reaches
-    ``duration``, after ``round(duration / Ts)`` steps; the registration sets no
+    Termination: ``terminated`` on a new contact (a collision, or the floor after take-off),
+    when a CoM leaves the arena (outside ``[r_min, r_max]`` in x or y, or above ``r_max`` in
+    z; the floor bounds it below), or when the physics diverges
+    (:meth:`~mjformation.world.World.divergence`: MuJoCo's warnings, a non-finite state, a
+    vehicle lost far outside the arena). A diverged step returns the last valid observation,
+    reward ``-DIVERGENCE_PENALTY`` and ``info`` with ``time``, ``divergence`` (the cause),
+    ``contacts`` 0, ``contacts_total`` and ``reward_terms``. ``truncated`` when the simulated
+    time reaches ``duration``, after ``round(duration / Ts)`` steps; the registration sets no
     ``max_episode_steps``, so gymnasium's ``TimeLimit`` only applies when one is passed to
     ``gymnasium.make`` (it can then only shorten the episode).
 
@@ -117,7 +123,13 @@ class FormationEnv(gymnasium.Env[dict[str, Any], NDArray[np.float32]]):
     ``contacts`` (new contact events) and ``contacts_total``; ``out_of_arena`` (n,) bools;
     ``solver_status`` (n,) strings (``"not_run"`` when no MPC ran), ``solver_nodes``,
     ``solver_fallback`` (None or the fallback's name); ``solve_time_s`` (n,) wall seconds when
-    ``solve_times_in_info``; ``reward_terms``.
+    ``solve_times_in_info``; ``reward_terms``. At the end of an episode (terminated or
+    truncated) also ``status`` and ``status_reasons``, as in the run summary
+    (:func:`mjformation.outcome.assess`).
+
+    Order: ``step`` before the first ``reset``, or after a step that returned ``terminated``
+    or ``truncated``, raises ``gymnasium.error.ResetNeeded`` (the rule gymnasium's
+    ``OrderEnforcing`` wrapper applies before the first reset).
 
     Scripting: :meth:`push` adds a timed external force on one vehicle (a gust);
     :meth:`position_action` turns CoM targets in metres into a ``position``-mode action.
@@ -171,8 +183,11 @@ class FormationEnv(gymnasium.Env[dict[str, Any], NDArray[np.float32]]):
         self.metadata = {**self.metadata, "render_fps": 1.0 / loaded.control_period}
         self.max_steps = loaded.control_steps
         video = loaded.video
-        self._frame_size = (width or video.width, height or video.height)
-        self._camera = camera or video.camera
+        self._frame_size = (
+            _pixels("width", video.width if width is None else width),
+            _pixels("height", video.height if height is None else height),
+        )
+        self._camera = video.camera if camera is None else camera
 
         self.sim = Simulation(loaded)
         world = self.sim.world
@@ -181,18 +196,8 @@ class FormationEnv(gymnasium.Env[dict[str, Any], NDArray[np.float32]]):
         mpc = loaded.mpc
         self._arena_low = np.asarray(mpc.r_min, dtype=float)
         self._arena_high = np.asarray(mpc.r_max, dtype=float)
-        self._tilt_max = math.radians(mpc.tilt_max_deg)
-        self._thrust_range = (mpc.thrust_min, mpc.thrust_max)
-        self._rotor_low = np.array([world.rotor_limits(i)[0] for i in range(n)])
-        self._rotor_high = np.array([world.rotor_limits(i)[1] for i in range(n)])
-
-        action_shape = {
-            "formation": (3,),
-            "position": (n, 3),
-            "thrust_attitude": (n, 4),
-            "rotor": (n, 4),
-        }[control_mode]
-        self.action_space = spaces.Box(-1.0, 1.0, shape=action_shape, dtype=np.float32)
+        self._actions = ActionMap.build(control_mode, loaded, world, self.max_shift)
+        self.action_space = spaces.Box(-1.0, 1.0, shape=self._actions.shape, dtype=np.float32)
         low = self._arena_low - POSITION_MARGIN
         high = self._arena_high + POSITION_MARGIN
         self._observation_boxes = {
@@ -208,6 +213,8 @@ class FormationEnv(gymnasium.Env[dict[str, Any], NDArray[np.float32]]):
         self.observation_space = spaces.Dict(dict(self._observation_boxes))
         self._pushes: list[tuple[int, NDArray[np.float64], float]] = []
         self._renderer: FrameRenderer | None = None
+        self._ended: str | None = "the environment has not been reset yet"
+        self._last_observation: Observation | None = None
 
     # ------------------------------------------------------------------ Gymnasium API
 
@@ -218,11 +225,24 @@ class FormationEnv(gymnasium.Env[dict[str, Any], NDArray[np.float32]]):
         super().reset(seed=seed)
         self.sim.reset(seed=int(self.np_random.integers(2**31 - 1)))
         self._pushes = []
-        return self._observation(), {"time": self.sim.time}
+        self._ended = None
+        self._last_observation = self._observation()
+        return self._last_observation, {"time": self.sim.time}
 
     def step(self, action: ArrayLike) -> tuple[Observation, float, bool, bool, dict[str, Any]]:
-        """One control period with ``action`` (see the class docstring)."""
-        report = self.sim.step(self._overrides(np.asarray(action, dtype=float)))
+        """One control period with ``action`` (see the class docstring).
+
+        Raises:
+            gymnasium.error.ResetNeeded: before the first reset or after the episode ended.
+            ValueError: an action that is not real, finite numbers of the action's shape.
+        """
+        if self._ended is not None:
+            raise ResetNeeded(f"step() called but {self._ended}: call reset() first")
+        overrides = self._actions.overrides(action, self._push_forces())
+        try:
+            report = self.sim.step(overrides)
+        except DivergenceError as err:
+            return self._diverged(str(err))
         world = self.sim.world
         positions = np.array([world.position(i) for i in range(self.n_vehicles)])
         out_of_arena = (
@@ -234,7 +254,10 @@ class FormationEnv(gymnasium.Env[dict[str, Any], NDArray[np.float32]]):
         terminated = bool(report.new_contacts > 0 or out_of_arena.any())
         truncated = not terminated and self.sim.k >= self.max_steps
         info = self._info(report, out_of_arena, terms)
-        return self._observation(), float(sum(terms.values())), terminated, truncated, info
+        if terminated or truncated:
+            info |= self._end("terminated" if terminated else "truncated")
+        self._last_observation = self._observation()
+        return self._last_observation, float(sum(terms.values())), terminated, truncated, info
 
     def render(self) -> NDArray[np.uint8] | None:
         """The current frame (height, width, 3) uint8 when ``render_mode="rgb_array"``.
@@ -294,37 +317,24 @@ class FormationEnv(gymnasium.Env[dict[str, Any], NDArray[np.float32]]):
 
     # ------------------------------------------------------------------ internals
 
-    def _overrides(self, action: NDArray[np.float64]) -> Overrides:
-        """The period's overrides from a normalized action (see the class docstring)."""
-        if action.shape != self.action_space.shape or not np.all(np.isfinite(action)):
-            raise ValueError(
-                f"action must be finite with shape {self.action_space.shape}, got shape "
-                f"{action.shape}"
-            )
-        a = np.clip(action, -1.0, 1.0)
-        forces = self._push_forces()
-        if self.control_mode == "formation":
-            shift = StructureShift(offset=tuple(a * self.max_shift))
-            return Overrides(shift=shift, forces=forces)
-        if self.control_mode == "position":
-            centre = 0.5 * (self._arena_low + self._arena_high)
-            half = 0.5 * (self._arena_high - self._arena_low)
-            return Overrides(position_targets=centre + a * half, forces=forces)
-        fraction = 0.5 * (a + 1.0)
-        if self.control_mode == "rotor":
-            thrusts = (
-                self._rotor_low[:, None] + fraction * (self._rotor_high - self._rotor_low)[:, None]
-            )
-            return Overrides(rotor_thrusts=thrusts, forces=forces)
-        low, high = self._thrust_range
-        commands = [
-            (
-                low + fraction[i, 0] * (high - low),
-                _rotation_zyx(a[i, 1] * self._tilt_max, a[i, 2] * self._tilt_max, a[i, 3] * np.pi),
-            )
-            for i in range(self.n_vehicles)
-        ]
-        return Overrides(attitude_commands=commands, forces=forces)
+    def _end(self, how: str) -> dict[str, Any]:
+        """Mark the episode ended; its ``status`` and ``status_reasons`` for ``info``."""
+        summary = self.sim.summary()
+        self._ended = f"the episode {how} at t = {self.sim.time:.2f} s ({summary['status']})"
+        return {"status": summary["status"], "status_reasons": summary["status_reasons"]}
+
+    def _diverged(self, cause: str) -> tuple[Observation, float, bool, bool, dict[str, Any]]:
+        """The step in which the physics diverged: terminated, with the cause in ``info``."""
+        assert self._last_observation is not None
+        info: dict[str, Any] = {
+            "time": self.sim.time,
+            "divergence": cause,
+            "contacts": 0,
+            "contacts_total": self.sim.contacts.count,
+            "reward_terms": {"divergence": -DIVERGENCE_PENALTY},
+        }
+        info |= self._end("terminated")
+        return self._last_observation, -DIVERGENCE_PENALTY, True, False, info
 
     def _push_forces(self) -> NDArray[np.float64] | None:
         """(n, 3) scripted forces for the coming period (N), None when there are none."""
@@ -396,20 +406,15 @@ class FormationEnv(gymnasium.Env[dict[str, Any], NDArray[np.float32]]):
         return info
 
 
+def _pixels(name: str, value: Any) -> int:
+    """``value`` checked as a frame size: a positive even whole number of pixels."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value <= 0:
+        raise ValueError(f"{name} must be a positive even number of pixels, got {value!r}")
+    if value % 2:
+        raise ValueError(f"{name} must be even (H.264 yuv420p), got {value}")
+    return int(value)
+
+
 def _box(low: NDArray[np.float64], high: NDArray[np.float64]) -> spaces.Box:
     """A float32 Box with the given bounds."""
     return spaces.Box(low.astype(np.float32), high.astype(np.float32), dtype=np.float32)
-
-
-def _rotation_zyx(roll: float, pitch: float, yaw: float) -> NDArray[np.float64]:
-    """Body-to-world rotation ``Rz(yaw) Ry(pitch) Rx(roll)`` (3, 3) from angles in radians."""
-    cr, sr = math.cos(roll), math.sin(roll)
-    cp, sp = math.cos(pitch), math.sin(pitch)
-    cy, sy = math.cos(yaw), math.sin(yaw)
-    return np.array(
-        [
-            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-            [-sp, cp * sr, cp * cr],
-        ]
-    )

@@ -99,16 +99,16 @@ def assess(summary: Mapping[str, Any], aborted: bool = False) -> Outcome:
         missing += absent
     unchecked = [f"{what}: not assessed (no {key!r} in the summary)" for what, key in missing]
     notes = _vehicle_notes(summary.get("vehicles"))
+    first = [f"aborted by the user at t = {_time(summary)}"] if aborted else []
+    if divergence is not None:
+        first.append(f"diverged: {divergence}")
     if aborted:
         status = RunStatus.ABORTED
-        failed.insert(0, f"aborted by the user at t = {_time(summary)}")
     elif divergence is not None:
         status = RunStatus.DIVERGED
     else:
         status = RunStatus.UNSAFE if failed else RunStatus.COMPLETED
-    if divergence is not None:
-        failed.insert(0, f"diverged: {divergence}")
-    return Outcome(status, tuple(failed + unchecked + notes))
+    return Outcome(status, tuple(first + failed + unchecked + notes))
 
 
 _Check = tuple[list[str], list[tuple[str, str]]]

@@ -11,11 +11,18 @@ from pathlib import Path
 import gymnasium
 import numpy as np
 import pytest
+from gymnasium.error import ResetNeeded
 from gymnasium.utils.env_checker import check_env
 
 import mjformation  # noqa: F401  (registers mjformation/Formation-v0)
 from mjformation.config import Gusts, Scenario, load_scenario
-from mjformation.env import ARENA_PENALTY, CONTACT_PENALTY, CONTROL_MODES, FormationEnv
+from mjformation.env import (
+    ARENA_PENALTY,
+    CONTACT_PENALTY,
+    CONTROL_MODES,
+    DIVERGENCE_PENALTY,
+    FormationEnv,
+)
 from mjformation.render import read_video
 
 ENV_ID = "mjformation/Formation-v0"
@@ -245,3 +252,80 @@ def test_scripted_flight_example_runs_headless(tmp_path: Path) -> None:
     video, info = read_video(output)
     assert video.shape == (30, 120, 160, 3) and info.fps == pytest.approx(30.0)
     assert float(video[-1].std()) > 10.0
+
+
+# --------------------------------------------------------------------------- issue 11
+
+
+def test_diverged_physics_terminates_with_the_cause_not_the_floor() -> None:
+    """A 1e12 N push: MuJoCo flags the acceleration. The episode terminates in that step with
+    the cause in info (it used to auto-reset onto the floor and blame a floor contact); the
+    observation is the last valid one (finite, inside the space); the next step must reset."""
+    env = FormationEnv(_open_sky(), control_mode="thrust_attitude", duration=1.0)
+    env.reset(seed=0)
+    action = np.zeros((3, 4), dtype=np.float32)
+    before, *_ = env.step(action)
+    env.push(0, (1e12, 0.0, 0.0), duration=0.02)
+    obs, reward, terminated, truncated, info = env.step(action)
+    assert terminated and not truncated
+    assert "mjWARN_BADQACC" in info["divergence"] and info["status"] == "diverged"
+    assert info["contacts"] == 0 and info["contacts_total"] == 0
+    assert reward == -DIVERGENCE_PENALTY
+    assert env.observation_space.contains(obs)
+    assert all(np.array_equal(obs[k], before[k]) for k in obs)
+    with pytest.raises(ResetNeeded, match=r"terminated at t = 0\.02 s"):
+        env.step(action)
+    env.reset(seed=0)  # the world's warnings are cleared: a normal episode again
+    assert not env.step(action)[2]
+
+
+def test_step_outside_an_episode_raises_reset_needed() -> None:
+    """Before the first reset and after truncation, step raises gymnasium's ResetNeeded (it
+    used to go on simulating); the last step's info carries the run status."""
+    env = FormationEnv("paper", control_mode="thrust_attitude", duration=0.04)
+    action = np.zeros((3, 4), dtype=np.float32)
+    with pytest.raises(ResetNeeded, match="not been reset"):
+        env.step(action)
+    env.reset(seed=0)
+    env.step(action)
+    *_, truncated, info = env.step(action)
+    assert truncated and info["status"] == "completed"
+    assert isinstance(info["status_reasons"], list)
+    with pytest.raises(ResetNeeded, match=r"truncated at t = 0\.04 s"):
+        env.step(action)
+
+
+@pytest.mark.parametrize(
+    ("size", "message"),
+    [
+        ({"width": 0}, "width must be a positive even number of pixels, got 0"),
+        ({"height": -2}, "height must be a positive even number of pixels, got -2"),
+        ({"width": 161}, "width must be even"),
+        ({"height": 120.0}, "height must be a positive even number of pixels, got 120.0"),
+    ],
+)
+def test_bad_frame_sizes_are_rejected_not_defaulted(size: dict, message: str) -> None:
+    """width=0 used to fall back silently to the scenario's 640."""
+    with pytest.raises(ValueError, match=message):
+        FormationEnv("paper", render_mode="rgb_array", **size)
+
+
+@pytest.mark.parametrize(
+    ("action", "dtype"),
+    [
+        (np.zeros((3, 4), dtype=complex), "complex128"),
+        (np.zeros((3, 4), dtype=bool), "bool"),
+        (np.full((3, 4), "0"), "<U1"),
+    ],
+)
+def test_actions_that_are_not_real_numbers_are_rejected(action: np.ndarray, dtype: str) -> None:
+    """A complex action used to be cast with a ComplexWarning (its imaginary part dropped)."""
+    env = FormationEnv("paper", control_mode="rotor")
+    env.reset(seed=0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(ValueError, match=f"action must be real numbers.*got dtype {dtype}"):
+            env.step(action)
+    with pytest.raises(ValueError, match="action must be finite"):
+        env.step(np.full((3, 4), np.nan, dtype=np.float32))
+    assert env.sim.k == 0  # nothing was simulated

@@ -8,7 +8,13 @@ import pytest
 
 from mjformation.obstacles import Box
 from mjformation.vehicle import InnerLoop
-from mjformation.world import LANDING_HEIGHT, TimingError, build_world, steps_per_period
+from mjformation.world import (
+    LANDING_HEIGHT,
+    LOST_MARGIN,
+    TimingError,
+    build_world,
+    steps_per_period,
+)
 
 # Element types with a name in the compiled model, and their count fields.
 NAMED_TYPES = {
@@ -202,3 +208,40 @@ def test_follow_camera_tracks_the_formation() -> None:
     to_com = data.subtree_com[0] - data.cam_xpos[cam]
     assert np.degrees(np.arccos(view @ to_com / np.linalg.norm(to_com))) < 5.0
     assert model.cam_mode[model.camera("wide").id] == mujoco.mjtCamLight.mjCAMLIGHT_FIXED
+
+
+# --------------------------------------------------------------------------- issue 11
+
+ARENA = (np.array([-4.0, -4.0, 0.15]), np.array([4.0, 4.0, 12.0]))
+
+
+def test_huge_force_is_reported_not_silently_reset() -> None:
+    """1e12 N on a 1 kg vehicle for one 2 ms step: MuJoCo's bad-acceleration check fires.
+    With the auto-reset off (set on every World) the state is kept, far from the start, and
+    divergence() names the warning; MuJoCo's default would have put the vehicle back."""
+    world = build_world([(0.0, 0.0, 1.0)])
+    assert world.model.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_AUTORESET
+    assert world.divergence(*ARENA) is None
+    world.apply_force(0, (1e12, 0.0, 0.0))
+    mujoco.mj_step(world.model, world.data)
+    cause = world.divergence(*ARENA)
+    assert cause is not None and cause.startswith("MuJoCo mjWARN_BADQACC")
+    assert world.position(0)[0] > 1e5  # measured 2e6 m: not reset to x = 0
+    world.reset()  # clears MuJoCo's warning counters
+    assert world.divergence(*ARENA) is None
+
+
+def test_non_finite_and_lost_states_are_divergence() -> None:
+    """A nan velocity, and a vehicle more than LOST_MARGIN outside the arena, are named; a
+    vehicle 50 m outside is not lost (leaving the arena is the summary's concern)."""
+    world = build_world([(0.0, 0.0, 1.0), (1.0, 0.0, 1.0)])
+    world.data.qvel[world.vehicles[1].qvel_adr + 4] = np.nan
+    assert world.divergence() == f"non-finite qvel at index {world.vehicles[1].qvel_adr + 4}"
+    world.reset()
+    adr = world.vehicles[1].qpos_adr
+    world.data.qpos[adr] = 4.0 + 50.0
+    assert world.divergence(*ARENA) is None
+    world.data.qpos[adr] = 4.0 + LOST_MARGIN + 1.0
+    assert world.divergence() is None  # no arena given: not checked
+    cause = world.divergence(*ARENA)
+    assert cause is not None and cause.startswith("vehicle 1 lost 101.0 m outside the arena")

@@ -1,0 +1,96 @@
+"""Run status from a summary: every check, missing keys named, precedence, exit codes."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import pytest
+
+from mjformation.outcome import EXIT_CODES, EXIT_OUTPUT, EXIT_USAGE, RunStatus, assess
+
+SAFE: dict[str, Any] = {
+    "duration_s": 30.0,
+    "divergence": None,
+    "contacts": 0,
+    "contact_events": [],
+    "max_tilt_deg": 38.0,
+    "tilt_limit_deg": 45.0,
+    "rules": {"obstacle_margin_min_m": 0.02, "separation_margin_min_m": 0.3},
+    "left_arena": [],
+    "deadline_misses": 0,
+    "vehicles": [{"reached": True, "time_to_reach_s": 4.0, "final_error_m": 0.01}],
+}
+"""A summary with every key the assessment reads, nothing wrong."""
+
+
+def test_a_safe_run_with_every_key_is_completed_without_reasons() -> None:
+    outcome = assess(SAFE)
+    assert (outcome.status, outcome.reasons, outcome.exit_code) == ("completed", (), 0)
+    assert outcome.to_json() == {"status": "completed", "status_reasons": []}
+
+
+@pytest.mark.parametrize(
+    ("change", "reason"),
+    [
+        (
+            {"contacts": 2, "contact_events": [{"vehicle": 1, "other": "floor", "time_s": 3.5}]},
+            "2 contact events (first: vehicle 1 with floor at t = 3.50 s)",
+        ),
+        ({"max_tilt_deg": 47.2}, "realized tilt 47.2 deg exceeds the limit 45.0 deg"),
+        (
+            {"rules": {"obstacle_margin_min_m": -0.012, "separation_margin_min_m": 0.3}},
+            "obstacle rule (CoM outside the inflated box) violated by 0.012 m",
+        ),
+        (
+            {"rules": {"obstacle_margin_min_m": None, "separation_margin_min_m": -0.5}},
+            "separation rule (CoMs outside each other's safety box) violated by 0.500 m",
+        ),
+        ({"left_arena": [0, 2]}, "vehicles 0, 2 left the arena"),
+        ({"deadline_misses": 1}, "1 control deadline missed"),
+    ],
+)
+def test_each_failed_check_makes_the_run_unsafe(change: dict[str, Any], reason: str) -> None:
+    outcome = assess(SAFE | change)
+    assert outcome.status == RunStatus.UNSAFE and outcome.exit_code == 3
+    assert outcome.reasons == (reason,)
+
+
+def test_missing_keys_are_not_assessed_and_say_so() -> None:
+    """An old summary (only contacts): completed on what it has, the rest named unchecked."""
+    outcome = assess({"contacts": 0, "max_tilt_deg": 80.0})
+    assert outcome.status == RunStatus.COMPLETED
+    assert outcome.reasons == (
+        "realized tilt limit: not assessed (no 'tilt_limit_deg' in the summary)",
+        "centre-of-mass rules: not assessed (no 'rules' in the summary)",
+        "arena: not assessed (no 'left_arena' in the summary)",
+        "control deadlines: not assessed (no 'deadline_misses' in the summary)",
+    )
+    assert assess({}).reasons[0] == "contacts: not assessed (no 'contacts' in the summary)"
+
+
+def test_precedence_aborted_then_diverged_then_unsafe() -> None:
+    unsafe = SAFE | {"left_arena": [1]}
+    diverged = unsafe | {"divergence": "t = 1.000 s: MuJoCo mjWARN_BADQACC: ..."}
+    assert assess(diverged).status == RunStatus.DIVERGED
+    assert assess(diverged).reasons == (
+        "diverged: t = 1.000 s: MuJoCo mjWARN_BADQACC: ...",
+        "vehicle 1 left the arena",
+    )
+    aborted = assess(diverged, aborted=True)
+    assert aborted.status == RunStatus.ABORTED and aborted.exit_code == 130
+    assert aborted.reasons[0] == "aborted by the user at t = 30.00 s"
+
+
+def test_vehicle_notes_do_not_change_the_status() -> None:
+    vehicles = [{"reached": False, "final_error_m": 0.4, "stall_events": 2}]
+    outcome = assess(SAFE | {"vehicles": vehicles})
+    assert outcome.status == RunStatus.COMPLETED
+    assert outcome.reasons == (
+        "note: vehicle 0 did not reach its target (final error 0.400 m)",
+        "note: vehicle 0 stalled 2 times",
+    )
+
+
+def test_exit_codes_are_distinct() -> None:
+    codes = [*EXIT_CODES.values(), EXIT_USAGE, EXIT_OUTPUT]
+    assert sorted(codes) == [0, 2, 3, 4, 5, 130]
