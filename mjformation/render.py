@@ -77,6 +77,11 @@ def _make_renderer(
     try:
         return mujoco.Renderer(model, height=height, width=width, max_geom=max_geom)
     except (ImportError, OSError, RuntimeError, mujoco.FatalError) as err:
+        if "framebuffer is not complete" in str(err):  # the GL started, the size is too large
+            raise RenderError(
+                f"the GL cannot make a {width} x {height} px offscreen image ({err}); "
+                "use a smaller width and height (GL limits are typically 8192 to 16384 px)"
+            ) from err
         raise RenderError(
             "no OpenGL context for offscreen rendering "
             f"(MUJOCO_GL={os.environ.get('MUJOCO_GL', '')!r}): {err}. "

@@ -12,7 +12,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from mjformation.render import FrameRenderer, VideoRecorder, read_video
+from mjformation.render import FrameRenderer, RenderError, VideoRecorder, read_video
 from mjformation.world import LANDING_HEIGHT, World, build_world
 
 PAPER_START = [(0.5, 0.5, LANDING_HEIGHT), (-0.5, -0.5, LANDING_HEIGHT), (1.5, 1.5, LANDING_HEIGHT)]
@@ -140,6 +140,13 @@ def test_closing_before_finish_kills_ffmpeg_and_leaves_no_file(
     recorder.close()
     assert process.poll() is not None  # ffmpeg was killed and reaped
     assert list(tmp_path.iterdir()) == []
+
+
+def test_oversized_frame_names_the_size_not_the_backend() -> None:
+    """100000 px wide: the GL starts but cannot hold the image; the error says so (it used to
+    ask for libegl, which is installed). Own world: the renderer raises its offscreen size."""
+    with pytest.raises(RenderError, match=r"cannot make a 100000 x 480 px.*smaller width"):
+        FrameRenderer(build_world(PAPER_START), width=100000, height=480)
 
 
 def test_missing_gl_backend_raises_render_error_naming_the_fix() -> None:
