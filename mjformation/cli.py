@@ -270,7 +270,9 @@ def _write_outputs(
             outputs.complete(temps["--summary"])
         except OSError as err:
             errors["--summary"] = f"could not write ({err.strerror}); no summary file written"
-    if "--plots" in temps:
+    if "--plots" in temps and sim.k == 0:
+        print("plots: none (not one control period was simulated)")
+    elif "--plots" in temps:
         from mjformation.plots import Limits, write_figures
 
         mpc = sim.scenario.mpc

@@ -142,17 +142,18 @@ def test_huge_push_is_reported_as_diverged(
 ) -> None:
     """1e12 N on vehicle 0 from t = 0.1 s: MuJoCo flags the acceleration (it used to reset the
     world silently: exit 0, every solve optimal, contacts on the floor). The run stops there:
-    status diverged, exit 4, no contact blamed."""
+    status diverged, exit 4, no contact blamed; the figures show the 0.1 s simulated."""
     extra = '\n[[disturbances]]\ntype = "step"\nvehicles = [0]\nforce = [1e12, 0.0, 0.0]\n'
     extra += "start = 0.1\nend = 0.2\n"
     out = tmp_path / "s.json"
     argv = ["run", str(_scenario_file(tmp_path, extra)), "--duration", "0.3", "--summary", str(out)]
-    assert main(argv) == 4
+    assert main([*argv, "--plots", str(tmp_path / "plots")]) == 4
     summary = json.loads(out.read_text())
     assert summary["status"] == "diverged"
     assert "mjWARN_BADQACC" in summary["divergence"] and "t = 0.100 s" in summary["divergence"]
     assert summary["status_reasons"][0].startswith("diverged: t = 0.100 s")
     assert summary["contacts"] == 0 and summary["control_steps"] == 5  # stopped in period 5
+    assert len(list((tmp_path / "plots").glob("*.png"))) == 5  # what was simulated, plotted
     assert "diverged" in capsys.readouterr().out
 
 
