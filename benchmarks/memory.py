@@ -100,6 +100,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--out", type=Path, help=f"results JSON (default {RESULTS.name}, none with --quick)"
     )
+    parser.add_argument("--cases", nargs="+", help="run only these cases (default: all)")
     parser.add_argument("--child", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.child is not None:
@@ -108,6 +109,8 @@ def main(argv: list[str] | None = None) -> int:
     results: dict[str, Any] = {}
     with tempfile.TemporaryDirectory() as folder:
         for name, case in _cases(args.quick, Path(folder)).items():
+            if args.cases and name not in args.cases:
+                continue
             results[name] = measure(case)
             r = results[name]
             print(
@@ -115,10 +118,16 @@ def main(argv: list[str] | None = None) -> int:
                 f"(ffmpeg {r['children_rss_mb']:5.1f} MB)  {r['wall_s']:6.1f} s wall",
                 flush=True,
             )
-    growth = results["no-video-600s"]["peak_rss_mb"] - results["no-video-60s"]["peak_rss_mb"]
-    video = results["video-30s"]["peak_rss_mb"]
-    print(f"video run peak {video:.1f} MB (goal < {VIDEO_GOAL_MB:g} MB)")
-    print(f"600 s - 60 s peak growth {growth:+.1f} MB (goal < {GROWTH_GOAL_MB:g} MB)")
+    goals: dict[str, bool] = {}
+    if "video-30s" in results:
+        video = results["video-30s"]["peak_rss_mb"]
+        goals["video"] = video < VIDEO_GOAL_MB
+        print(f"video run peak {video:.1f} MB (goal < {VIDEO_GOAL_MB:g} MB)")
+    if {"no-video-60s", "no-video-600s"} <= results.keys():
+        growth = results["no-video-600s"]["peak_rss_mb"] - results["no-video-60s"]["peak_rss_mb"]
+        goals["growth"] = growth < GROWTH_GOAL_MB
+        results["growth_600_vs_60_mb"] = growth
+        print(f"600 s - 60 s peak growth {growth:+.1f} MB (goal < {GROWTH_GOAL_MB:g} MB)")
     out = args.out or (None if args.quick else RESULTS)
     if out is None:
         return 0
@@ -126,8 +135,7 @@ def main(argv: list[str] | None = None) -> int:
         "machine": {"python": platform.python_version(), "cpus": psutil.cpu_count()},
         "quick": args.quick,
         "cases": results,
-        "growth_600_vs_60_mb": growth,
-        "goals_met": {"video": video < VIDEO_GOAL_MB, "growth": growth < GROWTH_GOAL_MB},
+        "goals_met": goals,
     }
     out.write_text(json.dumps(record, indent=2) + "\n", encoding="utf-8")
     return 0

@@ -36,7 +36,7 @@ import mjformation  # noqa: F401  (registers mjformation/Formation-v0, selects M
 from mjformation.config import Scenario, load_scenario
 from mjformation.env import FormationEnv
 from mjformation.formation import minimum_jerk
-from mjformation.render import VideoRecorder
+from mjformation.video import VideoRecorder
 from mjformation.world import LANDING_HEIGHT
 
 HOVER_POINT = np.array([-1.0, -1.0, 1.5])

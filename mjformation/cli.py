@@ -41,8 +41,8 @@ from mjformation.outcome import EXIT_CODES, EXIT_OUTPUT, EXIT_USAGE, RunStatus, 
 from mjformation.outputs import OutputError, OutputSet
 
 if TYPE_CHECKING:
-    from mjformation.render import VideoRecorder
     from mjformation.sim import Simulation
+    from mjformation.video import VideoRecorder
 
 __all__ = ["EXIT_USAGE", "main"]
 
@@ -200,7 +200,8 @@ def _recorder(sim: Simulation, temp: Path | None) -> VideoRecorder | None:
     """The video recorder streaming into ``temp``, or None without --video."""
     if temp is None:
         return None
-    from mjformation.render import RenderError, VideoRecorder
+    from mjformation.render import RenderError
+    from mjformation.video import VideoRecorder
 
     video = sim.scenario.video
     try:
@@ -224,8 +225,8 @@ def _simulate(
 
     Returns the failed outputs as {option: message} (the video only, here).
     """
-    from mjformation.render import VideoError
-    from mjformation.world import DivergenceError
+    from mjformation.divergence import DivergenceError
+    from mjformation.video import VideoError
 
     video_failed: list[str] = []
 

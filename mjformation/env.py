@@ -25,9 +25,9 @@ from numpy.typing import ArrayLike, NDArray
 
 from mjformation.actions import CONTROL_MODES, ActionMap, ControlMode
 from mjformation.config import Scenario, load_scenario
+from mjformation.divergence import DivergenceError
 from mjformation.render import FrameRenderer
 from mjformation.sim import PeriodReport, Simulation
-from mjformation.world import DivergenceError
 
 CONTACT_PENALTY = 10.0
 """Reward lost per new contact event (a collision, or touching the floor after take-off)."""

@@ -37,6 +37,7 @@ from numpy.typing import ArrayLike, NDArray
 from tqdm import tqdm
 
 from mjformation.config import Scenario
+from mjformation.divergence import DivergenceError
 from mjformation.formation import Formation, StructureShift
 from mjformation.metrics import (
     DEFAULT_DISTMAX,
@@ -53,7 +54,7 @@ from mjformation.mpc import MPCController, MPCStep, NeighbourPlan
 from mjformation.outcome import assess
 from mjformation.vehicle.attitude import thrust_and_attitude
 from mjformation.vehicle.inner_loop import InnerLoop
-from mjformation.world import DivergenceError, World, build_world
+from mjformation.world import World, build_world
 
 logger = logging.getLogger(__name__)
 

@@ -9,9 +9,8 @@ when the world is built.
 Timing: the attitude loop runs once per physics step, the position MPC once per control period
 (20 ms); the physics step must divide the control period exactly (:class:`TimingError`).
 
-Divergence: MuJoCo's automatic reset on a bad acceleration (``mjDSBL_AUTORESET``) is disabled
-when a :class:`World` is made, so a blown-up state stays visible instead of silently jumping
-back to the start; :meth:`World.divergence` names what went wrong after a step.
+Divergence: a :class:`World` turns MuJoCo's silent auto-reset off (``mjDSBL_AUTORESET``);
+:meth:`World.divergence` names what went wrong after a step (:mod:`mjformation.divergence`).
 """
 
 from __future__ import annotations
@@ -27,6 +26,7 @@ import numpy as np
 from dm_control import mjcf
 from numpy.typing import ArrayLike, NDArray
 
+from mjformation.divergence import divergence
 from mjformation.obstacles import Box
 
 logger = logging.getLogger(__name__)
@@ -62,29 +62,8 @@ _SCENE_OBSTACLE = "obstacle"
 _FOLLOW_CAMERA = "follow"
 
 
-LOST_MARGIN = 100.0
-"""A vehicle whose CoM is this far outside the arena (m, on any axis) counts as lost: the
-simulation has left the region it models (the floor, the MPC's arena rows), see
-:meth:`World.divergence`."""
-
-_DIVERGENCE_WARNINGS = (
-    mujoco.mjtWarning.mjWARN_BADQPOS,
-    mujoco.mjtWarning.mjWARN_BADQVEL,
-    mujoco.mjtWarning.mjWARN_BADQACC,
-    mujoco.mjtWarning.mjWARN_BADCTRL,
-    mujoco.mjtWarning.mjWARN_CONTACTFULL,
-    mujoco.mjtWarning.mjWARN_CNSTRFULL,
-)
-"""MuJoCo warnings after which the physics is no longer trusted (bad state, bad control
-zeroed by MuJoCo, contact or constraint buffers full)."""
-
-
 class TimingError(ValueError):
     """The physics step does not divide the control period into a whole number of steps."""
-
-
-class DivergenceError(RuntimeError):
-    """The physics diverged (see :meth:`World.divergence`); the message names the cause."""
 
 
 def steps_per_period(physics_step: float, control_period: float) -> int:
@@ -213,8 +192,7 @@ class World:
         control_period: float,
     ) -> None:
         self.model = model
-        # A diverged state must stay visible: no silent reset to qpos0 (see the module doc).
-        model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_AUTORESET
+        model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_AUTORESET  # see the module doc
         self.data = mujoco.MjData(model)
         self.physics_step = physics_step
         self.control_period = control_period
@@ -245,36 +223,8 @@ class World:
     def divergence(
         self, arena_low: ArrayLike | None = None, arena_high: ArrayLike | None = None
     ) -> str | None:
-        """What shows that the physics diverged, or None when nothing does.
-
-        Checks, in this order: MuJoCo's warnings on bad state, control or full buffers
-        (counted since the last reset), non-finite ``qpos`` or ``qvel``, and, when the arena
-        is given, a vehicle CoM more than :data:`LOST_MARGIN` outside it.
-
-        Args:
-            arena_low, arena_high: arena corners (3,) in the world frame (m), or None.
-        """
-        data = self.data
-        for warning in _DIVERGENCE_WARNINGS:
-            stat = data.warning[warning]
-            if stat.number:
-                text = mujoco.mju_warningText(warning, stat.lastinfo)
-                return f"MuJoCo {warning.name}: {text}"
-        for name, values in (("qpos", data.qpos), ("qvel", data.qvel)):
-            if not np.all(np.isfinite(values)):
-                return f"non-finite {name} at index {int(np.argmin(np.isfinite(values)))}"
-        if arena_low is None or arena_high is None:
-            return None
-        low, high = np.asarray(arena_low, dtype=float), np.asarray(arena_high, dtype=float)
-        for handles in self.vehicles:
-            p = data.qpos[handles.qpos_adr : handles.qpos_adr + 3]
-            outside = float(np.max(np.maximum(low - p, p - high)))
-            if outside > LOST_MARGIN:
-                return (
-                    f"vehicle {handles.index} lost {outside:.1f} m outside the arena "
-                    f"(CoM {np.round(p, 1).tolist()} m; lost beyond {LOST_MARGIN:g} m)"
-                )
-        return None
+        """The first sign of divergence, or None (:func:`mjformation.divergence.divergence`)."""
+        return divergence(self, arena_low, arena_high)
 
     def move_obstacles(self) -> None:
         """Place the moving (mocap) obstacles at their positions at the current ``data.time``."""

@@ -15,7 +15,7 @@ import pytest
 
 from mjformation.cli import EXIT_USAGE, main
 from mjformation.config import builtin_scenarios
-from mjformation.render import read_video
+from mjformation.video import read_video
 
 SUMMARY_KEYS = {
     "scenario",

@@ -23,7 +23,7 @@ from mjformation.env import (
     DIVERGENCE_PENALTY,
     FormationEnv,
 )
-from mjformation.render import read_video
+from mjformation.video import read_video
 
 ENV_ID = "mjformation/Formation-v0"
 SMALL = {"width": 160, "height": 120}

@@ -12,7 +12,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from mjformation.render import FrameRenderer, RenderError, VideoRecorder, read_video
+from mjformation.render import FrameRenderer, RenderError
+from mjformation.video import VideoRecorder, read_video
 from mjformation.world import LANDING_HEIGHT, World, build_world
 
 PAPER_START = [(0.5, 0.5, LANDING_HEIGHT), (-0.5, -0.5, LANDING_HEIGHT), (1.5, 1.5, LANDING_HEIGHT)]

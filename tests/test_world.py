@@ -6,11 +6,11 @@ import mujoco
 import numpy as np
 import pytest
 
+from mjformation.divergence import LOST_MARGIN
 from mjformation.obstacles import Box
 from mjformation.vehicle import InnerLoop
 from mjformation.world import (
     LANDING_HEIGHT,
-    LOST_MARGIN,
     TimingError,
     build_world,
     steps_per_period,

@@ -1,0 +1,74 @@
+"""How a diverged simulation is recognised (used after every physics step).
+
+MuJoCo's own reaction to a blown-up state is to reset it silently (``mjDSBL_AUTORESET`` off,
+the default); :class:`~mjformation.world.World` turns that off, and :func:`divergence` names
+the first sign instead: a MuJoCo warning on bad state, control or full buffers, a non-finite
+``qpos`` or ``qvel``, or a vehicle lost far outside the arena. Units: metres, world frame.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import mujoco
+import numpy as np
+from numpy.typing import ArrayLike
+
+if TYPE_CHECKING:
+    from mjformation.world import World
+
+LOST_MARGIN = 100.0
+"""A vehicle whose CoM is this far outside the arena (m, on any axis) counts as lost: the
+simulation has left the region it models (the floor, the MPC's arena rows)."""
+
+DIVERGENCE_WARNINGS = (
+    mujoco.mjtWarning.mjWARN_BADQPOS,
+    mujoco.mjtWarning.mjWARN_BADQVEL,
+    mujoco.mjtWarning.mjWARN_BADQACC,
+    mujoco.mjtWarning.mjWARN_BADCTRL,
+    mujoco.mjtWarning.mjWARN_CONTACTFULL,
+    mujoco.mjtWarning.mjWARN_CNSTRFULL,
+)
+"""MuJoCo warnings after which the physics is no longer trusted (bad state, bad control
+zeroed by MuJoCo, contact or constraint buffers full)."""
+
+
+class DivergenceError(RuntimeError):
+    """The physics diverged (see :func:`divergence`); the message names the cause."""
+
+
+def divergence(
+    world: World, arena_low: ArrayLike | None = None, arena_high: ArrayLike | None = None
+) -> str | None:
+    """What shows that the physics of ``world`` diverged, or None when nothing does.
+
+    Checks, in this order: MuJoCo's warnings on bad state, control or full buffers
+    (:data:`DIVERGENCE_WARNINGS`, counted since the last reset), non-finite ``qpos`` or
+    ``qvel``, and, when the arena is given, a vehicle CoM more than :data:`LOST_MARGIN`
+    outside it.
+
+    Args:
+        world: the world, after a physics step.
+        arena_low, arena_high: arena corners (3,) in the world frame (m), or None.
+    """
+    data = world.data
+    for warning in DIVERGENCE_WARNINGS:
+        stat = data.warning[warning]
+        if stat.number:
+            text = mujoco.mju_warningText(warning, stat.lastinfo)
+            return f"MuJoCo {warning.name}: {text}"
+    for name, values in (("qpos", data.qpos), ("qvel", data.qvel)):
+        if not np.all(np.isfinite(values)):
+            return f"non-finite {name} at index {int(np.argmin(np.isfinite(values)))}"
+    if arena_low is None or arena_high is None:
+        return None
+    low, high = np.asarray(arena_low, dtype=float), np.asarray(arena_high, dtype=float)
+    for handles in world.vehicles:
+        p = data.qpos[handles.qpos_adr : handles.qpos_adr + 3]
+        outside = float(np.max(np.maximum(low - p, p - high)))
+        if outside > LOST_MARGIN:
+            return (
+                f"vehicle {handles.index} lost {outside:.1f} m outside the arena "
+                f"(CoM {np.round(p, 1).tolist()} m; lost beyond {LOST_MARGIN:g} m)"
+            )
+    return None
