@@ -325,6 +325,7 @@ class Simulation:
 
         Raises:
             OverrideError: malformed or conflicting overrides.
+            DivergenceError: the physics diverged (issue 11); :attr:`divergence` says how.
         """
         wall_start = time.perf_counter()
         o = self._validated(overrides if overrides is not None else Overrides())

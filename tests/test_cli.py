@@ -189,10 +189,12 @@ def test_video_summary_and_plots_written_as_a_set(tmp_path: Path) -> None:
     assert (out / "s.json").stat().st_mode & 0o044 == 0o044  # group/other readable
 
 
-def _interrupted_run(tmp_path: Path, out: Path) -> subprocess.CompletedProcess[str]:
+def _interrupted_run(
+    tmp_path: Path, out: Path, again_after: float | None = None
+) -> subprocess.CompletedProcess[str]:
     """Run a 30 s scenario with all outputs in a new session; once the video's temporary has
     data (frames are being encoded), send SIGINT to the whole process group, as a terminal's
-    Ctrl-C does (ffmpeg included)."""
+    Ctrl-C does (ffmpeg included), and again ``again_after`` seconds later if given."""
     scenario = _scenario_file(tmp_path)
     argv = [sys.executable, "-m", "mjformation.cli", "run", str(scenario), "--no-progress"]
     argv += ["--summary", str(out / "s.json"), "--video", str(out / "v.mp4")]
@@ -209,6 +211,9 @@ def _interrupted_run(tmp_path: Path, out: Path) -> subprocess.CompletedProcess[s
     time.sleep(0.5)
     assert process.poll() is None, "the run ended before it could be interrupted"
     os.killpg(process.pid, signal.SIGINT)
+    if again_after is not None:
+        time.sleep(again_after)
+        os.killpg(process.pid, signal.SIGINT)
     stdout, stderr = process.communicate(timeout=120)
     return subprocess.CompletedProcess(argv, process.returncode, stdout, stderr)
 
@@ -231,6 +236,20 @@ def test_ctrl_c_mid_encode_writes_an_aborted_summary_and_no_video(tmp_path: Path
     assert not (out / "v.mp4").exists()
     assert (out / "plots" / "fig9_tilt.png").read_bytes()[:4] == b"\x89PNG"
     assert [n for n in _files(out) if "/." in n or n.startswith(".")] == []
+
+
+def test_second_ctrl_c_quits_at_once_and_keeps_the_earlier_outputs(tmp_path: Path) -> None:
+    """A second Ctrl-C 0.3 s after the first (while the stopped run writes its summary and
+    figures, which take seconds): exit 130, the earlier run's files untouched, no temporary."""
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "s.json").write_text('{"old": true}')
+    (out / "v.mp4").write_bytes(b"old video")
+    result = _interrupted_run(tmp_path, out, again_after=0.3)
+    assert result.returncode == 130, result.stderr
+    assert "earlier outputs left as they were" in result.stderr
+    assert _files(out) == ["s.json", "v.mp4"]
+    assert (out / "s.json").read_text() == '{"old": true}'
 
 
 _FULL_DISK_SCRIPT = """
