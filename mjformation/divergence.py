@@ -8,11 +8,12 @@ the first sign instead: a MuJoCo warning on bad state, control or full buffers, 
 
 from __future__ import annotations
 
+import math
+from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
 import mujoco
 import numpy as np
-from numpy.typing import ArrayLike
 
 if TYPE_CHECKING:
     from mjformation.world import World
@@ -38,7 +39,9 @@ class DivergenceError(RuntimeError):
 
 
 def divergence(
-    world: World, arena_low: ArrayLike | None = None, arena_high: ArrayLike | None = None
+    world: World,
+    arena_low: Sequence[float] | None = None,
+    arena_high: Sequence[float] | None = None,
 ) -> str | None:
     """What shows that the physics of ``world`` diverged, or None when nothing does.
 
@@ -52,23 +55,30 @@ def divergence(
         arena_low, arena_high: arena corners (3,) in the world frame (m), or None.
     """
     data = world.data
+    counts = data.warning.number.tolist()  # one read of MuJoCo's counters
     for warning in DIVERGENCE_WARNINGS:
-        stat = data.warning[warning]
-        if stat.number:
-            text = mujoco.mju_warningText(warning, stat.lastinfo)
+        if counts[warning]:
+            text = mujoco.mju_warningText(warning, data.warning[warning].lastinfo)
             return f"MuJoCo {warning.name}: {text}"
-    for name, values in (("qpos", data.qpos), ("qvel", data.qvel)):
-        if not np.all(np.isfinite(values)):
-            return f"non-finite {name} at index {int(np.argmin(np.isfinite(values)))}"
+    q = data.qpos.tolist()  # plain floats: a few vehicles, checked after every step
+    if not math.isfinite(sum(q) + sum(data.qvel.tolist())):  # nan and inf propagate
+        for name, values in (("qpos", data.qpos), ("qvel", data.qvel)):
+            finite = np.isfinite(values)
+            if not finite.all():
+                return f"non-finite {name} at index {int(np.argmin(finite))}"
     if arena_low is None or arena_high is None:
         return None
-    low, high = np.asarray(arena_low, dtype=float), np.asarray(arena_high, dtype=float)
+    worst, lost = LOST_MARGIN, None
     for handles in world.vehicles:
-        p = data.qpos[handles.qpos_adr : handles.qpos_adr + 3]
-        outside = float(np.max(np.maximum(low - p, p - high)))
-        if outside > LOST_MARGIN:
-            return (
-                f"vehicle {handles.index} lost {outside:.1f} m outside the arena "
-                f"(CoM {np.round(p, 1).tolist()} m; lost beyond {LOST_MARGIN:g} m)"
-            )
-    return None
+        for k in range(3):
+            x = q[handles.qpos_adr + k]
+            gap = max(arena_low[k] - x, x - arena_high[k])
+            if gap > worst:
+                worst, lost = gap, handles
+    if lost is None:
+        return None
+    com = q[lost.qpos_adr : lost.qpos_adr + 3]
+    return (
+        f"vehicle {lost.index} lost {worst:.1f} m outside the arena "
+        f"(CoM {[round(c, 1) for c in com]} m; lost beyond {LOST_MARGIN:g} m)"
+    )
