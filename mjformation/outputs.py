@@ -65,10 +65,14 @@ class OutputSet:
         """Check ``path`` as an output file and reserve its temporary; returns the temporary.
 
         Missing parent folders are created. Raises :class:`OutputError` when ``path`` is a
-        directory or its folder cannot be created or written.
+        directory, is already an output of this set, or its folder cannot be created or
+        written.
         """
         if path.is_dir():
             raise OutputError(f"{option} {path}: is a directory; give a file name")
+        for other in self._pending.values():
+            if not other.is_dir and other.final.resolve() == path.resolve():
+                raise OutputError(f"{option} {path}: also given to {other.option}; use another")
         folder = self._folder(path.parent, option, path)
         try:
             fd, name = tempfile.mkstemp(prefix=f"{TEMP_PREFIX}{path.name}.", dir=folder)

@@ -127,6 +127,15 @@ def test_bad_output_paths_fail_before_simulating(
     assert _files(tmp_path) == before
 
 
+def test_one_file_for_two_outputs_is_refused(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    both = tmp_path / "run.mp4"
+    assert main(["run", "paper", "--summary", str(both), "--video", str(both)]) == EXIT_USAGE
+    assert f"--video {both}: also given to --summary" in capsys.readouterr().err
+    assert _files(tmp_path) == []
+
+
 def test_duration_override_gets_the_files_validation(capsys: pytest.CaptureFixture[str]) -> None:
     """--duration 40 takes paper's climbing reference above the arena top at 36.7 s: the same
     error as duration = 40 in the file (it used to run, outside the arena)."""
