@@ -11,7 +11,8 @@ Exit codes of ``mjformation run`` (see :data:`EXIT_CODES`):
  0    completed: the whole duration simulated, no safety check failed
  2    usage: bad option or scenario, an output path that cannot be written
  3    unsafe: a contact, a centre-of-mass rule violated, a vehicle out of the
-      arena, a realized limit exceeded or a control deadline missed
+      arena, or the realized tilt above its limit (missed planning deadlines
+      are reported as a note only, see :func:`assess`)
  4    diverged: the physics blew up (MuJoCo warning, non-finite state, a
       vehicle lost far outside the arena); the run stopped there
  5    output: the run ended but an output file could not be written
@@ -33,12 +34,17 @@ class RunStatus(enum.StrEnum):
     COMPLETED = "completed"
     """Simulated to the end, no safety check failed (unchecked ones are named in reasons)."""
     UNSAFE = "unsafe"
-    """Simulated, but a contact, rule, arena, realized-limit or deadline check failed."""
+    """Simulated, but a contact, rule, arena or realized-limit check failed."""
     DIVERGED = "diverged"
     """The physics diverged; the run stopped at the first sign of it."""
     ABORTED = "aborted"
     """Interrupted by the user (Ctrl-C) before the end."""
 
+
+TILT_TOLERANCE_DEG = 2.0
+"""Realized tilt allowed above ``tilt_limit_deg`` (the MPC's limit on the commanded tilt)
+before a run is unsafe: the attitude loop lags and overshoots the command slightly; the same
+tolerance as the closed-loop safety tests (docs/safety.md)."""
 
 EXIT_USAGE = 2
 """Exit code for bad input: options, scenario, output paths, no rendering backend."""
@@ -88,17 +94,22 @@ def assess(summary: Mapping[str, Any], aborted: bool = False) -> Outcome:
 
     Returns:
         The worst status that applies (aborted, then diverged, then unsafe, else completed)
-        and the reasons: every failed check, then the checks the summary does not allow.
+        and the reasons: every failed check, the checks the summary does not allow, then
+        notes that do not change the status: missed planning deadlines (wall-clock time of
+        this machine, which the simulated flight never waits for, so counting them would make
+        two identical runs differ), vehicles that did not reach their target or stalled.
     """
     failed: list[str] = []
     missing: list[tuple[str, str]] = []
     divergence = summary.get("divergence")
-    for check in (_contacts, _tilt, _rules, _arena, _deadlines):
+    for check in (_contacts, _tilt, _rules, _arena):
         problems, absent = check(summary)
         failed += problems
         missing += absent
+    late, absent = _deadlines(summary)  # a note: wall-clock, the simulated flight never waits
+    missing += absent
     unchecked = [f"{what}: not assessed (no {key!r} in the summary)" for what, key in missing]
-    notes = _vehicle_notes(summary.get("vehicles"))
+    notes = late + _vehicle_notes(summary.get("vehicles"))
     first = [f"aborted by the user at t = {_time(summary)}"] if aborted else []
     if divergence is not None:
         first.append(f"diverged: {divergence}")
@@ -139,8 +150,11 @@ def _tilt(summary: Mapping[str, Any]) -> _Check:
     if limit is None:
         return [], [("realized tilt limit", "tilt_limit_deg")]
     tilt = summary.get("max_tilt_deg")
-    if tilt is not None and tilt > limit:
-        return [f"realized tilt {tilt:.1f} deg exceeds the limit {limit:.1f} deg"], []
+    if tilt is not None and tilt > limit + TILT_TOLERANCE_DEG:
+        return [
+            f"realized tilt {tilt:.1f} deg exceeds the limit {limit:.1f} deg "
+            f"(+ {TILT_TOLERANCE_DEG:g} deg for the attitude loop's lag)"
+        ], []
     return [], []
 
 
@@ -169,11 +183,13 @@ def _arena(summary: Mapping[str, Any]) -> _Check:
 
 
 def _deadlines(summary: Mapping[str, Any]) -> _Check:
+    """Missed planning deadlines, as a note (see :func:`assess`)."""
     misses = summary.get("deadline_misses")
     if misses is None:
         return [], [("control deadlines", "deadline_misses")]
     if misses:
-        return [f"{misses} control deadline{'s' if misses != 1 else ''} missed"], []
+        plural = "s" if misses != 1 else ""
+        return [f"note: planning missed its deadline {misses} time{plural} on this machine"], []
     return [], []
 
 

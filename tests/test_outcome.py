@@ -36,7 +36,11 @@ def test_a_safe_run_with_every_key_is_completed_without_reasons() -> None:
             {"contacts": 2, "contact_events": [{"vehicle": 1, "other": "floor", "time_s": 3.5}]},
             "2 contact events (first: vehicle 1 with floor at t = 3.50 s)",
         ),
-        ({"max_tilt_deg": 47.2}, "realized tilt 47.2 deg exceeds the limit 45.0 deg"),
+        (
+            {"max_tilt_deg": 47.2},
+            "realized tilt 47.2 deg exceeds the limit 45.0 deg (+ 2 deg for the attitude "
+            "loop's lag)",
+        ),
         (
             {"rules": {"obstacle_margin_min_m": -0.012, "separation_margin_min_m": 0.3}},
             "obstacle rule (CoM outside the inflated box) violated by 0.012 m",
@@ -46,7 +50,6 @@ def test_a_safe_run_with_every_key_is_completed_without_reasons() -> None:
             "separation rule (CoMs outside each other's safety box) violated by 0.500 m",
         ),
         ({"left_arena": [0, 2]}, "vehicles 0, 2 left the arena"),
-        ({"deadline_misses": 1}, "1 control deadline missed"),
     ],
 )
 def test_each_failed_check_makes_the_run_unsafe(change: dict[str, Any], reason: str) -> None:
@@ -81,11 +84,20 @@ def test_precedence_aborted_then_diverged_then_unsafe() -> None:
     assert aborted.reasons[0] == "aborted by the user at t = 30.00 s"
 
 
-def test_vehicle_notes_do_not_change_the_status() -> None:
+def test_tilt_within_the_tolerance_is_not_unsafe() -> None:
+    """The realized tilt may exceed the MPC's limit by TILT_TOLERANCE_DEG (2 deg)."""
+    assert assess(SAFE | {"max_tilt_deg": 46.9}).status == RunStatus.COMPLETED
+    assert assess(SAFE | {"max_tilt_deg": 47.1}).status == RunStatus.UNSAFE
+
+
+def test_notes_do_not_change_the_status() -> None:
+    """Missed deadlines (wall clock: they would make identical runs differ), vehicles short of
+    their target, stalls: noted, still completed."""
     vehicles = [{"reached": False, "final_error_m": 0.4, "stall_events": 2}]
-    outcome = assess(SAFE | {"vehicles": vehicles})
+    outcome = assess(SAFE | {"vehicles": vehicles, "deadline_misses": 1})
     assert outcome.status == RunStatus.COMPLETED
     assert outcome.reasons == (
+        "note: planning missed its deadline 1 time on this machine",
         "note: vehicle 0 did not reach its target (final error 0.400 m)",
         "note: vehicle 0 stalled 2 times",
     )
