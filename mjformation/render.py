@@ -8,9 +8,7 @@ draws, as extra scene geoms:
 - the MPC's predicted horizon of each vehicle (thinner, translucent);
 - each obstacle's inflated safety box (translucent), i.e. the box the CoM constraints keep out of.
 
-`FrameRenderer` renders one frame; `VideoRecorder` samples frames at a fixed video rate along a
-simulation and writes them as an H.264 / yuv420p MP4 through mediapy, with the ffmpeg binary
-shipped by imageio-ffmpeg.
+`FrameRenderer` renders one frame; :mod:`mjformation.video` streams frames into MP4s.
 """
 
 from __future__ import annotations
@@ -18,16 +16,11 @@ from __future__ import annotations
 import abc
 import itertools
 import logging
-import math
 import os
 from collections.abc import Sequence
-from dataclasses import dataclass
-from pathlib import Path
 from types import TracebackType
 from typing import TYPE_CHECKING, Self
 
-import imageio_ffmpeg
-import mediapy
 import mujoco
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -74,6 +67,11 @@ def _make_renderer(
     try:
         return mujoco.Renderer(model, height=height, width=width, max_geom=max_geom)
     except (ImportError, OSError, RuntimeError, mujoco.FatalError) as err:
+        if "framebuffer is not complete" in str(err):  # the GL started, the size is too large
+            raise RenderError(
+                f"the GL cannot make a {width} x {height} px offscreen image ({err}); "
+                "use a smaller width and height (GL limits are typically 8192 to 16384 px)"
+            ) from err
         raise RenderError(
             "no OpenGL context for offscreen rendering "
             f"(MUJOCO_GL={os.environ.get('MUJOCO_GL', '')!r}): {err}. "
@@ -92,7 +90,7 @@ def _subsample(points: ArrayLike, max_points: int) -> NDArray[np.float64]:
     return array[keep]
 
 
-class _ClosedOnExit(abc.ABC):
+class ClosedOnExit(abc.ABC):
     """``with`` support for objects holding a GL context: ``close()`` on leaving the block."""
 
     @abc.abstractmethod
@@ -111,7 +109,7 @@ class _ClosedOnExit(abc.ABC):
         self.close()
 
 
-class FrameRenderer(_ClosedOnExit):
+class FrameRenderer(ClosedOnExit):
     """Renders annotated frames of a `World` offscreen.
 
     Args:
@@ -245,124 +243,3 @@ class FrameRenderer(_ClosedOnExit):
         geom = scene.geoms[scene.ngeom]
         scene.ngeom += 1
         return geom
-
-
-class VideoRecorder(_ClosedOnExit):
-    """Samples frames of a simulation at a fixed video rate and writes them as an MP4.
-
-    Frame k (k = 1, 2, ...) shows the simulation at time ``k / fps`` (s), taken at the first
-    `capture` whose ``sim_time`` reaches it: a run of ``duration`` seconds, captured at least at
-    its end, yields exactly ``floor(duration * fps)`` frames, whatever the control period
-    (when the control period is longer than a frame interval, the frame is repeated).
-
-    Args:
-        world: the simulated world.
-        width, height: video size (pixels, even).
-        fps: video frame rate (frames per simulated second), > 0.
-        camera: a scene camera by name, ``"wide"`` or ``"follow"`` (see `FrameRenderer`).
-        safety_margin: growth of each obstacle into its drawn safety box (m).
-        max_points: most points drawn per trail and per predicted horizon.
-    """
-
-    def __init__(
-        self,
-        world: World,
-        width: int = 640,
-        height: int = 480,
-        fps: float = 30.0,
-        camera: str = "wide",
-        safety_margin: float = 0.0,
-        max_points: int = 200,
-    ) -> None:
-        if not (math.isfinite(fps) and fps > 0):
-            raise ValueError(f"fps must be a positive number of frames per second, got {fps}")
-        self.fps = float(fps)
-        self._frames: list[NDArray[np.uint8]] = []
-        self._renderer = FrameRenderer(world, width, height, camera, safety_margin, max_points)
-
-    @property
-    def frames(self) -> list[NDArray[np.uint8]]:
-        """The frames captured so far, (height, width, 3) RGB each (a new list)."""
-        return list(self._frames)
-
-    def frames_due(self, sim_time: float) -> int:
-        """How many frames a `capture` at ``sim_time`` (s) would append."""
-        return max(0, math.floor(sim_time * self.fps + 1e-6) - len(self._frames))
-
-    def capture(
-        self,
-        sim_time: float,
-        trails: Sequence[ArrayLike] = (),
-        predictions: Sequence[ArrayLike] = (),
-    ) -> int:
-        """Render the world now if a frame is due at ``sim_time`` (s); returns frames appended.
-
-        ``trails`` and ``predictions`` are as in `FrameRenderer.render`. Each stored frame is a
-        copy, so later renders never alter it.
-        """
-        due = self.frames_due(sim_time)
-        if due:
-            image = self._renderer.render(trails, predictions)
-            self._frames.extend(image.copy() for _ in range(due))
-        return due
-
-    def write(self, path: str | Path) -> Path:
-        """Encode the captured frames as H.264 / yuv420p MP4 at ``fps``; returns the path."""
-        if not self._frames:
-            raise ValueError(
-                f"no frames to write to {path}: call capture() with sim_time >= 1/fps "
-                f"({1.0 / self.fps:.4f} s) first"
-            )
-        out = Path(path)
-        out.parent.mkdir(parents=True, exist_ok=True)
-        mediapy.set_ffmpeg(imageio_ffmpeg.get_ffmpeg_exe())
-        mediapy.write_video(out, self._frames, fps=self.fps, codec="h264", encoded_format="yuv420p")
-        logger.info(
-            "wrote %d frames (%.2f s of video) to %s",
-            len(self._frames),
-            len(self._frames) / self.fps,
-            out,
-        )
-        return out
-
-    def close(self) -> None:
-        """Free the GL context; the captured frames stay available. May be called twice."""
-        self._renderer.close()
-
-
-@dataclass(frozen=True)
-class VideoInfo:
-    """Stream properties of a decoded video.
-
-    Attributes:
-        codec: video codec, e.g. ``"h264"``.
-        pixel_format: encoded pixel format, e.g. ``"yuv420p"``.
-        fps: frame rate (frames per second).
-        width, height: frame size (pixels).
-    """
-
-    codec: str
-    pixel_format: str
-    fps: float
-    width: int
-    height: int
-
-
-def read_video(path: str | Path) -> tuple[NDArray[np.uint8], VideoInfo]:
-    """Decode a video into (frames, height, width, 3) RGB frames and its stream properties.
-
-    Decodes with imageio-ffmpeg's binary directly: ``mediapy.read_video`` passes ``-vsync``,
-    an option that ffmpeg 9 (shipped by imageio-ffmpeg 0.8) no longer accepts.
-    """
-    reader = imageio_ffmpeg.read_frames(str(path))
-    meta = next(reader)
-    width, height = meta["size"]
-    frames = [np.frombuffer(raw, dtype=np.uint8).reshape(height, width, 3) for raw in reader]
-    info = VideoInfo(
-        codec=meta["codec"],
-        pixel_format=meta["pix_fmt"].split("(")[0],
-        fps=float(meta["fps"]),
-        width=width,
-        height=height,
-    )
-    return np.stack(frames) if frames else np.empty((0, height, width, 3), np.uint8), info

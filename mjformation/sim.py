@@ -37,6 +37,7 @@ from numpy.typing import ArrayLike, NDArray
 from tqdm import tqdm
 
 from mjformation.config import Scenario
+from mjformation.divergence import DivergenceError
 from mjformation.formation import Formation, StructureShift
 from mjformation.metrics import (
     DEFAULT_DISTMAX,
@@ -49,6 +50,7 @@ from mjformation.metrics import (
     thrust_tilt_deg,
 )
 from mjformation.mpc import CommitSchedule, MPCController, MPCStep
+from mjformation.outcome import assess
 from mjformation.progress import VehicleProgress, vehicle_progress
 from mjformation.rules import RuleMeter, mutual_pairs
 from mjformation.simlog import Recorder, SimLog
@@ -230,6 +232,7 @@ class Simulation:
             controller.reset(self.world.position(i), self.world.velocity(i))
             self.bus.announce(controller.broadcast(0.0))
         self.k = 0
+        self.divergence: str | None = None  # issue 11: cause and time, once diverged
         self._realized_thrust: NDArray[np.float64] | None = None
         self.predictions: list[NDArray[np.float64]] = [
             np.tile(self.world.position(i), (self.configs[i].N + 1, 1)) for i in range(self.n)
@@ -284,6 +287,7 @@ class Simulation:
 
         Raises:
             OverrideError: malformed or conflicting overrides.
+            DivergenceError: the physics diverged (issue 11); :attr:`divergence` says how.
         """
         wall_start = time.perf_counter()
         o = self._validated(overrides if overrides is not None else Overrides())
@@ -380,6 +384,11 @@ class Simulation:
                 (position < self._arena[0]) | (position > self._arena[1]), axis=1
             )
             mujoco.mj_step(model, data)
+            # Issue 11: stop at the first sign of divergence (the world disables auto-reset).
+            cause = world.divergence(self.scenario.mpc.r_min, self.scenario.mpc.r_max)
+            if cause is not None:
+                self.divergence = f"t = {state_time:.3f} s: {cause}"
+                raise DivergenceError(self.divergence)
             # Thrust of this step: the rotor forces along the body z axis, both of the state
             # the step started from (what each vehicle's own sensors see).
             body_z = data.xmat[self._body_idx][:, 2::3]
@@ -577,8 +586,10 @@ class Simulation:
         )
 
     def summary(self) -> dict[str, Any]:
-        """:meth:`record` in its JSON form."""
-        return self.record().as_dict()
+        """:meth:`record` in its JSON form, plus (issue 11) ``divergence`` (None, or when and
+        why the physics diverged), ``status`` and ``status_reasons`` (see ``outcome``)."""
+        summary = self.record().as_dict() | {"divergence": self.divergence}
+        return summary | assess(summary).to_json()
 
     def _progress(self, log: SimLog) -> tuple[VehicleProgress, ...]:
         """Liveness per vehicle from the tracking error at the start of every period (and at

@@ -8,6 +8,9 @@ when the world is built.
 
 Timing: the attitude loop runs once per physics step, the position MPC once per control period
 (20 ms); the physics step must divide the control period exactly (:class:`TimingError`).
+
+Divergence: a :class:`World` turns MuJoCo's silent auto-reset off (``mjDSBL_AUTORESET``);
+:meth:`World.divergence` names what went wrong after a step (:mod:`mjformation.divergence`).
 """
 
 from __future__ import annotations
@@ -23,6 +26,7 @@ import numpy as np
 from dm_control import mjcf
 from numpy.typing import ArrayLike, NDArray
 
+from mjformation.divergence import divergence
 from mjformation.obstacles import Box
 
 logger = logging.getLogger(__name__)
@@ -188,6 +192,7 @@ class World:
         control_period: float,
     ) -> None:
         self.model = model
+        model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_AUTORESET  # see the module doc
         self.data = mujoco.MjData(model)
         self.physics_step = physics_step
         self.control_period = control_period
@@ -214,6 +219,12 @@ class World:
         mujoco.mj_resetDataKeyframe(self.model, self.data, self._key)
         self.move_obstacles()
         mujoco.mj_forward(self.model, self.data)
+
+    def divergence(
+        self, arena_low: Sequence[float] | None = None, arena_high: Sequence[float] | None = None
+    ) -> str | None:
+        """The first sign of divergence, or None (:func:`mjformation.divergence.divergence`)."""
+        return divergence(self, arena_low, arena_high)
 
     def move_obstacles(self) -> None:
         """Place the moving (mocap) obstacles at their positions at the current ``data.time``."""
