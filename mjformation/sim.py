@@ -11,8 +11,8 @@ Once per control period ``Ts`` (:meth:`Simulation.step`), at ``t = k Ts``:
 3. every vehicle sends its predicted trajectory, stamped ``t``, on the bus;
 4. the command ``u`` becomes a thrust magnitude and attitude ``(F, R_des)`` (66)-(68), and for
    every physics step of the period the disturbance forces are applied (``xfrc_applied``),
-   the :class:`~mjformation.vehicle.inner_loop.InnerLoop` turns ``(F, R_des)`` into rotor
-   thrusts from the current attitude, MuJoCo steps, and the metrics are recorded.
+   the :class:`~mjformation.vehicle.inner_loop.InnerLoop` turns every vehicle's ``(F, R_des)``
+   into rotor thrusts from the current attitudes, MuJoCo steps, and the metrics are recorded.
 
 Metrics are recorded at every physics step and describe the state at the start of that step
 (positions read before ``mj_step``; clearances and contacts from the kinematics ``mj_step``
@@ -209,7 +209,7 @@ class Simulation:
         world: the MuJoCo world.
         formation: the virtual structure (reference and offsets).
         controllers: one MPC per vehicle.
-        inner_loops: one attitude loop + mixer per vehicle.
+        inner_loop: the attitude loops + mixers of all vehicles.
         pairs: vehicle pairs (i, j), i < j, of the vehicle clearances.
         predictions: each vehicle's latest predicted CoM trajectory (N+1, 3), m (for video).
         contact_events: every contact event so far.
@@ -235,7 +235,7 @@ class Simulation:
         self.controllers = [
             MPCController(self.configs[i], list(scenario.obstacles), i) for i in range(self.n)
         ]
-        self.inner_loops = [InnerLoop(world, i) for i in range(self.n)]
+        self.inner_loop = InnerLoop(world)
         self.clearance_meter = ClearanceMeter(world, distmax)
         self.pairs = self.clearance_meter.pairs
         floor = mujoco.mj_name2id(world.model, mujoco.mjtObj.mjOBJ_GEOM, "floor")
@@ -335,6 +335,9 @@ class Simulation:
                 commands.append(thrust_and_attitude(s.u, cfg.mass, cfg.g))
                 thrust_vectors[i] = s.thrust_vector
         extra = np.zeros((n, 3)) if o.forces is None else np.asarray(o.forces)
+        thrust_cmd = np.array([f for f, _ in commands])
+        r_des = np.array([r for _, r in commands])
+        wrench = np.zeros((n, 6))  # external force (N) and torque (N m) on each CoM, world frame
 
         period_clear_o = np.full(n, np.inf)
         period_clear_v = np.full(len(self.pairs), np.inf)
@@ -344,12 +347,12 @@ class Simulation:
         for s_idx in range(spp):
             state_time = float(step_times[s_idx])
             push = self.disturbances.forces(state_time) + extra
-            for i in range(n):
-                world.apply_force(i, push[i])
-                if rotor is not None:
-                    world.set_rotor_thrusts(i, rotor[i])
-                else:
-                    self.inner_loops[i].apply(*commands[i])
+            wrench[:, :3] = push
+            data.xfrc_applied[self._body_idx] = wrench
+            if rotor is not None:
+                data.ctrl[self._rotor_idx] = rotor
+            else:
+                self.inner_loop.apply(thrust_cmd, r_des)
             world.move_obstacles()
             position = data.qpos[self._pos_idx]
             velocity = data.qvel[self._vel_idx]

@@ -171,10 +171,10 @@ def test_vehicles_rest_at_the_landing_height() -> None:
 
 def test_apply_force_accelerates_the_com() -> None:
     world = build_world([(0.0, 0.0, 2.0)])
-    loop = InnerLoop(world, 0)
+    loop = InnerLoop(world)
     world.apply_force(0, [0.5, -0.25, 0.0])
     while world.data.time < 1.0 - 1e-12:
-        loop.apply(loop.hover_thrust, np.eye(3))
+        loop.apply(loop.hover_thrust, np.eye(3)[None])
         mujoco.mj_step(world.model, world.data)
     # a = F / m for 1 s from rest, upright under the attitude loop.
     np.testing.assert_allclose(world.velocity(0), [0.5, -0.25, 0.0], atol=1e-9)

@@ -2,6 +2,8 @@
 
 Frames: world frame z-up; R maps body to world (columns are the body axes in world
 coordinates); body rates and torques in the body frame. Units: N, N m, rad, rad/s, kg m^2.
+:func:`attitude_error` and :class:`AttitudeController` take any leading (vehicle) dimensions,
+so one call serves a whole fleet; the arithmetic per element is the same as for one vehicle.
 """
 
 from __future__ import annotations
@@ -31,9 +33,19 @@ def _hat(v: NDArray[np.float64]) -> NDArray[np.float64]:
     return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
 
 
+_NEXT = np.array([1, 2, 0])
+_PREV = np.array([2, 0, 1])
+
+
 def _vee(m: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Inverse of :func:`_hat` for a skew-symmetric matrix."""
-    return np.array([m[2, 1], m[0, 2], m[1, 0]])
+    """Inverse of :func:`_hat` for skew-symmetric matrices (..., 3, 3): (m21, m02, m10)."""
+    return m[..., _PREV, _NEXT]
+
+
+def _cross(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``a x b`` over the last axis, the products and differences of ``np.cross`` (same bits)
+    in two fancy-indexed products instead of its per-component Python loop."""
+    return a[..., _NEXT] * b[..., _PREV] - a[..., _PREV] * b[..., _NEXT]
 
 
 def axis_angle_to_dcm(axis: ArrayLike, angle: float) -> NDArray[np.float64]:
@@ -83,9 +95,9 @@ def attitude_error(r: NDArray[np.float64], r_des: NDArray[np.float64]) -> NDArra
     """Geometric attitude error ``e_R = 1/2 vee(R_des' R - R' R_des)`` (body frame, rad-like).
 
     For a rotation by angle theta about a body axis a from ``R_des`` to ``R``,
-    ``e_R = sin(theta) a``.
+    ``e_R = sin(theta) a``. Shapes (..., 3, 3) -> (..., 3).
     """
-    return 0.5 * _vee(r_des.T @ r - r.T @ r_des)
+    return 0.5 * _vee(np.swapaxes(r_des, -1, -2) @ r - np.swapaxes(r, -1, -2) @ r_des)
 
 
 @dataclass(frozen=True)
@@ -105,10 +117,13 @@ class AttitudeController:
     loop is about seven times faster. Large steps are limited by rotor saturation (about
     1 N m of roll/pitch torque at hover thrust without touching yaw).
 
+    A fleet is one controller with leading vehicle dimensions: ``kr``, ``kw`` of shape (n, 3)
+    and ``inertia`` (n, 3, 3) (one vehicle: (3,) and (3, 3)).
+
     Attributes:
-        kr: attitude gain per body axis (N m / rad), shape (3,).
-        kw: rate gain per body axis (N m s / rad), shape (3,).
-        inertia: inertia tensor about the CoM in the body frame (kg m^2), shape (3, 3).
+        kr: attitude gain per body axis (N m / rad), shape (..., 3).
+        kw: rate gain per body axis (N m s / rad), shape (..., 3).
+        inertia: inertia tensor about the CoM in the body frame (kg m^2), shape (..., 3, 3).
     """
 
     kr: NDArray[np.float64]
@@ -116,10 +131,14 @@ class AttitudeController:
     inertia: NDArray[np.float64]
 
     def __post_init__(self) -> None:
-        for name, shape in (("kr", (3,)), ("kw", (3,)), ("inertia", (3, 3))):
+        lead = np.shape(self.inertia)[:-2]
+        for name, shape in (("kr", (*lead, 3)), ("kw", (*lead, 3)), ("inertia", (*lead, 3, 3))):
             value = np.asarray(getattr(self, name), dtype=float)
             if value.shape != shape or not np.all(np.isfinite(value)):
-                raise ValueError(f"AttitudeController.{name} must be finite of shape {shape}")
+                raise ValueError(
+                    f"AttitudeController.{name} must be finite of shape {shape} "
+                    "(the inertia's leading dimensions, then the axes)"
+                )
             object.__setattr__(self, name, value)
         if np.any(self.kr <= 0.0) or np.any(self.kw <= 0.0):
             raise ValueError("AttitudeController gains kr and kw must be positive on every axis")
@@ -134,7 +153,7 @@ class AttitudeController:
         """Gains ``Kr = J_aa omega_n^2``, ``Kw = 2 zeta omega_n J_aa`` per body axis.
 
         Args:
-            inertia: inertia tensor about the CoM, body frame (kg m^2), (3, 3).
+            inertia: inertia tensor about the CoM, body frame (kg m^2), (..., 3, 3).
             natural_frequency: omega_n (rad/s) > 0.
             damping: zeta > 0.
         """
@@ -143,20 +162,21 @@ class AttitudeController:
                 f"natural_frequency ({natural_frequency} rad/s) and damping ({damping}) must be > 0"
             )
         j = np.asarray(inertia, dtype=float)
-        diag = np.diag(j).copy()
+        diag = np.diagonal(j, axis1=-2, axis2=-1).copy()
         return cls(
             kr=diag * natural_frequency**2, kw=2.0 * damping * natural_frequency * diag, inertia=j
         )
 
     def torque(self, r: ArrayLike, omega_body: ArrayLike, r_des: ArrayLike) -> NDArray[np.float64]:
-        """Body torque (N m, body frame) driving attitude ``r`` to ``r_des``.
+        """Body torque (N m, body frame) driving attitude ``r`` to ``r_des``, shape (..., 3).
 
         Args:
-            r: current body-to-world rotation matrix (3, 3).
-            omega_body: body angular velocity in the body frame (rad/s), (3,).
-            r_des: desired body-to-world rotation matrix (3, 3).
+            r: current body-to-world rotation matrices (..., 3, 3).
+            omega_body: body angular velocities in the body frame (rad/s), (..., 3).
+            r_des: desired body-to-world rotation matrices (..., 3, 3).
         """
         rot = np.asarray(r, dtype=float)
         omega = np.asarray(omega_body, dtype=float)
         e_r = attitude_error(rot, np.asarray(r_des, dtype=float))
-        return -self.kr * e_r - self.kw * omega + np.cross(omega, self.inertia @ omega)
+        j_omega = (self.inertia @ omega[..., None])[..., 0]
+        return -self.kr * e_r - self.kw * omega + _cross(omega, j_omega)

@@ -1,7 +1,14 @@
-"""One vehicle's inner loop: (F, R_des) -> PD attitude torque -> mixer -> rotor thrusts."""
+"""The fleet's inner loop: (F, R_des) per vehicle -> PD attitude torque -> mixer -> rotor thrusts.
+
+One :meth:`InnerLoop.apply` serves every vehicle of the world: the attitude law and the mixer
+are evaluated on stacked arrays, so a physics step costs a fixed handful of numpy calls
+whatever the number of vehicles (plus one ``mju_quat2Mat`` per vehicle, MuJoCo's own
+quaternion-to-matrix conversion, which numpy cannot reproduce to the last bit).
+"""
 
 from __future__ import annotations
 
+import mujoco
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -15,54 +22,76 @@ from mjformation.world import World
 
 
 class InnerLoop:
-    """Attitude loop and mixer of vehicle i, with its parameters read from the compiled model.
+    """Attitude loops and mixers of all n vehicles, parameters read from the compiled model.
 
     Call :meth:`apply` once per physics step, before ``mujoco.mj_step``.
 
     Attributes:
-        world: the world the vehicle lives in.
-        index: vehicle index i.
-        mass: vehicle mass (kg).
-        controller: the PD attitude law (gains from the vehicle's inertia).
-        mixer: allocation and rotor limits of the vehicle.
+        world: the world the vehicles live in.
+        mass: (n,) vehicle masses (kg).
+        controller: the PD attitude law, gains from each vehicle's inertia (leading dim n).
+        mixer: allocation and rotor limits of the n vehicles.
     """
 
     def __init__(
         self,
         world: World,
-        index: int,
         natural_frequency: float = ATTITUDE_NATURAL_FREQUENCY,
         damping: float = ATTITUDE_DAMPING,
     ) -> None:
-        """Build the loop of vehicle ``index``; ``natural_frequency`` (rad/s) and ``damping``
+        """Build the loops of every vehicle; ``natural_frequency`` (rad/s) and ``damping``
         place the linearized attitude dynamics (see :class:`AttitudeController`)."""
+        n = world.n_vehicles
         self.world = world
-        self.index = index
-        self.mass = world.mass(index)
+        self.mass = np.array([world.mass(i) for i in range(n)])
         self.controller = AttitudeController.from_inertia(
-            world.inertia(index), natural_frequency, damping
+            np.stack([world.inertia(i) for i in range(n)]), natural_frequency, damping
         )
-        self.mixer = Mixer.from_world(world, index)
+        self.mixer = Mixer.stack([Mixer.from_world(world, i) for i in range(n)])
+        handles = world.vehicles
+        self._quat_idx = np.array([[h.qpos_adr + 3 + k for k in range(4)] for h in handles])
+        self._omega_idx = np.array([[h.qvel_adr + 3 + k for k in range(3)] for h in handles])
+        self._ctrl_idx = np.array([list(h.actuator_ids) for h in handles])
+        self._rotation = np.empty((n, 9))
 
     @property
-    def hover_thrust(self) -> float:
-        """Total thrust balancing gravity, m g (N)."""
+    def hover_thrust(self) -> NDArray[np.float64]:
+        """(n,) total thrust balancing gravity, m g (N)."""
         return self.mass * self.world.gravity
 
-    def apply(self, thrust: float, r_des: ArrayLike) -> NDArray[np.float64]:
-        """Compute rotor thrusts from the current state and write them to ``data.ctrl``.
+    def rotations(self) -> NDArray[np.float64]:
+        """(n, 3, 3) body-to-world rotation matrices of the current attitudes.
+
+        The same numbers as ``World.rotation(i)``: the quaternion divided by its 2-norm (as a
+        dot product, like ``np.linalg.norm`` of one vector), then ``mju_quat2Mat``.
+        """
+        q = self.world.data.qpos[self._quat_idx]
+        q = q / np.sqrt(q[:, None, :] @ q[:, :, None])[:, 0]
+        out = self._rotation
+        for i in range(q.shape[0]):
+            mujoco.mju_quat2Mat(out[i], q[i])
+        return out.reshape(-1, 3, 3).copy()
+
+    def apply(self, thrust: ArrayLike, r_des: ArrayLike) -> NDArray[np.float64]:
+        """Compute every vehicle's rotor thrusts from the current state; write ``data.ctrl``.
 
         Args:
-            thrust: total thrust F (N) along body z.
-            r_des: desired body-to-world rotation matrix (3, 3).
+            thrust: (n,) total thrust F per vehicle (N) along its body z.
+            r_des: (n, 3, 3) desired body-to-world rotation matrices.
 
         Returns:
-            The commanded rotor thrusts (N), shape (4,).
+            The commanded rotor thrusts (N), shape (n, 4), rotor order 0..3.
+
+        Raises:
+            ValueError: if a commanded thrust is not finite (e.g. a non-finite state).
         """
-        i = self.index
-        torque = self.controller.torque(
-            self.world.rotation(i), self.world.angular_velocity(i), r_des
-        )
+        data = self.world.data
+        torque = self.controller.torque(self.rotations(), data.qvel[self._omega_idx], r_des)
         thrusts = self.mixer.thrusts(thrust, torque)
-        self.world.set_rotor_thrusts(i, thrusts)
+        if not np.isfinite(thrusts).all():
+            raise ValueError(
+                f"InnerLoop.apply: rotor thrusts {thrusts} are not finite; check the thrust "
+                "commands and the state (qpos, qvel) for nan or inf"
+            )
+        data.ctrl[self._ctrl_idx] = thrusts
         return thrusts

@@ -4,10 +4,13 @@ The allocation matrix ``A`` maps rotor thrusts ``T`` (N) to the body wrench
 ``w = (F, tau_x, tau_y, tau_z) = A T``: ``F`` the total thrust along body z (N) and ``tau`` the
 torque about the CoM in the body frame (N m), including each rotor's reaction (yaw) moment.
 It is read from the compiled model (rotor site positions, actuator gears), never copied.
+A :class:`Mixer` holds n vehicles (stack them with :meth:`Mixer.stack`) and maps all their
+wrenches in one call.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import mujoco
@@ -19,7 +22,7 @@ from mjformation.world import World
 
 @dataclass(frozen=True)
 class Mixer:
-    """Inverse of the allocation ``A`` with prioritized saturation.
+    """Inverse of the allocation ``A`` with prioritized saturation, for n vehicles at once.
 
     Unsaturated, :meth:`thrusts` is the exact inverse ``T = A^-1 w``. When that violates the
     rotor limits, the priorities are, in order: (1) total thrust ``F`` (clamped only if it is
@@ -29,37 +32,44 @@ class Mixer:
     headroom.
 
     Attributes:
-        allocation: A, shape (4, 4), rows (F, tau_x, tau_y, tau_z), columns rotors 0..3.
-        thrust_min: lowest rotor thrust (N).
-        thrust_max: highest rotor thrust (N).
+        allocation: A per vehicle, shape (n, 4, 4), rows (F, tau_x, tau_y, tau_z), columns
+            rotors 0..3.
+        thrust_min: lowest rotor thrust per vehicle (N), shape (n,).
+        thrust_max: highest rotor thrust per vehicle (N), shape (n,).
     """
 
     allocation: NDArray[np.float64]
-    thrust_min: float
-    thrust_max: float
+    thrust_min: NDArray[np.float64]
+    thrust_max: NDArray[np.float64]
     _inverse: NDArray[np.float64] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         a = np.asarray(self.allocation, dtype=float)
-        if a.shape != (4, 4) or not np.all(np.isfinite(a)):
-            raise ValueError(f"Mixer.allocation must be a finite (4, 4) matrix, got {a.shape}")
-        if not self.thrust_max > self.thrust_min:
+        if a.ndim != 3 or a.shape[1:] != (4, 4) or not np.all(np.isfinite(a)):
             raise ValueError(
-                f"Mixer.thrust_max ({self.thrust_max} N) must exceed thrust_min "
-                f"({self.thrust_min} N)"
+                f"Mixer.allocation must be finite of shape (n, 4, 4), got {a.shape}; "
+                "stack single vehicles with Mixer.stack"
+            )
+        low = np.broadcast_to(np.asarray(self.thrust_min, dtype=float), a.shape[:1]).copy()
+        high = np.broadcast_to(np.asarray(self.thrust_max, dtype=float), a.shape[:1]).copy()
+        if not np.all(high > low):
+            raise ValueError(
+                f"Mixer.thrust_max ({high} N) must exceed thrust_min ({low} N) on every vehicle"
             )
         inverse = np.linalg.inv(a)
-        if np.any(inverse[:, 0] <= 0.0) or np.any(inverse[:, 3] == 0.0):
+        if np.any(inverse[:, :, 0] <= 0.0) or np.any(inverse[:, :, 3] == 0.0):
             raise ValueError(
                 "Mixer.allocation: every rotor must take a positive share of F and a non-zero "
                 "share of yaw torque (a standard quadrotor layout)"
             )
         object.__setattr__(self, "allocation", a)
+        object.__setattr__(self, "thrust_min", low)
+        object.__setattr__(self, "thrust_max", high)
         object.__setattr__(self, "_inverse", inverse)
 
     @classmethod
     def from_world(cls, world: World, i: int) -> Mixer:
-        """Allocation and rotor limits of vehicle i from the compiled model.
+        """Allocation and rotor limits of vehicle i from the compiled model (n = 1).
 
         Rotor j's force is ``gear[:3]`` and its moment ``gear[3:]`` per newton in its site frame;
         in the body frame it contributes ``f_j`` to the force and ``p_j x f_j + m_j`` to the
@@ -88,33 +98,51 @@ class Mixer:
             a[0, j] = force[2]
             a[1:, j] = np.cross(model.site_pos[site] - com, force) + r @ gear[3:]
         low, high = world.rotor_limits(i)
-        return cls(allocation=a, thrust_min=low, thrust_max=high)
+        return cls(allocation=a[None], thrust_min=np.array([low]), thrust_max=np.array([high]))
 
-    def wrench(self, thrusts: ArrayLike) -> tuple[float, NDArray[np.float64]]:
-        """``(F, tau)`` (N, N m body frame) produced by rotor ``thrusts`` (N), shape (4,)."""
-        w = self.allocation @ np.asarray(thrusts, dtype=float)
-        return float(w[0]), w[1:]
+    @classmethod
+    def stack(cls, mixers: Sequence[Mixer]) -> Mixer:
+        """One mixer for the vehicles of ``mixers``, in that order."""
+        return cls(
+            allocation=np.concatenate([m.allocation for m in mixers]),
+            thrust_min=np.concatenate([m.thrust_min for m in mixers]),
+            thrust_max=np.concatenate([m.thrust_max for m in mixers]),
+        )
 
-    def thrusts(self, thrust: float, torque: ArrayLike) -> NDArray[np.float64]:
-        """Rotor thrusts (N), shape (4,), realizing ``(F, tau)`` within the rotor limits.
+    def wrench(self, thrusts: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """``(F, tau)``: (n,) thrusts (N) and (n, 3) body torques (N m) of rotor ``thrusts``
+        (N), shape (n, 4)."""
+        w = (self.allocation @ np.asarray(thrusts, dtype=float)[:, :, None])[:, :, 0]
+        return w[:, 0], w[:, 1:]
+
+    def thrusts(self, thrust: ArrayLike, torque: ArrayLike) -> NDArray[np.float64]:
+        """Rotor thrusts (N), shape (n, 4), realizing ``(F, tau)`` within the rotor limits.
 
         Args:
-            thrust: total thrust F along body z (N).
-            torque: body torque (tau_x, tau_y, tau_z) about the CoM (N m).
+            thrust: total thrust F along body z per vehicle (N), shape (n,).
+            torque: body torques (tau_x, tau_y, tau_z) about the CoM (N m), shape (n, 3).
         """
-        inv = self._inverse
-        tau = np.asarray(torque, dtype=float)
-        lo, hi = self.thrust_min, self.thrust_max
-        exact = inv @ np.array([thrust, tau[0], tau[1], tau[2]])
-        if np.all(exact >= lo) and np.all(exact <= hi):
-            return exact
+        wrench = np.empty((self.allocation.shape[0], 4))
+        wrench[:, 0] = thrust
+        wrench[:, 1:] = torque
+        out = (self._inverse @ wrench[:, :, None])[:, :, 0]
+        low, high = self.thrust_min[:, None], self.thrust_max[:, None]
+        saturated = np.flatnonzero(~((out >= low) & (out <= high)).all(axis=1))
+        if saturated.size:
+            out[saturated] = self._saturated(saturated, wrench[saturated])
+        return out
+
+    def _saturated(self, rows: NDArray[np.intp], w: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Prioritized thrusts of vehicles ``rows`` for their wrenches ``w`` (k, 4)."""
+        inv = self._inverse[rows]
+        lo, hi = self.thrust_min[rows, None], self.thrust_max[rows, None]
         # (1) total thrust: the range four rotors reach with zero torque.
-        share = inv[:, 0]
-        f = min(max(thrust, float(np.max(lo / share))), float(np.min(hi / share)))
-        base = share * f
+        share = inv[:, :, 0]
+        f = np.minimum(np.maximum(w[:, 0], np.max(lo / share, axis=1)), np.min(hi / share, axis=1))
+        base = share * f[:, None]
         # (2) roll/pitch scale alpha: T = base + alpha * rp + s * yaw must fit for some s.
-        rp = inv[:, 1:3] @ tau[:2]
-        yaw = inv[:, 3]
+        rp = (inv[:, :, 1:3] @ w[:, 1:3, None])[:, :, 0]
+        yaw = inv[:, :, 3]
         # Bounds on s per rotor: s in [p_lo + alpha q_lo, p_hi + alpha q_hi].
         p_a, p_b = (lo - base) / yaw, (hi - base) / yaw
         q = -rp / yaw
@@ -122,12 +150,13 @@ class Mixer:
         p_lo = np.where(neg, p_b, p_a)
         p_hi = np.where(neg, p_a, p_b)
         # Need p_lo[j] + alpha q[j] <= p_hi[k] + alpha q[k] for all rotor pairs (j, k).
-        gap = p_hi[None, :] - p_lo[:, None]  # >= 0 at alpha = 0
-        slope = q[:, None] - q[None, :]
+        gap = p_hi[:, None, :] - p_lo[:, :, None]  # >= 0 at alpha = 0
+        slope = q[:, :, None] - q[:, None, :]
         limiting = gap < slope  # pairs that bind before alpha = 1 (slope > gap >= 0)
-        alpha = max(0.0, float(np.min(gap[limiting] / slope[limiting], initial=1.0)))
+        ratio = np.divide(gap, slope, out=np.ones_like(gap), where=limiting)
+        alpha = np.maximum(0.0, ratio.min(axis=(1, 2)))[:, None]
         # (3) yaw: nearest to the request within the interval left at this alpha.
-        s_lo = float(np.max(p_lo + alpha * q))
-        s_hi = float(np.min(p_hi + alpha * q))
-        s = min(max(float(tau[2]), s_lo), s_hi)
+        s_lo = np.max(p_lo + alpha * q, axis=1)
+        s_hi = np.min(p_hi + alpha * q, axis=1)
+        s = np.minimum(np.maximum(w[:, 3], s_lo), s_hi)[:, None]
         return np.clip(base + alpha * rp + s * yaw, lo, hi)

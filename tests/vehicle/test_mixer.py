@@ -15,20 +15,36 @@ ARM = 0.2
 K = 7.5e-7 / 3.13e-5
 
 
+class One:
+    """One vehicle's view of a (1-vehicle) fleet mixer: scalar F, (3,) torque, (4,) thrusts."""
+
+    def __init__(self, fleet: Mixer) -> None:
+        assert fleet.allocation.shape == (1, 4, 4)
+        self.fleet = fleet
+        self.allocation = fleet.allocation[0]
+
+    def thrusts(self, thrust: float, torque: np.ndarray) -> np.ndarray:
+        return self.fleet.thrusts(np.array([thrust]), np.asarray(torque, dtype=float)[None])[0]
+
+    def wrench(self, thrusts: np.ndarray) -> tuple[float, np.ndarray]:
+        f, tau = self.fleet.wrench(np.asarray(thrusts)[None])
+        return float(f[0]), tau[0]
+
+
 @pytest.fixture(scope="module")
-def mixer() -> Mixer:
-    return Mixer.from_world(build_world([(0.0, 0.0, 1.0)]), 0)
+def mixer() -> One:
+    return One(Mixer.from_world(build_world([(0.0, 0.0, 1.0)]), 0))
 
 
-def test_allocation_is_the_plus_layout(mixer: Mixer) -> None:
+def test_allocation_is_the_plus_layout(mixer: One) -> None:
     expected = np.array(
         [[1, 1, 1, 1], [0, ARM, 0, -ARM], [-ARM, 0, ARM, 0], [K, -K, K, -K]], dtype=float
     )
     np.testing.assert_allclose(mixer.allocation, expected, atol=1e-15)
-    assert (mixer.thrust_min, mixer.thrust_max) == (0.0, 8.0)
+    assert (mixer.fleet.thrust_min.tolist(), mixer.fleet.thrust_max.tolist()) == ([0.0], [8.0])
 
 
-def test_round_trip_is_exact_unsaturated(mixer: Mixer) -> None:
+def test_round_trip_is_exact_unsaturated(mixer: One) -> None:
     rng = np.random.default_rng(0)
     inv = np.linalg.inv(mixer.allocation)
     checked = 0
@@ -49,7 +65,7 @@ def test_round_trip_is_exact_unsaturated(mixer: Mixer) -> None:
         np.testing.assert_allclose(mixer.thrusts(*mixer.wrench(t)), t, rtol=0, atol=1e-12)
 
 
-def test_yaw_gives_way_first(mixer: Mixer) -> None:
+def test_yaw_gives_way_first(mixer: One) -> None:
     thrust, torque = 9.81, np.array([0.3, -0.2, 0.5])
     t = mixer.thrusts(thrust, torque)
     f, tau = mixer.wrench(t)
@@ -68,11 +84,11 @@ def test_yaw_gives_way_first(mixer: Mixer) -> None:
     assert tau[2] == pytest.approx(best.x[0], abs=1e-9)
 
 
-def _yaw_col(mixer: Mixer) -> np.ndarray:
+def _yaw_col(mixer: One) -> np.ndarray:
     return np.linalg.inv(mixer.allocation)[:, 3:4]
 
 
-def _base(mixer: Mixer, thrust: float, torque: np.ndarray) -> np.ndarray:
+def _base(mixer: One, thrust: float, torque: np.ndarray) -> np.ndarray:
     return np.linalg.inv(mixer.allocation) @ np.array([thrust, torque[0], torque[1], 0.0])
 
 
@@ -81,7 +97,7 @@ def _base(mixer: Mixer, thrust: float, torque: np.ndarray) -> np.ndarray:
     [(9.81, [2.0, 1.0, 0.2]), (9.81, [0.0, -3.0, 0.0]), (20.0, [1.5, 1.5, -0.3]), (2.0, [1, 0, 0])],
 )
 def test_roll_pitch_scaled_keeping_thrust_and_direction(
-    mixer: Mixer, thrust: float, torque: list[float]
+    mixer: One, thrust: float, torque: list[float]
 ) -> None:
     tau_req = np.asarray(torque, dtype=float)
     t = mixer.thrusts(thrust, tau_req)
@@ -105,7 +121,7 @@ def test_roll_pitch_scaled_keeping_thrust_and_direction(
 
 
 @pytest.mark.parametrize(("thrust", "expected"), [(40.0, 32.0), (-3.0, 0.0)])
-def test_thrust_beyond_the_rotors_is_clamped(mixer: Mixer, thrust: float, expected: float) -> None:
+def test_thrust_beyond_the_rotors_is_clamped(mixer: One, thrust: float, expected: float) -> None:
     t = mixer.thrusts(thrust, np.array([0.5, 0.5, 0.1]))
     f, _ = mixer.wrench(t)
     assert f == pytest.approx(expected, abs=1e-12)
@@ -116,9 +132,7 @@ def test_thrust_beyond_the_rotors_is_clamped(mixer: Mixer, thrust: float, expect
     st.floats(-5.0, 40.0),
     st.lists(st.floats(-5.0, 5.0), min_size=3, max_size=3),
 )
-def test_outputs_always_within_rotor_limits(
-    mixer: Mixer, thrust: float, torque: list[float]
-) -> None:
+def test_outputs_always_within_rotor_limits(mixer: One, thrust: float, torque: list[float]) -> None:
     t = mixer.thrusts(thrust, np.asarray(torque))
     assert np.all(np.isfinite(t))
     assert np.all(t >= 0.0) and np.all(t <= 8.0)
