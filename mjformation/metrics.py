@@ -7,10 +7,14 @@ distance between two geoms, negative when they penetrate), contacts are read fro
 ``mj_forward`` the current one.
 
 Clearances are capped at ``distmax`` (m): a pair further apart than ``distmax`` reports
-``distmax``. Bounding volumes (spheres around vehicle geoms, world-frame boxes around obstacle
-geoms) give a lower bound per geom pair; pairs whose bound exceeds the cap, or the best
-distance already found for their vehicle (pair), never reach the narrow phase, so the cost per
-physics step grows with the number of *near* geom pairs only and the result is exact.
+``distmax``. The broad phase has two levels of bounding volumes, each giving a lower bound on
+the distance: first one sphere per vehicle (around all its collision geoms) against the
+world-frame boxes of the obstacle geoms and against the other vehicles' spheres; only the
+vehicle-obstacle and vehicle-vehicle slots found near (bound below the cap) expand into their
+geom pairs (spheres around vehicle geoms, the same boxes for obstacles). Pairs whose bound
+exceeds the cap, or the best distance already found for their slot, never reach the narrow
+phase, so the cost per physics step grows with the number of *near* pairs only, and the result
+is the minimum over all geom pairs (exact).
 """
 
 from __future__ import annotations
@@ -59,71 +63,101 @@ class ClearanceMeter:
 
     Args:
         world: the built world; its ``vehicle_geom_ids(i)`` and ``obstacle_geom_ids`` name
-            the geoms measured.
+            the geoms measured. Build the meter while ``world.data`` holds valid kinematics
+            (as after ``World.reset``): the vehicle spheres and the boxes of obstacles that
+            cannot move are taken from it once.
         distmax: cap and narrow-phase cutoff (m); must be positive.
     """
 
     def __init__(self, world: World, distmax: float = DEFAULT_DISTMAX) -> None:
         if not distmax > 0.0:
             raise ValueError(f"distmax must be positive (m), got {distmax}")
-        self._model = world.model
-        self._data = world.data
+        model, data = world.model, world.data
+        self._model, self._data = model, data
         self.distmax = float(distmax)
-        self.n_vehicles = world.n_vehicles
-        self.pairs: list[tuple[int, int]] = list(combinations(range(self.n_vehicles), 2))
-        vehicle_geoms = [
-            np.asarray(world.vehicle_geom_ids(i), dtype=int) for i in range(self.n_vehicles)
+        n = self.n_vehicles = world.n_vehicles
+        self.pairs: list[tuple[int, int]] = list(combinations(range(n), 2))
+        geoms = [np.asarray(world.vehicle_geom_ids(i), dtype=int) for i in range(n)]
+        self._obstacles = np.asarray(world.obstacle_geom_ids, dtype=int)
+        n_obs, ngeom = self._obstacles.size, model.ngeom
+        # One row per measured geom pair: (result slot, block, vehicle geom a, "other" b).
+        # Slot i < n is vehicle i against the obstacles, slot n + p is vehicle pair p. Block
+        # i * n_obs + o is vehicle i against obstacle o, block n * n_obs + p is pair p. The
+        # other side is an index into [geom_xpos; obstacle box centres]: a vehicle geom b, or
+        # ngeom + o for obstacle o's world-frame box.
+        rows = [
+            (i, i * n_obs + o, a, ngeom + o)
+            for i in range(n)
+            for o in range(n_obs)
+            for a in geoms[i]
         ]
-        obstacle_geoms = np.asarray(world.obstacle_geom_ids, dtype=int)
-        # Every measured geom pair (a, b) with its result slot: slot i < n is vehicle i against
-        # the obstacles, slot n + p is vehicle pair p. Obstacle pairs come first.
-        obstacle_pairs = [
-            (i, int(a), int(b))
-            for i, geoms in enumerate(vehicle_geoms)
-            for a in geoms
-            for b in obstacle_geoms
-        ]
-        vehicle_pairs = [
-            (self.n_vehicles + p, int(a), int(b))
+        rows += [
+            (n + p, n * n_obs + p, a, b)
             for p, (i, j) in enumerate(self.pairs)
-            for a in vehicle_geoms[i]
-            for b in vehicle_geoms[j]
+            for a in geoms[i]
+            for b in geoms[j]
         ]
-        table = np.array(obstacle_pairs + vehicle_pairs, dtype=int).reshape(-1, 3)
-        self._n_obstacle_pairs = len(obstacle_pairs)
-        self._slots, self._geom_a, self._geom_b = table.T.copy()
-        self._radius_a = self._model.geom_rbound[self._geom_a]
-        self._radius_b = self._model.geom_rbound[self._geom_b]
-        self._n_slots = self.n_vehicles + len(self.pairs)
+        table = np.array(rows, dtype=int).reshape(-1, 4).T.copy()
+        self._slot, self._block, self._a, self._b = table
+        is_box = self._b >= ngeom
+        rbound = model.geom_rbound
+        self._radius = rbound[self._a] + np.where(is_box, 0.0, rbound[np.where(is_box, 0, self._b)])
+        self._box_of_row = np.where(is_box, self._b - ngeom, 0)
+        self._is_box = is_box
+        self._b_geom = self._b.copy()
+        self._b_geom[is_box] = self._obstacles[self._box_of_row[is_box]]
+        self._row_ids = np.arange(self._slot.size)
+        self._block_filter = self._slot.size > BLOCK_FILTER_ROWS
+        self._bodies = np.array([h.body_id for h in world.vehicles], dtype=int)
+        sphere = np.array([_vehicle_radius(world, i) for i in range(n)])
+        pair_index = np.array(self.pairs, dtype=int).reshape(-1, 2).T
+        self._pair_i, self._pair_j = pair_index
+        self._sphere = sphere
+        self._pair_radius = sphere[self._pair_i] + sphere[self._pair_j]
+        self._moving = np.array([_can_move(model, g) for g in self._obstacles], dtype=bool)
+        self._any_moving = bool(self._moving.any())
+        self._box_centre, self._box_half = _world_boxes(model, data, self._obstacles)
+        self._update_rows()
 
-    def _lower_bounds(self) -> NDArray[np.float64]:
-        """A lower bound on the distance of every geom pair (m), from bounding volumes.
+    def _update_rows(self) -> None:
+        """Per-row half sizes of the other side's box (zero for a vehicle geom's centre)."""
+        self._half = np.zeros((self._slot.size, 3))
+        self._half[self._is_box] = self._box_half[self._box_of_row[self._is_box]]
 
-        Vehicle geoms are bounded by spheres (``geom_rbound``); obstacle geoms by their
-        world-frame axis-aligned boxes (from ``geom_aabb``), which are exact for the
-        axis-aligned obstacle boxes. The bounds hold for penetration too: separating the
-        bounding volumes separates the geoms, so the signed distance of the geoms is at least
-        the (signed) one of their bounding volumes.
-        """
-        data, model = self._data, self._model
-        xpos = data.geom_xpos
-        centre_a = xpos[self._geom_a]
-        k = self._n_obstacle_pairs
-        lower = np.empty(self._slots.size)
-        if k:
-            b = self._geom_b[:k]
-            rot = data.geom_xmat[b].reshape(-1, 3, 3)
-            aabb = model.geom_aabb[b]  # (centre, half size) in the geom frame
-            centre_b = xpos[b] + np.einsum("kij,kj->ki", rot, aabb[:, :3])
-            half_b = np.einsum("kij,kj->ki", np.abs(rot), aabb[:, 3:])
-            # Signed distance of the sphere centre to the box (negative inside), minus radius.
-            q = np.abs(centre_a[:k] - centre_b) - half_b
-            signed = np.linalg.norm(np.maximum(q, 0.0), axis=1) + np.minimum(q.max(axis=1), 0.0)
-            lower[:k] = signed - self._radius_a[:k]
-        if k < lower.size:
-            gap = np.linalg.norm(centre_a[k:] - xpos[self._geom_b[k:]], axis=1)
-            lower[k:] = gap - self._radius_a[k:] - self._radius_b[k:]
-        return lower
+    def _block_bounds(self, centre: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Lower bounds (m) of every block from one sphere per vehicle at ``centre`` (n, 3):
+        (n * n_obs,) vehicle-obstacle blocks, then (P,) vehicle pairs."""
+        q = np.abs(centre[:, None, :] - self._box_centre[None]) - self._box_half[None]
+        obstacle = _box_signed_distance(q) - self._sphere[:, None]
+        gap = centre[self._pair_i] - centre[self._pair_j]
+        vehicles = np.sqrt(np.einsum("pk,pk->p", gap, gap)) - self._pair_radius
+        return np.concatenate([obstacle.ravel(), vehicles])
+
+    def _candidates(self) -> tuple[list[int], list[int], list[int], list[float]]:
+        """Slot, geom a, geom b and lower bound (m) of the geom pairs (of the near blocks, with
+        many rows) whose bound is below the cap, in increasing lower bound."""
+        data, cap = self._data, self.distmax
+        if self._any_moving:
+            centre, half = _world_boxes(self._model, data, self._obstacles[self._moving])
+            self._box_centre[self._moving] = centre
+            self._box_half[self._moving] = half
+            self._update_rows()
+        rows: slice | NDArray[np.intp] = slice(None)
+        if self._block_filter:
+            near = self._block_bounds(data.xpos[self._bodies]) < cap
+            rows = np.flatnonzero(near[self._block])
+        points = np.concatenate([data.geom_xpos, self._box_centre])
+        q = np.abs(points[self._a[rows]] - points[self._b[rows]]) - self._half[rows]
+        lower = _box_signed_distance(q) - self._radius[rows]
+        keep = np.flatnonzero(lower < cap)
+        order = keep[np.argsort(lower[keep], kind="stable")]
+        chosen = self._row_ids[rows][order]
+        return (
+            self._slot[chosen].tolist(),
+            self._a[chosen].tolist(),
+            self._b_geom[chosen].tolist(),
+            lower[order].tolist(),
+        )
 
     def measure(self) -> Clearances:
         """Clearances of the configuration in ``data`` (see the module docstring).
@@ -132,25 +166,72 @@ class ClearanceMeter:
         pair whose bound is not below its slot's best distance so far cannot change the
         result and is skipped, so the result equals the minimum over all pairs.
         """
-        best = [self.distmax] * self._n_slots
-        if self._slots.size:
-            lower = self._lower_bounds()
-            candidates = np.flatnonzero(lower < self.distmax)
-            order = candidates[np.argsort(lower[candidates], kind="stable")]
-            model, data, cap = self._model, self._data, self.distmax
-            for slot, a, b, bound in zip(
-                self._slots[order].tolist(),
-                self._geom_a[order].tolist(),
-                self._geom_b[order].tolist(),
-                lower[order].tolist(),
-                strict=True,
-            ):
-                if bound < best[slot]:
-                    dist = mujoco.mj_geomDistance(model, data, a, b, cap, None)
-                    if dist < best[slot]:
-                        best[slot] = dist
+        best = [self.distmax] * (self.n_vehicles + len(self.pairs))
+        model, data, cap = self._model, self._data, self.distmax
+        for slot, a, b, bound in zip(*self._candidates(), strict=True):
+            if bound < best[slot]:
+                dist = mujoco.mj_geomDistance(model, data, a, b, cap, None)
+                if dist < best[slot]:
+                    best[slot] = dist
         result = np.array(best)
         return Clearances(obstacle=result[: self.n_vehicles], vehicles=result[self.n_vehicles :])
+
+
+BLOCK_FILTER_ROWS = 1000
+"""Above this many geom pairs the meter first bounds whole blocks (one sphere per vehicle);
+below it one vectorized pass over all pairs costs less than the extra level (numpy's per-call
+overhead dominates small arrays)."""
+
+_SPHERE_MARGIN = 1e-9
+"""Added to each vehicle's bounding radius (m) so that rounding in the bound can never skip a
+slot whose true distance is below the cap."""
+
+
+def _vehicle_radius(world: World, i: int) -> float:
+    """Radius (m) of a sphere about vehicle i's body origin enclosing its collision geoms
+    (their bounding spheres); inf when a geom is not rigidly attached to that body."""
+    model, data = world.model, world.data
+    body = world.vehicles[i].body_id
+    radius = 0.0
+    for g in world.vehicle_geom_ids(i):
+        if model.body_weldid[model.geom_bodyid[g]] != model.body_weldid[body]:
+            return math.inf
+        offset = float(np.linalg.norm(data.geom_xpos[g] - data.xpos[body]))
+        radius = max(radius, offset + float(model.geom_rbound[g]))
+    return radius + _SPHERE_MARGIN
+
+
+def _can_move(model: mujoco.MjModel, geom: int) -> bool:
+    """Whether a geom can leave its initial pose: some body from its own to the world has a
+    joint or is a mocap body."""
+    body = int(model.geom_bodyid[geom])
+    while body > 0:
+        if model.body_jntnum[body] > 0 or model.body_mocapid[body] >= 0:
+            return True
+        body = int(model.body_parentid[body])
+    return False
+
+
+def _world_boxes(
+    model: mujoco.MjModel, data: mujoco.MjData, geoms: NDArray[np.intp]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """World-frame axis-aligned boxes (centre, half size), (k, 3) each, around ``geoms``
+    (from ``geom_aabb``; exact for axis-aligned boxes)."""
+    rot = data.geom_xmat[geoms].reshape(-1, 3, 3)
+    aabb = model.geom_aabb[geoms]  # (centre, half size) in the geom frame
+    centre = data.geom_xpos[geoms] + np.einsum("kij,kj->ki", rot, aabb[:, :3])
+    half = np.einsum("kij,kj->ki", np.abs(rot), aabb[:, 3:])
+    return centre, half
+
+
+def _box_signed_distance(q: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Signed distance of points to boxes (negative inside) from ``q = |p - c| - h`` (..., 3).
+
+    Lower bounds hold for penetration too: separating the bounding volumes separates the
+    geoms, so the signed distance of the geoms is at least that of their bounding volumes.
+    """
+    outside = np.maximum(q, 0.0)
+    return np.sqrt(np.einsum("...k,...k->...", outside, outside)) + np.minimum(q.max(-1), 0.0)
 
 
 @dataclass(frozen=True)

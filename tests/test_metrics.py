@@ -176,3 +176,51 @@ def test_rms_and_solver_summary() -> None:
     assert summary["fallbacks"] == 2
     assert summary["time_ms"] == pytest.approx({"p50": 50.5, "p99": 99.01, "max": 100.0})
     assert summary["nodes"] == {"p50": 49.5, "max": 99}
+
+
+@pytest.mark.parametrize("n", [3, 8])
+def test_clearances_equal_all_pairs_exactly_with_moving_obstacle(n: int) -> None:
+    """Both broad-phase levels (whole vehicles, then geom pairs; eight vehicles use the first)
+    never change the result: equal to the minimum over every geom pair, to the last bit, with
+    a moving obstacle (its box is re-read each call) and vehicles crowded round the boxes."""
+    moving = Box("mover", np.array([-0.3, -0.3, 0.8]), np.array([0.3, 0.3, 1.4]), [0.5, 0, 0])
+    grid = [(1.0 * (k % 4) - 1.5, 1.0 * (k // 4) - 0.5, 1.5) for k in range(n)]
+    world = build_world(grid, obstacles=[BOX, moving])
+    meter = ClearanceMeter(world, distmax=0.6)
+    assert meter._block_filter == (n == 8)
+    m, d = world.model, world.data
+    geoms = [world.vehicle_geom_ids(i) for i in range(n)]
+    boxes = [int(g) for g in world.obstacle_geom_ids]
+    rng = np.random.default_rng(11)
+    seen = []
+    for step in range(25):
+        d.time = 0.1 * step
+        world.move_obstacles()
+        for i in range(n):
+            q = rng.normal(size=4)
+            a = world.vehicles[i].qpos_adr
+            d.qpos[a : a + 3] = np.array(grid[i]) + rng.uniform(-0.5, 0.5, 3)
+            d.qpos[a + 3 : a + 7] = q / np.linalg.norm(q)
+        mujoco.mj_forward(m, d)
+        got = meter.measure()
+
+        def brute(pairs: list[tuple[int, int]]) -> float:
+            return min([0.6, *(mujoco.mj_geomDistance(m, d, a, b, 0.6, None) for a, b in pairs)])
+
+        for i in range(n):
+            pairs = [(int(a), b) for a in geoms[i] for b in boxes]
+            assert got.obstacle[i] == brute(pairs)
+        for p, (i, j) in enumerate(meter.pairs):
+            pairs = [(int(a), int(b)) for a in geoms[i] for b in geoms[j]]
+            assert got.vehicles[p] == brute(pairs)
+        seen.extend([*got.obstacle, *got.vehicles])
+    values = np.array(seen)
+    assert (values < 0).sum() >= 5 and ((values > 0) & (values < 0.6)).sum() >= 20
+    assert (values == 0.6).sum() >= 20
+
+
+def test_no_obstacle_reports_the_cap() -> None:
+    world = build_world([(0.0, 0.0, 1.0), (0.9, 0.0, 1.0)])
+    got = ClearanceMeter(world, distmax=1.0).measure()
+    np.testing.assert_array_equal(got.obstacle, [1.0, 1.0])
+    assert 0.0 < got.vehicles[0] < 0.9
