@@ -288,6 +288,7 @@ class ContactMonitor:
                     for g in world.vehicle_geom_ids(i)
                 )
                 self._airborne[i] = height >= TAKEOFF_HEIGHT
+        self._all_airborne = bool(self._airborne.all())
         self._last_touch: dict[tuple[int, int], float] = {}
         self.events: list[ContactEvent] = []
 
@@ -304,9 +305,10 @@ class ContactMonitor:
         """
         world = self._world
         data = world.data
-        if not self._airborne.all():
+        if not self._all_airborne:
             climbed = data.qpos[self._z_idx] > self._start_z + TAKEOFF_HEIGHT
             self._airborne |= climbed
+            self._all_airborne = bool(self._airborne.all())
         if data.ncon == 0:
             return 0
         n = world.n_vehicles
@@ -353,9 +355,9 @@ def quaternion_tilt_deg(quaternions: ArrayLike) -> NDArray[np.float64]:
 
     Uses ``R33 = (w^2 - x^2 - y^2 + z^2) / |q|^2``, the (3, 3) entry of the body-to-world DCM.
     """
-    q = np.asarray(quaternions, dtype=float)
-    w, x, y, z = np.moveaxis(q, -1, 0)
-    r33 = (w * w - x * x - y * y + z * z) / (w * w + x * x + y * y + z * z)
+    sq = np.square(np.asarray(quaternions, dtype=float))  # the squares w^2, x^2, y^2, z^2
+    w, x, y, z = sq[..., 0], sq[..., 1], sq[..., 2], sq[..., 3]
+    r33 = (w - x - y + z) / (w + x + y + z)
     return np.asarray(np.degrees(np.arccos(np.clip(r33, -1.0, 1.0))))
 
 

@@ -224,3 +224,19 @@ def test_no_obstacle_reports_the_cap() -> None:
     got = ClearanceMeter(world, distmax=1.0).measure()
     np.testing.assert_array_equal(got.obstacle, [1.0, 1.0])
     assert 0.0 < got.vehicles[0] < 0.9
+
+
+def test_quaternion_tilt_matches_the_rotation_matrix() -> None:
+    rng = np.random.default_rng(3)
+    quats = rng.normal(size=(200, 4)) * rng.uniform(0.2, 3.0, (200, 1))
+    expected = np.empty(200)
+    for k, q in enumerate(quats):
+        mat = np.empty(9)
+        mujoco.mju_quat2Mat(mat, q / np.linalg.norm(q))
+        expected[k] = tilt_deg(mat.reshape(3, 3))
+    got = quaternion_tilt_deg(quats.reshape(50, 4, 4)).ravel()
+    # Near 0 and 180 deg arccos turns the ~1e-16 rounding of R33 into up to ~1e-6 deg.
+    np.testing.assert_allclose(got, expected, rtol=0, atol=2e-6)
+    mid = np.abs(expected - 90.0) < 80.0
+    assert mid.sum() > 150
+    np.testing.assert_allclose(got[mid], expected[mid], rtol=0, atol=1e-11)
