@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 export MUJOCO_GL ?= egl
 export PYOPENGL_PLATFORM ?= egl
 
-.PHONY: demo test lint bench bench-random bench-mpc bench-closed-loop clean
+.PHONY: demo test lint bench bench-random bench-mpc bench-closed-loop bench-period clean
 
 $(STAMP): pyproject.toml
 	@test -x $(VENV)/bin/python || $(PYTHON) -m venv $(VENV)
@@ -38,7 +38,10 @@ bench-mpc: $(VENV)/.bench-installed
 bench-closed-loop: $(STAMP)
 	$(VENV)/bin/python -m benchmarks.closed_loop
 
-bench: bench-random bench-mpc bench-closed-loop
+bench-period: $(STAMP)
+	$(VENV)/bin/python -m benchmarks.period
+
+bench: bench-random bench-mpc bench-closed-loop bench-period
 
 clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache

@@ -4,7 +4,7 @@
 
 Every built-in scenario (and ``eight-obstacle``, eight vehicles with an obstacle, from
 ``benchmarks/scenarios/eight-obstacle.toml`` until it is a built-in) runs ``--runs`` times in
-this one process on one core (BLAS threads 1, see ``benchmarks/__init__.py``). Timers wrap
+this one process on one core (pinned where the OS allows; BLAS threads 1, see ``benchmarks/__init__.py``). Timers wrap
 the phases from outside, so the package is measured as it is:
 
 - plan / MPC build: ``Simulation._plan`` (bus, every MPC, the attitude commands) minus solve;
@@ -26,6 +26,7 @@ from __future__ import annotations
 import argparse
 import functools
 import json
+import os
 import platform
 import statistics
 import sys
@@ -210,6 +211,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--runs", type=int, default=3, help="runs per scenario (median)")
     parser.add_argument("--out", type=Path, default=RESULTS, help="JSON output file")
     args = parser.parse_args(argv)
+    if hasattr(os, "sched_setaffinity"):  # one core (Linux); BLAS threads are 1 already
+        os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
     results = []
     for name in args.scenarios:
         runs = []
