@@ -4,8 +4,9 @@
 
 Every built-in scenario (and ``eight-obstacle``, eight vehicles with an obstacle, from
 ``benchmarks/scenarios/eight-obstacle.toml`` until it is a built-in) runs ``--runs`` times in
-this one process on one core (pinned where the OS allows; BLAS threads 1, see ``benchmarks/__init__.py``). Timers wrap
-the phases from outside, so the package is measured as it is:
+this one process on one core (pinned where the OS allows; BLAS threads 1, see
+``benchmarks/__init__.py``). Timers wrap the phases from outside, so the package is measured
+as it is:
 
 - plan / MPC build: ``Simulation._plan`` (bus, every MPC, the attitude commands) minus solve;
 - solve: ``BranchAndBound.solve`` (outermost calls only);
