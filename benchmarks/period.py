@@ -174,6 +174,8 @@ def measure(name: str, duration: float | None) -> dict[str, Any]:
         "summary_s": summary_s,
         "solver": summary["solver"]["status_counts"],
         "contacts": summary["contacts"],
+        "min_clearance_obstacle_m": summary["min_clearance_obstacle_m"],
+        "min_clearance_vehicles_m": summary["min_clearance_vehicles_m"],
     }
 
 
