@@ -7,11 +7,11 @@ distance between two geoms, negative when they penetrate), contacts are read fro
 ``mj_forward`` the current one.
 
 Clearances are capped at ``distmax`` (m): a pair further apart than ``distmax`` reports
-``distmax``. The broad phase has two levels of bounding volumes, each giving a lower bound on
-the distance: first one sphere per vehicle (around all its collision geoms) against the
-world-frame boxes of the obstacle geoms and against the other vehicles' spheres; only the
-vehicle-obstacle and vehicle-vehicle slots found near (bound below the cap) expand into their
-geom pairs (spheres around vehicle geoms, the same boxes for obstacles). Pairs whose bound
+``distmax``. Bounding volumes give lower bounds on the distance: spheres around vehicle geoms,
+world-frame boxes around obstacle geoms (read once for obstacles that cannot move). With many
+geom pairs (:data:`BLOCK_FILTER_ROWS`) a first level, one sphere per vehicle against the
+obstacle boxes and the other vehicles' spheres, keeps only the near vehicle-obstacle and
+vehicle-vehicle slots before the geom pairs are bounded. Pairs whose bound
 exceeds the cap, or the best distance already found for their slot, never reach the narrow
 phase, so the cost per physics step grows with the number of *near* pairs only, and the result
 is the minimum over all geom pairs (exact).
@@ -79,33 +79,30 @@ class ClearanceMeter:
         self.pairs: list[tuple[int, int]] = list(combinations(range(n), 2))
         geoms = [np.asarray(world.vehicle_geom_ids(i), dtype=int) for i in range(n)]
         self._obstacles = np.asarray(world.obstacle_geom_ids, dtype=int)
-        n_obs, ngeom = self._obstacles.size, model.ngeom
-        # One row per measured geom pair: (result slot, block, vehicle geom a, "other" b).
-        # Slot i < n is vehicle i against the obstacles, slot n + p is vehicle pair p. Block
-        # i * n_obs + o is vehicle i against obstacle o, block n * n_obs + p is pair p. The
-        # other side is an index into [geom_xpos; obstacle box centres]: a vehicle geom b, or
-        # ngeom + o for obstacle o's world-frame box.
+        n_obs = self._obstacles.size
+        # One row per measured geom pair: (result slot, block, vehicle geom a, other geom b),
+        # the obstacle rows first. Slot i < n is vehicle i against the obstacles, slot n + p is
+        # vehicle pair p. Block i * n_obs + o is vehicle i against obstacle o (index o kept),
+        # block n * n_obs + p is pair p.
         rows = [
-            (i, i * n_obs + o, a, ngeom + o)
+            (i, i * n_obs + o, a, int(self._obstacles[o]), o)
             for i in range(n)
             for o in range(n_obs)
             for a in geoms[i]
         ]
+        self._n_ob_rows = len(rows)
         rows += [
-            (n + p, n * n_obs + p, a, b)
+            (n + p, n * n_obs + p, a, b, -1)
             for p, (i, j) in enumerate(self.pairs)
             for a in geoms[i]
             for b in geoms[j]
         ]
-        table = np.array(rows, dtype=int).reshape(-1, 4).T.copy()
-        self._slot, self._block, self._a, self._b = table
-        is_box = self._b >= ngeom
+        table = np.array(rows, dtype=int).reshape(-1, 5).T.copy()
+        self._slot, self._block, self._a, self._b, self._box_of_row = table
+        k = self._n_ob_rows
         rbound = model.geom_rbound
-        self._radius = rbound[self._a] + np.where(is_box, 0.0, rbound[np.where(is_box, 0, self._b)])
-        self._box_of_row = np.where(is_box, self._b - ngeom, 0)
-        self._is_box = is_box
-        self._b_geom = self._b.copy()
-        self._b_geom[is_box] = self._obstacles[self._box_of_row[is_box]]
+        self._radius = rbound[self._a]
+        self._radius[k:] += rbound[self._b[k:]]
         self._row_ids = np.arange(self._slot.size)
         self._block_filter = self._slot.size > BLOCK_FILTER_ROWS
         self._bodies = np.array([h.body_id for h in world.vehicles], dtype=int)
@@ -120,9 +117,10 @@ class ClearanceMeter:
         self._update_rows()
 
     def _update_rows(self) -> None:
-        """Per-row half sizes of the other side's box (zero for a vehicle geom's centre)."""
-        self._half = np.zeros((self._slot.size, 3))
-        self._half[self._is_box] = self._box_half[self._box_of_row[self._is_box]]
+        """Each obstacle row's box: world-frame centre and half size (m), (rows, 3) each."""
+        boxes = self._box_of_row[: self._n_ob_rows]
+        self._row_centre = self._box_centre[boxes]
+        self._row_half = self._box_half[boxes]
 
     def _block_bounds(self, centre: NDArray[np.float64]) -> NDArray[np.float64]:
         """Lower bounds (m) of every block from one sphere per vehicle at ``centre`` (n, 3):
@@ -142,20 +140,29 @@ class ClearanceMeter:
             self._box_centre[self._moving] = centre
             self._box_half[self._moving] = half
             self._update_rows()
-        rows: slice | NDArray[np.intp] = slice(None)
+        k = self._n_ob_rows
+        ob: slice | NDArray[np.intp] = slice(0, k)
+        vv: slice | NDArray[np.intp] = slice(k, None)
         if self._block_filter:
             near = self._block_bounds(data.xpos[self._bodies]) < cap
             rows = np.flatnonzero(near[self._block])
-        points = np.concatenate([data.geom_xpos, self._box_centre])
-        q = np.abs(points[self._a[rows]] - points[self._b[rows]]) - self._half[rows]
-        lower = _box_signed_distance(q) - self._radius[rows]
+            split = int(np.searchsorted(rows, k))
+            ob, vv = rows[:split], rows[split:]
+        xpos = data.geom_xpos
+        gap = xpos[self._a[vv]] - xpos[self._b[vv]]
+        lower = np.sqrt(np.einsum("pk,pk->p", gap, gap)) - self._radius[vv]
+        ids = self._row_ids[vv]
+        if k:
+            q = np.abs(xpos[self._a[ob]] - self._row_centre[ob]) - self._row_half[ob]
+            lower = np.concatenate([_box_signed_distance(q) - self._radius[ob], lower])
+            ids = np.concatenate([self._row_ids[ob], ids])
         keep = np.flatnonzero(lower < cap)
         order = keep[np.argsort(lower[keep], kind="stable")]
-        chosen = self._row_ids[rows][order]
+        chosen = ids[order]
         return (
             self._slot[chosen].tolist(),
             self._a[chosen].tolist(),
-            self._b_geom[chosen].tolist(),
+            self._b[chosen].tolist(),
             lower[order].tolist(),
         )
 
