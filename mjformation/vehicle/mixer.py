@@ -138,7 +138,7 @@ class Mixer:
         lo, hi = self.thrust_min[rows, None], self.thrust_max[rows, None]
         # (1) total thrust: the range four rotors reach with zero torque.
         share = inv[:, :, 0]
-        f = np.minimum(np.maximum(w[:, 0], np.max(lo / share, axis=1)), np.min(hi / share, axis=1))
+        f = np.minimum(np.maximum(w[:, 0], (lo / share).max(axis=1)), (hi / share).min(axis=1))
         base = share * f[:, None]
         # (2) roll/pitch scale alpha: T = base + alpha * rp + s * yaw must fit for some s.
         rp = (inv[:, :, 1:3] @ w[:, 1:3, None])[:, :, 0]
@@ -153,10 +153,10 @@ class Mixer:
         gap = p_hi[:, None, :] - p_lo[:, :, None]  # >= 0 at alpha = 0
         slope = q[:, :, None] - q[:, None, :]
         limiting = gap < slope  # pairs that bind before alpha = 1 (slope > gap >= 0)
-        ratio = np.divide(gap, slope, out=np.ones_like(gap), where=limiting)
+        ratio = np.divide(gap, slope, out=np.ones(gap.shape), where=limiting)
         alpha = np.maximum(0.0, ratio.min(axis=(1, 2)))[:, None]
         # (3) yaw: nearest to the request within the interval left at this alpha.
-        s_lo = np.max(p_lo + alpha * q, axis=1)
-        s_hi = np.min(p_hi + alpha * q, axis=1)
+        s_lo = (p_lo + alpha * q).max(axis=1)
+        s_hi = (p_hi + alpha * q).min(axis=1)
         s = np.minimum(np.maximum(w[:, 3], s_lo), s_hi)[:, None]
-        return np.clip(base + alpha * rp + s * yaw, lo, hi)
+        return np.minimum(np.maximum(base + alpha * rp + s * yaw, lo), hi)  # np.clip, fewer calls
