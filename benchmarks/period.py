@@ -172,7 +172,7 @@ def measure(name: str, duration: float | None) -> dict[str, Any]:
         "n_vehicles": simulation.n,
         "setup_s": setup_s,
         "summary_s": summary_s,
-        "solver": summary["solver"]["status_counts"],
+        "solver": summary.get("planning", summary.get("solver", {})).get("status_counts"),
         "contacts": summary["contacts"],
         "min_clearance_obstacle_m": summary["min_clearance_obstacle_m"],
         "min_clearance_vehicles_m": summary["min_clearance_vehicles_m"],
