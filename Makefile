@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 export MUJOCO_GL ?= egl
 export PYOPENGL_PLATFORM ?= egl
 
-.PHONY: demo test lint bench bench-random bench-mpc bench-closed-loop bench-memory clean
+.PHONY: demo test lint bench bench-random bench-mpc bench-closed-loop bench-memory bench-period clean
 
 $(STAMP): pyproject.toml
 	@test -x $(VENV)/bin/python || $(PYTHON) -m venv $(VENV)
@@ -41,7 +41,10 @@ bench-closed-loop: $(STAMP)
 bench-memory: $(VENV)/.bench-installed
 	$(VENV)/bin/python -m benchmarks.memory
 
-bench: bench-random bench-mpc bench-closed-loop bench-memory
+bench-period: $(STAMP)
+	$(VENV)/bin/python -m benchmarks.period
+
+bench: bench-random bench-mpc bench-closed-loop bench-memory bench-period
 
 clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache

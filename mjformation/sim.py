@@ -11,8 +11,8 @@ Once per control period ``Ts`` (:meth:`Simulation.step`), at ``t = k Ts``:
 3. every vehicle sends its predicted trajectory, stamped ``t``, on the bus;
 4. the command ``u`` becomes a thrust magnitude and attitude ``(F, R_des)`` (66)-(68), and for
    every physics step of the period the disturbance forces are applied (``xfrc_applied``),
-   the :class:`~mjformation.vehicle.inner_loop.InnerLoop` turns ``(F, R_des)`` into rotor
-   thrusts from the current attitude, MuJoCo steps, and the metrics are recorded.
+   the :class:`~mjformation.vehicle.inner_loop.InnerLoop` turns every vehicle's ``(F, R_des)``
+   into rotor thrusts from the current attitudes, MuJoCo steps, and the metrics are recorded.
 
 Metrics are recorded at every physics step and describe the state at the start of that step
 (positions read before ``mj_step``; clearances and contacts from the kinematics ``mj_step``
@@ -163,7 +163,7 @@ class Simulation:
         world: the MuJoCo world.
         formation: the virtual structure (reference and offsets).
         controllers: one MPC per vehicle.
-        inner_loops: one attitude loop + mixer per vehicle.
+        inner_loop: the attitude loops + mixers of all vehicles.
         pairs: vehicle pairs (i, j), i < j, of the vehicle clearances.
         predictions: each vehicle's latest predicted CoM trajectory (N+1, 3), m (for video).
         contact_events: every contact event so far.
@@ -201,7 +201,7 @@ class Simulation:
             MPCController(self.configs[i], list(scenario.obstacles), i, self.schedule)
             for i in range(self.n)
         ]
-        self.inner_loops = [InnerLoop(world, i) for i in range(self.n)]
+        self.inner_loop = InnerLoop(world)
         self.clearance_meter = ClearanceMeter(world, distmax)
         self.pairs = self.clearance_meter.pairs
         floor = mujoco.mj_name2id(world.model, mujoco.mjtObj.mjOBJ_GEOM, "floor")
@@ -365,16 +365,19 @@ class Simulation:
         data, model = world.data, world.model
         rotor = None if o.rotor_thrusts is None else np.asarray(o.rotor_thrusts)
         extra = np.zeros((n, 3)) if o.forces is None else np.asarray(o.forces)
+        thrust_cmd = np.array([f for f, _ in commands])
+        r_des = np.array([r for _, r in commands])
+        wrench = np.zeros((n, 6))  # external force (N) and torque (N m) on each CoM, world frame
         measures = _PeriodMeasures.start(n, len(self.pairs))
         realized = np.zeros((n, 3))
         for s_idx, state_time in enumerate(step_times.tolist()):
             push = self.disturbances.forces(state_time) + extra
-            for i in range(n):
-                world.apply_force(i, push[i])
-                if rotor is not None:
-                    world.set_rotor_thrusts(i, rotor[i])
-                else:
-                    self.inner_loops[i].apply(*commands[i])
+            wrench[:, :3] = push
+            data.xfrc_applied[self._body_idx] = wrench
+            if rotor is not None:
+                data.ctrl[self._rotor_idx] = rotor
+            else:
+                self.inner_loop.apply(thrust_cmd, r_des)
             world.move_obstacles()
             position = data.qpos[self._pos_idx]
             velocity = data.qvel[self._vel_idx]
