@@ -1,8 +1,14 @@
 """Branching on single binaries of the full MIQP (the generic search space).
 
-The OSQP workspace holds ``[A; E_B]``: the MIQP rows and one row ``x_j`` per binary, whose
-bounds ``[0, 1]`` become ``[v, v]`` when the node fixes ``x_j = v``. The most fractional free
-binary is branched on, rounding direction first.
+The node QP holds ``[A; E_B]``: the MIQP rows and one row ``x_j`` per binary, whose bounds
+``[0, 1]`` become ``[v, v]`` when the node fixes ``x_j = v``. The most fractional free binary is
+branched on, rounding direction first.
+
+When ``P`` is only semidefinite because binaries carry no (or too little) cost, the dense node
+solver still applies to ``P + eps E_B'E_B`` and ``q - eps/2 E_B'1``: the added term
+``eps/2 sum_j (x_j^2 - x_j)`` is 0 at every binary point and <= 0 on ``[0, 1]``, so each node
+relaxation is a relaxation of the same MIQP (its bound stays valid) and leaves, solved with the
+original cost at fixed binaries, are unchanged. This reformulation is exact.
 """
 
 from __future__ import annotations
@@ -17,6 +23,21 @@ from mjformation.miqp.node_dense import DenseNodeQP
 from mjformation.miqp.node_qp import NodeQP
 from mjformation.miqp.problem import MIQP
 from mjformation.miqp.search_space import Decisions, Leaf
+
+#: ``eps`` of the reformulation above, relative to ``max(1, max |P_ij|)``.
+BINARY_EPS = 1e-3
+
+
+def _definite_on_binaries(
+    P: NDArray[np.float64], q: NDArray[np.float64], binary: NDArray[np.int64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """``P + eps E_B'E_B`` and ``q - eps/2 E_B'1`` (see the module docstring)."""
+    eps = BINARY_EPS * max(1.0, float(np.max(np.abs(P), initial=0.0)))
+    p_relax = P.copy()
+    p_relax[binary, binary] += eps
+    q_relax = q.copy()
+    q_relax[binary] -= 0.5 * eps
+    return p_relax, q_relax
 
 
 class BinarySpace:
@@ -46,14 +67,22 @@ class BinarySpace:
         self._u0 = np.concatenate([prob.u, np.ones(nb)])
         box_rows = np.full(prob.n, -1, dtype=np.int64)
         box_rows[self._bin] = m + np.arange(nb)
-        dense = (
-            LagrangianBound(self._p_dense, prob.q, self._a_dense, box_rows) if dense_nodes else None
-        )
+        self.proven_infeasible = False
+        self.exact_iterations = 0
+        self._p_relax, self._q_relax = self._p_dense, prob.q
+        dense = None
+        if dense_nodes:
+            dense = LagrangianBound(self._p_dense, prob.q, self._a_dense, box_rows)
+            if not dense.definite and nb:
+                relax = _definite_on_binaries(self._p_dense, prob.q, self._bin)
+                self._p_relax, self._q_relax = relax
+                dense = LagrangianBound(self._p_relax, self._q_relax, self._a_dense, box_rows)
         self.qp: NodeQP | DenseNodeQP
         if dense is not None and dense.definite:
             self.bound = dense
-            self.qp = DenseNodeQP(self._p_dense, prob.q, self._a_dense)
+            self.qp = DenseNodeQP(self._p_relax, self._q_relax, self._a_dense)
         else:
+            self._p_relax, self._q_relax = self._p_dense, prob.q
             a_aug = sp.csc_matrix(self._a_dense)
             self.bound = LagrangianBound(prob.P, prob.q, a_aug, box_rows)
             self.qp = NodeQP(prob.P, prob.q, a_aug, self._l0, self._u0)
@@ -117,6 +146,7 @@ class BinarySpace:
             )
             if sol is None:
                 return None
+            self.exact_iterations += sol.iterations
             x[c] = sol.x
         violation = prob.max_violation(x)
         if violation > self._feas_tol:
@@ -126,7 +156,10 @@ class BinarySpace:
     def exact_node(self, decisions: Decisions) -> ExactSolution | None:
         """Dense exact solve of the node relaxation."""
         l, u = self.node_bounds(decisions)
-        return solve_exact(self._p_dense, self._prob.q, self._a_dense, l, u)
+        sol = solve_exact(self._p_relax, self._q_relax, self._a_dense, l, u)
+        if sol is not None:
+            self.exact_iterations += sol.iterations
+        return sol
 
     def branch(self, x: NDArray[np.float64], decisions: Decisions) -> list[tuple[Decisions, float]]:
         """Two children on the most fractional free binary, the nearer value first (no bound

@@ -1,24 +1,31 @@
-"""Exact, anytime branch-and-bound for mixed-binary QPs over OSQP.
+"""Exact, anytime branch-and-bound for mixed-binary QPs and disjunctive QPs.
 
 Algorithm (see :class:`BranchAndBound`):
 
-* Search space: with :class:`~mjformation.miqp.problem.Disjunction` hints that pass
-  :func:`~mjformation.miqp.condense.condense`, branch on which face holds over the condensed
-  continuous QP; otherwise branch on single binaries of the full MIQP.
-* Relaxations: one OSQP workspace per solve, factored once; a node updates bounds and
-  warm-starts from its parent. Nodes are evaluated lazily (children inherit the parent's
+* Search space: a :class:`~mjformation.miqp.disjunctive.DisjunctiveQP` is searched by
+  branching on which face of each group holds. A :class:`~mjformation.miqp.problem.MIQP` is
+  reduced to one when its big-M structure allows (:mod:`mjformation.miqp.condense`), from the
+  caller's :class:`~mjformation.miqp.problem.Disjunction` hints or, without hints, from the
+  structure :mod:`mjformation.miqp.detect` finds; otherwise its single binaries are branched on.
+  Disjunctive QPs are presolved exactly first (:mod:`mjformation.miqp.presolve`).
+* Relaxations: node QPs keep their matrices and change row bounds only. By default
+  (``node_solver="auto"``) they are solved by DAQP (dual active set, exact, warm-started from
+  the parent's active set) when the searched QP has at most :data:`DENSE_MAX_VARS` variables
+  and a positive definite Hessian, else by OSQP (one workspace per solve, factored once,
+  bounds-only updates, warm starts). Nodes are evaluated lazily (children inherit the parent's
   bound and are solved when popped).
-* Bounds: weak duality from OSQP's dual iterate (:mod:`mjformation.miqp.dual_bound`), valid
-  whatever OSQP's accuracy; along OSQP's infeasibility certificate for infeasible nodes. A
-  node whose bound does not settle it is re-solved exactly (DAQP active set) before it is
-  declared infeasible or, when its relaxed point looks integer-feasible but the bound does
-  not close it, to tighten the bound.
-* Incumbents: the caller's point, the hinted faces, and (until there is one) rounding of
-  every relaxed point. Every leaf QP (binaries or faces fixed) is solved exactly and the point
-  is accepted only if it satisfies the original MIQP rows and integrality to ``feas_tol``.
+* Bounds: weak duality from the node's dual vector (:mod:`mjformation.miqp.dual_bound`), valid
+  whatever its accuracy; along OSQP's infeasibility certificate for infeasible nodes. An OSQP
+  node whose bound does not settle it is re-solved exactly (DAQP) before it is declared
+  infeasible or, when its relaxed point looks integer-feasible but the bound does not close
+  it, to tighten the bound.
+* Incumbents: the caller's point, the hinted faces, and rounding of the root's relaxed point.
+  Every leaf QP (binaries or faces fixed) is solved exactly and the point is accepted only if
+  it satisfies the problem's rows (and integrality) to ``feas_tol``.
 * Node selection: depth-first dive (hinted face or rounding direction first) until the first
   incumbent, best-bound after that (ties: deeper first, then creation order).
-* Limits: ``node_limit`` (deterministic) and ``time_limit`` (the only wall-clock decision).
+* Limits: ``node_limit`` (deterministic) and ``time_limit`` (wall clock, checked before every
+  node: a solve overruns it by at most one node's work).
 """
 
 from __future__ import annotations
@@ -34,8 +41,11 @@ from numpy.typing import ArrayLike, NDArray
 
 from mjformation.miqp.binary_space import BinarySpace
 from mjformation.miqp.condense import NotCondensable, condense
+from mjformation.miqp.detect import detect_disjunctions
+from mjformation.miqp.disjunctive import DisjunctiveQP
 from mjformation.miqp.exact_qp import ExactSolution, ExactSolveError
 from mjformation.miqp.face_space import FaceSpace
+from mjformation.miqp.node_dense import DenseNodeQP
 from mjformation.miqp.node_qp import NodeStatus
 from mjformation.miqp.problem import MIQP
 from mjformation.miqp.result import MIQPResult, Status
@@ -43,8 +53,10 @@ from mjformation.miqp.search_space import Decisions, Leaf, SearchSpace
 
 logger = logging.getLogger(__name__)
 
-#: Largest condensed QP (continuous variables) that "auto" hands to the dense node solver.
+#: Largest searched QP (variables) that "auto" hands to DAQP.
 DENSE_MAX_VARS = 200
+#: Accepted values of ``node_solver``.
+NODE_SOLVERS = ("auto", "daqp", "osqp")
 
 
 @dataclass(frozen=True)
@@ -61,12 +73,12 @@ class _Node:
 class _Search:
     """Mutable state of one solve: incumbent, open nodes, bookkeeping of closed bounds."""
 
-    def __init__(self, prob: MIQP, space: SearchSpace, gap_tol: float) -> None:
-        self.prob = prob
+    def __init__(self, space: SearchSpace, gap_tol: float) -> None:
         self.space = space
         self.gap_tol = gap_tol
         self.ub = np.inf
         self.x_best: NDArray[np.float64] | None = None
+        self.faces_best: NDArray[np.int64] | None = None
         self.closed_min = np.inf  # min valid bound over nodes closed so far
         self.unresolved_min = np.inf  # nodes neither solved nor proven infeasible
         self.nodes = 0
@@ -86,6 +98,7 @@ class _Search:
         if leaf is not None and leaf.objective < self.ub:
             self.ub = leaf.objective
             self.x_best = leaf.x
+            self.faces_best = leaf.faces
 
     def close(self, bound: float) -> None:
         """Record a node closed with valid lower bound ``bound``."""
@@ -119,6 +132,8 @@ class _Search:
             self.close(node.bound)
             return
         l, u = space.node_bounds(node.decisions)
+        if np.any(l > u):
+            return  # infeasible: parallel rows with disjoint intervals
         sol = space.qp.solve(l, u, node.warm_x, node.warm_y)
         self.nodes += 1
         self.iterations += sol.iterations
@@ -243,21 +258,24 @@ class _Search:
 
 
 class BranchAndBound:
-    """Exact branch-and-bound MIQP solver over OSQP (see the module docstring).
+    """Exact branch-and-bound for MIQPs and disjunctive QPs (see the module docstring).
 
     Args:
-        time_limit: wall-clock budget (s) or None; when hit, the best incumbent is returned
+        time_limit: wall-clock budget (s) or None; checked before every node, so a solve
+            exceeds it by at most one node's work. When hit, the best incumbent is returned
             as FEASIBLE with its true gap (NO_SOLUTION without one).
         gap_tol: relative optimality gap ``(ub - lb) / max(1, |ub|)`` at which nodes are pruned.
         node_limit: maximal number of node QP solves, or None (deterministic limit).
         int_tol: distance to 0/1 under which a relaxed binary counts as integral.
         sat_tol: row violation under which a relaxed point counts as satisfying a face.
         feas_tol: acceptance tolerance of incumbents in the original rows and integrality.
-        use_disjunctions: branch on faces when the MIQP's disjunction hints allow it.
-        node_solver: node relaxations by "dense" (DAQP active set, exact, warm-started from
-            the parent's active set), "osqp" (set up once, bounds updated, warm-started), or
-            "auto": dense when the searched QP (condensed, or the full MIQP with a positive
-            definite ``P``) has at most :data:`DENSE_MAX_VARS` variables, OSQP otherwise.
+        use_disjunctions: branch on faces when a MIQP's hints or detected structure allow it.
+        node_solver: node relaxations by "daqp" (dense dual active set, exact, warm-started
+            from the parent's active set; needs a positive definite Hessian, see
+            :mod:`mjformation.miqp.binary_space` for semidefinite ones with binaries),
+            "osqp" (ADMM, set up once, bounds updated, warm-started), or "auto" (the
+            default): DAQP when the searched QP has at most :data:`DENSE_MAX_VARS` variables,
+            OSQP otherwise.
     """
 
     def __init__(
@@ -277,59 +295,71 @@ class BranchAndBound:
             raise ValueError(f"BranchAndBound: node_limit must be >= 1 or None, got {node_limit}")
         if not gap_tol >= 0.0:
             raise ValueError(f"BranchAndBound: gap_tol must be >= 0, got {gap_tol}")
+        if node_solver not in NODE_SOLVERS:
+            raise ValueError(
+                f"BranchAndBound: node_solver must be one of {NODE_SOLVERS}, got {node_solver!r}"
+            )
         self.time_limit = time_limit
         self.gap_tol = gap_tol
         self.node_limit = node_limit
         self.int_tol = int_tol
         self.sat_tol = sat_tol
         self.feas_tol = feas_tol
-        if node_solver not in ("auto", "dense", "osqp"):
-            raise ValueError(
-                "BranchAndBound: node_solver must be 'auto', 'dense' or 'osqp', "
-                f"got {node_solver!r}"
-            )
         self.use_disjunctions = use_disjunctions
         self.node_solver = node_solver
 
-    def _space(self, prob: MIQP, face_hint: Sequence[int] | None) -> SearchSpace:
-        """Face space when the disjunctions condense the MIQP, binary space otherwise."""
-        if self.use_disjunctions and prob.disjunctions:
+    def _dense(self, n: int) -> bool:
+        """Whether node QPs of ``n`` variables go to DAQP."""
+        return self.node_solver == "daqp" or (self.node_solver == "auto" and n <= DENSE_MAX_VARS)
+
+    def _space(self, prob: MIQP | DisjunctiveQP, face_hint: Sequence[int] | None) -> SearchSpace:
+        """Face space for disjunctive structure, binary space otherwise."""
+        if isinstance(prob, DisjunctiveQP):
+            hint = _check_hint(prob.table, face_hint)
+            return FaceSpace(prob, hint, self.sat_tol, self.feas_tol, self._dense(prob.n))
+        hint_table = _hint_table(prob)
+        hint = _check_hint(hint_table, face_hint)
+        if self.use_disjunctions:
+            dis = prob.disjunctions or detect_disjunctions(prob)
             try:
-                cond = condense(prob)
+                cond = condense(prob, dis) if dis else None
             except NotCondensable as err:
                 logger.info("binary branching: disjunctions not usable (%s)", err)
-            else:
-                hint = _check_hint(prob, face_hint)
-                dense = self.node_solver == "dense" or (
-                    self.node_solver == "auto" and cond.q.size <= DENSE_MAX_VARS
+                cond = None
+            if cond is not None:
+                if not prob.disjunctions:
+                    hint = np.full(cond.qp.n_groups, -1, dtype=np.int64)
+                dense = self._dense(cond.qp.n)
+                return FaceSpace(
+                    cond.qp, hint, self.sat_tol, self.feas_tol, dense, lift=(cond, prob)
                 )
-                return FaceSpace(prob, cond, hint, self.sat_tol, self.feas_tol, dense)
-        dense = self.node_solver == "dense" or (
-            self.node_solver == "auto" and prob.n <= DENSE_MAX_VARS
-        )
-        return BinarySpace(prob, self.int_tol, self.feas_tol, dense)
+        return BinarySpace(prob, self.int_tol, self.feas_tol, self._dense(prob.n))
 
     def solve(
         self,
-        prob: MIQP,
+        prob: MIQP | DisjunctiveQP,
         incumbent: ArrayLike | None = None,
         face_hint: Sequence[int] | None = None,
     ) -> MIQPResult:
         """Solve ``prob``.
 
         Args:
-            prob: the MIQP.
-            incumbent: (n,) full point believed feasible; used (after its leaf is re-solved
-                exactly) when it passes the ``feas_tol`` check, ignored otherwise.
-            face_hint: (len(prob.disjunctions),) face expected to hold per disjunction,
-                -1 = unknown; orders the first dive and seeds an incumbent.
+            prob: a MIQP, or a disjunctive QP.
+            incumbent: (n,) point believed feasible (a MIQP's full point, a disjunctive
+                QP's x); used (after its leaf is re-solved exactly) when it passes the
+                ``feas_tol`` check, ignored otherwise.
+            face_hint: face expected to hold per disjunction (-1 = unknown), as a position
+                among its faces: (len(prob.disjunctions),) for a MIQP, (G,) for a disjunctive
+                QP. Orders the first dive and seeds an incumbent.
 
         Raises:
             ValueError: when ``incumbent`` or ``face_hint`` has the wrong shape or values.
         """
         start = time.perf_counter()
         space = self._space(prob, face_hint)
-        search = _Search(prob, space, self.gap_tol)
+        search = _Search(space, self.gap_tol)
+        if space.proven_infeasible:
+            return _result(search, True, time.perf_counter() - start)
         if incumbent is not None:
             self._seed(search, prob, incumbent)
         hinted = space.hinted()
@@ -352,7 +382,7 @@ class BranchAndBound:
                 break
         return _result(search, exhausted, time.perf_counter() - start)
 
-    def _seed(self, search: _Search, prob: MIQP, incumbent: ArrayLike) -> None:
+    def _seed(self, search: _Search, prob: MIQP | DisjunctiveQP, incumbent: ArrayLike) -> None:
         """Use the caller's point and the exact solve of its leaf as first incumbents."""
         x = np.asarray(incumbent, dtype=float).reshape(-1)
         if x.shape != (prob.n,):
@@ -361,23 +391,33 @@ class BranchAndBound:
             logger.info("caller's incumbent is infeasible; ignored")
             return
         x = x.copy()
-        x[prob.binary] = np.rint(x[prob.binary])
-        if prob.max_violation(x) <= self.feas_tol:
-            search.offer(Leaf(x, prob.objective(x)))
+        if isinstance(prob, MIQP):
+            x[prob.binary] = np.rint(x[prob.binary])
+            if prob.max_violation(x) <= self.feas_tol:
+                search.offer(Leaf(x, prob.objective(x)))
         decisions = search.space.decisions_of(x)
         if decisions is not None:
             search.seed_leaf(decisions)
 
 
-def _check_hint(prob: MIQP, face_hint: Sequence[int] | None) -> NDArray[np.int64]:
-    """Validated face hint, all -1 when None."""
-    n_dis = len(prob.disjunctions)
+def _hint_table(prob: MIQP) -> NDArray[np.int64]:
+    """(D, K) face table of a MIQP's disjunction hints (-1 padded), for hint checks."""
+    sizes = [d.binaries.size for d in prob.disjunctions]
+    table = np.full((len(sizes), max(sizes, default=1)), -1, dtype=np.int64)
+    for k, size in enumerate(sizes):
+        table[k, :size] = np.arange(size)
+    return table
+
+
+def _check_hint(table: NDArray[np.int64], face_hint: Sequence[int] | None) -> NDArray[np.int64]:
+    """Validated face hint against the (G, K) face table, all -1 when None."""
+    n_dis = table.shape[0]
     if face_hint is None:
         return np.full(n_dis, -1, dtype=np.int64)
     hint = np.asarray(face_hint, dtype=np.int64).reshape(-1)
     if hint.shape != (n_dis,):
         raise ValueError(f"solve: face_hint has {hint.size} entries, expected {n_dis}")
-    sizes = np.array([d.binaries.size for d in prob.disjunctions])
+    sizes = np.sum(table >= 0, axis=1)
     if np.any(hint < -1) or np.any(hint >= sizes):
         raise ValueError("solve: face_hint entries must be -1 or a face index of the disjunction")
     return hint
@@ -397,6 +437,7 @@ def _result(search: _Search, exhausted: bool, elapsed: float) -> MIQPResult:
         status, bound = Status.INFEASIBLE, np.inf
     else:
         status = Status.NO_SOLUTION
+    space = search.space
     return MIQPResult(
         status=status,
         x=search.x_best if np.isfinite(ub) else None,
@@ -406,6 +447,9 @@ def _result(search: _Search, exhausted: bool, elapsed: float) -> MIQPResult:
         nodes=search.nodes,
         qp_iterations=search.iterations,
         solve_time=elapsed,
+        node_solver="daqp" if isinstance(space.qp, DenseNodeQP) else "osqp",
+        leaf_iterations=space.exact_iterations,
+        faces=search.faces_best if np.isfinite(ub) else None,
     )
 
 

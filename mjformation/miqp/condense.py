@@ -1,17 +1,20 @@
 """Projecting the binaries out of a big-M disjunctive MIQP (the paper's MPC structure).
 
 A MIQP whose binaries all belong to :class:`~mjformation.miqp.problem.Disjunction` hints, each
-face a one-sided row ``a'x_c + M b >= l`` (or ``<= u``) that big-M relaxes when ``b = 1``, and
-whose remaining binary rows (cardinality ``sum b <= K - 1``, bounds) admit exactly the
-patterns with at least one face enforced, is equivalent to a continuous QP over the
-disjunction "for every group, at least one face holds":
+face a one-sided row ``a'x_c + c b <= u`` (or ``>= l``) that one value of ``b`` tightens (the
+face holds) and the other relaxes by big-M, and whose remaining binary rows (cardinality
+``sum b <= K - 1``, ``sum d >= 1``, bounds) admit every pattern with exactly one face held and
+reject the pattern with none, is equivalent to a :class:`~mjformation.miqp.disjunctive.
+DisjunctiveQP` over the continuous variables:
 
-    feasible (x_c, b)  <=>  every relaxed row holds (b = 1) and, per group, some face row holds.
+    feasible (x_c, b)  <=>  every face row holds at its relaxed bound and, per group, some face
+                           row holds at its enforced bound.
 
-:func:`condense` checks that structure and returns the continuous QP data. With one face
-chosen per disjunction, enforcing the chosen rows and the relaxed rows of all others is the
-exact projection of ``b in {0, 1}`` (``b = 0`` implies the relaxed row). A face-complete point
-maps back to binaries by "chosen face 0, others 1".
+(=>: some binary of each group takes its holding value, since the pattern with none is
+rejected; every row is at least as loose at the relaxed value. <=: set the held face's binary
+to its holding value and the others to the relaxing one: a single-face pattern, admitted.)
+Binaries must carry no cost, so the objective is the same. :func:`condense` checks that
+structure and returns the disjunctive QP with the map back to MIQP points.
 """
 
 from __future__ import annotations
@@ -22,7 +25,8 @@ import numpy as np
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
-from mjformation.miqp.problem import MIQP
+from mjformation.miqp.disjunctive import DisjunctiveQP
+from mjformation.miqp.problem import MIQP, Disjunction
 
 #: Row tolerance when checking that binary-only rows accept the single-face patterns.
 _PATTERN_TOL = 1e-9
@@ -34,57 +38,46 @@ class NotCondensable(ValueError):
 
 @dataclass(frozen=True)
 class Condensation:
-    """Continuous QP of a disjunctive MIQP, binaries projected out.
+    """Disjunctive QP of a MIQP, binaries projected out, and the map back.
 
     Attributes:
+        qp: the disjunctive QP over ``x[cont]``; group ``k`` is disjunction ``k``, its faces in
+            the disjunction's order.
         cont: (n_c,) indices of the continuous variables in the MIQP.
-        P, q: condensed cost over ``x[cont]`` (dense: condensed QPs are small).
-        A: (m_c, n_c) dense rows: first the rows without binaries, then one row per face.
-        l_base, u_base: (m_c,) bounds with every face relaxed (``b = 1``).
-        face_row: (F,) row of each face in ``A``.
-        face_l, face_u: (F,) bounds of each face when enforced (``b = 0``).
-        table: (D, K) face ids of each disjunction, -1 padded.
-        face_binary: (F,) MIQP index of each face's binary.
+        face_binary: (F,) MIQP index of each face's binary (faces in ``qp.F`` row order).
+        holds_at: (F,) value (0 or 1) of that binary at which the face holds.
     """
 
+    qp: DisjunctiveQP
     cont: NDArray[np.int64]
-    P: NDArray[np.float64]
-    q: NDArray[np.float64]
-    A: NDArray[np.float64]
-    l_base: NDArray[np.float64]
-    u_base: NDArray[np.float64]
-    face_row: NDArray[np.int64]
-    face_l: NDArray[np.float64]
-    face_u: NDArray[np.float64]
-    table: NDArray[np.int64]
     face_binary: NDArray[np.int64]
+    holds_at: NDArray[np.float64]
 
-    def full_x(self, prob: MIQP, x_c: NDArray[np.float64], faces: NDArray[np.int64]) -> NDArray:
-        """MIQP point from continuous ``x_c`` and one chosen face per disjunction."""
-        x = np.zeros(prob.n)
+    def full_x(self, n: int, x_c: NDArray[np.float64], faces: NDArray[np.int64]) -> NDArray:
+        """(n,) MIQP point from continuous ``x_c`` and one chosen face per disjunction."""
+        x = np.zeros(n)
         x[self.cont] = x_c
-        x[self.face_binary] = 1.0
-        chosen = self.table[np.arange(self.table.shape[0]), faces]
-        x[self.face_binary[chosen]] = 0.0
+        x[self.face_binary] = 1.0 - self.holds_at
+        table = self.qp.table
+        chosen = table[np.arange(table.shape[0]), faces]
+        x[self.face_binary[chosen]] = self.holds_at[chosen]
         return x
 
 
-def condense(prob: MIQP) -> Condensation:
-    """Condensed continuous QP of ``prob``.
+def condense(prob: MIQP, disjunctions: tuple[Disjunction, ...] | None = None) -> Condensation:
+    """Disjunctive QP of ``prob`` under ``disjunctions`` (default: the MIQP's hints).
 
     Raises:
         NotCondensable: naming the disjunction, row or variable that breaks the structure.
     """
-    if not prob.disjunctions:
+    dis = prob.disjunctions if disjunctions is None else disjunctions
+    if not dis:
         raise NotCondensable("MIQP has no disjunctions")
     binary = prob.binary
-    sizes = np.array([d.binaries.size for d in prob.disjunctions])
-    face_binary = np.concatenate([np.asarray(d.binaries) for d in prob.disjunctions])
-    face_rows = np.concatenate([np.asarray(d.rows) for d in prob.disjunctions])
+    sizes = np.array([d.binaries.size for d in dis])
+    face_binary = np.concatenate([np.asarray(d.binaries) for d in dis]).astype(np.int64)
+    face_rows = np.concatenate([np.asarray(d.rows) for d in dis]).astype(np.int64)
     group = np.repeat(np.arange(sizes.size), sizes)
-    table = np.full((sizes.size, int(sizes.max())), -1, dtype=np.int64)
-    starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
-    table[group, np.arange(face_binary.size) - starts[group]] = np.arange(face_binary.size)
     owner = np.full(prob.n, -1)
     if np.bincount(face_binary, minlength=prob.n).max() > 1:
         raise NotCondensable("a binary belongs to two disjunctions (or twice to one)")
@@ -104,6 +97,7 @@ def condense(prob: MIQP) -> Condensation:
     a_csc = prob.A.tocsc()
     a_bin = a_csc[:, binary].tocsr()
     a_bin.sum_duplicates()
+    a_bin.eliminate_zeros()
     a_cont = a_csc[:, cont].toarray()
     is_face = np.zeros(prob.m, dtype=bool)
     is_face[face_rows] = True
@@ -117,32 +111,43 @@ def condense(prob: MIQP) -> Condensation:
         raise NotCondensable(
             f"face row {face_rows[f]} must hold exactly its binary {face_binary[f]}"
         )
-    big_m = a_bin.data[first]
-    face_l, face_u = prob.l[face_rows], prob.u[face_rows]
-    geq = np.isinf(face_u) & (big_m > 0.0)
-    leq = np.isinf(face_l) & (big_m < 0.0)
-    if not np.all(geq | leq):
-        f = int(np.argmin(geq | leq))
-        raise NotCondensable(f"face row {face_rows[f]} is not one-sided and relaxed by its big-M")
-    relax_l = np.where(geq, face_l - big_m, face_l)
-    relax_u = np.where(leq, face_u - big_m, face_u)
-    _check_pattern_rows(
-        prob, a_bin, a_cont, owner[binary], sizes, np.flatnonzero((bin_row_nnz > 0) & ~is_face)
-    )
+    if not np.all(np.any(a_cont[face_rows] != 0.0, axis=1)):
+        raise NotCondensable("a face row holds no continuous variable")
+    coef = a_bin.data[first]
+    lo, hi = prob.l[face_rows], prob.u[face_rows]
+    upper = np.isinf(lo) & np.isfinite(hi)
+    lower = np.isfinite(lo) & np.isinf(hi)
+    if not np.all(upper | lower):
+        f = int(np.argmin(upper | lower))
+        raise NotCondensable(f"face row {face_rows[f]} is not one-sided")
+    # a'x <= u - c b is tightest at b = 1 when c > 0; a'x >= l - c b is tightest at b = 0.
+    holds_at = np.where(upper, coef > 0.0, coef < 0.0).astype(float)
+    shift_held, shift_relaxed = coef * holds_at, coef * (1.0 - holds_at)
+    face_l = np.where(lower, lo - shift_held, -np.inf)
+    face_u = np.where(upper, hi - shift_held, np.inf)
+    relax_l = np.where(lower, lo - shift_relaxed, -np.inf)
+    relax_u = np.where(upper, hi - shift_relaxed, np.inf)
+    pattern = np.flatnonzero((bin_row_nnz > 0) & ~is_face)
+    bin_pos = np.full(prob.n, -1)
+    bin_pos[binary] = np.arange(binary.size)
+    relaxed_value = np.zeros(binary.size)
+    relaxed_value[bin_pos[face_binary]] = 1.0 - holds_at
+    _check_pattern_rows(prob, a_bin, a_cont, owner[binary], relaxed_value, sizes, pattern)
     plain_rows = np.flatnonzero((bin_row_nnz == 0) & ~is_face)
-    return Condensation(
-        cont=cont,
-        P=p_csc[:, cont].toarray()[cont],
-        q=prob.q[cont].copy(),
-        A=a_cont[np.concatenate([plain_rows, face_rows])],
-        l_base=np.concatenate([prob.l[plain_rows], relax_l]),
-        u_base=np.concatenate([prob.u[plain_rows], relax_u]),
-        face_row=plain_rows.size + np.arange(face_binary.size),
-        face_l=face_l,
-        face_u=face_u,
-        table=table,
-        face_binary=face_binary.astype(np.int64),
+    qp = DisjunctiveQP(
+        p_csc[:, cont].toarray()[cont],
+        prob.q[cont],
+        a_cont[plain_rows],
+        prob.l[plain_rows],
+        prob.u[plain_rows],
+        a_cont[face_rows],
+        face_l,
+        face_u,
+        group,
+        relax_l,
+        relax_u,
     )
+    return Condensation(qp, cont, face_binary, holds_at)
 
 
 def _check_pattern_rows(
@@ -150,13 +155,15 @@ def _check_pattern_rows(
     a_bin: sp.csr_matrix,
     a_cont: NDArray[np.float64],
     owner: NDArray[np.int64],
+    relaxed_value: NDArray[np.float64],
     sizes: NDArray[np.int64],
     rows: NDArray[np.int64],
 ) -> None:
-    """Binary-only rows must accept every single-face pattern (that face's binary 0, the
-    rest of its disjunction 1), and each disjunction needs one that rejects "all 1".
+    """Binary-only rows must accept every single-face pattern (that face's binary at its
+    holding value, the rest of its disjunction relaxing), and each disjunction needs one that
+    rejects the pattern with every face relaxed.
 
-    ``owner``: disjunction of each binary column of ``a_bin``.
+    ``owner``, ``relaxed_value``: disjunction and relaxing value of each binary column.
     """
     if rows.size == 0:
         raise NotCondensable("no row forbidding all faces relaxed (add sum b <= K - 1 rows)")
@@ -172,16 +179,18 @@ def _check_pattern_rows(
     if np.any(g_min != g_max):
         r = int(rows[np.argmax(g_min != g_max)])
         raise NotCondensable(f"row {r} couples binaries of several disjunctions")
-    ones = np.add.reduceat(sub.data, starts)  # row value with every face relaxed
-    partial = np.diff(sub.indptr) < sizes[g_min]  # faces absent from the row: coefficient 0
-    c_max = np.maximum(np.maximum.reduceat(sub.data, starts), np.where(partial, 0.0, -np.inf))
-    c_min = np.minimum(np.minimum.reduceat(sub.data, starts), np.where(partial, 0.0, np.inf))
+    relaxed = np.add.reduceat(sub.data * relaxed_value[sub.indices], starts)
+    # Holding one face moves the row by +-c (its binary flips); absent faces move it by 0.
+    step = sub.data * (1.0 - 2.0 * relaxed_value[sub.indices])
+    partial = np.diff(sub.indptr) < sizes[g_min]
+    c_max = np.maximum(np.maximum.reduceat(step, starts), np.where(partial, 0.0, -np.inf))
+    c_min = np.minimum(np.minimum.reduceat(step, starts), np.where(partial, 0.0, np.inf))
     lo, hi = prob.l[rows], prob.u[rows]
-    bad = (ones - c_max < lo - _PATTERN_TOL) | (ones - c_min > hi + _PATTERN_TOL)
+    bad = (relaxed + c_min < lo - _PATTERN_TOL) | (relaxed + c_max > hi + _PATTERN_TOL)
     if np.any(bad):
         r = int(rows[np.argmax(bad)])
         raise NotCondensable(f"row {r} forbids enforcing a single face of its disjunction")
-    rejects = (ones < lo - _PATTERN_TOL) | (ones > hi + _PATTERN_TOL)
+    rejects = (relaxed < lo - _PATTERN_TOL) | (relaxed > hi + _PATTERN_TOL)
     guarded = np.zeros(sizes.size, dtype=bool)
     guarded[g_min[rejects]] = True
     if not np.all(guarded):

@@ -1,14 +1,17 @@
-"""Branching on which face of each big-M disjunction holds, over the condensed QP.
+"""Branching on which face of each disjunction holds, over a presolved disjunctive QP.
 
-The node QP is the continuous QP of :mod:`mjformation.miqp.condense`: rows without binaries
-always, the faces chosen by the node enforced, all other face rows dropped (their big-M
-relaxed form only shrinks the relaxation; leaving it out keeps the node bound valid and the
-solve small). Leaves keep the relaxed rows, so incumbents satisfy every MIQP row.
-A disjunction whose faces the relaxed point already satisfies needs no decision: when that
-holds for all undecided disjunctions the point is integer-feasible (binaries: chosen face 0,
-others 1). Otherwise a violated disjunction is split into one child per face, the caller's
+The node QP has one row per class of parallel rows (:mod:`mjformation.miqp.presolve`): the
+plain rows always, the faces chosen by the node intersected into their class, other faces
+left out (their relaxed rows only shrink the relaxation; leaving them out keeps the node bound
+valid and the solve small). Leaves add the relaxed rows that the presolve kept, so incumbents
+satisfy every row of the problem. A disjunction whose faces the relaxed point already
+satisfies needs no decision: when that holds for all undecided disjunctions the point is
+feasible. Otherwise a violated disjunction is split into one child per face, the caller's
 hinted face first. Each child inherits a bound raised by the one-row dual step
-``delta^2 / (2 a'P^-1 a)`` (see :meth:`FaceSpace.branch`).
+``delta^2 / (2 d'P^-1 d)`` (see :meth:`FaceSpace.branch`).
+
+Leaves are checked in the problem as given: the disjunctive QP's own rows, or, for a MIQP that
+was condensed, the MIQP's rows and integrality at the lifted point.
 """
 
 from __future__ import annotations
@@ -19,87 +22,85 @@ import scipy.sparse as sp
 from numpy.typing import NDArray
 
 from mjformation.miqp.condense import Condensation
+from mjformation.miqp.disjunctive import DisjunctiveQP
 from mjformation.miqp.dual_bound import LagrangianBound
 from mjformation.miqp.exact_qp import ExactSolution, ExactSolveError, solve_exact
 from mjformation.miqp.node_dense import DenseNodeQP
 from mjformation.miqp.node_qp import NodeQP
+from mjformation.miqp.presolve import presolve
 from mjformation.miqp.problem import MIQP
 from mjformation.miqp.search_space import Decisions, Leaf
 
 
 class FaceSpace:
-    """Face branching for a condensable MIQP.
+    """Face branching for a disjunctive QP (or a condensed MIQP).
 
     Args:
-        prob: the MIQP.
-        cond: its condensation.
-        face_hint: (D,) expected face per disjunction, -1 where unknown.
+        qp: the disjunctive QP.
+        face_hint: (G,) expected face index per group, -1 where unknown.
         sat_tol: row violation under which a relaxed point counts as satisfying a face.
-        feas_tol: acceptance tolerance of leaves in the original MIQP rows.
-        dense_nodes: solve node relaxations with the dense active-set solver instead of OSQP.
+        feas_tol: acceptance tolerance of leaves in the problem's rows.
+        dense_nodes: solve node relaxations with DAQP (dense active set) instead of OSQP.
+        lift: for a condensed MIQP, its condensation and the MIQP (leaves are MIQP points).
     """
 
     def __init__(
         self,
-        prob: MIQP,
-        cond: Condensation,
+        qp: DisjunctiveQP,
         face_hint: NDArray[np.int64],
         sat_tol: float,
         feas_tol: float,
         dense_nodes: bool,
+        lift: tuple[Condensation, MIQP] | None = None,
     ) -> None:
-        self._prob = prob
-        self._c = cond
-        self._hint = face_hint
+        self._qp = qp
+        self._lift = lift
         self._sat_tol = sat_tol
         self._feas_tol = feas_tol
-        self._n_dis = cond.table.shape[0]
-        self._valid = cond.table >= 0
-        self._safe_table = np.where(self._valid, cond.table, 0)
-        self._a_face = cond.A[cond.face_row]
-        # Node relaxations drop the relaxed face rows (a weaker, still valid relaxation);
-        # leaves keep them (``l_base``, ``u_base``).
-        self._node_l = cond.l_base.copy()
-        self._node_u = cond.u_base.copy()
-        self._node_l[cond.face_row] = -np.inf
-        self._node_u[cond.face_row] = np.inf
+        pre = presolve(qp)
+        self._pre = pre
+        self.proven_infeasible = pre.infeasible
+        self.exact_iterations = 0
+        self._hint = pre.decisions_of(face_hint)
+        self._n_dis = pre.table.shape[0]
+        self._valid = pre.table >= 0
+        self._safe_table = np.where(self._valid, pre.table, 0)
+        D = pre.D
         self.qp: NodeQP | DenseNodeQP = (
-            DenseNodeQP(cond.P, cond.q, cond.A)
+            DenseNodeQP(qp.P, qp.q, D)
             if dense_nodes
-            else NodeQP(
-                sp.csc_matrix(cond.P), cond.q, sp.csc_matrix(cond.A), self._node_l, self._node_u
-            )
+            else NodeQP(sp.csc_matrix(qp.P), qp.q, sp.csc_matrix(D), pre.base_l, pre.base_u)
         )
-        self.bound = LagrangianBound(
-            cond.P, cond.q, cond.A, np.full(cond.q.size, -1, dtype=np.int64)
-        )
+        self.bound = LagrangianBound(qp.P, qp.q, D, np.full(qp.n, -1, dtype=np.int64))
         try:
-            factor = la.cho_factor(cond.P)
+            factor = la.cho_factor(qp.P)
         except la.LinAlgError:
             self._face_norm: NDArray[np.float64] | None = None  # no one-row dual steps
         else:
-            p_inv = la.cho_solve(factor, np.eye(cond.q.size))
-            self._face_norm = np.sum((self._a_face @ p_inv) * self._a_face, axis=1)
+            half = la.solve_triangular(factor[0], D.T, trans="T", lower=factor[1])
+            self._face_norm = np.sum(half * half, axis=0)[pre.face_class]
 
     def root(self) -> Decisions:
         """No face chosen."""
         return np.full(self._n_dis, -1, dtype=np.int64)
 
     def node_bounds(self, decisions: Decisions) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Rows without binaries and the chosen faces; other face rows dropped (free)."""
-        return self._bounds(decisions, self._node_l, self._node_u)
+        """Class bounds of the plain rows intersected with the chosen faces."""
+        return self._bounds(decisions, self._pre.base_l, self._pre.base_u)
 
     def _bounds(
         self, decisions: Decisions, l0: NDArray[np.float64], u0: NDArray[np.float64]
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """``l0, u0`` with the chosen faces' rows enforced."""
-        c = self._c
+        """``l0, u0`` intersected with the chosen faces' intervals."""
+        pre = self._pre
         l = l0.copy()
         u = u0.copy()
         decided = np.flatnonzero(decisions >= 0)
-        faces = c.table[decided, decisions[decided]]
-        l[c.face_row[faces]] = c.face_l[faces]
-        u[c.face_row[faces]] = c.face_u[faces]
+        faces = pre.table[decided, decisions[decided]]
+        np.maximum.at(l, pre.face_class[faces], pre.face_l[faces])
+        np.minimum.at(u, pre.face_class[faces], pre.face_u[faces])
+        touching = (l > u) & (l <= u + 1e-12 * np.maximum(1.0, np.abs(u)))
+        u[touching] = l[touching]
         return l, u
 
     def is_complete(self, decisions: Decisions) -> bool:
@@ -107,9 +108,10 @@ class FaceSpace:
         return bool(np.all(decisions >= 0))
 
     def _violations(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
-        """(D, K) violation of each face's enforced row at ``x``; inf on padding."""
-        ax = self._a_face @ x
-        viol = np.maximum(np.maximum(self._c.face_l - ax, ax - self._c.face_u), 0.0)
+        """(G', K) violation of each kept face's enforced interval at ``x``; inf on padding."""
+        pre = self._pre
+        fx = (pre.D @ x)[pre.face_class]
+        viol = np.maximum(np.maximum(pre.face_l - fx, fx - pre.face_u), 0.0)
         return np.where(self._valid, viol[self._safe_table], np.inf)
 
     def candidate(self, x: NDArray[np.float64], decisions: Decisions) -> Decisions | None:
@@ -142,29 +144,48 @@ class FaceSpace:
         return complete
 
     def leaf(self, decisions: Decisions) -> Leaf | None:
-        """Condensed QP with the faces fixed and the others' big-M rows relaxed (``b = 1``),
-        solved exactly, mapped back and checked."""
-        l, u = self._bounds(decisions, self._c.l_base, self._c.u_base)
-        sol = solve_exact(self._c.P, self._c.q, self._c.A, l, u)
+        """The faces fixed, the kept relaxed rows added, solved exactly and checked in the
+        problem as given (see the module docstring)."""
+        pre = self._pre
+        l, u = self._bounds(decisions, pre.leaf_l, pre.leaf_u)
+        if np.any(l > u):
+            return None  # two parallel rows with disjoint intervals
+        rows = np.flatnonzero(np.isfinite(l) | np.isfinite(u))
+        sol = solve_exact(self._qp.P, self._qp.q, pre.D[rows], l[rows], u[rows])
         if sol is None:
             return None
-        x = self._c.full_x(self._prob, sol.x, decisions)
-        violation = self._prob.max_violation(x)
+        self.exact_iterations += sol.iterations
+        faces = pre.faces_of(decisions)
+        if self._lift is None:
+            x, objective = sol.x, self._qp.objective(sol.x)
+            violation = self._qp.max_violation(x, faces)
+        else:
+            cond, prob = self._lift
+            x = cond.full_x(prob.n, sol.x, faces)
+            objective = prob.objective(x)
+            violation = prob.max_violation(x)
         if violation > self._feas_tol:
-            raise ExactSolveError(f"leaf point violates the MIQP rows by {violation:.3g}")
-        return Leaf(x, self._prob.objective(x))
+            raise ExactSolveError(f"leaf point violates the problem's rows by {violation:.3g}")
+        return Leaf(x, objective, faces)
 
     def exact_node(self, decisions: Decisions) -> ExactSolution | None:
-        """Dense exact solve of the node relaxation."""
+        """Dense exact solve of the node relaxation (multipliers over all classes)."""
         l, u = self.node_bounds(decisions)
-        return solve_exact(self._c.P, self._c.q, self._c.A, l, u)
+        rows = np.flatnonzero(np.isfinite(l) | np.isfinite(u))
+        sol = solve_exact(self._qp.P, self._qp.q, self._pre.D[rows], l[rows], u[rows])
+        if sol is None:
+            return None
+        self.exact_iterations += sol.iterations
+        y = np.zeros(l.size)
+        y[rows] = sol.y
+        return ExactSolution(sol.x, y, sol.objective, sol.iterations)
 
     def branch(self, x: NDArray[np.float64], decisions: Decisions) -> list[tuple[Decisions, float]]:
         """One child per face of the undecided disjunction whose best child gains most.
 
-        Adding face row ``a'x >= b`` (violated by ``delta`` at the Lagrangian minimiser
-        ``x = x(y)``) to the node raises the dual by ``max_t t delta - t^2 a'P^-1 a / 2
-        = delta^2 / (2 a'P^-1 a)`` at ``(y, t)``: a valid bound for the child before it is
+        Adding face row ``d'x >= b`` (violated by ``delta`` at the Lagrangian minimiser
+        ``x = x(y)``) to the node raises the dual by ``max_t t delta - t^2 d'P^-1 d / 2
+        = delta^2 / (2 d'P^-1 d)`` at ``(y, t)``: a valid bound for the child before it is
         solved. Children: hinted face first, then by increasing gain.
         """
         viol = self._violations(x)
@@ -188,11 +209,26 @@ class FaceSpace:
         return children
 
     def decisions_of(self, x: NDArray[np.float64]) -> Decisions | None:
-        """First face with binary 0 in each disjunction; None if a disjunction has none."""
-        relaxed = np.where(self._valid, x[self._c.face_binary[self._safe_table]] > 0.5, True)
-        if np.any(np.all(relaxed, axis=1)):
-            return None
-        return np.argmin(relaxed, axis=1).astype(np.int64)
+        """Decisions matching a full point: per group the first face whose binary is at its
+        holding value (condensed MIQP) or the least violated face (disjunctive QP); None when
+        a group has none."""
+        if self._lift is None:
+            viol = self._qp.face_violation(x)
+            table = self._qp.table
+            padded = np.where(table >= 0, viol[np.maximum(table, 0)], np.inf)
+            if np.any(np.min(padded, axis=1) > self._feas_tol):
+                return None
+            faces = np.argmin(padded, axis=1)
+        else:
+            cond = self._lift[0]
+            table = cond.qp.table
+            held = np.abs(x[cond.face_binary] - cond.holds_at) < 0.5
+            held_t = np.where(table >= 0, held[np.maximum(table, 0)], False)
+            if not np.all(np.any(held_t, axis=1)):
+                return None
+            faces = np.argmax(held_t, axis=1)
+        decisions = self._pre.decisions_of(faces.astype(np.int64))
+        return None if np.any(decisions < 0) else decisions
 
     def hinted(self) -> Decisions | None:
         """The hint when it names a face for every disjunction."""

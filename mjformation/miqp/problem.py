@@ -8,15 +8,26 @@ import numpy as np
 import scipy.sparse as sp
 from numpy.typing import ArrayLike, NDArray
 
+from mjformation.miqp.checks import (
+    as_vector,
+    check_bounds,
+    check_indices,
+    check_psd,
+    check_sparse_data,
+)
+
 
 @dataclass(frozen=True)
 class Disjunction:
     """Structure hint: a big-M disjunction "at least one face holds".
 
-    Face ``p`` is row ``rows[p]`` of ``A``; it holds (is enforced with its bounds) when binary
-    ``x[binaries[p]] == 0`` and is relaxed by big-M when the binary is 1. A separate row of ``A``
-    (the cardinality row ``sum x[binaries] <= len(binaries) - 1``) makes at least one face hold.
+    Face ``p`` is row ``rows[p]`` of ``A``: a one-sided row on the continuous variables and the
+    one binary ``x[binaries[p]]``; the face holds (its row at the tighter bound) at one value of
+    the binary and is relaxed by big-M at the other. The paper's rows ``r <= L + M a`` hold at
+    ``a = 0``; rows ``a'x <= b + M (1 - d)`` hold at ``d = 1``. Rows on these binaries only (the
+    cardinality row ``sum a <= K - 1``, or ``sum d >= 1``) make at least one face hold.
     Solvers may branch on which face holds instead of on single binaries; the MIQP is the same.
+    :func:`mjformation.miqp.detect.detect_disjunctions` finds these hints in a plain MIQP.
     """
 
     binaries: NDArray[np.int64]
@@ -27,8 +38,7 @@ def _as_csc(name: str, matrix: ArrayLike | sp.spmatrix, shape: tuple[int, int]) 
     mat = sp.csc_matrix(matrix, dtype=float)
     if mat.shape != shape:
         raise ValueError(f"MIQP: {name} has shape {mat.shape}, expected {shape}")
-    if not np.all(np.isfinite(mat.data)):
-        raise ValueError(f"MIQP: {name} holds NaN or infinite entries; only l and u may be +-inf")
+    check_sparse_data("MIQP", name, mat.data)
     return mat
 
 
@@ -55,31 +65,21 @@ class MIQP:
         binary: ArrayLike = (),
         disjunctions: tuple[Disjunction, ...] = (),
     ) -> None:
-        self.q: NDArray[np.float64] = np.asarray(q, dtype=float).reshape(-1)
+        self.q: NDArray[np.float64] = as_vector("MIQP", "q", q, None)
         n = self.q.size
-        if not np.all(np.isfinite(self.q)):
-            raise ValueError("MIQP: q holds NaN or infinite entries")
+        if n < 1:
+            raise ValueError("MIQP: q is empty; a problem needs n >= 1 variables")
         self.P: sp.csc_matrix = _as_csc("P", P, (n, n))
-        if abs(self.P - self.P.T).max() > 1e-9 * max(1.0, abs(self.P).max()):
-            raise ValueError("MIQP: P must be symmetric (pass (P + P.T) / 2)")
+        check_psd("MIQP", self.P)
         A_in = sp.csc_matrix(A, dtype=float)
         if A_in.shape[1] != n:
             raise ValueError(f"MIQP: A has {A_in.shape[1]} columns, expected n = {n} (len(q))")
         m = A_in.shape[0]
         self.A: sp.csc_matrix = _as_csc("A", A_in, (m, n))
-        self.l: NDArray[np.float64] = np.asarray(l, dtype=float).reshape(-1)
-        self.u: NDArray[np.float64] = np.asarray(u, dtype=float).reshape(-1)
-        for name, vec in (("l", self.l), ("u", self.u)):
-            if vec.shape != (m,):
-                raise ValueError(f"MIQP: {name} has shape {vec.shape}, expected ({m},) (rows of A)")
-            if np.any(np.isnan(vec)):
-                raise ValueError(f"MIQP: {name} holds NaN; use +-inf for a missing bound")
-        if np.any(self.l > self.u):
-            row = int(np.argmax(self.l > self.u))
-            raise ValueError(f"MIQP: l[{row}] = {self.l[row]} exceeds u[{row}] = {self.u[row]}")
-        self.binary: NDArray[np.int64] = np.unique(np.asarray(binary, dtype=np.int64).reshape(-1))
-        if self.binary.size and (self.binary.min() < 0 or self.binary.max() >= n):
-            raise ValueError(f"MIQP: binary indices must lie in [0, {n}), got {self.binary}")
+        self.l: NDArray[np.float64] = as_vector("MIQP", "l", l, m, allow_inf=True)
+        self.u: NDArray[np.float64] = as_vector("MIQP", "u", u, m, allow_inf=True)
+        check_bounds("MIQP", "l", "u", self.l, self.u)
+        self.binary: NDArray[np.int64] = check_indices("MIQP", "binary", binary, n)
         for k, dis in enumerate(disjunctions):
             b = np.asarray(dis.binaries)
             r = np.asarray(dis.rows)

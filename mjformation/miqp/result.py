@@ -31,8 +31,14 @@ class MIQPResult:
         gap: relative gap ``(objective - bound) / max(1, |objective|)``; at most the solver's
             ``gap_tol`` when optimal, inf without an incumbent.
         nodes: branch-and-bound nodes whose QP was solved.
-        qp_iterations: total ADMM iterations over all node solves.
+        qp_iterations: iterations of the node relaxation solves, of the kind ``node_solver``
+            names: DAQP active-set iterations (working-set changes) or OSQP ADMM iterations.
         solve_time: wall time of the solve (s).
+        node_solver: which solver ran the node relaxations: "daqp" or "osqp".
+        leaf_iterations: DAQP active-set iterations of the exact solves (leaf QPs, and node
+            re-solves when OSQP's answer did not settle a node).
+        faces: for face branching, (G,) face index that holds per disjunction at ``x`` (a
+            position among the disjunction's faces), else None.
     """
 
     status: Status
@@ -43,3 +49,6 @@ class MIQPResult:
     nodes: int
     qp_iterations: int
     solve_time: float
+    node_solver: str = "daqp"
+    leaf_iterations: int = 0
+    faces: NDArray[np.int64] | None = None

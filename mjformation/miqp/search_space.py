@@ -3,7 +3,8 @@
 Two implementations: :class:`~mjformation.miqp.binary_space.BinarySpace` branches on single
 binaries of the full MIQP; :class:`~mjformation.miqp.face_space.FaceSpace` branches on which
 face of a big-M disjunction holds, over the condensed continuous QP. A node is described by an
-integer ``decisions`` array (-1 = undecided); its relaxation is one OSQP bounds update.
+integer ``decisions`` array (-1 = undecided); its relaxation is one QP on fixed matrices whose
+row bounds change (DAQP or one OSQP bounds update).
 """
 
 from __future__ import annotations
@@ -27,12 +28,15 @@ class Leaf:
     """An integer-feasible MIQP point, verified in the original rows.
 
     Attributes:
-        x: (n,) full MIQP point (continuous and binaries).
-        objective: MIQP objective at ``x``.
+        x: (n,) point of the problem as given (a MIQP's continuous and binaries, or a
+            disjunctive QP's x).
+        objective: the problem's objective at ``x``.
+        faces: (G,) chosen face index per disjunction (face branching), else None.
     """
 
     x: NDArray[np.float64]
     objective: float
+    faces: NDArray[np.int64] | None = None
 
 
 class SearchSpace(Protocol):
@@ -40,6 +44,8 @@ class SearchSpace(Protocol):
 
     qp: NodeQP | DenseNodeQP
     bound: LagrangianBound
+    proven_infeasible: bool  # the presolve proved that no point is feasible
+    exact_iterations: int  # DAQP iterations of the exact leaf and node re-solves so far
 
     def root(self) -> Decisions:
         """Decisions of the root node (all undecided)."""

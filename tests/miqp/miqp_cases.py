@@ -58,12 +58,17 @@ def exact_qp(
     if n == 0:
         return (0.0, np.zeros(0)) if np.all(l <= 1e-12) and np.all(u >= -1e-12) else None
     sense = np.where(l == u, 5, 0).astype(np.int32)
+    # eps_prox < 0: DAQP regularises (proximal iterations, exact at convergence) only when P
+    # is singular; the KKT checks below verify the answer either way.
     x, _, flag, info = daqp.solve(
-        P, q, A, np.minimum(u, 1e30), np.maximum(l, -1e30), sense, primal_tol=1e-10
+        P, q, A, np.minimum(u, 1e30), np.maximum(l, -1e30), sense, primal_tol=1e-10, eps_prox=-1.0
     )
     if flag == -1:
         assert not lp_feasible(A, l, u), "DAQP says infeasible, the LP finds a point"
         return None
+    if flag == -3:  # unbounded below (DAQP's verdict; the LP confirms the rows have a point)
+        assert lp_feasible(A, l, u), "DAQP says unbounded, the LP finds no point"
+        return -np.inf, np.full(n, np.nan)
     assert flag == 1, f"reference DAQP exit flag {flag}"
     lam = np.asarray(info["lam"])
     scale = 1.0 + np.max(np.abs(q), initial=0.0)
@@ -88,7 +93,8 @@ def lp_feasible(A: np.ndarray, l: np.ndarray, u: np.ndarray) -> bool:
 
 
 def brute_force(prob: MIQP) -> float:
-    """Optimum by enumeration of all binary assignments; inf when infeasible."""
+    """Optimum by enumeration of all binary assignments; inf when infeasible, -inf when
+    unbounded."""
     P, A = prob.P.toarray(), prob.A.toarray()
     B = prob.binary
     C = np.setdiff1d(np.arange(prob.n), B)
@@ -105,7 +111,7 @@ def brute_force(prob: MIQP) -> float:
         )
         if sol is not None:
             best = min(best, sol[0] + 0.5 * b @ P[np.ix_(B, B)] @ b + prob.q[B] @ b)
-    return best
+    return best  # -inf when some assignment's QP is unbounded
 
 
 def obstacle_miqp(seed: int, points: int, boxes: int, dim: int = 2, big_m: float = 20.0) -> MIQP:

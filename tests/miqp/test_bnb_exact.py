@@ -33,12 +33,15 @@ def test_objective_equals_brute_force(prob) -> None:  # type: ignore[no-untyped-
     """OPTIMAL with the enumerated optimum to 1e-6 relative, or INFEASIBLE when it is; with
     both node solvers (OSQP and the dense active set)."""
     best = brute_force(prob)
-    for node_solver in ("osqp", "dense"):
+    for node_solver in ("osqp", "daqp"):
         _check_optimal(prob, best, BranchAndBound(node_solver=node_solver).solve(prob))
 
 
 def _check_optimal(prob, best: float, res) -> None:  # type: ignore[no-untyped-def]
     """``res`` is the exact answer for ``prob`` whose enumerated optimum is ``best``."""
+    if best == -np.inf:
+        assert res.status is Status.UNBOUNDED and res.x is None
+        return
     if np.isinf(best):
         assert res.status is Status.INFEASIBLE
         assert res.x is None and res.bound == np.inf
@@ -56,7 +59,7 @@ def _check_optimal(prob, best: float, res) -> None:  # type: ignore[no-untyped-d
 def test_node_limit_returns_feasible_incumbent_and_true_gap(prob, limit: int) -> None:  # type: ignore[no-untyped-def]
     """A node limit yields a feasible incumbent whose gap brackets the true optimum."""
     best = brute_force(prob)
-    for node_solver in ("osqp", "dense"):
+    for node_solver in ("osqp", "daqp"):
         _check_limited(
             prob, best, limit, BranchAndBound(node_limit=limit, node_solver=node_solver).solve(prob)
         )
@@ -65,6 +68,9 @@ def test_node_limit_returns_feasible_incumbent_and_true_gap(prob, limit: int) ->
 def _check_limited(prob, best: float, limit: int, res) -> None:  # type: ignore[no-untyped-def]
     """``res`` (node limit ``limit``) is honest about ``prob`` whose optimum is ``best``."""
     assert res.nodes <= limit
+    if best == -np.inf:
+        assert res.status is Status.UNBOUNDED  # the root relaxation is unbounded too
+        return
     if res.status is Status.INFEASIBLE:
         assert np.isinf(best)
         return

@@ -1,0 +1,196 @@
+"""Exact presolve of a disjunctive QP: parallel rows merged, faces decided by bound tightening.
+
+Every row of ``A`` and ``F`` is ``s d'x`` for a direction ``d`` (largest entry 1) and a scale
+``s``; rows with the same direction form one *class*, whose bounds are the intersection of
+its rows' bounds (in units of ``d'x``). In the MPC, the arena rows, the obstacle faces and
+the neighbour faces of one prediction step and axis are all one class, so node and leaf QPs
+have one row per class instead of one per face: fewer rows and no parallel duplicates (these
+made DAQP cycle, exit flag -2, on symmetric scenes). Each reduction is exact:
+
+* intersecting the bounds of parallel rows is the same feasible set;
+* a face whose enforced interval misses its class's plain interval never holds: dropped from
+  its group (a group left without faces makes the problem infeasible);
+* a face whose enforced interval contains its class's plain interval always holds: its group
+  is satisfied by every feasible point and is dropped (that face is reported as chosen);
+* a relaxed (big-M) row whose interval contains its class's plain interval is implied by the
+  plain rows: dropped. This is the big-M presolve: any M at least that large gives the same
+  problem, so the user's M never enters a node or leaf solve.
+
+Plain rows with a zero continuous part are constants: one that fails makes the problem
+infeasible (face rows are nonzero, :class:`~mjformation.miqp.disjunctive.DisjunctiveQP` checks).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from mjformation.miqp.disjunctive import DisjunctiveQP
+
+#: Two rows are parallel when their normalised directions agree to this (max-abs entry 1).
+_PARALLEL_TOL = 1e-12
+#: Relative slack below which two class bounds that cross are taken as touching.
+_TOUCH_TOL = 1e-12
+
+
+@dataclass(frozen=True)
+class Presolved:
+    """The presolved disjunctive QP.
+
+    Attributes:
+        D: (C, n) class directions.
+        base_l, base_u: (C,) plain bounds of each class (from the rows of ``A``).
+        leaf_l, leaf_u: (C,) plain bounds intersected with every kept relaxed row.
+        face_class: (f',) class of each kept face.
+        face_l, face_u: (f',) enforced bounds of each kept face, in class units.
+        table: (G', K') kept faces of each kept group, -1 padded.
+        kept_group: (G',) original group of each kept group.
+        face_pos: (f',) face index (position in its original group) of each kept face.
+        fixed: (G,) face index that always holds, for dropped groups; -1 for kept groups.
+        infeasible: whether the presolve proved the problem infeasible.
+    """
+
+    D: NDArray[np.float64]
+    base_l: NDArray[np.float64]
+    base_u: NDArray[np.float64]
+    leaf_l: NDArray[np.float64]
+    leaf_u: NDArray[np.float64]
+    face_class: NDArray[np.int64]
+    face_l: NDArray[np.float64]
+    face_u: NDArray[np.float64]
+    table: NDArray[np.int64]
+    kept_group: NDArray[np.int64]
+    face_pos: NDArray[np.int64]
+    fixed: NDArray[np.int64]
+    infeasible: bool
+
+    def faces_of(self, decisions: NDArray[np.int64]) -> NDArray[np.int64]:
+        """(G,) original face index per group from (G',) positions in the kept table."""
+        faces = self.fixed.copy()
+        chosen = self.table[np.arange(self.table.shape[0]), decisions]
+        faces[self.kept_group] = self.face_pos[chosen]
+        return faces
+
+    def decisions_of(self, faces: NDArray[np.int64]) -> NDArray[np.int64]:
+        """(G',) positions in the kept table of original face indices (-1 where the face is
+        unknown or was dropped)."""
+        out = np.full(self.kept_group.size, -1, dtype=np.int64)
+        want = faces[self.kept_group]
+        valid = self.table >= 0
+        pos = np.where(valid, self.face_pos[np.maximum(self.table, 0)], -2)
+        match = (pos == want[:, None]) & (want[:, None] >= 0)
+        has = np.any(match, axis=1)
+        out[has] = np.argmax(match[has], axis=1)
+        return out
+
+
+def presolve(qp: DisjunctiveQP) -> Presolved:
+    """Merge parallel rows and decide what bound tightening decides (see module docstring)."""
+    m, f = qp.A.shape[0], qp.F.shape[0]
+    D, cls, scale = _classes(np.vstack([qp.A, qp.F]))
+    lo_all, hi_all = _to_class_units(
+        np.concatenate([qp.l, qp.face_l]), np.concatenate([qp.u, qp.face_u]), scale
+    )
+    rl, ru = _to_class_units(qp.relax_l, qp.relax_u, scale[m:])
+    n_cls = D.shape[0]
+    base_l = np.full(n_cls, -np.inf)
+    base_u = np.full(n_cls, np.inf)
+    np.maximum.at(base_l, cls[:m], lo_all[:m])
+    np.minimum.at(base_u, cls[:m], hi_all[:m])
+    zero = ~np.any(D != 0.0, axis=1)  # constant rows: the class value is 0
+    infeasible = bool(np.any(base_l > _touch(base_u))) or bool(
+        np.any(zero & ((base_l > 0.0) | (base_u < 0.0)))
+    )
+    base_l[zero], base_u[zero] = 0.0, 0.0
+    fc, fl, fu = cls[m:], lo_all[m:], hi_all[m:]
+    never = (fl > _touch(base_u[fc])) | (fu < -_touch(-base_l[fc]))
+    always = (fl <= base_l[fc]) & (fu >= base_u[fc])
+    relax_kept = ~((rl <= base_l[fc]) & (ru >= base_u[fc]))
+    base_l[zero], base_u[zero] = -np.inf, np.inf  # no row for the solvers
+    leaf_l, leaf_u = base_l.copy(), base_u.copy()
+    np.maximum.at(leaf_l, fc[relax_kept], rl[relax_kept])
+    np.minimum.at(leaf_u, fc[relax_kept], ru[relax_kept])
+    n_groups = qp.n_groups
+    pos_in_group = np.zeros(f, dtype=np.int64)
+    valid = qp.table >= 0
+    pos_in_group[qp.table[valid]] = np.nonzero(valid)[1]
+    fixed = np.full(n_groups, -1, dtype=np.int64)
+    sat_face = np.where(valid, always[np.maximum(qp.table, 0)], False)
+    sat = np.any(sat_face, axis=1)
+    fixed[sat] = np.argmax(sat_face[sat], axis=1)
+    keep_face = ~never & ~sat[qp.group]
+    kept_group = np.flatnonzero(~sat)
+    counts = np.bincount(qp.group[keep_face], minlength=n_groups)
+    if np.any(counts[kept_group] == 0):
+        infeasible = True
+    faces = np.flatnonzero(keep_face)
+    new_group = np.searchsorted(kept_group, qp.group[faces])
+    table = _table(new_group, kept_group.size)
+    return Presolved(
+        D=D,
+        base_l=base_l,
+        base_u=base_u,
+        leaf_l=leaf_l,
+        leaf_u=leaf_u,
+        face_class=fc[faces],
+        face_l=fl[faces],
+        face_u=fu[faces],
+        table=table,
+        kept_group=kept_group,
+        face_pos=pos_in_group[faces],
+        fixed=fixed,
+        infeasible=infeasible,
+    )
+
+
+def _touch(bound: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``bound`` loosened by the touching tolerance (upper bounds; negate for lower)."""
+    return bound + _TOUCH_TOL * np.maximum(1.0, np.abs(bound))
+
+
+def _classes(
+    rows: NDArray[np.float64],
+) -> tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.float64]]:
+    """Class directions (C, n), class of each row and its scale ``s`` (row = s d)."""
+    k = rows.shape[0]
+    if k == 0:
+        return np.zeros((0, rows.shape[1])), np.zeros(0, dtype=np.int64), np.ones(0)
+    piv = np.argmax(np.abs(rows), axis=1)
+    scale = rows[np.arange(k), piv]
+    scale = np.where(scale == 0.0, 1.0, scale)
+    d = rows / scale[:, None]
+    weights = np.random.default_rng(0).uniform(0.5, 1.5, rows.shape[1])
+    key = np.round(d @ weights, 9)
+    _, first, cls = np.unique(key, return_index=True, return_inverse=True)
+    cls = cls.reshape(-1)
+    mismatch = np.max(np.abs(d - d[first[cls]]), axis=1) > _PARALLEL_TOL
+    n_cls = first.size
+    if np.any(mismatch):  # same key, different direction: own classes
+        extra = np.flatnonzero(mismatch)
+        cls[extra] = n_cls + np.arange(extra.size)
+        first = np.concatenate([first, extra])
+    return d[first], cls.astype(np.int64), scale
+
+
+def _to_class_units(
+    lo: NDArray[np.float64], hi: NDArray[np.float64], scale: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Bounds on ``s d'x`` as bounds on ``d'x``."""
+    a, b = lo / scale, hi / scale
+    neg = scale < 0.0
+    return np.where(neg, b, a), np.where(neg, a, b)
+
+
+def _table(group: NDArray[np.int64], n_groups: int) -> NDArray[np.int64]:
+    """(G, K) faces of each group in order, -1 padded."""
+    if group.size == 0:
+        return np.zeros((n_groups, 1), dtype=np.int64) - 1
+    sizes = np.bincount(group, minlength=n_groups)
+    starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
+    table = np.full((n_groups, max(1, int(sizes.max()))), -1, dtype=np.int64)
+    order = np.argsort(group, kind="stable")
+    g = group[order]
+    table[g, np.arange(group.size) - starts[g]] = order
+    return table
