@@ -104,7 +104,7 @@ def check_psd(owner: str, P: NDArray[np.float64] | sp.spmatrix) -> None:
     try:
         la.cholesky(sub + PSD_TOL * scale * np.eye(support.size), check_finite=False)
     except la.LinAlgError:
-        smallest = float(la.eigvalsh(sub, eigvals_only=True)[0])
+        smallest = float(la.eigvalsh(sub)[0])
         raise ValueError(
             f"{owner}: P is not positive semidefinite: smallest eigenvalue {smallest:.3g} < "
             f"-{PSD_TOL:.0e} x max(1, max|P_ij|) = {-PSD_TOL * scale:.3g}; the problem is not "

@@ -77,6 +77,8 @@ class Presolved:
         """(G',) positions in the kept table of original face indices (-1 where the face is
         unknown or was dropped)."""
         out = np.full(self.kept_group.size, -1, dtype=np.int64)
+        if self.face_pos.size == 0:
+            return out
         want = faces[self.kept_group]
         valid = self.table >= 0
         pos = np.where(valid, self.face_pos[np.maximum(self.table, 0)], -2)

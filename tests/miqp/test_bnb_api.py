@@ -147,3 +147,62 @@ def test_infeasible_and_unbounded() -> None:
     assert res.status is Status.INFEASIBLE and res.x is None and res.objective == np.inf
     unbounded = MIQP(np.diag([1.0, 0.0]), [0.0, 1.0], [[1.0, 0.0]], [-np.inf], [np.inf], binary=[0])
     assert BranchAndBound().solve(unbounded).status is Status.UNBOUNDED
+
+
+@pytest.mark.parametrize(
+    ("P", "message"),
+    [
+        (np.array([[1.0, 0.0], [0.0, -1.0]]), "smallest eigenvalue -1 "),
+        (np.diag([1.0, -1e-7]), "smallest eigenvalue -1e-07"),
+    ],
+)
+def test_nonconvex_cost_is_rejected_naming_the_eigenvalue(P: np.ndarray, message: str) -> None:
+    """An indefinite P (even by -1e-7) is a ValueError naming its smallest eigenvalue, not an
+    OSQP exception or a wrong OPTIMAL."""
+    with pytest.raises(ValueError, match=message):
+        MIQP(P, [0.0, 1.0], [[1.0, 1.0]], [-1.0], [1.0], binary=[0])
+
+
+def test_psd_tolerance_accepts_round_off() -> None:
+    """A PSD matrix with round-off level negative eigenvalues (1e-13) is accepted."""
+    v = np.array([[1.0, 1.0], [1.0, -1.0]]) / np.sqrt(2.0)
+    P = v @ np.diag([2.0, -1e-13]) @ v.T
+    MIQP(0.5 * (P + P.T), [0.0, 0.0], [[1.0, 0.0]], [-1.0], [1.0], binary=[0])
+
+
+def test_badly_scaled_cost_is_rejected() -> None:
+    """q of 3e15 on a feasible box: a ValueError asking to rescale, never INFEASIBLE."""
+    with pytest.raises(ValueError, match="q holds an entry of magnitude 3e\\+15.*rescale"):
+        MIQP(np.eye(2), [3e15, 0.0], np.eye(2), [-1.0, -1.0], [1.0, 1.0], binary=[0])
+
+
+def test_empty_problem_and_fractional_binary_index_are_rejected() -> None:
+    """n = 0 and binary=[0.7] are ValueErrors naming the field."""
+    with pytest.raises(ValueError, match="n >= 1"):
+        MIQP(np.zeros((0, 0)), [], np.zeros((0, 0)), [], [])
+    with pytest.raises(ValueError, match="binary indices must be integers"):
+        MIQP(np.eye(2), [0.0, 0.0], [[1.0, 1.0]], [-1.0], [1.0], binary=[0.7])
+
+
+def test_osqp_path_writes_nothing_to_stdout_or_stderr(capfd: pytest.CaptureFixture[str]) -> None:
+    """OSQP-node solves, feasible and infeasible, leave the C-level streams silent."""
+    prob = random_miqp(3, n_bin=6, n_cont=4, m=6)
+    BranchAndBound(node_solver="osqp").solve(prob)
+    infeasible = MIQP(
+        np.eye(2), [0.0, 0.0], [[1.0, 1.0], [1.0, -1.0]], [0.4, 0.2], [0.6, 0.8], binary=[0, 1]
+    )
+    assert BranchAndBound(node_solver="osqp").solve(infeasible).status is Status.INFEASIBLE
+    out, err = capfd.readouterr()
+    assert out == "" and err == ""
+
+
+def test_time_limit_is_checked_before_every_node() -> None:
+    """A search much longer than the limit stops within one node's work of it (50 ms of
+    slack for a loaded machine; a node here takes well under 1 ms) with an honest status."""
+    prob = random_miqp(7, n_bin=24, n_cont=20, m=30, infinite_bounds=False)
+    full = BranchAndBound(node_solver="osqp").solve(prob)
+    limit = 0.25 * full.solve_time
+    res = BranchAndBound(time_limit=limit, node_solver="osqp").solve(prob)
+    assert res.nodes < full.nodes
+    assert res.status in (Status.FEASIBLE, Status.NO_SOLUTION)
+    assert res.solve_time <= limit + 0.05
