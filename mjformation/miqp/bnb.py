@@ -402,11 +402,9 @@ class BranchAndBound:
 
 def _hint_table(prob: MIQP) -> NDArray[np.int64]:
     """(D, K) face table of a MIQP's disjunction hints (-1 padded), for hint checks."""
-    sizes = [d.binaries.size for d in prob.disjunctions]
-    table = np.full((len(sizes), max(sizes, default=1)), -1, dtype=np.int64)
-    for k, size in enumerate(sizes):
-        table[k, :size] = np.arange(size)
-    return table
+    sizes = np.array([d.binaries.size for d in prob.disjunctions], dtype=np.int64)
+    pos = np.arange(max(int(sizes.max(initial=1)), 1))
+    return np.where(pos < sizes[:, None], pos, -1)
 
 
 def _check_hint(table: NDArray[np.int64], face_hint: Sequence[int] | None) -> NDArray[np.int64]:

@@ -87,7 +87,7 @@ def condense(prob: MIQP, disjunctions: tuple[Disjunction, ...] | None = None) ->
     if np.bincount(face_rows, minlength=prob.m).max() > 1:
         raise NotCondensable("a row is the face of two binaries")
     p_csc = prob.P.tocsc()
-    if p_csc[:, binary].nnz or np.any(prob.q[binary] != 0.0):
+    if _columns(p_csc, binary).nnz or np.any(prob.q[binary] != 0.0):
         raise NotCondensable("binaries carry cost (P or q entries)")
     is_cont = np.ones(prob.n, dtype=bool)
     is_cont[binary] = False
@@ -95,10 +95,10 @@ def condense(prob: MIQP, disjunctions: tuple[Disjunction, ...] | None = None) ->
     if cont.size == 0:
         raise NotCondensable("no continuous variables")
     a_csc = prob.A.tocsc()
-    a_bin = a_csc[:, binary].tocsr()
+    a_bin = _columns(a_csc, binary).tocsr()
     a_bin.sum_duplicates()
     a_bin.eliminate_zeros()
-    a_cont = a_csc[:, cont].toarray()
+    a_cont = _columns(a_csc, cont).toarray()
     is_face = np.zeros(prob.m, dtype=bool)
     is_face[face_rows] = True
     bin_row_nnz = np.diff(a_bin.indptr)
@@ -134,8 +134,8 @@ def condense(prob: MIQP, disjunctions: tuple[Disjunction, ...] | None = None) ->
     relaxed_value[bin_pos[face_binary]] = 1.0 - holds_at
     _check_pattern_rows(prob, a_bin, a_cont, owner[binary], relaxed_value, sizes, pattern)
     plain_rows = np.flatnonzero((bin_row_nnz == 0) & ~is_face)
-    qp = DisjunctiveQP(
-        p_csc[:, cont].toarray()[cont],
+    qp = DisjunctiveQP.trusted(
+        _columns(p_csc, cont).toarray()[cont],
         prob.q[cont],
         a_cont[plain_rows],
         prob.l[plain_rows],
@@ -148,6 +148,13 @@ def condense(prob: MIQP, disjunctions: tuple[Disjunction, ...] | None = None) ->
         relax_u,
     )
     return Condensation(qp, cont, face_binary, holds_at)
+
+
+def _columns(mat: sp.csc_matrix, idx: NDArray[np.int64]) -> sp.csc_matrix:
+    """Columns ``idx`` of ``mat``; a slice when they are contiguous (much cheaper)."""
+    if idx.size and idx[-1] - idx[0] == idx.size - 1:
+        return mat[:, int(idx[0]) : int(idx[-1]) + 1]
+    return mat[:, idx]
 
 
 def _check_pattern_rows(

@@ -88,6 +88,30 @@ class DisjunctiveQP:
         self.group: NDArray[np.int64] = _group_index(group, f)
         self.table: NDArray[np.int64] = _face_table(self.group)
 
+    @classmethod
+    def trusted(
+        cls,
+        P: NDArray[np.float64],
+        q: NDArray[np.float64],
+        A: NDArray[np.float64],
+        l: NDArray[np.float64],
+        u: NDArray[np.float64],
+        F: NDArray[np.float64],
+        face_l: NDArray[np.float64],
+        face_u: NDArray[np.float64],
+        group: NDArray[np.int64],
+        relax_l: NDArray[np.float64],
+        relax_u: NDArray[np.float64],
+    ) -> DisjunctiveQP:
+        """Built from data already checked (a validated MIQP's condensation): no copies,
+        no checks. Library use only; callers get the checked constructor."""
+        qp = cls.__new__(cls)
+        qp.P, qp.q, qp.A, qp.l, qp.u = P, q, A, l, u
+        qp.F, qp.face_l, qp.face_u, qp.relax_l, qp.relax_u = F, face_l, face_u, relax_l, relax_u
+        qp.group = group
+        qp.table = _face_table(group)
+        return qp
+
     @property
     def n(self) -> int:
         """Number of variables."""

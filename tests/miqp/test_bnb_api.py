@@ -172,7 +172,7 @@ def test_psd_tolerance_accepts_round_off() -> None:
 
 def test_badly_scaled_cost_is_rejected() -> None:
     """q of 3e15 on a feasible box: a ValueError asking to rescale, never INFEASIBLE."""
-    with pytest.raises(ValueError, match="q holds an entry of magnitude 3e\\+15.*rescale"):
+    with pytest.raises(ValueError, match=r"q holds an entry of magnitude 3e\+15.*rescale"):
         MIQP(np.eye(2), [3e15, 0.0], np.eye(2), [-1.0, -1.0], [1.0, 1.0], binary=[0])
 
 
