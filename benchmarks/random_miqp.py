@@ -3,10 +3,11 @@
 Problem ``(n, m, p)``: ``n`` variables of which the first ``p`` are binary, ``m`` rows;
 ``P = Pt Pt'`` with ``Pt`` (n x n) of density 0.7, ``q`` standard normal, ``A`` (m x n) of
 density 0.7 with standard normal entries, ``l ~ U[-2, -1]``, ``u ~ U[2, 3]``. Ten instances per
-size, seeded. Every instance is solved by our branch-and-bound, Gurobi (Threads = 1, within its
+size, seeded. Every instance is solved by our branch-and-bound (default ``node_solver="auto"``,
+and forced "daqp" and "osqp" as columns), BnB-DAQP, Gurobi (Threads = 1, within its
 200-variable licence) and CPLEX CE (within 1000 x 1000), the first three of each size by SCIP
-(20 s limit); the table reports the objective agreement with each reference and the time ratio
-ours / reference (median and p95).
+(20 s limit); the table reports the objective agreement with each and the time ratio
+ours (auto) / that solver (median and p95).
 
     .venv/bin/python -m benchmarks.random_miqp            # all sizes
     .venv/bin/python -m benchmarks.random_miqp --quick    # three sizes, three instances each
@@ -21,8 +22,14 @@ from pathlib import Path
 import numpy as np
 import scipy.sparse as sp
 
-from benchmarks.reference_solvers import solve_cplex, solve_gurobi, solve_scip
-from benchmarks.report import Row, print_table, summarize
+from benchmarks.reference_solvers import (
+    ours,
+    solve_bnb_daqp,
+    solve_cplex,
+    solve_gurobi,
+    solve_scip,
+)
+from benchmarks.report import Row, print_markdown, print_table, summarize
 from mjformation.miqp import MIQP, BranchAndBound
 
 SIZES: tuple[tuple[int, int, int], ...] = (
@@ -60,16 +67,24 @@ def random_miqp(n: int, m: int, p: int, seed: int) -> MIQP:
 def run(sizes: tuple[tuple[int, int, int], ...], instances: int) -> list[Row]:
     """Solve every instance with every solver; one :class:`Row` per instance."""
     rows = []
-    solver = BranchAndBound(gap_tol=GAP, time_limit=TIME_LIMIT)
+    solvers = {
+        name: BranchAndBound(gap_tol=GAP, time_limit=TIME_LIMIT, node_solver=name)
+        for name in ("auto", "daqp", "osqp")
+    }
     for n, m, p in sizes:
         for k in range(instances):
             prob = random_miqp(n, m, p, seed=1000 * n + k)
-            ours = solver.solve(prob)
-            refs = [solve_gurobi(prob, GAP, TIME_LIMIT), solve_cplex(prob, GAP, TIME_LIMIT)]
+            mine = solvers["auto"].solve(prob)
+            refs = [ours(f"ours-{v}", solvers[v].solve(prob)) for v in ("daqp", "osqp")]
+            refs += [
+                solve_bnb_daqp(prob, GAP, TIME_LIMIT),
+                solve_gurobi(prob, GAP, TIME_LIMIT),
+                solve_cplex(prob, GAP, TIME_LIMIT),
+            ]
             if k < SCIP_INSTANCES:
                 refs.append(solve_scip(prob, GAP, SCIP_TIME_LIMIT))
-            violation = prob.max_violation(ours.x) if ours.x is not None else np.inf
-            rows.append(Row(f"({n},{m},{p})", k, ours, refs, violation))
+            violation = prob.max_violation(mine.x) if mine.x is not None else np.inf
+            rows.append(Row(f"({n},{m},{p})", k, mine, refs, violation))
             print(rows[-1].line(), flush=True)
     return rows
 
@@ -84,6 +99,7 @@ def main() -> None:
     rows = run(sizes, instances)
     summary = summarize(rows)
     print_table(summary)
+    print_markdown(summary)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(
         json.dumps({"summary": summary, "instances": [r.as_dict() for r in rows]}, indent=1)

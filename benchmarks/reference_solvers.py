@@ -1,7 +1,11 @@
-"""Reference MIQP solvers for the benchmarks: Gurobi, SCIP and CPLEX on the same MIQP.
+"""Reference MIQP solvers for the benchmarks: BnB-DAQP, Gurobi, SCIP and CPLEX on the same MIQP.
 
 Each runs single-threaded with the same relative gap as ours and reports its own solve time
-(model building excluded). Size limits of the free licences are checked before building:
+(model building excluded; BnB-DAQP: wall time of the ``daqp.solve`` call, which includes its
+set-up, as ours includes condensing). Integrality tolerances are 1e-9: with a big-M of 100 a
+default 1e-5 lets a "binary" of 1e-7 relax a face by 1e-5, and Gurobi then reports optima of
+the four-vehicle swap that no exactly feasible point attains (3.6 below the true optimum on
+one instance). Size limits of the free licences are checked before building:
 Gurobi's restricted licence takes at most 200 variables with a quadratic objective, CPLEX
 Community Edition at most 1000 variables and 1000 rows. SCIP has no size limit; it takes the
 quadratic objective as an epigraph constraint ``t >= 1/2 |F x|^2 + q'x`` with ``P = F'F``
@@ -16,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from mjformation.miqp import MIQP
+from mjformation.miqp import MIQP, MIQPResult, Status
 
 GUROBI_MAX_VARS = 200
 CPLEX_MAX_VARS = 1000
@@ -45,6 +49,48 @@ class Reference:
     infeasible: bool = False
 
 
+def solve_bnb_daqp(prob: MIQP, gap: float, time_limit: float) -> Reference:
+    """DAQP's own branch-and-bound (Arnström et al. 2022): binaries as "binary" rows
+    ``0 <= x_j <= 1`` (sense 16). A cost-free binary gets ``eps/2 (x_j^2 - x_j)`` (exact at
+    0/1, see :mod:`mjformation.miqp.binary_space`) because DAQP needs a definite Hessian."""
+    import daqp
+
+    P = prob.P.toarray()
+    q = prob.q.copy()
+    free = prob.binary[np.all(P[prob.binary] == 0.0, axis=1)]
+    eps = 1e-3 * max(1.0, float(np.max(np.abs(P))))
+    P[free, free] += eps
+    q[free] -= 0.5 * eps
+    rows = np.flatnonzero(np.isfinite(prob.l) | np.isfinite(prob.u))
+    e_b = np.zeros((prob.binary.size, prob.n))
+    e_b[np.arange(prob.binary.size), prob.binary] = 1.0
+    A = np.vstack([prob.A.toarray()[rows], e_b])
+    upper = np.concatenate([np.minimum(prob.u[rows], 1e30), np.ones(prob.binary.size)])
+    lower = np.concatenate([np.maximum(prob.l[rows], -1e30), np.zeros(prob.binary.size)])
+    sense = np.concatenate([np.zeros(rows.size), np.full(prob.binary.size, 16)]).astype(np.int32)
+    start = time.perf_counter()
+    x, _, flag, _ = daqp.solve(
+        P, q, A, upper, lower, sense, rel_subopt=gap, time_limit=time_limit, iter_limit=10**9
+    )
+    elapsed = time.perf_counter() - start
+    if flag in (1, 2):
+        x = np.asarray(x, dtype=float)
+        return Reference("bnb-daqp", prob.objective(x), elapsed, True)
+    return Reference("bnb-daqp", np.nan, elapsed, False, infeasible=flag == -1)
+
+
+def ours(name: str, res: MIQPResult) -> Reference:
+    """One of our solver variants as a reference column (ratio: default / variant)."""
+    optimal = res.status is Status.OPTIMAL
+    return Reference(
+        name,
+        res.objective if res.x is not None else np.nan,
+        res.solve_time,
+        optimal,
+        infeasible=res.status is Status.INFEASIBLE,
+    )
+
+
 def _rows(prob: MIQP) -> tuple[np.ndarray, np.ndarray]:
     """Indices of rows with a finite lower and a finite upper bound."""
     return np.flatnonzero(np.isfinite(prob.l)), np.flatnonzero(np.isfinite(prob.u))
@@ -66,6 +112,7 @@ def solve_gurobi(prob: MIQP, gap: float, time_limit: float) -> Reference:
         model.addConstr(a[lo] @ x >= prob.l[lo])
         model.addConstr(a[hi] @ x <= prob.u[hi])
         model.Params.MIPGap = gap
+        model.Params.IntFeasTol = 1e-9
         model.Params.TimeLimit = time_limit
         model.optimize()
         objective = model.ObjVal if model.SolCount else np.nan
@@ -142,6 +189,7 @@ def solve_cplex(prob: MIQP, gap: float, time_limit: float) -> Reference:
     c.set_error_stream(None)
     c.parameters.threads.set(1)
     c.parameters.mip.tolerances.mipgap.set(gap)
+    c.parameters.mip.tolerances.integrality.set(1e-9)
     c.parameters.timelimit.set(time_limit)
     types = ["C"] * prob.n
     for j in prob.binary:

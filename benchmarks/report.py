@@ -139,3 +139,29 @@ def print_table(summary: list[dict[str, object]]) -> None:
             else:
                 line += f" | {'n/a (size)':>12} {'':>8} {'':>9} {'':>7}"
         print(line)
+
+
+def print_markdown(summary: list[dict[str, object]]) -> None:
+    """The same table as Markdown for the README: per solver "agreeing / compared, median
+    ratio ours / solver" (a ratio below 1: ours faster); "-" where the solver did not run."""
+    first = summary[0]["refs"]
+    assert isinstance(first, dict)
+    solvers = list(first)
+    print("| set | instances | ours, median / p99 (ms) | " + " | ".join(solvers) + " |")
+    print("|" + " --- |" * (3 + len(solvers)))
+    for e in summary:
+        cells = [
+            str(e["group"]),
+            str(e["instances"]),
+            f"{e['ours_median_ms']:.2f} / {e['ours_p99_ms']:.2f}",
+        ]
+        refs = e["refs"]
+        assert isinstance(refs, dict)
+        for s in solvers:
+            v = refs.get(s)
+            cells.append(
+                f"{v['agree']}/{v['compared']}, {v['ratio_median']:.3g}"
+                if isinstance(v, dict)
+                else "-"
+            )
+        print("| " + " | ".join(cells) + " |")
