@@ -133,7 +133,15 @@ class BinarySpace:
             ax > prob.u[fixed_rows] + self._feas_tol
         ):
             return None  # a row on binaries only is violated
-        if self._cont.size:
+        if isinstance(self.qp, DenseNodeQP):
+            # The node workspace with every binary row fixed is the leaf QP: the eps term of
+            # the reformulation is 0 at binary points.
+            sol = self.qp.exact(*self.node_bounds(decisions))
+            if sol is None:
+                return None
+            self.exact_iterations += sol.iterations
+            x[self._cont] = sol.x[self._cont]
+        elif self._cont.size:
             c = self._cont
             rows = self._cont_rows
             shift = self._a_dense[rows] @ x
@@ -156,7 +164,10 @@ class BinarySpace:
     def exact_node(self, decisions: Decisions) -> ExactSolution | None:
         """Dense exact solve of the node relaxation."""
         l, u = self.node_bounds(decisions)
-        sol = solve_exact(self._p_relax, self._q_relax, self._a_dense, l, u)
+        if isinstance(self.qp, DenseNodeQP):
+            sol = self.qp.exact(l, u)
+        else:
+            sol = solve_exact(self._p_relax, self._q_relax, self._a_dense, l, u)
         if sol is not None:
             self.exact_iterations += sol.iterations
         return sol

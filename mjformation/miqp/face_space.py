@@ -150,11 +150,9 @@ class FaceSpace:
         l, u = self._bounds(decisions, pre.leaf_l, pre.leaf_u)
         if np.any(l > u):
             return None  # two parallel rows with disjoint intervals
-        rows = np.flatnonzero(np.isfinite(l) | np.isfinite(u))
-        sol = solve_exact(self._qp.P, self._qp.q, pre.D[rows], l[rows], u[rows])
+        sol = self._exact(l, u)
         if sol is None:
             return None
-        self.exact_iterations += sol.iterations
         faces = pre.faces_of(decisions)
         if self._lift is None:
             x, objective = sol.x, self._qp.objective(sol.x)
@@ -171,14 +169,24 @@ class FaceSpace:
     def exact_node(self, decisions: Decisions) -> ExactSolution | None:
         """Dense exact solve of the node relaxation (multipliers over all classes)."""
         l, u = self.node_bounds(decisions)
-        rows = np.flatnonzero(np.isfinite(l) | np.isfinite(u))
-        sol = solve_exact(self._qp.P, self._qp.q, self._pre.D[rows], l[rows], u[rows])
-        if sol is None:
-            return None
-        self.exact_iterations += sol.iterations
-        y = np.zeros(l.size)
-        y[rows] = sol.y
-        return ExactSolution(sol.x, y, sol.objective, sol.iterations)
+        return self._exact(l, u)
+
+    def _exact(self, l: NDArray[np.float64], u: NDArray[np.float64]) -> ExactSolution | None:
+        """Exact solve over the class rows (multipliers over all classes); on the node
+        workspace when the nodes run on DAQP."""
+        if isinstance(self.qp, DenseNodeQP):
+            sol = self.qp.exact(l, u)
+        else:
+            rows = np.flatnonzero(np.isfinite(l) | np.isfinite(u))
+            part = solve_exact(self._qp.P, self._qp.q, self._pre.D[rows], l[rows], u[rows])
+            sol = None
+            if part is not None:
+                y = np.zeros(l.size)
+                y[rows] = part.y
+                sol = ExactSolution(part.x, y, part.objective, part.iterations)
+        if sol is not None:
+            self.exact_iterations += sol.iterations
+        return sol
 
     def branch(self, x: NDArray[np.float64], decisions: Decisions) -> list[tuple[Decisions, float]]:
         """One child per face of the undecided disjunction whose best child gains most.

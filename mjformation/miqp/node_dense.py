@@ -3,18 +3,19 @@
 For the condensed MPC QP (15 variables, hundreds of rows, many of them nearly parallel) ADMM
 needs thousands of iterations per node, while a dual active-set method ends in a few
 iterations on an exact KKT point. :class:`DenseNodeQP` has :class:`~mjformation.miqp.node_qp.
-NodeQP`'s interface: ``P``'s factorisation is DAQP's (per call, cheap at this size); rows
-without a finite bound are left out of the call; the parent's active set (signs of its
-multipliers) seeds the child's working set.
+NodeQP`'s interface: one DAQP workspace per solve, factored once; the parent's active set
+(signs of its multipliers) seeds the child's working set.
 """
 
 from __future__ import annotations
+
+from dataclasses import replace
 
 import daqp
 import numpy as np
 from numpy.typing import NDArray
 
-from mjformation.miqp.exact_qp import PRIMAL_TOL
+from mjformation.miqp.exact_qp import PRIMAL_TOL, ExactSolution, ExactSolveError
 from mjformation.miqp.node_qp import NodeSolution, NodeStatus
 
 _DAQP_INF = 1e30
@@ -24,6 +25,11 @@ _ACTIVE, _LOWER, _EQUALITY = 1, 2, 5
 
 class DenseNodeQP:
     """Dense ``min 1/2 x'Px + q'x  s.t.  l <= A x <= u`` with varying ``l, u``.
+
+    One DAQP workspace (:class:`daqp.Model`) is set up per branch-and-bound solve: ``P`` is
+    factored and ``A`` transformed once, a node only updates bounds and the warm working set
+    (about 15x cheaper than a fresh ``daqp.solve`` at 100 variables). Rows without a finite
+    bound get DAQP's infinity and never enter the working set.
 
     Args:
         P: (n, n) positive definite cost matrix.
@@ -36,9 +42,21 @@ class DenseNodeQP:
     ) -> None:
         self.n = q.size
         self.m = A.shape[0]
-        self._P = np.ascontiguousarray(P, dtype=float)
+        self._p = np.ascontiguousarray(P, dtype=float)
         self._q = np.ascontiguousarray(q, dtype=float)
-        self._A = np.ascontiguousarray(A, dtype=float)
+        self._model = daqp.Model()
+        self._model.setup(
+            self._p,
+            self._q,
+            np.ascontiguousarray(A, dtype=float),
+            np.full(self.m, _DAQP_INF),
+            np.full(self.m, -_DAQP_INF),
+            np.zeros(self.m, dtype=np.int32),
+        )
+        settings = self._model.settings
+        settings["primal_tol"] = PRIMAL_TOL
+        settings["iter_limit"] = 100000
+        self._model.settings = settings
 
     def solve(
         self,
@@ -57,34 +75,40 @@ class DenseNodeQP:
             return NodeSolution(cold.status, cold.x, cold.y, sol.iterations + cold.iterations, True)
         return sol
 
+    def exact(self, l: NDArray[np.float64], u: NDArray[np.float64]) -> ExactSolution | None:
+        """Cold exact solve (a leaf); None when infeasible.
+
+        Raises:
+            ExactSolveError: when DAQP stops without an answer (its exit flag named).
+        """
+        sol = self._solve(l, u, None)
+        if sol.status is NodeStatus.INFEASIBLE:
+            return None
+        if sol.status is not NodeStatus.SOLVED:
+            raise ExactSolveError(f"exact QP solve: DAQP exit flag {sol.flag} (1 = optimal)")
+        x = sol.x
+        objective = float(0.5 * x @ (self._p @ x) + self._q @ x)
+        return ExactSolution(x, sol.y, objective, sol.iterations)
+
     def _solve(
         self, l: NDArray[np.float64], u: NDArray[np.float64], y0: NDArray[np.float64] | None
     ) -> NodeSolution:
-        """One DAQP call over the rows with a finite bound, warm when ``y0`` is given."""
-        rows = np.flatnonzero(np.isfinite(l) | np.isfinite(u))
-        lo, hi = l[rows], u[rows]
-        sense = np.zeros(rows.size, dtype=np.int32)
+        """One DAQP solve on the workspace, warm when ``y0`` is given."""
+        lo = np.maximum(l, -_DAQP_INF)
+        hi = np.minimum(u, _DAQP_INF)
+        sense = np.zeros(self.m, dtype=np.int32)
         if y0 is not None:
-            y_rows = y0[rows]
-            sense[(y_rows > 0.0) & np.isfinite(hi)] = _ACTIVE
-            sense[(y_rows < 0.0) & np.isfinite(lo)] = _ACTIVE | _LOWER
+            sense[(y0 > 0.0) & (hi < _DAQP_INF)] = _ACTIVE
+            sense[(y0 < 0.0) & (lo > -_DAQP_INF)] = _ACTIVE | _LOWER
         sense[lo == hi] = _EQUALITY
-        x, _, flag, info = daqp.solve(
-            self._P,
-            self._q,
-            np.ascontiguousarray(self._A[rows]),
-            np.minimum(hi, _DAQP_INF),
-            np.maximum(lo, -_DAQP_INF),
-            sense,
-            primal_tol=PRIMAL_TOL,
-            iter_limit=100000,
-        )
+        self._model.update(bupper=hi, blower=lo, sense=sense)
+        x, _, flag, info = self._model.solve()
         iters = int(info["iterations"])
         if flag == -1:  # DAQP leaves no certificate: y is zero, the proof is the active set's
             zeros = np.zeros(self.m)
             return NodeSolution(NodeStatus.INFEASIBLE, np.zeros(self.n), zeros, iters, exact=True)
-        lam = np.zeros(self.m)
-        lam[rows] = info["lam"]
         if flag != 1:
-            return NodeSolution(NodeStatus.FAILED, np.zeros(self.n), np.zeros(self.m), iters)
+            failed = NodeSolution(NodeStatus.FAILED, np.zeros(self.n), np.zeros(self.m), iters)
+            return replace(failed, flag=int(flag))
+        lam = np.array(info["lam"], dtype=float)
         return NodeSolution(NodeStatus.SOLVED, np.array(x, dtype=float), lam, iters, exact=True)

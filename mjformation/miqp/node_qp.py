@@ -58,6 +58,7 @@ class NodeSolution:
         iterations: solver iterations spent.
         exact: whether the answer is an exact KKT point (active-set solver): then its bound
             needs no refinement and INFEASIBLE is proven.
+        flag: DAQP's exit flag when a DAQP solve FAILED (0 otherwise).
     """
 
     status: NodeStatus
@@ -65,6 +66,7 @@ class NodeSolution:
     y: NDArray[np.float64]
     iterations: int
     exact: bool = False
+    flag: int = 0
 
 
 _SOLVED = {osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE}
