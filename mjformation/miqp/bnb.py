@@ -395,6 +395,10 @@ class BranchAndBound:
             x[prob.binary] = np.rint(x[prob.binary])
             if prob.max_violation(x) <= self.feas_tol:
                 search.offer(Leaf(x, prob.objective(x)))
+        else:
+            faces = prob.best_faces(x)
+            if prob.max_violation(x, faces) <= self.feas_tol:
+                search.offer(Leaf(x, prob.objective(x), faces))
         decisions = search.space.decisions_of(x)
         if decisions is not None:
             search.seed_leaf(decisions)

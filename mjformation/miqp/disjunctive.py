@@ -126,6 +126,16 @@ class DisjunctiveQP:
         """``1/2 x'Px + q'x``."""
         return float(0.5 * x @ (self.P @ x) + self.q @ x)
 
+    def face_slack(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
+        """(f,) signed slack of each face's enforced bounds at ``x`` (>= 0 where it holds)."""
+        fx = self.F @ x
+        return np.minimum(fx - self.face_l, self.face_u - fx)
+
+    def best_faces(self, x: NDArray[np.float64]) -> NDArray[np.int64]:
+        """(G,) face index of largest slack per group at ``x``."""
+        slack = np.where(self.table >= 0, self.face_slack(x)[np.maximum(self.table, 0)], -np.inf)
+        return np.argmax(slack, axis=1).astype(np.int64)
+
     def face_violation(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
         """(f,) violation of each face's enforced bounds at ``x`` (0 where it holds)."""
         fx = self.F @ x

@@ -218,15 +218,13 @@ class FaceSpace:
 
     def decisions_of(self, x: NDArray[np.float64]) -> Decisions | None:
         """Decisions matching a full point: per group the first face whose binary is at its
-        holding value (condensed MIQP) or the least violated face (disjunctive QP); None when
-        a group has none."""
+        holding value (condensed MIQP) or the face of largest slack (disjunctive QP); None
+        when a group has none."""
         if self._lift is None:
-            viol = self._qp.face_violation(x)
-            table = self._qp.table
-            padded = np.where(table >= 0, viol[np.maximum(table, 0)], np.inf)
-            if np.any(np.min(padded, axis=1) > self._feas_tol):
+            faces = self._qp.best_faces(x)
+            held = self._qp.face_slack(x)[self._qp.table[np.arange(faces.size), faces]]
+            if np.any(held < -self._feas_tol):
                 return None
-            faces = np.argmin(padded, axis=1)
         else:
             cond = self._lift[0]
             table = cond.qp.table

@@ -376,14 +376,15 @@ class MPCController:
         if not prob.groups.satisfiable.all():
             # No reachable point clears one of the boxes.
             return None, _Outcome(Status.INFEASIBLE.value)
-        res = self.solver.solve(prob.miqp, incumbent=prob.incumbent, face_hint=prob.face_hint)
+        qp, hint, incumbent = prob.disjunctive
+        res = self.solver.solve(qp, incumbent=incumbent, face_hint=hint)
         outcome = _Outcome(
             res.status.value,
             res.nodes,
             res.qp_iterations,
             res.solve_time,
-            int(prob.miqp.binary.size),
-            prob.miqp.m,
+            qp.F.shape[0],  # the binaries and rows the big-M MIQP would have
+            qp.A.shape[0] + qp.F.shape[0] + qp.n_groups,
         )
         if res.x is not None and res.status in (Status.OPTIMAL, Status.FEASIBLE):
             return res.x[:nc], outcome

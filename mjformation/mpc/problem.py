@@ -14,7 +14,7 @@ import numpy as np
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
-from mjformation.miqp import MIQP, Disjunction
+from mjformation.miqp import MIQP, Disjunction, DisjunctiveQP
 from mjformation.mpc.constraints import ExclusionGroups, Rows
 from mjformation.mpc.model import PredictionModel
 
@@ -81,6 +81,13 @@ class MPCProblem:
         """The shifted plan as a full ``x`` when it satisfies every row, else None."""
         return self._layout[2]
 
+    @functools.cached_property
+    def disjunctive(self) -> tuple[DisjunctiveQP, tuple[int, ...], Array | None]:
+        """The same problem as :attr:`miqp` in the solver's disjunctive form, with no
+        binaries written: ``(qp over dU, face hint per group, shifted plan or None)``. Its
+        groups, faces, hint and relaxed rows are :attr:`miqp`'s disjunctions one for one."""
+        return _assemble_disjunctive(self)
+
     def cost(self, dU: Array) -> float:
         """Cost (65) of the increments ``dU`` (m^2)."""
         return float(dU @ self.hessian @ dU + 2.0 * self.lin @ dU + self.cost_constant)
@@ -140,6 +147,48 @@ def _assemble(prob: MPCProblem) -> tuple[MIQP, tuple[int, ...], Array | None]:
             binaries[mf == np.argmax(slack, axis=1)[gi]] = 0.0
             incumbent = np.concatenate([prob.shifted, binaries])
     return miqp, hint, incumbent
+
+
+def _assemble_disjunctive(
+    prob: MPCProblem,
+) -> tuple[DisjunctiveQP, tuple[int, ...], Array | None]:
+    """Plain rows ``[thrust; arena; single faces]``, one group per exclusion box with two or
+    more active faces (its big-M relaxed rows kept as the faces' relaxed bounds), the face hints
+    and the shifted plan when it meets every row."""
+    groups, thrust, arena = prob.groups, prob.thrust, prob.arena
+    a, lo = groups.face_rows(prob.model, prob.free)
+    n_active = groups.active.sum(axis=1)
+    one = np.flatnonzero(n_active == 1)
+    one_face = np.argmax(groups.active[one], axis=1)
+    multi = np.flatnonzero(n_active > 1)
+    mg, mf = np.nonzero(groups.active[multi])
+    gi = multi[mg]
+    qp = DisjunctiveQP.trusted(
+        2.0 * prob.hessian,
+        2.0 * prob.lin,
+        np.vstack([thrust.A, arena.A, a[one, one_face]]),
+        np.concatenate([thrust.l, arena.l, lo[one, one_face]]),
+        np.concatenate([thrust.u, arena.u, np.full(one.size, np.inf)]),
+        np.ascontiguousarray(a[gi, mf]),
+        lo[gi, mf],
+        np.full(mg.size, np.inf),
+        mg.astype(np.int64),
+        lo[gi, mf] - groups.big_m[gi, mf],
+        np.full(mg.size, np.inf),
+    )
+    guess = prob.face_guess
+    hint = tuple(
+        int(groups.active[g, : guess[g]].sum())
+        if guess[g] >= 0 and groups.active[g, guess[g]]
+        else -1
+        for g in multi
+    )
+    incumbent = None
+    if prob.shifted is not None:
+        slack = groups.slack(prob.model, prob.free, prob.shifted)
+        if meets(thrust, arena, slack, prob.shifted):
+            incumbent = prob.shifted
+    return qp, hint, incumbent
 
 
 def meets(thrust: Rows, arena: Rows, slack: Array, dU: Array) -> bool:
