@@ -222,8 +222,8 @@ class FaceSpace:
         when a group has none."""
         if self._lift is None:
             faces = self._qp.best_faces(x)
-            held = self._qp.face_slack(x)[self._qp.table[np.arange(faces.size), faces]]
-            if np.any(held < -self._feas_tol):
+            slack = self._qp.face_slack(x)[self._qp.table[np.arange(faces.size), faces]]
+            if np.any(slack < -self._feas_tol):
                 return None
         else:
             cond = self._lift[0]
