@@ -134,7 +134,11 @@ class _Search:
         l, u = space.node_bounds(node.decisions)
         if np.any(l > u):
             return  # infeasible: parallel rows with disjoint intervals
-        sol = space.qp.solve(l, u, node.warm_x, node.warm_y)
+        cutoff = self.ub - self.tol()
+        prunes = None
+        if np.isfinite(cutoff):
+            prunes = lambda y: space.bound.evaluate(y, l, u) >= cutoff  # noqa: E731
+        sol = space.qp.solve(l, u, node.warm_x, node.warm_y, prunes)
         self.nodes += 1
         self.iterations += sol.iterations
         x, y = sol.x, sol.y
@@ -148,6 +152,9 @@ class _Search:
                 return
         else:
             lb = max(node.bound, space.bound.evaluate(y, l, u))
+            if lb >= self.ub - self.tol():  # settled by the bound, however inexact the solve
+                self.close(lb)
+                return
         if sol.status is NodeStatus.INFEASIBLE and sol.exact:
             return  # infeasible, proven by the active-set node solve
         if sol.status is not NodeStatus.SOLVED:

@@ -69,7 +69,13 @@ class FaceSpace:
         self.qp: NodeQP | DenseNodeQP = (
             DenseNodeQP(qp.P, qp.q, D)
             if dense_nodes
-            else NodeQP(sp.csc_matrix(qp.P), qp.q, sp.csc_matrix(D), pre.base_l, pre.base_u)
+            else NodeQP(  # free rows at set-up: every node sets its own bounds
+                sp.csc_matrix(qp.P),
+                qp.q,
+                sp.csc_matrix(D),
+                np.full(D.shape[0], -np.inf),
+                np.full(D.shape[0], np.inf),
+            )
         )
         self.bound = LagrangianBound(qp.P, qp.q, D, np.full(qp.n, -1, dtype=np.int64))
         try:

@@ -9,6 +9,7 @@ NodeQP`'s interface: one DAQP workspace per solve, factored once; the parent's a
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import replace
 
 import daqp
@@ -64,8 +65,10 @@ class DenseNodeQP:
         u: NDArray[np.float64],
         x0: NDArray[np.float64] | None,
         y0: NDArray[np.float64] | None,
+        prunes: Callable[[NDArray[np.float64]], bool] | None = None,
     ) -> NodeSolution:
-        """Solve with bounds ``l, u``; the parent's multipliers ``y0`` seed the working set.
+        """Solve with bounds ``l, u``; the parent's multipliers ``y0`` seed the working set
+        (``prunes`` is unused: an active-set solve has no intermediate dual to test).
 
         An infeasibility found from a warm working set is confirmed by a cold solve.
         """

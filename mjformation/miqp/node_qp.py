@@ -13,7 +13,9 @@ gives the same iterates: results never depend on wall-clock time.
 from __future__ import annotations
 
 import enum
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import osqp
@@ -36,6 +38,10 @@ OSQP_SETTINGS: dict[str, float | int | bool] = {
     "adaptive_rho_interval": 25,
     "check_termination": 5,
 }
+
+
+#: ADMM iterations between two early-termination checks of the node's dual bound.
+PRUNE_CHECK_ITERATIONS = 50
 
 
 class NodeStatus(enum.Enum):
@@ -117,16 +123,45 @@ class NodeQP:
         u: NDArray[np.float64],
         x0: NDArray[np.float64] | None,
         y0: NDArray[np.float64] | None,
+        prunes: Callable[[NDArray[np.float64]], bool] | None = None,
     ) -> NodeSolution:
-        """Solve with bounds ``l, u``, warm-started from ``(x0, y0)`` when given."""
+        """Solve with bounds ``l, u``, warm-started from ``(x0, y0)`` when given.
+
+        With ``prunes`` (a test on a dual vector, e.g. "its weak-duality bound reaches the
+        incumbent"), ADMM runs in chunks of :data:`PRUNE_CHECK_ITERATIONS` and stops as soon
+        as the current dual iterate passes the test (early termination: the node is settled
+        without converging); the answer is then FAILED with that dual, which is all the
+        caller needs.
+        """
         self._solver.update(l=self._ext(l), u=self._ext(u))
         if x0 is not None and y0 is not None:
             self._solver.warm_start(x=x0, y=self._ext(y0))
         else:
             self._solver.warm_start(x=np.zeros(self.n), y=np.zeros(self.m + 1))
-        res = self._solver.solve(raise_error=False)
-        status = osqp.SolverStatus(res.info.status_val)
-        iters = int(res.info.iter)
+        if prunes is None:
+            return self._answer(self._solver.solve(raise_error=False), 0)
+        limit = int(OSQP_SETTINGS["max_iter"])
+        iters = 0
+        while True:
+            chunk = min(PRUNE_CHECK_ITERATIONS, limit - iters)
+            self._solver.update_settings(max_iter=chunk)
+            res = self._solver.solve(raise_error=False)
+            iters += int(res.info.iter)
+            status = osqp.SolverStatus(res.info.status_val)
+            if status != osqp.SolverStatus.OSQP_MAX_ITER_REACHED or iters >= limit:
+                break
+            if prunes(np.nan_to_num(np.array(res.y[: self.m], dtype=float))):
+                break
+            self._solver.warm_start(x=res.x, y=res.y)
+        self._solver.update_settings(max_iter=limit)
+        return self._answer(res, iters - int(res.info.iter))
+
+    def _answer(self, res: Any, earlier: int) -> NodeSolution:
+        """A :class:`NodeSolution` from OSQP's result; ``earlier``: iterations of previous
+        chunks."""
+        info = res.info
+        status = osqp.SolverStatus(info.status_val)
+        iters = earlier + int(info.iter)
         if status in _INFEASIBLE:
             return NodeSolution(
                 NodeStatus.INFEASIBLE,
@@ -135,9 +170,8 @@ class NodeQP:
                 iters,
             )
         if status in _UNBOUNDED:
-            return NodeSolution(
-                NodeStatus.UNBOUNDED, np.array(res.dual_inf_cert), np.zeros(self.m), iters
-            )
+            cert = np.array(res.dual_inf_cert)
+            return NodeSolution(NodeStatus.UNBOUNDED, cert, np.zeros(self.m), iters)
         x = np.nan_to_num(np.array(res.x, dtype=float))
         y = np.nan_to_num(np.array(res.y[: self.m], dtype=float))
         kind = NodeStatus.SOLVED if status in _SOLVED else NodeStatus.FAILED

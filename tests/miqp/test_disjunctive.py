@@ -176,3 +176,15 @@ def test_disjunctive_qp_input_errors() -> None:
         with pytest.raises(ValueError, match=message):
             DisjunctiveQP(**(ok | change))  # type: ignore[arg-type]
     DisjunctiveQP(**(ok | {"P": sp.csr_matrix(np.eye(2))}))  # type: ignore[arg-type]
+
+
+def test_presolve_infeasible_on_osqp_nodes_is_silent(capfd: pytest.CaptureFixture[str]) -> None:
+    """Contradictory plain rows (x <= -1 and x >= 1 as parallel rows): INFEASIBLE from the
+    presolve with OSQP nodes too, and OSQP prints nothing."""
+    qp = DisjunctiveQP(
+        np.eye(1), [0.0], [[1.0], [2.0]], [-np.inf, 2.0], [-1.0, np.inf], [[1.0]], [0.0], [1.0], [0]
+    )
+    res = BranchAndBound(node_solver="osqp").solve(qp)
+    assert res.status is Status.INFEASIBLE and res.nodes == 0
+    out, err = capfd.readouterr()
+    assert out == "" and err == ""
