@@ -93,8 +93,9 @@ def summarize(rows: list[Row]) -> list[dict[str, object]]:
                 for ref in r.refs
                 if ref.solver == s and ref.skipped is None and np.isfinite(ref.objective)
             ]
+            ran = [ref for r in mine for ref in r.refs if ref.solver == s and ref.skipped is None]
             if not pairs:
-                refs[s] = None
+                refs[s] = {"ran": len(ran), "solved": 0} if ran else None
                 continue
             ratio = np.array([o.solve_time / ref.time for o, ref in pairs])
             diff = np.array([_rel(o.objective, ref.objective) for o, ref in pairs])
@@ -130,7 +131,9 @@ def print_table(summary: list[dict[str, object]]) -> None:
         assert isinstance(refs, dict)
         for s in solvers:
             v = refs.get(s)
-            if isinstance(v, dict):
+            if isinstance(v, dict) and "agree" not in v:
+                line += f" | {'none of ' + str(v['ran']):>12} {'':>8} {'':>9} {'':>7}"
+            elif isinstance(v, dict):
                 agree = f"{v['agree']}/{v['compared']}"
                 line += (
                     f" | {agree:>12} {v['ref_median_ms']:8.2f} "
@@ -143,7 +146,8 @@ def print_table(summary: list[dict[str, object]]) -> None:
 
 def print_markdown(summary: list[dict[str, object]]) -> None:
     """The same table as Markdown for the README: per solver "agreeing / compared, median
-    ratio ours / solver" (a ratio below 1: ours faster); "-" where the solver did not run."""
+    ratio ours / solver" (a ratio below 1: ours faster); "-" where the solver did not run
+    (licence size), "no answer on k" where it ran k times within its limit without a point."""
     first = summary[0]["refs"]
     assert isinstance(first, dict)
     solvers = list(first)
@@ -159,9 +163,10 @@ def print_markdown(summary: list[dict[str, object]]) -> None:
         assert isinstance(refs, dict)
         for s in solvers:
             v = refs.get(s)
-            cells.append(
-                f"{v['agree']}/{v['compared']}, {v['ratio_median']:.3g}"
-                if isinstance(v, dict)
-                else "-"
-            )
+            if isinstance(v, dict) and "agree" not in v:
+                cells.append(f"no answer on {v['ran']}")
+            elif isinstance(v, dict):
+                cells.append(f"{v['agree']}/{v['compared']}, {v['ratio_median']:.3g}")
+            else:
+                cells.append("-")
         print("| " + " | ".join(cells) + " |")
