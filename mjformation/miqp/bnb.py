@@ -30,11 +30,9 @@ Algorithm (see :class:`BranchAndBound`):
 
 from __future__ import annotations
 
-import heapq
 import logging
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -43,13 +41,12 @@ from mjformation.miqp.binary_space import BinarySpace
 from mjformation.miqp.condense import NotCondensable, condense
 from mjformation.miqp.detect import detect_disjunctions
 from mjformation.miqp.disjunctive import DisjunctiveQP
-from mjformation.miqp.exact_qp import ExactSolution, ExactSolveError
 from mjformation.miqp.face_space import FaceSpace
 from mjformation.miqp.node_dense import DenseNodeQP
-from mjformation.miqp.node_qp import NodeStatus
 from mjformation.miqp.problem import MIQP
 from mjformation.miqp.result import MIQPResult, Status
-from mjformation.miqp.search_space import Decisions, Leaf, SearchSpace
+from mjformation.miqp.search import Node, Search
+from mjformation.miqp.search_space import Leaf, SearchSpace
 
 logger = logging.getLogger(__name__)
 
@@ -57,211 +54,6 @@ logger = logging.getLogger(__name__)
 DENSE_MAX_VARS = 200
 #: Accepted values of ``node_solver``.
 NODE_SOLVERS = ("auto", "daqp", "osqp")
-
-
-@dataclass(frozen=True)
-class _Node:
-    """An open node: its decisions, a valid lower bound and the parent's iterate."""
-
-    bound: float
-    depth: int
-    decisions: Decisions
-    warm_x: NDArray[np.float64] | None
-    warm_y: NDArray[np.float64] | None
-
-
-class _Search:
-    """Mutable state of one solve: incumbent, open nodes, bookkeeping of closed bounds."""
-
-    def __init__(self, space: SearchSpace, gap_tol: float) -> None:
-        self.space = space
-        self.gap_tol = gap_tol
-        self.ub = np.inf
-        self.x_best: NDArray[np.float64] | None = None
-        self.faces_best: NDArray[np.int64] | None = None
-        self.closed_min = np.inf  # min valid bound over nodes closed so far
-        self.unresolved_min = np.inf  # nodes neither solved nor proven infeasible
-        self.nodes = 0
-        self.iterations = 0
-        self.unbounded = False
-        self._heap: list[tuple[float, int, int, _Node]] = []
-        self._leaves: dict[bytes, Leaf | None] = {}  # exact leaf solves by decisions
-        self._seq = 0
-        self.dive: _Node | None = None
-
-    def tol(self) -> float:
-        """Absolute pruning tolerance ``gap_tol * max(1, |ub|)``."""
-        return self.gap_tol * max(1.0, abs(self.ub)) if np.isfinite(self.ub) else 0.0
-
-    def offer(self, leaf: Leaf | None) -> None:
-        """Take ``leaf`` as incumbent if it improves on the current one."""
-        if leaf is not None and leaf.objective < self.ub:
-            self.ub = leaf.objective
-            self.x_best = leaf.x
-            self.faces_best = leaf.faces
-
-    def close(self, bound: float) -> None:
-        """Record a node closed with valid lower bound ``bound``."""
-        self.closed_min = min(self.closed_min, bound)
-
-    def push(self, node: _Node) -> None:
-        """Queue ``node`` for best-bound selection."""
-        self._seq += 1
-        heapq.heappush(self._heap, (node.bound, -node.depth, self._seq, node))
-
-    def pop(self) -> _Node | None:
-        """Next node: the dive child if any, else the best bound; None when none is left."""
-        if self.dive is not None:
-            node, self.dive = self.dive, None
-            return node
-        if not self._heap:
-            return None
-        return heapq.heappop(self._heap)[3]
-
-    def open_min(self) -> float:
-        """Smallest bound among open nodes."""
-        bounds = [entry[0] for entry in self._heap]
-        if self.dive is not None:
-            bounds.append(self.dive.bound)
-        return min(bounds, default=np.inf)
-
-    def process(self, node: _Node) -> None:
-        """Solve ``node``'s relaxation; close it, improve the incumbent or branch."""
-        space = self.space
-        if node.bound >= self.ub - self.tol():
-            self.close(node.bound)
-            return
-        l, u = space.node_bounds(node.decisions)
-        if np.any(l > u):
-            return  # infeasible: parallel rows with disjoint intervals
-        cutoff = self.ub - self.tol()
-        prunes = None
-        if np.isfinite(cutoff):
-            prunes = lambda y: space.bound.evaluate(y, l, u) >= cutoff  # noqa: E731
-        sol = space.qp.solve(l, u, node.warm_x, node.warm_y, prunes)
-        self.nodes += 1
-        self.iterations += sol.iterations
-        x, y = sol.x, sol.y
-        if sol.status is NodeStatus.UNBOUNDED:
-            self.unbounded = True
-            return
-        if sol.status is NodeStatus.INFEASIBLE:
-            lb = max(node.bound, space.bound.farkas(sol.y, l, u))
-            if lb >= self.ub - self.tol():
-                self.close(lb)
-                return
-        else:
-            lb = max(node.bound, space.bound.evaluate(y, l, u))
-            if lb >= self.ub - self.tol():  # settled by the bound, however inexact the solve
-                self.close(lb)
-                return
-        if sol.status is NodeStatus.INFEASIBLE and sol.exact:
-            return  # infeasible, proven by the active-set node solve
-        if sol.status is not NodeStatus.SOLVED:
-            resolved, exact = self._exact(node.decisions)
-            if resolved and exact is None:
-                return  # infeasible, proven by the active-set solve
-            if exact is not None:
-                x, y = exact.x, exact.y
-                lb = max(lb, space.bound.evaluate(y, l, u))
-        if lb >= self.ub - self.tol():
-            self.close(lb)
-            return
-        if space.is_complete(node.decisions):
-            self._close_complete(node.decisions, lb)
-            return
-        cand = space.candidate(x, node.decisions)
-        if cand is None and np.isinf(self.ub) and node.depth == 0:
-            self._leaf(space.rounded(x, node.decisions))  # rounding heuristic
-        if cand is not None:
-            leaf = self._leaf(cand)
-            if self._settled(lb, leaf):
-                return
-            if not sol.exact:
-                resolved, exact = self._exact(node.decisions)
-                if resolved and exact is None:
-                    return
-                if exact is not None:
-                    lb = max(lb, space.bound.evaluate(exact.y, l, u))
-                    x = exact.x
-                    cand_exact = space.candidate(x, node.decisions)
-                    if cand_exact is not None and not np.array_equal(cand_exact, cand):
-                        leaf = self._leaf(cand_exact)
-                    if self._settled(lb, leaf):
-                        return
-        self._branch(node, x, y, l, u, lb)
-
-    def _exact(self, decisions: Decisions) -> tuple[bool, ExactSolution | None]:
-        """Exact node solve: (True, solution or None if infeasible), (False, None) if failed."""
-        try:
-            return True, self.space.exact_node(decisions)
-        except ExactSolveError as err:
-            logger.info("exact node solve failed: %s", err)
-            return False, None
-
-    def seed_leaf(self, decisions: Decisions) -> None:
-        """Offer the exact leaf of complete ``decisions`` (from a hint or the caller)."""
-        self._leaf(decisions)
-
-    def _leaf(self, decisions: Decisions) -> Leaf | None:
-        """Exact leaf solve (once per decisions) offered as incumbent; None when infeasible
-        or unresolved."""
-        key = decisions.tobytes()
-        if key in self._leaves:
-            return self._leaves[key]
-        try:
-            leaf = self.space.leaf(decisions)
-        except ExactSolveError as err:
-            logger.info("candidate leaf rejected: %s", err)
-            leaf = None
-        self._leaves[key] = leaf
-        self.offer(leaf)
-        return leaf
-
-    def _settled(self, lb: float, leaf: Leaf | None) -> bool:
-        """Close the node if ``lb`` prunes it or ``leaf`` attains it."""
-        if lb >= self.ub - self.tol() or (leaf is not None and leaf.objective <= lb + self.tol()):
-            self.close(lb)
-            return True
-        return False
-
-    def _close_complete(self, decisions: Decisions, lb: float) -> None:
-        """A node with nothing undecided: its relaxation is the leaf QP, solved exactly."""
-        try:
-            leaf = self.space.leaf(decisions)
-        except ExactSolveError as err:
-            logger.warning("leaf QP unresolved (%s); its bound %.6g stays open", err, lb)
-            self.unresolved_min = min(self.unresolved_min, lb)
-            return
-        if leaf is not None:
-            self.offer(leaf)
-            self.close(leaf.objective)
-
-    def _branch(
-        self,
-        node: _Node,
-        x: NDArray[np.float64],
-        y: NDArray[np.float64],
-        l: NDArray[np.float64],
-        u: NDArray[np.float64],
-        lb: float,
-    ) -> None:
-        """Queue the children (pruning those whose raised bound already exceeds the incumbent);
-        dive into the first while there is no incumbent."""
-        g, x_dual = self.space.bound.evaluate_with_minimizer(y, l, u)
-        children = self.space.branch(x if x_dual is None else x_dual, node.decisions)
-        nodes = []
-        for dec, gain in children:
-            bound = lb if x_dual is None else max(lb, g + gain)
-            if bound >= self.ub - self.tol():
-                self.close(bound)
-                continue
-            nodes.append(_Node(bound, node.depth + 1, dec, x, y))
-        if nodes and np.isinf(self.ub):
-            self.dive = nodes[0]
-            nodes = nodes[1:]
-        for child in nodes:
-            self.push(child)
 
 
 class BranchAndBound:
@@ -364,7 +156,7 @@ class BranchAndBound:
         """
         start = time.perf_counter()
         space = self._space(prob, face_hint)
-        search = _Search(space, self.gap_tol)
+        search = Search(space, self.gap_tol)
         if space.proven_infeasible:
             return _result(search, True, time.perf_counter() - start)
         if incumbent is not None:
@@ -372,7 +164,7 @@ class BranchAndBound:
         hinted = space.hinted()
         if hinted is not None:
             search.seed_leaf(hinted)
-        search.dive = _Node(-np.inf, 0, space.root(), None, None)
+        search.dive = Node(-np.inf, 0, space.root(), None, None)
         exhausted = True
         while True:
             if self.node_limit is not None and search.nodes >= self.node_limit:
@@ -389,7 +181,7 @@ class BranchAndBound:
                 break
         return _result(search, exhausted, time.perf_counter() - start)
 
-    def _seed(self, search: _Search, prob: MIQP | DisjunctiveQP, incumbent: ArrayLike) -> None:
+    def _seed(self, search: Search, prob: MIQP | DisjunctiveQP, incumbent: ArrayLike) -> None:
         """Use the caller's point and the exact solve of its leaf as first incumbents."""
         x = np.asarray(incumbent, dtype=float).reshape(-1)
         if x.shape != (prob.n,):
@@ -432,7 +224,7 @@ def _check_hint(table: NDArray[np.int64], face_hint: Sequence[int] | None) -> ND
     return hint
 
 
-def _result(search: _Search, exhausted: bool, elapsed: float) -> MIQPResult:
+def _result(search: Search, exhausted: bool, elapsed: float) -> MIQPResult:
     """Status, bound and gap from the final search state."""
     ub = search.ub
     bound = min(search.closed_min, search.unresolved_min, search.open_min(), ub)

@@ -89,9 +89,7 @@ def condense(prob: MIQP, disjunctions: tuple[Disjunction, ...] | None = None) ->
     p_csc = prob.P.tocsc()
     if _columns(p_csc, binary).nnz or np.any(prob.q[binary] != 0.0):
         raise NotCondensable("binaries carry cost (P or q entries)")
-    is_cont = np.ones(prob.n, dtype=bool)
-    is_cont[binary] = False
-    cont = np.flatnonzero(is_cont)
+    cont = np.setdiff1d(np.arange(prob.n), binary)
     if cont.size == 0:
         raise NotCondensable("no continuous variables")
     a_csc = prob.A.tocsc()
@@ -101,6 +99,46 @@ def condense(prob: MIQP, disjunctions: tuple[Disjunction, ...] | None = None) ->
     a_cont = _columns(a_csc, cont).toarray()
     is_face = np.zeros(prob.m, dtype=bool)
     is_face[face_rows] = True
+    bin_row_nnz = np.diff(a_bin.indptr)
+    holds_at, face_l, face_u, relax_l, relax_u = _face_bounds(
+        prob, a_bin, a_cont, face_rows, face_binary
+    )
+    pattern = np.flatnonzero((bin_row_nnz > 0) & ~is_face)
+    relaxed_value = np.zeros(binary.size)  # binary is sorted: searchsorted is its position
+    relaxed_value[np.searchsorted(binary, face_binary)] = 1.0 - holds_at
+    _check_pattern_rows(prob, a_bin, a_cont, owner[binary], relaxed_value, sizes, pattern)
+    plain_rows = np.flatnonzero((bin_row_nnz == 0) & ~is_face)
+    qp = DisjunctiveQP.trusted(
+        _columns(p_csc, cont).toarray()[cont],
+        prob.q[cont],
+        a_cont[plain_rows],
+        prob.l[plain_rows],
+        prob.u[plain_rows],
+        a_cont[face_rows],
+        face_l,
+        face_u,
+        group,
+        relax_l,
+        relax_u,
+    )
+    return Condensation(qp, cont, face_binary, holds_at)
+
+
+def _face_bounds(
+    prob: MIQP,
+    a_bin: sp.csr_matrix,
+    a_cont: NDArray[np.float64],
+    face_rows: NDArray[np.int64],
+    face_binary: NDArray[np.int64],
+) -> tuple[NDArray[np.float64], ...]:
+    """Per face: the binary's holding value, the enforced and the relaxed bounds of its row
+    on the continuous variables.
+
+    Raises:
+        NotCondensable: when a face row holds another binary, no continuous variable, or
+            two bounds.
+    """
+    binary = prob.binary
     bin_row_nnz = np.diff(a_bin.indptr)
     bad = bin_row_nnz[face_rows] != 1
     first = a_bin.indptr[face_rows]
@@ -127,27 +165,7 @@ def condense(prob: MIQP, disjunctions: tuple[Disjunction, ...] | None = None) ->
     face_u = np.where(upper, hi - shift_held, np.inf)
     relax_l = np.where(lower, lo - shift_relaxed, -np.inf)
     relax_u = np.where(upper, hi - shift_relaxed, np.inf)
-    pattern = np.flatnonzero((bin_row_nnz > 0) & ~is_face)
-    bin_pos = np.full(prob.n, -1)
-    bin_pos[binary] = np.arange(binary.size)
-    relaxed_value = np.zeros(binary.size)
-    relaxed_value[bin_pos[face_binary]] = 1.0 - holds_at
-    _check_pattern_rows(prob, a_bin, a_cont, owner[binary], relaxed_value, sizes, pattern)
-    plain_rows = np.flatnonzero((bin_row_nnz == 0) & ~is_face)
-    qp = DisjunctiveQP.trusted(
-        _columns(p_csc, cont).toarray()[cont],
-        prob.q[cont],
-        a_cont[plain_rows],
-        prob.l[plain_rows],
-        prob.u[plain_rows],
-        a_cont[face_rows],
-        face_l,
-        face_u,
-        group,
-        relax_l,
-        relax_u,
-    )
-    return Condensation(qp, cont, face_binary, holds_at)
+    return holds_at, face_l, face_u, relax_l, relax_u
 
 
 def _columns(mat: sp.csc_matrix, idx: NDArray[np.int64]) -> sp.csc_matrix:

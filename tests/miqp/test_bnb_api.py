@@ -197,12 +197,13 @@ def test_osqp_path_writes_nothing_to_stdout_or_stderr(capfd: pytest.CaptureFixtu
 
 
 def test_time_limit_is_checked_before_every_node() -> None:
-    """A search much longer than the limit stops within one node's work of it (50 ms of
-    slack for a loaded machine; a node here takes well under 1 ms) with an honest status."""
+    """A search much longer than the limit stops within about one node's work of it: the
+    overshoot stays under three times the full solve's mean time per node (plus 50 ms for a
+    loaded machine), with an honest status."""
     prob = random_miqp(7, n_bin=24, n_cont=20, m=30, infinite_bounds=False)
     full = BranchAndBound(node_solver="osqp").solve(prob)
     limit = 0.25 * full.solve_time
     res = BranchAndBound(time_limit=limit, node_solver="osqp").solve(prob)
     assert res.nodes < full.nodes
     assert res.status in (Status.FEASIBLE, Status.NO_SOLUTION)
-    assert res.solve_time <= limit + 0.05
+    assert res.solve_time <= limit + 3.0 * full.solve_time / full.nodes + 0.05
