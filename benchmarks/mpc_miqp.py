@@ -15,7 +15,8 @@ the MIQP, along point-mass closed-loop runs).
   (one box, two neighbours) and ``swap`` (four vehicles, three neighbours, no box).
 
 Every instance is solved by ours (auto; daqp and osqp as columns), Gurobi and CPLEX where
-their licences allow; every 5th by BnB-DAQP (up to 600 variables: it works on the dense MIQP)
+their licences allow (CPLEX beyond 200 variables on every 5th only: it takes seconds there);
+every 5th by BnB-DAQP (up to 600 variables: it works on the dense MIQP)
 and SCIP, 10 s each (both often time out on these; a capped time only flatters them).
 
     .venv/bin/python -m benchmarks.mpc_miqp            # both sets, all sizes
@@ -33,6 +34,7 @@ import numpy as np
 
 from benchmarks.mpc_instances import SCENES, paper_miqp, record
 from benchmarks.reference_solvers import (
+    GUROBI_MAX_VARS,
     Reference,
     ours,
     solve_bnb_daqp,
@@ -59,7 +61,9 @@ QUICK_SIZES = ("N=10", "N=70 pruned")
 
 def _peers(prob: MIQP, k: int, scip_every: int) -> list[Reference]:
     """The other solvers on ``prob`` (each checks its own licence limits)."""
-    refs = [solve_gurobi(prob, GAP, TIME_LIMIT), solve_cplex(prob, GAP, TIME_LIMIT)]
+    refs = [solve_gurobi(prob, GAP, TIME_LIMIT)]
+    if prob.n <= GUROBI_MAX_VARS or k % scip_every == 0:  # CPLEX takes seconds beyond
+        refs.append(solve_cplex(prob, GAP, TIME_LIMIT))
     if k % scip_every == 0:
         if prob.n <= BNB_DAQP_MAX_VARS:
             refs.insert(0, solve_bnb_daqp(prob, GAP, SAMPLED_TIME_LIMIT))
