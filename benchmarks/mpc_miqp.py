@@ -127,7 +127,7 @@ def main() -> None:
     """Command line entry: record, solve, print the tables, write the JSON results."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="30 periods, two sizes")
-    parser.add_argument("--periods", type=int, default=120, help="closed-loop periods per run")
+    parser.add_argument("--periods", type=int, default=60, help="closed-loop periods per run")
     parser.add_argument("--out", type=Path, default=RESULTS, help="JSON results file")
     args = parser.parse_args()
     periods, sizes = (30, QUICK_SIZES) if args.quick else (args.periods, tuple(SIZES))
