@@ -25,7 +25,8 @@ Algorithm (see :class:`BranchAndBound`):
 * Node selection: depth-first dive (hinted face or rounding direction first) until the first
   incumbent, best-bound after that (ties: deeper first, then creation order).
 * Limits: ``node_limit`` (deterministic) and ``time_limit`` (wall clock, checked before every
-  node: a solve overruns it by at most one node's work).
+  node: a solve overruns it by at most one node's work, after a set-up (presolve, seeded
+  leaves) that is not interrupted).
 """
 
 from __future__ import annotations
@@ -61,8 +62,9 @@ class BranchAndBound:
 
     Args:
         time_limit: wall-clock budget (s) or None; checked before every node, so a solve
-            exceeds it by at most one node's work. When hit, the best incumbent is returned
-            as FEASIBLE with its true gap (NO_SOLUTION without one).
+            exceeds it by at most one node's work (the set-up before the first node, about
+            2 ms of CPU for a full-size MPC MIQP, is not interrupted). When hit, the best
+            incumbent is returned as FEASIBLE with its true gap (NO_SOLUTION without one).
         gap_tol: relative optimality gap ``(ub - lb) / max(1, |ub|)`` at which nodes are pruned.
         node_limit: maximal number of node QP solves, or None (deterministic limit).
         int_tol: distance to 0/1 under which a relaxed binary counts as integral.
