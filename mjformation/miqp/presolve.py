@@ -22,6 +22,7 @@ infeasible (face rows are nonzero, :class:`~mjformation.miqp.disjunctive.Disjunc
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -163,8 +164,7 @@ def _classes(
     scale = rows[np.arange(k), piv]
     scale = np.where(scale == 0.0, 1.0, scale)
     d = rows / scale[:, None]
-    weights = np.random.default_rng(0).uniform(0.5, 1.5, rows.shape[1])
-    key = np.round(d @ weights, 9)
+    key = np.round(d @ _weights(rows.shape[1]), 9)
     _, first, cls = np.unique(key, return_index=True, return_inverse=True)
     cls = cls.reshape(-1)
     mismatch = np.max(np.abs(d - d[first[cls]]), axis=1) > _PARALLEL_TOL
@@ -174,6 +174,12 @@ def _classes(
         cls[extra] = n_cls + np.arange(extra.size)
         first = np.concatenate([first, extra])
     return d[first], cls.astype(np.int64), scale
+
+
+@functools.lru_cache(maxsize=8)
+def _weights(n: int) -> NDArray[np.float64]:
+    """Fixed projection weights that hash a direction to one number (seeded, so runs repeat)."""
+    return np.random.default_rng(0).uniform(0.5, 1.5, n)
 
 
 def _to_class_units(
