@@ -557,7 +557,8 @@ class MPCController:
         self.solver.time_limit = None
         if not c.deterministic:
             self.solver.time_limit = max(1e-4, c.budget - (time.perf_counter() - start))
-        res = self.solver.solve(prob.miqp, incumbent=prob.incumbent, face_hint=prob.face_hint)
+        qp, hint, incumbent = prob.disjunctive
+        res = self.solver.solve(qp, incumbent=incumbent, face_hint=hint)
         outcome = _Outcome(res.status, res.nodes, res.qp_iterations, res.solve_time)
         if res.x is not None and res.status in (Status.OPTIMAL, Status.FEASIBLE):
             return res.x[: self.model.n_inputs], outcome
