@@ -125,7 +125,7 @@ def to_toml(doc: dict[str, Any]) -> str:
 def test_toml_writer_round_trips() -> None:
     for doc in DOCS.values():
         assert tomllib.loads(to_toml(doc)) == doc
-    assert len(DOCS) == 8 and "extends" not in DOCS["swap (merged)"]
+    assert len(DOCS) == 2 * len(builtin_scenarios()) and "extends" not in DOCS["swap (merged)"]
 
 
 # ----------------------------------------------------------------- mutations
