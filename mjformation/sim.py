@@ -11,8 +11,8 @@ Once per control period ``Ts`` (:meth:`Simulation.step`), at ``t = k Ts``:
 3. every vehicle sends its predicted trajectory, stamped ``t``, on the bus;
 4. the command ``u`` becomes a thrust magnitude and attitude ``(F, R_des)`` (66)-(68), and for
    every physics step of the period the disturbance forces are applied (``xfrc_applied``),
-   the :class:`~mjformation.vehicle.inner_loop.InnerLoop` turns ``(F, R_des)`` into rotor
-   thrusts from the current attitude, MuJoCo steps, and the metrics are recorded.
+   the :class:`~mjformation.vehicle.inner_loop.InnerLoop` turns every vehicle's ``(F, R_des)``
+   into rotor thrusts from the current attitudes, MuJoCo steps, and the metrics are recorded.
 
 Metrics are recorded at every physics step and describe the state at the start of that step
 (positions read before ``mj_step``; clearances and contacts from the kinematics ``mj_step``
@@ -37,6 +37,7 @@ from numpy.typing import ArrayLike, NDArray
 from tqdm import tqdm
 
 from mjformation.config import Scenario
+from mjformation.divergence import DivergenceError
 from mjformation.formation import Formation, StructureShift
 from mjformation.metrics import (
     DEFAULT_DISTMAX,
@@ -49,6 +50,7 @@ from mjformation.metrics import (
     thrust_tilt_deg,
 )
 from mjformation.mpc import CommitSchedule, MPCController, MPCStep
+from mjformation.outcome import assess
 from mjformation.progress import VehicleProgress, vehicle_progress
 from mjformation.rules import RuleMeter, mutual_pairs
 from mjformation.simlog import Recorder, SimLog
@@ -161,7 +163,7 @@ class Simulation:
         world: the MuJoCo world.
         formation: the virtual structure (reference and offsets).
         controllers: one MPC per vehicle.
-        inner_loops: one attitude loop + mixer per vehicle.
+        inner_loop: the attitude loops + mixers of all vehicles.
         pairs: vehicle pairs (i, j), i < j, of the vehicle clearances.
         predictions: each vehicle's latest predicted CoM trajectory (N+1, 3), m (for video).
         contact_events: every contact event so far.
@@ -187,6 +189,11 @@ class Simulation:
         )
         world = self.world
         self.n = world.n_vehicles
+        for fault in scenario.rotor_faults:
+            # The motor delivers thrust_scale of its command: its gain, not its range (the
+            # attitude loop and the command stay unaware; actuator_force shows the truth).
+            actuator = world.vehicles[fault.vehicle].actuator_ids[fault.rotor]
+            world.model.actuator_gainprm[actuator, 0] *= fault.thrust_scale
         self.formation: Formation = scenario.formation()
         self.configs = [scenario.mpc_config(i, mass=world.mass(i)) for i in range(self.n)]
         self.schedule = CommitSchedule.for_bus(self.n, scenario.comms.delay_periods)
@@ -194,7 +201,7 @@ class Simulation:
             MPCController(self.configs[i], list(scenario.obstacles), i, self.schedule)
             for i in range(self.n)
         ]
-        self.inner_loops = [InnerLoop(world, i) for i in range(self.n)]
+        self.inner_loop = InnerLoop(world)
         self.clearance_meter = ClearanceMeter(world, distmax)
         self.pairs = self.clearance_meter.pairs
         floor = mujoco.mj_name2id(world.model, mujoco.mjtObj.mjOBJ_GEOM, "floor")
@@ -219,11 +226,13 @@ class Simulation:
         self.world.reset()
         self.bus = self.scenario.message_bus(self.seed)
         self.disturbances = self.scenario.disturbance_schedule(self.seed)
+        self._sensor_rng = np.random.default_rng(np.random.SeedSequence([self.seed, 2]))
         self.contacts = ContactMonitor(self.world, self._floor_geom)
         for i, controller in enumerate(self.controllers):
             controller.reset(self.world.position(i), self.world.velocity(i))
             self.bus.announce(controller.broadcast(0.0))
         self.k = 0
+        self.divergence: str | None = None  # issue 11: cause and time, once diverged
         self._realized_thrust: NDArray[np.float64] | None = None
         self.predictions: list[NDArray[np.float64]] = [
             np.tile(self.world.position(i), (self.configs[i].N + 1, 1)) for i in range(self.n)
@@ -278,6 +287,7 @@ class Simulation:
 
         Raises:
             OverrideError: malformed or conflicting overrides.
+            DivergenceError: the physics diverged (issue 11); :attr:`divergence` says how.
         """
         wall_start = time.perf_counter()
         o = self._validated(overrides if overrides is not None else Overrides())
@@ -355,16 +365,19 @@ class Simulation:
         data, model = world.data, world.model
         rotor = None if o.rotor_thrusts is None else np.asarray(o.rotor_thrusts)
         extra = np.zeros((n, 3)) if o.forces is None else np.asarray(o.forces)
+        thrust_cmd = np.array([f for f, _ in commands])
+        r_des = np.array([r for _, r in commands])
+        wrench = np.zeros((n, 6))  # external force (N) and torque (N m) on each CoM, world frame
         measures = _PeriodMeasures.start(n, len(self.pairs))
         realized = np.zeros((n, 3))
         for s_idx, state_time in enumerate(step_times.tolist()):
             push = self.disturbances.forces(state_time) + extra
-            for i in range(n):
-                world.apply_force(i, push[i])
-                if rotor is not None:
-                    world.set_rotor_thrusts(i, rotor[i])
-                else:
-                    self.inner_loops[i].apply(*commands[i])
+            wrench[:, :3] = push
+            data.xfrc_applied[self._body_idx] = wrench
+            if rotor is not None:
+                data.ctrl[self._rotor_idx] = rotor
+            else:
+                self.inner_loop.apply(thrust_cmd, r_des)
             world.move_obstacles()
             position = data.qpos[self._pos_idx]
             velocity = data.qvel[self._vel_idx]
@@ -374,6 +387,11 @@ class Simulation:
                 (position < self._arena[0]) | (position > self._arena[1]), axis=1
             )
             mujoco.mj_step(model, data)
+            # Issue 11: stop at the first sign of divergence (the world disables auto-reset).
+            cause = world.divergence(self.scenario.mpc.r_min, self.scenario.mpc.r_max)
+            if cause is not None:
+                self.divergence = f"t = {state_time:.3f} s: {cause}"
+                raise DivergenceError(self.divergence)
             # Thrust of this step: the rotor forces along the body z axis, both of the state
             # the step started from (what each vehicle's own sensors see).
             body_z = data.xmat[self._body_idx][:, 2::3]
@@ -424,6 +442,17 @@ class Simulation:
             forces=None if o.forces is None else _checked(o.forces, (n, 3), "forces"),
         )
 
+    def _measured(self, i: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Vehicle ``i``'s CoM position (m) and velocity (m/s) as its sensors report them:
+        the true ones plus white Gaussian noise (``[sensors]``; drawn only when set)."""
+        position, velocity = self.world.position(i), self.world.velocity(i)
+        noise = self.scenario.sensors
+        if noise.position_noise > 0.0:
+            position = position + self._sensor_rng.normal(0.0, noise.position_noise, 3)
+        if noise.velocity_noise > 0.0:
+            velocity = velocity + self._sensor_rng.normal(0.0, noise.velocity_noise, 3)
+        return position, velocity
+
     def _solve_all(self, t: float, formation: Formation, goals: ArrayLike | None) -> list[MPCStep]:
         """Every vehicle's MPC at time ``t``, then every vehicle's broadcast.
 
@@ -442,9 +471,8 @@ class Simulation:
             else:
                 reference = np.tile(np.asarray(goals)[i], (cfg.N, 1))
             realized = None if self._realized_thrust is None else self._realized_thrust[i]
-            s = controller.step(
-                t, self.world.position(i), self.world.velocity(i), reference, inbox[i], realized
-            )
+            position, velocity = self._measured(i)
+            s = controller.step(t, position, velocity, reference, inbox[i], realized)
             steps.append(s)
             self.planning.add(s.stats)
         for i, s in enumerate(steps):
@@ -561,8 +589,10 @@ class Simulation:
         )
 
     def summary(self) -> dict[str, Any]:
-        """:meth:`record` in its JSON form."""
-        return self.record().as_dict()
+        """:meth:`record` in its JSON form, plus (issue 11) ``divergence`` (None, or when and
+        why the physics diverged), ``status`` and ``status_reasons`` (see ``outcome``)."""
+        summary = self.record().as_dict() | {"divergence": self.divergence}
+        return summary | assess(summary).to_json()
 
     def _progress(self, log: SimLog) -> tuple[VehicleProgress, ...]:
         """Liveness per vehicle from the tracking error at the start of every period (and at

@@ -1,9 +1,9 @@
-"""The vehicle's inner loop: thrust/attitude command (66)-(68), PD attitude law, mixer.
+"""The vehicles' inner loop: thrust/attitude command (66)-(68), PD attitude law, mixer.
 
 from mjformation.vehicle import InnerLoop, thrust_and_attitude
-loop = InnerLoop(world, i)
-F, R_des = thrust_and_attitude(u, loop.mass, world.gravity)
-loop.apply(F, R_des)        # once per physics step, before mujoco.mj_step
+loop = InnerLoop(world)                                  # every vehicle of the world
+F, R_des = thrust_and_attitude(u, loop.mass[i], world.gravity)   # vehicle i, once per period
+loop.apply(thrusts, r_des)  # (n,), (n, 3, 3); once per physics step, before mujoco.mj_step
 """
 
 from mjformation.vehicle.attitude import (
