@@ -20,6 +20,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from mjformation.campaign import cli as campaign_cli
 from mjformation.config import ScenarioError, builtin_scenarios, load_scenario
 
 EXIT_USAGE = 2
@@ -46,6 +47,7 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
     run.add_argument("-v", "--verbose", action="store_true", help="log progress details")
     sub.add_parser("scenarios", help="list the built-in scenarios")
+    campaign_cli.add_parser(sub)
     return parser
 
 
@@ -57,6 +59,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         format="%(levelname)s %(name)s: %(message)s",
     )
     try:
+        if args.command == "campaign":
+            return campaign_cli.run(args)
         if args.command == "scenarios":
             _list_scenarios()
             return 0

@@ -1,0 +1,236 @@
+"""Safety campaign: generator validity and reproducibility, identical records across backends
+and worker counts, replay of saved failures, resume after an interruption, report numbers."""
+
+from __future__ import annotations
+
+import json
+import math
+import tomllib
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from mjformation import cli
+from mjformation.campaign import (
+    CampaignError,
+    RangesError,
+    generate,
+    load_ranges,
+    replay,
+    run_campaign,
+)
+from mjformation.campaign.ranges import REFERENCE_KINDS
+from mjformation.campaign.records import identity, make_record, read_journal
+from mjformation.campaign.runner import failure_path
+from mjformation.campaign.stats import clopper_pearson_interval, clopper_pearson_upper
+from mjformation.campaign.toml_text import dumps
+
+EPISODES = 20
+TINY = {
+    "duration": 0.6,
+    "settle_s": 0.2,
+    "base_overrides": {"mpc": {"N": 8}},
+    "vehicles": {"count": [2, 3]},
+    "reference": {"hold_end": 0.2, "switch_start": [0.1, 0.2], "switch_duration": [0.2, 0.3]},
+}
+"""Episodes of 30 control periods with a horizon of 8: ~0.3 s of CPU each."""
+
+
+def tiny() -> Any:
+    return load_ranges(overrides=TINY)
+
+
+def identities(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    return [identity(r) for r in sorted(records, key=lambda r: r["episode"])]
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory: pytest.TempPathFactory) -> Any:
+    """The 20-episode tiny campaign in this process (workers = 1)."""
+    out = tmp_path_factory.mktemp("campaign") / "w1"
+    return run_campaign(out, EPISODES, seed=7, ranges=tiny(), workers=1, progress=False)
+
+
+# --------------------------------------------------------------------------- generator
+
+
+def test_every_generated_scenario_loads_and_matches_its_labels() -> None:
+    ranges = load_ranges()
+    kinds, moving, ground = set(), 0, 0
+    for k in range(300):
+        episode = generate(3, k, ranges)
+        scenario = episode.scenario()  # raises GeneratorError if validation rejects it
+        labels = episode.labels
+        assert scenario.n_vehicles == labels["n_vehicles"]
+        assert 2 <= labels["n_vehicles"] <= 8
+        assert len(scenario.obstacles) == labels["n_boxes"] <= 5
+        assert scenario.comms.loss_probability == labels["loss_probability"] <= 0.5
+        assert scenario.comms.delay_periods == labels["delay_periods"] <= 3
+        assert scenario.duration == ranges.duration
+        assert scenario.mpc.N == 30
+        kinds.add(labels["reference_kind"])
+        moving += labels["n_moving_boxes"]
+        ground += labels["ground_start"]
+    assert kinds == set(REFERENCE_KINDS)
+    assert moving > 0 and ground > 0
+
+
+def test_generator_is_a_function_of_seed_and_index() -> None:
+    ranges = load_ranges()
+    a, b = generate(11, 42, ranges), generate(11, 42, ranges)
+    assert a.text == b.text and a.digest == b.digest
+    assert generate(11, 43, ranges).text != a.text
+    assert generate(12, 42, ranges).text != a.text
+
+
+def test_switching_a_part_on_keeps_the_other_draws() -> None:
+    off = generate(5, 9, load_ranges())
+    on = generate(5, 9, load_ranges(overrides={"sensors": {"enabled": True}}))
+    data_off, data_on = tomllib.loads(off.text), tomllib.loads(on.text)
+    assert "sensors" in data_on and "sensors" not in data_off
+    del data_on["sensors"]
+    assert data_on == data_off
+
+
+def test_toml_writer_round_trips_doubles_exactly() -> None:
+    rng = np.random.default_rng(0)
+    values = [float(v) for v in rng.normal(0.0, 1e3, 200)] + [1e-300, -0.0, 5e-324, 2.0**60]
+    data = {"x": values, "t": {"y": [[1, 2.5], [3, -4.25]], "s": 'a "q"'}, "a": [{"k": 1.0}]}
+    back = tomllib.loads(dumps(data, header="line one\nline two"))
+    assert back == data
+    assert all(
+        math.copysign(1, u) == math.copysign(1, v) for u, v in zip(back["x"], values, strict=True)
+    )
+
+
+def test_ranges_errors_name_the_key(tmp_path: Path) -> None:
+    with pytest.raises(RangesError, match=r"vehicles\.cont: unknown key \(did you mean 'count'"):
+        load_ranges(overrides={"vehicles": {"cont": [2, 3]}})
+    with pytest.raises(RangesError, match=r"comms\.loss: got \[0\.5, 0\.1\]"):
+        load_ranges(overrides={"comms": {"loss": [0.5, 0.1]}})
+    with pytest.raises(RangesError, match=r"obstacles\.p_moving: out of range"):
+        load_ranges(overrides={"obstacles": {"p_moving": 1.5}})
+    bad = tmp_path / "r.toml"
+    bad.write_text("duration = [", encoding="utf-8")
+    with pytest.raises(RangesError, match="not valid TOML"):
+        load_ranges(bad)
+
+
+# --------------------------------------------------------------------------- records
+
+
+def test_collisions_count_vehicles_and_boxes_not_the_floor() -> None:
+    events = [{"other": "floor"}, {"other": "quad1"}, {"other": "box0"}, {"other": "quad0"}]
+    summary = {"contacts": 4, "contact_events": events, "max_tilt_deg": 31.0}
+    rec = make_record({"episode": 0}, summary, 30.0, 0.01, None)
+    assert (rec["collisions"], rec["contacts_vehicle"], rec["contacts_obstacle"]) == (3, 2, 1)
+    assert rec["contacts_floor"] == 1
+    assert rec["failure_reasons"] == "collision;floor"
+    assert rec["reached_all"] is True and rec["reached_source"] == "final_error"
+    tilted = make_record({"episode": 0}, {"max_tilt_deg": 32.5}, 30.0, 0.5, None)
+    assert tilted["failure_reasons"] == "not_reached;tilt"
+
+
+def test_clopper_pearson_bounds() -> None:
+    assert clopper_pearson_upper(0, 1000) == pytest.approx(1.0 - 0.05 ** (1 / 1000), rel=1e-9)
+    assert clopper_pearson_upper(0, 1000) == pytest.approx(0.002991, abs=1e-6)
+    lo, hi = clopper_pearson_interval(5, 10)
+    assert (lo, hi) == pytest.approx((0.187086, 0.812914), abs=1e-6)
+    assert clopper_pearson_interval(10, 10)[1] == 1.0
+
+
+# --------------------------------------------------------------------------- execution
+
+
+def test_records_identical_with_two_workers(reference: Any, tmp_path: Path) -> None:
+    two = run_campaign(
+        tmp_path / "w2", EPISODES, seed=7, ranges=tiny(), workers=2, progress=False, report=False
+    )
+    assert [r["episode"] for r in two.records] == list(range(EPISODES))
+    assert identities(two.records) == identities(reference.records)
+    assert all(r["wall_time_s"] > 0 for r in two.records)
+
+
+def test_records_identical_on_ray(reference: Any, tmp_path: Path) -> None:
+    pytest.importorskip("ray")
+    on_ray = run_campaign(
+        tmp_path / "ray",
+        EPISODES,
+        seed=7,
+        ranges=tiny(),
+        workers=2,
+        backend="ray",
+        progress=False,
+        report=False,
+    )
+    assert identities(on_ray.records) == identities(reference.records)
+
+
+def test_saved_failure_reproduces_its_record(reference: Any, tmp_path: Path) -> None:
+    failed = [r for r in reference.records if r["failed"]]
+    assert failed, "the tiny campaign should have failures (0.6 s is too short to arrive)"
+    saved = [p.name for p in (reference.out / "failures").glob("*.toml")]
+    assert sorted(saved) == sorted(failure_path(reference.out, r["episode"]).name for r in failed)
+    rec = failed[0]
+    path = failure_path(reference.out, rec["episode"])
+    assert identity(replay(path)) == identity(rec)
+    summary = tmp_path / "summary.json"
+    assert cli.main(["run", str(path), "--summary", str(summary), "--no-progress"]) == 0
+    s = json.loads(summary.read_text())
+    for key in ("min_clearance_obstacle_m", "min_clearance_vehicles_m", "max_tilt_deg"):
+        assert s[key] == rec[key], key  # bit-identical floats
+    assert s["contacts"] == rec["contacts"] and s["seed"] == rec["scenario_seed"]
+
+
+def test_resume_after_interrupt_neither_redoes_nor_loses(reference: Any, tmp_path: Path) -> None:
+    out = tmp_path / "resumed"
+    seen: list[int] = []
+
+    def stop_after_seven(rec: dict[str, Any]) -> None:
+        seen.append(rec["episode"])
+        if len(seen) == 7:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run_campaign(
+            out, EPISODES, 7, tiny(), workers=2, progress=False, on_record=stop_after_seven
+        )
+    assert sorted(read_journal(out / "records.jsonl")) == sorted(seen)
+    with (out / "records.jsonl").open("a") as f:
+        f.write('{"episode": 19, "cut by a cra')  # a kill in the middle of a write
+    with pytest.raises(CampaignError, match="pass --resume"):
+        run_campaign(out, EPISODES, 7, tiny(), progress=False)
+    with pytest.raises(CampaignError, match="same --seed and --ranges"):
+        run_campaign(out, EPISODES, 8, tiny(), resume=True, progress=False)
+    again: list[int] = []
+    result = run_campaign(
+        out,
+        EPISODES,
+        7,
+        tiny(),
+        workers=2,
+        resume=True,
+        progress=False,
+        on_record=lambda r: again.append(r["episode"]),
+    )
+    assert sorted(again) == sorted(set(range(EPISODES)) - set(seen))
+    lines = (out / "records.jsonl").read_text().splitlines()
+    assert sorted(json.loads(line)["episode"] for line in lines) == list(range(EPISODES))
+    assert identities(result.records) == identities(reference.records)
+
+
+def test_report_numbers_and_render_commands(reference: Any) -> None:
+    text = (reference.out / "report.md").read_text()
+    n = len(reference.records)
+    k = sum(1 for r in reference.records if r["collisions"] > 0)
+    assert f"| collisions (vehicle-vehicle or vehicle-box contact) | {k} of {n} =" in text
+    assert f"{100 * clopper_pearson_upper(k, n):.2f} %" in text
+    for name in ("clearance", "tilt_solve", "by_vehicles"):
+        assert (reference.out / "figures" / f"{name}.png").stat().st_size > 1000
+    commands = [line for line in text.splitlines() if "--video" in line]
+    assert len(commands) == min(10, n)
+    for line in commands:
+        path = Path(line.split("`mjformation run ")[1].split(" --video")[0])
+        assert path.exists()
