@@ -120,13 +120,7 @@ def generate(campaign_seed: int, index: int, ranges: Ranges) -> Episode:
     rng = {name: np.random.default_rng(c) for name, c in zip(_STREAMS, children, strict=True)}
     base = _base(ranges)
     mpc = base["mpc"]
-    arena = Arena(
-        np.asarray(mpc["r_min"], float) + ranges.margin,
-        np.minimum(
-            np.asarray(mpc["r_max"], float) - ranges.margin,
-            [math.inf] * 2 + [ranges.reference.z_max],
-        ),
-    )
+    arena = _arena(mpc, ranges)
     radius = float(base["vehicles"]["protection_radius"])
     safety = float(max(mpc["safety_distance"])) + 10.0 ** -(_DIGITS - 1)
     n = int(rng["vehicles"].integers(ranges.vehicles.count[0], ranges.vehicles.count[1] + 1))
@@ -175,6 +169,11 @@ def generate(campaign_seed: int, index: int, ranges: Ranges) -> Episode:
         **pushes,
         **_faults(rng["faults"], rng["sensors"], ranges, n, data),
     }
+    return _episode(campaign_seed, index, data, labels)
+
+
+def _episode(campaign_seed: int, index: int, data: dict[str, Any], labels: dict[str, Any]):
+    """The episode with its TOML text; the header carries seed, index and (rounded) labels."""
     labels = {k: round(float(v), _DIGITS) if isinstance(v, float) else v for k, v in labels.items()}
     meta = {"campaign_seed": campaign_seed, "episode": index, "labels": labels}
     header = (
@@ -183,6 +182,15 @@ def generate(campaign_seed: int, index: int, ranges: Ranges) -> Episode:
         f"{HEADER_TAG}{json.dumps(meta, sort_keys=True)}"
     )
     return Episode(campaign_seed, index, labels, dumps(data, header))
+
+
+def _arena(mpc: dict[str, Any], ranges: Ranges) -> Arena:
+    """The base's arena shrunk by ``margin``, its top at ``reference.z_max`` at most."""
+    top = np.array([math.inf, math.inf, ranges.reference.z_max])
+    return Arena(
+        np.asarray(mpc["r_min"], float) + ranges.margin,
+        np.minimum(np.asarray(mpc["r_max"], float) - ranges.margin, top),
+    )
 
 
 @functools.lru_cache(maxsize=8)

@@ -100,17 +100,9 @@ def run_campaign(
     _check_options(episodes, seed, workers, backend, address)
     done = _prepare(out, seed, episodes, ranges, resume)
     todo = [(seed, i, ranges) for i in range(episodes) if i not in done]
-    journal = Journal(out / "records.jsonl")
+    bar = _bar(episodes, episodes - len(todo), progress)
     failures = sum(1 for i, r in done.items() if i < episodes and r["failed"])
-    bar = tqdm(
-        total=episodes,
-        initial=episodes - len(todo),
-        unit="ep",
-        desc="campaign",
-        file=sys.stderr,
-        disable=not (sys.stderr.isatty() if progress is None else progress),
-        smoothing=0.1,
-    )
+    journal = Journal(out / "records.jsonl")
     try:
         for record, text in _backend(todo, workers, backend, address):
             journal.append(record)
@@ -125,13 +117,32 @@ def run_campaign(
     finally:
         bar.close()
         journal.close()
-    records = [done[i] for i in range(episodes)]
+    return _finish(out, [done[i] for i in range(episodes)], ranges, report, len(todo))
+
+
+def _finish(
+    out: Path, records: list[dict[str, Any]], ranges: Ranges, report: bool, ran: int
+) -> CampaignResult:
+    """Parquet export and report of a complete campaign."""
     write_parquet(records, out / "episodes.parquet")
     if report:
         from mjformation.campaign.report import write_report
 
         write_report(out, records, ranges)
-    return CampaignResult(out, records, len(todo))
+    return CampaignResult(out, records, ran)
+
+
+def _bar(total: int, initial: int, progress: bool | None) -> tqdm:
+    """The progress bar: episodes, ETA, episodes/s and (as postfix) failures so far."""
+    return tqdm(
+        total=total,
+        initial=initial,
+        unit="ep",
+        desc="campaign",
+        file=sys.stderr,
+        disable=not (sys.stderr.isatty() if progress is None else progress),
+        smoothing=0.1,
+    )
 
 
 def _check_options(episodes: int, seed: int, workers: int, backend: str, address: str | None):
