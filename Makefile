@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 export MUJOCO_GL ?= egl
 export PYOPENGL_PLATFORM ?= egl
 
-.PHONY: demo test lint bench bench-random bench-mpc bench-closed-loop clean
+.PHONY: demo test lint bench bench-random bench-mpc bench-closed-loop bench-campaign campaign clean
 
 $(STAMP): pyproject.toml
 	@test -x $(VENV)/bin/python || $(PYTHON) -m venv $(VENV)
@@ -38,7 +38,20 @@ bench-mpc: $(VENV)/.bench-installed
 bench-closed-loop: $(STAMP)
 	$(VENV)/bin/python -m benchmarks.closed_loop
 
-bench: bench-random bench-mpc bench-closed-loop
+bench-campaign: $(STAMP)
+	$(VENV)/bin/python -m benchmarks.campaign
+
+bench: bench-random bench-mpc bench-closed-loop bench-campaign
+
+# The safety campaign (docs/campaign.md): EPISODES, SEED, WORKERS and OUT can be overridden,
+# e.g. `make campaign EPISODES=100`; an interrupted run continues with `make campaign RESUME=1`.
+EPISODES ?= 1000
+SEED ?= 0
+WORKERS ?= 2
+OUT ?= campaign-out
+campaign: $(STAMP)
+	$(VENV)/bin/mjformation campaign --episodes $(EPISODES) --seed $(SEED) --workers $(WORKERS) \
+		--out $(OUT) $(if $(RESUME),--resume)
 
 clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache

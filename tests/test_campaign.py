@@ -5,6 +5,11 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import signal
+import subprocess
+import sys
+import time
 import tomllib
 from pathlib import Path
 from typing import Any
@@ -234,3 +239,29 @@ def test_report_numbers_and_render_commands(reference: Any) -> None:
     for line in commands:
         path = Path(line.split("`mjformation run ")[1].split(" --video")[0])
         assert path.exists()
+
+
+@pytest.mark.slow
+def test_ctrl_c_through_the_cli_then_resume(tmp_path: Path) -> None:
+    ranges = tmp_path / "tiny.toml"
+    ranges.write_text(dumps(TINY), encoding="utf-8")
+    out = tmp_path / "c"
+    args = ["campaign", "--episodes", str(EPISODES), "--seed", "7", "--workers", "2"]
+    args += ["--ranges", str(ranges), "--out", str(out), "--no-progress"]
+    child = subprocess.Popen(
+        [sys.executable, "-m", "mjformation.cli", *args],
+        start_new_session=True,  # its own process group, as a terminal's Ctrl-C reaches it
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
+    journal = out / "records.jsonl"
+    deadline = time.monotonic() + 120
+    while not (journal.exists() and len(journal.read_text().splitlines()) >= 3):
+        assert time.monotonic() < deadline and child.poll() is None
+        time.sleep(0.2)
+    os.killpg(child.pid, signal.SIGINT)
+    assert child.wait(60) == 130
+    first = read_journal(journal)
+    assert 3 <= len(first) < EPISODES
+    assert cli.main([*args, "--resume"]) == 0
+    lines = journal.read_text().splitlines()
+    assert sorted(json.loads(line)["episode"] for line in lines) == list(range(EPISODES))
