@@ -39,8 +39,9 @@ PACKAGES = ("mjformation", "mujoco", "numpy", "scipy", "daqp", "osqp")
 REACH_TOLERANCE = 0.25
 """m: when the summary has no per-vehicle ``reached``, a vehicle counts as reached if it ends
 within this distance of its final target (``reached_source = "final_error"``)."""
-OK_STATUSES = ("ok", "safe", "completed", "completed_safely", "success")
-"""Run statuses that are no failure (anything else is a failure reason ``status:<name>``)."""
+OK_STATUSES = ("completed",)
+"""Run statuses (``mjformation.outcome.RunStatus``) that are no failure; any other one
+(unsafe, diverged, aborted) is the failure reason ``status:<name>``."""
 TILT_SLACK_DEG = 2.0
 """Realized tilt above ``tilt_max_deg`` plus this is a failure (issue 9's realized limit)."""
 
