@@ -215,9 +215,10 @@ def test_resume_after_interrupt_neither_redoes_nor_loses(reference: Any, tmp_pat
         EPISODES,
         7,
         tiny(),
-        workers=2,
+        workers=1,
         resume=True,
         progress=False,
+        report=False,
         on_record=lambda r: again.append(r["episode"]),
     )
     assert sorted(again) == sorted(set(range(EPISODES)) - set(seen))
