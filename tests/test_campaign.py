@@ -266,3 +266,11 @@ def test_ctrl_c_through_the_cli_then_resume(tmp_path: Path) -> None:
     assert cli.main([*args, "--resume"]) == 0
     lines = journal.read_text().splitlines()
     assert sorted(json.loads(line)["episode"] for line in lines) == list(range(EPISODES))
+
+
+def test_parquet_holds_the_journal_sorted(reference: Any) -> None:
+    pq = pytest.importorskip("pyarrow.parquet")
+    rows = pq.read_table(reference.out / "episodes.parquet").to_pylist()
+    assert [r["episode"] for r in rows] == list(range(EPISODES))
+    journal = read_journal(reference.out / "records.jsonl")
+    assert rows == [journal[i] for i in range(EPISODES)]
