@@ -136,6 +136,13 @@ def test_collisions_count_vehicles_and_boxes_not_the_floor() -> None:
     assert rec["reached_all"] is True and rec["reached_source"] == "final_error"
     tilted = make_record({"episode": 0}, {"max_tilt_deg": 32.5}, 30.0, 0.5, None)
     assert tilted["failure_reasons"] == "not_reached;tilt"
+    broken = {"rules": {"separation_margin_min_m": -0.01}, "status": "diverged"}
+    rec = make_record({"episode": 0}, broken, 30.0, 0.0, None)
+    assert rec["failure_reasons"] == "rule;status:diverged"
+    unsafe = make_record(
+        {"episode": 0}, {"status": "unsafe", "deadline_misses": 3}, 30.0, 0.0, None
+    )
+    assert not unsafe["failed"]  # deadline misses alone depend on the machine: no failure
 
 
 def test_clopper_pearson_bounds() -> None:

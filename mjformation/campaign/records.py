@@ -39,9 +39,11 @@ PACKAGES = ("mjformation", "mujoco", "numpy", "scipy", "daqp", "osqp")
 REACH_TOLERANCE = 0.25
 """m: when the summary has no per-vehicle ``reached``, a vehicle counts as reached if it ends
 within this distance of its final target (``reached_source = "final_error"``)."""
-OK_STATUSES = ("completed",)
-"""Run statuses (``mjformation.outcome.RunStatus``) that are no failure; any other one
-(unsafe, diverged, aborted) is the failure reason ``status:<name>``."""
+FAILED_STATUSES = ("diverged", "aborted")
+"""Run statuses (``mjformation.outcome.RunStatus``) that are a failure reason by themselves
+(``status:<name>``). "unsafe" is not read: its parts are checked one by one here (contacts,
+rules, arena, tilt), except deadline misses, which depend on the machine's speed and are
+reported as a timing field."""
 TILT_SLACK_DEG = 2.0
 """Realized tilt above ``tilt_max_deg`` plus this is a failure (issue 9's realized limit)."""
 
@@ -116,8 +118,9 @@ def make_record(
 
 
 def failure_reasons(rec: dict[str, Any]) -> list[str]:
-    """Why an episode failed: error, collision, floor strike, not reached, left the arena,
-    realized tilt over the limit, or a run status other than :data:`OK_STATUSES`."""
+    """Why an episode failed: error, collision, floor strike, a centre-of-mass rule broken,
+    not reached, left the arena, realized tilt over the limit, or a status in
+    :data:`FAILED_STATUSES`. Every reason is a function of the simulated states only."""
     reasons = []
     if rec["error"] is not None:
         reasons.append("error")
@@ -125,6 +128,9 @@ def failure_reasons(rec: dict[str, Any]) -> list[str]:
         reasons.append("collision")
     if rec["contacts_floor"] > 0:
         reasons.append("floor")
+    margins = (rec["obstacle_margin_min_m"], rec["separation_margin_min_m"])
+    if any(m is not None and m < 0.0 for m in margins):
+        reasons.append("rule")
     if rec["reached_all"] is False:
         reasons.append("not_reached")
     if rec["left_arena"]:
@@ -132,7 +138,7 @@ def failure_reasons(rec: dict[str, Any]) -> list[str]:
     tilt, limit = rec["max_tilt_deg"], rec["tilt_limit_deg"]
     if tilt is not None and limit is not None and tilt > limit + TILT_SLACK_DEG:
         reasons.append("tilt")
-    if rec["status"] is not None and str(rec["status"]).lower() not in OK_STATUSES:
+    if rec["status"] is not None and str(rec["status"]).lower() in FAILED_STATUSES:
         reasons.append(f"status:{rec['status']}")
     return reasons
 
