@@ -115,6 +115,8 @@ def _distributions(records: Sequence[Record]) -> str:
     low = [
         ("clearance to boxes, m (episodes with boxes)", "min_clearance_obstacle_m", boxed),
         ("clearance between vehicles, m", "min_clearance_vehicles_m", records),
+        ("centre-of-mass rule margin to boxes, m", "obstacle_margin_min_m", boxed),
+        ("centre-of-mass separation rule margin, m", "separation_margin_min_m", records),
     ]
     high = [
         ("realized tilt, deg (episode max)", "max_tilt_deg"),
@@ -126,7 +128,7 @@ def _distributions(records: Sequence[Record]) -> str:
     lines = [
         "## Distributions over episodes",
         "",
-        "| smallest clearance of an episode | min | p1 | p5 | median |",
+        "| smallest value of an episode | min | p1 | p5 | median |",
         "|---|---|---|---|---|",
     ]
     for label, key, group in low:

@@ -101,7 +101,9 @@ def run_campaign(
     done = _prepare(out, seed, episodes, ranges, resume)
     todo = [(seed, i, ranges) for i in range(episodes) if i not in done]
     bar = _bar(episodes, episodes - len(todo), progress)
-    failures = sum(1 for i, r in done.items() if i < episodes and r["failed"])
+    old = [r for i, r in done.items() if i < episodes]
+    failures = sum(1 for r in old if r["failed"])
+    collisions = sum(1 for r in old if r["collisions"] > 0)
     journal = Journal(out / "records.jsonl")
     try:
         for record, text in _backend(todo, workers, backend, address):
@@ -110,7 +112,8 @@ def run_campaign(
             if text is not None:
                 _save_failure(out, record["episode"], text)
                 failures += 1
-            bar.set_postfix(failures=failures, refresh=False)
+            collisions += record["collisions"] > 0
+            bar.set_postfix(failures=failures, collisions=collisions, refresh=False)
             bar.update(1)
             if on_record is not None:
                 on_record(record)
@@ -142,6 +145,8 @@ def _bar(total: int, initial: int, progress: bool | None) -> tqdm:
         file=sys.stderr,
         disable=not (sys.stderr.isatty() if progress is None else progress),
         smoothing=0.1,
+        bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} [{elapsed}<{remaining}, "
+        "{rate_noinv_fmt}{postfix}]",  # episodes/s even below one per second
     )
 
 
