@@ -28,6 +28,7 @@ logger = logging.getLogger(__name__)
 TIMING_FIELDS = (
     "wall_time_s",
     "cpu_time_s",
+    "finished_unix_s",
     "solve_ms_p50",
     "solve_ms_p99",
     "solve_ms_max",

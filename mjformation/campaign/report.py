@@ -77,6 +77,8 @@ def _headline(records: Sequence[Record]) -> str:
             reasons[reason] = reasons.get(reason, 0) + 1
     wall, cpu = stats.values(records, "wall_time_s"), stats.values(records, "cpu_time_s")
     cpu_mean = _mean(cpu)
+    done = np.sort(stats.values(records, "finished_unix_s"))
+    rate = 3600.0 * (done.size - 1) / (done[-1] - done[0]) if done.size > 1 else None
     sources = sorted({str(r.get("reached_source")) for r in known})
     lines = [
         "# Safety campaign report",
@@ -101,6 +103,8 @@ def _headline(records: Sequence[Record]) -> str:
         f"{_m(float(wall.max()) if wall.size else None, 1)} |",
         f"| episode CPU time mean (s); episodes per hour per core | {_m(cpu_mean, 1)}; "
         f"{_m(3600.0 / cpu_mean if cpu_mean else None, 0)} |",
+        f"| throughput, episodes per hour (first to last finish; resumed runs include the pause) "
+        f"| {_m(rate, 0)} |",
         "",
     ]
     return "\n".join(lines)

@@ -15,6 +15,7 @@ import multiprocessing
 import os
 import signal
 import sys
+import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -107,6 +108,7 @@ def run_campaign(
     journal = Journal(out / "records.jsonl")
     try:
         for record, text in _backend(todo, workers, backend, address):
+            record["finished_unix_s"] = time.time()
             journal.append(record)
             done[record["episode"]] = record
             if text is not None:
