@@ -281,3 +281,19 @@ def test_parquet_holds_the_journal_sorted(reference: Any) -> None:
     assert [r["episode"] for r in rows] == list(range(EPISODES))
     journal = read_journal(reference.out / "records.jsonl")
     assert rows == [journal[i] for i in range(EPISODES)]
+
+
+def test_cli_report_only_and_bad_options(
+    reference: Any, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    report = reference.out / "report.md"
+    before = report.read_text()
+    report.unlink()
+    assert cli.main(["campaign", "--out", str(reference.out), "--report-only"]) == 0
+    assert report.read_text() == before
+    assert cli.main(["campaign", "--episodes", "0", "--out", str(tmp_path / "x")]) == 2
+    assert "error: --episodes 0: must be >= 1" in capsys.readouterr().err
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[vehicles]\ncount = [3, 2]\n", encoding="utf-8")
+    assert cli.main(["campaign", "--ranges", str(bad), "--out", str(tmp_path / "y")]) == 2
+    assert "vehicles.count: got [3, 2]" in capsys.readouterr().err

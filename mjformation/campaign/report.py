@@ -84,7 +84,7 @@ def _headline(records: Sequence[Record]) -> str:
         "# Safety campaign report",
         "",
         f"Campaign seed {seed}, {n} episodes. Versions: "
-        + ", ".join(f"{k[2:]} {v}" for k, v in records[0].items() if k.startswith("v_"))
+        + ", ".join(f"{k[2:]} {v}" for k, v in sorted(records[0].items()) if k.startswith("v_"))
         if records
         else "No episodes.",
         "",
