@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import functools
 import json
+import os
 import platform
 import tempfile
 import time
@@ -140,7 +141,7 @@ def main() -> None:
     hours_1000 = {r["workers"]: 1000 / r["per_hour"] for r in runs}
     print("1000 episodes: " + ", ".join(f"{h:.2f} h at {w} workers" for w, h in hours_1000.items()))
     result = {
-        "machine": {"python": platform.python_version(), "cpu": platform.processor()},
+        "machine": {"python": platform.python_version(), "load_average": os.getloadavg()},
         "ranges_digest": load_ranges().digest(),
         "cost_split": split,
         "throughput": runs,
