@@ -172,7 +172,9 @@ def generate(campaign_seed: int, index: int, ranges: Ranges) -> Episode:
     return _episode(campaign_seed, index, data, labels)
 
 
-def _episode(campaign_seed: int, index: int, data: dict[str, Any], labels: dict[str, Any]):
+def _episode(
+    campaign_seed: int, index: int, data: dict[str, Any], labels: dict[str, Any]
+) -> Episode:
     """The episode with its TOML text; the header carries seed, index and (rounded) labels."""
     labels = {k: round(float(v), _DIGITS) if isinstance(v, float) else v for k, v in labels.items()}
     meta = {"campaign_seed": campaign_seed, "episode": index, "labels": labels}
@@ -272,7 +274,9 @@ def _formation(plan: Plan) -> Formation:
     return Formation(reference, tuple(map(tuple, plan.offsets)), switches)
 
 
-def _vehicles(rng, plan, formation, ranges, safety) -> tuple[dict[str, Any], bool]:
+def _vehicles(
+    rng: np.random.Generator, plan: Plan, formation: Formation, ranges: Ranges, safety: float
+) -> tuple[dict[str, Any], bool]:
     """The ``[vehicles]`` table: in the air at the first targets, or on the floor below them
     (when the floor positions keep the safety boxes apart)."""
     n = len(plan.offsets)
@@ -300,7 +304,13 @@ def _world_start(vehicles: dict[str, Any]) -> NDArray[np.float64]:
     return start
 
 
-def _obstacles(rng, ranges, formation: Formation, start, radius) -> list[dict[str, Any]]:
+def _obstacles(
+    rng: np.random.Generator,
+    ranges: Ranges,
+    formation: Formation,
+    start: NDArray[np.float64],
+    radius: float,
+) -> list[dict[str, Any]]:
     """Boxes on the targets' paths, clear of every start (first second) and every final target
     (last ``hold_end`` s); each failed try shrinks the next one by 5 %, and a box that fails
     50 times is left out (``n_boxes`` counts the boxes placed)."""
@@ -344,13 +354,20 @@ def _obstacles(rng, ranges, formation: Formation, start, radius) -> list[dict[st
     return boxes
 
 
-def _hits(points, lower, upper, margin: float) -> bool:
+def _hits(
+    points: NDArray[np.float64],
+    lower: NDArray[np.float64],
+    upper: NDArray[np.float64],
+    margin: float,
+) -> bool:
     """Any point (..., K, 3) strictly inside its time's box ``[lower, upper]`` (K, 3) + margin."""
     inside = np.all((points > lower - margin) & (points < upper + margin), axis=-1)
     return bool(np.any(inside))
 
 
-def _disturbances(rng, ranges, n) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+def _disturbances(
+    rng: np.random.Generator, ranges: Ranges, n: int
+) -> tuple[list[dict[str, Any]], dict[str, Any]]:
     """Gusts on every vehicle and a sustained horizontal push on some (all draws always made)."""
     d, T = ranges.disturbances, ranges.duration
     gusts = rng.uniform() < d.p_gusts
@@ -380,7 +397,13 @@ def _disturbances(rng, ranges, n) -> tuple[list[dict[str, Any]], dict[str, Any]]
     return _r(tables), labels
 
 
-def _faults(rng_f, rng_s, ranges, n, data: dict[str, Any]) -> dict[str, Any]:
+def _faults(
+    rng_f: np.random.Generator,
+    rng_s: np.random.Generator,
+    ranges: Ranges,
+    n: int,
+    data: dict[str, Any],
+) -> dict[str, Any]:
     """A degraded rotor and sensor noise, added to ``data`` when their switches are on."""
     vehicle, rotor = int(rng_f.integers(n)), int(rng_f.integers(4))
     scale = round(rng_f.uniform(*ranges.rotor_faults.thrust_scale), _DIGITS)

@@ -21,6 +21,11 @@ from numpy.typing import NDArray
 from mjformation.campaign.ranges import Ranges
 from mjformation.campaign.shapes import formation_shape, min_chebyshev, points_apart
 
+Array = NDArray[np.float64]
+Box = tuple[Array, Array]
+Labels = dict[str, Any]
+Generator = np.random.Generator
+
 BLEND_PEAK = 1.875
 """Peak speed of a minimum-jerk blend over distance d and time T is ``1.875 d / T``."""
 
@@ -103,7 +108,9 @@ def _z_limited(box: tuple[NDArray, NDArray], ranges: Ranges) -> tuple[NDArray, N
     return lo, hi
 
 
-def _spiral(rng, ranges, box, extent, offsets, labels) -> Plan:
+def _spiral(
+    rng: Generator, ranges: Ranges, box: Box, extent: Array, offsets: Array, labels: Labels
+) -> Plan:
     r = ranges.reference
     lo, hi = _z_limited(box, ranges)
     half = 0.5 * (box[1][:2] - box[0][:2])
@@ -130,7 +137,7 @@ def _spiral(rng, ranges, box, extent, offsets, labels) -> Plan:
     )
 
 
-def _line(rng, ranges, box, offsets, labels) -> Plan:
+def _line(rng: Generator, ranges: Ranges, box: Box, offsets: Array, labels: Labels) -> Plan:
     r = ranges.reference
     lo, hi = _z_limited(box, ranges)
     start = rng.uniform(lo, hi)
@@ -151,7 +158,7 @@ def _line(rng, ranges, box, offsets, labels) -> Plan:
     )
 
 
-def _waypoints(rng, ranges, box, offsets, labels) -> Plan:
+def _waypoints(rng: Generator, ranges: Ranges, box: Box, offsets: Array, labels: Labels) -> Plan:
     r = ranges.reference
     lo, hi = _z_limited(box, ranges)
     count = int(rng.integers(r.waypoints[0], r.waypoints[1] + 1))
@@ -183,7 +190,9 @@ def _legs(
     return legs, [max(floor, BLEND_PEAK * d / speed_max) for d in legs]
 
 
-def _second_shape(rng, kind, shape, offsets, spacing, ranges) -> tuple[str, NDArray]:
+def _second_shape(
+    rng: Generator, kind: str, shape: str, offsets: Array, spacing: float, ranges: Ranges
+) -> tuple[str, Array]:
     """The shape a switch blends into: another random shape in a random order (switch), or
     the same shape with pairs exchanged (swap; a circle of even size may swap across it)."""
     n = len(offsets)
@@ -203,7 +212,9 @@ def _second_shape(rng, kind, shape, offsets, spacing, ranges) -> tuple[str, NDAr
     return f"{pairs}-pair", offsets[order]
 
 
-def _blend(rng, offsets, target, ranges) -> tuple[dict[str, Any], float]:
+def _blend(
+    rng: Generator, offsets: Array, target: Array, ranges: Ranges
+) -> tuple[dict[str, Any], float]:
     """The offset switch from ``offsets`` to ``target`` and its peak speed (m/s)."""
     r = ranges.reference
     distance = float(np.linalg.norm(target - offsets, axis=1).max())
@@ -216,20 +227,30 @@ def _blend(rng, offsets, target, ranges) -> tuple[dict[str, Any], float]:
     return switch, BLEND_PEAK * distance / duration
 
 
-def _point_to_point(rng, n, ranges, arena, safety) -> Plan:
+def _point_to_point(rng: Generator, n: int, ranges: Ranges, arena: Arena, safety: float) -> Plan:
     """Random starts and goals in the arena (heights within ``reference.z``)."""
     r = ranges.reference
     lo, hi = arena.lower.copy(), arena.upper.copy()
     lo[2], hi[2] = max(lo[2], r.z[0]), min(hi[2], max(r.z[1], lo[2]))
     reach = r.speed_max * (ranges.duration - r.hold_end - r.switch_start[0]) / BLEND_PEAK
     spacing = max(ranges.vehicles.spacing[0], math.sqrt(2.0) * safety)
-    while True:
-        starts = points_apart(rng, lo, hi, n, spacing)
-        goals = None if starts is None else points_apart(rng, lo, hi, n, spacing, starts, reach)
-        if goals is not None:
-            break
+    starts, goals = _starts_and_goals(rng, lo, hi, n, spacing, reach)
     centre = 0.5 * (lo + hi)
     switch, peak = _blend(rng, starts - centre, goals - centre, ranges)
     ref = {"type": "hover", "point": centre.tolist()}
     labels = {"shape": "random", "spacing_m": spacing, "peak_speed_mps": peak}
     return Plan("point_to_point", ref, starts - centre, [switch], labels)
+
+
+def _starts_and_goals(
+    rng: Generator, lo: Array, hi: Array, n: int, spacing: float, reach: float
+) -> tuple[Array, Array]:
+    """n starts and n goals in ``[lo, hi]``, each set ``spacing`` apart, goal i within
+    ``reach`` of start i (drawn again until the darts succeed)."""
+    while True:
+        starts = points_apart(rng, lo, hi, n, spacing)
+        if starts is None:
+            continue
+        goals = points_apart(rng, lo, hi, n, spacing, starts, reach)
+        if goals is not None:
+            return starts, goals
