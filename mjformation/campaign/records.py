@@ -26,6 +26,8 @@ from typing import IO, Any
 logger = logging.getLogger(__name__)
 
 TIMING_FIELDS = (
+    "status",
+    "status_reasons",
     "wall_time_s",
     "cpu_time_s",
     "finished_unix_s",
@@ -35,7 +37,9 @@ TIMING_FIELDS = (
     "deadline_misses",
     "real_time_factor",
 )
-"""Fields measured in wall time: kept in the records, left out of :func:`identity`."""
+"""Fields that depend on the machine's speed: kept in the records, left out of
+:func:`identity`. The run status counts deadline misses (planning wall time over the budget),
+so it is one of them; its other causes are failure reasons here, from the simulated states."""
 PACKAGES = ("mjformation", "mujoco", "numpy", "scipy", "daqp", "osqp")
 REACH_TOLERANCE = 0.25
 """m: when the summary has no per-vehicle ``reached``, a vehicle counts as reached if it ends
@@ -81,6 +85,7 @@ def make_record(
     floor = sum(1 for e in events if e.get("other") == "floor")
     vehicle = sum(1 for e in events if str(e.get("other", "")).startswith("quad"))
     rules = summary.get("rules") or {}
+    planning = summary.get("planning") or {}
     compute = summary.get("compute_ms") or (summary.get("solver") or {}).get("time_ms") or {}
     rec: dict[str, Any] = {
         **head,
@@ -102,10 +107,10 @@ def make_record(
         "tilt_limit_deg": tilt_limit_deg,
         **_reach(summary.get("vehicles"), final_error_m),
         "recovery_periods": summary.get("recovery_periods"),
-        "left_arena": summary.get("left_arena"),
-        "fallbacks": (summary.get("solver") or {}).get("fallbacks"),
+        "left_arena": _count(summary.get("left_arena")),
+        "nodes_max": planning.get("nodes_max"),
         "tracking_rms_error_m": _num(summary.get("tracking_rms_error_m")),
-        "messages_lost": (summary.get("messages") or {}).get("lost"),
+        "messages_lost": summary.get("messages_lost", (summary.get("messages") or {}).get("lost")),
         "deadline_misses": summary.get("deadline_misses"),
         "solve_ms_p50": _num(compute.get("p50")),
         "solve_ms_p99": _num(compute.get("p99")),
@@ -180,6 +185,13 @@ def _num(value: Any) -> float | None:
         return None
     value = float(value)
     return value if math.isfinite(value) else None
+
+
+def _count(value: Any) -> int | None:
+    """How many: the length of a list (e.g. the vehicles that left the arena), an int as is."""
+    if value is None:
+        return None
+    return len(value) if isinstance(value, list | tuple) else int(value)
 
 
 def _joined(value: Any) -> str | None:
