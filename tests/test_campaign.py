@@ -36,11 +36,11 @@ EPISODES = 20
 TINY = {
     "duration": 0.6,
     "settle_s": 0.2,
-    "base_overrides": {"mpc": {"N": 8}},
+    "base_overrides": {"mpc": {"N": 27, "M": 2}},  # the braking plan needs N - M >= 25
     "vehicles": {"count": [2, 3]},
     "reference": {"hold_end": 0.2, "switch_start": [0.1, 0.2], "switch_duration": [0.2, 0.3]},
 }
-"""Episodes of 30 control periods with a horizon of 8: ~0.3 s of CPU each."""
+"""Episodes of 30 control periods, the shortest horizon the braking plan allows."""
 
 
 def tiny() -> Any:

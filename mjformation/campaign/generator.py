@@ -88,9 +88,10 @@ class Episode:
             try:
                 return load_scenario(path)
             except ValueError as err:
+                problem = str(err).replace(str(path), path.name)  # no temporary path in records
                 raise GeneratorError(
                     f"campaign seed {self.campaign_seed} episode {self.index}: generated "
-                    f"scenario fails validation ({err}); please report it"
+                    f"scenario fails validation ({problem}); please report it"
                 ) from err
 
     def save(self, path: Path) -> None:
