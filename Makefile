@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 export MUJOCO_GL ?= egl
 export PYOPENGL_PLATFORM ?= egl
 
-.PHONY: demo test lint bench bench-random bench-mpc bench-closed-loop bench-campaign campaign clean
+.PHONY: demo test lint bench bench-random bench-mpc bench-closed-loop bench-memory bench-period bench-campaign campaign clean
 
 $(STAMP): pyproject.toml
 	@test -x $(VENV)/bin/python || $(PYTHON) -m venv $(VENV)
@@ -38,10 +38,16 @@ bench-mpc: $(VENV)/.bench-installed
 bench-closed-loop: $(STAMP)
 	$(VENV)/bin/python -m benchmarks.closed_loop
 
+bench-memory: $(VENV)/.bench-installed
+	$(VENV)/bin/python -m benchmarks.memory
+
+bench-period: $(STAMP)
+	$(VENV)/bin/python -m benchmarks.period
+
 bench-campaign: $(STAMP)
 	$(VENV)/bin/python -m benchmarks.campaign
 
-bench: bench-random bench-mpc bench-closed-loop bench-campaign
+bench: bench-random bench-mpc bench-closed-loop bench-memory bench-period bench-campaign
 
 # The safety campaign (docs/campaign.md): EPISODES, SEED, WORKERS and OUT can be overridden,
 # e.g. `make campaign EPISODES=100`; an interrupted run continues with `make campaign RESUME=1`.

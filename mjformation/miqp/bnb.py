@@ -1,263 +1,82 @@
-"""Exact, anytime branch-and-bound for mixed-binary QPs over OSQP.
+"""Exact, anytime branch-and-bound for mixed-binary QPs and disjunctive QPs.
 
 Algorithm (see :class:`BranchAndBound`):
 
-* Search space: with :class:`~mjformation.miqp.problem.Disjunction` hints that pass
-  :func:`~mjformation.miqp.condense.condense`, branch on which face holds over the condensed
-  continuous QP; otherwise branch on single binaries of the full MIQP.
-* Relaxations: one OSQP workspace per solve, factored once; a node updates bounds and
-  warm-starts from its parent. Nodes are evaluated lazily (children inherit the parent's
+* Search space: a :class:`~mjformation.miqp.disjunctive.DisjunctiveQP` is searched by
+  branching on which face of each group holds. A :class:`~mjformation.miqp.problem.MIQP` is
+  reduced to one when its big-M structure allows (:mod:`mjformation.miqp.condense`), from the
+  caller's :class:`~mjformation.miqp.problem.Disjunction` hints or, without hints, from the
+  structure :mod:`mjformation.miqp.detect` finds; otherwise its single binaries are branched on.
+  Disjunctive QPs are presolved exactly first (:mod:`mjformation.miqp.presolve`).
+* Relaxations: node QPs keep their matrices and change row bounds only. By default
+  (``node_solver="auto"``) they are solved by DAQP (dual active set, exact, warm-started from
+  the parent's active set) when the searched QP has at most :data:`DENSE_MAX_VARS` variables
+  and a positive definite Hessian, else by OSQP (one workspace per solve, factored once,
+  bounds-only updates, warm starts). Nodes are evaluated lazily (children inherit the parent's
   bound and are solved when popped).
-* Bounds: weak duality from OSQP's dual iterate (:mod:`mjformation.miqp.dual_bound`), valid
-  whatever OSQP's accuracy; along OSQP's infeasibility certificate for infeasible nodes. A
-  node whose bound does not settle it is re-solved exactly (DAQP active set) before it is
-  declared infeasible or, when its relaxed point looks integer-feasible but the bound does
-  not close it, to tighten the bound.
-* Incumbents: the caller's point, the hinted faces, and (until there is one) rounding of
-  every relaxed point. Every leaf QP (binaries or faces fixed) is solved exactly and the point
-  is accepted only if it satisfies the original MIQP rows and integrality to ``feas_tol``.
+* Bounds: weak duality from the node's dual vector (:mod:`mjformation.miqp.dual_bound`), valid
+  whatever its accuracy; along OSQP's infeasibility certificate for infeasible nodes. An OSQP
+  node whose bound does not settle it is re-solved exactly (DAQP) before it is declared
+  infeasible or, when its relaxed point looks integer-feasible but the bound does not close
+  it, to tighten the bound.
+* Incumbents: the caller's point, the hinted faces, and rounding of the root's relaxed point.
+  Every leaf QP (binaries or faces fixed) is solved exactly and the point is accepted only if
+  it satisfies the problem's rows (and integrality) to ``feas_tol``.
 * Node selection: depth-first dive (hinted face or rounding direction first) until the first
   incumbent, best-bound after that (ties: deeper first, then creation order).
-* Limits: ``node_limit`` (deterministic) and ``time_limit`` (the only wall-clock decision).
+* Limits: ``node_limit`` (deterministic) and ``time_limit`` (wall clock, checked before every
+  node: a solve overruns it by at most one node's work, after a set-up (presolve, seeded
+  leaves) that is not interrupted).
 """
 
 from __future__ import annotations
 
-import heapq
 import logging
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from mjformation.miqp.binary_space import BinarySpace
 from mjformation.miqp.condense import NotCondensable, condense
-from mjformation.miqp.exact_qp import ExactSolution, ExactSolveError
+from mjformation.miqp.detect import detect_disjunctions
+from mjformation.miqp.disjunctive import DisjunctiveQP
 from mjformation.miqp.face_space import FaceSpace
-from mjformation.miqp.node_qp import NodeStatus
+from mjformation.miqp.node_dense import DenseNodeQP
 from mjformation.miqp.problem import MIQP
 from mjformation.miqp.result import MIQPResult, Status
-from mjformation.miqp.search_space import Decisions, Leaf, SearchSpace
+from mjformation.miqp.search import Node, Search
+from mjformation.miqp.search_space import Leaf, SearchSpace
 
 logger = logging.getLogger(__name__)
 
-#: Largest condensed QP (continuous variables) that "auto" hands to the dense node solver.
+#: Largest searched QP (variables) that "auto" hands to DAQP.
 DENSE_MAX_VARS = 200
-
-
-@dataclass(frozen=True)
-class _Node:
-    """An open node: its decisions, a valid lower bound and the parent's iterate."""
-
-    bound: float
-    depth: int
-    decisions: Decisions
-    warm_x: NDArray[np.float64] | None
-    warm_y: NDArray[np.float64] | None
-
-
-class _Search:
-    """Mutable state of one solve: incumbent, open nodes, bookkeeping of closed bounds."""
-
-    def __init__(self, prob: MIQP, space: SearchSpace, gap_tol: float) -> None:
-        self.prob = prob
-        self.space = space
-        self.gap_tol = gap_tol
-        self.ub = np.inf
-        self.x_best: NDArray[np.float64] | None = None
-        self.closed_min = np.inf  # min valid bound over nodes closed so far
-        self.unresolved_min = np.inf  # nodes neither solved nor proven infeasible
-        self.nodes = 0
-        self.iterations = 0
-        self.unbounded = False
-        self._heap: list[tuple[float, int, int, _Node]] = []
-        self._leaves: dict[bytes, Leaf | None] = {}  # exact leaf solves by decisions
-        self._seq = 0
-        self.dive: _Node | None = None
-
-    def tol(self) -> float:
-        """Absolute pruning tolerance ``gap_tol * max(1, |ub|)``."""
-        return self.gap_tol * max(1.0, abs(self.ub)) if np.isfinite(self.ub) else 0.0
-
-    def offer(self, leaf: Leaf | None) -> None:
-        """Take ``leaf`` as incumbent if it improves on the current one."""
-        if leaf is not None and leaf.objective < self.ub:
-            self.ub = leaf.objective
-            self.x_best = leaf.x
-
-    def close(self, bound: float) -> None:
-        """Record a node closed with valid lower bound ``bound``."""
-        self.closed_min = min(self.closed_min, bound)
-
-    def push(self, node: _Node) -> None:
-        """Queue ``node`` for best-bound selection."""
-        self._seq += 1
-        heapq.heappush(self._heap, (node.bound, -node.depth, self._seq, node))
-
-    def pop(self) -> _Node | None:
-        """Next node: the dive child if any, else the best bound; None when none is left."""
-        if self.dive is not None:
-            node, self.dive = self.dive, None
-            return node
-        if not self._heap:
-            return None
-        return heapq.heappop(self._heap)[3]
-
-    def open_min(self) -> float:
-        """Smallest bound among open nodes."""
-        bounds = [entry[0] for entry in self._heap]
-        if self.dive is not None:
-            bounds.append(self.dive.bound)
-        return min(bounds, default=np.inf)
-
-    def process(self, node: _Node) -> None:
-        """Solve ``node``'s relaxation; close it, improve the incumbent or branch."""
-        space = self.space
-        if node.bound >= self.ub - self.tol():
-            self.close(node.bound)
-            return
-        l, u = space.node_bounds(node.decisions)
-        sol = space.qp.solve(l, u, node.warm_x, node.warm_y)
-        self.nodes += 1
-        self.iterations += sol.iterations
-        x, y = sol.x, sol.y
-        if sol.status is NodeStatus.UNBOUNDED:
-            self.unbounded = True
-            return
-        if sol.status is NodeStatus.INFEASIBLE:
-            lb = max(node.bound, space.bound.farkas(sol.y, l, u))
-            if lb >= self.ub - self.tol():
-                self.close(lb)
-                return
-        else:
-            lb = max(node.bound, space.bound.evaluate(y, l, u))
-        if sol.status is NodeStatus.INFEASIBLE and sol.exact:
-            return  # infeasible, proven by the active-set node solve
-        if sol.status is not NodeStatus.SOLVED:
-            resolved, exact = self._exact(node.decisions)
-            if resolved and exact is None:
-                return  # infeasible, proven by the active-set solve
-            if exact is not None:
-                x, y = exact.x, exact.y
-                lb = max(lb, space.bound.evaluate(y, l, u))
-        if lb >= self.ub - self.tol():
-            self.close(lb)
-            return
-        if space.is_complete(node.decisions):
-            self._close_complete(node.decisions, lb)
-            return
-        cand = space.candidate(x, node.decisions)
-        if cand is None and np.isinf(self.ub) and node.depth == 0:
-            self._leaf(space.rounded(x, node.decisions))  # rounding heuristic
-        if cand is not None:
-            leaf = self._leaf(cand)
-            if self._settled(lb, leaf):
-                return
-            if not sol.exact:
-                resolved, exact = self._exact(node.decisions)
-                if resolved and exact is None:
-                    return
-                if exact is not None:
-                    lb = max(lb, space.bound.evaluate(exact.y, l, u))
-                    x = exact.x
-                    cand_exact = space.candidate(x, node.decisions)
-                    if cand_exact is not None and not np.array_equal(cand_exact, cand):
-                        leaf = self._leaf(cand_exact)
-                    if self._settled(lb, leaf):
-                        return
-        self._branch(node, x, y, l, u, lb)
-
-    def _exact(self, decisions: Decisions) -> tuple[bool, ExactSolution | None]:
-        """Exact node solve: (True, solution or None if infeasible), (False, None) if failed."""
-        try:
-            return True, self.space.exact_node(decisions)
-        except ExactSolveError as err:
-            logger.info("exact node solve failed: %s", err)
-            return False, None
-
-    def seed_leaf(self, decisions: Decisions) -> None:
-        """Offer the exact leaf of complete ``decisions`` (from a hint or the caller)."""
-        self._leaf(decisions)
-
-    def _leaf(self, decisions: Decisions) -> Leaf | None:
-        """Exact leaf solve (once per decisions) offered as incumbent; None when infeasible
-        or unresolved."""
-        key = decisions.tobytes()
-        if key in self._leaves:
-            return self._leaves[key]
-        try:
-            leaf = self.space.leaf(decisions)
-        except ExactSolveError as err:
-            logger.info("candidate leaf rejected: %s", err)
-            leaf = None
-        self._leaves[key] = leaf
-        self.offer(leaf)
-        return leaf
-
-    def _settled(self, lb: float, leaf: Leaf | None) -> bool:
-        """Close the node if ``lb`` prunes it or ``leaf`` attains it."""
-        if lb >= self.ub - self.tol() or (leaf is not None and leaf.objective <= lb + self.tol()):
-            self.close(lb)
-            return True
-        return False
-
-    def _close_complete(self, decisions: Decisions, lb: float) -> None:
-        """A node with nothing undecided: its relaxation is the leaf QP, solved exactly."""
-        try:
-            leaf = self.space.leaf(decisions)
-        except ExactSolveError as err:
-            logger.warning("leaf QP unresolved (%s); its bound %.6g stays open", err, lb)
-            self.unresolved_min = min(self.unresolved_min, lb)
-            return
-        if leaf is not None:
-            self.offer(leaf)
-            self.close(leaf.objective)
-
-    def _branch(
-        self,
-        node: _Node,
-        x: NDArray[np.float64],
-        y: NDArray[np.float64],
-        l: NDArray[np.float64],
-        u: NDArray[np.float64],
-        lb: float,
-    ) -> None:
-        """Queue the children (pruning those whose raised bound already exceeds the incumbent);
-        dive into the first while there is no incumbent."""
-        g, x_dual = self.space.bound.evaluate_with_minimizer(y, l, u)
-        children = self.space.branch(x if x_dual is None else x_dual, node.decisions)
-        nodes = []
-        for dec, gain in children:
-            bound = lb if x_dual is None else max(lb, g + gain)
-            if bound >= self.ub - self.tol():
-                self.close(bound)
-                continue
-            nodes.append(_Node(bound, node.depth + 1, dec, x, y))
-        if nodes and np.isinf(self.ub):
-            self.dive = nodes[0]
-            nodes = nodes[1:]
-        for child in nodes:
-            self.push(child)
+#: Accepted values of ``node_solver``.
+NODE_SOLVERS = ("auto", "daqp", "osqp")
 
 
 class BranchAndBound:
-    """Exact branch-and-bound MIQP solver over OSQP (see the module docstring).
+    """Exact branch-and-bound for MIQPs and disjunctive QPs (see the module docstring).
 
     Args:
-        time_limit: wall-clock budget (s) or None; when hit, the best incumbent is returned
-            as FEASIBLE with its true gap (NO_SOLUTION without one).
+        time_limit: wall-clock budget (s) or None; checked before every node, so a solve
+            exceeds it by at most one node's work (the set-up before the first node, about
+            2 ms of CPU for a full-size MPC MIQP, is not interrupted). When hit, the best
+            incumbent is returned as FEASIBLE with its true gap (NO_SOLUTION without one).
         gap_tol: relative optimality gap ``(ub - lb) / max(1, |ub|)`` at which nodes are pruned.
         node_limit: maximal number of node QP solves, or None (deterministic limit).
         int_tol: distance to 0/1 under which a relaxed binary counts as integral.
         sat_tol: row violation under which a relaxed point counts as satisfying a face.
         feas_tol: acceptance tolerance of incumbents in the original rows and integrality.
-        use_disjunctions: branch on faces when the MIQP's disjunction hints allow it.
-        node_solver: node relaxations by "dense" (DAQP active set, exact, warm-started from
-            the parent's active set), "osqp" (set up once, bounds updated, warm-started), or
-            "auto": dense when the searched QP (condensed, or the full MIQP with a positive
-            definite ``P``) has at most :data:`DENSE_MAX_VARS` variables, OSQP otherwise.
+        use_disjunctions: branch on faces when a MIQP's hints or detected structure allow it.
+        node_solver: node relaxations by "daqp" (dense dual active set, exact, warm-started
+            from the parent's active set; needs a positive definite Hessian, see
+            :mod:`mjformation.miqp.binary_space` for semidefinite ones with binaries),
+            "osqp" (ADMM, set up once, bounds updated, warm-started), or "auto" (the
+            default): DAQP when the searched QP has at most :data:`DENSE_MAX_VARS` variables,
+            OSQP otherwise.
     """
 
     def __init__(
@@ -277,65 +96,77 @@ class BranchAndBound:
             raise ValueError(f"BranchAndBound: node_limit must be >= 1 or None, got {node_limit}")
         if not gap_tol >= 0.0:
             raise ValueError(f"BranchAndBound: gap_tol must be >= 0, got {gap_tol}")
+        if node_solver not in NODE_SOLVERS:
+            raise ValueError(
+                f"BranchAndBound: node_solver must be one of {NODE_SOLVERS}, got {node_solver!r}"
+            )
         self.time_limit = time_limit
         self.gap_tol = gap_tol
         self.node_limit = node_limit
         self.int_tol = int_tol
         self.sat_tol = sat_tol
         self.feas_tol = feas_tol
-        if node_solver not in ("auto", "dense", "osqp"):
-            raise ValueError(
-                "BranchAndBound: node_solver must be 'auto', 'dense' or 'osqp', "
-                f"got {node_solver!r}"
-            )
         self.use_disjunctions = use_disjunctions
         self.node_solver = node_solver
 
-    def _space(self, prob: MIQP, face_hint: Sequence[int] | None) -> SearchSpace:
-        """Face space when the disjunctions condense the MIQP, binary space otherwise."""
-        if self.use_disjunctions and prob.disjunctions:
+    def _dense(self, n: int) -> bool:
+        """Whether node QPs of ``n`` variables go to DAQP."""
+        return self.node_solver == "daqp" or (self.node_solver == "auto" and n <= DENSE_MAX_VARS)
+
+    def _space(self, prob: MIQP | DisjunctiveQP, face_hint: Sequence[int] | None) -> SearchSpace:
+        """Face space for disjunctive structure, binary space otherwise."""
+        if isinstance(prob, DisjunctiveQP):
+            hint = _check_hint(prob.table, face_hint)
+            return FaceSpace(prob, hint, self.sat_tol, self.feas_tol, self._dense(prob.n))
+        hint_table = _hint_table(prob)
+        hint = _check_hint(hint_table, face_hint)
+        if self.use_disjunctions:
+            dis = prob.disjunctions or detect_disjunctions(prob)
             try:
-                cond = condense(prob)
+                cond = condense(prob, dis) if dis else None
             except NotCondensable as err:
                 logger.info("binary branching: disjunctions not usable (%s)", err)
-            else:
-                hint = _check_hint(prob, face_hint)
-                dense = self.node_solver == "dense" or (
-                    self.node_solver == "auto" and cond.q.size <= DENSE_MAX_VARS
+                cond = None
+            if cond is not None:
+                if not prob.disjunctions:
+                    hint = np.full(cond.qp.n_groups, -1, dtype=np.int64)
+                dense = self._dense(cond.qp.n)
+                return FaceSpace(
+                    cond.qp, hint, self.sat_tol, self.feas_tol, dense, lift=(cond, prob)
                 )
-                return FaceSpace(prob, cond, hint, self.sat_tol, self.feas_tol, dense)
-        dense = self.node_solver == "dense" or (
-            self.node_solver == "auto" and prob.n <= DENSE_MAX_VARS
-        )
-        return BinarySpace(prob, self.int_tol, self.feas_tol, dense)
+        return BinarySpace(prob, self.int_tol, self.feas_tol, self._dense(prob.n))
 
     def solve(
         self,
-        prob: MIQP,
+        prob: MIQP | DisjunctiveQP,
         incumbent: ArrayLike | None = None,
         face_hint: Sequence[int] | None = None,
     ) -> MIQPResult:
         """Solve ``prob``.
 
         Args:
-            prob: the MIQP.
-            incumbent: (n,) full point believed feasible; used (after its leaf is re-solved
-                exactly) when it passes the ``feas_tol`` check, ignored otherwise.
-            face_hint: (len(prob.disjunctions),) face expected to hold per disjunction,
-                -1 = unknown; orders the first dive and seeds an incumbent.
+            prob: a MIQP, or a disjunctive QP.
+            incumbent: (n,) point believed feasible (a MIQP's full point, a disjunctive
+                QP's x); used (after its leaf is re-solved exactly) when it passes the
+                ``feas_tol`` check, ignored otherwise.
+            face_hint: face expected to hold per disjunction (-1 = unknown), as a position
+                among its faces: (len(prob.disjunctions),) for a MIQP, (G,) for a disjunctive
+                QP. Orders the first dive and seeds an incumbent.
 
         Raises:
             ValueError: when ``incumbent`` or ``face_hint`` has the wrong shape or values.
         """
         start = time.perf_counter()
         space = self._space(prob, face_hint)
-        search = _Search(prob, space, self.gap_tol)
+        search = Search(space, self.gap_tol)
+        if space.proven_infeasible:
+            return _result(search, True, time.perf_counter() - start)
         if incumbent is not None:
             self._seed(search, prob, incumbent)
         hinted = space.hinted()
         if hinted is not None:
             search.seed_leaf(hinted)
-        search.dive = _Node(-np.inf, 0, space.root(), None, None)
+        search.dive = Node(-np.inf, 0, space.root(), None, None)
         exhausted = True
         while True:
             if self.node_limit is not None and search.nodes >= self.node_limit:
@@ -352,7 +183,7 @@ class BranchAndBound:
                 break
         return _result(search, exhausted, time.perf_counter() - start)
 
-    def _seed(self, search: _Search, prob: MIQP, incumbent: ArrayLike) -> None:
+    def _seed(self, search: Search, prob: MIQP | DisjunctiveQP, incumbent: ArrayLike) -> None:
         """Use the caller's point and the exact solve of its leaf as first incumbents."""
         x = np.asarray(incumbent, dtype=float).reshape(-1)
         if x.shape != (prob.n,):
@@ -361,29 +192,41 @@ class BranchAndBound:
             logger.info("caller's incumbent is infeasible; ignored")
             return
         x = x.copy()
-        x[prob.binary] = np.rint(x[prob.binary])
-        if prob.max_violation(x) <= self.feas_tol:
-            search.offer(Leaf(x, prob.objective(x)))
+        if isinstance(prob, MIQP):
+            x[prob.binary] = np.rint(x[prob.binary])
+            if prob.max_violation(x) <= self.feas_tol:
+                search.offer(Leaf(x, prob.objective(x)))
+        else:
+            faces = prob.best_faces(x)
+            if prob.max_violation(x, faces) <= self.feas_tol:
+                search.offer(Leaf(x, prob.objective(x), faces))
         decisions = search.space.decisions_of(x)
         if decisions is not None:
             search.seed_leaf(decisions)
 
 
-def _check_hint(prob: MIQP, face_hint: Sequence[int] | None) -> NDArray[np.int64]:
-    """Validated face hint, all -1 when None."""
-    n_dis = len(prob.disjunctions)
+def _hint_table(prob: MIQP) -> NDArray[np.int64]:
+    """(D, K) face table of a MIQP's disjunction hints (-1 padded), for hint checks."""
+    sizes = np.array([d.binaries.size for d in prob.disjunctions], dtype=np.int64)
+    pos = np.arange(max(int(sizes.max(initial=1)), 1))
+    return np.where(pos < sizes[:, None], pos, -1)
+
+
+def _check_hint(table: NDArray[np.int64], face_hint: Sequence[int] | None) -> NDArray[np.int64]:
+    """Validated face hint against the (G, K) face table, all -1 when None."""
+    n_dis = table.shape[0]
     if face_hint is None:
         return np.full(n_dis, -1, dtype=np.int64)
     hint = np.asarray(face_hint, dtype=np.int64).reshape(-1)
     if hint.shape != (n_dis,):
         raise ValueError(f"solve: face_hint has {hint.size} entries, expected {n_dis}")
-    sizes = np.array([d.binaries.size for d in prob.disjunctions])
+    sizes = np.sum(table >= 0, axis=1)
     if np.any(hint < -1) or np.any(hint >= sizes):
         raise ValueError("solve: face_hint entries must be -1 or a face index of the disjunction")
     return hint
 
 
-def _result(search: _Search, exhausted: bool, elapsed: float) -> MIQPResult:
+def _result(search: Search, exhausted: bool, elapsed: float) -> MIQPResult:
     """Status, bound and gap from the final search state."""
     ub = search.ub
     bound = min(search.closed_min, search.unresolved_min, search.open_min(), ub)
@@ -397,6 +240,7 @@ def _result(search: _Search, exhausted: bool, elapsed: float) -> MIQPResult:
         status, bound = Status.INFEASIBLE, np.inf
     else:
         status = Status.NO_SOLUTION
+    space = search.space
     return MIQPResult(
         status=status,
         x=search.x_best if np.isfinite(ub) else None,
@@ -406,6 +250,9 @@ def _result(search: _Search, exhausted: bool, elapsed: float) -> MIQPResult:
         nodes=search.nodes,
         qp_iterations=search.iterations,
         solve_time=elapsed,
+        node_solver="daqp" if isinstance(space.qp, DenseNodeQP) else "osqp",
+        leaf_iterations=space.exact_iterations,
+        faces=search.faces_best if np.isfinite(ub) else None,
     )
 
 

@@ -1,0 +1,119 @@
+"""Bounds on scenario values, each derived from what the value costs, and the vehicle and scene
+facts the checks read from the compiled MuJoCo models (never copied).
+
+Every bound comes with the reason that the error message quotes.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import mujoco
+import numpy as np
+
+from mjformation import world
+
+# --- time and memory of a run
+
+MIN_CONTROL_PERIOD = 1e-3
+"""s. Each control period runs one MIQP per vehicle (milliseconds of CPU each): below 1 ms a
+simulated second costs more than 1000 solves per vehicle."""
+CONTROL_PERIOD_REASON = (
+    "each period solves one MIQP per vehicle; below 1 ms a simulated second costs more than "
+    "1000 solves per vehicle"
+)
+
+MAX_STEPS_PER_PERIOD = 1000
+"""Physics steps per control period: each one runs every vehicle's attitude loop in Python
+(tens of microseconds), so 1000 steps (20 us at 20 ms) already cost tens of ms per period."""
+
+LOG_BYTES_PER_VEHICLE_PERIOD = 400
+"""Bytes a run's record grows by per vehicle per control period when it logs one state per
+period, as the command line does (measured with tracemalloc on ``paper``, 3 vehicles: 56 kB per
+simulated second, 375 B, the arrays' doubling included). Logging every physics step
+(``Simulation(log_every=1)``) costs about ten times more: the caller's choice."""
+MAX_LOG_BYTES = 1024**3
+"""Memory the run's record may take (B)."""
+MAX_VEHICLE_PERIODS = MAX_LOG_BYTES // LOG_BYTES_PER_VEHICLE_PERIOD
+"""Vehicles x control periods of one run: ~2.7e6, e.g. 3 vehicles x 17900 s at 20 ms."""
+LOG_REASON = (
+    f"the record keeps at least one state per control period per vehicle "
+    f"(~{LOG_BYTES_PER_VEHICLE_PERIOD} B), so vehicles x duration / control_period is bounded "
+    f"by {MAX_VEHICLE_PERIODS:.3g} ({MAX_LOG_BYTES / 1024**3:.0f} GiB)"
+)
+
+# --- MPC size
+
+MAX_HORIZON_PRODUCT = 100_000
+"""Largest ``N M``: the prediction matrix G is 3N x 3M (72 N M bytes, 7.2 MB at the bound) and the
+check below factors the 3M x 3M cost Hessian."""
+MAX_HESSIAN_CONDITION = 1e10
+"""Largest condition number of the cost Hessian ``eta G'G + rho I``. It grows like N^5 Ts^4;
+at 1e10 a solve with it loses up to 1e10 x 2.2e-16 = 2e-6 relative accuracy, the size of the
+default gap tolerance (N = 1000 at 20 ms: 4e9; N = 2000: 1.3e11; N = 20000: 5e17, no longer
+positive definite in floating point)."""
+MAX_PYRAMID_FACES = 64
+"""The inscribed pyramid's thrust loss is 1 - cos(pi / K): 0.12 % at K = 64; more faces only add
+rows to every MIQP."""
+
+# --- video
+
+MIN_IMAGE_SIDE = 16
+MAX_IMAGE_SIDE = 4096
+IMAGE_SIDE_REASON = "H.264 level 5.2's widest frame, which hardware decoders play"
+MAX_IMAGE_PIXELS = 4096 * 2304
+IMAGE_PIXELS_REASON = (
+    "H.264 level 5.2's largest frame, 36864 macroblocks = 4096 x 2304; MuJoCo's offscreen "
+    "buffer under EGL (llvmpipe) took 0.8 GB to render it, 2.4 GB at 8192 x 4320, and is "
+    "incomplete at 16384 wide"
+)
+MIN_FPS = 1
+MAX_FPS = 240
+FPS_REASON = (
+    "frames per simulated second; each is rendered and encoded, and 240 Hz is the fastest "
+    "common display"
+)
+
+# --- sensors and faults
+
+MAX_POSITION_NOISE = 0.1
+POSITION_NOISE_REASON = (
+    "m; 0.1 m is twice the 0.05 m margin between the protection radius and the vehicle's size"
+)
+MAX_VELOCITY_NOISE = 0.5
+VELOCITY_NOISE_REASON = (
+    "m/s; the MPC infers its disturbance from velocity differences over one period, which "
+    "amplify the noise by sqrt(2) / Ts (70x at 20 ms): 0.5 m/s already reads as 3.5 g"
+)
+MIN_THRUST_SCALE = 0.5
+THRUST_SCALE_REASON = (
+    "fraction of the commanded thrust the motor delivers: a weakened motor; a dead or nearly "
+    "dead rotor is a different vehicle (a quadrotor cannot hover on three)"
+)
+
+
+def landing_height() -> float:
+    """CoM height (m) of a vehicle resting on the floor (``mjformation.world.LANDING_HEIGHT``)."""
+    return world.LANDING_HEIGHT
+
+
+@functools.cache
+def _quadrotor() -> mujoco.MjModel:
+    return mujoco.MjModel.from_xml_path(str(world.QUADROTOR_XML))
+
+
+def rotor_count() -> int:
+    """Rotors (thrust actuators) of one vehicle, from the compiled quadrotor model."""
+    return int(_quadrotor().nu)
+
+
+def rotors_total_thrust() -> float:
+    """Sum of the rotors' largest thrusts (N): the upper ends of the actuators' ``ctrlrange``."""
+    return float(np.sum(_quadrotor().actuator_ctrlrange[:, 1]))
+
+
+@functools.cache
+def scene_cameras() -> tuple[str, ...]:
+    """Names of the cameras in the scene (``assets/scene_obstacle.xml``, compiled)."""
+    model = mujoco.MjModel.from_xml_path(str(world.SCENE_XML))
+    return tuple(model.camera(i).name for i in range(model.ncam))
