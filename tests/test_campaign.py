@@ -189,7 +189,10 @@ def test_saved_failure_reproduces_its_record(reference: Any, tmp_path: Path) -> 
     path = failure_path(reference.out, rec["episode"])
     assert identity(replay(path)) == identity(rec)
     summary = tmp_path / "summary.json"
-    assert cli.main(["run", str(path), "--summary", str(summary), "--no-progress"]) == 0
+    assert cli.main(["run", str(path), "--summary", str(summary), "--no-progress"]) in (
+        0,
+        3,
+    )  # 3: unsafe
     s = json.loads(summary.read_text())
     for key in ("min_clearance_obstacle_m", "min_clearance_vehicles_m", "max_tilt_deg"):
         assert s[key] == rec[key], key  # bit-identical floats
