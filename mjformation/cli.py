@@ -36,6 +36,7 @@ from pathlib import Path
 from types import FrameType, TracebackType
 from typing import TYPE_CHECKING, Any
 
+from mjformation.campaign import cli as campaign_cli
 from mjformation.config import Scenario, ScenarioError, builtin_scenarios, load_scenario
 from mjformation.outcome import EXIT_CODES, EXIT_OUTPUT, EXIT_USAGE, RunStatus, assess
 from mjformation.outputs import OutputError, OutputSet
@@ -108,6 +109,7 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
     run.add_argument("-v", "--verbose", action="store_true", help="log progress details")
     sub.add_parser("scenarios", help="list the built-in scenarios")
+    campaign_cli.add_parser(sub)
     return parser
 
 
@@ -119,6 +121,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         format="%(levelname)s %(name)s: %(message)s",
     )
     try:
+        if args.command == "campaign":
+            return campaign_cli.run(args)
         if args.command == "scenarios":
             _list_scenarios()
             return 0
