@@ -60,6 +60,11 @@ log = logging.getLogger(__name__)
 
 Array = NDArray[np.float64]
 
+MOVING_TAIL_SAMPLES = 14
+"""Samples past the horizon at which a plan's rest point is kept clear of moving boxes."""
+MOVING_TAIL_STRIDE = 5
+"""Periods between those samples (14 x 5 periods: 1.4 s past the horizon at Ts = 20 ms)."""
+
 RETURN_SPEED = 0.5
 """Speed (m/s) at which a recovery period's funnel closes back onto the tube: its radius at
 step ``j`` is ``max(promise, deviation + tube_start - RETURN_SPEED j Ts)``."""
@@ -74,6 +79,8 @@ class PlanSource(enum.Enum):
     """The tube QP round the committed plan."""
     TUBE_WIDENED = "tube-widened"
     """The tube QP with a widened tube: the vehicle had left its tube (a recovery period)."""
+    EVADE = "evade"
+    """A commit out of the slot: a moving box left no room in the tube (a recovery period)."""
     BRAKE = "brake"
     """No plan: braking within the thrust limits (a recovery period)."""
 
@@ -121,7 +128,7 @@ class SolveStats:
     @property
     def recovery(self) -> bool:
         """Whether the vehicle flew a recovery command (widened tube or braking)."""
-        return self.source in (PlanSource.TUBE_WIDENED, PlanSource.BRAKE)
+        return self.source in (PlanSource.TUBE_WIDENED, PlanSource.EVADE, PlanSource.BRAKE)
 
 
 @dataclass(frozen=True)
@@ -229,6 +236,7 @@ class MPCController:
             + own
             + corner_margin(c.max_speed, np.full(3, c.max_speed), segment)
         )
+        self._moving = any(np.any(box.velocity) for box in self.obstacles)
         self._obstacle_inflation = [
             c.protection_radius + own + corner_margin(c.max_speed, box.velocity, segment)
             for box in self.obstacles
@@ -329,6 +337,14 @@ class MPCController:
         deviation = self._deviation(state)
         if dU is None:
             dU, prob, source, outcome = self._fly_tube(state, deviation, outcome, start)
+            if source is PlanSource.BRAKE and self._moving:
+                # A moving box leaves no room in the tube: replan now against the neighbours'
+                # committed plans rather than brake into it (out of the slot: a recovery).
+                evade = self._commit_problem(state, ref, neighbours)
+                solved, extra = self._solve(evade, start)
+                outcome = outcome.plus(extra)
+                if solved is not None:
+                    dU, prob, source = solved, evade, PlanSource.EVADE
         assert prob is not None
         return self._finish(state, prob, dU, source, commit, outcome, deviation, start)
 
@@ -372,7 +388,7 @@ class MPCController:
         u = self.thrust.toward(np.zeros(3), self._u_prev + dU[:3])
         dU = np.concatenate([u - self._u_prev, dU[3:]])
         predicted = np.vstack([state.p, self.model.positions(state.xi, dU)])
-        if source is PlanSource.COMMITTED:
+        if source in (PlanSource.COMMITTED, PlanSource.EVADE):
             self._committed = CommittedPlan(state.k, predicted)
         faces = np.argmax(prob.groups.slack(self.model, prob.free, dU), axis=1)
         self._faces = {key: int(f) for key, f in zip(prob.groups.keys, faces, strict=True)}
@@ -606,6 +622,8 @@ class MPCController:
         keys: list[tuple[str, int, int]] = []
         lowers: list[Array] = []
         uppers: list[Array] = []
+        all_steps: list[NDArray[np.int64]] = []
+        tail = c.N + MOVING_TAIL_STRIDE * np.arange(1, MOVING_TAIL_SAMPLES + 1)
         for o, box in enumerate(self.obstacles):
             if moving_only and not np.any(box.velocity):
                 continue
@@ -617,6 +635,15 @@ class MPCController:
             lowers.append(box.lower + shift - grow - self._tightening)
             uppers.append(box.upper + shift + grow + self._tightening)
             keys += [("obstacle", o, state.k + int(j)) for j in steps]
+            all_steps.append(steps)
+            if np.any(box.velocity):
+                # The plan rests at its last point from step N on: keep that point clear of
+                # where the moving box will be over the tail as well.
+                later = np.outer(t + tail * c.Ts, box.velocity)
+                lowers.append(box.lower + later - grow[-1] - self._tightening[-1])
+                uppers.append(box.upper + later + grow[-1] + self._tightening[-1])
+                keys += [("obstacle-tail", o, state.k + int(j)) for j in tail]
+                all_steps.append(np.full(tail.size, c.N))
         for plan in neighbours:
             if plan.sender == self.index:
                 continue
@@ -629,10 +656,10 @@ class MPCController:
             lowers.append(centre - grow)
             uppers.append(centre + grow)
             keys += [("neighbour", plan.sender, state.k + int(j)) for j in steps]
-        n_sets = len(lowers)
+            all_steps.append(steps)
         return exclusion_groups(
             keys,
-            np.tile(steps, n_sets),
+            np.concatenate(all_steps) if all_steps else np.zeros(0, dtype=np.int64),
             np.vstack(lowers) if lowers else np.zeros((0, 3)),
             np.vstack(uppers) if uppers else np.zeros((0, 3)),
             state.r_min,
