@@ -1,9 +1,9 @@
 """MPC MIQP instances for the solver benchmarks: recorded along closed-loop runs.
 
 Point-mass vehicles (exact double integrators, no MuJoCo) fly their MPCs
-(:class:`mjformation.mpc.MPCController`) and exchange predicted trajectories every period.
-Every period in which vehicle 0 needs its MIQP (the unconstrained optimum violates a
-constraint), the controller's problem is recorded. Two scenes:
+(:class:`mjformation.mpc.MPCController`, each committing every period) and exchange their
+committed plans every period. Every period in which vehicle 0's solver runs, its commit problem
+(:meth:`~mjformation.mpc.MPCController.problem` against the plans received) is recorded. Two scenes:
 
 * ``obstacle``: three vehicles, one box on vehicle 0's straight path, vehicles 1 and 2 cross
   it (one obstacle and two neighbours);
@@ -22,7 +22,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from mjformation.miqp import MIQP
-from mjformation.mpc import MPCConfig, MPCController, MPCProblem, NeighbourPlan
+from mjformation.mpc import MPCConfig, MPCController, MPCProblem
 from mjformation.mpc.model import discrete_double_integrator, interleave
 from mjformation.obstacles import Box
 
@@ -67,7 +67,7 @@ def record(config: MPCConfig, scene: Scene, periods: int) -> list[MPCProblem]:
     states = [interleave(start, np.zeros(3)) for start, _ in scene.routes]
     for c, (start, _) in zip(ctrls, scene.routes, strict=True):
         c.reset(start, np.zeros(3))
-    inbox = [NeighbourPlan(i, 0.0, scene.routes[i][0][None, :]) for i in range(n)]
+    inbox = [c.broadcast(0.0) for c in ctrls]
     recorded = []
     for k in range(periods):
         t = k * config.Ts
@@ -78,10 +78,10 @@ def record(config: MPCConfig, scene: Scene, periods: int) -> list[MPCProblem]:
             others = [m for m in inbox if m.sender != i]
             prob = c.problem(t, p, v, ref, others) if i == 0 else None
             out = c.step(t, p, v, ref, others)
-            if prob is not None and out.stats.solver_time_s > 0.0:  # the MIQP was solved
+            if prob is not None and out.stats.solver_time_s > 0.0:  # the solver ran
                 recorded.append(prob)
             states[i] = Ad @ states[i] + Bd @ out.u
-            plans.append(NeighbourPlan(i, t, out.predicted))
+            plans.append(c.broadcast(t))
         inbox = plans
     return recorded
 
@@ -89,7 +89,8 @@ def record(config: MPCConfig, scene: Scene, periods: int) -> list[MPCProblem]:
 def paper_miqp(prob: MPCProblem, big_m: float) -> MIQP:
     """The paper's big-M MIQP of ``prob`` over ``x = [dU; a]``.
 
-    Rows: the thrust pyramid and arena rows, then per exclusion box and step the six faces
+    Rows: the plain rows (thrust pyramid, arena, the commit's terminal rows), then per
+    exclusion box and step the six faces
     ``a_p' dU + M a_p >= lo_p`` ((17)-(18), (33)-(34), signs derived as the paper notes say)
     with one ``M`` for all, then ``sum_p a_p <= 5`` per box and step ((19), (35)). The cost is
     (65) without its constant; the binaries carry none, so ``P`` is only semidefinite.
@@ -97,18 +98,18 @@ def paper_miqp(prob: MPCProblem, big_m: float) -> MIQP:
     a, lo = prob.groups.face_rows(prob.model, prob.free)
     g, n_c = a.shape[0], prob.lin.size
     nb = 6 * g
-    thrust_arena = np.vstack([prob.thrust.A, prob.arena.A])
-    n_plain = thrust_arena.shape[0]
+    plain = prob.rows.A
+    n_plain = plain.shape[0]
     A = sp.vstack(
         [
-            sp.hstack([sp.csr_matrix(thrust_arena), sp.csr_matrix((n_plain, nb))]),
+            sp.hstack([sp.csr_matrix(plain), sp.csr_matrix((n_plain, nb))]),
             sp.hstack([sp.csr_matrix(a.reshape(nb, n_c)), big_m * sp.eye(nb)]),
             sp.hstack([sp.csr_matrix((g, n_c)), sp.kron(sp.eye(g), np.ones((1, 6)))]),
         ],
         format="csc",
     )
-    l = np.concatenate([prob.thrust.l, prob.arena.l, lo.reshape(-1), np.full(g, -np.inf)])
-    u = np.concatenate([prob.thrust.u, prob.arena.u, np.full(nb, np.inf), np.full(g, 5.0)])
+    l = np.concatenate([prob.rows.l, lo.reshape(-1), np.full(g, -np.inf)])
+    u = np.concatenate([prob.rows.u, np.full(nb, np.inf), np.full(g, 5.0)])
     P = sp.block_diag([2.0 * prob.hessian, sp.csc_matrix((nb, nb))], format="csc")
     q = np.concatenate([2.0 * prob.lin, np.zeros(nb)])
     return MIQP(P, q, A, l, u, binary=n_c + np.arange(nb))
