@@ -127,13 +127,7 @@ def _assemble(prob: MPCProblem) -> tuple[MIQP, tuple[int, ...], Array | None]:
         for k in range(nd)
     )
     miqp = MIQP(P, q, A, lower, upper, binary=nc + local_col, disjunctions=disjunctions)
-    guess = prob.face_guess
-    hint = tuple(
-        int(groups.active[g, : guess[g]].sum())
-        if guess[g] >= 0 and groups.active[g, guess[g]]
-        else -1
-        for g in multi
-    )
+    hint = _face_hint(prob, multi)
     incumbent = None
     if prob.shifted is not None:
         slack = groups.slack(prob.model, prob.free, prob.shifted)
@@ -147,8 +141,8 @@ def _assemble(prob: MPCProblem) -> tuple[MIQP, tuple[int, ...], Array | None]:
 def _assemble_disjunctive(
     prob: MPCProblem,
 ) -> tuple[DisjunctiveQP, tuple[int, ...], Array | None]:
-    """Plain rows ``[plain rows; single faces]``, one group per exclusion box with two or
-    more active faces (its big-M relaxed rows kept as the faces' relaxed bounds), the face hints
+    """Plain rows ``[rows; single faces]``, one group per exclusion box with two or more
+    active faces (its big-M relaxed rows kept as the faces' relaxed bounds), the face hints
     and the shifted plan when it meets every row."""
     groups, rows = prob.groups, prob.rows
     a, lo = groups.face_rows(prob.model, prob.free)
@@ -171,19 +165,25 @@ def _assemble_disjunctive(
         lo[gi, mf] - groups.big_m[gi, mf],
         np.full(mg.size, np.inf),
     )
-    guess = prob.face_guess
-    hint = tuple(
-        int(groups.active[g, : guess[g]].sum())
-        if guess[g] >= 0 and groups.active[g, guess[g]]
-        else -1
-        for g in multi
-    )
+    hint = _face_hint(prob, multi)
     incumbent = None
     if prob.shifted is not None:
         slack = groups.slack(prob.model, prob.free, prob.shifted)
         if meets(rows, slack, prob.shifted):
             incumbent = prob.shifted
     return qp, hint, incumbent
+
+
+def _face_hint(prob: MPCProblem, multi: NDArray[np.int64]) -> tuple[int, ...]:
+    """Per group in ``multi``, the position of the guessed face among its active faces
+    (-1 = unknown)."""
+    groups, guess = prob.groups, prob.face_guess
+    return tuple(
+        int(groups.active[g, : guess[g]].sum())
+        if guess[g] >= 0 and groups.active[g, guess[g]]
+        else -1
+        for g in multi
+    )
 
 
 def meets(rows: Rows, slack: Array, dU: Array) -> bool:
