@@ -79,6 +79,7 @@ def test_branch_and_bound_matches_gurobi(index: int) -> None:
     assert abs(our_cost - ref_cost) <= 1e-6 * max(1.0, abs(ref_cost))
 
 
+@pytest.mark.slow  # SCIP's spatial branch-and-bound on the epigraph takes minutes per instance
 @pytest.mark.parametrize("index", [0, len(PROBLEMS) // 2])
 def test_branch_and_bound_matches_scip(index: int) -> None:
     prob = PROBLEMS[index]
