@@ -114,6 +114,7 @@ def assert_safe_and_live(summary: RunSummary, config: MPCConfig) -> None:
 
 
 FAST = ["four-swap", "corner"]
+"""Run in the default suite; every other built-in is a slow test."""
 SLOW = [
     "paper",
     "paper-triangle",
@@ -125,16 +126,10 @@ SLOW = [
 ]
 
 
-@pytest.mark.parametrize("name", FAST)
+@pytest.mark.parametrize(
+    "name", [*FAST, *(pytest.param(name, marks=pytest.mark.slow) for name in SLOW)]
+)
 def test_builtin_scenario_is_safe_and_live(name: str) -> None:
-    scenario = load_scenario(name)
-    summary = fly_checked(scenario)
-    assert_safe_and_live(summary, scenario.mpc)
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("name", SLOW)
-def test_builtin_scenario_is_safe_and_live_slow(name: str) -> None:
     scenario = load_scenario(name)
     summary = fly_checked(scenario)
     assert_safe_and_live(summary, scenario.mpc)
