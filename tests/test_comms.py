@@ -114,3 +114,15 @@ def test_bad_configuration_is_rejected(kwargs) -> None:
 def test_sender_must_be_a_vehicle() -> None:
     with pytest.raises(CommsError, match="sender 2"):
         MessageBus(2).send(_plan(2, 0))
+
+
+def test_announce_reaches_every_listener_at_once_despite_loss() -> None:
+    """The pre-flight rest plans (docs/safety.md): delivered before the first period, never
+    lost, even on a bus that loses almost everything."""
+    bus = MessageBus(3, delay_periods=3, loss_probability=0.99, seed=1, control_period=0.02)
+    for i in range(3):
+        bus.announce(NeighbourPlan(i, 0.0, np.array([[float(i), 0.0, 0.0]])))
+    for i in range(3):
+        heard = bus.receive(i, 0.0)
+        assert sorted(p.sender for p in heard) == [j for j in range(3) if j != i]
+    assert bus.lost == 0
