@@ -5,19 +5,24 @@ Once per control period ``Ts`` (:meth:`Simulation.step`), at ``t = k Ts``:
 1. every vehicle ``i`` receives its neighbours' latest plans from the bus (all receive before
    anyone sends, so every vehicle decides on plans made in earlier periods, as on the paper's
    separate computers);
-2. its MPC runs on its own position and velocity, its reference ``r_d + rho_i`` over the
-   horizon ``t + j Ts, j = 1..N`` and those plans only: no controller reads another vehicle's
-   state;
-3. every vehicle sends its predicted trajectory, stamped ``t``, on the bus;
+2. its MPC runs on its own measured position and velocity (plus ``[sensors]`` noise), its
+   reference ``r_d + rho_i`` over the horizon ``t + j Ts, j = 1..N`` and those plans only: no
+   controller reads another vehicle's state. In its commit slot it may replace its committed
+   plan (see :mod:`mjformation.mpc.commitment`); otherwise it tracks it;
+3. every vehicle sends its committed plan, stamped ``t``, on the bus (the pre-flight rest
+   plans are announced at reset);
 4. the command ``u`` becomes a thrust magnitude and attitude ``(F, R_des)`` (66)-(68), and for
    every physics step of the period the disturbance forces are applied (``xfrc_applied``),
    the :class:`~mjformation.vehicle.inner_loop.InnerLoop` turns every vehicle's ``(F, R_des)``
    into rotor thrusts from the current attitudes, MuJoCo steps, and the metrics are recorded.
 
-Metrics are recorded at every physics step and describe the state at the start of that step
-(positions read before ``mj_step``; clearances and contacts from the kinematics ``mj_step``
-computes for that same state). Nothing in the loop depends on wall-clock time, so a run is
-bit-identical for the same scenario and seed; solve times are recorded, never used.
+Metrics are taken at every physics step. Positions, velocities, attitudes and the CoM rule
+margins are read before ``mj_step``: the state at the start of the step. Clearances and
+contacts are measured after ``mj_step`` on the kinematics it leaves in ``data``; under RK4 (the
+scene's integrator) those are the step's *end* state, so a logged clearance belongs to the
+state one physics step after the logged position. Nothing in the loop depends on wall-clock
+time, so a run is bit-identical for the same scenario and seed; planning times are recorded,
+never used (unless ``solver.deterministic = false``).
 
 Frames and units: world frame z-up, metres, seconds, newtons; quaternions (w, x, y, z).
 """
