@@ -2,12 +2,17 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
 
 from mjformation.errors import FieldError
+
+SWEEP_STEP = 0.25
+"""Travel (m) of a moving box per segment of its path in :meth:`Box.sweep`: finer segments
+hug the path closer, at one disjunction each in the MPC."""
 
 
 @dataclass(frozen=True)
@@ -60,3 +65,33 @@ class Box:
     def inflated(self, margin: float) -> Box:
         """The same box grown by ``margin`` (m) on every face."""
         return Box(self.name, self.lower - margin, self.upper + margin, self.velocity)
+
+    def sweep(
+        self, t_from: float, r_min: NDArray[np.float64], r_max: NDArray[np.float64], step: float
+    ) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]]:
+        """Boxes covering every place this box occupies from ``t_from`` (s) on, inside the
+        arena ``[r_min, r_max]`` (m): ``(ids, lowers (s, 3), uppers (s, 3))``.
+
+        The time axis is cut on a fixed grid (segment ``s`` spans ``[s dt, (s + 1) dt]`` with
+        ``dt = step / |velocity|``, so ``ids`` name the same segment whatever ``t_from``), and
+        each segment is covered by the bounding box of the box's two end positions: with
+        constant velocity the box's path over the segment lies in it, so a point outside every
+        one of them is never reached. Segments end when the box has left the arena on an axis
+        it moves along (it cannot come back). A static box gives its own corners, once.
+        """
+        speed = float(np.linalg.norm(self.velocity))
+        if speed == 0.0:
+            return np.zeros(1, dtype=np.int64), self.lower[None, :], self.upper[None, :]
+        moving = self.velocity != 0.0
+        ahead = np.where(self.velocity > 0, r_max - self.lower, self.upper - r_min)
+        t_exit = float(np.min(ahead[moving] / np.abs(self.velocity[moving])))
+        dt = step / speed
+        first = math.floor(t_from / dt)
+        ids = np.arange(first, max(first, math.ceil(t_exit / dt)), dtype=np.int64)
+        if ids.size == 0 or t_exit <= t_from:
+            return np.zeros(0, dtype=np.int64), np.zeros((0, 3)), np.zeros((0, 3))
+        starts = np.maximum(ids * dt, t_from)[:, None] * self.velocity
+        ends = np.minimum((ids + 1) * dt, t_exit)[:, None] * self.velocity
+        lowers = self.lower + np.minimum(starts, ends)
+        uppers = self.upper + np.maximum(starts, ends)
+        return ids, lowers, uppers

@@ -37,38 +37,45 @@ TAIL = 20
 """Periods past the horizon over which the committed plans' rest tails are compared."""
 
 
-def sample_gap_margin(config: MPCConfig, relative_speed: float) -> float:
-    """Per-axis distance (m) two points may close between samples ``constraint_stride`` periods
-    apart at ``relative_speed`` (m/s): each point of a gap is within half of it of a sample."""
-    return relative_speed * config.constraint_stride * config.Ts / 2.0
+def gap_margin(config: MPCConfig, *paths: np.ndarray, other_speed: float = 0.0) -> np.ndarray:
+    """(K, 3) per-axis distance (m) the sampled ``paths`` (each (K+1, 3), one sample per
+    period) may close between consecutive samples, with something else moving at
+    ``other_speed`` (m/s): each point of a period is within half of it of a sample, and a
+    path's speed within a period is its mean (sample difference / Ts) plus at most
+    ``a_max Ts / 2``, ``a_max = thrust_max / mass + g`` bounding every acceleration."""
+    Ts = config.Ts
+    a_max = config.thrust_max / config.mass + config.g
+    speed = other_speed + sum(np.abs(np.diff(p, axis=0)) / Ts + a_max * Ts / 2 for p in paths)
+    return speed * config.constraint_stride * Ts / 2.0
 
 
 def invariant_margin(config: MPCConfig, a: CommittedPlan, b: CommittedPlan, k: int) -> float:
     """Smallest (over common periods ``k+1 .. k+N+TAIL``) largest-axis excess of the
-    separation of two committed plans over ``D + P_a + P_b + m_n`` (m; >= 0 holds)."""
+    separation of two committed plans over ``D + P_a + P_b + m_n`` (m; >= 0 holds), ``m_n``
+    what the two plans can close between samples."""
     steps = k + np.arange(1, config.N + TAIL + 1)
-    pa, pb = a.at(k, config.N + TAIL), b.at(k, config.N + TAIL)
-    cm = sample_gap_margin(config, 2.0 * config.max_speed)
+    pa, pb = a.at(k - 1, config.N + TAIL + 1), b.at(k - 1, config.N + TAIL + 1)
     need = (
         np.asarray(config.safety_distance)
-        + cm
+        + gap_margin(config, pa, pb)
         + (config.promise(steps - a.period) + config.promise(steps - b.period))[:, None]
     )
-    excess = (np.abs(pa - pb) - need).max(axis=1)
+    excess = (np.abs(pa[1:] - pb[1:]) - need).max(axis=1)
     return float(excess.min())
 
 
 def obstacle_margin(config: MPCConfig, scenario: Scenario, plan: CommittedPlan, k: int) -> float:
     """Smallest distance (m) of a committed plan's samples outside the static boxes inflated
-    by ``l + P + m_o`` (>= 0 holds)."""
+    by ``l + P + m_o`` (>= 0 holds), ``m_o`` what the plan can move between samples."""
     steps = k + np.arange(1, config.N + TAIL + 1)
-    p = plan.at(k, config.N + TAIL)
+    path = plan.at(k - 1, config.N + TAIL + 1)
+    p = path[1:]
     grow = config.protection_radius + config.promise(steps - plan.period)[:, None]
+    m_o = gap_margin(config, path)
     worst = np.inf
     for box in scenario.obstacles:
         if np.any(box.velocity):
             continue
-        m_o = sample_gap_margin(config, config.max_speed)
         outside = np.maximum(box.lower - grow - m_o - p, p - box.upper - grow - m_o).max(axis=1)
         worst = min(worst, float(outside.min()))
     return worst

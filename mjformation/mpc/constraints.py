@@ -152,6 +152,17 @@ def terminal_rest_rows(model: PredictionModel, xi: Array, velocity: Array) -> Ro
     return Rows(A=model.Gv[-3:], l=-free, u=-free)
 
 
+def velocity_reach(
+    model: PredictionModel, poly: ThrustPolytope, xi: Array, velocity: Array, u_prev: Array
+) -> tuple[Array, Array]:
+    """Per-step bounds ``(lo, hi)`` (N, 3) of the velocities ``v(k+1) .. v(k+N)`` (m/s) over
+    every input within the thrust limits: ``v(k+j) = free_j + Ts sum_{i<j} (u(k+i) - u(k-1))``
+    with each ``u(k+i)`` in the polytope's bounding box."""
+    free = model.free_velocity(xi, velocity).reshape(model.N, 3)
+    gain = model.Ts * np.arange(1, model.N + 1)[:, None]
+    return free + gain * (poly.u_lower - u_prev), free + gain * (poly.u_upper - u_prev)
+
+
 def speed_rows(
     model: PredictionModel,
     poly: ThrustPolytope,
@@ -162,13 +173,10 @@ def speed_rows(
 ) -> Rows:
     """``|v_n(k+j)| <= max_speed`` per axis and step (m/s): the premise of the corner-cutting
     margins. Rows that no input within the thrust limits can violate are left out (exact)."""
-    free = model.free_velocity(xi, velocity).reshape(model.N, 3)
-    gain = model.Ts * np.arange(1, model.N + 1)[:, None]
-    need = (free + gain * (poly.u_upper - u_prev) > max_speed) | (
-        free + gain * (poly.u_lower - u_prev) < -max_speed
-    )
+    lo, hi = velocity_reach(model, poly, xi, velocity, u_prev)
+    need = (hi > max_speed) | (lo < -max_speed)
     idx = np.flatnonzero(need.reshape(-1))
-    F = free.reshape(-1)[idx]
+    F = model.free_velocity(xi, velocity)[idx]
     return Rows(A=model.Gv[idx], l=-max_speed - F, u=max_speed - F)
 
 
@@ -300,17 +308,18 @@ def exclusion_groups(
     )
 
 
-def corner_margin(max_speed: float, other_speed: Array, segment: float) -> Array:
+def corner_margin(speed: Array | float, other_speed: Array, segment: Array | float) -> Array:
     """Per-axis inflation (m) so that no straight or curved path between two samples that
     lie outside the inflated box enters the box inflated by the protection radius alone.
 
-    Let each axis of the relative velocity stay within ``max_speed + other_speed_n`` (m/s)
-    over a segment of ``segment`` s. Every point of the segment is within half the segment's
-    time of one end sample, hence within ``(max_speed + other_speed_n) segment / 2`` of it on
-    every axis; that sample lies beyond some face of the inflated box by at least 0, so the
-    point lies beyond the same face of the box inflated by the protection radius.
+    Let each axis of the relative velocity stay within ``speed_n + other_speed_n`` (m/s) over
+    a segment of ``segment`` s. Every point of the segment is within half the segment's time
+    of one end sample, hence within ``(speed_n + other_speed_n) segment / 2`` of it on every
+    axis; that sample lies beyond some face of the inflated box by at least 0, so the point
+    lies beyond the same face of the box inflated by the protection radius. Arrays broadcast
+    (one row per segment).
     """
-    return (max_speed + np.abs(other_speed)) * segment / 2.0
+    return (speed + np.abs(other_speed)) * segment / 2.0
 
 
 def align_plan(positions: Array, stamp: float, t: float, Ts: float, N: int) -> Array:

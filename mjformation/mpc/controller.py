@@ -50,20 +50,17 @@ from mjformation.mpc.constraints import (
     terminal_rest_rows,
     thrust_rows,
     tube_rows,
+    velocity_reach,
 )
 from mjformation.mpc.messages import NeighbourPlan
 from mjformation.mpc.model import PredictionModel, interleave
 from mjformation.mpc.problem import MPCProblem, meets
-from mjformation.obstacles import Box
+from mjformation.obstacles import SWEEP_STEP, Box
 
 log = logging.getLogger(__name__)
 
 Array = NDArray[np.float64]
 
-MOVING_TAIL_SAMPLES = 14
-"""Samples past the horizon at which a plan's rest point is kept clear of moving boxes."""
-MOVING_TAIL_STRIDE = 5
-"""Periods between those samples (14 x 5 periods: 1.4 s past the horizon at Ts = 20 ms)."""
 
 RETURN_SPEED = 0.5
 """Speed (m/s) at which a recovery period's funnel closes back onto the tube: its radius at
@@ -79,8 +76,6 @@ class PlanSource(enum.Enum):
     """The tube QP round the committed plan."""
     TUBE_WIDENED = "tube-widened"
     """The tube QP with a widened tube: the vehicle had left its tube (a recovery period)."""
-    EVADE = "evade"
-    """A commit out of the slot: a moving box left no room in the tube (a recovery period)."""
     BRAKE = "brake"
     """No plan: braking within the thrust limits (a recovery period)."""
 
@@ -128,7 +123,7 @@ class SolveStats:
     @property
     def recovery(self) -> bool:
         """Whether the vehicle flew a recovery command (widened tube or braking)."""
-        return self.source in (PlanSource.TUBE_WIDENED, PlanSource.EVADE, PlanSource.BRAKE)
+        return self.source in (PlanSource.TUBE_WIDENED, PlanSource.BRAKE)
 
 
 @dataclass(frozen=True)
@@ -166,6 +161,9 @@ class _State:
     r_min: Array
     r_max: Array
     disturbance: Array
+    segment_speed: Array
+    """(S, 3) bound on this vehicle's per-axis speed over the segment ending at each
+    constrained step (m/s): the plan's reachable speed, capped at ``max_speed``."""
 
 
 @dataclass(frozen=True)
@@ -227,20 +225,9 @@ class MPCController:
         self._hessian_factor = scipy.linalg.cho_factor(self._hessian)
         # Avoidance rows every stride-th step, and always at the terminal (rest) step.
         self._steps = np.union1d(np.arange(c.constraint_stride, c.N + 1, c.constraint_stride), c.N)
-        gaps = np.diff(np.concatenate([[0], self._steps]))
-        segment = float(gaps.max()) * c.Ts
-        own = c.promise(self._steps)[:, None]  # a commit's own promise at its steps
-        self._own_promise = own
-        self._neighbour_halfsize = (
-            np.asarray(c.safety_distance)
-            + own
-            + corner_margin(c.max_speed, np.full(3, c.max_speed), segment)
-        )
-        self._moving = any(np.any(box.velocity) for box in self.obstacles)
-        self._obstacle_inflation = [
-            c.protection_radius + own + corner_margin(c.max_speed, box.velocity, segment)
-            for box in self.obstacles
-        ]
+        self._previous_steps = np.concatenate([[0], self._steps[:-1]])
+        self._segments = ((self._steps - self._previous_steps) * c.Ts)[:, None]  # (S, 1) s
+        self._own_promise = c.promise(self._steps)[:, None]  # a commit's own, at its steps
         ramp = np.minimum(1.0, (self._steps - 1) / c.tightening_steps)
         self._tightening = (c.obstacle_tightening * ramp)[:, None]
         self._ready = False
@@ -337,14 +324,6 @@ class MPCController:
         deviation = self._deviation(state)
         if dU is None:
             dU, prob, source, outcome = self._fly_tube(state, deviation, outcome, start)
-            if source is PlanSource.BRAKE and self._moving:
-                # A moving box leaves no room in the tube: replan now against the neighbours'
-                # committed plans rather than brake into it (out of the slot: a recovery).
-                evade = self._commit_problem(state, ref, neighbours)
-                solved, extra = self._solve(evade, start)
-                outcome = outcome.plus(extra)
-                if solved is not None:
-                    dU, prob, source = solved, evade, PlanSource.EVADE
         assert prob is not None
         return self._finish(state, prob, dU, source, commit, outcome, deviation, start)
 
@@ -388,7 +367,7 @@ class MPCController:
         u = self.thrust.toward(np.zeros(3), self._u_prev + dU[:3])
         dU = np.concatenate([u - self._u_prev, dU[3:]])
         predicted = np.vstack([state.p, self.model.positions(state.xi, dU)])
-        if source in (PlanSource.COMMITTED, PlanSource.EVADE):
+        if source is PlanSource.COMMITTED:
             self._committed = CommittedPlan(state.k, predicted)
         faces = np.argmax(prob.groups.slack(self.model, prob.free, dU), axis=1)
         self._faces = {key: int(f) for key, f in zip(prob.groups.keys, faces, strict=True)}
@@ -448,7 +427,14 @@ class MPCController:
         r_min = np.minimum(np.asarray(c.r_min), p)
         r_max = np.maximum(np.asarray(c.r_max), p)
         k = round(t / c.Ts)
-        return _State(k, p, v, xi, free, reach_lo, reach_hi, r_min, r_max, disturbance)
+        v_lo, v_hi = velocity_reach(self.model, self.thrust, xi, v, self._u_prev)
+        speed = np.minimum(np.vstack([np.abs(v), np.maximum(-v_lo, v_hi)]), c.max_speed)
+        # A segment's speed is the larger of its end samples' (the acceleration is constant
+        # over each period, so the speed is monotone in between).
+        segment = np.maximum(
+            np.maximum.reduceat(speed, self._previous_steps, axis=0), speed[self._steps]
+        )
+        return _State(k, p, v, xi, free, reach_lo, reach_hi, r_min, r_max, disturbance, segment)
 
     def _reference(self, reference: ArrayLike) -> Array:
         c = self.config
@@ -473,12 +459,12 @@ class MPCController:
             return ref
         t = state.k * c.Ts
         lowers, uppers = [], []
-        for o, box in enumerate(self.obstacles):
+        for box in self.obstacles:
             lo, hi = box.at(t)
-            grow = float(np.max(self._obstacle_inflation[o]))
+            grow = float(np.max(self._obstacle_grow(state, box)))
             lowers.append(lo - grow)
             uppers.append(hi + grow)
-        half = np.max(self._neighbour_halfsize, axis=0) + c.tube_radius  # the end step's box
+        half = np.max(self._neighbour_half(state), axis=0) + c.tube_radius  # the end step's box
         for plan in neighbours:
             if plan.sender != self.index:
                 end = CommittedPlan(round(plan.start / c.Ts), plan.positions).at(state.k, c.N)[-1]
@@ -517,19 +503,19 @@ class MPCController:
         rows = Rows.stack(
             *self._common_rows(state), terminal_rest_rows(self.model, state.xi, state.v)
         )
-        groups = self._groups(state, neighbours, moving_only=False)
+        groups = self._groups(state, neighbours)
         return self._assembled(state, ref, rows, groups)
 
     def _tube_problem(self, state: _State, radius: Array) -> MPCProblem:
         """The tube QP: track the committed plan (cost (65) with it as the reference) within
-        ``radius`` (N,) of it; moving obstacles only (the tube is clear of the static ones by
-        construction)."""
+        ``radius`` (N,) of it. No obstacle or neighbour rows: the committed plan keeps the box
+        inflated by the protection radius plus the promise clear of every box, static or
+        moving (its rest point outside a moving box's whole path), and of every neighbour."""
         promised = self._committed.at(state.k, self.config.N)
         rows = Rows.stack(
             *self._common_rows(state), tube_rows(self.model, state.free, promised, radius)
         )
-        groups = self._groups(state, (), moving_only=True)
-        return self._assembled(state, promised, rows, groups)
+        return self._assembled(state, promised, rows, self._no_groups(state))
 
     def _assembled(
         self, state: _State, ref: Array, rows: Rows, groups: ExclusionGroups
@@ -609,11 +595,9 @@ class MPCController:
             estimate = np.clip(estimate, -c.disturbance_max, c.disturbance_max)
         return estimate
 
-    def _groups(
-        self, state: _State, neighbours: Sequence[NeighbourPlan], moving_only: bool
-    ) -> ExclusionGroups:
+    def _groups(self, state: _State, neighbours: Sequence[NeighbourPlan]) -> ExclusionGroups:
         """Exclusion boxes per obstacle and per neighbour's committed plan at the constrained
-        steps."""
+        steps; for a moving box also round its path after the horizon, at the rest point."""
         c = self.config
         steps = self._steps
         t = state.k * c.Ts
@@ -623,11 +607,8 @@ class MPCController:
         lowers: list[Array] = []
         uppers: list[Array] = []
         all_steps: list[NDArray[np.int64]] = []
-        tail = c.N + MOVING_TAIL_STRIDE * np.arange(1, MOVING_TAIL_SAMPLES + 1)
         for o, box in enumerate(self.obstacles):
-            if moving_only and not np.any(box.velocity):
-                continue
-            grow = self._obstacle_inflation[o]
+            grow = self._obstacle_grow(state, box)
             lo0, hi0 = box.at(t)
             if _box_distance(state.p, lo0 - grow.max(), hi0 + grow.max()) > radius:
                 continue
@@ -637,13 +618,16 @@ class MPCController:
             keys += [("obstacle", o, state.k + int(j)) for j in steps]
             all_steps.append(steps)
             if np.any(box.velocity):
-                # The plan rests at its last point from step N on: keep that point clear of
-                # where the moving box will be over the tail as well.
-                later = np.outer(t + tail * c.Ts, box.velocity)
-                lowers.append(box.lower + later - grow[-1] - self._tightening[-1])
-                uppers.append(box.upper + later + grow[-1] + self._tightening[-1])
-                keys += [("obstacle-tail", o, state.k + int(j)) for j in tail]
-                all_steps.append(np.full(tail.size, c.N))
+                # The plan rests at its last point from step N on, forever: keep that point
+                # outside everything the box will sweep through inside the arena.
+                rest = grow[-1] + self._tightening[-1]
+                ids, lo, hi = box.sweep(
+                    t + c.N * c.Ts, state.r_min - rest, state.r_max + rest, SWEEP_STEP
+                )
+                lowers.append(lo - rest)
+                uppers.append(hi + rest)
+                keys += [("obstacle-sweep", o, int(s)) for s in ids]
+                all_steps.append(np.full(ids.size, c.N))
         for plan in neighbours:
             if plan.sender == self.index:
                 continue
@@ -652,7 +636,7 @@ class MPCController:
             if np.linalg.norm(promised[0] - state.p) > radius:
                 continue
             centre = promised[steps - 1]
-            grow = self._neighbour_halfsize + c.promise(state.k + steps - origin)[:, None]
+            grow = self._neighbour_half(state) + c.promise(state.k + steps - origin)[:, None]
             lowers.append(centre - grow)
             uppers.append(centre + grow)
             keys += [("neighbour", plan.sender, state.k + int(j)) for j in steps]
@@ -667,6 +651,35 @@ class MPCController:
             state.reach_lo,
             state.reach_hi,
             c.prune_unreachable,
+        )
+
+    def _obstacle_grow(self, state: _State, box: Box) -> Array:
+        """(S, 3) inflation (m) of ``box`` at the constrained steps: protection radius, own
+        promise and corner-cutting margin."""
+        corner = corner_margin(state.segment_speed, box.velocity, self._segments)
+        return self.config.protection_radius + self._own_promise + corner
+
+    def _neighbour_half(self, state: _State) -> Array:
+        """(S, 3) half-size (m) of the box round a neighbour's committed position at the
+        constrained steps, before the neighbour's promise: ``D``, own promise and the
+        corner-cutting margin against a neighbour at ``max_speed``."""
+        c = self.config
+        corner = corner_margin(state.segment_speed, np.full(3, c.max_speed), self._segments)
+        return np.asarray(c.safety_distance) + self._own_promise + corner
+
+    def _no_groups(self, state: _State) -> ExclusionGroups:
+        """No exclusion groups (the tube QP)."""
+        none = np.zeros((0, 3))
+        return exclusion_groups(
+            [],
+            np.zeros(0, dtype=np.int64),
+            none,
+            none,
+            state.r_min,
+            state.r_max,
+            state.reach_lo,
+            state.reach_hi,
+            self.config.prune_unreachable,
         )
 
 

@@ -406,3 +406,35 @@ def test_obstacle_tightening_ramps_from_the_first_step() -> None:
     extra = paper - lower_x(obstacle_tightening=0.05, tightening_steps=4)
     np.testing.assert_allclose(extra[:6], [0.0, 0.0125, 0.025, 0.0375, 0.05, 0.05], atol=1e-12)
     np.testing.assert_allclose(extra[6:], 0.05, atol=1e-12)
+
+
+def test_moving_box_through_the_target_the_plan_rests_off_its_path() -> None:
+    # A lone vehicle, started off the path of a box moving along +x (the premise of
+    # docs/safety.md), is sent to a point on that path. Every committed plan must rest outside
+    # everything the box sweeps from the plan's end on, the vehicle must never enter the box
+    # inflated by the protection radius, and it must be at its target once the box has passed.
+    config = CONFIG
+    box = Box(
+        "mover", np.array([-1.9, -0.3, 0.7]), np.array([-1.3, 0.3, 1.3]), np.array([0.4, 0, 0])
+    )
+    mpc = MPCController(config, [box], 0)
+    target = np.array([2.0, 0.0, 1.0])
+    state = PointMass(np.array([2.0, 1.0, 1.0]), np.zeros(3), config.Ts)
+    mpc.reset(state.p, state.v)
+    ref = np.tile(target, (config.N, 1))
+    r = config.protection_radius
+    r_min, r_max = np.asarray(config.r_min), np.asarray(config.r_max)
+    for k in range(round(13.0 / config.Ts)):
+        t = k * config.Ts
+        out = mpc.step(t, state.p, state.v, ref)
+        assert not out.stats.recovery, (k, out.stats)
+        rest = out.committed.positions[-1]
+        t_rest = (out.committed.period + len(out.committed.positions) - 1) * config.Ts
+        _, lowers, uppers = box.sweep(t_rest, r_min - r, r_max + r, 0.05)
+        assert not np.any(np.all((rest > lowers - r) & (rest < uppers + r), axis=1)), k
+        for s in np.linspace(0.0, config.Ts, 5):  # the path within the period vs the box then
+            p = state.p + state.v * s + 0.5 * out.u * s**2
+            lo, hi = box.at(t + s)
+            assert not np.all((p > lo - r) & (p < hi + r)), (k, s, p)
+        state.advance(out.u)
+    assert np.linalg.norm(state.p - target) <= 0.05
