@@ -74,12 +74,30 @@ def test_every_generated_scenario_loads_and_matches_its_labels() -> None:
         assert scenario.comms.loss_probability == labels["loss_probability"] <= 0.5
         assert scenario.comms.delay_periods == labels["delay_periods"] <= 3
         assert scenario.duration == ranges.duration
-        assert scenario.mpc.N == 30
+        assert scenario.mpc.N == 70
+        assert_starts_off_moving_paths(scenario)
         kinds.add(labels["reference_kind"])
         moving += labels["n_moving_boxes"]
         ground += labels["ground_start"]
     assert kinds == set(REFERENCE_KINDS)
     assert moving > 0 and ground > 0
+
+
+def assert_starts_off_moving_paths(scenario: Any) -> None:
+    """The premise of docs/safety.md for moving boxes: no start within the protection radius
+    of anywhere a moving box goes inside the arena, checked on a dense time grid."""
+    config = scenario.mpc
+    starts = np.asarray(scenario.initial_positions(), dtype=float)
+    for box in scenario.obstacles:
+        if not np.any(box.velocity):
+            continue
+        for t in np.arange(0.0, 60.0, 0.05):
+            lower, upper = box.at(t)
+            if np.any(lower > np.asarray(config.r_max)) or np.any(upper < np.asarray(config.r_min)):
+                break
+            r = config.protection_radius
+            inside = np.all((starts > lower - r) & (starts < upper + r), axis=1)
+            assert not inside.any(), (box.name, t, starts[inside])
 
 
 def test_generator_is_a_function_of_seed_and_index() -> None:

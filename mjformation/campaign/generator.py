@@ -30,6 +30,7 @@ from mjformation.campaign.references import Arena, Plan, plan_reference
 from mjformation.campaign.toml_text import dumps
 from mjformation.config import SCENARIO_DIR, Scenario, builtin_scenarios, load_scenario
 from mjformation.formation import Formation, Hover, Line, OffsetSwitch, Spiral, Waypoints
+from mjformation.obstacles import SWEEP_STEP, Box
 from mjformation.world import LANDING_HEIGHT
 
 HEADER_TAG = "campaign: "
@@ -132,7 +133,7 @@ def generate(campaign_seed: int, index: int, ranges: Ranges) -> Episode:
     formation = _formation(plan)
     vehicles, ground = _vehicles(rng["vehicles"], plan, formation, ranges, safety)
     start = _world_start(vehicles)
-    boxes = _obstacles(rng["obstacles"], ranges, formation, start, radius)
+    boxes = _obstacles(rng["obstacles"], ranges, formation, start, radius, mpc)
     disturbances, pushes = _disturbances(rng["disturbances"], ranges, n)
     loss = round(rng["comms"].uniform(*ranges.comms.loss), _DIGITS)
     delay = int(rng["comms"].integers(ranges.comms.delay[0], ranges.comms.delay[1] + 1))
@@ -311,16 +312,21 @@ def _obstacles(
     formation: Formation,
     start: NDArray[np.float64],
     radius: float,
+    mpc: dict[str, Any],
 ) -> list[dict[str, Any]]:
-    """Boxes on the targets' paths, clear of every start (first second) and every final target
-    (last ``hold_end`` s); each failed try shrinks the next one by 5 %, and a box that fails
-    50 times is left out (``n_boxes`` counts the boxes placed)."""
+    """Boxes on the targets' paths. A static box stays clear of every start and of every
+    target of the last ``hold_end`` s; a moving one keeps its whole path inside the
+    arena clear of every start and of the targets of the last ``hold_end`` s from then on (the
+    premise of the safety argument for moving boxes, docs/safety.md). Each failed try shrinks
+    the next one by 5 %, and a box that fails 50 times is left out (``n_boxes`` counts the
+    boxes placed)."""
     o, T, hold = ranges.obstacles, ranges.duration, ranges.reference.hold_end
     n = formation.n_vehicles
     times = np.arange(0.0, T + 1e-9, 0.05)
     targets = np.stack([formation.target(i, times) for i in range(n)])  # (n, K, 3)
     window = min(START_WINDOW, 0.2 * T)
-    early, late = times <= window, times >= T - hold
+    late = times >= T - hold
+    arena = (np.asarray(mpc["r_min"], float), np.asarray(mpc["r_max"], float))
     tau_range = (
         min(window + 0.5, 0.3 * T),
         max(min(window + 0.5, 0.3 * T), T - hold - min(0.5, 0.1 * T)),
@@ -337,22 +343,37 @@ def _obstacles(
             velocity = velocity if moving else np.zeros(3)
             lower = np.array(_r(anchor - half - velocity * tau))
             upper = np.array(_r(anchor + half - velocity * tau))
-            shift = velocity[None, :] * times[:, None]  # (K, 3)
-            if _hits(
-                start[:, None, :],
-                lower + shift[early],
-                upper + shift[early],
-                radius + o.clear_start,
+            if moving:
+                box = Box(f"box{k}", lower, upper, velocity)
+                margin = radius + o.clear_path
+                if _in_path(start, box, 0.0, arena, margin) or _in_path(
+                    targets[:, late].reshape(-1, 3), box, T - hold, arena, margin
+                ):
+                    continue
+            elif _hits(start[:, None, :], lower, upper, radius + o.clear_start) or _hits(
+                targets[:, late], lower, upper, radius + o.clear_end
             ):
                 continue
-            if _hits(
-                targets[:, late], lower + shift[late], upper + shift[late], radius + o.clear_end
-            ):
-                continue
-            box = {"name": f"box{k}", "lower": lower.tolist(), "upper": upper.tolist()}
-            boxes.append(box | ({"velocity": velocity.tolist()} if moving else {}))
+            table = {"name": f"box{k}", "lower": lower.tolist(), "upper": upper.tolist()}
+            boxes.append(table | ({"velocity": velocity.tolist()} if moving else {}))
             break
     return boxes
+
+
+def _in_path(
+    points: NDArray[np.float64],
+    box: Box,
+    t_from: float,
+    arena: tuple[NDArray[np.float64], NDArray[np.float64]],
+    margin: float,
+) -> bool:
+    """Any point (m, 3) within ``margin`` of where ``box`` goes inside the arena from
+    ``t_from`` (s) on."""
+    _, lowers, uppers = box.sweep(t_from, arena[0] - margin, arena[1] + margin, SWEEP_STEP)
+    inside = np.all(
+        (points[:, None, :] > lowers - margin) & (points[:, None, :] < uppers + margin), axis=-1
+    )
+    return bool(np.any(inside))
 
 
 def _hits(

@@ -65,6 +65,7 @@ class ObstacleRanges:
     scatter: float
     clear_start: float
     clear_end: float
+    clear_path: float
 
 
 @dataclass(frozen=True)
