@@ -17,7 +17,13 @@ from numpy.typing import ArrayLike, NDArray
 
 from mjformation.config import Scenario
 from mjformation.formation import StructureShift
-from mjformation.sim import Overrides
+from mjformation.overrides import (
+    AttitudeCommands,
+    FormationShift,
+    Overrides,
+    PositionTargets,
+    RotorThrusts,
+)
 from mjformation.world import World
 
 ControlMode = Literal["formation", "position", "thrust_attitude", "rotor"]
@@ -78,15 +84,16 @@ class ActionMap:
         """
         a = np.clip(self._checked(action), -1.0, 1.0)
         if self.mode == "formation":
-            return Overrides(shift=StructureShift(offset=tuple(a * self.max_shift)), forces=forces)
+            shift = StructureShift(offset=tuple(a * self.max_shift))
+            return Overrides(FormationShift(shift), forces)
         if self.mode == "position":
             centre = 0.5 * (self.arena_low + self.arena_high)
             half = 0.5 * (self.arena_high - self.arena_low)
-            return Overrides(position_targets=centre + a * half, forces=forces)
+            return Overrides(PositionTargets(centre + a * half), forces)
         fraction = 0.5 * (a + 1.0)
         if self.mode == "rotor":
             span = (self.rotor_high - self.rotor_low)[:, None]
-            return Overrides(rotor_thrusts=self.rotor_low[:, None] + fraction * span, forces=forces)
+            return Overrides(RotorThrusts(self.rotor_low[:, None] + fraction * span), forces)
         low, high = self.thrust_range
         commands = [
             (
@@ -95,7 +102,7 @@ class ActionMap:
             )
             for f, ai in zip(fraction, a, strict=True)
         ]
-        return Overrides(attitude_commands=commands, forces=forces)
+        return Overrides(AttitudeCommands(commands), forces)
 
     def _checked(self, action: ArrayLike) -> NDArray[np.float64]:
         array = np.asarray(action)

@@ -5,7 +5,7 @@ Registered by ``import mjformation`` as ``"mjformation/Formation-v0"``::
     env = gymnasium.make("mjformation/Formation-v0", scenario="paper", render_mode="rgb_array")
 
 One ``step`` is one control period ``Ts`` of :class:`~mjformation.sim.Simulation` (20 ms): the
-action is turned into that period's :class:`~mjformation.sim.Overrides`, the decentralized
+action is turned into that period's :class:`~mjformation.overrides.Overrides`, the decentralized
 MPCs (when the mode uses them), attitude loops and MuJoCo run, and the period's metrics give
 ``info``, the reward and the termination. Frames and units: world frame z-up, metres, seconds,
 newtons, radians; quaternions (w, x, y, z), body to world.
@@ -26,8 +26,9 @@ from numpy.typing import ArrayLike, NDArray
 from mjformation.actions import CONTROL_MODES, ActionMap, ControlMode
 from mjformation.config import Scenario, load_scenario
 from mjformation.divergence import DivergenceError
+from mjformation.period import PeriodReport
 from mjformation.render import FrameRenderer
-from mjformation.sim import PeriodReport, Simulation
+from mjformation.sim import Simulation
 
 CONTACT_PENALTY = 10.0
 """Reward lost per new contact event (a collision, or touching the floor after take-off)."""

@@ -60,6 +60,18 @@ def vehicle_progress(time: NDArray[np.float64], error: NDArray[np.float64]) -> V
     return VehicleProgress(reached, since, float(error[-1]), events, stalled)
 
 
+def period_progress(
+    time: NDArray[np.float64], error: NDArray[np.float64], steps_per_period: int
+) -> tuple[VehicleProgress, ...]:
+    """Liveness of every vehicle from the recorded tracking errors ``error`` (T, n) (m) at
+    times ``time`` (T,) (s), sampled every ``steps_per_period`` records from the first (the
+    start of every period when every physics step is recorded) and at the last record."""
+    idx = np.unique(np.append(np.arange(0, time.size, steps_per_period), time.size - 1))
+    if time.size == 0:
+        idx = np.zeros(0, dtype=np.int64)
+    return tuple(vehicle_progress(time[idx], error[idx][:, i]) for i in range(error.shape[1]))
+
+
 def _stalls(time: NDArray[np.float64], error: NDArray[np.float64]) -> tuple[int, float]:
     """(events, total seconds) of stalls in one error trace."""
     events, stalled, start = 0, 0.0, 0

@@ -32,8 +32,7 @@ from __future__ import annotations
 import logging
 import sys
 import time
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from collections.abc import Callable
 from typing import Any
 
 import mujoco
@@ -43,23 +42,30 @@ from tqdm import tqdm
 
 from mjformation.config import Scenario
 from mjformation.divergence import DivergenceError
-from mjformation.formation import Formation, StructureShift
+from mjformation.formation import Formation
 from mjformation.metrics import (
     DEFAULT_DISTMAX,
     ClearanceMeter,
-    Clearances,
     ContactEvent,
     ContactMonitor,
     quaternion_tilt_deg,
-    rms,
     thrust_tilt_deg,
 )
 from mjformation.mpc import CommitSchedule, MPCController, MPCStep
 from mjformation.outcome import assess
-from mjformation.progress import VehicleProgress, vehicle_progress
+from mjformation.overrides import (
+    AttitudeCommands,
+    Command,
+    FormationShift,
+    Overrides,
+    PositionTargets,
+    RotorThrusts,
+    validated,
+)
+from mjformation.period import PeriodMeasures, PeriodReport
 from mjformation.rules import RuleMeter, mutual_pairs
 from mjformation.simlog import Recorder, SimLog
-from mjformation.summary import ContactRecord, PlanningTally, RunSummary
+from mjformation.summary import PlanningTally, RunSummary, summarize
 from mjformation.vehicle.attitude import thrust_and_attitude
 from mjformation.vehicle.inner_loop import InnerLoop
 from mjformation.world import World, build_world
@@ -68,87 +74,6 @@ logger = logging.getLogger(__name__)
 
 PROGRESS_MIN_DURATION = 2.0
 """Runs longer than this (simulated s) show a progress bar by default (when stderr is a TTY)."""
-
-
-class OverrideError(ValueError):
-    """Bad :class:`Overrides`: wrong shape, non-finite values or conflicting fields."""
-
-
-@dataclass(frozen=True)
-class Overrides:
-    """Commands that replace parts of the loop for one control period (the Gym env's hooks).
-
-    At most one of ``position_targets``, ``attitude_commands`` and ``rotor_thrusts`` may be
-    set; ``shift`` may only be combined with none of them (it acts on the formation reference).
-    ``forces`` combines with anything. Fields left None keep the scenario's behaviour.
-
-    Attributes:
-        shift: rigid displacement of the virtual structure for this period (replaces the
-            formation's shift): each MPC tracks ``r_d + rho_i + shift(t)`` and the logged
-            targets move with it. An env accumulates its actions into one shift and passes it
-            every period.
-        position_targets: (n, 3) world-frame CoM position targets (m); each MPC tracks its
-            target held constant over the horizon, with the usual avoidance constraints.
-        attitude_commands: n pairs ``(F, R_des)``: total thrust (N) and desired body-to-world
-            rotation (3, 3), flown by the attitude loops. The MPCs do
-            not run and send nothing this period.
-        rotor_thrusts: (n, 4) rotor thrusts (N, rotor order 0..3), held for every physics
-            step of the period (clamped by MuJoCo to the actuators' range). Neither the MPCs
-            nor the attitude loops run.
-        forces: (n, 3) extra world-frame external force on each CoM (N) during this period,
-            added to the scenario's disturbances (e.g. a scripted gust).
-    """
-
-    shift: StructureShift | None = None
-    position_targets: ArrayLike | None = None
-    attitude_commands: Sequence[tuple[float, ArrayLike]] | None = None
-    rotor_thrusts: ArrayLike | None = None
-    forces: ArrayLike | None = None
-
-
-@dataclass(frozen=True)
-class PeriodReport:
-    """What one control period did (returned by :meth:`Simulation.step`).
-
-    Attributes:
-        t_start: time at the start of the period (s).
-        t_end: time at its end (s).
-        mpc: each vehicle's MPC output, or None where no MPC ran (attitude/rotor overrides).
-        commanded_thrust: (n,) commanded thrust magnitude ``|f|`` (N).
-        commanded_tilt_deg: (n,) inclination of the commanded thrust (deg); nan under rotor
-            overrides.
-        clearance_obstacle: (n,) smallest vehicle-obstacle clearance over the period (m).
-        clearance_vehicles: (P,) smallest clearance of each vehicle pair over the period (m),
-            pairs in :attr:`Simulation.pairs` order.
-        new_contacts: contact events that started in this period.
-    """
-
-    t_start: float
-    t_end: float
-    mpc: tuple[MPCStep | None, ...]
-    commanded_thrust: NDArray[np.float64]
-    commanded_tilt_deg: NDArray[np.float64]
-    clearance_obstacle: NDArray[np.float64]
-    clearance_vehicles: NDArray[np.float64]
-    new_contacts: int
-
-
-@dataclass
-class _PeriodMeasures:
-    """Running minima over one period's physics steps, and its new contacts."""
-
-    obstacle: NDArray[np.float64]
-    vehicles: NDArray[np.float64]
-    new_contacts: int = 0
-
-    @classmethod
-    def start(cls, n: int, pairs: int) -> _PeriodMeasures:
-        return cls(np.full(n, np.inf), np.full(pairs, np.inf))
-
-    def add(self, clear: Clearances, new_contacts: int) -> None:
-        np.minimum(self.obstacle, clear.obstacle, out=self.obstacle)
-        np.minimum(self.vehicles, clear.vehicles, out=self.vehicles)
-        self.new_contacts += new_contacts
 
 
 class Simulation:
@@ -173,6 +98,10 @@ class Simulation:
         predictions: each vehicle's latest predicted CoM trajectory (N+1, 3), m (for video).
         contact_events: every contact event so far.
         planning: running statistics of every vehicle's planning.
+        left_arena: (n,) whether each vehicle's CoM has left the arena grown by the
+            protection radius.
+        realized_thrust_range: (n,) smallest and (n,) largest realized total rotor thrust
+            over every physics step so far (N).
     """
 
     def __init__(
@@ -256,8 +185,8 @@ class Simulation:
             np.minimum(cfg.r_min, start.min(axis=0)) - grow,
             np.asarray(cfg.r_max) + grow,
         )
-        self._left_arena = np.zeros(self.n, dtype=bool)
-        self._realized_range = (np.full(self.n, np.inf), np.full(self.n, -np.inf))
+        self.left_arena = np.zeros(self.n, dtype=bool)
+        self.realized_thrust_range = (np.full(self.n, np.inf), np.full(self.n, -np.inf))
         self.wall_time_s = 0.0
         self.recorder = Recorder(
             self.n, list(self.pairs), self.clearance_meter.distmax, self.log_every
@@ -288,26 +217,30 @@ class Simulation:
         every step), record.
 
         Args:
-            overrides: optional replacement commands for this period (see :class:`Overrides`).
+            overrides: optional replacement commands for this period (see
+                :class:`~mjformation.overrides.Overrides`).
 
         Raises:
-            OverrideError: malformed or conflicting overrides.
+            OverrideError: malformed overrides (nothing is simulated).
             DivergenceError: the physics diverged (issue 11); :attr:`divergence` says how.
         """
         wall_start = time.perf_counter()
-        o = self._validated(overrides if overrides is not None else Overrides())
+        o = validated(overrides if overrides is not None else Overrides(), self.n)
+        command = o.command
         t = self.k * self.scenario.control_period
         step_times = (
             t + np.arange(self.world.steps_per_period, dtype=float) * self.world.physics_step
         )
-        formation = self.formation if o.shift is None else self.formation.with_shift(o.shift)
+        formation = self.formation
+        if isinstance(command, FormationShift):
+            formation = formation.with_shift(command.shift)
         self.recorder.period_start(self.world.data.qpos[self._pos_idx])
-        mpc_steps, commands, thrust_vectors = self._plan(t, formation, o)
-        targets = self._targets(formation, o, step_times)
+        mpc_steps, commands, thrust_vectors = self._plan(t, formation, command)
+        targets = self._targets(formation, command, step_times)
         period = self._substeps(step_times, commands, o, targets)
         thrust = np.linalg.norm(thrust_vectors, axis=1)
         tilt = np.array([thrust_tilt_deg(f) for f in thrust_vectors])
-        if o.rotor_thrusts is not None:
+        if isinstance(command, RotorThrusts):
             tilt[:] = np.nan
         self.recorder.period(t, thrust_vectors, thrust, tilt)
         self.k += 1
@@ -324,15 +257,15 @@ class Simulation:
         )
 
     def _targets(
-        self, formation: Formation, o: Overrides, step_times: NDArray[np.float64]
+        self, formation: Formation, command: Command | None, step_times: NDArray[np.float64]
     ) -> NDArray[np.float64]:
         """(n, steps, 3) logged targets at the period's physics steps (m)."""
-        if o.position_targets is None:
+        if not isinstance(command, PositionTargets):
             return np.stack([formation.target(i, step_times) for i in range(self.n)])
-        return np.repeat(np.asarray(o.position_targets)[:, None, :], step_times.size, axis=1)
+        return np.repeat(np.asarray(command.targets)[:, None, :], step_times.size, axis=1)
 
     def _plan(
-        self, t: float, formation: Formation, o: Overrides
+        self, t: float, formation: Formation, command: Command | None
     ) -> tuple[list[MPCStep | None], list[tuple[float, NDArray[np.float64]]], NDArray[np.float64]]:
         """Plan phase: each vehicle's MPC output (None where overridden), its attitude-loop
         command ``(F, R_des)`` and its commanded thrust vector (n, 3) (N, world)."""
@@ -340,16 +273,17 @@ class Simulation:
         mpc_steps: list[MPCStep | None] = [None] * n
         commands: list[tuple[float, NDArray[np.float64]]] = []
         thrust_vectors = np.zeros((n, 3))
-        if o.rotor_thrusts is not None:
-            rotor = np.asarray(o.rotor_thrusts)
+        if isinstance(command, RotorThrusts):
+            rotor = np.asarray(command.thrusts)
             for i in range(n):
                 thrust_vectors[i] = rotor[i].sum() * world.rotation(i)[:, 2]
-        elif o.attitude_commands is not None:
-            commands = [(float(f), np.asarray(r)) for f, r in o.attitude_commands]
+        elif isinstance(command, AttitudeCommands):
+            commands = [(float(f), np.asarray(r)) for f, r in command.commands]
             for i, (magnitude, r_des) in enumerate(commands):
                 thrust_vectors[i] = magnitude * r_des[:, 2]
         else:
-            mpc_steps = list(self._solve_all(t, formation, o.position_targets))
+            goals = command.targets if isinstance(command, PositionTargets) else None
+            mpc_steps = list(self._solve_all(t, formation, goals))
             for i, s in enumerate(mpc_steps):
                 assert s is not None
                 cfg = self.configs[i]
@@ -363,17 +297,17 @@ class Simulation:
         commands: list[tuple[float, NDArray[np.float64]]],
         o: Overrides,
         targets: NDArray[np.float64],
-    ) -> _PeriodMeasures:
+    ) -> PeriodMeasures:
         """Substep phase: for every physics step, disturbances, attitude loops (or rotor
         overrides), physics, then the measurements of the step, recorded."""
         world, n = self.world, self.n
         data, model = world.data, world.model
-        rotor = None if o.rotor_thrusts is None else np.asarray(o.rotor_thrusts)
+        rotor = np.asarray(o.command.thrusts) if isinstance(o.command, RotorThrusts) else None
         extra = np.zeros((n, 3)) if o.forces is None else np.asarray(o.forces)
         thrust_cmd = np.array([f for f, _ in commands])
         r_des = np.array([r for _, r in commands])
         wrench = np.zeros((n, 6))  # external force (N) and torque (N m) on each CoM, world frame
-        measures = _PeriodMeasures.start(n, len(self.pairs))
+        measures = PeriodMeasures.start(n, len(self.pairs))
         realized = np.zeros((n, 3))
         for s_idx, state_time in enumerate(step_times.tolist()):
             push = self.disturbances.forces(state_time) + extra
@@ -388,7 +322,7 @@ class Simulation:
             velocity = data.qvel[self._vel_idx]
             quaternion = data.qpos[self._quat_idx]
             self.rules.update(state_time, position)
-            self._left_arena |= np.any(
+            self.left_arena |= np.any(
                 (position < self._arena[0]) | (position > self._arena[1]), axis=1
             )
             mujoco.mj_step(model, data)
@@ -397,13 +331,7 @@ class Simulation:
             if cause is not None:
                 self.divergence = f"t = {state_time:.3f} s: {cause}"
                 raise DivergenceError(self.divergence)
-            # Thrust of this step: the rotor forces along the body z axis, both of the state
-            # the step started from (what each vehicle's own sensors see).
-            body_z = data.xmat[self._body_idx][:, 2::3]
-            total = data.actuator_force[self._rotor_idx].sum(axis=1)
-            realized += total[:, None] * body_z
-            np.minimum(self._realized_range[0], total, out=self._realized_range[0])
-            np.maximum(self._realized_range[1], total, out=self._realized_range[1])
+            realized += self._step_thrust()
             clear = self.clearance_meter.measure()
             measures.add(clear, self.contacts.update(state_time))
             self.recorder.state(
@@ -419,44 +347,17 @@ class Simulation:
         self._realized_thrust = realized / step_times.size
         return measures
 
-    def _validated(self, o: Overrides) -> Overrides:
-        """``o`` with every array checked and converted (nothing is simulated on error)."""
-        given = [
-            name
-            for name in ("position_targets", "attitude_commands", "rotor_thrusts")
-            if getattr(o, name) is not None
-        ]
-        if len(given) > 1 or (given and o.shift is not None):
-            names = given + (["shift"] if o.shift is not None else [])
-            raise OverrideError(
-                f"overrides {names} conflict: set at most one of position_targets, "
-                "attitude_commands, rotor_thrusts, or shift alone"
-            )
-        n = self.n
-        return Overrides(
-            shift=o.shift,
-            position_targets=None
-            if o.position_targets is None
-            else _checked(o.position_targets, (n, 3), "position_targets"),
-            attitude_commands=None
-            if o.attitude_commands is None
-            else self._attitude_commands(o.attitude_commands),
-            rotor_thrusts=None
-            if o.rotor_thrusts is None
-            else _checked(o.rotor_thrusts, (n, 4), "rotor_thrusts"),
-            forces=None if o.forces is None else _checked(o.forces, (n, 3), "forces"),
-        )
-
-    def _measured(self, i: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Vehicle ``i``'s CoM position (m) and velocity (m/s) as its sensors report them:
-        the true ones plus white Gaussian noise (``[sensors]``; drawn only when set)."""
-        position, velocity = self.world.position(i), self.world.velocity(i)
-        noise = self.scenario.sensors
-        if noise.position_noise > 0.0:
-            position = position + self._sensor_rng.normal(0.0, noise.position_noise, 3)
-        if noise.velocity_noise > 0.0:
-            velocity = velocity + self._sensor_rng.normal(0.0, noise.velocity_noise, 3)
-        return position, velocity
+    def _step_thrust(self) -> NDArray[np.float64]:
+        """(n, 3) realized thrust of the physics step just taken (N, world): the rotor forces
+        along the body z axis, both of the state the step started from (what each vehicle's
+        own sensors see); widens :attr:`realized_thrust_range`."""
+        data = self.world.data
+        body_z = data.xmat[self._body_idx][:, 2::3]
+        total = data.actuator_force[self._rotor_idx].sum(axis=1)
+        low, high = self.realized_thrust_range
+        np.minimum(low, total, out=low)
+        np.maximum(high, total, out=high)
+        return np.asarray(total[:, None] * body_z)
 
     def _solve_all(self, t: float, formation: Formation, goals: ArrayLike | None) -> list[MPCStep]:
         """Every vehicle's MPC at time ``t``, then every vehicle's broadcast.
@@ -476,7 +377,8 @@ class Simulation:
             else:
                 reference = np.tile(np.asarray(goals)[i], (cfg.N, 1))
             realized = None if self._realized_thrust is None else self._realized_thrust[i]
-            position, velocity = self._measured(i)
+            true_state = self.world.position(i), self.world.velocity(i)
+            position, velocity = self.scenario.sensors.measure(self._sensor_rng, *true_state)
             s = controller.step(t, position, velocity, reference, inbox[i], realized)
             steps.append(s)
             self.planning.add(s.stats)
@@ -484,24 +386,6 @@ class Simulation:
             self.predictions[i] = s.predicted
             self.bus.send(self.controllers[i].broadcast(t))
         return steps
-
-    def _attitude_commands(
-        self, commands: Sequence[tuple[float, ArrayLike]]
-    ) -> list[tuple[float, NDArray[np.float64]]]:
-        if len(commands) != self.n:
-            raise OverrideError(
-                f"attitude_commands needs one (F, R_des) per vehicle ({self.n}), "
-                f"got {len(commands)}"
-            )
-        out = []
-        for i, (force, r_des) in enumerate(commands):
-            rot = _checked(r_des, (3, 3), f"attitude_commands[{i}] R_des")
-            if not np.isfinite(force) or force < 0.0:
-                raise OverrideError(
-                    f"attitude_commands[{i}] F must be a finite thrust >= 0 N, got {force}"
-                )
-            out.append((float(force), rot))
-        return out
 
     # ------------------------------------------------------------------ runs
 
@@ -548,85 +432,11 @@ class Simulation:
         return self.recorder.log()
 
     def record(self) -> RunSummary:
-        """The run's typed summary (see :class:`~mjformation.summary.RunSummary`).
-
-        Errors are RMS over vehicles and recorded states from ``settle_s`` on:
-        ``tracking_rms_error_m`` of ``|r_i - target_i|``, ``formation_rms_error_m`` of the
-        shape error (:meth:`SimLog.formation_error`). ``real_time_factor`` is simulated seconds
-        per wall second of :meth:`step` (frame callbacks, i.e. rendering, excluded).
-        """
-        log = self.log
-        settled = log.time >= self.scenario.settle_s
-        duration = self.k * self.scenario.control_period
-        cfg = self.configs[0]
-        return RunSummary(
-            scenario=self.scenario.name,
-            seed=self.seed,
-            duration_s=duration,
-            control_steps=self.k,
-            n_vehicles=self.n,
-            physics_step_s=self.world.physics_step,
-            contacts=self.contacts.count,
-            contact_events=tuple(
-                ContactRecord(e.time, e.vehicle, e.other) for e in self.contacts.events
-            ),
-            min_clearance_obstacle_m=_min(self.recorder.extrema.clearance_obstacle),
-            min_clearance_vehicles_m=_min(self.recorder.extrema.clearance_vehicles),
-            clearance_cap_m=self.clearance_meter.distmax,
-            rules=self.rules.margins(),
-            left_arena=tuple(int(i) for i in np.flatnonzero(self._left_arena)),
-            max_tilt_deg=_max(self.recorder.extrema.tilt_deg),
-            max_commanded_tilt_deg=_max(log.commanded_tilt_deg),
-            tilt_limit_deg=cfg.tilt_max_deg,
-            thrust_command_min_n=_min(log.commanded_thrust),
-            thrust_command_max_n=_max(log.commanded_thrust),
-            realized_thrust_min_n=_min(self._realized_range[0]),
-            realized_thrust_max_n=_max(self._realized_range[1]),
-            formation_rms_error_m=_finite(rms(log.formation_error()[settled])),
-            tracking_rms_error_m=_finite(rms(log.tracking_error()[settled])),
-            settle_s=self.scenario.settle_s,
-            vehicles=self._progress(log),
-            planning=self.planning.stats(cfg.budget),
-            messages_sent=self.bus.sent,
-            messages_lost=self.bus.lost,
-            wall_time_s=self.wall_time_s,
-            real_time_factor=duration / self.wall_time_s if self.wall_time_s > 0 else None,
-        )
+        """The run's typed summary (see :func:`~mjformation.summary.summarize`)."""
+        return summarize(self)
 
     def summary(self) -> dict[str, Any]:
         """:meth:`record` in its JSON form, plus (issue 11) ``divergence`` (None, or when and
         why the physics diverged), ``status`` and ``status_reasons`` (see ``outcome``)."""
         summary = self.record().as_dict() | {"divergence": self.divergence}
         return summary | assess(summary).to_json()
-
-    def _progress(self, log: SimLog) -> tuple[VehicleProgress, ...]:
-        """Liveness per vehicle from the tracking error at the start of every period (and at
-        the last recorded state)."""
-        spp = self.world.steps_per_period
-        idx = np.unique(np.append(np.arange(0, log.time.size, spp), log.time.size - 1))
-        if log.time.size == 0:
-            idx = np.zeros(0, dtype=np.int64)
-        error = log.tracking_error()[idx]
-        return tuple(vehicle_progress(log.time[idx], error[:, i]) for i in range(self.n))
-
-
-def _checked(value: ArrayLike, shape: tuple[int, ...], name: str) -> NDArray[np.float64]:
-    array = np.asarray(value, dtype=float)
-    if array.shape != shape or not np.all(np.isfinite(array)):
-        raise OverrideError(f"{name} must be finite with shape {shape}, got shape {array.shape}")
-    return array
-
-
-def _finite(value: float) -> float | None:
-    """``value``, or None (JSON null) when it is nan (e.g. no state after ``settle_s``)."""
-    return value if np.isfinite(value) else None
-
-
-def _min(values: NDArray[np.float64]) -> float | None:
-    finite = values[np.isfinite(values)]
-    return float(finite.min()) if finite.size else None
-
-
-def _max(values: NDArray[np.float64]) -> float | None:
-    finite = values[np.isfinite(values)]
-    return float(finite.max()) if finite.size else None

@@ -1,9 +1,9 @@
 """A run's summary as typed records with a versioned JSON form.
 
-:class:`RunSummary` is what :meth:`mjformation.sim.Simulation.record` returns, what the CLI
-prints and writes (``as_dict()``, JSON-serializable, ``schema_version`` first), and what a
-campaign row is built from. Units are in the field names (``_m``, ``_s``, ``_deg``, ``_n``,
-``_ms``).
+:class:`RunSummary` is what :meth:`mjformation.sim.Simulation.record` returns (built by
+:func:`summarize`), what the CLI prints and writes (``as_dict()``, JSON-serializable,
+``schema_version`` first), and what a campaign row is built from. Units are in the field
+names (``_m``, ``_s``, ``_deg``, ``_n``, ``_ms``).
 """
 
 from __future__ import annotations
@@ -11,14 +11,18 @@ from __future__ import annotations
 import dataclasses
 from collections import Counter
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from mjformation.metrics import rms
 from mjformation.mpc import SolveStats
-from mjformation.progress import VehicleProgress
+from mjformation.progress import VehicleProgress, period_progress
 from mjformation.rules import RuleMargins
+
+if TYPE_CHECKING:
+    from mjformation.sim import Simulation
 
 SCHEMA_VERSION = 2
 """Version of :meth:`RunSummary.as_dict`'s layout; bumped on every incompatible change."""
@@ -207,3 +211,66 @@ class RunSummary:
         body["recovery_periods"] = self.planning.recovery_periods
         body["compute_ms"] = body["planning"]["compute_ms"]
         return {"schema_version": SCHEMA_VERSION, **body}
+
+
+def summarize(sim: Simulation) -> RunSummary:
+    """The summary of ``sim``'s run so far.
+
+    Errors are RMS over vehicles and recorded states from ``settle_s`` on:
+    ``tracking_rms_error_m`` of ``|r_i - target_i|``, ``formation_rms_error_m`` of the
+    shape error (:meth:`~mjformation.simlog.SimLog.formation_error`). ``real_time_factor`` is
+    simulated seconds per wall second of :meth:`~mjformation.sim.Simulation.step` (frame
+    callbacks, i.e. rendering, excluded).
+    """
+    log = sim.log
+    settled = log.time >= sim.scenario.settle_s
+    duration = sim.k * sim.scenario.control_period
+    cfg = sim.configs[0]
+    return RunSummary(
+        scenario=sim.scenario.name,
+        seed=sim.seed,
+        duration_s=duration,
+        control_steps=sim.k,
+        n_vehicles=sim.n,
+        physics_step_s=sim.world.physics_step,
+        contacts=sim.contacts.count,
+        contact_events=tuple(
+            ContactRecord(e.time, e.vehicle, e.other) for e in sim.contacts.events
+        ),
+        min_clearance_obstacle_m=_min(sim.recorder.extrema.clearance_obstacle),
+        min_clearance_vehicles_m=_min(sim.recorder.extrema.clearance_vehicles),
+        clearance_cap_m=sim.clearance_meter.distmax,
+        rules=sim.rules.margins(),
+        left_arena=tuple(int(i) for i in np.flatnonzero(sim.left_arena)),
+        max_tilt_deg=_max(sim.recorder.extrema.tilt_deg),
+        max_commanded_tilt_deg=_max(log.commanded_tilt_deg),
+        tilt_limit_deg=cfg.tilt_max_deg,
+        thrust_command_min_n=_min(log.commanded_thrust),
+        thrust_command_max_n=_max(log.commanded_thrust),
+        realized_thrust_min_n=_min(sim.realized_thrust_range[0]),
+        realized_thrust_max_n=_max(sim.realized_thrust_range[1]),
+        formation_rms_error_m=_finite(rms(log.formation_error()[settled])),
+        tracking_rms_error_m=_finite(rms(log.tracking_error()[settled])),
+        settle_s=sim.scenario.settle_s,
+        vehicles=period_progress(log.time, log.tracking_error(), sim.world.steps_per_period),
+        planning=sim.planning.stats(cfg.budget),
+        messages_sent=sim.bus.sent,
+        messages_lost=sim.bus.lost,
+        wall_time_s=sim.wall_time_s,
+        real_time_factor=duration / sim.wall_time_s if sim.wall_time_s > 0 else None,
+    )
+
+
+def _finite(value: float) -> float | None:
+    """``value``, or None (JSON null) when it is nan (e.g. no state after ``settle_s``)."""
+    return value if np.isfinite(value) else None
+
+
+def _min(values: NDArray[np.float64]) -> float | None:
+    finite = values[np.isfinite(values)]
+    return float(finite.min()) if finite.size else None
+
+
+def _max(values: NDArray[np.float64]) -> float | None:
+    finite = values[np.isfinite(values)]
+    return float(finite.max()) if finite.size else None

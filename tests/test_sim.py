@@ -10,8 +10,17 @@ import pytest
 
 from mjformation import plots
 from mjformation.config import Scenario, StepForce, load_scenario
+from mjformation.formation import StructureShift
+from mjformation.overrides import (
+    AttitudeCommands,
+    FormationShift,
+    OverrideError,
+    Overrides,
+    PositionTargets,
+    RotorThrusts,
+)
 from mjformation.scenario.settings import RotorFault, SensorSettings
-from mjformation.sim import OverrideError, Overrides, Simulation
+from mjformation.sim import Simulation
 from mjformation.world import LANDING_HEIGHT
 
 AIRBORNE = ((0.5, 0.5, 4.0), (-0.5, -0.5, 4.0), (1.5, 1.5, 4.5))
@@ -36,7 +45,7 @@ def _hover_rotors(sim: Simulation) -> np.ndarray:
 def test_rotor_hover_holds_and_a_step_force_accelerates_by_f_over_m(sim: Simulation) -> None:
     sim.reset()
     start = sim.world.data.qpos[sim._pos_idx].copy()
-    hover = Overrides(rotor_thrusts=_hover_rotors(sim))
+    hover = Overrides(RotorThrusts(_hover_rotors(sim)))
     for _ in range(50):  # 1 s
         report = sim.step(hover)
     assert report.t_end == pytest.approx(1.0)
@@ -60,7 +69,7 @@ def test_attitude_command_gives_the_commanded_vertical_acceleration(sim: Simulat
     accel = 1.0  # m/s^2 upwards, upright
     commands = [(sim.world.mass(i) * (sim.world.gravity + accel), np.eye(3)) for i in range(3)]
     for _ in range(25):  # 0.5 s
-        sim.step(Overrides(attitude_commands=commands))
+        sim.step(Overrides(AttitudeCommands(commands)))
     log = sim.log
     climb = log.position[:, 0, 2] - log.position[0, 0, 2]
     np.testing.assert_allclose(climb, 0.5 * accel * log.time**2, atol=1e-6)
@@ -72,7 +81,7 @@ def test_attitude_command_gives_the_commanded_vertical_acceleration(sim: Simulat
 def test_log_is_one_row_per_physics_step(sim: Simulation) -> None:
     sim.reset()
     for _ in range(3):
-        sim.step(Overrides(rotor_thrusts=_hover_rotors(sim)))
+        sim.step(Overrides(RotorThrusts(_hover_rotors(sim))))
     log = sim.log
     spp = sim.world.steps_per_period
     assert log.position.shape == (3 * spp, 3, 3)
@@ -88,7 +97,7 @@ def test_log_is_one_row_per_physics_step(sim: Simulation) -> None:
 
 def test_free_fall_lands_on_the_floor_and_the_box_when_physics_says() -> None:
     sim = Simulation(_airborne())
-    off = Overrides(rotor_thrusts=np.zeros((3, 4)))
+    off = Overrides(RotorThrusts(np.zeros((3, 4))))
     for _ in range(50):  # 1 s with the rotors off
         sim.step(off)
     log = sim.log
@@ -109,12 +118,17 @@ def test_free_fall_lands_on_the_floor_and_the_box_when_physics_says() -> None:
 
 def test_overrides_are_checked(sim: Simulation) -> None:
     sim.reset()
-    with pytest.raises(OverrideError, match="conflict"):
-        sim.step(Overrides(position_targets=np.zeros((3, 3)), rotor_thrusts=np.zeros((3, 4))))
+    # One command per period by construction; anything else is refused by name.
+    with pytest.raises(OverrideError, match="command must be one of FormationShift"):
+        sim.step(Overrides(np.zeros((3, 4))))  # type: ignore[arg-type]
+    with pytest.raises(OverrideError, match="position_targets"):
+        sim.step(Overrides(PositionTargets(np.full((3, 3), np.nan))))
     with pytest.raises(OverrideError, match="rotor_thrusts"):
-        sim.step(Overrides(rotor_thrusts=np.zeros((2, 4))))
+        sim.step(Overrides(RotorThrusts(np.zeros((2, 4)))))
     with pytest.raises(OverrideError, match="F must be"):
-        sim.step(Overrides(attitude_commands=[(-1.0, np.eye(3))] * 3))
+        sim.step(Overrides(AttitudeCommands([(-1.0, np.eye(3))] * 3)))
+    with pytest.raises(OverrideError, match="forces"):
+        sim.step(Overrides(FormationShift(StructureShift()), forces=np.zeros((3, 2))))
     assert sim.k == 0  # nothing was simulated
 
 
@@ -122,7 +136,7 @@ def test_figures_draw_the_log_and_the_limits(sim: Simulation, tmp_path: Path) ->
     sim.reset()
     commands = [(sim.world.mass(i) * 11.0, np.eye(3)) for i in range(3)]
     for _ in range(5):
-        sim.step(Overrides(attitude_commands=commands))
+        sim.step(Overrides(AttitudeCommands(commands)))
     log = sim.log
     limits = plots.Limits(tilt_max_deg=30.0, thrust_min=2.0, thrust_max=20.0)
     fig = plots.thrust(log, limits)

@@ -9,6 +9,9 @@ import math
 from dataclasses import dataclass
 from typing import Literal
 
+import numpy as np
+from numpy.typing import NDArray
+
 from mjformation.errors import FieldError
 from mjformation.formation import OffsetSwitch, Vec3
 from mjformation.scenario import limits
@@ -149,6 +152,17 @@ class SensorSettings:
             value = getattr(self, key)
             if not (math.isfinite(value) and 0.0 <= value <= most):
                 raise FieldError(key, f"got {value}", f"a number in [0, {most}] ({reason})")
+
+    def measure(
+        self, rng: np.random.Generator, position: NDArray[np.float64], velocity: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """A CoM ``position`` (3,) (m) and ``velocity`` (3,) (m/s) as the sensors report them:
+        plus white Gaussian noise drawn from ``rng`` (position first; drawn only when set)."""
+        if self.position_noise > 0.0:
+            position = position + rng.normal(0.0, self.position_noise, 3)
+        if self.velocity_noise > 0.0:
+            velocity = velocity + rng.normal(0.0, self.velocity_noise, 3)
+        return position, velocity
 
 
 @dataclass(frozen=True)
