@@ -143,6 +143,14 @@ class MPCConfig:
     def __post_init__(self) -> None:
         for name in ("r_min", "r_max", "safety_distance"):
             object.__setattr__(self, name, _vec3(name, getattr(self, name)))
+        self._check_numbers()
+        self._check_horizons()
+        self._check_thrust()
+        self._check_geometry()
+        self._check_optional()
+
+    def _check_numbers(self) -> None:
+        """Positive and non-negative reals, integers with their lower bounds."""
         positive = ("Ts", "eta", "mass", "g", "thrust_min", "thrust_max", "max_speed", "gap_tol")
         for name in positive:
             value = getattr(self, name)
@@ -155,6 +163,9 @@ class MPCConfig:
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < low:
                 raise MPCConfigError(f"MPCConfig.{name} must be an integer >= {low}, got {value!r}")
+
+    def _check_horizons(self) -> None:
+        """Control horizon within the prediction horizon, the late move, the node budget."""
         if self.M > self.N:
             raise MPCConfigError(f"MPCConfig.M = {self.M} must not exceed N = {self.N}")
         if self.brake_periods is not None and not 1 <= self.brake_periods <= self.N - self.M:
@@ -166,6 +177,9 @@ class MPCConfig:
             raise MPCConfigError(
                 f"MPCConfig.node_limit must be an integer >= 1, got {self.node_limit!r}"
             )
+
+    def _check_thrust(self) -> None:
+        """Tilt limit, a thrust range the tilted pyramid can use, and hover inside it."""
         if not 0.0 < self.tilt_max_deg < 90.0:
             raise MPCConfigError(
                 f"MPCConfig.tilt_max_deg must lie in (0, 90) deg, got {self.tilt_max_deg!r}"
@@ -182,6 +196,9 @@ class MPCConfig:
                 f"MPCConfig.mass: hover thrust m g = {hover:.4g} N must lie strictly between "
                 f"thrust_min = {self.thrust_min} N and thrust_max = {self.thrust_max} N"
             )
+
+    def _check_geometry(self) -> None:
+        """Radii, tubes and time constants >= 0; the arena; the separation against the radius."""
         for name, unit in (
             ("protection_radius", "m"),
             ("tube_radius", "m"),
@@ -208,6 +225,9 @@ class MPCConfig:
                 f"MPCConfig.safety_distance {self.safety_distance} must be >= 2 "
                 f"protection_radius = {2.0 * self.protection_radius} m on every axis"
             )
+
+    def _check_optional(self) -> None:
+        """The settings that None switches off: a bound when given."""
         if self.disturbance_max is not None and not (
             math.isfinite(self.disturbance_max) and self.disturbance_max >= 0
         ):
@@ -215,22 +235,17 @@ class MPCConfig:
                 f"MPCConfig.disturbance_max must be a finite number >= 0 (m/s^2) or None, "
                 f"got {self.disturbance_max!r}"
             )
-        if self.detection_radius is not None and not self.detection_radius > 0:
-            raise MPCConfigError(
-                f"MPCConfig.detection_radius must be > 0 (m) or None, got {self.detection_radius!r}"
-            )
-        if self.max_du is not None and not self.max_du > 0:
-            raise MPCConfigError(
-                f"MPCConfig.max_du must be > 0 (m/s^2 per period) or None, got {self.max_du!r}"
-            )
-        if self.guidance_speed is not None and not self.guidance_speed > 0:
-            raise MPCConfigError(
-                f"MPCConfig.guidance_speed must be > 0 (m/s) or None, got {self.guidance_speed!r}"
-            )
-        if self.compute_budget is not None and not self.compute_budget > 0:
-            raise MPCConfigError(
-                f"MPCConfig.compute_budget must be > 0 (s) or None, got {self.compute_budget!r}"
-            )
+        for name, unit in (
+            ("detection_radius", "m"),
+            ("max_du", "m/s^2 per period"),
+            ("guidance_speed", "m/s"),
+            ("compute_budget", "s"),
+        ):
+            value = getattr(self, name)
+            if value is not None and not value > 0:
+                raise MPCConfigError(
+                    f"MPCConfig.{name} must be > 0 ({unit}) or None, got {value!r}"
+                )
 
     @property
     def brake_step(self) -> int | None:
