@@ -419,6 +419,19 @@ def build_world(
         for box in boxes:
             _add_obstacle(scene, box)
 
+    _attach_vehicles(scene, positions)
+    # The follow camera's scene pos is its offset from the formation CoM (mode "trackcom").
+    follow = scene.find("camera", _FOLLOW_CAMERA)
+    follow.pos = np.asarray(follow.pos, dtype=float) + positions.mean(axis=0)
+
+    model = mujoco.MjModel.from_xml_string(scene.to_xml_string(), scene.get_assets())
+    n, m = len(positions), len(boxes)
+    logger.debug("built world: %d vehicles, %d obstacles, step %g s", n, m, physics_step)
+    return World(model, boxes, physics_step, control_period)
+
+
+def _attach_vehicles(scene: mjcf.RootElement, positions: NDArray[np.float64]) -> None:
+    """One quadrotor per CoM position (n, 3) (m), upright, at rest, at hover thrust."""
     qpos: list[float] = []
     ctrl: list[float] = []
     for i, position in enumerate(positions):
@@ -435,15 +448,3 @@ def build_world(
         frame.add("freejoint", name="root")
         qpos.extend([*position, 1.0, 0.0, 0.0, 0.0])
     scene.keyframe.add("key", name=_INITIAL_KEY, qpos=qpos, ctrl=ctrl)
-    # The follow camera's scene pos is its offset from the formation CoM (mode "trackcom").
-    follow = scene.find("camera", _FOLLOW_CAMERA)
-    follow.pos = np.asarray(follow.pos, dtype=float) + positions.mean(axis=0)
-
-    model = mujoco.MjModel.from_xml_string(scene.to_xml_string(), scene.get_assets())
-    logger.debug(
-        "built world: %d vehicles, %d obstacles, step %g s",
-        len(positions),
-        len(boxes),
-        physics_step,
-    )
-    return World(model, boxes, physics_step, control_period)
