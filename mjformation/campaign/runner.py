@@ -108,12 +108,9 @@ def run_campaign(
     journal = Journal(out / "records.jsonl")
     try:
         for record, text in _backend(todo, workers, backend, address):
-            record["finished_unix_s"] = time.time()
-            journal.append(record)
+            _keep(out, journal, record, text)
             done[record["episode"]] = record
-            if text is not None:
-                _save_failure(out, record["episode"], text)
-                failures += 1
+            failures += text is not None
             collisions += record["collisions"] > 0
             bar.set_postfix(failures=failures, collisions=collisions, refresh=False)
             bar.update(1)
@@ -201,6 +198,15 @@ def _prepare(
     tmp.write_text(json.dumps(content, indent=2) + "\n", encoding="utf-8")
     os.replace(tmp, manifest)
     return done
+
+
+def _keep(out: Path, journal: Journal, record: dict[str, Any], text: str | None) -> None:
+    """Stamp ``record`` with its finishing time and journal it; save a failure's scenario
+    ``text`` (None: the episode passed)."""
+    record["finished_unix_s"] = time.time()
+    journal.append(record)
+    if text is not None:
+        _save_failure(out, record["episode"], text)
 
 
 def _save_failure(out: Path, index: int, text: str) -> None:
