@@ -199,18 +199,7 @@ class FormationEnv(gymnasium.Env[dict[str, Any], NDArray[np.float32]]):
         self._arena_high = np.asarray(mpc.r_max, dtype=float)
         self._actions = ActionMap.build(control_mode, loaded, world, self.max_shift)
         self.action_space = spaces.Box(-1.0, 1.0, shape=self._actions.shape, dtype=np.float32)
-        low = self._arena_low - POSITION_MARGIN
-        high = self._arena_high + POSITION_MARGIN
-        self._observation_boxes = {
-            "position": _box(np.tile(low, (n, 1)), np.tile(high, (n, 1))),
-            "velocity": _box(np.full((n, 3), -SPEED_LIMIT), np.full((n, 3), SPEED_LIMIT)),
-            "quaternion": _box(np.full((n, 4), -1.0), np.ones((n, 4))),
-            "angular_velocity": _box(
-                np.full((n, 3), -BODY_RATE_LIMIT), np.full((n, 3), BODY_RATE_LIMIT)
-            ),
-            "target": _box(np.tile(low, (n, 1)), np.tile(high, (n, 1))),
-            "obstacles": _box(np.tile(np.r_[low, low], (m, 1)), np.tile(np.r_[high, high], (m, 1))),
-        }
+        self._observation_boxes = _observation_boxes(self._arena_low, self._arena_high, n, m)
         self.observation_space = spaces.Dict(dict(self._observation_boxes))
         self._pushes: list[tuple[int, NDArray[np.float64], float]] = []
         self._renderer: FrameRenderer | None = None
@@ -414,6 +403,25 @@ def _pixels(name: str, value: Any) -> int:
     if value % 2:
         raise ValueError(f"{name} must be even (H.264 yuv420p), got {value}")
     return int(value)
+
+
+def _observation_boxes(
+    arena_low: NDArray[np.float64], arena_high: NDArray[np.float64], n: int, m: int
+) -> dict[str, spaces.Box]:
+    """The bounds of every observation for ``n`` vehicles and ``m`` boxes, positions within
+    the arena corners (3,) (m) grown by ``POSITION_MARGIN`` (see the class docstring)."""
+    low = arena_low - POSITION_MARGIN
+    high = arena_high + POSITION_MARGIN
+    return {
+        "position": _box(np.tile(low, (n, 1)), np.tile(high, (n, 1))),
+        "velocity": _box(np.full((n, 3), -SPEED_LIMIT), np.full((n, 3), SPEED_LIMIT)),
+        "quaternion": _box(np.full((n, 4), -1.0), np.ones((n, 4))),
+        "angular_velocity": _box(
+            np.full((n, 3), -BODY_RATE_LIMIT), np.full((n, 3), BODY_RATE_LIMIT)
+        ),
+        "target": _box(np.tile(low, (n, 1)), np.tile(high, (n, 1))),
+        "obstacles": _box(np.tile(np.r_[low, low], (m, 1)), np.tile(np.r_[high, high], (m, 1))),
+    }
 
 
 def _box(low: NDArray[np.float64], high: NDArray[np.float64]) -> spaces.Box:
