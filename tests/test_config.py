@@ -188,9 +188,9 @@ def test_negative_size(tmp_path: Path) -> None:
 
 
 def test_non_positive_period(tmp_path: Path) -> None:
-    # MPCConfig holds the period as Ts and checks it (its error does not carry the field yet)
+    # MPCConfig holds the period as Ts and checks it; the error is reported at the file's key
     text = PAPER.replace("control_period = 0.02", "control_period = 0.0")
-    message = _rejects(tmp_path, text, "mpc", "its Ts is control_period")
+    message = _rejects(tmp_path, text, "control_period", "its Ts is control_period")
     assert "MPCConfig.Ts must be a finite number > 0" in message
 
 
@@ -232,7 +232,7 @@ def test_targets_leaving_the_arena(tmp_path: Path) -> None:
 def test_mpc_cross_field_error_names_the_field(tmp_path: Path) -> None:
     # 18 N minimum thrust cannot fit under 20 N x cos(30 deg) = 17.3 N
     text = PAPER.replace("thrust_min = 2.0", "thrust_min = 18.0")
-    message = _rejects(tmp_path, text, "mpc", "MPCConfig accepts")
+    message = _rejects(tmp_path, text, "mpc.thrust_min", "MPCConfig accepts")
     assert "MPCConfig.thrust_min = 18.0 N must be below" in message
 
 
@@ -573,7 +573,9 @@ def test_solver_settings_reject_bad_values(tmp_path: Path) -> None:
         return PAPER.replace("gap_tol = 1e-6", "gap_tol = 1e-6\n" + extra)
 
     _rejects(tmp_path, solver('node_solver = "gurobi"'), "solver.node_solver", "'daqp'")
-    message = _rejects(tmp_path, solver("compute_budget = 0.0"), "mpc", "solver.compute_budget")
+    message = _rejects(
+        tmp_path, solver("compute_budget = 0.0"), "solver.compute_budget", "solver.compute_budget"
+    )
     assert "MPCConfig.compute_budget must be > 0" in message
     _rejects(tmp_path, solver("deterministic = 1"), "solver.deterministic", "true or false")
     assert not _load(tmp_path, solver("deterministic = false")).mpc.deterministic

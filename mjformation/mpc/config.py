@@ -8,18 +8,21 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from mjformation.errors import FieldError
+
 Vec3 = tuple[float, float, float]
 
 
-class MPCConfigError(ValueError):
-    """An :class:`MPCConfig` field is out of range; the message names the field and the fix."""
+class MPCConfigError(FieldError):
+    """An :class:`MPCConfig` field is out of range: ``field`` names it (for a rule across
+    fields, the one the message starts with), the message names the fix."""
 
 
 def _vec3(name: str, value: ArrayLike) -> Vec3:
     arr = np.asarray(value, dtype=float)
     if arr.shape != (3,) or not np.all(np.isfinite(arr)):
         raise MPCConfigError(
-            f"MPCConfig.{name} must be 3 finite numbers (x, y, z), got {np.asarray(value)!r}"
+            name, f"MPCConfig.{name} must be 3 finite numbers (x, y, z), got {np.asarray(value)!r}"
         )
     return (float(arr[0]), float(arr[1]), float(arr[2]))
 
@@ -155,46 +158,57 @@ class MPCConfig:
         for name in positive:
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
-                raise MPCConfigError(f"MPCConfig.{name} must be a finite number > 0, got {value!r}")
+                raise MPCConfigError(
+                    name, f"MPCConfig.{name} must be a finite number > 0, got {value!r}"
+                )
         if not (isinstance(self.rho, int | float) and math.isfinite(self.rho) and self.rho >= 0):
-            raise MPCConfigError(f"MPCConfig.rho must be a finite number >= 0, got {self.rho!r}")
+            raise MPCConfigError(
+                "rho", f"MPCConfig.rho must be a finite number >= 0, got {self.rho!r}"
+            )
         integers = (("N", 1), ("M", 1), ("pyramid_faces", 3), ("constraint_stride", 1))
         for name, low in (*integers, ("tightening_steps", 1), ("tube_ramp_steps", 1)):
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < low:
-                raise MPCConfigError(f"MPCConfig.{name} must be an integer >= {low}, got {value!r}")
+                raise MPCConfigError(
+                    name, f"MPCConfig.{name} must be an integer >= {low}, got {value!r}"
+                )
 
     def _check_horizons(self) -> None:
         """Control horizon within the prediction horizon, the late move, the node budget."""
         if self.M > self.N:
-            raise MPCConfigError(f"MPCConfig.M = {self.M} must not exceed N = {self.N}")
+            raise MPCConfigError("M", f"MPCConfig.M = {self.M} must not exceed N = {self.N}")
         if self.brake_periods is not None and not 1 <= self.brake_periods <= self.N - self.M:
             raise MPCConfigError(
+                "brake_periods",
                 f"MPCConfig.brake_periods must be an integer in 1..N - M = {self.N - self.M} "
-                f"or None, got {self.brake_periods!r}"
+                f"or None, got {self.brake_periods!r}",
             )
         if not isinstance(self.node_limit, int) or self.node_limit < 1:
             raise MPCConfigError(
-                f"MPCConfig.node_limit must be an integer >= 1, got {self.node_limit!r}"
+                "node_limit",
+                f"MPCConfig.node_limit must be an integer >= 1, got {self.node_limit!r}",
             )
 
     def _check_thrust(self) -> None:
         """Tilt limit, a thrust range the tilted pyramid can use, and hover inside it."""
         if not 0.0 < self.tilt_max_deg < 90.0:
             raise MPCConfigError(
-                f"MPCConfig.tilt_max_deg must lie in (0, 90) deg, got {self.tilt_max_deg!r}"
+                "tilt_max_deg",
+                f"MPCConfig.tilt_max_deg must lie in (0, 90) deg, got {self.tilt_max_deg!r}",
             )
         cap = self.thrust_max * math.cos(math.radians(self.tilt_max_deg))
         if self.thrust_min >= cap:
             raise MPCConfigError(
+                "thrust_min",
                 f"MPCConfig.thrust_min = {self.thrust_min} N must be below "
-                f"thrust_max cos(tilt_max_deg) = {cap:.4g} N"
+                f"thrust_max cos(tilt_max_deg) = {cap:.4g} N",
             )
         hover = self.mass * self.g
         if not self.thrust_min < hover < self.thrust_max:
             raise MPCConfigError(
+                "mass",
                 f"MPCConfig.mass: hover thrust m g = {hover:.4g} N must lie strictly between "
-                f"thrust_min = {self.thrust_min} N and thrust_max = {self.thrust_max} N"
+                f"thrust_min = {self.thrust_min} N and thrust_max = {self.thrust_max} N",
             )
 
     def _check_geometry(self) -> None:
@@ -209,21 +223,24 @@ class MPCConfig:
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise MPCConfigError(
-                    f"MPCConfig.{name} must be a finite number >= 0 ({unit}), got {value!r}"
+                    name, f"MPCConfig.{name} must be a finite number >= 0 ({unit}), got {value!r}"
                 )
         if np.any(np.asarray(self.r_max) <= np.asarray(self.r_min)):
             raise MPCConfigError(
-                f"MPCConfig.r_max {self.r_max} must exceed r_min {self.r_min} on every axis"
+                "r_max",
+                f"MPCConfig.r_max {self.r_max} must exceed r_min {self.r_min} on every axis",
             )
         if self.tube_start > self.tube_radius:
             raise MPCConfigError(
+                "tube_start",
                 f"MPCConfig.tube_start = {self.tube_start} m must not exceed "
-                f"tube_radius = {self.tube_radius} m"
+                f"tube_radius = {self.tube_radius} m",
             )
         if min(self.safety_distance) < 2.0 * self.protection_radius:
             raise MPCConfigError(
+                "safety_distance",
                 f"MPCConfig.safety_distance {self.safety_distance} must be >= 2 "
-                f"protection_radius = {2.0 * self.protection_radius} m on every axis"
+                f"protection_radius = {2.0 * self.protection_radius} m on every axis",
             )
 
     def _check_optional(self) -> None:
@@ -232,8 +249,9 @@ class MPCConfig:
             math.isfinite(self.disturbance_max) and self.disturbance_max >= 0
         ):
             raise MPCConfigError(
+                "disturbance_max",
                 f"MPCConfig.disturbance_max must be a finite number >= 0 (m/s^2) or None, "
-                f"got {self.disturbance_max!r}"
+                f"got {self.disturbance_max!r}",
             )
         for name, unit in (
             ("detection_radius", "m"),
@@ -244,7 +262,7 @@ class MPCConfig:
             value = getattr(self, name)
             if value is not None and not value > 0:
                 raise MPCConfigError(
-                    f"MPCConfig.{name} must be > 0 ({unit}) or None, got {value!r}"
+                    name, f"MPCConfig.{name} must be > 0 ({unit}) or None, got {value!r}"
                 )
 
     @property

@@ -203,10 +203,9 @@ def read_mpc(
     try:
         return MPCConfig(**fields)
     except MPCConfigError as exc:
-        # MPCConfigError names its field in the message; once it carries it as ``field``
-        # (as FieldError does), the error is reported at that key.
-        field = getattr(exc, "field", None)
-        path = "mpc" if field is None else _MPC_PATHS.get(field, f"mpc.{field}")
+        # Reported at the field's key; a rule on a field no file sets (mass), at the table.
+        field = exc.field
+        path = "mpc" if field in _NOT_IN_FILES else _MPC_PATHS.get(field, f"mpc.{field}")
         raise tab.error(path, str(exc), _MPC_ALLOWED) from exc
 
 

@@ -340,8 +340,9 @@ def config_min_ux(config: MPCConfig) -> float:
     ],
 )
 def test_config_errors_name_the_field(changes: dict[str, object], field: str) -> None:
-    with pytest.raises(MPCConfigError, match=rf"MPCConfig\.{field}\b"):
+    with pytest.raises(MPCConfigError, match=rf"MPCConfig\.{field}\b") as info:
         dataclasses.replace(MPCConfig(), **changes)
+    assert info.value.field == field
 
 
 def test_config_vectors_are_stored_as_tuples() -> None:
