@@ -151,11 +151,10 @@ def _scenario(args: argparse.Namespace) -> Scenario:
     ):
         if value is None:
             continue
-        changes: dict[str, Any] = {key: value}
-        if key == "duration" and not scenario.settle_s < value:
-            changes["settle_s"] = 0.0  # settle_s must lie inside the run: score all of it
+        # settle_s must lie inside the run: score all of it (None keeps the file's)
+        settle = 0.0 if key == "duration" and not scenario.settle_s < value else None
         try:
-            scenario = scenario.replace(**changes)
+            scenario = scenario.with_overrides(**{key: value, "settle_s": settle})
         except ScenarioError as err:
             raise _UsageError(f"{option} {value}: {err}") from err
     return scenario
