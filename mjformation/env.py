@@ -175,7 +175,7 @@ class FormationEnv(gymnasium.Env[dict[str, Any], NDArray[np.float32]]):
                 )
             # settle_s (when formation errors start to count) must lie inside the run.
             settle = loaded.settle_s if loaded.settle_s < duration else 0.0
-            loaded = loaded.replace(duration=float(duration), settle_s=settle)
+            loaded = loaded.with_overrides(duration=float(duration), settle_s=settle)
         self.scenario = loaded
         self.control_mode: ControlMode = control_mode
         self.render_mode = render_mode
