@@ -31,7 +31,7 @@ import os
 import signal
 import sys
 import threading
-from collections.abc import Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from types import FrameType, TracebackType
 from typing import TYPE_CHECKING, Any
@@ -60,11 +60,14 @@ class _Stop(Exception):
 
 class _Interrupts:
     """SIGINT while running: the first asks the run to stop at the end of the current control
-    period (``requested``), a second raises KeyboardInterrupt at once. Only installed in the
-    main thread (Python delivers signals there only)."""
+    period (``requested``); a second quits at once: ``on_quit`` (deleting the temporaries)
+    runs with further SIGINTs ignored, then the process exits with status 130 without
+    unwinding, so no half-done import or write can turn the quit into a crash. Only installed
+    in the main thread (Python delivers signals there only)."""
 
-    def __init__(self) -> None:
+    def __init__(self, on_quit: Callable[[], None]) -> None:
         self.requested = False
+        self._on_quit = on_quit
         self._previous: Any = None
 
     def __enter__(self) -> _Interrupts:
@@ -81,9 +84,25 @@ class _Interrupts:
         if self._previous is not None:
             signal.signal(signal.SIGINT, self._previous)
 
+    @contextlib.contextmanager
+    def deferred(self) -> Iterator[None]:
+        """SIGINT ignored inside the block (an output set being renamed into place)."""
+        if self._previous is None:
+            yield
+            return
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        try:
+            yield
+        finally:
+            signal.signal(signal.SIGINT, self._handle)
+
     def _handle(self, signum: int, frame: FrameType | None) -> None:
         if self.requested:
-            raise KeyboardInterrupt
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+            self._on_quit()
+            print("aborted: nothing written, earlier outputs left as they were", file=sys.stderr)
+            sys.stderr.flush()
+            os._exit(EXIT_CODES[RunStatus.ABORTED])
         self.requested = True
         print(
             "\ninterrupted: stopping after this control period (Ctrl-C again: quit now)",
@@ -163,21 +182,21 @@ def _scenario(args: argparse.Namespace) -> Scenario:
 def _run(args: argparse.Namespace) -> int:
     scenario = _scenario(args)
     outputs = OutputSet()
-    try:
-        temps = {
-            option: reserve(path, option)
-            for option, path, reserve in (
-                ("--summary", args.summary, outputs.file),
-                ("--video", args.video, outputs.file),
-                ("--plots", args.plots, outputs.directory),
-            )
-            if path is not None
-        }
-        # Imported here so that `mjformation scenarios` and input errors answer at once.
-        from mjformation.sim import Simulation
-        from mjformation.world import steps_per_period
+    with _Interrupts(on_quit=outputs.discard) as interrupts:
+        try:
+            temps = {
+                option: reserve(path, option)
+                for option, path, reserve in (
+                    ("--summary", args.summary, outputs.file),
+                    ("--video", args.video, outputs.file),
+                    ("--plots", args.plots, outputs.directory),
+                )
+                if path is not None
+            }
+            # Imported here so that `mjformation scenarios` and input errors answer at once.
+            from mjformation.sim import Simulation
+            from mjformation.world import steps_per_period
 
-        with _Interrupts() as interrupts:
             # One logged state per control period: memory grows by ~25 kB per simulated
             # second; the summary's extrema still cover every physics step.
             per_period = steps_per_period(scenario.physics_step, scenario.control_period)
@@ -192,10 +211,12 @@ def _run(args: argparse.Namespace) -> int:
                 summary |= assess(summary, aborted=True).to_json()
             _print_summary(summary)
             errors |= _write_outputs(sim, summary, temps, outputs)
-            for option, path in outputs.commit():
+            with interrupts.deferred():  # the outputs replace the earlier ones as a set
+                committed = outputs.commit()
+            for option, path in committed:
                 print(f"{option[2:]}: {path}")
-    finally:
-        outputs.discard()
+        finally:
+            outputs.discard()
     for option, message in errors.items():
         print(f"error: {option}: {message}", file=sys.stderr)
     if aborted:
