@@ -8,16 +8,11 @@ out = mpc.step(t, position, velocity, reference, neighbours)   # out.u, out.pred
 
 from mjformation.mpc.commitment import CommitSchedule, CommittedPlan
 from mjformation.mpc.config import MPCConfig, MPCConfigError
-from mjformation.mpc.controller import (
-    CommitOutcome,
-    MPCController,
-    MPCStep,
-    PlanSource,
-    SolveStats,
-)
+from mjformation.mpc.controller import MPCController
 from mjformation.mpc.messages import NeighbourPlan
 from mjformation.mpc.model import PredictionModel
 from mjformation.mpc.problem import MPCProblem
+from mjformation.mpc.stats import CommitOutcome, MPCStep, PlanSource, SolveStats
 
 __all__ = [
     "CommitOutcome",

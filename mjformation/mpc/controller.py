@@ -22,40 +22,24 @@ rows and disjunctions that no input within the thrust limits can violate are lef
 
 from __future__ import annotations
 
-import enum
 import logging
-import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
 from numpy.typing import ArrayLike, NDArray
 
 from mjformation.miqp import BranchAndBound, Status
-from mjformation.mpc import guidance
+from mjformation.mpc.assembly import PeriodState, ProblemAssembler, Warm
 from mjformation.mpc.commitment import CommitSchedule, CommittedPlan
 from mjformation.mpc.config import MPCConfig
-from mjformation.mpc.constraints import (
-    ExclusionGroups,
-    Rows,
-    ThrustPolytope,
-    arena_rows,
-    corner_margin,
-    exclusion_groups,
-    reachable_box,
-    slew_rows,
-    speed_rows,
-    terminal_rest_rows,
-    thrust_rows,
-    tube_rows,
-    velocity_reach,
-)
+from mjformation.mpc.constraints import ThrustPolytope, reachable_box, velocity_reach
 from mjformation.mpc.messages import NeighbourPlan
 from mjformation.mpc.model import PredictionModel, interleave
 from mjformation.mpc.problem import MPCProblem, meets
-from mjformation.obstacles import SWEEP_STEP, Box
+from mjformation.mpc.stats import CommitOutcome, MPCStep, PlanSource, SolveStats
+from mjformation.obstacles import Box
 
 log = logging.getLogger(__name__)
 
@@ -65,105 +49,6 @@ Array = NDArray[np.float64]
 RETURN_SPEED = 0.5
 """Speed (m/s) at which a recovery period's funnel closes back onto the tube: its radius at
 step ``j`` is ``max(promise, deviation + tube_start - RETURN_SPEED j Ts)``."""
-
-
-class PlanSource(enum.Enum):
-    """Where the command of a period came from."""
-
-    COMMITTED = "committed"
-    """A new plan, committed this period."""
-    TUBE = "tube"
-    """The tube QP round the committed plan."""
-    TUBE_WIDENED = "tube-widened"
-    """The tube QP with a widened tube: the vehicle had left its tube (a recovery period)."""
-    BRAKE = "brake"
-    """No plan: braking within the thrust limits (a recovery period)."""
-
-
-class CommitOutcome(enum.Enum):
-    """What happened to the vehicle's chance to commit a new plan this period."""
-
-    NOT_SLOT = "not-slot"
-    COMMITTED = "committed"
-    STALE = "stale"
-    """A neighbour's latest message predates its last slot (a loss): no commit."""
-    INFEASIBLE = "infeasible"
-    NO_SOLUTION = "no-solution"
-    """The solver stopped at its budget without a feasible point."""
-
-
-@dataclass(frozen=True)
-class SolveStats:
-    """What one period's planning did.
-
-    Attributes:
-        status: status of the solve whose plan is flown (OPTIMAL also when the unconstrained
-            minimizer was feasible; INFEASIBLE when braking).
-        source: where the command came from.
-        commit: the outcome of this period's commit slot.
-        compute_time_s: wall time of the whole period's planning (s).
-        solver_time_s: wall time inside the branch-and-bound (s), 0 when none ran.
-        nodes: branch-and-bound nodes over the period's solves.
-        qp_iterations: node QP iterations over the period's solves.
-        objective: cost (65) of the flown plan (m^2).
-        tube_deviation_m: largest per-axis distance of the measured position from the committed
-            plan at this period (m).
-    """
-
-    status: Status
-    source: PlanSource
-    commit: CommitOutcome
-    compute_time_s: float
-    solver_time_s: float
-    nodes: int
-    qp_iterations: int
-    objective: float
-    tube_deviation_m: float
-
-    @property
-    def recovery(self) -> bool:
-        """Whether the vehicle flew a recovery command (widened tube or braking)."""
-        return self.source in (PlanSource.TUBE_WIDENED, PlanSource.BRAKE)
-
-
-@dataclass(frozen=True)
-class MPCStep:
-    """One period's output.
-
-    Attributes:
-        u: commanded input ``u(k)`` (3,) (m/s^2), the paper's ``u = f/m - g e3``.
-        thrust_vector: ``f = m (u + g e3)`` (3,) (N, world frame).
-        predicted: (N+1, 3) the flown plan's positions at ``t + j Ts``, ``j = 0..N`` (m).
-        committed: the committed plan after this period (what the vehicle broadcasts).
-        stats: planning statistics.
-        du: applied increment ``u(k) - u(k-1)`` (3,) (m/s^2).
-    """
-
-    u: Array
-    thrust_vector: Array
-    predicted: Array
-    committed: CommittedPlan
-    stats: SolveStats
-    du: Array
-
-
-@dataclass(frozen=True)
-class _State:
-    """This period's measurement and model state (world frame, m, m/s, m/s^2)."""
-
-    k: int
-    p: Array
-    v: Array
-    xi: Array
-    free: Array
-    reach_lo: Array
-    reach_hi: Array
-    r_min: Array
-    r_max: Array
-    disturbance: Array
-    segment_speed: Array
-    """(S, 3) bound on this vehicle's per-axis speed over the segment ending at each
-    constrained step (m/s): the plan's reachable speed, capped at ``max_speed``."""
 
 
 @dataclass(frozen=True)
@@ -215,21 +100,10 @@ class MPCController:
         self.thrust = ThrustPolytope.build(
             c.mass, c.g, c.tilt_max_deg, c.thrust_min, c.thrust_max, c.pyramid_faces
         )
+        self.assembler = ProblemAssembler(c, obstacles, index, self.model, self.thrust)
         self.solver = BranchAndBound(
             gap_tol=c.gap_tol, node_limit=c.node_limit, node_solver=c.node_solver
         )
-        G = self.model.G
-        self._hessian = c.eta * G.T @ G + c.rho * np.eye(
-            self.model.n_inputs
-        )  # (65) = dU'H dU + ...
-        self._hessian_factor = scipy.linalg.cho_factor(self._hessian)
-        # Avoidance rows every stride-th step, and always at the terminal (rest) step.
-        self._steps = np.union1d(np.arange(c.constraint_stride, c.N + 1, c.constraint_stride), c.N)
-        self._previous_steps = np.concatenate([[0], self._steps[:-1]])
-        self._segments = ((self._steps - self._previous_steps) * c.Ts)[:, None]  # (S, 1) s
-        self._own_promise = c.promise(self._steps)[:, None]  # a commit's own, at its steps
-        ramp = np.minimum(1.0, (self._steps - 1) / c.tightening_steps)
-        self._tightening = (c.obstacle_tightening * ramp)[:, None]
         self._ready = False
         self._prev_position = np.zeros(3)
         self._prev_velocity = np.zeros(3)
@@ -296,7 +170,7 @@ class MPCController:
         state = self._estimate(t, position, velocity, realized_thrust)
         ref = self._reference(reference)
         if commit:
-            return self._commit_problem(state, ref, neighbours)
+            return self.assembler.commit_problem(state, ref, neighbours, self._warm)
         return self._tube_problem(state, self._tube_radius(state.k))
 
     def step(
@@ -318,7 +192,8 @@ class MPCController:
         source = PlanSource.COMMITTED
         prob = None
         if commit is None:
-            prob = self._commit_problem(state, self._guided(state, ref, neighbours), neighbours)
+            guided = self.assembler.guided(state, ref, neighbours)
+            prob = self.assembler.commit_problem(state, guided, neighbours, self._warm)
             dU, outcome = self._solve(prob, start)
             commit = CommitOutcome.COMMITTED if dU is not None else _failed(outcome.status)
         deviation = self._deviation(state)
@@ -328,7 +203,7 @@ class MPCController:
         return self._finish(state, prob, dU, source, commit, outcome, deviation, start)
 
     def _fly_tube(
-        self, state: _State, deviation: float, outcome: _Outcome, start: float
+        self, state: PeriodState, deviation: float, outcome: _Outcome, start: float
     ) -> tuple[Array, MPCProblem, PlanSource, _Outcome]:
         """The tube QP's plan, else a funnel's back onto the tube, else braking."""
         c = self.config
@@ -352,7 +227,7 @@ class MPCController:
 
     def _finish(
         self,
-        state: _State,
+        state: PeriodState,
         prob: MPCProblem,
         dU: Array,
         source: PlanSource,
@@ -409,7 +284,7 @@ class MPCController:
 
     def _estimate(
         self, t: float, position: ArrayLike, velocity: ArrayLike, realized: ArrayLike | None
-    ) -> _State:
+    ) -> PeriodState:
         """The period's state: measurement, incremental state, free response, reachable box
         and the arena (a vehicle outside it may not move further out)."""
         if not self._ready:
@@ -429,12 +304,10 @@ class MPCController:
         k = round(t / c.Ts)
         v_lo, v_hi = velocity_reach(self.model, self.thrust, xi, v, self._u_prev)
         speed = np.minimum(np.vstack([np.abs(v), np.maximum(-v_lo, v_hi)]), c.max_speed)
-        # A segment's speed is the larger of its end samples' (the acceleration is constant
-        # over each period, so the speed is monotone in between).
-        segment = np.maximum(
-            np.maximum.reduceat(speed, self._previous_steps, axis=0), speed[self._steps]
+        segment = self.assembler.segment_speed(speed)
+        return PeriodState(
+            k, p, v, xi, free, reach_lo, reach_hi, r_min, r_max, disturbance, segment
         )
-        return _State(k, p, v, xi, free, reach_lo, reach_hi, r_min, r_max, disturbance, segment)
 
     def _reference(self, reference: ArrayLike) -> Array:
         c = self.config
@@ -446,104 +319,19 @@ class MPCController:
             )
         return ref
 
-    def _deviation(self, state: _State) -> float:
+    def _deviation(self, state: PeriodState) -> float:
         """Largest per-axis distance (m) of the measured position from the committed one."""
         promised = self._committed.at(state.k - 1, 1)[0]
         return float(np.max(np.abs(state.p - promised)))
 
-    def _guided(self, state: _State, ref: Array, neighbours: Sequence[NeighbourPlan]) -> Array:
-        """The reference re-drawn along the shortest path round the boxes when they block
-        the way to its horizon-end point (see :mod:`mjformation.mpc.guidance`)."""
-        c = self.config
-        if c.guidance_speed is None:
-            return ref
-        t = state.k * c.Ts
-        lowers, uppers = [], []
-        for box in self.obstacles:
-            lo, hi = box.at(t)
-            grow = float(np.max(self._obstacle_grow(state, box)))
-            lowers.append(lo - grow)
-            uppers.append(hi + grow)
-        half = np.max(self._neighbour_half(state), axis=0) + c.tube_radius  # the end step's box
-        for plan in neighbours:
-            if plan.sender != self.index:
-                end = CommittedPlan(round(plan.start / c.Ts), plan.positions).at(state.k, c.N)[-1]
-                lowers.append(end - half)
-                uppers.append(end + half)
-        if not lowers:
-            return ref
-        path = guidance.shortest_path(state.p, ref[-1], np.array(lowers), np.array(uppers))
-        if path is None or len(path) == 2:
-            return ref
-        return guidance.along(path, c.guidance_speed * c.Ts * np.arange(1.0, c.N + 1.0))
+    @property
+    def _warm(self) -> Warm:
+        return Warm(self._u_prev, self._plan, self._faces)
 
-    def _common_rows(self, state: _State) -> list[Rows]:
-        c, model = self.config, self.model
-        slew = [] if c.max_du is None else [slew_rows(model, c.max_du)]
-        return [
-            *slew,
-            thrust_rows(self.thrust, model, self._u_prev),
-            arena_rows(
-                model,
-                state.free,
-                state.r_min,
-                state.r_max,
-                state.reach_lo,
-                state.reach_hi,
-                c.prune_unreachable,
-            ),
-            speed_rows(model, self.thrust, state.xi, state.v, self._u_prev, c.max_speed),
-        ]
-
-    def _commit_problem(
-        self, state: _State, ref: Array, neighbours: Sequence[NeighbourPlan]
-    ) -> MPCProblem:
-        """The commit MIQP: paper's rows against obstacles and neighbours' committed plans,
-        speed bound and terminal rest."""
-        rows = Rows.stack(
-            *self._common_rows(state), terminal_rest_rows(self.model, state.xi, state.v)
-        )
-        groups = self._groups(state, neighbours)
-        return self._assembled(state, ref, rows, groups)
-
-    def _tube_problem(self, state: _State, radius: Array) -> MPCProblem:
-        """The tube QP: track the committed plan (cost (65) with it as the reference) within
-        ``radius`` (N,) of it. No obstacle or neighbour rows: the committed plan keeps the box
-        inflated by the protection radius plus the promise clear of every box, static or
-        moving (its rest point outside a moving box's whole path), and of every neighbour."""
+    def _tube_problem(self, state: PeriodState, radius: Array) -> MPCProblem:
+        """The tube QP round the committed plan (see :meth:`ProblemAssembler.tube_problem`)."""
         promised = self._committed.at(state.k, self.config.N)
-        rows = Rows.stack(
-            *self._common_rows(state), tube_rows(self.model, state.free, promised, radius)
-        )
-        return self._assembled(state, promised, rows, self._no_groups(state))
-
-    def _assembled(
-        self, state: _State, ref: Array, rows: Rows, groups: ExclusionGroups
-    ) -> MPCProblem:
-        c, model = self.config, self.model
-        err = state.free - ref.reshape(-1)
-        lin = c.eta * model.G.T @ err  # (65) = dU'H dU + 2 lin'dU + const
-        shifted = None
-        if self._plan is not None:  # the M moves shifted; the late move kept
-            m = 3 * c.M
-            shifted = np.concatenate([self._plan[3:m], np.zeros(3), self._plan[m:]])
-        guess = np.array([self._faces.get(key, -1) for key in groups.keys], dtype=np.int64)
-        if shifted is not None:
-            best = np.argmax(groups.slack(model, state.free, shifted), axis=1)
-            guess = np.where(guess < 0, best, guess)
-        return MPCProblem(
-            model=model,
-            hessian=self._hessian,
-            lin=lin,
-            cost_constant=float(c.eta * err @ err),
-            xi=state.xi,
-            free=state.free,
-            rows=rows,
-            groups=groups,
-            unconstrained=-scipy.linalg.cho_solve(self._hessian_factor, lin),
-            shifted=shifted,
-            face_guess=guess,
-        )
+        return self.assembler.tube_problem(state, promised, radius, self._warm)
 
     def _solve(self, prob: MPCProblem, start: float) -> tuple[Array | None, _Outcome]:
         """The best ``dU`` of ``prob`` within the budget (None when there is none)."""
@@ -566,7 +354,7 @@ class MPCController:
             return res.x[: self.model.n_inputs], outcome
         return None, outcome
 
-    def _brake(self, state: _State) -> Array:
+    def _brake(self, state: PeriodState) -> Array:
         """Brake as hard as the polytope allows without reversing within one period, against
         the estimated disturbance too; the plan then holds ``u``."""
         c = self.config
@@ -595,93 +383,6 @@ class MPCController:
             estimate = np.clip(estimate, -c.disturbance_max, c.disturbance_max)
         return estimate
 
-    def _groups(self, state: _State, neighbours: Sequence[NeighbourPlan]) -> ExclusionGroups:
-        """Exclusion boxes per obstacle and per neighbour's committed plan at the constrained
-        steps; for a moving box also round its path after the horizon, at the rest point."""
-        c = self.config
-        steps = self._steps
-        t = state.k * c.Ts
-        times = t + steps * c.Ts
-        radius = math.inf if c.detection_radius is None else c.detection_radius
-        keys: list[tuple[str, int, int]] = []
-        lowers: list[Array] = []
-        uppers: list[Array] = []
-        all_steps: list[NDArray[np.int64]] = []
-        for o, box in enumerate(self.obstacles):
-            grow = self._obstacle_grow(state, box)
-            lo0, hi0 = box.at(t)
-            if _box_distance(state.p, lo0 - grow.max(), hi0 + grow.max()) > radius:
-                continue
-            shift = np.outer(times, box.velocity)
-            lowers.append(box.lower + shift - grow - self._tightening)
-            uppers.append(box.upper + shift + grow + self._tightening)
-            keys += [("obstacle", o, state.k + int(j)) for j in steps]
-            all_steps.append(steps)
-            if np.any(box.velocity):
-                # The plan rests at its last point from step N on, forever: keep that point
-                # outside everything the box will sweep through inside the arena.
-                rest = grow[-1] + self._tightening[-1]
-                ids, lo, hi = box.sweep(
-                    t + c.N * c.Ts, state.r_min - rest, state.r_max + rest, SWEEP_STEP
-                )
-                lowers.append(lo - rest)
-                uppers.append(hi + rest)
-                keys += [("obstacle-sweep", o, int(s)) for s in ids]
-                all_steps.append(np.full(ids.size, c.N))
-        for plan in neighbours:
-            if plan.sender == self.index:
-                continue
-            origin = round(plan.start / c.Ts)
-            promised = CommittedPlan(origin, plan.positions).at(state.k, c.N)
-            if np.linalg.norm(promised[0] - state.p) > radius:
-                continue
-            centre = promised[steps - 1]
-            grow = self._neighbour_half(state) + c.promise(state.k + steps - origin)[:, None]
-            lowers.append(centre - grow)
-            uppers.append(centre + grow)
-            keys += [("neighbour", plan.sender, state.k + int(j)) for j in steps]
-            all_steps.append(steps)
-        return exclusion_groups(
-            keys,
-            np.concatenate(all_steps) if all_steps else np.zeros(0, dtype=np.int64),
-            np.vstack(lowers) if lowers else np.zeros((0, 3)),
-            np.vstack(uppers) if uppers else np.zeros((0, 3)),
-            state.r_min,
-            state.r_max,
-            state.reach_lo,
-            state.reach_hi,
-            c.prune_unreachable,
-        )
-
-    def _obstacle_grow(self, state: _State, box: Box) -> Array:
-        """(S, 3) inflation (m) of ``box`` at the constrained steps: protection radius, own
-        promise and corner-cutting margin."""
-        corner = corner_margin(state.segment_speed, box.velocity, self._segments)
-        return self.config.protection_radius + self._own_promise + corner
-
-    def _neighbour_half(self, state: _State) -> Array:
-        """(S, 3) half-size (m) of the box round a neighbour's committed position at the
-        constrained steps, before the neighbour's promise: ``D``, own promise and the
-        corner-cutting margin against a neighbour at ``max_speed``."""
-        c = self.config
-        corner = corner_margin(state.segment_speed, np.full(3, c.max_speed), self._segments)
-        return np.asarray(c.safety_distance) + self._own_promise + corner
-
-    def _no_groups(self, state: _State) -> ExclusionGroups:
-        """No exclusion groups (the tube QP)."""
-        none = np.zeros((0, 3))
-        return exclusion_groups(
-            [],
-            np.zeros(0, dtype=np.int64),
-            none,
-            none,
-            state.r_min,
-            state.r_max,
-            state.reach_lo,
-            state.reach_hi,
-            self.config.prune_unreachable,
-        )
-
 
 def _failed(status: Status) -> CommitOutcome:
     return CommitOutcome.INFEASIBLE if status is Status.INFEASIBLE else CommitOutcome.NO_SOLUTION
@@ -692,8 +393,3 @@ def _state_vec(name: str, value: ArrayLike) -> Array:
     if arr.shape != (3,) or not np.all(np.isfinite(arr)):
         raise ValueError(f"MPCController: {name} must be 3 finite numbers, got {value!r}")
     return arr
-
-
-def _box_distance(p: Array, lower: Array, upper: Array) -> float:
-    """Euclidean distance (m) from point ``p`` to the box ``[lower, upper]`` (0 inside)."""
-    return float(np.linalg.norm(np.maximum(0.0, np.maximum(lower - p, p - upper))))

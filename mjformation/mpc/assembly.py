@@ -1,0 +1,304 @@
+"""The problems of one period of a vehicle's MPC, assembled from its state: the commit MIQP
+(the paper's rows against the boxes and the neighbours' committed plans, the speed bound and
+the terminal rest) and the tube QP round the committed plan; the guided reference round the
+boxes (see docs/safety.md). World frame, SI units."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+from numpy.typing import NDArray
+
+from mjformation.mpc import guidance
+from mjformation.mpc.commitment import CommittedPlan
+from mjformation.mpc.config import MPCConfig
+from mjformation.mpc.constraints import (
+    ExclusionGroups,
+    Rows,
+    ThrustPolytope,
+    arena_rows,
+    corner_margin,
+    exclusion_groups,
+    slew_rows,
+    speed_rows,
+    terminal_rest_rows,
+    thrust_rows,
+    tube_rows,
+)
+from mjformation.mpc.messages import NeighbourPlan
+from mjformation.mpc.model import PredictionModel
+from mjformation.mpc.problem import MPCProblem
+from mjformation.obstacles import SWEEP_STEP, Box
+
+Array = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class PeriodState:
+    """This period's measurement and model state (world frame, m, m/s, m/s^2)."""
+
+    k: int
+    p: Array
+    v: Array
+    xi: Array
+    free: Array
+    reach_lo: Array
+    reach_hi: Array
+    r_min: Array
+    r_max: Array
+    disturbance: Array
+    segment_speed: Array
+    """(S, 3) bound on this vehicle's per-axis speed over the segment ending at each
+    constrained step (m/s): the plan's reachable speed, capped at ``max_speed``."""
+
+
+@dataclass(frozen=True)
+class Warm:
+    """What the previous period leaves to this one's problems.
+
+    Attributes:
+        u_prev: the input ``u(k-1)`` (3,) (m/s^2).
+        plan: the previous period's flown increments ``dU``, or None (after a reset or
+            braking).
+        faces: the face each exclusion group's plan satisfied, by group key.
+    """
+
+    u_prev: Array
+    plan: Array | None
+    faces: dict[tuple[str, int, int], int]
+
+
+class ProblemAssembler:
+    """Builds vehicle ``index``'s problems against the boxes ``obstacles``.
+
+    What does not change between periods is built once: the cost Hessian (65) and its
+    Cholesky factor, the constrained steps, their sample gaps, the own promise and the
+    obstacle tightening there.
+    """
+
+    def __init__(
+        self,
+        config: MPCConfig,
+        obstacles: Sequence[Box],
+        index: int,
+        model: PredictionModel,
+        thrust: ThrustPolytope,
+    ) -> None:
+        self.config = c = config
+        self.obstacles = tuple(obstacles)
+        self.index = index
+        self.model = model
+        self.thrust = thrust
+        G = model.G
+        self.hessian = c.eta * G.T @ G + c.rho * np.eye(model.n_inputs)  # (65) = dU'H dU + ...
+        self._hessian_factor = scipy.linalg.cho_factor(self.hessian)
+        # Avoidance rows every stride-th step, and always at the terminal (rest) step.
+        self._steps = np.union1d(np.arange(c.constraint_stride, c.N + 1, c.constraint_stride), c.N)
+        self._previous_steps = np.concatenate([[0], self._steps[:-1]])
+        self._segments = ((self._steps - self._previous_steps) * c.Ts)[:, None]  # (S, 1) s
+        self._own_promise = c.promise(self._steps)[:, None]  # a commit's own, at its steps
+        ramp = np.minimum(1.0, (self._steps - 1) / c.tightening_steps)
+        self._tightening = (c.obstacle_tightening * ramp)[:, None]
+
+    def segment_speed(self, speed: Array) -> Array:
+        """(S, 3) bound on the per-axis speed over the segment ending at each constrained step
+        (m/s), from the speed bounds ``speed`` (N+1, 3) at steps ``0 .. N``: the larger of its
+        end samples' (the acceleration is constant over each period, so the speed is monotone
+        in between) and of every sample inside it."""
+        return np.maximum(
+            np.maximum.reduceat(speed, self._previous_steps, axis=0), speed[self._steps]
+        )
+
+    def guided(self, state: PeriodState, ref: Array, neighbours: Sequence[NeighbourPlan]) -> Array:
+        """The reference re-drawn along the shortest path round the boxes when they block
+        the way to its horizon-end point (see :mod:`mjformation.mpc.guidance`)."""
+        c = self.config
+        if c.guidance_speed is None:
+            return ref
+        t = state.k * c.Ts
+        lowers, uppers = [], []
+        for box in self.obstacles:
+            lo, hi = box.at(t)
+            grow = float(np.max(self._obstacle_grow(state, box)))
+            lowers.append(lo - grow)
+            uppers.append(hi + grow)
+        half = np.max(self._neighbour_half(state), axis=0) + c.tube_radius  # the end step's box
+        for plan in neighbours:
+            if plan.sender != self.index:
+                end = CommittedPlan(round(plan.start / c.Ts), plan.positions).at(state.k, c.N)[-1]
+                lowers.append(end - half)
+                uppers.append(end + half)
+        if not lowers:
+            return ref
+        path = guidance.shortest_path(state.p, ref[-1], np.array(lowers), np.array(uppers))
+        if path is None or len(path) == 2:
+            return ref
+        return guidance.along(path, c.guidance_speed * c.Ts * np.arange(1.0, c.N + 1.0))
+
+    def _common_rows(self, state: PeriodState, u_prev: Array) -> list[Rows]:
+        c, model = self.config, self.model
+        slew = [] if c.max_du is None else [slew_rows(model, c.max_du)]
+        return [
+            *slew,
+            thrust_rows(self.thrust, model, u_prev),
+            arena_rows(
+                model,
+                state.free,
+                state.r_min,
+                state.r_max,
+                state.reach_lo,
+                state.reach_hi,
+                c.prune_unreachable,
+            ),
+            speed_rows(model, self.thrust, state.xi, state.v, u_prev, c.max_speed),
+        ]
+
+    def commit_problem(
+        self, state: PeriodState, ref: Array, neighbours: Sequence[NeighbourPlan], warm: Warm
+    ) -> MPCProblem:
+        """The commit MIQP: paper's rows against obstacles and neighbours' committed plans,
+        speed bound and terminal rest."""
+        rows = Rows.stack(
+            *self._common_rows(state, warm.u_prev),
+            terminal_rest_rows(self.model, state.xi, state.v),
+        )
+        groups = self._groups(state, neighbours)
+        return self._assembled(state, ref, rows, groups, warm)
+
+    def tube_problem(
+        self, state: PeriodState, promised: Array, radius: Array, warm: Warm
+    ) -> MPCProblem:
+        """The tube QP: track the committed plan (cost (65) with it as the reference) within
+        ``radius`` (N,) of its positions ``promised`` (N, 3) at this period's steps. No obstacle
+        or neighbour rows: the committed plan keeps the box inflated by the protection radius
+        plus the promise clear of every box, static or moving (its rest point outside a moving
+        box's whole path), and of every neighbour."""
+        rows = Rows.stack(
+            *self._common_rows(state, warm.u_prev),
+            tube_rows(self.model, state.free, promised, radius),
+        )
+        return self._assembled(state, promised, rows, self._no_groups(state), warm)
+
+    def _assembled(
+        self, state: PeriodState, ref: Array, rows: Rows, groups: ExclusionGroups, warm: Warm
+    ) -> MPCProblem:
+        c, model = self.config, self.model
+        err = state.free - ref.reshape(-1)
+        lin = c.eta * model.G.T @ err  # (65) = dU'H dU + 2 lin'dU + const
+        shifted = None
+        if warm.plan is not None:  # the M moves shifted; the late move kept
+            m = 3 * c.M
+            shifted = np.concatenate([warm.plan[3:m], np.zeros(3), warm.plan[m:]])
+        guess = np.array([warm.faces.get(key, -1) for key in groups.keys], dtype=np.int64)
+        if shifted is not None:
+            best = np.argmax(groups.slack(model, state.free, shifted), axis=1)
+            guess = np.where(guess < 0, best, guess)
+        return MPCProblem(
+            model=model,
+            hessian=self.hessian,
+            lin=lin,
+            cost_constant=float(c.eta * err @ err),
+            xi=state.xi,
+            free=state.free,
+            rows=rows,
+            groups=groups,
+            unconstrained=-scipy.linalg.cho_solve(self._hessian_factor, lin),
+            shifted=shifted,
+            face_guess=guess,
+        )
+
+    def _groups(self, state: PeriodState, neighbours: Sequence[NeighbourPlan]) -> ExclusionGroups:
+        """Exclusion boxes per obstacle and per neighbour's committed plan at the constrained
+        steps; for a moving box also round its path after the horizon, at the rest point."""
+        c = self.config
+        steps = self._steps
+        t = state.k * c.Ts
+        times = t + steps * c.Ts
+        radius = math.inf if c.detection_radius is None else c.detection_radius
+        keys: list[tuple[str, int, int]] = []
+        lowers: list[Array] = []
+        uppers: list[Array] = []
+        all_steps: list[NDArray[np.int64]] = []
+        for o, box in enumerate(self.obstacles):
+            grow = self._obstacle_grow(state, box)
+            lo0, hi0 = box.at(t)
+            if _box_distance(state.p, lo0 - grow.max(), hi0 + grow.max()) > radius:
+                continue
+            shift = np.outer(times, box.velocity)
+            lowers.append(box.lower + shift - grow - self._tightening)
+            uppers.append(box.upper + shift + grow + self._tightening)
+            keys += [("obstacle", o, state.k + int(j)) for j in steps]
+            all_steps.append(steps)
+            if np.any(box.velocity):
+                # The plan rests at its last point from step N on, forever: keep that point
+                # outside everything the box will sweep through inside the arena.
+                rest = grow[-1] + self._tightening[-1]
+                ids, lo, hi = box.sweep(
+                    t + c.N * c.Ts, state.r_min - rest, state.r_max + rest, SWEEP_STEP
+                )
+                lowers.append(lo - rest)
+                uppers.append(hi + rest)
+                keys += [("obstacle-sweep", o, int(s)) for s in ids]
+                all_steps.append(np.full(ids.size, c.N))
+        for plan in neighbours:
+            if plan.sender == self.index:
+                continue
+            origin = round(plan.start / c.Ts)
+            promised = CommittedPlan(origin, plan.positions).at(state.k, c.N)
+            if np.linalg.norm(promised[0] - state.p) > radius:
+                continue
+            centre = promised[steps - 1]
+            grow = self._neighbour_half(state) + c.promise(state.k + steps - origin)[:, None]
+            lowers.append(centre - grow)
+            uppers.append(centre + grow)
+            keys += [("neighbour", plan.sender, state.k + int(j)) for j in steps]
+            all_steps.append(steps)
+        return exclusion_groups(
+            keys,
+            np.concatenate(all_steps) if all_steps else np.zeros(0, dtype=np.int64),
+            np.vstack(lowers) if lowers else np.zeros((0, 3)),
+            np.vstack(uppers) if uppers else np.zeros((0, 3)),
+            state.r_min,
+            state.r_max,
+            state.reach_lo,
+            state.reach_hi,
+            c.prune_unreachable,
+        )
+
+    def _obstacle_grow(self, state: PeriodState, box: Box) -> Array:
+        """(S, 3) inflation (m) of ``box`` at the constrained steps: protection radius, own
+        promise and corner-cutting margin."""
+        corner = corner_margin(state.segment_speed, box.velocity, self._segments)
+        return self.config.protection_radius + self._own_promise + corner
+
+    def _neighbour_half(self, state: PeriodState) -> Array:
+        """(S, 3) half-size (m) of the box round a neighbour's committed position at the
+        constrained steps, before the neighbour's promise: ``D``, own promise and the
+        corner-cutting margin against a neighbour at ``max_speed``."""
+        c = self.config
+        corner = corner_margin(state.segment_speed, np.full(3, c.max_speed), self._segments)
+        return np.asarray(c.safety_distance) + self._own_promise + corner
+
+    def _no_groups(self, state: PeriodState) -> ExclusionGroups:
+        """No exclusion groups (the tube QP)."""
+        none = np.zeros((0, 3))
+        return exclusion_groups(
+            [],
+            np.zeros(0, dtype=np.int64),
+            none,
+            none,
+            state.r_min,
+            state.r_max,
+            state.reach_lo,
+            state.reach_hi,
+            self.config.prune_unreachable,
+        )
+
+
+def _box_distance(p: Array, lower: Array, upper: Array) -> float:
+    """Euclidean distance (m) from point ``p`` to the box ``[lower, upper]`` (0 inside)."""
+    return float(np.linalg.norm(np.maximum(0.0, np.maximum(lower - p, p - upper))))
