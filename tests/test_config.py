@@ -614,3 +614,14 @@ def test_comms_rules_are_the_message_bus_own(tmp_path: Path) -> None:
     _rejects(tmp_path, text, "comms.neighbours", "3 arrays")
     text = PAPER.replace('neighbours = "all"', 'neighbours = [[1], [0], ["2"]]')
     _rejects(tmp_path, text, r"comms.neighbours\[2\]\[0\]", "an integer")
+
+
+def test_a_new_mpc_parameter_is_read_and_checked_from_the_file(tmp_path: Path) -> None:
+    # mpc.sweep_step was added to MPCConfig and docs/scenarios.md only: the reader takes it.
+    s = _load(tmp_path, 'extends = "paper"\n[mpc]\nsweep_step = 0.1\n')
+    assert s.mpc.sweep_step == 0.1
+    assert load_scenario("paper").mpc.sweep_step == 0.25
+    message = _rejects(
+        tmp_path, 'extends = "paper"\n[mpc]\nsweep_step = -1.0\n', "mpc.sweep_step", "MPCConfig"
+    )
+    assert "sweep_step must be a finite number > 0, got -1.0" in message

@@ -32,7 +32,7 @@ from mjformation.mpc.constraints import (
 from mjformation.mpc.messages import NeighbourPlan
 from mjformation.mpc.model import PredictionModel
 from mjformation.mpc.problem import MPCProblem
-from mjformation.obstacles import SWEEP_STEP, Box
+from mjformation.obstacles import Box
 
 Array = NDArray[np.float64]
 
@@ -238,7 +238,7 @@ class ProblemAssembler:
                 # outside everything the box will sweep through inside the arena.
                 rest = grow[-1] + self._tightening[-1]
                 ids, lo, hi = box.sweep(
-                    t + c.N * c.Ts, state.r_min - rest, state.r_max + rest, SWEEP_STEP
+                    t + c.N * c.Ts, state.r_min - rest, state.r_max + rest, c.sweep_step
                 )
                 lowers.append(lo - rest)
                 uppers.append(hi + rest)

@@ -9,6 +9,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from mjformation.errors import FieldError
+from mjformation.obstacles import SWEEP_STEP
 
 Vec3 = tuple[float, float, float]
 
@@ -97,6 +98,9 @@ class MPCConfig:
         guidance_speed: speed (m/s) of the reference re-drawn along the shortest path round
             the boxes when they block the way (:mod:`mjformation.mpc.guidance`); None = the
             paper's reference, unchanged.
+        sweep_step: travel (m) of a moving box per segment of the path that a plan's rest
+            point must avoid (:meth:`mjformation.obstacles.Box.sweep`): smaller hugs the path
+            closer (less conservative), at one more disjunction per segment.
         node_limit: branch-and-bound node budget per solve (the deterministic budget).
         compute_budget: wall-clock budget (s) of one period's planning; None = ``Ts``. Deadline
             misses are counted against it.
@@ -137,6 +141,7 @@ class MPCConfig:
     tube_ramp_steps: int = 10
     max_du: float | None = 1.0
     guidance_speed: float | None = 1.0
+    sweep_step: float = SWEEP_STEP
     node_limit: int = 2000
     compute_budget: float | None = None
     deterministic: bool = True
@@ -154,7 +159,17 @@ class MPCConfig:
 
     def _check_numbers(self) -> None:
         """Positive and non-negative reals, integers with their lower bounds."""
-        positive = ("Ts", "eta", "mass", "g", "thrust_min", "thrust_max", "max_speed", "gap_tol")
+        positive = (
+            "Ts",
+            "eta",
+            "mass",
+            "g",
+            "thrust_min",
+            "thrust_max",
+            "max_speed",
+            "sweep_step",
+            "gap_tol",
+        )
         for name in positive:
             value = getattr(self, name)
             if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):

@@ -336,6 +336,7 @@ def config_min_ux(config: MPCConfig) -> float:
         ({"brake_periods": 70}, "brake_periods"),
         ({"max_du": 0.0}, "max_du"),
         ({"guidance_speed": -1.0}, "guidance_speed"),
+        ({"sweep_step": 0.0}, "sweep_step"),
         ({"compute_budget": 0.0}, "compute_budget"),
     ],
 )
