@@ -350,12 +350,6 @@ class ContactMonitor:
         return name if name else f"geom{geom_id}"
 
 
-def tilt_deg(rotation: ArrayLike) -> float:
-    """Angle between the body z axis and the world z axis (deg), from a body-to-world DCM."""
-    r33 = float(np.asarray(rotation, dtype=float)[2, 2])
-    return float(np.degrees(np.arccos(np.clip(r33, -1.0, 1.0))))
-
-
 def quaternion_tilt_deg(quaternions: ArrayLike) -> NDArray[np.float64]:
     """Angle between body z and world z (deg) of quaternions (..., 4) in (w, x, y, z), any norm.
 

@@ -166,7 +166,7 @@ class Simulation:
             controller.reset(self.world.position(i), self.world.velocity(i))
             self.bus.announce(controller.broadcast(0.0))
         self.k = 0
-        self.divergence: str | None = None  # issue 11: cause and time, once diverged
+        self.divergence: str | None = None  # cause and time, once diverged
         self._realized_thrust: NDArray[np.float64] | None = None
         self.predictions: list[NDArray[np.float64]] = [
             np.tile(self.world.position(i), (self.configs[i].N + 1, 1)) for i in range(self.n)
@@ -222,7 +222,7 @@ class Simulation:
 
         Raises:
             OverrideError: malformed overrides (nothing is simulated).
-            DivergenceError: the physics diverged (issue 11); :attr:`divergence` says how.
+            DivergenceError: the physics diverged; :attr:`divergence` says how.
         """
         wall_start = time.perf_counter()
         o = validated(overrides if overrides is not None else Overrides(), self.n)
@@ -436,7 +436,7 @@ class Simulation:
         return summarize(self)
 
     def summary(self) -> dict[str, Any]:
-        """:meth:`record` in its JSON form, plus (issue 11) ``divergence`` (None, or when and
+        """:meth:`record` in its JSON form, plus ``divergence`` (None, or when and
         why the physics diverged), ``status`` and ``status_reasons`` (see ``outcome``)."""
         summary = self.record().as_dict() | {"divergence": self.divergence}
         return summary | assess(summary).to_json()

@@ -151,7 +151,6 @@ class VehicleHandles:
         qvel_adr: address in qvel (world linear velocity, then body-frame angular velocity).
         actuator_ids: the four rotor ``motor`` actuators, rotor order 0..3.
         rotor_site_ids: the four rotor sites (thrust along each site's +z).
-        imu_site_id: the IMU site.
         geom_ids: the collision geoms (enclose hub, arms, propellers and legs).
         sensor_adr: sensordata address of "gyro", "accelerometer" and "orientation".
     """
@@ -164,7 +163,6 @@ class VehicleHandles:
     qvel_adr: int
     actuator_ids: NDArray[np.intp]
     rotor_site_ids: NDArray[np.intp]
-    imu_site_id: int
     geom_ids: NDArray[np.intp]
     sensor_adr: dict[str, int]
 
@@ -271,10 +269,6 @@ class World:
             raise ValueError(f"thrusts for vehicle {i} must be 4 finite newtons, got {value}")
         self.data.ctrl[self.vehicles[i].actuator_ids] = value
 
-    def rotor_thrusts(self, i: int) -> NDArray[np.float64]:
-        """Rotor thrusts of vehicle i realized by MuJoCo in the last step (N), shape (4,)."""
-        return self.data.actuator_force[self.vehicles[i].actuator_ids].copy()
-
     def rotor_limits(self, i: int) -> tuple[float, float]:
         """(min, max) thrust of each rotor of vehicle i (N), the actuators' ctrlrange."""
         ranges = self.model.actuator_ctrlrange[self.vehicles[i].actuator_ids]
@@ -346,7 +340,6 @@ def _vehicle_handles(model: mujoco.MjModel, i: int) -> VehicleHandles:
         qvel_adr=int(model.jnt_dofadr[joint]),
         actuator_ids=np.array([model.actuator(f"{prefix}thrust{j}").id for j in range(4)]),
         rotor_site_ids=np.array([model.site(f"{prefix}rotor{j}").id for j in range(4)]),
-        imu_site_id=model.site(prefix + "imu").id,
         geom_ids=np.array(geoms, dtype=np.intp),
         sensor_adr=sensors,
     )

@@ -145,7 +145,8 @@ def test_rotor_mode_maps_onto_the_actuator_range_and_arena_exit_terminates() -> 
         obs, _, terminated, truncated, info = env.step(full)
         steps += 1
         assert not truncated and steps < 200
-    assert world.rotor_thrusts(0) == pytest.approx([world.rotor_limits(0)[1]] * 4)
+    realized = world.data.actuator_force[world.vehicles[0].actuator_ids]
+    assert realized == pytest.approx([world.rotor_limits(0)[1]] * 4)
     assert info["out_of_arena"].all() and np.all(obs["position"][:, 2] > top)
     assert info["reward_terms"]["arena"] == -ARENA_PENALTY
     assert info["contacts_total"] == 0

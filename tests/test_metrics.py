@@ -14,7 +14,6 @@ from mjformation.metrics import (
     quaternion_tilt_deg,
     rms,
     thrust_tilt_deg,
-    tilt_deg,
 )
 from mjformation.obstacles import Box
 from mjformation.world import LANDING_HEIGHT, World, build_world
@@ -156,7 +155,8 @@ def test_tilt_functions() -> None:
     assert float(quaternion_tilt_deg(3.0 * quat)) == pytest.approx(25.0, abs=1e-9)
     mat = np.empty(9)
     mujoco.mju_quat2Mat(mat, quat)
-    assert tilt_deg(mat.reshape(3, 3)) == pytest.approx(25.0, abs=1e-9)
+    # the DCM's (3, 3) entry is cos(tilt)
+    assert math.degrees(math.acos(mat[8])) == pytest.approx(25.0, abs=1e-9)
     assert thrust_tilt_deg([1.0, 0.0, 1.0]) == pytest.approx(45.0, abs=1e-12)
     assert thrust_tilt_deg([0.0, 0.0, 9.81]) == 0.0
 
@@ -221,7 +221,7 @@ def test_quaternion_tilt_matches_the_rotation_matrix() -> None:
     for k, q in enumerate(quats):
         mat = np.empty(9)
         mujoco.mju_quat2Mat(mat, q / np.linalg.norm(q))
-        expected[k] = tilt_deg(mat.reshape(3, 3))
+        expected[k] = math.degrees(math.acos(np.clip(mat[8], -1.0, 1.0)))
     got = quaternion_tilt_deg(quats.reshape(50, 4, 4)).ravel()
     # Near 0 and 180 deg arccos turns the ~1e-16 rounding of R33 into up to ~1e-6 deg.
     np.testing.assert_allclose(got, expected, rtol=0, atol=2e-6)

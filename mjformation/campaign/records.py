@@ -50,7 +50,8 @@ FAILED_STATUSES = ("diverged", "aborted")
 rules, arena, tilt), except deadline misses, which depend on the machine's speed and are
 reported as a timing field."""
 TILT_SLACK_DEG = 2.0
-"""Realized tilt above ``tilt_max_deg`` plus this is a failure (issue 9's realized limit)."""
+"""Realized tilt above ``tilt_max_deg`` plus this is a failure (the realized limit of
+docs/safety.md)."""
 
 
 @functools.lru_cache(maxsize=1)
