@@ -226,7 +226,8 @@ class ProblemAssembler:
         for o, box in enumerate(self.obstacles):
             grow = self._obstacle_grow(state, box)
             lo0, hi0 = box.at(t)
-            if _box_distance(state.p, lo0 - grow.max(), hi0 + grow.max()) > radius:
+            far = _box_distance(state.p, lo0 - grow.max(), hi0 + grow.max()) > radius
+            if far and not np.any(box.velocity):  # a moving box's path matters from afar
                 continue
             shift = np.outer(times, box.velocity)
             lowers.append(box.lower + shift - grow - self._tightening)

@@ -369,6 +369,12 @@ def test_detection_radius_and_stride_select_the_constrained_boxes() -> None:
     assert groups(detection_radius=1.0) == []
     strided = groups(constraint_stride=7)
     assert strided and all(step % 7 == 0 for _, _, step in strided)
+    # a moving box far away still enters: its path may cross the plan's rest point
+    far = Box("far", np.array([-1.9, 2.0, 0.5]), np.array([-1.5, 2.4, 1.5]), np.array([0.3, 0, 0]))
+    mpc = MPCController(dataclasses.replace(CONFIG, detection_radius=1.0), [far], 0)
+    mpc.reset(p, v)
+    kinds = {key[0] for key in mpc.problem(0.0, p, v, ref).groups.keys}
+    assert "obstacle-sweep" in kinds or "obstacle" in kinds
 
 
 def test_disturbance_from_the_realized_thrust_is_the_true_one_despite_the_lag() -> None:
