@@ -27,7 +27,7 @@ from mjformation.campaign import (
     run_campaign,
 )
 from mjformation.campaign.ranges import REFERENCE_KINDS
-from mjformation.campaign.records import identity, make_record, read_journal
+from mjformation.campaign.records import exit_status, identity, make_record, read_journal
 from mjformation.campaign.runner import failure_path
 from mjformation.campaign.stats import clopper_pearson_interval, clopper_pearson_upper
 from mjformation.campaign.toml_text import dumps
@@ -291,8 +291,9 @@ def test_ctrl_c_through_the_cli_then_resume(tmp_path: Path) -> None:
     assert child.wait(60) == 130
     first = read_journal(journal)
     assert 3 <= len(first) < EPISODES
-    assert cli.main([*args, "--resume"]) == 0
+    status = cli.main([*args, "--resume"])
     lines = journal.read_text().splitlines()
+    assert status == exit_status([json.loads(line) for line in lines])
     assert sorted(json.loads(line)["episode"] for line in lines) == list(range(EPISODES))
 
 
@@ -318,3 +319,19 @@ def test_cli_report_only_and_bad_options(
     bad.write_text("[vehicles]\ncount = [3, 2]\n", encoding="utf-8")
     assert cli.main(["campaign", "--ranges", str(bad), "--out", str(tmp_path / "y")]) == 2
     assert "vehicles.count: got [3, 2]" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("reasons", "status"),
+    [
+        (["", ""], 0),
+        (["", "not_reached"], 1),
+        (["not_reached", "error"], 4),
+        (["status:diverged", ""], 4),
+        (["not_reached;tilt", "error"], 3),
+        (["collision;rule;not_reached", ""], 3),
+        (["left_arena"], 3),
+    ],
+)
+def test_exit_status_says_the_worst_failure(reasons: list[str], status: int) -> None:
+    assert exit_status([{"failure_reasons": r} for r in reasons]) == status

@@ -26,6 +26,9 @@ def add_parser(sub: Any) -> None:
         help="run randomized episodes and write records and a safety report",
         description="Randomized safety campaign: records.jsonl, episodes.parquet, report.md "
         "and the scenario of every failing episode under DIR (docs/campaign.md).",
+        epilog="exit status: 0 every episode passed, 1 some did not reach their targets (and "
+        "none failed otherwise), 2 bad input, 3 some broke a safety criterion, 4 some raised "
+        "or diverged, 130 interrupted",
     )
     p.add_argument("--episodes", type=int, default=1000, help="episodes (default 1000)")
     p.add_argument("--seed", type=int, default=0, help="campaign seed (default 0)")
@@ -58,6 +61,7 @@ def run(args: argparse.Namespace) -> int:
 
 def _run(args: argparse.Namespace) -> int:
     from mjformation.campaign.ranges import load_ranges
+    from mjformation.campaign.records import exit_status
     from mjformation.campaign.report import report_from_dir
     from mjformation.campaign.runner import run_campaign
 
@@ -92,4 +96,4 @@ def _run(args: argparse.Namespace) -> int:
     )
     print(f"records: {args.out / 'records.jsonl'}")
     print(f"report: {args.out / 'report.md'}")
-    return 0
+    return exit_status(result.records)

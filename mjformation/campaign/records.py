@@ -124,6 +124,22 @@ def make_record(
     return rec
 
 
+UNSAFE_REASONS = frozenset({"collision", "floor", "rule", "tilt", "left_arena"})
+"""Failure reasons that break a safety criterion (the others: error, status, not reached)."""
+
+
+def exit_status(records: list[dict[str, Any]]) -> int:
+    """The campaign's exit status: 3 when some episode broke a safety criterion
+    (:data:`UNSAFE_REASONS`, the run's "unsafe"), else 4 when one raised, diverged or was
+    aborted, else 1 when one did not reach its targets, else 0."""
+    reasons = {r for rec in records for r in rec["failure_reasons"].split(";") if r}
+    if reasons & UNSAFE_REASONS:
+        return 3
+    if reasons - {"not_reached"}:
+        return 4
+    return 1 if reasons else 0
+
+
 def failure_reasons(rec: dict[str, Any]) -> list[str]:
     """Why an episode failed: error, collision, floor strike, a centre-of-mass rule broken,
     not reached, left the arena, realized tilt over the limit, or a status in
