@@ -24,7 +24,7 @@ def _run(world: World, loop: InnerLoop, thrust: float, r_des: np.ndarray, durati
         times.append(world.data.time)
         z_axes.append(world.rotation(0)[:, 2])
         rotvecs.append(rotvec)
-        thrusts.append(world.rotor_thrusts(0).sum())
+        thrusts.append(world.data.actuator_force[world.vehicles[0].actuator_ids].sum())
     return np.array(times), np.array(z_axes), np.array(rotvecs), np.array(thrusts)
 
 
