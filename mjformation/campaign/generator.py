@@ -370,10 +370,7 @@ def _in_path(
     """Any point (m, 3) within ``margin`` of where ``box`` goes inside the arena from
     ``t_from`` (s) on."""
     _, lowers, uppers = box.sweep(t_from, arena[0] - margin, arena[1] + margin, SWEEP_STEP)
-    inside = np.all(
-        (points[:, None, :] > lowers - margin) & (points[:, None, :] < uppers + margin), axis=-1
-    )
-    return bool(np.any(inside))
+    return _hits(points[:, None, :], lowers, uppers, margin)
 
 
 def _hits(

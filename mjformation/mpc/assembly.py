@@ -36,6 +36,17 @@ from mjformation.obstacles import Box
 
 Array = NDArray[np.float64]
 
+_NO_GROUPS = ExclusionGroups(
+    steps=np.zeros(0, dtype=np.int64),
+    lower=np.zeros((0, 3)),
+    upper=np.zeros((0, 3)),
+    big_m=np.zeros((0, 6)),
+    active=np.zeros((0, 6), dtype=bool),
+    satisfiable=np.zeros(0, dtype=bool),
+    keys=(),
+)
+"""The tube QP's exclusion groups: none (built once, not every period)."""
+
 
 @dataclass(frozen=True)
 class PeriodState:
@@ -181,7 +192,7 @@ class ProblemAssembler:
             *self._common_rows(state, warm.u_prev),
             tube_rows(self.model, state.free, promised, radius),
         )
-        return self._assembled(state, promised, rows, self._no_groups(state), warm)
+        return self._assembled(state, promised, rows, _NO_GROUPS, warm)
 
     def _assembled(
         self, state: PeriodState, ref: Array, rows: Rows, groups: ExclusionGroups, warm: Warm
@@ -283,21 +294,6 @@ class ProblemAssembler:
         c = self.config
         corner = corner_margin(state.segment_speed, np.full(3, c.max_speed), self._segments)
         return np.asarray(c.safety_distance) + self._own_promise + corner
-
-    def _no_groups(self, state: PeriodState) -> ExclusionGroups:
-        """No exclusion groups (the tube QP)."""
-        none = np.zeros((0, 3))
-        return exclusion_groups(
-            [],
-            np.zeros(0, dtype=np.int64),
-            none,
-            none,
-            state.r_min,
-            state.r_max,
-            state.reach_lo,
-            state.reach_hi,
-            self.config.prune_unreachable,
-        )
 
 
 def _box_distance(p: Array, lower: Array, upper: Array) -> float:
