@@ -54,6 +54,10 @@ class _UsageError(Exception):
     """Bad command-line input; the message is printed as ``error: ...``."""
 
 
+ABORTED_MESSAGE = "aborted: nothing written, earlier outputs left as they were"
+"""What a run stopped before its outputs were written says on stderr."""
+
+
 class _Stop(Exception):
     """Raised at a control-period boundary to end the run after a Ctrl-C."""
 
@@ -100,7 +104,7 @@ class _Interrupts:
         if self.requested:
             signal.signal(signal.SIGINT, signal.SIG_IGN)
             self._on_quit()
-            print("aborted: nothing written, earlier outputs left as they were", file=sys.stderr)
+            print(ABORTED_MESSAGE, file=sys.stderr)
             sys.stderr.flush()
             os._exit(EXIT_CODES[RunStatus.ABORTED])
         self.requested = True
@@ -150,7 +154,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"error: {err}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:
-        print("aborted: nothing written, earlier outputs left as they were", file=sys.stderr)
+        print(ABORTED_MESSAGE, file=sys.stderr)
         return EXIT_CODES[RunStatus.ABORTED]
 
 

@@ -23,6 +23,8 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import IO, Any
 
+from mjformation.outcome import EXIT_CODES, RunStatus
+
 logger = logging.getLogger(__name__)
 
 TIMING_FIELDS = (
@@ -134,9 +136,9 @@ def exit_status(records: list[dict[str, Any]]) -> int:
     aborted, else 1 when one did not reach its targets, else 0."""
     reasons = {r for rec in records for r in rec["failure_reasons"].split(";") if r}
     if reasons & UNSAFE_REASONS:
-        return 3
+        return EXIT_CODES[RunStatus.UNSAFE]
     if reasons - {"not_reached"}:
-        return 4
+        return EXIT_CODES[RunStatus.DIVERGED]
     return 1 if reasons else 0
 
 
