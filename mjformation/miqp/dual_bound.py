@@ -20,9 +20,10 @@ residual of at most ``null_tol * (1 + |c|)`` (the one margin in this module, at 
 from __future__ import annotations
 
 import numpy as np
-import scipy.linalg as la
 import scipy.sparse as sp
 from numpy.typing import NDArray
+
+from mjformation.miqp.factor_memo import cost_inverse
 
 
 class LagrangianBound:
@@ -51,30 +52,19 @@ class LagrangianBound:
         self._dense_at = None if sp.issparse(A) else np.asarray(self._At)
         self._null_tol = null_tol
         dense_p = np.asarray(P.toarray()) if sp.issparse(P) else np.asarray(P)  # type: ignore[union-attr]
-        cost_free = ~np.any(dense_p != 0.0, axis=0)
+        inverse = cost_inverse(dense_p)  # P_SS^-1 (Cholesky), else its pseudo-inverse (eigh)
+        cost_free = np.ones(n, dtype=bool)
+        cost_free[inverse.support] = False
         boxed = cost_free & (box_rows >= 0)
         self._box_vars = np.flatnonzero(boxed)
         self._box_rows = box_rows[self._box_vars]
         self._is_box_row = np.zeros(A.shape[0], dtype=bool)
         self._is_box_row[self._box_rows] = True
-        self._support = np.flatnonzero(~cost_free)
+        self._support = inverse.support
         free_vars = np.flatnonzero(cost_free & (box_rows < 0))
-        p_ss = dense_p[np.ix_(self._support, self._support)]
-        # P_SS^-1 when positive definite (Cholesky), else its pseudo-inverse (eigh).
-        self._h: NDArray[np.float64] | None = None
-        self._definite = False
-        null_basis = np.zeros((self._support.size, 0))
-        if self._support.size:
-            chol = _cholesky(p_ss)
-            if chol is not None:
-                eye = np.eye(self._support.size)
-                self._h = la.cho_solve((chol, True), eye, check_finite=False)
-                self._definite = True
-            else:
-                w, v = la.eigh(p_ss)
-                keep = w > 1e-12 * max(1.0, float(np.max(np.abs(w))))
-                self._h = (v[:, keep] / w[keep]) @ v[:, keep].T
-                null_basis = v[:, ~keep]
+        self._h: NDArray[np.float64] | None = inverse.h
+        self._definite = inverse.definite
+        null_basis = inverse.null_basis
         # K: directions along which c must vanish for the inner minimum to be finite.
         k_cols = null_basis.shape[1] + free_vars.size
         self._K = np.zeros((n, k_cols))
@@ -171,15 +161,3 @@ class LagrangianBound:
                 break
             best = value
         return best
-
-
-def _cholesky(p: NDArray[np.float64]) -> NDArray[np.float64] | None:
-    """Lower Cholesky factor of ``p`` when it is numerically positive definite, else None."""
-    try:
-        factor = la.cholesky(p, lower=True, check_finite=False)
-    except la.LinAlgError:
-        return None
-    diag = np.abs(np.diag(factor))
-    if np.min(diag) ** 2 <= 1e-12 * max(1.0, float(np.max(diag)) ** 2):
-        return None
-    return factor

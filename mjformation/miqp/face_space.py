@@ -25,6 +25,7 @@ from mjformation.miqp.condense import Condensation
 from mjformation.miqp.disjunctive import DisjunctiveQP
 from mjformation.miqp.dual_bound import LagrangianBound
 from mjformation.miqp.exact_qp import ExactSolution, ExactSolveError, solve_exact
+from mjformation.miqp.factor_memo import upper_cholesky
 from mjformation.miqp.node_dense import DenseNodeQP
 from mjformation.miqp.node_qp import NodeQP
 from mjformation.miqp.presolve import presolve
@@ -78,12 +79,10 @@ class FaceSpace:
             )
         )
         self.bound = LagrangianBound(qp.P, qp.q, D, np.full(qp.n, -1, dtype=np.int64))
-        try:
-            factor = la.cho_factor(qp.P)
-        except la.LinAlgError:
-            self._face_norm: NDArray[np.float64] | None = None  # no one-row dual steps
-        else:
-            half = la.solve_triangular(factor[0], D.T, trans="T", lower=factor[1])
+        factor = upper_cholesky(qp.P)
+        self._face_norm: NDArray[np.float64] | None = None  # None: no one-row dual steps
+        if factor is not None:
+            half = la.solve_triangular(factor, D.T, trans="T", lower=False)
             self._face_norm = np.sum(half * half, axis=0)[pre.face_class]
 
     def root(self) -> Decisions:

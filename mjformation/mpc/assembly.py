@@ -23,9 +23,11 @@ from mjformation.mpc.constraints import (
     arena_rows,
     corner_margin,
     exclusion_groups,
+    face_slack,
     slew_rows,
     speed_rows,
     terminal_rest_rows,
+    thrust_matrix,
     thrust_rows,
     tube_rows,
 )
@@ -88,7 +90,7 @@ class ProblemAssembler:
 
     What does not change between periods is built once: the cost Hessian (65) and its
     Cholesky factor, the constrained steps, their sample gaps, the own promise and the
-    obstacle tightening there.
+    obstacle tightening there, the thrust-polytope matrix and the slew rows.
     """
 
     def __init__(
@@ -114,6 +116,8 @@ class ProblemAssembler:
         self._own_promise = c.promise(self._steps)[:, None]  # a commit's own, at its steps
         ramp = np.minimum(1.0, (self._steps - 1) / c.tightening_steps)
         self._tightening = (c.obstacle_tightening * ramp)[:, None]
+        self._thrust_matrix = thrust_matrix(thrust, model)
+        self._slew = [] if c.max_du is None else [slew_rows(model, c.max_du)]
 
     def segment_speed(self, speed: Array) -> Array:
         """(S, 3) bound on the per-axis speed over the segment ending at each constrained step
@@ -152,10 +156,9 @@ class ProblemAssembler:
 
     def _common_rows(self, state: PeriodState, u_prev: Array) -> list[Rows]:
         c, model = self.config, self.model
-        slew = [] if c.max_du is None else [slew_rows(model, c.max_du)]
         return [
-            *slew,
-            thrust_rows(self.thrust, model, u_prev),
+            *self._slew,
+            thrust_rows(self.thrust, self._thrust_matrix, u_prev),
             arena_rows(
                 model,
                 state.free,
@@ -204,9 +207,10 @@ class ProblemAssembler:
         if warm.plan is not None:  # the M moves shifted; the late move kept
             m = 3 * c.M
             shifted = np.concatenate([warm.plan[3:m], np.zeros(3), warm.plan[m:]])
+        faces = groups.face_rows(model, state.free)
         guess = np.array([warm.faces.get(key, -1) for key in groups.keys], dtype=np.int64)
         if shifted is not None:
-            best = np.argmax(groups.slack(model, state.free, shifted), axis=1)
+            best = np.argmax(face_slack(groups.active, *faces, shifted), axis=1)
             guess = np.where(guess < 0, best, guess)
         return MPCProblem(
             model=model,
@@ -220,6 +224,7 @@ class ProblemAssembler:
             unconstrained=-scipy.linalg.cho_solve(self._hessian_factor, lin),
             shifted=shifted,
             face_guess=guess,
+            faces=faces,
         )
 
     def _groups(self, state: PeriodState, neighbours: Sequence[NeighbourPlan]) -> ExclusionGroups:

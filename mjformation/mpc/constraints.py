@@ -124,12 +124,16 @@ class Rows:
         return float(np.max(np.maximum(self.l - ax, ax - self.u), initial=0.0))
 
 
-def thrust_rows(poly: ThrustPolytope, model: PredictionModel, u_prev: Array) -> Rows:
-    """Thrust polytope on the input of every move, ``u(k-1) + sum of the increments so far``."""
-    m = int(model.moves.size)
-    A = np.vstack([poly.H @ model.S[3 * i : 3 * i + 3] for i in range(m)])
-    upper = np.tile(poly.h - poly.H @ u_prev, m)
-    return Rows(A=A, l=np.full(upper.size, -np.inf), u=upper)
+def thrust_matrix(poly: ThrustPolytope, model: PredictionModel) -> Array:
+    """The rows of :func:`thrust_rows` on ``dU`` (the same every period)."""
+    return np.vstack([poly.H @ model.S[3 * i : 3 * i + 3] for i in range(int(model.moves.size))])
+
+
+def thrust_rows(poly: ThrustPolytope, matrix: Array, u_prev: Array) -> Rows:
+    """Thrust polytope on the input of every move, ``u(k-1) + sum of the increments so far``;
+    ``matrix`` from :func:`thrust_matrix`."""
+    upper = np.tile(poly.h - poly.H @ u_prev, matrix.shape[0] // poly.h.size)
+    return Rows(A=matrix, l=np.full(upper.size, -np.inf), u=upper)
 
 
 def reachable_box(
@@ -256,11 +260,12 @@ class ExclusionGroups:
         lo = np.concatenate([self.upper - F, F - self.lower], axis=1)
         return a, lo
 
-    def slack(self, model: PredictionModel, free: Array, dU: Array) -> Array:
-        """(g, 6) slack of every face at ``dU`` (m); a face holds when its slack is >= 0.
-        Inactive faces get ``-inf``."""
-        a, lo = self.face_rows(model, free)
-        return np.where(self.active, np.einsum("gpk,k->gp", a, dU) - lo, -np.inf)
+
+def face_slack(active: NDArray[np.bool_], a: Array, lo: Array, dU: Array) -> Array:
+    """(g, 6) slack ``a_p' dU - lo_p`` of face rows ``(a, lo)`` (see
+    :meth:`ExclusionGroups.face_rows`) at ``dU`` (m); a face holds when its slack is >= 0.
+    ``-inf`` where not ``active``."""
+    return np.where(active, np.einsum("gpk,k->gp", a, dU) - lo, -np.inf)
 
 
 def exclusion_groups(

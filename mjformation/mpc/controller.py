@@ -244,7 +244,7 @@ class MPCController:
         predicted = np.vstack([state.p, self.model.positions(state.xi, dU)])
         if source is PlanSource.COMMITTED:
             self._committed = CommittedPlan(state.k, predicted)
-        faces = np.argmax(prob.groups.slack(self.model, prob.free, dU), axis=1)
+        faces = np.argmax(prob.slack(dU), axis=1)
         self._faces = {key: int(f) for key, f in zip(prob.groups.keys, faces, strict=True)}
         self._plan = None if source is PlanSource.BRAKE else dU
         du = u - self._u_prev
@@ -336,11 +336,7 @@ class MPCController:
     def _solve(self, prob: MPCProblem, start: float) -> tuple[Array | None, _Outcome]:
         """The best ``dU`` of ``prob`` within the budget (None when there is none)."""
         c = self.config
-        if meets(
-            prob.rows,
-            prob.groups.slack(self.model, prob.free, prob.unconstrained),
-            prob.unconstrained,
-        ):
+        if meets(prob.rows, prob.slack(prob.unconstrained), prob.unconstrained):
             return prob.unconstrained, _Outcome(Status.OPTIMAL)
         if not prob.groups.satisfiable.all():
             return None, _Outcome(Status.INFEASIBLE)  # no reachable point clears a box

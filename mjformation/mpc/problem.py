@@ -15,7 +15,7 @@ import scipy.sparse as sp
 from numpy.typing import NDArray
 
 from mjformation.miqp import MIQP, Disjunction, DisjunctiveQP
-from mjformation.mpc.constraints import ExclusionGroups, Rows
+from mjformation.mpc.constraints import ExclusionGroups, Rows, face_slack
 from mjformation.mpc.model import PredictionModel
 
 Array = NDArray[np.float64]
@@ -43,6 +43,8 @@ class MPCProblem:
         shifted: (3M,) previous plan shifted by one step, or None after reset/braking.
         face_guess: (g,) face (0..5) expected to hold per group: the previous period's face at
             the same absolute step, else the face the shifted plan satisfies best, else -1.
+        faces: the groups' face rows at this period's free response, ``(a (g, 6, 3M), lo
+            (g, 6))`` (:meth:`~mjformation.mpc.constraints.ExclusionGroups.face_rows`).
     """
 
     model: PredictionModel
@@ -56,6 +58,7 @@ class MPCProblem:
     unconstrained: Array
     shifted: Array | None
     face_guess: NDArray[np.int64]
+    faces: tuple[Array, Array]
 
     @functools.cached_property
     def _layout(self) -> tuple[MIQP, tuple[int, ...], Array | None]:
@@ -85,6 +88,10 @@ class MPCProblem:
         groups, faces, hint and relaxed rows are :attr:`miqp`'s disjunctions one for one."""
         return _assemble_disjunctive(self)
 
+    def slack(self, dU: Array) -> Array:
+        """(g, 6) slack of every face at ``dU`` (m); ``-inf`` for inactive faces."""
+        return face_slack(self.groups.active, *self.faces, dU)
+
     def cost(self, dU: Array) -> float:
         """Cost (65) of the increments ``dU`` (m^2)."""
         return float(dU @ self.hessian @ dU + 2.0 * self.lin @ dU + self.cost_constant)
@@ -95,7 +102,7 @@ def _assemble(prob: MPCProblem) -> tuple[MIQP, tuple[int, ...], Array | None]:
     ``x = [dU; binaries]``, the face hints and the shifted plan as incumbent."""
     groups, rows = prob.groups, prob.rows
     nc = prob.lin.size
-    a, lo = groups.face_rows(prob.model, prob.free)
+    a, lo = prob.faces
     n_active = groups.active.sum(axis=1)
     one = np.flatnonzero(n_active == 1)  # a single face left: a plain row, no binary
     one_face = np.argmax(groups.active[one], axis=1)
@@ -130,7 +137,7 @@ def _assemble(prob: MPCProblem) -> tuple[MIQP, tuple[int, ...], Array | None]:
     hint = _face_hint(prob, multi)
     incumbent = None
     if prob.shifted is not None:
-        slack = groups.slack(prob.model, prob.free, prob.shifted)
+        slack = prob.slack(prob.shifted)
         if meets(rows, slack, prob.shifted):
             binaries = np.ones(nb)
             binaries[mf == np.argmax(slack, axis=1)[gi]] = 0.0
@@ -145,7 +152,7 @@ def _assemble_disjunctive(
     active faces (its big-M relaxed rows kept as the faces' relaxed bounds), the face hints
     and the shifted plan when it meets every row."""
     groups, rows = prob.groups, prob.rows
-    a, lo = groups.face_rows(prob.model, prob.free)
+    a, lo = prob.faces
     n_active = groups.active.sum(axis=1)
     one = np.flatnonzero(n_active == 1)
     one_face = np.argmax(groups.active[one], axis=1)
@@ -168,7 +175,7 @@ def _assemble_disjunctive(
     hint = _face_hint(prob, multi)
     incumbent = None
     if prob.shifted is not None:
-        slack = groups.slack(prob.model, prob.free, prob.shifted)
+        slack = prob.slack(prob.shifted)
         if meets(rows, slack, prob.shifted):
             incumbent = prob.shifted
     return qp, hint, incumbent
@@ -177,13 +184,11 @@ def _assemble_disjunctive(
 def _face_hint(prob: MPCProblem, multi: NDArray[np.int64]) -> tuple[int, ...]:
     """Per group in ``multi``, the position of the guessed face among its active faces
     (-1 = unknown)."""
-    groups, guess = prob.groups, prob.face_guess
-    return tuple(
-        int(groups.active[g, : guess[g]].sum())
-        if guess[g] >= 0 and groups.active[g, guess[g]]
-        else -1
-        for g in multi
-    )
+    active, guess = prob.groups.active[multi], prob.face_guess[multi]
+    face = np.maximum(guess, 0)[:, None]
+    before = np.sum(active & (np.arange(active.shape[1]) < face), axis=1)
+    known = (guess >= 0) & np.take_along_axis(active, face, axis=1)[:, 0]
+    return tuple(np.where(known, before, -1).tolist())
 
 
 def meets(rows: Rows, slack: Array, dU: Array) -> bool:
