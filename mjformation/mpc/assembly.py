@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg
+import scipy.linalg.lapack
 from numpy.typing import NDArray
 
 from mjformation.mpc import guidance
@@ -117,7 +118,17 @@ class ProblemAssembler:
         ramp = np.minimum(1.0, (self._steps - 1) / c.tightening_steps)
         self._tightening = (c.obstacle_tightening * ramp)[:, None]
         self._thrust_matrix = thrust_matrix(thrust, model)
+        self._no_faces = _NO_GROUPS.face_rows(model, np.zeros(3 * c.N))
         self._slew = [] if c.max_du is None else [slew_rows(model, c.max_du)]
+
+    def _hessian_solve(self, b: Array) -> Array:
+        """``H^-1 b`` from the Cholesky factor: LAPACK's ``potrs``, as
+        ``scipy.linalg.cho_solve`` calls it, without its input checks (``b`` is finite)."""
+        factor, lower = self._hessian_factor
+        x, info = scipy.linalg.lapack.dpotrs(factor, b, lower=lower)
+        if info != 0:
+            raise RuntimeError(f"dpotrs: illegal argument {-info}")
+        return np.asarray(x)
 
     def segment_speed(self, speed: Array) -> Array:
         """(S, 3) bound on the per-axis speed over the segment ending at each constrained step
@@ -207,7 +218,7 @@ class ProblemAssembler:
         if warm.plan is not None:  # the M moves shifted; the late move kept
             m = 3 * c.M
             shifted = np.concatenate([warm.plan[3:m], np.zeros(3), warm.plan[m:]])
-        faces = groups.face_rows(model, state.free)
+        faces = self._no_faces if groups is _NO_GROUPS else groups.face_rows(model, state.free)
         guess = np.array([warm.faces.get(key, -1) for key in groups.keys], dtype=np.int64)
         if shifted is not None:
             best = np.argmax(face_slack(groups.active, *faces, shifted), axis=1)
@@ -221,7 +232,7 @@ class ProblemAssembler:
             free=state.free,
             rows=rows,
             groups=groups,
-            unconstrained=-scipy.linalg.cho_solve(self._hessian_factor, lin),
+            unconstrained=-self._hessian_solve(lin),
             shifted=shifted,
             face_guess=guess,
             faces=faces,
