@@ -33,6 +33,16 @@ class Node:
     warm_y: NDArray[np.float64] | None
 
 
+@dataclass(frozen=True)
+class _Dual:
+    """A node's dual vector ``y``, its weak-duality bound ``g(y)`` and the Lagrangian's
+    minimiser (None unless ``P`` is definite), evaluated once per node."""
+
+    y: NDArray[np.float64]
+    value: float
+    minimizer: NDArray[np.float64] | None
+
+
 class Search:
     """Mutable state of one solve: incumbent, open nodes, bookkeeping of closed bounds."""
 
@@ -108,10 +118,12 @@ class Search:
         if sol.status is NodeStatus.UNBOUNDED:
             self.unbounded = True
             return
+        dual: _Dual | None = None  # g(y) and the Lagrangian's minimiser, for branching
         if sol.status is NodeStatus.INFEASIBLE:
             lb = max(node.bound, space.bound.farkas(sol.y, l, u))
         else:
-            lb = max(node.bound, space.bound.evaluate(y, l, u))
+            dual = _Dual(y, *space.bound.evaluate_with_minimizer(y, l, u))
+            lb = max(node.bound, dual.value)
         if lb >= self.ub - self.tol():  # settled by the bound, however inexact the solve
             self.close(lb)
             return
@@ -132,7 +144,9 @@ class Search:
             return
         settled, x, lb = self._candidate(node, x, lb, l, u, sol.exact)
         if not settled:
-            self._branch(node, x, y, l, u, lb)
+            if dual is None or dual.y is not y:
+                dual = _Dual(y, *space.bound.evaluate_with_minimizer(y, l, u))
+            self._branch(node, x, dual, lb)
 
     def _candidate(
         self,
@@ -214,18 +228,10 @@ class Search:
             self.offer(leaf)
             self.close(leaf.objective)
 
-    def _branch(
-        self,
-        node: Node,
-        x: NDArray[np.float64],
-        y: NDArray[np.float64],
-        l: NDArray[np.float64],
-        u: NDArray[np.float64],
-        lb: float,
-    ) -> None:
+    def _branch(self, node: Node, x: NDArray[np.float64], dual: _Dual, lb: float) -> None:
         """Queue the children (pruning those whose raised bound already exceeds the incumbent);
         dive into the first while there is no incumbent."""
-        g, x_dual = self.space.bound.evaluate_with_minimizer(y, l, u)
+        g, x_dual = dual.value, dual.minimizer
         children = self.space.branch(x if x_dual is None else x_dual, node.decisions)
         nodes = []
         for dec, gain in children:
@@ -233,7 +239,7 @@ class Search:
             if bound >= self.ub - self.tol():
                 self.close(bound)
                 continue
-            nodes.append(Node(bound, node.depth + 1, dec, x, y))
+            nodes.append(Node(bound, node.depth + 1, dec, x, dual.y))
         if nodes and np.isinf(self.ub):
             self.dive = nodes[0]
             nodes = nodes[1:]
