@@ -2,9 +2,8 @@
 
     python -m benchmarks.period [--scenarios NAME ...] [--duration S] [--runs 3] [--out FILE]
 
-Every built-in scenario (and ``eight-obstacle``, eight vehicles with an obstacle, from
-``benchmarks/scenarios/eight-obstacle.toml`` until it is a built-in) runs ``--runs`` times in
-this one process on one core (pinned where the OS allows; BLAS threads 1, see
+Every built-in scenario (``eight-obstacle`` is eight vehicles with an obstacle) runs
+``--runs`` times in this one process on one core (pinned where the OS allows; BLAS threads 1, see
 ``benchmarks/__init__.py``). Timers wrap the phases from outside, so the package is measured
 as it is:
 
@@ -40,15 +39,11 @@ from typing import Any
 import mujoco
 
 from mjformation import metrics, sim
-from mjformation.config import Scenario, builtin_scenarios, load_scenario
+from mjformation.config import builtin_scenarios, load_scenario
 from mjformation.miqp import BranchAndBound
 from mjformation.vehicle import InnerLoop
 
 RESULTS = Path(__file__).resolve().parent / "results" / "period.json"
-
-EIGHT = "eight-obstacle"
-EIGHT_FILE = Path(__file__).resolve().parent / "scenarios" / f"{EIGHT}.toml"
-"""The eight-vehicle case of issue 14 (done-when 2), a scenario file to become a built-in."""
 
 PHASES = ("plan", "solve", "inner_loop", "physics", "metrics", "rest")
 LABELS = {
@@ -59,11 +54,6 @@ LABELS = {
     "metrics": "clearance / metrics",
     "rest": "rest (logging)",
 }
-
-
-def scenario(name: str) -> Scenario:
-    """A built-in scenario by name, or :data:`EIGHT`."""
-    return load_scenario(EIGHT_FILE if name == EIGHT else name)
 
 
 class PhaseTimers:
@@ -146,7 +136,7 @@ def measure(name: str, duration: float | None) -> dict[str, Any]:
     """One run: ms per period of every phase, the real-time factor, set-up and summary s."""
     timers = PhaseTimers()
     start = time.perf_counter()
-    simulation = sim.Simulation(scenario(name))
+    simulation = sim.Simulation(load_scenario(name))
     setup_s = time.perf_counter() - start
     with timed_phases(timers):
         simulation.run(duration, progress=False)
@@ -208,7 +198,7 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the exit status."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument(
-        "--scenarios", nargs="+", default=[*builtin_scenarios(), EIGHT], help="names to run"
+        "--scenarios", nargs="+", default=builtin_scenarios(), help="names to run"
     )
     parser.add_argument("--duration", type=float, help="override every duration (s)")
     parser.add_argument("--runs", type=int, default=3, help="runs per scenario (median)")
@@ -232,7 +222,6 @@ def main(argv: list[str] | None = None) -> int:
     record = {
         "machine": {"python": platform.python_version(), "processor": platform.machine()},
         "timer_overhead_us": timer_overhead_us(),
-        "eight_obstacle_toml": EIGHT_FILE.read_text(encoding="utf-8"),
         "results": results,
     }
     args.out.write_text(json.dumps(record, indent=2) + "\n", encoding="utf-8")

@@ -26,9 +26,10 @@ PAPER = (SCENARIO_DIR / "paper.toml").read_text()
 DOCS = Path(__file__).resolve().parents[1] / "docs" / "scenarios.md"
 
 
-def test_builtins_are_the_four_scenarios() -> None:
+def test_builtins_are_the_listed_scenarios() -> None:
     assert builtin_scenarios() == [
         "corner",
+        "eight-obstacle",
         "fast-dodge",
         "four-swap",
         "narrow-gap",

@@ -130,6 +130,7 @@ SLOW = [
     "narrow-gap",
     "overhead-slab",
     "fast-dodge",
+    "eight-obstacle",
 ]
 
 
