@@ -197,9 +197,7 @@ def table(results: list[dict[str, Any]]) -> str:
 def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the exit status."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument(
-        "--scenarios", nargs="+", default=builtin_scenarios(), help="names to run"
-    )
+    parser.add_argument("--scenarios", nargs="+", default=builtin_scenarios(), help="names to run")
     parser.add_argument("--duration", type=float, help="override every duration (s)")
     parser.add_argument("--runs", type=int, default=3, help="runs per scenario (median)")
     parser.add_argument("--out", type=Path, default=RESULTS, help="JSON output file")
