@@ -297,6 +297,13 @@ class Formation:
         t = _times(times)
         return self.reference.positions(t) + self.offsets_at(i, t) + self.shift.at(t)
 
+    def targets(self, times: ArrayLike) -> NDArray[np.float64]:
+        """Desired CoM positions of every vehicle at ``times`` (K,) s, as (n, K, 3) m: each
+        vehicle's :meth:`target`, the reference and the shift evaluated once for all."""
+        t = _times(times)
+        structure, shift = self.reference.positions(t), self.shift.at(t)
+        return np.stack([structure + self.offsets_at(i, t) + shift for i in range(self.n_vehicles)])
+
     def with_shift(self, shift: StructureShift) -> Formation:
         """The same formation moved by ``shift`` (replaces any previous shift)."""
         return Formation(self.reference, self.offsets, self.switches, shift)

@@ -261,7 +261,7 @@ class Simulation:
     ) -> NDArray[np.float64]:
         """(n, steps, 3) logged targets at the period's physics steps (m)."""
         if not isinstance(command, PositionTargets):
-            return np.stack([formation.target(i, step_times) for i in range(self.n)])
+            return formation.targets(step_times)
         return np.repeat(np.asarray(command.targets)[:, None, :], step_times.size, axis=1)
 
     def _plan(
@@ -369,13 +369,13 @@ class Simulation:
         """
         inbox = [self.bus.receive(i, t) for i in range(self.n)]
         steps = []
+        mpc = self.scenario.mpc  # every vehicle's N and Ts (only the mass differs)
+        if goals is None:
+            references = formation.targets(t + mpc.Ts * np.arange(1, mpc.N + 1))
+        else:
+            references = np.repeat(np.asarray(goals, dtype=float)[:, None, :], mpc.N, axis=1)
         for i, controller in enumerate(self.controllers):
-            cfg = self.configs[i]
-            if goals is None:
-                horizon = t + cfg.Ts * np.arange(1, cfg.N + 1)
-                reference = formation.target(i, horizon)
-            else:
-                reference = np.tile(np.asarray(goals)[i], (cfg.N, 1))
+            reference = references[i]
             realized = None if self._realized_thrust is None else self._realized_thrust[i]
             true_state = self.world.position(i), self.world.velocity(i)
             position, velocity = self.scenario.sensors.measure(self._sensor_rng, *true_state)
