@@ -65,6 +65,10 @@ class PeriodState:
     r_min: Array
     r_max: Array
     disturbance: Array
+    free_velocity: Array
+    """(3N,) velocities ``v(k+1) .. v(k+N)`` without further input change (m/s)."""
+    velocity_reach: tuple[Array, Array]
+    """(N, 3) lower and upper bounds of those velocities over the thrust limits (m/s)."""
     segment_speed: Array
     """(S, 3) bound on this vehicle's per-axis speed over the segment ending at each
     constrained step (m/s): the plan's reachable speed, capped at ``max_speed``."""
@@ -179,7 +183,7 @@ class ProblemAssembler:
                 state.reach_hi,
                 c.prune_unreachable,
             ),
-            speed_rows(model, self.thrust, state.xi, state.v, u_prev, c.max_speed),
+            speed_rows(model, state.free_velocity, state.velocity_reach, c.max_speed),
         ]
 
     def commit_problem(
@@ -189,7 +193,7 @@ class ProblemAssembler:
         speed bound and terminal rest."""
         rows = Rows.stack(
             *self._common_rows(state, warm.u_prev),
-            terminal_rest_rows(self.model, state.xi, state.v),
+            terminal_rest_rows(self.model, state.free_velocity),
         )
         groups = self._groups(state, neighbours)
         return self._assembled(state, ref, rows, groups, warm)

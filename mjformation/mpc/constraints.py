@@ -150,37 +150,38 @@ def reachable_box(
     return F + gain * (poly.u_lower - u_prev), F + gain * (poly.u_upper - u_prev)
 
 
-def terminal_rest_rows(model: PredictionModel, xi: Array, velocity: Array) -> Rows:
-    """``v(k+N) = 0``: the plan ends at rest (m/s), so it can be held there forever."""
-    free = model.free_velocity(xi, velocity)[-3:]
+def terminal_rest_rows(model: PredictionModel, free_velocity: Array) -> Rows:
+    """``v(k+N) = 0``: the plan ends at rest (m/s), so it can be held there forever;
+    ``free_velocity`` (3N,) is :meth:`PredictionModel.free_velocity`."""
+    free = free_velocity[-3:]
     return Rows(A=model.Gv[-3:], l=-free, u=-free)
 
 
 def velocity_reach(
-    model: PredictionModel, poly: ThrustPolytope, xi: Array, velocity: Array, u_prev: Array
+    model: PredictionModel, poly: ThrustPolytope, free_velocity: Array, u_prev: Array
 ) -> tuple[Array, Array]:
     """Per-step bounds ``(lo, hi)`` (N, 3) of the velocities ``v(k+1) .. v(k+N)`` (m/s) over
     every input within the thrust limits: ``v(k+j) = free_j + Ts sum_{i<j} (u(k+i) - u(k-1))``
-    with each ``u(k+i)`` in the polytope's bounding box."""
-    free = model.free_velocity(xi, velocity).reshape(model.N, 3)
+    with each ``u(k+i)`` in the polytope's bounding box; ``free_velocity`` (3N,) is
+    :meth:`PredictionModel.free_velocity`."""
+    free = free_velocity.reshape(model.N, 3)
     gain = model.Ts * np.arange(1, model.N + 1)[:, None]
     return free + gain * (poly.u_lower - u_prev), free + gain * (poly.u_upper - u_prev)
 
 
 def speed_rows(
     model: PredictionModel,
-    poly: ThrustPolytope,
-    xi: Array,
-    velocity: Array,
-    u_prev: Array,
+    free_velocity: Array,
+    reach: tuple[Array, Array],
     max_speed: float,
 ) -> Rows:
     """``|v_n(k+j)| <= max_speed`` per axis and step (m/s): the premise of the corner-cutting
-    margins. Rows that no input within the thrust limits can violate are left out (exact)."""
-    lo, hi = velocity_reach(model, poly, xi, velocity, u_prev)
+    margins. Rows that no input within the thrust limits can violate (``reach``, the bounds of
+    :func:`velocity_reach`) are left out (exact)."""
+    lo, hi = reach
     need = (hi > max_speed) | (lo < -max_speed)
     idx = np.flatnonzero(need.reshape(-1))
-    F = model.free_velocity(xi, velocity)[idx]
+    F = free_velocity[idx]
     return Rows(A=model.Gv[idx], l=-max_speed - F, u=max_speed - F)
 
 

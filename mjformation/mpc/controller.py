@@ -302,11 +302,23 @@ class MPCController:
         r_min = np.minimum(np.asarray(c.r_min), p)
         r_max = np.maximum(np.asarray(c.r_max), p)
         k = round(t / c.Ts)
-        v_lo, v_hi = velocity_reach(self.model, self.thrust, xi, v, self._u_prev)
+        free_velocity = self.model.free_velocity(xi, v)
+        v_lo, v_hi = velocity_reach(self.model, self.thrust, free_velocity, self._u_prev)
         speed = np.minimum(np.vstack([np.abs(v), np.maximum(-v_lo, v_hi)]), c.max_speed)
-        segment = self.assembler.segment_speed(speed)
         return PeriodState(
-            k, p, v, xi, free, reach_lo, reach_hi, r_min, r_max, disturbance, segment
+            k=k,
+            p=p,
+            v=v,
+            xi=xi,
+            free=free,
+            reach_lo=reach_lo,
+            reach_hi=reach_hi,
+            r_min=r_min,
+            r_max=r_max,
+            disturbance=disturbance,
+            free_velocity=free_velocity,
+            velocity_reach=(v_lo, v_hi),
+            segment_speed=self.assembler.segment_speed(speed),
         )
 
     def _reference(self, reference: ArrayLike) -> Array:
