@@ -156,11 +156,12 @@ def _dijkstra(nodes: Array, penalty: Array, lowers: Array, uppers: Array) -> Seq
         if a == 1:
             break
         todo = np.flatnonzero(~done)
-        for b in todo[_visible(nodes[a], nodes[todo], lowers, uppers)]:
-            cost = d + float(np.linalg.norm(nodes[b] - nodes[a])) + penalty[b]
-            if cost < dist[b]:
-                dist[b], prev[b] = cost, a
-                heapq.heappush(heap, (cost, int(b)))
+        seen = todo[_visible(nodes[a], nodes[todo], lowers, uppers)]
+        cost = d + np.linalg.norm(nodes[seen] - nodes[a], axis=1) + penalty[seen]
+        better = cost < dist[seen]
+        for b, c in zip(seen[better].tolist(), cost[better].tolist(), strict=True):
+            dist[b], prev[b] = c, a
+            heapq.heappush(heap, (c, b))
     if not np.isfinite(dist[1]):
         return None
     order = [1]
