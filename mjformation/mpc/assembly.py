@@ -19,6 +19,7 @@ from mjformation.mpc.commitment import CommittedPlan
 from mjformation.mpc.config import MPCConfig
 from mjformation.mpc.constraints import (
     ExclusionGroups,
+    GroupKind,
     Rows,
     ThrustPolytope,
     arena_rows,
@@ -46,7 +47,7 @@ _NO_GROUPS = ExclusionGroups(
     big_m=np.zeros((0, 6)),
     active=np.zeros((0, 6), dtype=bool),
     satisfiable=np.zeros(0, dtype=bool),
-    keys=(),
+    key=np.zeros((0, 3), dtype=np.int64),
 )
 """The tube QP's exclusion groups: none (built once, not every period)."""
 
@@ -87,7 +88,55 @@ class Warm:
 
     u_prev: Array
     plan: Array | None
-    faces: dict[tuple[str, int, int], int]
+    faces: FaceMemory
+
+
+@dataclass(frozen=True)
+class FaceMemory:
+    """The face each exclusion group of a period's plan satisfied, found again by group
+    key (:attr:`~mjformation.mpc.constraints.ExclusionGroups.key`) in a later problem.
+
+    Attributes:
+        codes: (g,) sorted codes of the groups' keys (:func:`_key_codes`).
+        faces: (g,) face (0..5) of each code.
+    """
+
+    codes: NDArray[np.int64]
+    faces: NDArray[np.int64]
+
+    @classmethod
+    def of(cls, groups: ExclusionGroups, faces: NDArray[np.int64]) -> FaceMemory:
+        """The ``faces`` (g,) of ``groups`` (keys are unique within a problem)."""
+        codes = _key_codes(groups.key)
+        order = np.argsort(codes, kind="stable")
+        return cls(codes[order], np.asarray(faces, dtype=np.int64)[order])
+
+    def lookup(self, groups: ExclusionGroups) -> NDArray[np.int64]:
+        """(g,) remembered face of each of ``groups``, -1 where its key is new."""
+        codes = _key_codes(groups.key)
+        if self.codes.size == 0:
+            return np.full(codes.size, -1, dtype=np.int64)
+        at = np.minimum(np.searchsorted(self.codes, codes), self.codes.size - 1)
+        return np.where(self.codes[at] == codes, self.faces[at], -1)
+
+
+NO_FACES = FaceMemory(np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64))
+"""No face remembered (after a reset)."""
+
+_LABEL_OFFSET = 1 << 39
+"""Group labels (absolute periods, sweep segments) are coded in 40 bits, signed."""
+
+
+def _group_key(kind: GroupKind, source: int, labels: NDArray[np.int64]) -> NDArray[np.int64]:
+    """(len(labels), 3) keys ``(kind, source, label)`` of one box's or neighbour's groups."""
+    key = np.empty((labels.size, 3), dtype=np.int64)
+    key[:, 0], key[:, 1], key[:, 2] = int(kind), source, labels
+    return key
+
+
+def _key_codes(key: NDArray[np.int64]) -> NDArray[np.int64]:
+    """One int64 per key row: kind (2 bits), source (20 bits), label (40 bits)."""
+    return np.asarray((((key[:, 0] << 20) + key[:, 1]) << 40) + (key[:, 2] + _LABEL_OFFSET))
 
 
 class ProblemAssembler:
@@ -223,7 +272,7 @@ class ProblemAssembler:
             m = 3 * c.M
             shifted = np.concatenate([warm.plan[3:m], np.zeros(3), warm.plan[m:]])
         faces = self._no_faces if groups is _NO_GROUPS else groups.face_rows(model, state.free)
-        guess = np.array([warm.faces.get(key, -1) for key in groups.keys], dtype=np.int64)
+        guess = warm.faces.lookup(groups)
         if shifted is not None:
             best = np.argmax(face_slack(groups.active, *faces, shifted), axis=1)
             guess = np.where(guess < 0, best, guess)
@@ -250,7 +299,7 @@ class ProblemAssembler:
         t = state.k * c.Ts
         times = t + steps * c.Ts
         radius = math.inf if c.detection_radius is None else c.detection_radius
-        keys: list[tuple[str, int, int]] = []
+        keys: list[NDArray[np.int64]] = []
         lowers: list[Array] = []
         uppers: list[Array] = []
         all_steps: list[NDArray[np.int64]] = []
@@ -263,7 +312,7 @@ class ProblemAssembler:
             shift = np.outer(times, box.velocity)
             lowers.append(box.lower + shift - grow - self._tightening)
             uppers.append(box.upper + shift + grow + self._tightening)
-            keys += [("obstacle", o, state.k + int(j)) for j in steps]
+            keys.append(_group_key(GroupKind.OBSTACLE, o, state.k + steps))
             all_steps.append(steps)
             if np.any(box.velocity):
                 # The plan rests at its last point from step N on, forever: keep that point
@@ -274,7 +323,7 @@ class ProblemAssembler:
                 )
                 lowers.append(lo - rest)
                 uppers.append(hi + rest)
-                keys += [("obstacle-sweep", o, int(s)) for s in ids]
+                keys.append(_group_key(GroupKind.SWEEP, o, ids))
                 all_steps.append(np.full(ids.size, c.N))
         for plan in neighbours:
             if plan.sender == self.index:
@@ -287,10 +336,10 @@ class ProblemAssembler:
             grow = self._neighbour_half(state) + c.promise(state.k + steps - origin)[:, None]
             lowers.append(centre - grow)
             uppers.append(centre + grow)
-            keys += [("neighbour", plan.sender, state.k + int(j)) for j in steps]
+            keys.append(_group_key(GroupKind.NEIGHBOUR, plan.sender, state.k + steps))
             all_steps.append(steps)
         return exclusion_groups(
-            keys,
+            np.vstack(keys) if keys else np.zeros((0, 3), dtype=np.int64),
             np.concatenate(all_steps) if all_steps else np.zeros(0, dtype=np.int64),
             np.vstack(lowers) if lowers else np.zeros((0, 3)),
             np.vstack(uppers) if uppers else np.zeros((0, 3)),

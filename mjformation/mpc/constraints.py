@@ -17,6 +17,7 @@ Rows are returned in OSQP form ``l <= A x <= u`` with ``x = [dU; binaries]``.
 
 from __future__ import annotations
 
+import enum
 from dataclasses import dataclass
 
 import numpy as np
@@ -224,6 +225,17 @@ def arena_rows(
     return Rows(A=model.G[idx], l=lower - F, u=upper - F)
 
 
+class GroupKind(enum.IntEnum):
+    """What an exclusion group keeps the plan away from."""
+
+    OBSTACLE = 0
+    """A box at the time of a prediction step."""
+    SWEEP = 1
+    """A segment of a moving box's path after the horizon, kept from the rest point."""
+    NEIGHBOUR = 2
+    """A neighbour's committed position at a prediction step."""
+
+
 @dataclass(frozen=True)
 class ExclusionGroups:
     """Exclusion boxes that enter the MIQP, one "at least one face holds" group each.
@@ -237,7 +249,10 @@ class ExclusionGroups:
             and are left out. A group with one active face is a plain linear row.
         satisfiable: (g,) whether some reachable point satisfies some face; when one group
             is not, the MIQP is infeasible.
-        keys: one hashable label per group (who and which absolute step), for face hints.
+        key: (g, 3) who and when, per group: ``(kind, source, label)`` with ``kind`` a
+            :class:`GroupKind`, ``source`` the box or neighbour index and ``label`` the
+            absolute period ``k + j`` (the sweep segment for :attr:`GroupKind.SWEEP`); it
+            names the same group in the next period's problem (face hints).
     """
 
     steps: NDArray[np.int64]
@@ -246,7 +261,7 @@ class ExclusionGroups:
     big_m: Array
     active: NDArray[np.bool_]
     satisfiable: NDArray[np.bool_]
-    keys: tuple[tuple[str, int, int], ...]
+    key: NDArray[np.int64]
 
     @property
     def count(self) -> int:
@@ -270,7 +285,7 @@ def face_slack(active: NDArray[np.bool_], a: Array, lo: Array, dU: Array) -> Arr
 
 
 def exclusion_groups(
-    keys: list[tuple[str, int, int]],
+    key: NDArray[np.int64],
     steps: NDArray[np.int64],
     lower: Array,
     upper: Array,
@@ -310,7 +325,7 @@ def exclusion_groups(
         big_m=np.maximum(need[keep], 0.0) + BIG_M_PAD,
         active=active[keep],
         satisfiable=satisfiable[keep],
-        keys=tuple(k for k, flag in zip(keys, keep, strict=True) if flag),
+        key=key[keep],
     )
 
 

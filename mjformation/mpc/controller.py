@@ -31,7 +31,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from mjformation.miqp import BranchAndBound, Status
-from mjformation.mpc.assembly import PeriodState, ProblemAssembler, Warm
+from mjformation.mpc.assembly import NO_FACES, FaceMemory, PeriodState, ProblemAssembler, Warm
 from mjformation.mpc.commitment import CommitSchedule, CommittedPlan
 from mjformation.mpc.config import MPCConfig
 from mjformation.mpc.constraints import ThrustPolytope, reachable_box, velocity_reach
@@ -110,7 +110,7 @@ class MPCController:
         self._u_prev = np.zeros(3)
         self._disturbance = np.zeros(3)
         self._plan: Array | None = None
-        self._faces: dict[tuple[str, int, int], int] = {}
+        self._faces = NO_FACES
         self._committed = CommittedPlan.rest(0, np.zeros(3))
 
     # ------------------------------------------------------------------ lifecycle
@@ -126,7 +126,7 @@ class MPCController:
         self._u_prev = np.zeros(3)
         self._disturbance = np.zeros(3)
         self._plan = None
-        self._faces = {}
+        self._faces = NO_FACES
         self._committed = CommittedPlan.rest(period, p)
         self._ready = True
 
@@ -245,7 +245,7 @@ class MPCController:
         if source is PlanSource.COMMITTED:
             self._committed = CommittedPlan(state.k, predicted)
         faces = np.argmax(prob.slack(dU), axis=1)
-        self._faces = {key: int(f) for key, f in zip(prob.groups.keys, faces, strict=True)}
+        self._faces = FaceMemory.of(prob.groups, faces)
         self._plan = None if source is PlanSource.BRAKE else dU
         du = u - self._u_prev
         self._disturbance = state.disturbance

@@ -20,7 +20,7 @@ from mjformation.mpc import (
     NeighbourPlan,
     PlanSource,
 )
-from mjformation.mpc.constraints import ThrustPolytope
+from mjformation.mpc.constraints import GroupKind, ThrustPolytope
 from mjformation.mpc.model import PredictionModel, discrete_double_integrator, interleave
 from mjformation.obstacles import Box
 
@@ -357,15 +357,16 @@ def test_detection_radius_and_stride_select_the_constrained_boxes() -> None:
     ref = np.tile([4.0, 0.0, 1.0], (CONFIG.N, 1))
     neighbour = NeighbourPlan(1, 0.0, np.tile([0.0, 2.5, 1.0], (CONFIG.N + 1, 1)))
 
-    def groups(**changes: object) -> list[tuple[str, int, int]]:
+    def groups(**changes: object) -> list[tuple[GroupKind, int, int]]:
         mpc = MPCController(dataclasses.replace(CONFIG, **changes), [BOX], 0)
         mpc.reset(p, v)
-        return list(mpc.problem(0.0, p, v, ref, [neighbour]).groups.keys)
+        key = mpc.problem(0.0, p, v, ref, [neighbour]).groups.key
+        return [(GroupKind(kind), int(source), int(step)) for kind, source, step in key]
 
     every = groups()
-    assert {key[0] for key in every} == {"obstacle", "neighbour"}
+    assert {key[0] for key in every} == {GroupKind.OBSTACLE, GroupKind.NEIGHBOUR}
     # the box is 1.15 m away (inflated), the neighbour 2.5 m: a 2 m sphere only sees the box
-    assert {key[0] for key in groups(detection_radius=2.0)} == {"obstacle"}
+    assert {key[0] for key in groups(detection_radius=2.0)} == {GroupKind.OBSTACLE}
     assert groups(detection_radius=1.0) == []
     strided = groups(constraint_stride=7)
     assert strided and all(step % 7 == 0 for _, _, step in strided)
@@ -373,8 +374,8 @@ def test_detection_radius_and_stride_select_the_constrained_boxes() -> None:
     far = Box("far", np.array([-1.9, 2.0, 0.5]), np.array([-1.5, 2.4, 1.5]), np.array([0.3, 0, 0]))
     mpc = MPCController(dataclasses.replace(CONFIG, detection_radius=1.0), [far], 0)
     mpc.reset(p, v)
-    kinds = {key[0] for key in mpc.problem(0.0, p, v, ref).groups.keys}
-    assert "obstacle-sweep" in kinds or "obstacle" in kinds
+    kinds = set(mpc.problem(0.0, p, v, ref).groups.key[:, 0].tolist())
+    assert GroupKind.SWEEP in kinds or GroupKind.OBSTACLE in kinds
 
 
 def test_disturbance_from_the_realized_thrust_is_the_true_one_despite_the_lag() -> None:
