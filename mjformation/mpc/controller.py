@@ -244,8 +244,9 @@ class MPCController:
         predicted = np.vstack([state.p, self.model.positions(state.xi, dU)])
         if source is PlanSource.COMMITTED:
             self._committed = CommittedPlan(state.k, predicted)
-        faces = np.argmax(prob.slack(dU), axis=1)
-        self._faces = FaceMemory.of(prob.groups, faces)
+        self._faces = NO_FACES  # the tube QP has no groups
+        if prob.groups.count:
+            self._faces = FaceMemory.of(prob.groups, np.argmax(prob.slack(dU), axis=1))
         self._plan = None if source is PlanSource.BRAKE else dU
         du = u - self._u_prev
         self._disturbance = state.disturbance
