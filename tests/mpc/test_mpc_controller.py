@@ -20,7 +20,8 @@ from mjformation.mpc import (
     NeighbourPlan,
     PlanSource,
 )
-from mjformation.mpc.constraints import GroupKind, ThrustPolytope
+from mjformation.mpc.assembly import NO_FACES, FaceMemory
+from mjformation.mpc.constraints import ExclusionGroups, GroupKind, ThrustPolytope
 from mjformation.mpc.model import PredictionModel, discrete_double_integrator, interleave
 from mjformation.obstacles import Box
 
@@ -447,3 +448,33 @@ def test_moving_box_through_the_target_the_plan_rests_off_its_path() -> None:
             assert not np.all((p > lo - r) & (p < hi + r)), (k, s, p)
         state.advance(out.u)
     assert np.linalg.norm(state.p - target) <= 0.05
+
+
+def test_face_memory_finds_each_group_again_by_its_key() -> None:
+    def groups(key: list[tuple[int, int, int]]) -> ExclusionGroups:
+        g = len(key)
+        return ExclusionGroups(
+            steps=np.ones(g, dtype=np.int64),
+            lower=np.zeros((g, 3)),
+            upper=np.ones((g, 3)),
+            big_m=np.ones((g, 6)),
+            active=np.ones((g, 6), dtype=bool),
+            satisfiable=np.ones(g, dtype=bool),
+            key=np.array(key, dtype=np.int64).reshape(g, 3),
+        )
+
+    kinds = GroupKind.OBSTACLE, GroupKind.SWEEP, GroupKind.NEIGHBOUR
+    old = groups([(kinds[0], 0, 12), (kinds[2], 3, 12), (kinds[2], 1, 12), (kinds[1], 0, -2)])
+    memory = FaceMemory.of(old, np.array([4, 1, 5, 2]))
+    # same labels under another kind or source, an unseen period, and the old groups reordered
+    new = groups(
+        [
+            (kinds[2], 1, 12),
+            (kinds[1], 0, 12),
+            (kinds[2], 3, 13),
+            (kinds[1], 0, -2),
+            (kinds[0], 0, 12),
+        ]
+    )
+    assert memory.lookup(new).tolist() == [5, -1, -1, 2, 4]
+    assert NO_FACES.lookup(new).tolist() == [-1] * 5
