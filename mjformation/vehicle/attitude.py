@@ -9,7 +9,7 @@ so one call serves a whole fleet; the arithmetic per element is the same as for 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -33,19 +33,19 @@ def _hat(v: NDArray[np.float64]) -> NDArray[np.float64]:
     return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
 
 
-_NEXT = np.array([1, 2, 0])
-_PREV = np.array([2, 0, 1])
+_SKEW = np.array([7, 2, 3, 5, 6, 1])
+"""Flat (row-major 3 x 3) indices of (m21, m02, m10) then of their transposes (m12, m20, m01)."""
 
-
-def _vee(m: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Inverse of :func:`_hat` for skew-symmetric matrices (..., 3, 3): (m21, m02, m10)."""
-    return m[..., _PREV, _NEXT]
+_CROSS_A = np.array([1, 2, 0, 2, 0, 1])
+_CROSS_B = np.array([2, 0, 1, 1, 2, 0])
+"""``a x b = p[:3] - p[3:]`` with ``p = a[_CROSS_A] * b[_CROSS_B]``."""
 
 
 def _cross(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
     """``a x b`` over the last axis, the products and differences of ``np.cross`` (same bits)
-    in two fancy-indexed products instead of its per-component Python loop."""
-    return a[..., _NEXT] * b[..., _PREV] - a[..., _PREV] * b[..., _NEXT]
+    in one product of two gathers and one difference."""
+    p = a[..., _CROSS_A] * b[..., _CROSS_B]
+    return p[..., :3] - p[..., 3:]
 
 
 def axis_angle_to_dcm(axis: ArrayLike, angle: float) -> NDArray[np.float64]:
@@ -95,9 +95,13 @@ def attitude_error(r: NDArray[np.float64], r_des: NDArray[np.float64]) -> NDArra
     """Geometric attitude error ``e_R = 1/2 vee(R_des' R - R' R_des)`` (body frame, rad-like).
 
     For a rotation by angle theta about a body axis a from ``R_des`` to ``R``,
-    ``e_R = sin(theta) a``. Shapes (..., 3, 3) -> (..., 3).
+    ``e_R = sin(theta) a``. Shapes (..., 3, 3) -> (..., 3). ``R' R_des`` is the transpose of
+    ``A = R_des' R`` (the matmul kernel gives it bit for bit), so one product serves both:
+    ``vee(A - A')``.
     """
-    return 0.5 * _vee(np.swapaxes(r_des, -1, -2) @ r - np.swapaxes(r, -1, -2) @ r_des)
+    a = np.swapaxes(r_des, -1, -2) @ r
+    pick = a.reshape(*a.shape[:-2], 9)[..., _SKEW]
+    return 0.5 * (pick[..., :3] - pick[..., 3:])
 
 
 @dataclass(frozen=True)
@@ -129,6 +133,7 @@ class AttitudeController:
     kr: NDArray[np.float64]
     kw: NDArray[np.float64]
     inertia: NDArray[np.float64]
+    _neg_kr: NDArray[np.float64] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         lead = np.shape(self.inertia)[:-2]
@@ -142,6 +147,7 @@ class AttitudeController:
             object.__setattr__(self, name, value)
         if np.any(self.kr <= 0.0) or np.any(self.kw <= 0.0):
             raise ValueError("AttitudeController gains kr and kw must be positive on every axis")
+        object.__setattr__(self, "_neg_kr", -self.kr)
 
     @classmethod
     def from_inertia(
@@ -179,4 +185,4 @@ class AttitudeController:
         omega = np.asarray(omega_body, dtype=float)
         e_r = attitude_error(rot, np.asarray(r_des, dtype=float))
         j_omega = (self.inertia @ omega[..., None])[..., 0]
-        return -self.kr * e_r - self.kw * omega + _cross(omega, j_omega)
+        return self._neg_kr * e_r - self.kw * omega + _cross(omega, j_omega)

@@ -8,6 +8,8 @@ quaternion-to-matrix conversion, which numpy cannot reproduce to the last bit).
 
 from __future__ import annotations
 
+import math
+
 import mujoco
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -49,28 +51,42 @@ class InnerLoop:
         )
         self.mixer = Mixer.stack([Mixer.from_world(world, i) for i in range(n)])
         handles = world.vehicles
-        self._quat_idx = np.array([[h.qpos_adr + 3 + k for k in range(4)] for h in handles])
+        data = world.data
+        self._qpos, self._qvel, self._ctrl = data.qpos, data.qvel, data.ctrl  # views, no copy
+        self._quat_adr = [h.qpos_adr + 3 for h in handles]
         self._omega_idx = np.array([[h.qvel_adr + 3 + k for k in range(3)] for h in handles])
         self._ctrl_idx = np.array([list(h.actuator_ids) for h in handles])
+        self._unit = np.empty((n, 4))
         self._rotation = np.empty((n, 9))
+        self._rotation_3x3 = self._rotation.reshape(n, 3, 3)  # a view of _rotation
+        self._rows = list(zip(self._rotation, self._unit, strict=True))
 
     @property
     def hover_thrust(self) -> NDArray[np.float64]:
         """(n,) total thrust balancing gravity, m g (N)."""
         return self.mass * self.world.gravity
 
-    def rotations(self) -> NDArray[np.float64]:
-        """(n, 3, 3) body-to-world rotation matrices of the current attitudes.
+    def _update_rotations(self) -> None:
+        """Fill the (n, 3, 3) rotation buffer from the current attitudes.
 
-        The same numbers as ``World.rotation(i)``: the quaternion divided by its 2-norm (as a
-        dot product, like ``np.linalg.norm`` of one vector), then ``mju_quat2Mat``.
+        The same numbers as ``World.rotation(i)``: the quaternion divided by its 2-norm (the
+        dot product summed in order, as the BLAS dot of ``np.linalg.norm`` does for 4
+        elements), then ``mju_quat2Mat``.
         """
-        q = self.world.data.qpos[self._quat_idx]
-        q = q / np.sqrt(q[:, None, :] @ q[:, :, None])[:, 0]
-        out = self._rotation
-        for i in range(q.shape[0]):
-            mujoco.mju_quat2Mat(out[i], q[i])
-        return out.reshape(-1, 3, 3).copy()
+        q = self._qpos.tolist()
+        unit = []
+        for a in self._quat_adr:
+            w, x, y, z = q[a : a + 4]
+            norm = math.sqrt(w * w + x * x + y * y + z * z)
+            unit.append([w / norm, x / norm, y / norm, z / norm])
+        self._unit[:] = unit
+        for rotation, quaternion in self._rows:
+            mujoco.mju_quat2Mat(rotation, quaternion)
+
+    def rotations(self) -> NDArray[np.float64]:
+        """(n, 3, 3) body-to-world rotation matrices of the current attitudes (a copy)."""
+        self._update_rotations()
+        return self._rotation_3x3.copy()
 
     def apply(self, thrust: ArrayLike, r_des: ArrayLike) -> NDArray[np.float64]:
         """Compute every vehicle's rotor thrusts from the current state; write ``data.ctrl``.
@@ -85,13 +101,16 @@ class InnerLoop:
         Raises:
             ValueError: if a commanded thrust is not finite (e.g. a non-finite state).
         """
-        data = self.world.data
-        torque = self.controller.torque(self.rotations(), data.qvel[self._omega_idx], r_des)
+        self._update_rotations()
+        omega = self._qvel[self._omega_idx]
+        torque = self.controller.torque(self._rotation_3x3, omega, r_des)
         thrusts = self.mixer.thrusts(thrust, torque)
-        if not np.isfinite(thrusts).all():
+        # Mixed thrusts lie within the rotor limits or are nan (clamping keeps nan), so their
+        # sum is finite exactly when all of them are (rotor limits are far from overflow).
+        if not math.isfinite(np.add.reduce(thrusts, axis=None)):
             raise ValueError(
                 f"InnerLoop.apply: rotor thrusts {thrusts} are not finite; check the thrust "
                 "commands and the state (qpos, qvel) for nan or inf"
             )
-        data.ctrl[self._ctrl_idx] = thrusts
+        self._ctrl[self._ctrl_idx] = thrusts
         return thrusts

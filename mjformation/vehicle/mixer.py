@@ -42,6 +42,8 @@ class Mixer:
     thrust_min: NDArray[np.float64]
     thrust_max: NDArray[np.float64]
     _inverse: NDArray[np.float64] = field(init=False, repr=False, compare=False)
+    _low: NDArray[np.float64] = field(init=False, repr=False, compare=False)
+    _high: NDArray[np.float64] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         a = np.asarray(self.allocation, dtype=float)
@@ -66,6 +68,8 @@ class Mixer:
         object.__setattr__(self, "thrust_min", low)
         object.__setattr__(self, "thrust_max", high)
         object.__setattr__(self, "_inverse", inverse)
+        object.__setattr__(self, "_low", low[:, None])  # (n, 1): against (n, 4) thrusts
+        object.__setattr__(self, "_high", high[:, None])
 
     @classmethod
     def from_world(cls, world: World, i: int) -> Mixer:
@@ -126,10 +130,11 @@ class Mixer:
         wrench[:, 0] = thrust
         wrench[:, 1:] = torque
         out = (self._inverse @ wrench[:, :, None])[:, :, 0]
-        low, high = self.thrust_min[:, None], self.thrust_max[:, None]
-        saturated = np.flatnonzero(~((out >= low) & (out <= high)).all(axis=1))
-        if saturated.size:
-            out[saturated] = self._saturated(saturated, wrench[saturated])
+        inside = (out >= self._low) & (out <= self._high)
+        if inside.all():
+            return out
+        saturated = np.flatnonzero(~inside.all(axis=1))
+        out[saturated] = self._saturated(saturated, wrench[saturated])
         return out
 
     def _saturated(self, rows: NDArray[np.intp], w: NDArray[np.float64]) -> NDArray[np.float64]:
