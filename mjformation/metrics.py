@@ -165,12 +165,16 @@ class ClearanceMeter:
             lower[order].tolist(),
         )
 
-    def measure(self) -> Clearances:
+    def measure(self, out: NDArray[np.float64] | None = None) -> Clearances:
         """Clearances of the configuration in ``data`` (see the module docstring).
 
         Candidate pairs (lower bound below the cap) are visited in increasing lower bound; a
         pair whose bound is not below its slot's best distance so far cannot change the
         result and is skipped, so the result equals the minimum over all pairs.
+
+        Args:
+            out: optional (n + P,) array to write the vehicle-obstacle then the pair
+                clearances into (the result's arrays are then views of it).
         """
         best = [self.distmax] * (self.n_vehicles + len(self.pairs))
         model, data, cap = self._model, self._data, self.distmax
@@ -179,8 +183,11 @@ class ClearanceMeter:
                 dist = mujoco.mj_geomDistance(model, data, a, b, cap, None)
                 if dist < best[slot]:
                     best[slot] = dist
-        result = np.array(best)
-        return Clearances(obstacle=result[: self.n_vehicles], vehicles=result[self.n_vehicles :])
+        if out is None:
+            out = np.array(best)
+        else:
+            out[:] = best
+        return Clearances(obstacle=out[: self.n_vehicles], vehicles=out[self.n_vehicles :])
 
 
 BLOCK_FILTER_ROWS = 1000

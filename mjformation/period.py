@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from mjformation.metrics import Clearances
+from mjformation.folds import fold_min
 from mjformation.mpc import MPCStep
 
 
@@ -44,7 +44,8 @@ class PeriodReport:
 
 @dataclass
 class PeriodMeasures:
-    """Running minima over one period's physics steps, and its new contacts."""
+    """Running minima over one period's physics steps, and its new contacts (added by the
+    caller)."""
 
     obstacle: NDArray[np.float64]
     vehicles: NDArray[np.float64]
@@ -55,8 +56,7 @@ class PeriodMeasures:
         """No step yet, for ``n`` vehicles and ``pairs`` vehicle pairs."""
         return cls(np.full(n, np.inf), np.full(pairs, np.inf))
 
-    def add(self, clear: Clearances, new_contacts: int) -> None:
-        """Take one physics step's clearances and its new contact events."""
-        np.minimum(self.obstacle, clear.obstacle, out=self.obstacle)
-        np.minimum(self.vehicles, clear.vehicles, out=self.vehicles)
-        self.new_contacts += new_contacts
+    def add(self, obstacle: NDArray[np.float64], vehicles: NDArray[np.float64]) -> None:
+        """Take k physics steps' clearances, (k, n) vehicle-obstacle and (k, P) pairs (m)."""
+        fold_min(self.obstacle, obstacle)
+        fold_min(self.vehicles, vehicles)

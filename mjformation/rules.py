@@ -66,21 +66,29 @@ class RuleMeter:
         self._obstacle = (np.inf, np.nan)
         self._separation = (np.inf, np.nan)
 
-    def update(self, t: float, positions: Array) -> None:
-        """Take the CoM ``positions`` (n, 3) (m) at time ``t`` (s)."""
+    def update(self, times: Sequence[float], positions: Array) -> None:
+        """Take the CoM ``positions`` (k, n, 3) (m) of k physics steps at ``times`` (k,) (s).
+
+        Every step is measured (the margins of all k steps in one vectorized pass); the
+        running minima and their times are those of taking the steps one by one.
+        """
+        if not len(times):
+            return
         if self.obstacles:
-            lowers = np.array([box.at(t)[0] for box in self.obstacles]) - self.radius
-            uppers = np.array([box.at(t)[1] for box in self.obstacles]) + self.radius
-            p = positions[:, None, :]
-            outside = np.maximum(lowers[None] - p, p - uppers[None]).max(axis=2)
-            worst = float(outside.min())
-            if worst < self._obstacle[0]:
-                self._obstacle = (worst, t)
+            t = np.asarray(times, dtype=float)[:, None, None]
+            lower = np.array([box.lower for box in self.obstacles])
+            upper = np.array([box.upper for box in self.obstacles])
+            velocity = np.array([box.velocity for box in self.obstacles])
+            shift = velocity * t  # Box.at(t) for every box and step: (k, boxes, 3)
+            lowers = (lower + shift - self.radius)[:, None]
+            uppers = (upper + shift + self.radius)[:, None]
+            p = positions[:, :, None, :]
+            outside = np.maximum(lowers - p, p - uppers).max(axis=3)
+            self._obstacle = _first_min(self._obstacle, outside.min(axis=(1, 2)), times)
         if self.pairs.size:
-            gap = np.abs(positions[self.pairs[:, 0]] - positions[self.pairs[:, 1]])
-            worst = float((gap - self.distance).max(axis=1).min())
-            if worst < self._separation[0]:
-                self._separation = (worst, t)
+            gap = np.abs(positions[:, self.pairs[:, 0]] - positions[:, self.pairs[:, 1]])
+            worst = (gap - self.distance).max(axis=2).min(axis=1)
+            self._separation = _first_min(self._separation, worst, times)
 
     def margins(self) -> RuleMargins:
         """The smallest margins so far."""
@@ -90,6 +98,17 @@ class RuleMeter:
 
         obstacle, separation = pick(self._obstacle), pick(self._separation)
         return RuleMargins(*obstacle, *separation)
+
+
+def _first_min(
+    best: tuple[float, float], worst: Array, times: Sequence[float]
+) -> tuple[float, float]:
+    """The running minimum ``(margin, time)`` after the steps' ``worst`` margins, in order (a
+    later equal margin keeps the earlier time)."""
+    for value, t in zip(worst.tolist(), times, strict=True):
+        if value < best[0]:
+            best = (value, t)
+    return best
 
 
 def mutual_pairs(neighbours: Sequence[Sequence[int]]) -> list[tuple[int, int]]:

@@ -42,6 +42,7 @@ from tqdm import tqdm
 
 from mjformation.config import Scenario
 from mjformation.divergence import DivergenceError
+from mjformation.folds import fold_max, fold_min
 from mjformation.formation import Formation
 from mjformation.metrics import (
     DEFAULT_DISTMAX,
@@ -65,6 +66,7 @@ from mjformation.overrides import (
 from mjformation.period import PeriodMeasures, PeriodReport
 from mjformation.rules import RuleMeter, mutual_pairs
 from mjformation.simlog import Recorder, SimLog
+from mjformation.stepblock import StepBlock
 from mjformation.summary import PlanningTally, RunSummary, summarize
 from mjformation.vehicle.attitude import thrust_and_attitude
 from mjformation.vehicle.inner_loop import InnerLoop
@@ -141,10 +143,7 @@ class Simulation:
         floor = mujoco.mj_name2id(world.model, mujoco.mjtObj.mjOBJ_GEOM, "floor")
         self._floor_geom = None if floor < 0 else floor
         self._pos_idx = np.array([[h.qpos_adr + k for k in range(3)] for h in world.vehicles])
-        self._vel_idx = np.array([[h.qvel_adr + k for k in range(3)] for h in world.vehicles])
-        self._quat_idx = np.array([[h.qpos_adr + 3 + k for k in range(4)] for h in world.vehicles])
-        self._rotor_idx = np.array([list(h.actuator_ids) for h in world.vehicles])
-        self._body_idx = np.array([h.body_id for h in world.vehicles])
+        self._block = StepBlock(world, world.steps_per_period, self.n + len(self.pairs))
         self.reset()
 
     # ------------------------------------------------------------------ lifecycle
@@ -299,65 +298,71 @@ class Simulation:
         targets: NDArray[np.float64],
     ) -> PeriodMeasures:
         """Substep phase: for every physics step, disturbances, attitude loops (or rotor
-        overrides), physics, then the measurements of the step, recorded."""
-        world, n = self.world, self.n
+        overrides), physics and the step's readings; then every step's measurements, in one
+        pass over the period's rows (also when a step raises: the steps before it)."""
+        world, n, block = self.world, self.n, self._block
         data, model = world.data, world.model
         rotor = np.asarray(o.command.thrusts) if isinstance(o.command, RotorThrusts) else None
         extra = np.zeros((n, 3)) if o.forces is None else np.asarray(o.forces)
         thrust_cmd = np.array([f for f, _ in commands])
         r_des = np.array([r for _, r in commands])
-        wrench = np.zeros((n, 6))  # external force (N) and torque (N m) on each CoM, world frame
         measures = PeriodMeasures.start(n, len(self.pairs))
-        realized = np.zeros((n, 3))
-        for s_idx, state_time in enumerate(step_times.tolist()):
-            push = self.disturbances.forces(state_time) + extra
-            wrench[:, :3] = push
-            data.xfrc_applied[self._body_idx] = wrench
-            if rotor is not None:
-                data.ctrl[self._rotor_idx] = rotor
-            else:
-                self.inner_loop.apply(thrust_cmd, r_des)
-            world.move_obstacles()
-            position = data.qpos[self._pos_idx]
-            velocity = data.qvel[self._vel_idx]
-            quaternion = data.qpos[self._quat_idx]
-            self.rules.update(state_time, position)
-            self.left_arena |= np.any(
-                (position < self._arena[0]) | (position > self._arena[1]), axis=1
-            )
-            mujoco.mj_step(model, data)
-            # Issue 11: stop at the first sign of divergence (the world disables auto-reset).
-            cause = world.divergence(self.scenario.mpc.r_min, self.scenario.mpc.r_max)
-            if cause is not None:
-                self.divergence = f"t = {state_time:.3f} s: {cause}"
-                raise DivergenceError(self.divergence)
-            realized += self._step_thrust()
-            clear = self.clearance_meter.measure()
-            measures.add(clear, self.contacts.update(state_time))
-            self.recorder.state(
-                state_time,
-                position,
-                velocity,
-                quaternion,
-                quaternion_tilt_deg(quaternion),
-                targets[:, s_idx],
-                push,
-                clear,
-            )
-        self._realized_thrust = realized / step_times.size
+        arena = self.scenario.mpc.r_min, self.scenario.mpc.r_max
+        block.started = block.ended = 0
+        try:
+            for s_idx, state_time in enumerate(step_times.tolist()):
+                push = self.disturbances.forces(state_time) + extra
+                if rotor is not None:
+                    data.ctrl[block.rotor_idx] = rotor
+                else:
+                    self.inner_loop.apply(thrust_cmd, r_des)
+                world.move_obstacles()
+                block.start(s_idx, push)
+                mujoco.mj_step(model, data)
+                # Issue 11: stop at the first sign of divergence (the world disables auto-reset).
+                cause = world.divergence(*arena)
+                if cause is not None:
+                    self.divergence = f"t = {state_time:.3f} s: {cause}"
+                    raise DivergenceError(self.divergence)
+                self.clearance_meter.measure(out=block.clearance[s_idx])
+                block.end(s_idx)
+                measures.new_contacts += self.contacts.update(state_time)
+        finally:
+            self._measure_steps(step_times, targets, measures)
         return measures
 
-    def _step_thrust(self) -> NDArray[np.float64]:
-        """(n, 3) realized thrust of the physics step just taken (N, world): the rotor forces
-        along the body z axis, both of the state the step started from (what each vehicle's
-        own sensors see); widens :attr:`realized_thrust_range`."""
-        data = self.world.data
-        body_z = data.xmat[self._body_idx][:, 2::3]
-        total = data.actuator_force[self._rotor_idx].sum(axis=1)
-        low, high = self.realized_thrust_range
-        np.minimum(low, total, out=low)
-        np.maximum(high, total, out=high)
-        return np.asarray(total[:, None] * body_z)
+    def _measure_steps(
+        self, step_times: NDArray[np.float64], targets: NDArray[np.float64], m: PeriodMeasures
+    ) -> None:
+        """Every step's measurements from the period's rows: the CoM rules and the arena on
+        the steps started, realized thrust, tilt, clearances (into ``m``) and the log on the
+        steps ended (targets (n, steps, 3), m)."""
+        block, n, started, ended = self._block, self.n, self._block.started, self._block.ended
+        position = block.pose[:started, :, :3]
+        self.rules.update(step_times[:started].tolist(), position)
+        outside = (position < self._arena[0]) | (position > self._arena[1])
+        self.left_arena |= outside.any(axis=(0, 2))
+        if not ended:
+            return
+        total, summed = block.thrust(ended)
+        fold_min(self.realized_thrust_range[0], total)
+        fold_max(self.realized_thrust_range[1], total)
+        if ended == step_times.size:  # a whole period: the average the MPCs take next
+            self._realized_thrust = summed / ended
+        clear = block.clearance[:ended]
+        m.add(clear[:, :n], clear[:, n:])
+        quaternion = block.pose[:ended, :, 3:]
+        self.recorder.states(
+            step_times[:ended],
+            block.pose[:ended, :, :3],
+            block.velocity[:ended],
+            quaternion,
+            quaternion_tilt_deg(quaternion),
+            targets[:, :ended].swapaxes(0, 1),
+            block.push[:ended],
+            clear[:, :n],
+            clear[:, n:],
+        )
 
     def _solve_all(self, t: float, formation: Formation, goals: ArrayLike | None) -> list[MPCStep]:
         """Every vehicle's MPC at time ``t``, then every vehicle's broadcast.

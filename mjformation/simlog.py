@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from mjformation.metrics import Clearances
+from mjformation.folds import fold_max, fold_min
 
 Array = NDArray[np.float64]
 
@@ -89,11 +89,16 @@ class _Columns:
         self.data = {k: np.zeros((16, *shape)) for k, shape in shapes.items()}
 
     def add(self, **values: Array | float | None) -> None:
-        if self.size == len(next(iter(self.data.values()))):
+        """Append one row per name."""
+        self.extend(1, **{k: np.asarray(v)[None] for k, v in values.items()})
+
+    def extend(self, rows: int, **blocks: Array) -> None:
+        """Append ``rows`` rows per name (each block has that leading dimension)."""
+        while self.size + rows > len(next(iter(self.data.values()))):
             self.data = {k: np.concatenate([a, np.zeros_like(a)]) for k, a in self.data.items()}
-        for key, value in values.items():
-            self.data[key][self.size] = value
-        self.size += 1
+        for key, block in blocks.items():
+            self.data[key][self.size : self.size + rows] = block
+        self.size += rows
 
     def view(self, key: str) -> Array:
         return self.data[key][: self.size].copy()
@@ -157,35 +162,42 @@ class Recorder:
             trail=self._trail_start,
         )
 
-    def state(
+    def states(
         self,
-        t: float,
+        t: Array,
         position: Array,
         velocity: Array,
         quaternion: Array,
         tilt_deg: Array,
         target: Array,
         disturbance: Array,
-        clear: Clearances,
+        clearance_obstacle: Array,
+        clearance_vehicles: Array,
     ) -> None:
-        """The state at the start of one physics step and its clearances."""
+        """The states at the start of k consecutive physics steps and their clearances (every
+        argument has leading dimension k): every step enters the extrema, every
+        ``log_every``-th the log."""
         e = self.extrema
-        np.minimum(e.clearance_obstacle, clear.obstacle, out=e.clearance_obstacle)
-        np.minimum(e.clearance_vehicles, clear.vehicles, out=e.clearance_vehicles)
-        np.maximum(e.tilt_deg, tilt_deg, out=e.tilt_deg)
-        if self._step % self.log_every == 0:
-            self._states.add(
-                time=t,
-                position=position,
-                velocity=velocity,
-                quaternion=quaternion,
-                tilt_deg=tilt_deg,
-                target=target,
-                disturbance=disturbance,
-                clearance_obstacle=clear.obstacle,
-                clearance_vehicles=clear.vehicles,
+        fold_min(e.clearance_obstacle, clearance_obstacle)
+        fold_min(e.clearance_vehicles, clearance_vehicles)
+        fold_max(e.tilt_deg, tilt_deg)
+        k = len(t)
+        keep = slice((-self._step) % self.log_every, k, self.log_every)
+        rows = len(range(k)[keep])
+        if rows:
+            self._states.extend(
+                rows,
+                time=t[keep],
+                position=position[keep],
+                velocity=velocity[keep],
+                quaternion=quaternion[keep],
+                tilt_deg=tilt_deg[keep],
+                target=target[keep],
+                disturbance=disturbance[keep],
+                clearance_obstacle=clearance_obstacle[keep],
+                clearance_vehicles=clearance_vehicles[keep],
             )
-        self._step += 1
+        self._step += k
 
     def trail(self) -> Array:
         """(K, n, 3) the CoM positions at the start of every recorded period (m)."""
