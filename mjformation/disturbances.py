@@ -6,9 +6,10 @@ World frame, newtons, seconds. A scenario's disturbances become one
 
 from __future__ import annotations
 
+import bisect
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -152,9 +153,32 @@ class DisturbanceSchedule:
     end: NDArray[np.float64]
     force: NDArray[np.float64]
     shaped: NDArray[np.bool_]
+    _breaks: list[float] = field(init=False, repr=False, compare=False)
+    _steady: dict[int, NDArray[np.float64] | None] = field(
+        init=False, repr=False, compare=False, default_factory=dict
+    )
+
+    def __post_init__(self) -> None:
+        # Between consecutive onsets and ends the active pulses do not change.
+        breaks = sorted(set(self.start.tolist()) | set(self.end.tolist()))
+        object.__setattr__(self, "_breaks", breaks)
 
     def forces(self, t: float) -> NDArray[np.float64]:
-        """External world-frame force on every vehicle at time ``t`` (s), shape (n, 3) in N."""
+        """External world-frame force on every vehicle at time ``t`` (s), shape (n, 3) in N.
+
+        Between two consecutive pulse onsets or ends without an active ``1 - cos`` gust the
+        forces are constant: they are computed once per such interval and copied.
+        """
+        interval = bisect.bisect_right(self._breaks, t)
+        if interval not in self._steady:
+            active = (self.start <= t) & (t < self.end)
+            steady = not np.any(active & self.shaped)
+            self._steady[interval] = self._evaluate(t) if steady else None
+        forces = self._steady[interval]
+        return self._evaluate(t) if forces is None else forces.copy()
+
+    def _evaluate(self, t: float) -> NDArray[np.float64]:
+        """The forces at ``t`` (s), (n, 3) in N, from every pulse."""
         out = np.zeros((self.n, 3))
         active = (self.start <= t) & (t < self.end)
         if not np.any(active):

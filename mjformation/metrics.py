@@ -102,7 +102,7 @@ class ClearanceMeter:
         rbound = model.geom_rbound
         self._radius = rbound[self._a]
         self._radius[k:] += rbound[self._b[k:]]
-        self._row_ids = np.arange(self._slot.size)
+        self._pair_geoms = np.stack([self._slot, self._a, self._b], axis=1)  # (rows, 3)
         self._block_filter = self._slot.size > BLOCK_FILTER_ROWS
         self._bodies = np.array([h.body_id for h in world.vehicles], dtype=int)
         sphere = np.array([_vehicle_radius(world, i) for i in range(n)])
@@ -130,40 +130,39 @@ class ClearanceMeter:
         vehicles = np.sqrt(np.einsum("pk,pk->p", gap, gap)) - self._pair_radius
         return np.concatenate([obstacle.ravel(), vehicles])
 
-    def _candidates(self) -> tuple[list[int], list[int], list[int], list[float]]:
-        """Slot, geom a, geom b and lower bound (m) of the geom pairs (of the near blocks, with
-        many rows) whose bound is below the cap, in increasing lower bound."""
+    def _candidates(self) -> tuple[list[list[int]], list[float]]:
+        """``[slot, geom a, geom b]`` and lower bound (m) of the geom pairs (of the near blocks,
+        with many rows) whose bound is below the cap, in increasing lower bound."""
         data, cap = self._data, self.distmax
         if self._any_moving:
             centre, half = _world_boxes(self._model, data, self._obstacles[self._moving])
             self._box_centre[self._moving] = centre
             self._box_half[self._moving] = half
             self._update_rows()
+        rows: slice | NDArray[np.intp] = slice(None)
         k = self._n_ob_rows
-        ob: slice | NDArray[np.intp] = slice(0, k)
-        vv: slice | NDArray[np.intp] = slice(k, None)
         if self._block_filter:
             near = self._block_bounds(data.xpos[self._bodies]) < cap
             rows = np.flatnonzero(near[self._block])
-            split = int(np.searchsorted(rows, k))
-            ob, vv = rows[:split], rows[split:]
-        xpos = data.geom_xpos
-        gap = xpos[self._a[vv]] - xpos[self._b[vv]]
-        lower = np.sqrt(np.einsum("pk,pk->p", gap, gap)) - self._radius[vv]
-        ids = self._row_ids[vv]
-        if k:
-            q = np.abs(xpos[self._a[ob]] - self._row_centre[ob]) - self._row_half[ob]
-            lower = np.concatenate([_box_signed_distance(q) - self._radius[ob], lower])
-            ids = np.concatenate([self._row_ids[ob], ids])
-        keep = np.flatnonzero(lower < cap)
+            k = int(np.searchsorted(rows, k))
+        lower = self._lower_bounds(rows, k)
+        keep = (lower < cap).nonzero()[0]
         order = keep[np.argsort(lower[keep], kind="stable")]
-        chosen = ids[order]
-        return (
-            self._slot[chosen].tolist(),
-            self._a[chosen].tolist(),
-            self._b[chosen].tolist(),
-            lower[order].tolist(),
-        )
+        chosen = order if isinstance(rows, slice) else rows[order]
+        return self._pair_geoms[chosen].tolist(), lower[order].tolist()
+
+    def _lower_bounds(self, rows: slice | NDArray[np.intp], k: int) -> NDArray[np.float64]:
+        """Lower bounds (m) of the geom pairs ``rows`` (all of them: a slice), of which the
+        first ``k`` are vehicle-obstacle rows (bounding box) and the rest vehicle pairs."""
+        xpos = self._data.geom_xpos
+        a = xpos[self._a[rows]]
+        gap = a[k:] - xpos[self._b[rows][k:]]
+        lower = np.sqrt(np.einsum("pk,pk->p", gap, gap))
+        if k:
+            ob = slice(0, k) if isinstance(rows, slice) else rows[:k]
+            q = np.abs(a[:k] - self._row_centre[ob]) - self._row_half[ob]
+            lower = np.concatenate([_box_signed_distance(q), lower])
+        return np.asarray(lower - self._radius[rows])
 
     def measure(self, out: NDArray[np.float64] | None = None) -> Clearances:
         """Clearances of the configuration in ``data`` (see the module docstring).
@@ -178,7 +177,7 @@ class ClearanceMeter:
         """
         best = [self.distmax] * (self.n_vehicles + len(self.pairs))
         model, data, cap = self._model, self._data, self.distmax
-        for slot, a, b, bound in zip(*self._candidates(), strict=True):
+        for (slot, a, b), bound in zip(*self._candidates(), strict=True):
             if bound < best[slot]:
                 dist = mujoco.mj_geomDistance(model, data, a, b, cap, None)
                 if dist < best[slot]:
