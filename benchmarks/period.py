@@ -12,8 +12,9 @@ as it is:
 - solve: ``BranchAndBound.solve`` (outermost calls only);
 - attitude loop + mixer: ``InnerLoop.apply``;
 - physics: ``mujoco.mj_step``;
-- clearance / metrics: ``ClearanceMeter.measure``, ``ContactMonitor.update`` and the per-step
-  tilt (``quaternion_tilt_deg``);
+- clearance / metrics: ``ClearanceMeter`` (``measure``, or ``record`` per step and
+  ``measure_recorded`` per period), ``ContactMonitor.update`` and the tilt
+  (``quaternion_tilt_deg``);
 - rest (logging): the remainder of ``Simulation.step``: disturbances, targets, recording.
 
 Each phase is the median over the runs of its ms per control period; the real-time factor is
@@ -105,6 +106,8 @@ _TARGETS: tuple[tuple[Any, str, str], ...] = (
     (InnerLoop, "apply", "inner_loop"),
     (mujoco, "mj_step", "physics"),
     (metrics.ClearanceMeter, "measure", "metrics"),
+    (metrics.ClearanceMeter, "record", "metrics"),
+    (metrics.ClearanceMeter, "measure_recorded", "metrics"),
     (metrics.ContactMonitor, "update", "metrics"),
     (sim, "quaternion_tilt_deg", "metrics"),
 )

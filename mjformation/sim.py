@@ -143,7 +143,7 @@ class Simulation:
         floor = mujoco.mj_name2id(world.model, mujoco.mjtObj.mjOBJ_GEOM, "floor")
         self._floor_geom = None if floor < 0 else floor
         self._pos_idx = np.array([[h.qpos_adr + k for k in range(3)] for h in world.vehicles])
-        self._block = StepBlock(world, world.steps_per_period, self.n + len(self.pairs))
+        self._block = StepBlock(world, world.steps_per_period)
         self.reset()
 
     # ------------------------------------------------------------------ lifecycle
@@ -324,7 +324,7 @@ class Simulation:
                 if cause is not None:
                     self.divergence = f"t = {state_time:.3f} s: {cause}"
                     raise DivergenceError(self.divergence)
-                self.clearance_meter.measure(out=block.clearance[s_idx])
+                self.clearance_meter.record(s_idx)
                 block.end(s_idx)
                 measures.new_contacts += self.contacts.update(state_time)
         finally:
@@ -349,7 +349,7 @@ class Simulation:
         fold_max(self.realized_thrust_range[1], total)
         if ended == step_times.size:  # a whole period: the average the MPCs take next
             self._realized_thrust = summed / ended
-        clear = block.clearance[:ended]
+        clear = self.clearance_meter.measure_recorded(ended)
         m.add(clear[:, :n], clear[:, n:])
         quaternion = block.pose[:ended, :, 3:]
         self.recorder.states(

@@ -29,7 +29,6 @@ class StepBlock:
     Args:
         world: the world whose ``data`` is read (its arrays are kept as views).
         steps: physics steps per control period.
-        slots: clearance slots per step (vehicles + vehicle pairs).
 
     Attributes:
         started: steps of the period whose start state is read (``start`` sets it; the
@@ -39,12 +38,11 @@ class StepBlock:
         pose: (steps, n, 7) CoM position (m) and attitude quaternion at each step's start.
         velocity: (steps, n, 3) CoM velocity (m/s) at each step's start.
         push: (steps, n, 3) external force applied during each step (N).
-        clearance: (steps, slots) clearances measured after each step (m).
         rotor_force: (steps, n, 4) rotor forces of each step (N, ``actuator_force``).
         body_frame: (steps, n, 9) body-to-world matrices ``xmat`` left by each step.
     """
 
-    def __init__(self, world: World, steps: int, slots: int) -> None:
+    def __init__(self, world: World, steps: int) -> None:
         n, data = world.n_vehicles, world.data
         handles = world.vehicles
         self._qpos, self._qvel, self._xfrc = data.qpos, data.qvel, data.xfrc_applied
@@ -58,7 +56,6 @@ class StepBlock:
         self.pose = np.empty((steps, n, 7))
         self.velocity = np.empty((steps, n, 3))
         self.push = np.empty((steps, n, 3))
-        self.clearance = np.empty((steps, slots))
         self.rotor_force = np.empty((steps, n, 4))
         self.body_frame = np.empty((steps, n, 9))
 
@@ -73,8 +70,7 @@ class StepBlock:
         self.started = s + 1
 
     def end(self, s: int) -> None:
-        """Row ``s`` after ``mj_step`` and its clearances: the rotor forces and body axes the
-        step left."""
+        """Row ``s`` after ``mj_step``: the rotor forces and body axes the step left."""
         self.rotor_force[s] = self._force[self.rotor_idx]
         self.body_frame[s] = self._xmat[self._body_idx]
         self.ended = s + 1
