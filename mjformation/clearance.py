@@ -75,6 +75,9 @@ class ClearanceMeter:
         geoms = [np.asarray(world.vehicle_geom_ids(i), dtype=int) for i in range(n)]
         self._obstacles = np.asarray(world.obstacle_geom_ids, dtype=int)
         n_obs = self._obstacles.size
+        # (n, g) geoms when every vehicle has g: the rows below are then a grid over it.
+        same = len({g.size for g in geoms}) == 1
+        self._grid = np.stack(geoms) if n and same else None
         # One row per measured geom pair: (result slot, block, vehicle geom a, other geom b),
         # the obstacle rows first. Slot i < n is vehicle i against the obstacles, slot n + p is
         # vehicle pair p. Block i * n_obs + o is vehicle i against obstacle o (index o kept),
@@ -169,7 +172,11 @@ class ClearanceMeter:
                 geoms += self._pair_geoms[rows[order]].tolist()
                 bounds += lower[order].tolist()
         else:
-            lower = self._lower_bounds(start, stop, slice(None), self._n_ob_rows)
+            lower = (
+                self._lower_bounds(start, stop, slice(None), self._n_ob_rows)
+                if self._grid is None
+                else self._grid_bounds(start, stop)
+            )
             step, row = (lower < cap).nonzero()
             bound = lower[step, row]
             order = np.lexsort((bound, step))  # by step, then bound, ties in row order
@@ -228,6 +235,23 @@ class ClearanceMeter:
         gap = centre[self._pair_i] - centre[self._pair_j]
         vehicles = np.sqrt(np.einsum("pk,pk->p", gap, gap)) - self._pair_radius
         return np.concatenate([obstacle.ravel(), vehicles])
+
+    def _grid_bounds(self, start: int, stop: int) -> NDArray[np.float64]:
+        """:meth:`_lower_bounds` of every row (the same numbers) from one gather of the (n, g)
+        vehicle geoms per step: the obstacle rows are (vehicle, box, geom) and the pair rows
+        (pair, geom of i, geom of j) grids, broadcast instead of gathered row by row."""
+        assert self._grid is not None
+        steps = stop - start
+        g = self._xpos[start:stop][:, self._grid]  # (steps, n, g, 3)
+        gap = g[:, self._pair_i, :, None] - g[:, self._pair_j, None, :]
+        flat = gap.reshape(-1, 3)
+        lower = np.sqrt(np.einsum("pk,pk->p", flat, flat)).reshape(steps, -1)
+        if self._n_ob_rows:
+            centre, half = self._step_boxes(start, stop)
+            q = np.abs(g[:, :, None] - centre[:, None, :, None]) - half[:, None, :, None]
+            box = _box_signed_distance(q.reshape(-1, 3)).reshape(steps, -1)
+            lower = np.concatenate([box, lower], axis=1)
+        return np.asarray(lower - self._radius)
 
     def _lower_bounds(
         self, start: int, stop: int, rows: slice | NDArray[np.intp], k: int
