@@ -126,8 +126,7 @@ class ClearanceMeter:
         data = self._data
         self._xpos[s] = data.geom_xpos
         self._xmat[s] = data.geom_xmat
-        if self._block_filter:
-            self._centres[s] = data.xpos[self._bodies]
+        self._centres[s] = data.xpos[self._bodies]
         if self._any_moving:
             centre, half = _world_boxes(self._model, data, self._obstacles[self._moving])
             self._box_centre[self._moving] = centre
@@ -237,9 +236,10 @@ class ClearanceMeter:
         return np.concatenate([obstacle.ravel(), vehicles])
 
     def _grid_bounds(self, start: int, stop: int) -> NDArray[np.float64]:
-        """:meth:`_lower_bounds` of every row (the same numbers) from one gather of the (n, g)
-        vehicle geoms per step: the obstacle rows are (vehicle, box, geom) and the pair rows
-        (pair, geom of i, geom of j) grids, broadcast instead of gathered row by row."""
+        """:meth:`_lower_bounds` of every row from one gather of the (n, g) vehicle geoms per
+        step: the obstacle rows are (vehicle, box, geom) and the pair rows (pair, geom of i,
+        geom of j) grids, broadcast instead of gathered row by row. The same numbers, except
+        inf for obstacle rows that cannot be candidates (every vehicle sphere beyond the cap)."""
         assert self._grid is not None
         steps = stop - start
         g = self._xpos[start:stop][:, self._grid]  # (steps, n, g, 3)
@@ -248,8 +248,15 @@ class ClearanceMeter:
         lower = np.sqrt(np.einsum("pk,pk->p", flat, flat)).reshape(steps, -1)
         if self._n_ob_rows:
             centre, half = self._step_boxes(start, stop)
-            q = np.abs(g[:, :, None] - centre[:, None, :, None]) - half[:, None, :, None]
-            box = _box_signed_distance(q.reshape(-1, 3)).reshape(steps, -1)
+            # Every vehicle sphere beyond the cap from every box (in every step) bounds every
+            # obstacle row beyond it too: none is a candidate, so none is computed.
+            c = self._centres[start:stop]
+            spheres = np.abs(c[:, :, None] - centre[:, None]) - half[:, None]
+            if np.any(_box_signed_distance(spheres) - self._sphere[:, None] < self.distmax):
+                q = np.abs(g[:, :, None] - centre[:, None, :, None]) - half[:, None, :, None]
+                box = _box_signed_distance(q.reshape(-1, 3)).reshape(steps, -1)
+            else:
+                box = np.full((steps, self._n_ob_rows), np.inf)
             lower = np.concatenate([box, lower], axis=1)
         return np.asarray(lower - self._radius)
 
