@@ -297,6 +297,13 @@ class Formation:
         t = _times(times)
         return self.reference.positions(t) + self.offsets_at(i, t) + self.shift.at(t)
 
+    def targets(self, times: ArrayLike) -> NDArray[np.float64]:
+        """:meth:`target` of every vehicle, (n, K, 3) m: the reference and the shift are
+        evaluated once for all vehicles (the same numbers)."""
+        t = _times(times)
+        structure, shift = self.reference.positions(t), self.shift.at(t)
+        return np.stack([structure + self.offsets_at(i, t) + shift for i in range(self.n_vehicles)])
+
     def with_shift(self, shift: StructureShift) -> Formation:
         """The same formation moved by ``shift`` (replaces any previous shift)."""
         return Formation(self.reference, self.offsets, self.switches, shift)

@@ -63,6 +63,9 @@ class RuleMeter:
         self.radius = float(protection_radius)
         self.distance = np.asarray(safety_distance, dtype=float)
         self.pairs = np.array(pairs, dtype=np.int64).reshape(-1, 2)
+        self._lower = np.array([box.lower for box in self.obstacles]).reshape(-1, 3)
+        self._upper = np.array([box.upper for box in self.obstacles]).reshape(-1, 3)
+        self._velocity = np.array([box.velocity for box in self.obstacles]).reshape(-1, 3)
         self._obstacle = (np.inf, np.nan)
         self._separation = (np.inf, np.nan)
 
@@ -76,12 +79,9 @@ class RuleMeter:
             return
         if self.obstacles:
             t = np.asarray(times, dtype=float)[:, None, None]
-            lower = np.array([box.lower for box in self.obstacles])
-            upper = np.array([box.upper for box in self.obstacles])
-            velocity = np.array([box.velocity for box in self.obstacles])
-            shift = velocity * t  # Box.at(t) for every box and step: (k, boxes, 3)
-            lowers = (lower + shift - self.radius)[:, None]
-            uppers = (upper + shift + self.radius)[:, None]
+            shift = self._velocity * t  # Box.at(t) for every box and step: (k, boxes, 3)
+            lowers = (self._lower + shift - self.radius)[:, None]
+            uppers = (self._upper + shift + self.radius)[:, None]
             p = positions[:, :, None, :]
             outside = np.maximum(lowers - p, p - uppers).max(axis=3)
             self._obstacle = _first_min(self._obstacle, outside.min(axis=(1, 2)), times)

@@ -260,7 +260,7 @@ class Simulation:
     ) -> NDArray[np.float64]:
         """(n, steps, 3) logged targets at the period's physics steps (m)."""
         if not isinstance(command, PositionTargets):
-            return np.stack([formation.target(i, step_times) for i in range(self.n)])
+            return formation.targets(step_times)
         return np.repeat(np.asarray(command.targets)[:, None, :], step_times.size, axis=1)
 
     def _plan(
