@@ -20,7 +20,9 @@ Metrics are taken at every physics step. Positions, velocities, attitudes and th
 margins are read before ``mj_step``: the state at the start of the step. Clearances and
 contacts are measured after ``mj_step`` on the kinematics it leaves in ``data``; under RK4 (the
 scene's integrator) those are the step's *end* state, so a logged clearance belongs to the
-state one physics step after the logged position. Nothing in the loop depends on wall-clock
+state one physics step after the logged position. What a step measures is read at the step
+and evaluated for all the period's steps in one pass at its end (:mod:`mjformation.stepblock`,
+:meth:`~mjformation.clearance.ClearanceMeter.record`). Nothing in the loop depends on wall-clock
 time, so a run is bit-identical for the same scenario and seed; planning times are recorded,
 never used (unless ``solver.deterministic = false``).
 
