@@ -116,6 +116,9 @@ def test_same_seed_gives_the_same_run_and_another_seed_does_not() -> None:
             summary.pop(key)
         for key in ("compute_ms", "deadline_misses"):
             summary.pop(key), summary["planning"].pop(key)
+        # the deadline note counts wall-clock misses too (it differs between runs under load)
+        reasons = summary["status_reasons"]
+        summary["status_reasons"] = [r for r in reasons if "missed its deadline" not in r]
     assert first == second
     for field in dataclasses.fields(SimLog):
         a, b = getattr(log_a, field.name), getattr(log_b, field.name)
