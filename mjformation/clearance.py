@@ -137,39 +137,28 @@ class ClearanceMeter:
         """Clearances of the configuration in ``data`` (see the module docstring)."""
         s = len(self._xpos) - 2
         self.record(s)
-        result = np.array(self._measure_rows(s, s + 1, live=True)[0])
+        result = self._measure_rows(s, s + 1, live=True)[0]
         return Clearances(obstacle=result[: self.n_vehicles], vehicles=result[self.n_vehicles :])
 
     def measure_recorded(self, k: int) -> NDArray[np.float64]:
         """(k, n + P) clearances (m) of recorded steps 0..k-1: per step, vehicle-obstacle then
         pairs. ``data`` is left as it was."""
-        return np.array(self._measure_rows(0, k, live=False)).reshape(k, -1)
+        return self._measure_rows(0, k, live=False)
 
-    def _measure_rows(self, start: int, stop: int, live: bool) -> list[list[float]]:
-        """Best distance per slot of recorded steps ``start..stop-1``; ``live``: the only step
-        is the configuration in ``data``.
+    def _measure_rows(self, start: int, stop: int, live: bool) -> NDArray[np.float64]:
+        """(steps, slots) best distance per slot of recorded steps ``start..stop-1``; ``live``:
+        the only step is the configuration in ``data``.
 
         Candidate pairs (lower bound below the cap) are visited in increasing lower bound; a
         pair whose bound is not below its slot's best distance so far cannot change the
         result and is skipped, so the result equals the minimum over all pairs.
         """
-        cap, k = self.distmax, stop - start
-        best = [[cap] * (self.n_vehicles + len(self.pairs)) for _ in range(k)]
-        steps: list[int] = []
-        geoms: list[list[int]] = []
-        bounds: list[float] = []
+        cap = self.distmax
         if self._block_filter:  # the near rows differ per step
-            for s in range(start, stop):
-                centre, half = self._step_boxes(s, s + 1)
-                near = self._block_bounds(self._centres[s], centre[0], half[0]) < cap
-                rows = np.flatnonzero(near[self._block])
-                ob = int(np.searchsorted(rows, self._n_ob_rows))
-                lower = self._lower_bounds(s, s + 1, rows, ob)[0]
-                keep = (lower < cap).nonzero()[0]
-                order = keep[np.argsort(lower[keep], kind="stable")]
-                steps += [s] * order.size
-                geoms += self._pair_geoms[rows[order]].tolist()
-                bounds += lower[order].tolist()
+            parts = [self._near_candidates(s) for s in range(start, stop)]
+            steps = np.repeat(np.arange(start, stop), [r.size for r, _ in parts])
+            rows = np.concatenate([r for r, _ in parts])
+            bounds = np.concatenate([lower for _, lower in parts])
         else:
             lower = (
                 self._lower_bounds(start, stop, slice(None), self._n_ob_rows)
@@ -179,28 +168,74 @@ class ClearanceMeter:
             step, row = (lower < cap).nonzero()
             bound = lower[step, row]
             order = np.lexsort((bound, step))  # by step, then bound, ties in row order
-            steps = (step[order] + start).tolist()
-            geoms = self._pair_geoms[row[order]].tolist()
-            bounds = bound[order].tolist()
-        self._narrow(start, best, steps, geoms, bounds, live)
+            steps, rows, bounds = step[order] + start, row[order], bound[order]
+        best = np.full((stop - start, self.n_vehicles + len(self.pairs)), cap)
+        self._narrow(start, best, steps, rows, bounds, live)
         return best
+
+    def _near_candidates(self, s: int) -> tuple[NDArray[np.intp], NDArray[np.float64]]:
+        """Rows of recorded step ``s`` whose lower bound is below the cap, by increasing bound
+        (ties in row order), and their bounds; only rows of near blocks are bounded."""
+        cap = self.distmax
+        centre, half = self._step_boxes(s, s + 1)
+        near = self._block_bounds(self._centres[s], centre[0], half[0]) < cap
+        rows = np.flatnonzero(near[self._block])
+        ob = int(np.searchsorted(rows, self._n_ob_rows))
+        lower = self._lower_bounds(s, s + 1, rows, ob)[0]
+        keep = (lower < cap).nonzero()[0]
+        order = keep[np.argsort(lower[keep], kind="stable")]
+        return rows[order], lower[order]
 
     def _narrow(
         self,
         start: int,
-        best: list[list[float]],
-        steps: list[int],
-        geoms: list[list[int]],
-        bounds: list[float],
+        best: NDArray[np.float64],
+        steps: NDArray[np.intp],
+        rows: NDArray[np.intp],
+        bounds: NDArray[np.float64],
         live: bool,
     ) -> None:
-        """``mj_geomDistance`` of the candidates ``(step, [slot, a, b], bound)`` in order, on
-        each recorded step's poses (put back into ``data``, then the live ones restored)."""
+        """``mj_geomDistance`` of the candidate ``rows`` of recorded ``steps`` (in order: by
+        step, then increasing ``bounds``) into ``best`` (steps, slots), on each recorded step's
+        poses (put back into ``data``, then the live ones restored).
+
+        First the smallest-bound candidate of every (step, slot); then, in order, the others
+        whose bound is below their slot's best: the pairs the one-pass rule (skip a pair whose
+        bound is not below its slot's best so far) would measure, so the same calls and the
+        same minima, without visiting the thousands of far candidates one by one.
+        """
+        slots = self._slot[rows]
+        key = (steps - start) * best.shape[1] + slots
+        first = np.zeros(key.size, dtype=bool)
+        first[np.unique(key, return_index=True)[1]] = True
+        self._distances(start, best, steps, rows, bounds, first, live)
+        rest = ~first & (bounds < best[steps - start, slots])
+        self._distances(start, best, steps, rows, bounds, rest, live)
+
+    def _distances(
+        self,
+        start: int,
+        best: NDArray[np.float64],
+        steps: NDArray[np.intp],
+        rows: NDArray[np.intp],
+        bounds: NDArray[np.float64],
+        take: NDArray[np.bool_],
+        live: bool,
+    ) -> None:
+        """Measure the candidates ``take`` in order, each only while its bound is below its
+        slot's best (see :meth:`_narrow`)."""
         model, data, cap = self._model, self._data, self.distmax
         keep = len(self._xpos) - 1
         shown = -1
-        for s, (slot, a, b), bound in zip(steps, geoms, bounds, strict=True):
-            row = best[s - start]
+        pick = np.flatnonzero(take)
+        table = best.tolist()
+        for s, (slot, a, b), bound in zip(
+            steps[pick].tolist(),
+            self._pair_geoms[rows[pick]].tolist(),
+            bounds[pick].tolist(),
+            strict=True,
+        ):
+            row = table[s - start]
             if not bound < row[slot]:
                 continue
             if s != shown and not live:
@@ -213,6 +248,7 @@ class ClearanceMeter:
                 row[slot] = dist
         if shown >= 0:
             data.geom_xpos[:], data.geom_xmat[:] = self._xpos[keep], self._xmat[keep]
+        best[:] = table
 
     def _step_boxes(self, start: int, stop: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Obstacle boxes (centre, half size), (k or 1, n_obs, 3) each, of recorded steps."""
