@@ -31,6 +31,7 @@ from mjformation.campaign.records import exit_status, identity, make_record, rea
 from mjformation.campaign.runner import failure_path
 from mjformation.campaign.stats import clopper_pearson_interval, clopper_pearson_upper
 from mjformation.campaign.toml_text import dumps
+from mjformation.mpc.config import rest_separation
 
 EPISODES = 20
 TINY = {
@@ -76,11 +77,27 @@ def test_every_generated_scenario_loads_and_matches_its_labels() -> None:
         assert scenario.duration == ranges.duration
         assert scenario.mpc.N == 70
         assert_starts_off_moving_paths(scenario)
+        assert_targets_keep_the_rest_separation(scenario)
         kinds.add(labels["reference_kind"])
         moving += labels["n_moving_boxes"]
         ground += labels["ground_start"]
     assert kinds == set(REFERENCE_KINDS)
     assert moving > 0 and ground > 0
+
+
+def assert_targets_keep_the_rest_separation(scenario: Any) -> None:
+    """Starts and final targets at least the rest separation apart on some axis: closer ones
+    cannot all be held by committed plans (docs/campaign.md)."""
+    c = scenario.mpc
+    rest = rest_separation(c.safety_distance, c.tube_radius, c.max_speed, c.Ts)
+    formation = scenario.formation()
+    starts = np.asarray(scenario.initial_positions(), dtype=float)
+    final = np.array(
+        [formation.target(i, [scenario.duration])[0] for i in range(scenario.n_vehicles)]
+    )
+    for points in (starts, final):
+        gaps = np.abs(points[:, None] - points[None]).max(axis=2)
+        assert gaps[np.triu_indices(len(points), 1)].min() >= rest, (points, rest)
 
 
 def assert_starts_off_moving_paths(scenario: Any) -> None:

@@ -30,6 +30,7 @@ from mjformation.campaign.references import Arena, Plan, plan_reference
 from mjformation.campaign.toml_text import dumps
 from mjformation.config import SCENARIO_DIR, Scenario, builtin_scenarios, load_scenario
 from mjformation.formation import Formation, Hover, Line, OffsetSwitch, Spiral, Waypoints
+from mjformation.mpc.config import rest_separation
 from mjformation.obstacles import SWEEP_STEP, Box
 from mjformation.world import LANDING_HEIGHT
 
@@ -124,7 +125,7 @@ def generate(campaign_seed: int, index: int, ranges: Ranges) -> Episode:
     mpc = base["mpc"]
     arena = _arena(mpc, ranges)
     radius = float(base["vehicles"]["protection_radius"])
-    safety = float(max(mpc["safety_distance"])) + 10.0 ** -(_DIGITS - 1)
+    safety = base["rest_separation"] + 10.0 ** -(_DIGITS - 1)
     n = int(rng["vehicles"].integers(ranges.vehicles.count[0], ranges.vehicles.count[1] + 1))
     kinds = [k for k in REFERENCE_KINDS if ranges.reference.kinds.get(k, 0.0) > 0.0]
     weights = np.array([ranges.reference.kinds[k] for k in kinds])
@@ -210,6 +211,8 @@ def _base_tables(name: str) -> tuple[str, str]:
         "r_min": list(m.r_min),
         "r_max": list(m.r_max),
         "safety_distance": list(m.safety_distance),
+        "tube_radius": m.tube_radius,
+        "max_speed": m.max_speed,
         "protection_radius": m.protection_radius,
         "control_period": scenario.control_period,
         "physics_step": scenario.physics_step,
@@ -218,15 +221,24 @@ def _base_tables(name: str) -> tuple[str, str]:
 
 
 def _base(ranges: Ranges) -> dict[str, Any]:
-    """Periods, protection radius, ``[mpc]`` and ``[solver]`` of the base, overrides merged."""
+    """Periods, protection radius, ``[mpc]`` and ``[solver]`` of the base, overrides merged,
+    and the separation two resting plans need (targets and starts keep it, docs/campaign.md)."""
     text, resolved_json = _base_tables(ranges.base)
     data, resolved = tomllib.loads(text), json.loads(resolved_json)
     mpc = {k: resolved[k] for k in ("r_min", "r_max", "safety_distance")} | data.get("mpc", {})
+    mpc = merge(mpc, ranges.base_overrides.get("mpc", {}))
+    rest = rest_separation(
+        mpc["safety_distance"],
+        mpc.get("tube_radius", resolved["tube_radius"]),
+        mpc.get("max_speed", resolved["max_speed"]),
+        resolved["control_period"],
+    )
     return {
+        "rest_separation": rest,
         "control_period": resolved["control_period"],
         "physics_step": resolved["physics_step"],
         "vehicles": {"protection_radius": resolved["protection_radius"]},
-        "mpc": merge(mpc, ranges.base_overrides.get("mpc", {})),
+        "mpc": mpc,
         "solver": merge(data.get("solver", {}), ranges.base_overrides.get("solver", {})),
         "video": data.get("video", {}),
     }
@@ -280,7 +292,7 @@ def _vehicles(
     rng: np.random.Generator, plan: Plan, formation: Formation, ranges: Ranges, safety: float
 ) -> tuple[dict[str, Any], bool]:
     """The ``[vehicles]`` table: in the air at the first targets, or on the floor below them
-    (when the floor positions keep the safety boxes apart)."""
+    (when the floor positions keep the rest separation ``safety``)."""
     n = len(plan.offsets)
     first = np.array([formation.target(i, [0.0])[0] for i in range(n)])
     flat = np.column_stack([first[:, :2], np.zeros(n)])

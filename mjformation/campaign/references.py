@@ -67,8 +67,9 @@ def plan_reference(
 ) -> Plan:
     """Draw a reference of ``kind`` for ``n`` vehicles (see the module docstring).
 
-    ``safety`` (m) is the largest per-axis safety distance: every offset set keeps its vehicles
-    at least that far apart on some axis.
+    ``safety`` (m) is the separation two resting plans need
+    (:func:`mjformation.mpc.config.rest_separation`): every offset set keeps its vehicles at
+    least that far apart on some axis.
     """
     if kind == "point_to_point":
         return _point_to_point(rng, n, ranges, arena, safety)

@@ -28,6 +28,16 @@ def _vec3(name: str, value: ArrayLike) -> Vec3:
     return (float(arr[0]), float(arr[1]), float(arr[2]))
 
 
+def rest_separation(
+    safety_distance: ArrayLike, tube_radius: float, max_speed: float, Ts: float
+) -> float:
+    """Largest per-axis distance (m) the commit MIQP asks between two vehicles whose committed
+    plans both rest: ``D + 2 tube_radius`` plus the corner-cutting margin of two vehicles at
+    ``max_speed`` (``2 max_speed Ts / 2``; late in a horizon a vehicle's own reachable speed
+    is ``max_speed``). Targets closer than this cannot all be held at once."""
+    return float(np.max(safety_distance)) + 2.0 * tube_radius + max_speed * Ts
+
+
 @dataclass(frozen=True)
 class MPCConfig:
     """Settings of one vehicle's MPC (world frame, SI units).
