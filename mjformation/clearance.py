@@ -204,51 +204,35 @@ class ClearanceMeter:
         bound is not below its slot's best so far) would measure, so the same calls and the
         same minima, without visiting the thousands of far candidates one by one.
         """
+        model, data, cap = self._model, self._data, self.distmax
         slots = self._slot[rows]
         key = (steps - start) * best.shape[1] + slots
         first = np.zeros(key.size, dtype=bool)
         first[np.unique(key, return_index=True)[1]] = True
-        self._distances(start, best, steps, rows, bounds, first, live)
-        rest = ~first & (bounds < best[steps - start, slots])
-        self._distances(start, best, steps, rows, bounds, rest, live)
-
-    def _distances(
-        self,
-        start: int,
-        best: NDArray[np.float64],
-        steps: NDArray[np.intp],
-        rows: NDArray[np.intp],
-        bounds: NDArray[np.float64],
-        take: NDArray[np.bool_],
-        live: bool,
-    ) -> None:
-        """Measure the candidates ``take`` in order, each only while its bound is below its
-        slot's best (see :meth:`_narrow`)."""
-        model, data, cap = self._model, self._data, self.distmax
-        keep = len(self._xpos) - 1
-        shown = -1
-        pick = np.flatnonzero(take)
-        table = best.tolist()
-        for s, (slot, a, b), bound in zip(
-            steps[pick].tolist(),
-            self._pair_geoms[rows[pick]].tolist(),
-            bounds[pick].tolist(),
-            strict=True,
-        ):
-            row = table[s - start]
-            if not bound < row[slot]:
-                continue
-            if s != shown and not live:
-                if shown < 0:
-                    self._xpos[keep], self._xmat[keep] = data.geom_xpos, data.geom_xmat
-                data.geom_xpos[:], data.geom_xmat[:] = self._xpos[s], self._xmat[s]
-                shown = s
-            dist = mujoco.mj_geomDistance(model, data, a, b, cap, None)
-            if dist < row[slot]:
-                row[slot] = dist
+        keep, shown = len(self._xpos) - 1, -1
+        for take in (first, None):
+            if take is None:  # second pass: only what can still lower its slot's best
+                take = ~first & (bounds < best[steps - start, slots])
+            pick = np.flatnonzero(take)
+            table = best.tolist()
+            geoms = self._pair_geoms[rows[pick]].tolist()
+            for s, (slot, a, b), bound in zip(
+                steps[pick].tolist(), geoms, bounds[pick].tolist(), strict=True
+            ):
+                row = table[s - start]
+                if not bound < row[slot]:
+                    continue
+                if s != shown and not live:
+                    if shown < 0:
+                        self._xpos[keep], self._xmat[keep] = data.geom_xpos, data.geom_xmat
+                    data.geom_xpos[:], data.geom_xmat[:] = self._xpos[s], self._xmat[s]
+                    shown = s
+                dist = mujoco.mj_geomDistance(model, data, a, b, cap, None)
+                if dist < row[slot]:
+                    row[slot] = dist
+            best[:] = table
         if shown >= 0:
             data.geom_xpos[:], data.geom_xmat[:] = self._xpos[keep], self._xmat[keep]
-        best[:] = table
 
     def _step_boxes(self, start: int, stop: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Obstacle boxes (centre, half size), (k or 1, n_obs, 3) each, of recorded steps."""
