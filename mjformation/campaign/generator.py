@@ -335,7 +335,7 @@ def _obstacles(
     o, T, hold = ranges.obstacles, ranges.duration, ranges.reference.hold_end
     n = formation.n_vehicles
     times = np.arange(0.0, T + 1e-9, 0.05)
-    targets = np.stack([formation.target(i, times) for i in range(n)])  # (n, K, 3)
+    targets = formation.targets(times)  # (n, K, 3)
     window = min(START_WINDOW, 0.2 * T)
     late = times >= T - hold
     arena = (np.asarray(mpc["r_min"], float), np.asarray(mpc["r_max"], float))
