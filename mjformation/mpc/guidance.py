@@ -6,8 +6,8 @@ the vehicle stalls there (a local trap, worse in symmetric swaps where every veh
 another). In the spirit of Bellingham, Richards & How (2002), whose receding-horizon MILP ends
 in a cost-to-go from a shortest path round the obstacles, the commit problem here tracks a
 reference re-drawn along the shortest path round the boxes: a visibility graph over the box
-corners, searched by Dijkstra. The path only shapes the cost; every constraint stays in the
-MIQP, so safety never depends on it.
+corners, searched by A* (Dijkstra's shortest path, found sooner). The path only shapes the
+cost; every constraint stays in the MIQP, so safety never depends on it.
 
 Symmetric set-ups have equal-length paths on both sides; every path node not to the right of
 the direct line (seen from above along the direction of travel) costs
@@ -54,9 +54,11 @@ def shortest_path(start: Array, goal: Array, lowers: Array, uppers: Array) -> Ar
     leave it outside (the vehicle may sit on a box face, within the solver's tolerance); a
     goal inside a box (a target passing through an obstacle) is moved to the nearest point
     outside it, so the vehicle shadows its target round the box instead of waiting at the
-    face it first met."""
+    face it first met; a goal that stays inside (overlapping boxes) has no path."""
     lowers, uppers = _excluding(lowers, uppers, start)
     goal = _pushed_out(goal, lowers, uppers)
+    if _contains(lowers, uppers, goal).any():
+        return None  # still inside overlapping boxes: no segment reaches it
     if not blocked(start, goal, lowers, uppers).any():
         return np.vstack([start, goal])
     corners = _corners(lowers - CORNER_CLEARANCE, uppers + CORNER_CLEARANCE)
@@ -141,15 +143,21 @@ def _left_penalty(start: Array, goal: Array, nodes: Array) -> Array:
 
 
 def _dijkstra(nodes: Array, penalty: Array, lowers: Array, uppers: Array) -> Sequence[int] | None:
-    """Node indices of the shortest path from node 0 to node 1 on the visibility graph."""
+    """Node indices of the shortest path from node 0 to node 1 on the visibility graph.
+
+    A* search: the straight-line distance to node 1 is a consistent lower bound of the
+    remaining cost (edges are segment lengths plus a penalty >= 0), so a node's cost is final
+    when it is popped and the path is Dijkstra's shortest one, found after popping only the
+    nodes whose lower bound beats it. Visibility is tested lazily, from each popped node."""
     count = len(nodes)
+    to_goal = np.linalg.norm(nodes - nodes[1], axis=1)
     dist = np.full(count, np.inf)
     prev = np.full(count, -1)
     dist[0] = 0.0
-    heap = [(0.0, 0)]
+    heap = [(float(to_goal[0]), 0)]
     done = np.zeros(count, dtype=bool)
     while heap:
-        d, a = heapq.heappop(heap)
+        _, a = heapq.heappop(heap)
         if done[a]:
             continue
         done[a] = True
@@ -157,11 +165,12 @@ def _dijkstra(nodes: Array, penalty: Array, lowers: Array, uppers: Array) -> Seq
             break
         todo = np.flatnonzero(~done)
         seen = todo[_visible(nodes[a], nodes[todo], lowers, uppers)]
-        cost = d + np.linalg.norm(nodes[seen] - nodes[a], axis=1) + penalty[seen]
+        cost = dist[a] + np.linalg.norm(nodes[seen] - nodes[a], axis=1) + penalty[seen]
         better = cost < dist[seen]
-        for b, c in zip(seen[better].tolist(), cost[better].tolist(), strict=True):
-            dist[b], prev[b] = c, a
-            heapq.heappush(heap, (c, b))
+        seen, cost = seen[better], cost[better]
+        dist[seen], prev[seen] = cost, a
+        for b, f in zip(seen.tolist(), (cost + to_goal[seen]).tolist(), strict=True):
+            heapq.heappush(heap, (f, b))
     if not np.isfinite(dist[1]):
         return None
     order = [1]
