@@ -46,6 +46,7 @@ from mjformation.config import Scenario
 from mjformation.divergence import DivergenceError
 from mjformation.folds import fold_max, fold_min
 from mjformation.formation import Formation
+from mjformation.heap import frozen_heap
 from mjformation.metrics import (
     DEFAULT_DISTMAX,
     ClearanceMeter,
@@ -235,15 +236,16 @@ class Simulation:
         formation = self.formation
         if isinstance(command, FormationShift):
             formation = formation.with_shift(command.shift)
-        self.recorder.period_start(self.world.data.qpos[self._pos_idx])
-        mpc_steps, commands, thrust_vectors = self._plan(t, formation, command)
-        targets = self._targets(formation, command, step_times)
-        period = self._substeps(step_times, commands, o, targets)
-        thrust = np.linalg.norm(thrust_vectors, axis=1)
-        tilt = np.array([thrust_tilt_deg(f) for f in thrust_vectors])
-        if isinstance(command, RotorThrusts):
-            tilt[:] = np.nan
-        self.recorder.period(t, thrust_vectors, thrust, tilt)
+        with frozen_heap():  # no full collector sweep inside a period (mjformation.heap)
+            self.recorder.period_start(self.world.data.qpos[self._pos_idx])
+            mpc_steps, commands, thrust_vectors = self._plan(t, formation, command)
+            targets = self._targets(formation, command, step_times)
+            period = self._substeps(step_times, commands, o, targets)
+            thrust = np.linalg.norm(thrust_vectors, axis=1)
+            tilt = np.array([thrust_tilt_deg(f) for f in thrust_vectors])
+            if isinstance(command, RotorThrusts):
+                tilt[:] = np.nan
+            self.recorder.period(t, thrust_vectors, thrust, tilt)
         self.k += 1
         self.wall_time_s += time.perf_counter() - wall_start
         return PeriodReport(
