@@ -13,6 +13,11 @@ from mjformation.obstacles import SWEEP_STEP
 
 Vec3 = tuple[float, float, float]
 
+NODE_LIMIT = 40
+"""Default branch-and-bound node budget per solve: a commit's set-up (about 5 ms against three
+neighbours) plus 40 nodes at 0.2-0.35 ms each stays within the 20 ms period on one core here
+(``make bench-closed-loop`` reports the per-period compute); the built-ins need at most 38."""
+
 
 class MPCConfigError(FieldError):
     """An :class:`MPCConfig` field is out of range: ``field`` names it (for a rule across
@@ -112,7 +117,8 @@ class MPCConfig:
         sweep_step: travel (m) of a moving box per segment of the path that a plan's rest
             point must avoid (:meth:`mjformation.obstacles.Box.sweep`): smaller hugs the path
             closer (less conservative), at one more disjunction per segment.
-        node_limit: branch-and-bound node budget per solve (the deterministic budget).
+        node_limit: branch-and-bound node budget per solve (the deterministic budget; the
+            default :data:`NODE_LIMIT` fits the 20 ms period here).
         compute_budget: wall-clock budget (s) of one period's planning; None = ``Ts``. Deadline
             misses are counted against it.
         deterministic: True: the solver stops at ``node_limit`` only, so runs are
@@ -153,7 +159,7 @@ class MPCConfig:
     max_du: float | None = 1.0
     guidance_speed: float | None = 1.0
     sweep_step: float = SWEEP_STEP
-    node_limit: int = 2000
+    node_limit: int = NODE_LIMIT
     compute_budget: float | None = None
     deterministic: bool = True
     node_solver: str = "auto"
