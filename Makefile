@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 export MUJOCO_GL ?= egl
 export PYOPENGL_PLATFORM ?= egl
 
-.PHONY: demo test lint bench bench-random bench-mpc bench-closed-loop bench-memory bench-period bench-campaign campaign clean
+.PHONY: demo test lint bench bench-random bench-mpc bench-closed-loop bench-deadline bench-memory bench-period bench-campaign campaign clean
 
 $(STAMP): pyproject.toml
 	@test -x $(VENV)/bin/python || $(PYTHON) -m venv $(VENV)
@@ -38,6 +38,9 @@ bench-mpc: $(VENV)/.bench-installed
 bench-closed-loop: $(STAMP)
 	$(VENV)/bin/python -m benchmarks.closed_loop
 
+bench-deadline: $(STAMP)
+	$(VENV)/bin/python -m benchmarks.closed_loop --deadline
+
 bench-memory: $(VENV)/.bench-installed
 	$(VENV)/bin/python -m benchmarks.memory
 
@@ -47,7 +50,7 @@ bench-period: $(STAMP)
 bench-campaign: $(STAMP)
 	$(VENV)/bin/python -m benchmarks.campaign
 
-bench: bench-random bench-mpc bench-closed-loop bench-memory bench-period bench-campaign
+bench: bench-random bench-mpc bench-closed-loop bench-deadline bench-memory bench-period bench-campaign
 
 # The safety campaign (docs/campaign.md): EPISODES, SEED, WORKERS and OUT can be overridden,
 # e.g. `make campaign EPISODES=100`; an interrupted run continues with `make campaign RESUME=1`.

@@ -14,9 +14,10 @@ from mjformation.obstacles import SWEEP_STEP
 Vec3 = tuple[float, float, float]
 
 NODE_LIMIT = 40
-"""Default branch-and-bound node budget per solve: a commit's set-up (about 5 ms against three
-neighbours) plus 40 nodes at 0.2-0.35 ms each stays within the 20 ms period on one core here
-(``make bench-closed-loop`` reports the per-period compute); the built-ins need at most 38."""
+"""Default branch-and-bound node budget per solve. The built-ins need at most 38 nodes; their
+slowest commit here (set-up about 5 ms, 0.3-0.6 ms a node against neighbours and boxes) takes
+about 20 ms. Heavier commits can take longer in nodes x cost: ``deterministic = false`` holds the
+compute budget by the clock instead."""
 
 
 class MPCConfigError(FieldError):

@@ -50,6 +50,12 @@ RETURN_SPEED = 0.5
 """Speed (m/s) at which a recovery period's funnel closes back onto the tube: its radius at
 step ``j`` is ``max(promise, deviation + tube_start - RETURN_SPEED j Ts)``."""
 
+DEADLINE_MARGIN_S = 0.003
+"""Time (s) a commit search leaves of the period's compute budget when ``deterministic`` is
+off: the node under way when the clock runs out (up to about 1 ms for a commit against several
+neighbours here), the tube QP should the search find nothing (about 1 ms) and the period's
+book-keeping (0.3 ms)."""
+
 
 @dataclass(frozen=True)
 class _Outcome:
@@ -354,8 +360,11 @@ class MPCController:
         if not prob.groups.satisfiable.all():
             return None, _Outcome(Status.INFEASIBLE)  # no reachable point clears a box
         self.solver.time_limit = None
-        if not c.deterministic:
-            self.solver.time_limit = max(1e-4, c.budget - (time.perf_counter() - start))
+        if not c.deterministic and prob.groups.count:
+            # Only a search is cut short: a QP without disjunctions (the tube QP, the fallback
+            # when a commit finds nothing in time) is one node and always solved.
+            left = c.budget - DEADLINE_MARGIN_S - (time.perf_counter() - start)
+            self.solver.time_limit = max(1e-4, left)
         qp, hint, incumbent = prob.disjunctive
         res = self.solver.solve(qp, incumbent=incumbent, face_hint=hint)
         outcome = _Outcome(res.status, res.nodes, res.qp_iterations, res.solve_time)

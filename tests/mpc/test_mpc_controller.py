@@ -10,6 +10,7 @@ import itertools
 import numpy as np
 import pytest
 
+from mjformation.miqp import Status
 from mjformation.mpc import (
     CommitOutcome,
     CommitSchedule,
@@ -167,11 +168,15 @@ def test_thrust_polytope_is_inside_the_limits_and_tight_at_its_vertices(faces: i
 
 
 def fly(
-    starts: list[np.ndarray], targets: list[np.ndarray], seconds: float, delay: int = 1
+    starts: list[np.ndarray],
+    targets: list[np.ndarray],
+    seconds: float,
+    delay: int = 1,
+    config: MPCConfig = CONFIG,
 ) -> tuple[list[PointMass], list[list[MPCStep]]]:
     """Point masses under their MPCs with a commit schedule; plans reach the others ``delay``
-    periods after they are sent (the pre-flight rest plans at once)."""
-    config = CONFIG
+    periods after they are sent (the pre-flight rest plans at once). Asserts at every period
+    the limits, the separation and that no vehicle flies a recovery command."""
     n = len(starts)
     schedule = CommitSchedule.for_bus(n, delay)
     mpcs = [MPCController(config, [], i, schedule) for i in range(n)]
@@ -208,6 +213,23 @@ def test_head_on_swap_keeps_the_rectangular_separation() -> None:
     states, _ = fly(starts, targets, 5.0)
     for state, target in zip(states, targets, strict=True):
         assert np.linalg.norm(state.p - target) <= 0.05
+
+
+def test_a_spent_compute_budget_cuts_the_commit_search_never_the_tube_qp() -> None:
+    """``deterministic`` off and a budget spent before every period begins: each commit
+    search stops before its first node (the seeded incumbent, else no commit), yet no period
+    recovers (``fly`` asserts it) and every tube QP, the fallback, is solved to optimality
+    (cut short, it would fly its incumbent, the shifted plan, or brake when there is none)."""
+    config = dataclasses.replace(CONFIG, compute_budget=1e-6, deterministic=False)
+    starts = [np.array([0.0, 0.0, 1.0]), np.array([3.0, 0.0, 1.0])]
+    targets = [starts[1].copy(), starts[0].copy()]
+    _, history = fly(starts, targets, 3.0, config=config)
+    stats = [out.stats for outs in history for out in outs]
+    committed = [s for s in stats if s.commit is CommitOutcome.COMMITTED]
+    assert committed and all(s.nodes == 0 for s in committed), "a search outran its budget"
+    tube = [s for s in stats if s.source is PlanSource.TUBE]
+    assert len(tube) >= len(history)  # every period flies at least one vehicle's tube QP
+    assert all(s.status is Status.OPTIMAL for s in tube), "a tube QP was cut short"
 
 
 def test_four_way_swap_with_three_periods_of_delay() -> None:
