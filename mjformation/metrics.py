@@ -159,7 +159,7 @@ def quaternion_tilt_deg(quaternions: ArrayLike) -> NDArray[np.float64]:
     sq = np.square(np.asarray(quaternions, dtype=float))  # the squares w^2, x^2, y^2, z^2
     w, x, y, z = sq[..., 0], sq[..., 1], sq[..., 2], sq[..., 3]
     r33 = (w - x - y + z) / (w + x + y + z)
-    return np.asarray(np.degrees(np.arccos(np.clip(r33, -1.0, 1.0))))
+    return np.asarray(np.degrees(np.arccos(np.minimum(np.maximum(r33, -1.0), 1.0))))
 
 
 def thrust_tilt_deg(thrust_vector: ArrayLike) -> float:
@@ -168,7 +168,7 @@ def thrust_tilt_deg(thrust_vector: ArrayLike) -> float:
     norm = float(np.linalg.norm(f))
     if norm == 0.0:
         return 0.0
-    return float(np.degrees(np.arccos(np.clip(f[2] / norm, -1.0, 1.0))))
+    return float(np.degrees(np.arccos(max(-1.0, min(1.0, float(f[2]) / norm)))))
 
 
 def rms(errors: NDArray[np.float64]) -> float:

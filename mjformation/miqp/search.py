@@ -50,6 +50,8 @@ class Search:
         self.space = space
         self.gap_tol = gap_tol
         self.ub = np.inf
+        self.tol = 0.0  # absolute pruning tolerance gap_tol * max(1, |ub|), 0 while ub = inf
+        self.cutoff = np.inf  # ub - tol: a bound at or above it prunes
         self.x_best: NDArray[np.float64] | None = None
         self.faces_best: NDArray[np.int64] | None = None
         self.closed_min = np.inf  # min valid bound over nodes closed so far
@@ -62,14 +64,12 @@ class Search:
         self._seq = 0
         self.dive: Node | None = None
 
-    def tol(self) -> float:
-        """Absolute pruning tolerance ``gap_tol * max(1, |ub|)``."""
-        return self.gap_tol * max(1.0, abs(self.ub)) if np.isfinite(self.ub) else 0.0
-
     def offer(self, leaf: Leaf | None) -> None:
         """Take ``leaf`` as incumbent if it improves on the current one."""
         if leaf is not None and leaf.objective < self.ub:
             self.ub = leaf.objective
+            self.tol = self.gap_tol * max(1.0, abs(self.ub)) if np.isfinite(self.ub) else 0.0
+            self.cutoff = self.ub - self.tol
             self.x_best = leaf.x
             self.faces_best = leaf.faces
 
@@ -101,13 +101,13 @@ class Search:
     def process(self, node: Node) -> None:
         """Solve ``node``'s relaxation; close it, improve the incumbent or branch."""
         space = self.space
-        if node.bound >= self.ub - self.tol():
+        if node.bound >= self.cutoff:
             self.close(node.bound)
             return
         l, u = space.node_bounds(node.decisions)
         if np.any(l > u):
             return  # infeasible: parallel rows with disjoint intervals
-        cutoff = self.ub - self.tol()
+        cutoff = self.cutoff
         prunes = None
         if np.isfinite(cutoff):
             prunes = lambda y: space.bound.evaluate(y, l, u) >= cutoff  # noqa: E731
@@ -124,7 +124,7 @@ class Search:
         else:
             dual = _Dual(y, *space.bound.evaluate_with_minimizer(y, l, u))
             lb = max(node.bound, dual.value)
-        if lb >= self.ub - self.tol():  # settled by the bound, however inexact the solve
+        if lb >= self.cutoff:  # settled by the bound, however inexact the solve
             self.close(lb)
             return
         if sol.status is NodeStatus.INFEASIBLE and sol.exact:
@@ -136,7 +136,7 @@ class Search:
             if exact is not None:
                 x, y = exact.x, exact.y
                 lb = max(lb, space.bound.evaluate(y, l, u))
-        if lb >= self.ub - self.tol():
+        if lb >= self.cutoff:
             self.close(lb)
             return
         if space.is_complete(node.decisions):
@@ -211,7 +211,7 @@ class Search:
 
     def _settled(self, lb: float, leaf: Leaf | None) -> bool:
         """Close the node if ``lb`` prunes it or ``leaf`` attains it."""
-        if lb >= self.ub - self.tol() or (leaf is not None and leaf.objective <= lb + self.tol()):
+        if lb >= self.cutoff or (leaf is not None and leaf.objective <= lb + self.tol):
             self.close(lb)
             return True
         return False
@@ -236,7 +236,7 @@ class Search:
         nodes = []
         for dec, gain in children:
             bound = lb if x_dual is None else max(lb, g + gain)
-            if bound >= self.ub - self.tol():
+            if bound >= self.cutoff:
                 self.close(bound)
                 continue
             nodes.append(Node(bound, node.depth + 1, dec, x, dual.y))

@@ -89,5 +89,6 @@ class CommittedPlan:
     def at(self, k: int, steps: int) -> Array:
         """(steps, 3) promised positions at periods ``k + 1 .. k + steps`` (m): the plan, then
         its rest point (and its first point before ``k_c``)."""
-        idx = np.clip(k - self.period + np.arange(1, steps + 1), 0, len(self.positions) - 1)
-        return self.positions[idx]
+        idx = k - self.period + np.arange(1, steps + 1)
+        # minimum(maximum()) is np.clip without its 10 us of checks (several calls a period)
+        return self.positions[np.minimum(np.maximum(idx, 0), len(self.positions) - 1)]

@@ -379,7 +379,7 @@ class MPCController:
         brake = self.thrust.toward(np.zeros(3), -state.v / c.Ts - state.disturbance)
         step = brake - self._u_prev
         if c.max_du is not None:
-            step = np.clip(step, -c.max_du, c.max_du)
+            step = np.minimum(np.maximum(step, -c.max_du), c.max_du)
         dU = np.zeros(self.model.n_inputs)
         dU[:3] = step
         return dU
@@ -398,7 +398,7 @@ class MPCController:
         gain = c.Ts / (c.disturbance_filter_s + c.Ts)
         estimate = self._disturbance + gain * (inferred - self._disturbance)
         if c.disturbance_max is not None:
-            estimate = np.clip(estimate, -c.disturbance_max, c.disturbance_max)
+            estimate = np.minimum(np.maximum(estimate, -c.disturbance_max), c.disturbance_max)
         return estimate
 
 
