@@ -8,6 +8,15 @@ run is reproducible). A receiver keeps the newest plan it got from each neighbou
 one arrives, so after a loss it keeps using the stale one. No vehicle ever receives a plan from a
 vehicle outside its neighbour set.
 
+With ``relay`` (the default) a broadcast also carries the newest plan its sender holds from
+every other vehicle, as received, original stamp included: a receiver that missed a plan on its
+direct link gets it one hop later from any neighbour that heard it. A plan's freshness is its
+original send period whichever way it came, so what a receiver holds is never newer than what
+it would hold without relays, only less often stale; with no loss nothing changes (a relayed
+copy is never newer than the direct one). A relayed plan shares its carrier's fate (one loss
+draw per receiver and broadcast, as without relays), and is kept only by receivers that hear
+its sender.
+
 With ``delay_periods = 0`` a plan is visible in the period it was sent: a simulation that wants
 every vehicle to decide on the previous period's plans (vehicles computing in parallel, as on the
 paper's three computers) calls :meth:`MessageBus.receive` for all vehicles before any
@@ -40,13 +49,17 @@ class Message:
     Attributes:
         plan: the payload; ``plan.sender`` is the sending vehicle, ``plan.stamp`` the time (s)
             the plan was made.
-        sent_period: control period index in which it was sent.
+        sent_period: control period index in which its sender sent it (a relayed copy keeps
+            it).
         deliver_period: control period index from which the receiver sees it.
+        relayed: a copy forwarded by another vehicle; it never replaces a plan held from the
+            same send period (the pre-flight announcement and the first broadcast share one).
     """
 
     plan: NeighbourPlan
     sent_period: int
     deliver_period: int
+    relayed: bool = False
 
 
 def all_to_all(n: int) -> tuple[tuple[int, ...], ...]:
@@ -65,6 +78,7 @@ class MessageBus:
         neighbours: ``neighbours[i]`` = the vehicles whose plans vehicle ``i`` receives;
             None means all-to-all.
         control_period: Ts (s), used to turn stamps into period indices.
+        relay: broadcasts carry the newest plans their sender holds from the others.
     """
 
     def __init__(
@@ -75,6 +89,7 @@ class MessageBus:
         seed: int = 0,
         neighbours: Sequence[Sequence[int]] | None = None,
         control_period: float = 0.02,
+        relay: bool = True,
     ) -> None:
         if n < 1:
             raise CommsError("n", f"n must be >= 1 vehicle, got {n}", ">= 1")
@@ -115,6 +130,7 @@ class MessageBus:
         self.loss_probability = loss_probability
         self.control_period = control_period
         self.neighbours = graph
+        self.relay = relay
         self._listeners = tuple(
             tuple(r for r in range(n) if s in graph[r]) for s in range(n)
         )  # _listeners[s]: receivers of sender s, ascending
@@ -129,19 +145,26 @@ class MessageBus:
         return round(t / self.control_period)
 
     def send(self, plan: NeighbourPlan) -> None:
-        """Broadcast ``plan`` (stamped with the time it was made) to the sender's listeners."""
+        """Broadcast ``plan`` (stamped with the time it was made) to the sender's listeners,
+        with the newest plans the sender holds from the others when relaying."""
         if not 0 <= plan.sender < self.n:
             raise CommsError(
                 "sender", f"plan.sender {plan.sender} outside 0..{self.n - 1}", f"0..{self.n - 1}"
             )
         k = self.period(plan.stamp)
-        message = Message(plan, k, k + self.delay_periods)
+        deliver = k + self.delay_periods
+        message = Message(plan, k, deliver)
+        held = self._latest[plan.sender].values() if self.relay else ()
+        relayed = [Message(m.plan, m.sent_period, deliver, relayed=True) for m in held]
         for r in self._listeners[plan.sender]:
             self.sent += 1
             if self.loss_probability > 0.0 and self._rng.random() < self.loss_probability:
                 self.lost += 1
                 continue
-            self._in_flight[r].append(message)
+            inbox = self._in_flight[r]
+            inbox.append(message)
+            heard = self.neighbours[r]
+            inbox.extend(m for m in relayed if m.plan.sender in heard)
 
     def announce(self, plan: NeighbourPlan) -> None:
         """Deliver ``plan`` to the sender's listeners at once and without loss: the pre-flight
@@ -167,7 +190,11 @@ class MessageBus:
                 continue
             sender = message.plan.sender
             held = latest.get(sender)
-            if held is None or message.sent_period >= held.sent_period:
+            if (
+                held is None
+                or message.sent_period > held.sent_period
+                or (message.sent_period == held.sent_period and not message.relayed)
+            ):
                 latest[sender] = message
         self._in_flight[i] = pending
         return [latest[s].plan for s in sorted(latest)]

@@ -201,6 +201,7 @@ class Scenario:
             seed=int(np.random.SeedSequence([base, 1]).generate_state(1)[0]),
             neighbours=self.neighbours(),
             control_period=self.control_period,
+            relay=self.comms.relay,
         )
 
     def disturbance_schedule(self, seed: int | None = None) -> DisturbanceSchedule:

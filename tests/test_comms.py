@@ -126,3 +126,50 @@ def test_announce_reaches_every_listener_at_once_despite_loss() -> None:
         heard = bus.receive(i, 0.0)
         assert sorted(p.sender for p in heard) == [j for j in range(3) if j != i]
     assert bus.lost == 0
+
+
+def _held_from_1(relay: bool, loss: float, n: int = 6, periods: int = 400) -> list[int]:
+    """Send period of the plan vehicle 0 holds from vehicle 1 each period (-1: none), ``n``
+    vehicles all-to-all, one period of delay, every vehicle sending every period."""
+    bus = MessageBus(n, delay_periods=1, loss_probability=loss, seed=3, relay=relay)
+    held = []
+    for k in range(periods):
+        inboxes = [bus.receive(i, k * TS) for i in range(n)]
+        for plan in inboxes[0]:
+            assert plan.positions[0, 0] == 100.0 * plan.sender + round(plan.stamp / TS)
+        held.append(_stamps(inboxes[0]).get(1, -1))
+        for i in range(n):
+            bus.send(_plan(i, k))
+    return held
+
+
+def test_relays_refresh_what_a_lost_link_left_stale() -> None:
+    """Same loss draws with and without relays (p = 0.5, six vehicles): vehicle 0 never holds
+    an older plan of vehicle 1 with them, and holds one more than two periods old (both direct
+    copies that could be in lost) far less often: a relayed copy comes a hop later through any of
+    the four others; a relayed plan is the one its sender made, with its own stamp (payload)."""
+    direct, relayed = _held_from_1(False, 0.5), _held_from_1(True, 0.5)
+    assert all(r >= d for r, d in zip(relayed, direct, strict=True))
+    stale_direct = sum(k - h > 2 for k, h in enumerate(direct))
+    stale_relayed = sum(k - h > 2 for k, h in enumerate(relayed))
+    # direct: 0.5^2 of 400 = 100 expected (sd 9); relayed: times (1 - 0.5^2)^4 = 0.32 more
+    assert stale_direct > 70
+    assert stale_relayed < 0.6 * stale_direct
+
+
+def test_relays_change_nothing_without_loss() -> None:
+    assert _held_from_1(True, 0.0) == _held_from_1(False, 0.0) == [-1, *range(399)]
+
+
+def test_a_relayed_copy_never_replaces_a_plan_of_the_same_send_period() -> None:
+    """The pre-flight announcement and the first broadcast share period 0: vehicle 1 must hold
+    vehicle 0's broadcast, not the announcement that vehicle 2 relays after it."""
+    bus = MessageBus(3, relay=True)
+    for i in range(3):
+        bus.announce(NeighbourPlan(i, 0.0, np.full((3, 3), -1.0)))
+    for i in range(3):
+        bus.receive(i, 0.0)
+    for i in range(3):
+        bus.send(_plan(i, 0))
+    held = {p.sender: p for p in bus.receive(1, TS)}
+    assert held[0].positions[0, 0] == 0.0  # _plan(0, 0), not the announcement's -1

@@ -168,7 +168,10 @@ def read_comms(tab: Table) -> CommsSettings:
             "i hears)",
         )
     settings = CommsSettings(
-        tab.integer("delay_periods", 0), tab.number("loss_probability", 0.0), graph
+        tab.integer("delay_periods", 0),
+        tab.number("loss_probability", 0.0),
+        graph,
+        tab.boolean("relay", True),
     )
     tab.close()
     return settings

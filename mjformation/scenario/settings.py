@@ -79,11 +79,14 @@ class CommsSettings:
         loss_probability: chance that one receiver misses one message, in [0, 1).
         neighbours: ``neighbours[i]`` = vehicles whose plans vehicle i receives; None =
             all-to-all.
+        relay: every broadcast also carries the newest plans its sender holds from the
+            others (see :mod:`mjformation.comms`).
     """
 
     delay_periods: int = 0
     loss_probability: float = 0.0
     neighbours: tuple[tuple[int, ...], ...] | None = None
+    relay: bool = True
 
 
 @dataclass(frozen=True)
