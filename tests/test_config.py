@@ -3,6 +3,7 @@ before anything runs, with an error naming the file, the field and the allowed v
 
 import dataclasses
 import re
+import warnings
 from dataclasses import fields
 from pathlib import Path
 from typing import Any
@@ -20,6 +21,7 @@ from mjformation.config import (
 )
 from mjformation.formation import Hover, Spiral
 from mjformation.mpc import MPCConfig
+from mjformation.scenario.checks import ScenarioWarning
 from mjformation.world import LANDING_HEIGHT
 
 PAPER = (SCENARIO_DIR / "paper.toml").read_text()
@@ -214,6 +216,17 @@ def test_vehicles_inside_each_other(tmp_path: Path) -> None:
 def test_offsets_closer_than_the_safety_distance(tmp_path: Path) -> None:
     text = PAPER.replace("[1.0, 1.0, 0.0]]", "[0.5, 0.5, 0.5]]")
     _rejects(tmp_path, text, r"vehicles.offsets\[2\]", "safety_distance")
+
+
+def test_offsets_inside_the_rest_separation_warn(tmp_path: Path) -> None:
+    """0.8 m apart on x (above D = 0.7 m, below D + 2 tube_radius + max_speed Ts = 0.9 m):
+    valid, but both vehicles cannot hold their targets, so the loader says so and where."""
+    text = PAPER.replace("[1.0, 1.0, 0.0]]", "[0.8, 0.0, 0.0]]")
+    with pytest.warns(ScenarioWarning, match=r"vehicles.offsets\[2\].* 0.90 m"):
+        _load(tmp_path, text)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        _load(tmp_path, PAPER.replace("[1.0, 1.0, 0.0]]", "[0.95, 0.0, 0.0]]"), "ok.toml")
 
 
 def test_offset_switch_closer_than_the_safety_distance(tmp_path: Path) -> None:

@@ -1,12 +1,14 @@
 """Rules across the fields of a scenario, and the bounds on what a run costs.
 
 Each function raises :class:`~mjformation.errors.FieldError` whose field is the TOML path;
-``Scenario`` adds the file. Rules of a single domain type live in that type.
+``Scenario`` adds the file. Rules of a single domain type live in that type. What is allowed
+but cannot work as written is a :class:`ScenarioWarning` naming the field.
 """
 
 from __future__ import annotations
 
 import math
+import warnings
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -14,10 +16,17 @@ import numpy as np
 from mjformation import disturbances, world
 from mjformation.comms import CommsError
 from mjformation.errors import FieldError
+from mjformation.mpc.config import rest_separation
 from mjformation.mpc.model import PredictionModel
 from mjformation.scenario import limits
 
 NODE_SOLVERS = ("auto", "daqp", "osqp")
+
+
+class ScenarioWarning(UserWarning):
+    """A scenario that validates but cannot do what it asks (the message names the field,
+    the figure and the fix)."""
+
 
 if TYPE_CHECKING:
     from mjformation.config import Scenario
@@ -210,6 +219,8 @@ def check_formation(s: Scenario) -> None:
         path = _FORMATION_PATHS.get(head, "vehicles") + bracket + rest
         raise FieldError(path, str(exc), exc.allowed) from exc
     d = np.array(s.mpc.safety_distance)
+    m = s.mpc
+    rest = rest_separation(d, m.tube_radius, m.max_speed, m.Ts)
     for k, offsets in enumerate(formation.offset_sets()):
         base = "vehicles.offsets" if k == 0 else f"vehicles.offset_switch[{k - 1}].offsets"
         rho = np.array(offsets)
@@ -221,6 +232,16 @@ def check_formation(s: Scenario) -> None:
                         f"{base}[{i}]",
                         f"offsets of vehicles {j} and {i} are {_vec(gap)} m apart per axis",
                         f"separation >= mpc.safety_distance {d.tolist()} m on at least one axis",
+                    )
+                if np.all(gap < rest):
+                    warnings.warn(
+                        ScenarioWarning(
+                            f"{base}[{i}]: offsets of vehicles {j} and {i} are {_vec(gap)} m "
+                            f"apart per axis, under the {rest:.2f} m that two plans at rest are "
+                            "kept apart (D + 2 tube_radius + max_speed Ts, docs/safety.md): "
+                            "both cannot hold their targets; space them that far on one axis"
+                        ),
+                        stacklevel=2,
                     )
     r_min, r_max = np.array(s.mpc.r_min), np.array(s.mpc.r_max)
     times = np.arange(s.control_steps + 1) * s.control_period
