@@ -5,7 +5,7 @@ the MIQP, along point-mass closed-loop runs).
 
 * ``hinted``: the obstacle scene's MIQPs as the controller builds them, solved with the
   controller's face hint and incumbent. Sizes (all disjunctions kept, ``prune_unreachable=
-  False``, 18 binaries per step): ``N = 10`` (195 variables: Gurobi's free licence),
+  False``, 18 binaries per step): ``N = 10`` (198 variables: Gurobi's free licence),
   ``N = 30`` (CPLEX CE's 1000 x 1000), ``N = 70`` (the paper's full size, 1260 binaries), and
   the full size as the controller flies it (unreachable faces pruned).
 * ``paper``: the same scenes' problems written as the paper's equations give them
@@ -97,7 +97,12 @@ def run_hinted(periods: int, scip_every: int, sizes: tuple[str, ...]) -> list[Ro
     rows = []
     for name in sizes:
         horizon, prune = SIZES[name]
-        config = replace(MPCConfig(), N=horizon, prune_unreachable=prune, node_limit=100000)
+        base = MPCConfig()
+        # The late move at most N - M periods before the end (N = 10 has no room for 25).
+        brake = None if base.brake_periods is None else min(base.brake_periods, horizon - base.M)
+        config = replace(
+            base, N=horizon, brake_periods=brake, prune_unreachable=prune, node_limit=100000
+        )
         for k, prob in enumerate(record(config, SCENES["obstacle"], periods)):
             rows.append(
                 _solve_all(
