@@ -220,7 +220,7 @@ def check_formation(s: Scenario) -> None:
         raise FieldError(path, str(exc), exc.allowed) from exc
     d = np.array(s.mpc.safety_distance)
     m = s.mpc
-    rest = rest_separation(d, m.tube_radius, m.max_speed, m.Ts)
+    at_rest = rest_separation(d, m.tube_radius, m.max_speed, m.Ts)
     for k, offsets in enumerate(formation.offset_sets()):
         base = "vehicles.offsets" if k == 0 else f"vehicles.offset_switch[{k - 1}].offsets"
         rho = np.array(offsets)
@@ -233,11 +233,11 @@ def check_formation(s: Scenario) -> None:
                         f"offsets of vehicles {j} and {i} are {_vec(gap)} m apart per axis",
                         f"separation >= mpc.safety_distance {d.tolist()} m on at least one axis",
                     )
-                if np.all(gap < rest):
+                if np.all(gap < at_rest):
                     warnings.warn(
                         ScenarioWarning(
                             f"{base}[{i}]: offsets of vehicles {j} and {i} are {_vec(gap)} m "
-                            f"apart per axis, under the {rest:.2f} m that two plans at rest are "
+                            f"apart per axis, under the {at_rest:.2f} m that two plans at rest are "
                             "kept apart (D + 2 tube_radius + max_speed Ts, docs/safety.md): "
                             "both cannot hold their targets; space them that far on one axis"
                         ),
