@@ -11,16 +11,12 @@ vehicle outside its neighbour set.
 With ``relay`` (the default) a broadcast also carries the newest plan its sender holds from
 every other vehicle, as received, original stamp included: a receiver that missed a plan on its
 direct link gets it one hop later from any neighbour that heard it. A plan's freshness is its
-original send period whichever way it came, so what a receiver holds is never newer than what
-it would hold without relays, only less often stale; with no loss nothing changes (a relayed
-copy is never newer than the direct one). A relayed plan shares its carrier's fate (one loss
-draw per receiver and broadcast, as without relays), and is kept only by receivers that hear
-its sender.
-
-With ``delay_periods = 0`` a plan is visible in the period it was sent: a simulation that wants
-every vehicle to decide on the previous period's plans (vehicles computing in parallel, as on the
-paper's three computers) calls :meth:`MessageBus.receive` for all vehicles before any
-:meth:`MessageBus.send`.
+original send period whichever way it came, so a receiver never holds a plan newer than a
+lossless bus would have delivered by then, only less often a stale one; with no loss nothing
+changes (a relayed copy is never newer than the direct one). A relayed plan shares its
+carrier's fate (one loss draw per receiver and broadcast, as without relays), and is kept only
+by receivers that hear its sender. A vehicle sends one plan per period, so two plans of one
+sender never share a send period (the pre-flight announcement is stamped before period 0).
 """
 
 from __future__ import annotations
@@ -52,14 +48,11 @@ class Message:
         sent_period: control period index in which its sender sent it (a relayed copy keeps
             it).
         deliver_period: control period index from which the receiver sees it.
-        relayed: a copy forwarded by another vehicle; it never replaces a plan held from the
-            same send period (the pre-flight announcement and the first broadcast share one).
     """
 
     plan: NeighbourPlan
     sent_period: int
     deliver_period: int
-    relayed: bool = False
 
 
 def all_to_all(n: int) -> tuple[tuple[int, ...], ...]:
@@ -155,7 +148,7 @@ class MessageBus:
         deliver = k + self.delay_periods
         message = Message(plan, k, deliver)
         held = self._latest[plan.sender].values() if self.relay else ()
-        relayed = [Message(m.plan, m.sent_period, deliver, relayed=True) for m in held]
+        relayed = [Message(m.plan, m.sent_period, deliver) for m in held]
         for r in self._listeners[plan.sender]:
             self.sent += 1
             if self.loss_probability > 0.0 and self._rng.random() < self.loss_probability:
@@ -190,11 +183,7 @@ class MessageBus:
                 continue
             sender = message.plan.sender
             held = latest.get(sender)
-            if (
-                held is None
-                or message.sent_period > held.sent_period
-                or (message.sent_period == held.sent_period and not message.relayed)
-            ):
+            if held is None or message.sent_period >= held.sent_period:
                 latest[sender] = message
         self._in_flight[i] = pending
         return [latest[s].plan for s in sorted(latest)]

@@ -166,7 +166,9 @@ class Simulation:
         self.contacts = ContactMonitor(self.world, self._floor_geom)
         for i, controller in enumerate(self.controllers):
             controller.reset(self.world.position(i), self.world.velocity(i))
-            self.bus.announce(controller.broadcast(0.0))
+            # Stamped one period before the first: the pre-flight plan is older than anything
+            # sent in period 0, so a receiver that misses vehicle 0's period-0 commit is stale.
+            self.bus.announce(controller.broadcast(-self.scenario.control_period))
         self.k = 0
         self.divergence: str | None = None  # cause and time, once diverged
         self._realized_thrust: NDArray[np.float64] | None = None

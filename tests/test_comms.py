@@ -161,12 +161,13 @@ def test_relays_change_nothing_without_loss() -> None:
     assert _held_from_1(True, 0.0) == _held_from_1(False, 0.0) == [-1, *range(399)]
 
 
-def test_a_relayed_copy_never_replaces_a_plan_of_the_same_send_period() -> None:
-    """The pre-flight announcement and the first broadcast share period 0: vehicle 1 must hold
-    vehicle 0's broadcast, not the announcement that vehicle 2 relays after it."""
+def test_a_relayed_announcement_never_replaces_the_first_broadcast() -> None:
+    """The pre-flight announcement is stamped a period before the first broadcast (as the
+    simulation sends it): vehicle 1 holds vehicle 0's period-0 broadcast, not the announcement
+    that vehicle 2 relays after it."""
     bus = MessageBus(3, relay=True)
     for i in range(3):
-        bus.announce(NeighbourPlan(i, 0.0, np.full((3, 3), -1.0)))
+        bus.announce(NeighbourPlan(i, -TS, np.full((3, 3), -1.0)))
     for i in range(3):
         bus.receive(i, 0.0)
     for i in range(3):

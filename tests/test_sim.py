@@ -11,6 +11,7 @@ import pytest
 from mjformation import plots
 from mjformation.config import Scenario, StepForce, load_scenario
 from mjformation.formation import StructureShift
+from mjformation.mpc import CommitOutcome, NeighbourPlan
 from mjformation.overrides import (
     AttitudeCommands,
     FormationShift,
@@ -197,3 +198,20 @@ def test_sensor_noise_reaches_the_mpc_only_and_is_seeded() -> None:
     a, b = (sim.log.position for sim in runs)
     assert np.array_equal(a, b)  # same seed, same noise
     assert not np.array_equal(a, clean.log.position)  # the MPC flew on noisy measurements
+
+
+def test_missing_vehicle_0s_first_commit_makes_the_next_slot_stale() -> None:
+    """The pre-flight rest plans are stamped before period 0, so when vehicle 0's period-0
+    broadcast (its first commit) is lost, vehicle 1's slot in period 1 sees a stale view and
+    does not commit against the rest plan it still holds."""
+    sim = Simulation(load_scenario("paper").with_overrides(duration=0.1, settle_s=0.0))
+    send = sim.bus.send
+
+    def lose_first_of_0(plan: NeighbourPlan) -> None:
+        if not (plan.sender == 0 and plan.stamp == 0.0):
+            send(plan)
+
+    sim.bus.send = lose_first_of_0  # type: ignore[method-assign]
+    first = sim.step()
+    assert first.mpc[0].stats.commit is CommitOutcome.COMMITTED
+    assert sim.step().mpc[1].stats.commit is CommitOutcome.STALE

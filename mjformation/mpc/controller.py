@@ -85,9 +85,9 @@ class MPCController:
         index: this vehicle's index (its commit slot in ``schedule``).
         schedule: the formation's commit schedule; None = a lone vehicle (every period).
 
-    Call :meth:`reset` once with the initial state, announce :meth:`preflight_plan` to the
-    neighbours (:meth:`broadcast` before the first period), then call :meth:`step` every
-    ``Ts`` and send :meth:`broadcast` after it.
+    Call :meth:`reset` once with the initial state, announce ``broadcast(-Ts)`` (the rest plan,
+    stamped before the first period) to the neighbours, then call :meth:`step` every ``Ts`` and
+    send :meth:`broadcast` after it.
     """
 
     def __init__(
