@@ -86,7 +86,7 @@ def table(summaries: list[dict[str, Any]]) -> str:
             f"| {plan['recovery_periods']} "
             f"| {_cell(t['p50'], 1)} / {_cell(t['p99'], 1)} / {_cell(t['max'], 1)} "
             f"| {plan['deadline_misses']} / {plan['periods']} "
-            f"| {status.get('feasible', 0)} / {status.get('no-solution', 0)} "
+            f"| {status.get('feasible', 0)} / {plan['commit_counts'].get('no-solution', 0)} "
             f"| {_cell(s['real_time_factor'], 2)} |"
         )
     return "\n".join(rows)
