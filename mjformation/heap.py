@@ -10,8 +10,11 @@ permanent generation (``gc.freeze``), which sweeps skip, and back into the oldes
 when it is left (``gc.unfreeze``): a sweep inside it walks only what was made inside it, and
 outside it the collector behaves as before. Objects freed by reference counting are freed
 as always; only reference cycles made of objects that were alive at entry wait for a sweep
-outside it (the control loop makes none: 0 cyclic garbage objects over 8 s of ``swap``).
-Both calls are constant time. Nested uses leave the heap frozen until the outermost exits.
+outside it, which between back-to-back periods may not come before the run ends (the control
+loop makes none: 0 cyclic garbage objects over 8 s of ``swap``). Both calls are constant
+time. Only the outermost of nested uses freezes and unfreezes, and ``gc.unfreeze`` also
+returns what a caller had frozen before (``gc.freeze`` before a fork, say) to the oldest
+generation.
 """
 
 from __future__ import annotations
@@ -25,7 +28,8 @@ _depth = 0
 
 @contextmanager
 def frozen_heap() -> Iterator[None]:
-    """Within the block, collector sweeps skip every object alive when it began."""
+    """Within the block, collector sweeps skip every object alive when the outermost such
+    block began."""
     global _depth
     if _depth == 0:
         gc.freeze()

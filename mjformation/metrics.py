@@ -168,7 +168,7 @@ def thrust_tilt_deg(thrust_vector: ArrayLike) -> float:
     norm = float(np.linalg.norm(f))
     if norm == 0.0:
         return 0.0
-    return float(np.degrees(np.arccos(max(-1.0, min(1.0, float(f[2]) / norm)))))
+    return float(np.degrees(np.arccos(np.minimum(np.maximum(f[2] / norm, -1.0), 1.0))))
 
 
 def rms(errors: NDArray[np.float64]) -> float:

@@ -222,11 +222,17 @@ def test_offsets_inside_the_rest_separation_warn(tmp_path: Path) -> None:
     """0.8 m apart on x (above D = 0.7 m, below D + 2 tube_radius + max_speed Ts = 0.9 m):
     valid, but both vehicles cannot hold their targets, so the loader says so and where."""
     text = PAPER.replace("[1.0, 1.0, 0.0]]", "[0.8, 0.0, 0.0]]")
-    with pytest.warns(ScenarioWarning, match=r"vehicles.offsets\[2\].* 0.90 m"):
+    with pytest.warns(ScenarioWarning, match=r"vehicles.offsets\[2\].*\[0.9, 0.9, 0.9\] m"):
         _load(tmp_path, text)
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         _load(tmp_path, PAPER.replace("[1.0, 1.0, 0.0]]", "[0.95, 0.0, 0.0]]"), "ok.toml")
+    # per axis: with D_z = 1.2 m the x axis still needs only 0.9 m
+    tall = PAPER.replace("safety_distance = [0.7, 0.7, 0.7]", "safety_distance = [0.7, 0.7, 1.2]")
+    assert tall != PAPER
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        _load(tmp_path, tall.replace("[1.0, 1.0, 0.0]]", "[0.95, 0.0, 0.0]]"), "tall.toml")
 
 
 def test_offset_switch_closer_than_the_safety_distance(tmp_path: Path) -> None:

@@ -15,9 +15,9 @@ Vec3 = tuple[float, float, float]
 
 NODE_LIMIT = 40
 """Default branch-and-bound node budget per solve. The built-ins need at most 38 nodes; their
-slowest commit here (set-up about 5 ms, 0.3-0.6 ms a node against neighbours and boxes) takes
-about 20 ms. Heavier commits can take longer in nodes x cost: ``deterministic = false`` holds the
-compute budget by the clock instead."""
+slowest commits here (set-up about 5 ms, 0.3-0.6 ms a node against neighbours and boxes) take
+20-30 ms, so a few periods per run exceed 20 ms: ``deterministic = false`` holds the compute
+budget by the clock instead."""
 
 
 class MPCConfigError(FieldError):

@@ -65,7 +65,7 @@ def shortest_path(start: Array, goal: Array, lowers: Array, uppers: Array) -> Ar
     corners = corners[~_inside_any(corners, lowers, uppers)]
     nodes = np.vstack([start, goal, corners])
     penalty = _left_penalty(start, goal, nodes)
-    order = _dijkstra(nodes, penalty, lowers, uppers)
+    order = _a_star(nodes, penalty, lowers, uppers)
     return None if order is None else nodes[order]
 
 
@@ -142,7 +142,7 @@ def _left_penalty(start: Array, goal: Array, nodes: Array) -> Array:
     return np.where(side > -1e-6, KEEP_RIGHT_PENALTY, 0.0)
 
 
-def _dijkstra(nodes: Array, penalty: Array, lowers: Array, uppers: Array) -> Sequence[int] | None:
+def _a_star(nodes: Array, penalty: Array, lowers: Array, uppers: Array) -> Sequence[int] | None:
     """Node indices of the shortest path from node 0 to node 1 on the visibility graph.
 
     A* search: the straight-line distance to node 1 is a consistent lower bound of the

@@ -220,7 +220,8 @@ def check_formation(s: Scenario) -> None:
         raise FieldError(path, str(exc), exc.allowed) from exc
     d = np.array(s.mpc.safety_distance)
     m = s.mpc
-    at_rest = rest_separation(d, m.tube_radius, m.max_speed, m.Ts)
+    # per axis: D plus what rest_separation adds to D (two tubes, the corner-cutting margin)
+    at_rest = d + rest_separation(np.zeros(3), m.tube_radius, m.max_speed, m.Ts)
     for k, offsets in enumerate(formation.offset_sets()):
         base = "vehicles.offsets" if k == 0 else f"vehicles.offset_switch[{k - 1}].offsets"
         rho = np.array(offsets)
@@ -237,8 +238,8 @@ def check_formation(s: Scenario) -> None:
                     warnings.warn(
                         ScenarioWarning(
                             f"{base}[{i}]: offsets of vehicles {j} and {i} are {_vec(gap)} m "
-                            f"apart per axis, under the {at_rest:.2f} m that two plans at rest are "
-                            "kept apart (D + 2 tube_radius + max_speed Ts, docs/safety.md): "
+                            f"apart per axis, under the {_vec(at_rest)} m that two plans at rest "
+                            "are kept apart (D + 2 tube_radius + max_speed Ts, docs/safety.md): "
                             "both cannot hold their targets; space them that far on one axis"
                         ),
                         stacklevel=2,

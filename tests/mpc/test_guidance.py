@@ -61,6 +61,6 @@ def test_goal_inside_nested_boxes_has_no_path(monkeypatch: pytest.MonkeyPatch) -
     half = np.array([[1.0, 1.0, 10.0], [2.0, 2.0, 10.0], [3.0, 3.0, 10.0], [4.0, 4.0, 10.0]])
     start, goal = np.array([-6.0, 0.0, 1.0]), np.array([0.0, 0.0, 1.0])
     with monkeypatch.context() as m:
-        m.setattr(guidance, "_dijkstra", lambda *a: pytest.fail("searched"))
+        m.setattr(guidance, "_a_star", lambda *a: pytest.fail("searched"))
         assert guidance.shortest_path(start, goal, -half, half) is None
     assert not np.isfinite(_exact_length(start, goal, -half, half)[0])
