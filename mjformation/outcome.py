@@ -11,8 +11,10 @@ Exit codes of ``mjformation run`` (see :data:`EXIT_CODES`):
  0    completed: the whole duration simulated, no safety check failed
  2    usage: bad option or scenario, an output path that cannot be written
  3    unsafe: a contact, a centre-of-mass rule violated, a vehicle out of the
-      arena, or the realized tilt above its limit (missed planning deadlines
-      are reported as a note only, see :func:`assess`)
+      arena, or the realized tilt above its limit
+ 6    late: safe, but with the clock in force (``solver.deterministic = false``)
+      a vehicle's planning missed the compute budget (with the deterministic
+      node budget a miss is a note only, see :func:`assess`)
  4    diverged: the physics blew up (MuJoCo warning, non-finite state, a
       vehicle lost far outside the arena); the run stopped there
  5    output: the run ended but an output file could not be written
@@ -33,6 +35,8 @@ class RunStatus(enum.StrEnum):
 
     COMPLETED = "completed"
     """Simulated to the end, no safety check failed (unchecked ones are named in reasons)."""
+    LATE = "late"
+    """Simulated safely, but with the clock in force a planning period missed its budget."""
     UNSAFE = "unsafe"
     """Simulated, but a contact, rule, arena or realized-limit check failed."""
     DIVERGED = "diverged"
@@ -54,6 +58,7 @@ EXIT_OUTPUT = 5
 
 EXIT_CODES: dict[RunStatus, int] = {
     RunStatus.COMPLETED: 0,
+    RunStatus.LATE: 6,
     RunStatus.UNSAFE: 3,
     RunStatus.DIVERGED: 4,
     RunStatus.ABORTED: 130,
@@ -89,15 +94,19 @@ def assess(summary: Mapping[str, Any], aborted: bool = False) -> Outcome:
     Args:
         summary: the run's summary (JSON form); keys read: ``divergence``, ``duration_s``,
             ``contacts``, ``contact_events``, ``max_tilt_deg``, ``tilt_limit_deg``,
-            ``rules``, ``left_arena``, ``deadline_misses``, ``vehicles``.
+            ``rules``, ``left_arena``, ``deadline_misses``, ``planning.clock_enforced``,
+            ``vehicles``.
         aborted: the run was interrupted before its end.
 
     Returns:
-        The worst status that applies (aborted, then diverged, then unsafe, else completed)
-        and the reasons: every failed check, the checks the summary does not allow, then
-        notes that do not change the status: missed planning deadlines (wall-clock time of
-        this machine, which the simulated flight never waits for, so counting them would make
-        two identical runs differ), vehicles that did not reach their target or stalled.
+        The worst status that applies (aborted, then diverged, then unsafe, then late, else
+        completed) and the reasons: every failed check, the checks the summary does not
+        allow, then notes that do not change the status. Missed planning deadlines make the
+        run late when the clock was in force (the solves were told to stop at the budget and
+        one period still overran it); with the deterministic node budget they are a note (the
+        simulated flight never waits for this machine's wall clock, so counting them would
+        make two identical runs differ). Vehicles that did not reach their target or stalled
+        are notes.
     """
     failed: list[str] = []
     missing: list[tuple[str, str]] = []
@@ -106,10 +115,14 @@ def assess(summary: Mapping[str, Any], aborted: bool = False) -> Outcome:
         problems, absent = check(summary)
         failed += problems
         missing += absent
-    late, absent = _deadlines(summary)  # a note: wall-clock, the simulated flight never waits
+    unsafe = bool(failed)
+    deadlines, absent = _deadlines(summary)
     missing += absent
+    late = _clock_enforced(summary) and bool(deadlines)
+    if late:
+        failed += deadlines
     unchecked = [f"{what}: not assessed (no {key!r} in the summary)" for what, key in missing]
-    notes = late + _vehicle_notes(summary.get("vehicles"))
+    notes = ([] if late else deadlines) + _vehicle_notes(summary.get("vehicles"))
     first = [f"aborted by the user at t = {_time(summary)}"] if aborted else []
     if divergence is not None:
         first.append(f"diverged: {divergence}")
@@ -118,7 +131,7 @@ def assess(summary: Mapping[str, Any], aborted: bool = False) -> Outcome:
     elif divergence is not None:
         status = RunStatus.DIVERGED
     else:
-        status = RunStatus.UNSAFE if failed else RunStatus.COMPLETED
+        status = RunStatus.UNSAFE if unsafe else RunStatus.LATE if late else RunStatus.COMPLETED
     return Outcome(status, tuple(first + failed + unchecked + notes))
 
 
@@ -182,15 +195,24 @@ def _arena(summary: Mapping[str, Any]) -> _Check:
     return [], []
 
 
+def _clock_enforced(summary: Mapping[str, Any]) -> bool:
+    """Whether the run's solves stopped at the compute budget (``solver.deterministic`` off)."""
+    return bool((summary.get("planning") or {}).get("clock_enforced"))
+
+
 def _deadlines(summary: Mapping[str, Any]) -> _Check:
-    """Missed planning deadlines, as a note (see :func:`assess`)."""
+    """Missed planning deadlines (a failure or a note, see :func:`assess`)."""
     misses = summary.get("deadline_misses")
     if misses is None:
         return [], [("control deadlines", "deadline_misses")]
-    if misses:
-        plural = "s" if misses != 1 else ""
-        return [f"note: planning missed its deadline {misses} time{plural} on this machine"], []
-    return [], []
+    if not misses:
+        return [], []
+    plural = "s" if misses != 1 else ""
+    if _clock_enforced(summary):
+        return [
+            f"late: planning missed its deadline {misses} time{plural} with the clock in force"
+        ], []
+    return [f"note: planning missed its deadline {misses} time{plural} on this machine"], []
 
 
 def _vehicle_notes(vehicles: Sequence[Mapping[str, Any]] | None) -> list[str]:

@@ -57,6 +57,8 @@ class PlanningStats:
         recovery_periods: vehicle-periods flown on a widened tube or braking.
         deadline_misses: vehicle-periods whose planning took longer than ``budget_s``.
         budget_s: the per-period compute budget (s).
+        clock_enforced: whether solves stopped at that budget (``solver.deterministic`` off):
+            then the budget is a deadline the run was given, and a miss makes it late.
         compute_ms: planning wall time per vehicle-period (ms).
         nodes_max: most branch-and-bound nodes in one period.
         max_tube_deviation_m: largest distance from the committed plan (m, per axis).
@@ -69,6 +71,7 @@ class PlanningStats:
     recovery_periods: int
     deadline_misses: int
     budget_s: float
+    clock_enforced: bool
     compute_ms: Percentiles
     nodes_max: int
     max_tube_deviation_m: float
@@ -101,8 +104,9 @@ class PlanningTally:
         self._times[self._count] = stats.compute_time_s
         self._count += 1
 
-    def stats(self, budget_s: float) -> PlanningStats:
-        """The statistics so far against the compute budget ``budget_s`` (s)."""
+    def stats(self, budget_s: float, clock_enforced: bool) -> PlanningStats:
+        """The statistics so far against the compute budget ``budget_s`` (s), enforced by the
+        clock or not."""
         times = self._times[: self._count]
         return PlanningStats(
             periods=self._count,
@@ -112,6 +116,7 @@ class PlanningTally:
             recovery_periods=self.recovery,
             deadline_misses=int(np.count_nonzero(times > budget_s)),
             budget_s=budget_s,
+            clock_enforced=clock_enforced,
             compute_ms=Percentiles.of(1e3 * times),
             nodes_max=self.nodes_max,
             max_tube_deviation_m=self.tube_max,
@@ -253,7 +258,7 @@ def summarize(sim: Simulation) -> RunSummary:
         tracking_rms_error_m=_finite(rms(log.tracking_error()[settled])),
         settle_s=sim.scenario.settle_s,
         vehicles=period_progress(log.time, log.tracking_error(), sim.world.steps_per_period),
-        planning=sim.planning.stats(cfg.budget),
+        planning=sim.planning.stats(cfg.budget, not cfg.deterministic),
         messages_sent=sim.bus.sent,
         messages_lost=sim.bus.lost,
         wall_time_s=sim.wall_time_s,

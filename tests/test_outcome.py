@@ -103,6 +103,19 @@ def test_notes_do_not_change_the_status() -> None:
     )
 
 
+def test_a_missed_deadline_with_the_clock_in_force_makes_the_run_late() -> None:
+    """With ``solver.deterministic`` off the solves were told to stop at the budget: a period
+    over it is a failure (late, exit 6), below unsafe; a note only with the node budget."""
+    clock = {"planning": {"clock_enforced": True}}
+    late = assess(SAFE | clock | {"deadline_misses": 2})
+    assert (late.status, late.exit_code) == (RunStatus.LATE, 6)
+    assert late.reasons == ("late: planning missed its deadline 2 times with the clock in force",)
+    assert assess(SAFE | clock).status == RunStatus.COMPLETED
+    unsafe = assess(SAFE | clock | {"deadline_misses": 2, "contacts": 1})
+    assert unsafe.status == RunStatus.UNSAFE
+    assert assess(SAFE | {"deadline_misses": 2}).status == RunStatus.COMPLETED
+
+
 def test_exit_codes_are_distinct() -> None:
     codes = [*EXIT_CODES.values(), EXIT_USAGE, EXIT_OUTPUT]
-    assert sorted(codes) == [0, 2, 3, 4, 5, 130]
+    assert sorted(codes) == [0, 2, 3, 4, 5, 6, 130]
