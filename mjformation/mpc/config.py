@@ -34,14 +34,21 @@ def _vec3(name: str, value: ArrayLike) -> Vec3:
     return (float(arr[0]), float(arr[1]), float(arr[2]))
 
 
+def rest_gaps(
+    safety_distance: ArrayLike, tube_radius: float, max_speed: float, Ts: float
+) -> NDArray[np.float64]:
+    """Per-axis distance (3,) (m) the commit MIQP asks between two vehicles whose committed
+    plans both rest: ``D_n + 2 tube_radius`` plus the corner-cutting margin of two vehicles at
+    ``max_speed`` (``2 max_speed Ts / 2``; late in a horizon a vehicle's own reachable speed
+    is ``max_speed``). Targets closer than this on every axis cannot all be held at once."""
+    return np.asarray(safety_distance, dtype=float) + 2.0 * tube_radius + max_speed * Ts
+
+
 def rest_separation(
     safety_distance: ArrayLike, tube_radius: float, max_speed: float, Ts: float
 ) -> float:
-    """Largest per-axis distance (m) the commit MIQP asks between two vehicles whose committed
-    plans both rest: ``D + 2 tube_radius`` plus the corner-cutting margin of two vehicles at
-    ``max_speed`` (``2 max_speed Ts / 2``; late in a horizon a vehicle's own reachable speed
-    is ``max_speed``). Targets closer than this cannot all be held at once."""
-    return float(np.max(safety_distance)) + 2.0 * tube_radius + max_speed * Ts
+    """The largest of :func:`rest_gaps` (m): enough on any axis."""
+    return float(np.max(rest_gaps(safety_distance, tube_radius, max_speed, Ts)))
 
 
 @dataclass(frozen=True)

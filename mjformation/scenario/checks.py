@@ -16,7 +16,7 @@ import numpy as np
 from mjformation import disturbances, world
 from mjformation.comms import CommsError
 from mjformation.errors import FieldError
-from mjformation.mpc.config import rest_separation
+from mjformation.mpc.config import rest_gaps
 from mjformation.mpc.model import PredictionModel
 from mjformation.scenario import limits
 
@@ -220,8 +220,7 @@ def check_formation(s: Scenario) -> None:
         raise FieldError(path, str(exc), exc.allowed) from exc
     d = np.array(s.mpc.safety_distance)
     m = s.mpc
-    # per axis: D plus what rest_separation adds to D (two tubes, the corner-cutting margin)
-    at_rest = d + rest_separation(np.zeros(3), m.tube_radius, m.max_speed, m.Ts)
+    at_rest = rest_gaps(d, m.tube_radius, m.max_speed, m.Ts)
     for k, offsets in enumerate(formation.offset_sets()):
         base = "vehicles.offsets" if k == 0 else f"vehicles.offset_switch[{k - 1}].offsets"
         rho = np.array(offsets)
