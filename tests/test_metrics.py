@@ -159,6 +159,7 @@ def test_tilt_functions() -> None:
     assert math.degrees(math.acos(mat[8])) == pytest.approx(25.0, abs=1e-9)
     assert thrust_tilt_deg([1.0, 0.0, 1.0]) == pytest.approx(45.0, abs=1e-12)
     assert thrust_tilt_deg([0.0, 0.0, 9.81]) == 0.0
+    assert math.isnan(thrust_tilt_deg([0.0, 0.0, math.nan]))  # a broken thrust is not 0 deg
 
 
 def test_rms() -> None:
