@@ -139,7 +139,7 @@ class LagrangianBound:
             value += float(np.sum(np.where(c_b > 0.0, c_b * lo, np.where(c_b < 0.0, c_b * hi, 0))))
         pos = y_nz > 0.0
         neg = y_nz < 0.0
-        value -= float(np.sum(u_nz[pos] * y_nz[pos]) + np.sum(l_nz[neg] * y_nz[neg]))
+        value -= float(np.add.reduce(u_nz[pos] * y_nz[pos]) + np.add.reduce(l_nz[neg] * y_nz[neg]))
         return value, minimizer
 
     def farkas(

@@ -66,6 +66,8 @@ class FaceSpace:
         self._n_dis = pre.table.shape[0]
         self._valid = pre.table >= 0
         self._safe_table = np.where(self._valid, pre.table, 0)
+        self._base_touching = np.flatnonzero(_touching(pre.base_l, pre.base_u))
+        self._leaf_touching = np.flatnonzero(_touching(pre.leaf_l, pre.leaf_u))
         D = pre.D
         self.qp: NodeQP | DenseNodeQP = (
             DenseNodeQP(qp.P, qp.q, D)
@@ -79,11 +81,19 @@ class FaceSpace:
             )
         )
         self.bound = LagrangianBound(qp.P, qp.q, D, np.full(qp.n, -1, dtype=np.int64))
+        # The kept faces in table order (G', K); padding reads face 0 and is masked. No face
+        # kept in a group means the presolve proved infeasibility: nothing is searched.
+        any_face = pre.face_class.size > 0
+        pad = self._safe_table
+        self._class_table = pre.face_class[pad] if any_face else np.zeros_like(pad)
+        self._l_table = pre.face_l[pad] if any_face else np.zeros(pad.shape)
+        self._u_table = pre.face_u[pad] if any_face else np.zeros(pad.shape)
         factor = upper_cholesky(qp.P)
-        self._face_norm: NDArray[np.float64] | None = None  # None: no one-row dual steps
+        self._gain_scale: NDArray[np.float64] | None = None  # None: no one-row dual steps
         if factor is not None:
             half = la.solve_triangular(factor, D.T, trans="T", lower=False)
-            self._face_norm = np.sum(half * half, axis=0)[pre.face_class]
+            norm = np.sum(half * half, axis=0)[self._class_table]  # d'P^-1 d per face
+            self._gain_scale = 2.0 * np.maximum(norm, 1e-300)
 
     def root(self) -> Decisions:
         """No face chosen."""
@@ -91,21 +101,30 @@ class FaceSpace:
 
     def node_bounds(self, decisions: Decisions) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Class bounds of the plain rows intersected with the chosen faces."""
-        return self._bounds(decisions, self._pre.base_l, self._pre.base_u)
+        return self._bounds(decisions, self._pre.base_l, self._pre.base_u, self._base_touching)
 
     def _bounds(
-        self, decisions: Decisions, l0: NDArray[np.float64], u0: NDArray[np.float64]
+        self,
+        decisions: Decisions,
+        l0: NDArray[np.float64],
+        u0: NDArray[np.float64],
+        touching0: NDArray[np.int64],
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """``l0, u0`` intersected with the chosen faces' intervals."""
+        """``l0, u0`` intersected with the chosen faces' intervals; bounds that cross by
+        round-off (:func:`_touching`) made equal. Only the chosen faces' classes and
+        ``touching0`` (those of ``l0, u0`` itself) can cross."""
         pre = self._pre
         l = l0.copy()
         u = u0.copy()
         decided = np.flatnonzero(decisions >= 0)
         faces = pre.table[decided, decisions[decided]]
-        np.maximum.at(l, pre.face_class[faces], pre.face_l[faces])
-        np.minimum.at(u, pre.face_class[faces], pre.face_u[faces])
-        touching = (l > u) & (l <= u + 1e-12 * np.maximum(1.0, np.abs(u)))
-        u[touching] = l[touching]
+        cls = pre.face_class[faces]
+        np.maximum.at(l, cls, pre.face_l[faces])
+        np.minimum.at(u, cls, pre.face_u[faces])
+        if touching0.size:
+            cls = np.concatenate([cls, touching0])
+        cross = cls[_touching(l[cls], u[cls])]
+        u[cross] = l[cross]
         return l, u
 
     def is_complete(self, decisions: Decisions) -> bool:
@@ -114,10 +133,9 @@ class FaceSpace:
 
     def _violations(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
         """(G', K) violation of each kept face's enforced interval at ``x``; inf on padding."""
-        pre = self._pre
-        fx = (pre.D @ x)[pre.face_class]
-        viol = np.maximum(np.maximum(pre.face_l - fx, fx - pre.face_u), 0.0)
-        return np.where(self._valid, viol[self._safe_table], np.inf)
+        fx = (self._pre.D @ x)[self._class_table]
+        viol = np.maximum(np.maximum(self._l_table - fx, fx - self._u_table), 0.0)
+        return np.where(self._valid, viol, np.inf)
 
     def candidate(self, x: NDArray[np.float64], decisions: Decisions) -> Decisions | None:
         """Satisfied faces for all undecided disjunctions (hinted face preferred), or None."""
@@ -152,7 +170,7 @@ class FaceSpace:
         """The faces fixed, the kept relaxed rows added, solved exactly and checked in the
         problem as given (see the module docstring)."""
         pre = self._pre
-        l, u = self._bounds(decisions, pre.leaf_l, pre.leaf_u)
+        l, u = self._bounds(decisions, pre.leaf_l, pre.leaf_u, self._leaf_touching)
         if np.any(l > u):
             return None  # two parallel rows with disjoint intervals
         sol = self._exact(l, u)
@@ -203,13 +221,13 @@ class FaceSpace:
         """
         viol = self._violations(x)
         und = np.flatnonzero(decisions < 0)
-        if self._face_norm is None:
+        if self._gain_scale is None:
             gain = np.where(self._valid, viol, np.inf)
         else:
-            norm = self._face_norm[self._safe_table]
-            gain = np.where(self._valid, viol**2 / (2.0 * np.maximum(norm, 1e-300)), np.inf)
+            gain = np.where(self._valid, viol**2 / self._gain_scale, np.inf)
         k = int(und[np.argmax(np.min(gain[und], axis=1))])
-        order = [int(p) for p in np.argsort(gain[k], kind="stable") if self._valid[k, p]]
+        by_gain = np.argsort(gain[k], kind="stable")
+        order: list[int] = by_gain[self._valid[k, by_gain]].tolist()
         hint = int(self._hint[k])
         if hint >= 0 and hint in order:
             order.remove(hint)
@@ -218,7 +236,7 @@ class FaceSpace:
         for p in order:
             child = decisions.copy()
             child[k] = p
-            children.append((child, float(gain[k, p]) if self._face_norm is not None else 0.0))
+            children.append((child, float(gain[k, p]) if self._gain_scale is not None else 0.0))
         return children
 
     def decisions_of(self, x: NDArray[np.float64]) -> Decisions | None:
@@ -246,3 +264,8 @@ class FaceSpace:
         if np.any(self._hint < 0):
             return None
         return self._hint.copy()
+
+
+def _touching(l: NDArray[np.float64], u: NDArray[np.float64]) -> NDArray[np.bool_]:
+    """Where a lower bound exceeds its upper bound by round-off only (1e-12 relative)."""
+    return (l > u) & (l <= u + 1e-12 * np.maximum(1.0, np.abs(u)))

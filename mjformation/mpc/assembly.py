@@ -51,6 +51,9 @@ _NO_GROUPS = ExclusionGroups(
 )
 """The tube QP's exclusion groups: none (built once, not every period)."""
 
+_NO_GUESS = np.zeros(0, dtype=np.int64)
+"""The face guesses of a problem without groups."""
+
 
 @dataclass(frozen=True)
 class PeriodState:
@@ -271,11 +274,14 @@ class ProblemAssembler:
         if warm.plan is not None:  # the M moves shifted; the late move kept
             m = 3 * c.M
             shifted = np.concatenate([warm.plan[3:m], np.zeros(3), warm.plan[m:]])
-        faces = self._no_faces if groups is _NO_GROUPS else groups.face_rows(model, state.free)
-        guess = warm.faces.lookup(groups)
-        if shifted is not None:
-            best = np.argmax(face_slack(groups.active, *faces, shifted), axis=1)
-            guess = np.where(guess < 0, best, guess)
+        if groups.count == 0:  # the tube QP: nothing to look up or guess
+            faces, guess = self._no_faces, _NO_GUESS
+        else:
+            faces = groups.face_rows(model, state.free)
+            guess = warm.faces.lookup(groups)
+            if shifted is not None:
+                best = np.argmax(face_slack(groups.active, *faces, shifted), axis=1)
+                guess = np.where(guess < 0, best, guess)
         return MPCProblem(
             model=model,
             hessian=self.hessian,

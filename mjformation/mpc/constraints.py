@@ -220,8 +220,9 @@ def arena_rows(
         need = (reach_lo < r_min) | (reach_hi > r_max)
     idx = np.flatnonzero(need.reshape(-1))
     F = free[idx]
-    lower = np.broadcast_to(r_min, (model.N, 3)).reshape(-1)[idx]
-    upper = np.broadcast_to(r_max, (model.N, 3)).reshape(-1)[idx]
+    axis = idx % 3
+    lower = r_min[axis]
+    upper = r_max[axis]
     return Rows(A=model.G[idx], l=lower - F, u=upper - F)
 
 
