@@ -51,6 +51,10 @@ _NO_GROUPS = ExclusionGroups(
 )
 """The tube QP's exclusion groups: none (built once, not every period)."""
 
+GUIDANCE_SWEEP_STEP = 1.0
+"""Travel (m) of a moving box per box of its future path in the guidance (coarser than the
+rest point's groups, ``mpc.sweep_step``: the path only shapes the cost)."""
+
 _NO_GUESS = np.zeros(0, dtype=np.int64)
 """The face guesses of a problem without groups."""
 
@@ -208,6 +212,14 @@ class ProblemAssembler:
             grow = float(np.max(self._obstacle_grow(state, box)))
             lowers.append(lo - grow)
             uppers.append(hi + grow)
+            if np.any(box.velocity):
+                # The plan may not rest where the box will pass (its groups at the rest
+                # point), so the path keeps off that too: it passes behind the box.
+                _, sweep_lo, sweep_hi = box.sweep(
+                    t + c.N * c.Ts, state.r_min - grow, state.r_max + grow, GUIDANCE_SWEEP_STEP
+                )
+                lowers.extend(sweep_lo - grow)
+                uppers.extend(sweep_hi + grow)
         half = np.max(self._neighbour_half(state), axis=0) + c.tube_radius  # the end step's box
         for plan in neighbours:
             if plan.sender != self.index:
@@ -216,7 +228,8 @@ class ProblemAssembler:
                 uppers.append(end + half)
         if not lowers:
             return ref
-        path = guidance.shortest_path(state.p, ref[-1], np.array(lowers), np.array(uppers))
+        arena = (state.r_min, state.r_max)
+        path = guidance.shortest_path(state.p, ref[-1], np.array(lowers), np.array(uppers), arena)
         if path is None or len(path) == 2:
             return ref
         return guidance.along(path, c.guidance_speed * c.Ts * np.arange(1.0, c.N + 1.0))

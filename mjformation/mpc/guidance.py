@@ -48,13 +48,21 @@ def blocked(start: Array, goal: Array, lowers: Array, uppers: Array) -> NDArray[
     return np.asarray((enter < leave - _EPS) & (leave > _EPS) & (enter < 1.0 - _EPS))
 
 
-def shortest_path(start: Array, goal: Array, lowers: Array, uppers: Array) -> Array | None:
+def shortest_path(
+    start: Array,
+    goal: Array,
+    lowers: Array,
+    uppers: Array,
+    arena: tuple[Array, Array] | None = None,
+) -> Array | None:
     """Corner and edge points (m) of the shortest path ``start -> goal`` round the boxes, start and
     goal included, or None when there is none. A box that contains ``start`` is shrunk to
     leave it outside (the vehicle may sit on a box face, within the solver's tolerance); a
     goal inside a box (a target passing through an obstacle) is moved to the nearest point
     outside it, so the vehicle shadows its target round the box instead of waiting at the
-    face it first met; a goal that stays inside (overlapping boxes) has no path."""
+    face it first met; a goal that stays inside (overlapping boxes) has no path. With
+    ``arena = (r_min, r_max)`` the path's corners lie inside it (the arena is convex, so the
+    whole path does when start and goal do): a way under a box through the floor is none."""
     lowers, uppers = _excluding(lowers, uppers, start)
     goal = _pushed_out(goal, lowers, uppers)
     if _contains(lowers, uppers, goal).any():
@@ -62,8 +70,10 @@ def shortest_path(start: Array, goal: Array, lowers: Array, uppers: Array) -> Ar
     if not blocked(start, goal, lowers, uppers).any():
         return np.vstack([start, goal])
     corners = _corners(lowers - CORNER_CLEARANCE, uppers + CORNER_CLEARANCE)
-    corners = corners[~_inside_any(corners, lowers, uppers)]
-    nodes = np.vstack([start, goal, corners])
+    keep = ~_inside_any(corners, lowers, uppers)
+    if arena is not None:
+        keep &= np.all((corners >= arena[0]) & (corners <= arena[1]), axis=1)
+    nodes = np.vstack([start, goal, corners[keep]])
     penalty = _left_penalty(start, goal, nodes)
     order = _a_star(nodes, penalty, lowers, uppers)
     return None if order is None else nodes[order]

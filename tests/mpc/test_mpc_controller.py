@@ -472,6 +472,31 @@ def test_moving_box_through_the_target_the_plan_rests_off_its_path() -> None:
     assert np.linalg.norm(state.p - target) <= 0.05
 
 
+def test_guidance_passes_behind_a_moving_box_and_stays_in_the_arena() -> None:
+    # A box as tall as the arena moves along +x towards the line from the vehicle to its
+    # target without crossing it yet: the straight way is free now, but the plan could not
+    # rest anywhere on the box's future path (the seed-0 campaign, episode 917: a vehicle
+    # stalled 2.9 m short at that band's edge). Over or under the box leaves the arena. The
+    # guided reference goes behind the box: towards -x, outside the band, inside the arena.
+    config = CONFIG
+    box = Box(
+        "mover", np.array([-1.5, -1.0, -0.5]), np.array([-0.5, 1.0, 4.5]), np.array([0.3, 0, 0])
+    )
+    mpc = MPCController(config, [box], 0)
+    start, target = np.array([2.0, -1.9, 1.0]), np.array([2.0, 1.9, 1.0])
+    mpc.reset(start, np.zeros(3))
+    state = mpc._estimate(0.0, start, np.zeros(3), None)
+    ref = np.tile(target, (config.N, 1))
+    guided = mpc.assembler.guided(state, ref, [])
+    assert guided[-1][0] < start[0] - 0.5, guided[-1]
+    r_min, r_max = np.asarray(config.r_min), np.asarray(config.r_max)
+    assert np.all((guided >= r_min) & (guided <= r_max))
+    grow = config.protection_radius
+    _, lowers, uppers = box.sweep(config.N * config.Ts, r_min - grow, r_max + grow, 0.05)
+    inside = np.all((guided[:, None] > lowers - grow) & (guided[:, None] < uppers + grow), axis=2)
+    assert not inside.any()
+
+
 def test_face_memory_finds_each_group_again_by_its_key() -> None:
     def groups(key: list[tuple[int, int, int]]) -> ExclusionGroups:
         g = len(key)
