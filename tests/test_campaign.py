@@ -78,6 +78,7 @@ def test_every_generated_scenario_loads_and_matches_its_labels() -> None:
         assert scenario.mpc.N == 70
         assert_starts_off_moving_paths(scenario)
         assert_targets_keep_the_rest_separation(scenario)
+        assert_rest_points_clear_static_boxes(scenario)
         kinds.add(labels["reference_kind"])
         moving += labels["n_moving_boxes"]
         ground += labels["ground_start"]
@@ -98,6 +99,31 @@ def assert_targets_keep_the_rest_separation(scenario: Any) -> None:
     for points in (starts, final):
         gaps = np.abs(points[:, None] - points[None]).max(axis=2)
         assert gaps[np.triu_indices(len(points), 1)].min() >= rest, (points, rest)
+
+
+def assert_rest_points_clear_static_boxes(scenario: Any) -> None:
+    """Starts and final targets outside every static box inflated by what the commit MIQP
+    keeps a resting plan from it (protection radius, own promise, corner-cutting margin at
+    max_speed, tightening): nearer ones cannot be rest points (e.g. a vehicle that starts
+    0.44 m from a box never commits, the campaign of seed 0, episode 29)."""
+    c = scenario.mpc
+    grow = (
+        c.protection_radius
+        + c.tube_radius
+        + c.max_speed * c.constraint_stride * c.Ts / 2.0
+        + c.obstacle_tightening
+    )
+    formation = scenario.formation()
+    starts = np.asarray(scenario.initial_positions(), dtype=float)
+    final = np.array(
+        [formation.target(i, [scenario.duration])[0] for i in range(scenario.n_vehicles)]
+    )
+    for box in scenario.obstacles:
+        if np.any(box.velocity):
+            continue
+        for points in (starts, final):
+            inside = np.all((points > box.lower - grow) & (points < box.upper + grow), axis=1)
+            assert not inside.any(), (box.name, grow, points[inside])
 
 
 def assert_starts_off_moving_paths(scenario: Any) -> None:

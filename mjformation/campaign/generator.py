@@ -30,7 +30,7 @@ from mjformation.campaign.references import Arena, Plan, plan_reference
 from mjformation.campaign.toml_text import dumps
 from mjformation.config import SCENARIO_DIR, Scenario, builtin_scenarios, load_scenario
 from mjformation.formation import Formation, Hover, Line, OffsetSwitch, Spiral, Waypoints
-from mjformation.mpc.config import rest_separation
+from mjformation.mpc.config import rest_clearance, rest_separation
 from mjformation.obstacles import SWEEP_STEP, Box
 from mjformation.world import LANDING_HEIGHT
 
@@ -134,7 +134,9 @@ def generate(campaign_seed: int, index: int, ranges: Ranges) -> Episode:
     formation = _formation(plan)
     vehicles, ground = _vehicles(rng["vehicles"], plan, formation, ranges, safety)
     start = _world_start(vehicles)
-    boxes = _obstacles(rng["obstacles"], ranges, formation, start, radius, mpc)
+    boxes = _obstacles(
+        rng["obstacles"], ranges, formation, start, radius, base["rest_clearance"], mpc
+    )
     disturbances, pushes = _disturbances(rng["disturbances"], ranges, n)
     loss = round(rng["comms"].uniform(*ranges.comms.loss), _DIGITS)
     delay = int(rng["comms"].integers(ranges.comms.delay[0], ranges.comms.delay[1] + 1))
@@ -213,6 +215,8 @@ def _base_tables(name: str) -> tuple[str, str]:
         "safety_distance": list(m.safety_distance),
         "tube_radius": m.tube_radius,
         "max_speed": m.max_speed,
+        "constraint_stride": m.constraint_stride,
+        "obstacle_tightening": m.obstacle_tightening,
         "protection_radius": m.protection_radius,
         "control_period": scenario.control_period,
         "physics_step": scenario.physics_step,
@@ -222,7 +226,8 @@ def _base_tables(name: str) -> tuple[str, str]:
 
 def _base(ranges: Ranges) -> dict[str, Any]:
     """Periods, protection radius, ``[mpc]`` and ``[solver]`` of the base, overrides merged,
-    and the separation two resting plans need (targets and starts keep it, docs/campaign.md)."""
+    the separation two resting plans need and the clearance a resting plan keeps from a
+    static box beyond the protection radius (targets and starts keep both, docs/campaign.md)."""
     text, resolved_json = _base_tables(ranges.base)
     data, resolved = tomllib.loads(text), json.loads(resolved_json)
     mpc = {k: resolved[k] for k in ("r_min", "r_max", "safety_distance")} | data.get("mpc", {})
@@ -233,8 +238,16 @@ def _base(ranges: Ranges) -> dict[str, Any]:
         mpc.get("max_speed", resolved["max_speed"]),
         resolved["control_period"],
     )
+    clearance = rest_clearance(
+        mpc.get("tube_radius", resolved["tube_radius"]),
+        mpc.get("max_speed", resolved["max_speed"]),
+        resolved["control_period"],
+        mpc.get("constraint_stride", resolved["constraint_stride"]),
+        mpc.get("obstacle_tightening", resolved["obstacle_tightening"]),
+    )
     return {
         "rest_separation": rest,
+        "rest_clearance": clearance,
         "control_period": resolved["control_period"],
         "physics_step": resolved["physics_step"],
         "vehicles": {"protection_radius": resolved["protection_radius"]},
@@ -324,10 +337,13 @@ def _obstacles(
     formation: Formation,
     start: NDArray[np.float64],
     radius: float,
+    rest: float,
     mpc: dict[str, Any],
 ) -> list[dict[str, Any]]:
     """Boxes on the targets' paths. A static box stays clear of every start and of every
-    target of the last ``hold_end`` s; a moving one keeps its whole path inside the
+    target of the last ``hold_end`` s by the protection ``radius`` plus the clearance
+    ``rest`` a resting plan keeps (:func:`~mjformation.mpc.config.rest_clearance`), so each
+    can be a committed plan's rest point; a moving one keeps its whole path inside the
     arena clear of every start and of the targets of the last ``hold_end`` s from then on (the
     premise of the safety argument for moving boxes, docs/safety.md). Each failed try shrinks
     the next one by 5 %, and a box that fails 50 times is left out (``n_boxes`` counts the
@@ -362,8 +378,8 @@ def _obstacles(
                     targets[:, late].reshape(-1, 3), box, T - hold, arena, margin
                 ):
                     continue
-            elif _hits(start[:, None, :], lower, upper, radius + o.clear_start) or _hits(
-                targets[:, late], lower, upper, radius + o.clear_end
+            elif _hits(start[:, None, :], lower, upper, radius + rest + o.clear_start) or _hits(
+                targets[:, late], lower, upper, radius + rest + o.clear_end
             ):
                 continue
             table = {"name": f"box{k}", "lower": lower.tolist(), "upper": upper.tolist()}

@@ -51,6 +51,17 @@ def rest_separation(
     return float(np.max(rest_gaps(safety_distance, tube_radius, max_speed, Ts)))
 
 
+def rest_clearance(
+    tube_radius: float, max_speed: float, Ts: float, stride: int, tightening: float
+) -> float:
+    """Distance (m) beyond the protection radius at which the commit MIQP keeps a resting
+    plan from a static box, late in a horizon: the plan's own promise (``tube_radius``),
+    the corner-cutting margin at ``max_speed`` over a ``stride``-period segment
+    (``max_speed stride Ts / 2``) and the ``obstacle_tightening``. A start or target nearer a
+    box than this cannot be a committed plan's rest point."""
+    return tube_radius + max_speed * stride * Ts / 2.0 + tightening
+
+
 @dataclass(frozen=True)
 class MPCConfig:
     """Settings of one vehicle's MPC (world frame, SI units).
