@@ -36,7 +36,7 @@ from mjformation.mpc.constraints import (
 from mjformation.mpc.messages import NeighbourPlan
 from mjformation.mpc.model import PredictionModel
 from mjformation.mpc.problem import MPCProblem
-from mjformation.obstacles import Box
+from mjformation.obstacles import SWEEP_STEP, Box
 
 Array = NDArray[np.float64]
 
@@ -51,9 +51,10 @@ _NO_GROUPS = ExclusionGroups(
 )
 """The tube QP's exclusion groups: none (built once, not every period)."""
 
-GUIDANCE_SWEEP_STEP = 1.0
-"""Travel (m) of a moving box per box of its future path in the guidance (coarser than the
-rest point's groups, ``mpc.sweep_step``: the path only shapes the cost)."""
+GUIDANCE_SWEEP_BOXES = 3
+"""Boxes covering a moving box's future path in the guidance: a few, each the bounding box of
+consecutive sweep segments (coarser than the rest point's groups: the path only shapes the
+cost, and the visibility search's cost grows with the square of the box count)."""
 
 _NO_GUESS = np.zeros(0, dtype=np.int64)
 """The face guesses of a problem without groups."""
@@ -215,11 +216,17 @@ class ProblemAssembler:
             if np.any(box.velocity):
                 # The plan may not rest where the box will pass (its groups at the rest
                 # point), so the path keeps off that too: it passes behind the box.
-                _, sweep_lo, sweep_hi = box.sweep(
-                    t + c.N * c.Ts, state.r_min - grow, state.r_max + grow, GUIDANCE_SWEEP_STEP
+                sweep_lo, sweep_hi = _guidance_sweep(
+                    box,
+                    t + c.N * c.Ts,
+                    state.r_min - grow,
+                    state.r_max + grow,
+                    state.p,
+                    ref[-1],
+                    grow,
                 )
-                lowers.extend(sweep_lo - grow)
-                uppers.extend(sweep_hi + grow)
+                lowers.extend(sweep_lo)
+                uppers.extend(sweep_hi)
         half = np.max(self._neighbour_half(state), axis=0) + c.tube_radius  # the end step's box
         for plan in neighbours:
             if plan.sender != self.index:
@@ -382,6 +389,29 @@ class ProblemAssembler:
         c = self.config
         corner = corner_margin(state.segment_speed, np.full(3, c.max_speed), self._segments)
         return np.asarray(c.safety_distance) + self._own_promise + corner
+
+
+def _guidance_sweep(
+    box: Box, t_from: float, r_min: Array, r_max: Array, start: Array, goal: Array, grow: float
+) -> tuple[Array, Array]:
+    """(k, 3) lower and upper corners of at most :data:`GUIDANCE_SWEEP_BOXES` boxes covering
+    everything ``box`` sweeps from ``t_from`` (s) on inside ``[r_min, r_max]``, grown by
+    ``grow`` (m); none when they leave the straight way ``start -> goal`` free (the search's
+    cost grows with the square of the box count). A box holding the guidance's ``goal`` is
+    left out: the goal lies on the path and can be held only once the box has passed, so the
+    vehicle heads for it and the MIQP keeps it off the path meanwhile."""
+    _, lo, hi = box.sweep(t_from, r_min, r_max, SWEEP_STEP)
+    if lo.shape[0] == 0:
+        return lo, hi
+    starts = np.linspace(0, lo.shape[0], min(GUIDANCE_SWEEP_BOXES, lo.shape[0]), endpoint=False)
+    cuts = np.unique(starts.astype(np.int64))
+    lo = np.minimum.reduceat(lo, cuts, axis=0) - grow
+    hi = np.maximum.reduceat(hi, cuts, axis=0) + grow
+    keep = ~np.all((goal > lo) & (goal < hi), axis=1)
+    lo, hi = lo[keep], hi[keep]
+    if not guidance.blocked(start, goal, lo, hi).any():
+        return lo[:0], hi[:0]
+    return lo, hi
 
 
 def _box_distance(p: Array, lower: Array, upper: Array) -> float:

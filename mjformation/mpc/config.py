@@ -54,8 +54,8 @@ def rest_separation(
 def rest_clearance(
     tube_radius: float, max_speed: float, Ts: float, stride: int, tightening: float
 ) -> float:
-    """Distance (m) beyond the protection radius at which the commit MIQP keeps a resting
-    plan from a static box, late in a horizon: the plan's own promise (``tube_radius``),
+    """Upper bound (m) of what the commit MIQP adds to the protection radius round a static
+    box at a resting plan, late in a horizon: the plan's own promise (``tube_radius``),
     the corner-cutting margin at ``max_speed`` over a ``stride``-period segment
     (``max_speed stride Ts / 2``) and the ``obstacle_tightening``. A start or target nearer a
     box than this cannot be a committed plan's rest point."""

@@ -64,7 +64,7 @@ def shortest_path(
     ``arena = (r_min, r_max)`` the path's corners lie inside it (the arena is convex, so the
     whole path does when start and goal do): a way under a box through the floor is none."""
     lowers, uppers = _excluding(lowers, uppers, start)
-    goal = _pushed_out(goal, lowers, uppers)
+    goal = _pushed_out(goal, lowers, uppers, arena)
     if _contains(lowers, uppers, goal).any():
         return None  # still inside overlapping boxes: no segment reaches it
     if not blocked(start, goal, lowers, uppers).any():
@@ -109,9 +109,12 @@ def _excluding(lowers: Array, uppers: Array, p: Array) -> tuple[Array, Array]:
     return lowers, uppers
 
 
-def _pushed_out(p: Array, lowers: Array, uppers: Array) -> Array:
+def _pushed_out(
+    p: Array, lowers: Array, uppers: Array, arena: tuple[Array, Array] | None = None
+) -> Array:
     """``p`` moved out of every box containing it, through the nearest face, to
-    :data:`CORNER_CLEARANCE` outside (a few passes for overlapping boxes)."""
+    :data:`CORNER_CLEARANCE` outside (a few passes for overlapping boxes); with an
+    ``arena``, only through faces whose exit point lies inside it."""
     p = p.copy()
     for _ in range(3):
         inside = np.flatnonzero(_contains(lowers, uppers, p))
@@ -119,6 +122,12 @@ def _pushed_out(p: Array, lowers: Array, uppers: Array) -> Array:
             break
         b = inside[0]
         depth = np.concatenate([p - lowers[b], uppers[b] - p])
+        if arena is not None:
+            exits = np.concatenate([lowers[b] - CORNER_CLEARANCE, uppers[b] + CORNER_CLEARANCE])
+            outside = (exits < np.tile(arena[0], 2)) | (exits > np.tile(arena[1], 2))
+            if outside.all():
+                break
+            depth = np.where(outside, np.inf, depth)
         face = int(np.argmin(depth))
         if face < 3:
             p[face] = lowers[b, face] - CORNER_CLEARANCE

@@ -64,3 +64,15 @@ def test_goal_inside_nested_boxes_has_no_path(monkeypatch: pytest.MonkeyPatch) -
         m.setattr(guidance, "_a_star", lambda *a: pytest.fail("searched"))
         assert guidance.shortest_path(start, goal, -half, half) is None
     assert not np.isfinite(_exact_length(start, goal, -half, half)[0])
+
+
+def test_a_goal_is_pushed_out_of_a_box_through_a_face_inside_the_arena() -> None:
+    """A box reaching past the arena's wall: the goal's nearest face leads out of the arena,
+    where no corner can see it, so it leaves through the nearest face that stays inside."""
+    lower, upper = np.array([[2.55, -1.0, 0.5]]), np.array([[4.25, 1.0, 2.5]])
+    arena = (np.array([-4.0, -4.0, 0.15]), np.array([4.0, 4.0, 6.0]))
+    start, goal = np.array([-2.0, 0.0, 1.5]), np.array([3.6, 0.0, 1.5])
+    path = guidance.shortest_path(start, goal, lower, upper, arena)
+    assert path is not None
+    assert np.all((path >= arena[0]) & (path <= arena[1]))
+    assert not guidance._contains(lower, upper, path[-1]).any()
