@@ -125,9 +125,9 @@ class PredictionModel:
         moves = np.arange(M) if brake_step is None else np.append(np.arange(M), brake_step)
         G = np.zeros((3 * N, 3 * moves.size))
         for j in range(N):
-            for c, i in enumerate(moves):
-                if i <= j:
-                    G[3 * j : 3 * j + 3, 3 * c : 3 * c + 3] = markov[j - i]
+            for c, move in enumerate(moves.tolist()):
+                if move <= j:
+                    G[3 * j : 3 * j + 3, 3 * c : 3 * c + 3] = markov[j - move]
         S = np.kron(np.tril(np.ones((moves.size, moves.size))), np.eye(3)).astype(np.float64)
         # Moving every input of axis 0 by one unit is dU = e_0 (x) (1, 0, ..., 0).
         reach_gain = G[0::3, 0].copy()

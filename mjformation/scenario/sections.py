@@ -197,7 +197,7 @@ def read_mpc(
     tab: Table, solver: Table, protection_radius: float, control_period: float
 ) -> MPCConfig:
     """``MPCConfig`` from ``[mpc]``, ``[solver]`` and the two top-level values."""
-    fields = _mpc_fields(tab, solver) | {
+    fields: dict[str, Any] = _mpc_fields(tab, solver) | {
         "Ts": control_period,
         "protection_radius": protection_radius,
     }
