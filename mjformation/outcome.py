@@ -116,13 +116,12 @@ def assess(summary: Mapping[str, Any], aborted: bool = False) -> Outcome:
         failed += problems
         missing += absent
     unsafe = bool(failed)
-    deadlines, absent = _deadlines(summary)
+    misses, deadline_notes, absent = _deadlines(summary)
     missing += absent
-    late = _clock_enforced(summary) and bool(deadlines)
-    if late:
-        failed += deadlines
+    late = bool(misses)
+    failed += misses
     unchecked = [f"{what}: not assessed (no {key!r} in the summary)" for what, key in missing]
-    notes = ([] if late else deadlines) + _vehicle_notes(summary.get("vehicles"))
+    notes = deadline_notes + _vehicle_notes(summary.get("vehicles"))
     first = [f"aborted by the user at t = {_time(summary)}"] if aborted else []
     if divergence is not None:
         first.append(f"diverged: {divergence}")
@@ -195,24 +194,25 @@ def _arena(summary: Mapping[str, Any]) -> _Check:
     return [], []
 
 
-def _clock_enforced(summary: Mapping[str, Any]) -> bool:
-    """Whether the run's solves stopped at the compute budget (``solver.deterministic`` off)."""
-    return bool((summary.get("planning") or {}).get("clock_enforced"))
+def _deadlines(summary: Mapping[str, Any]) -> tuple[list[str], list[str], list[tuple[str, str]]]:
+    """Missed planning deadlines: (failures that make the run late, notes, missing keys).
 
-
-def _deadlines(summary: Mapping[str, Any]) -> _Check:
-    """Missed planning deadlines (a failure or a note, see :func:`assess`)."""
+    The one place that reads ``planning.clock_enforced`` (``solver.deterministic`` off): with
+    the clock in force a miss is a failure, else a note (see :func:`assess`).
+    """
     misses = summary.get("deadline_misses")
     if misses is None:
-        return [], [("control deadlines", "deadline_misses")]
+        return [], [], [("control deadlines", "deadline_misses")]
     if not misses:
-        return [], []
+        return [], [], []
     plural = "s" if misses != 1 else ""
-    if _clock_enforced(summary):
-        return [
-            f"late: planning missed its deadline {misses} time{plural} with the clock in force"
-        ], []
-    return [f"note: planning missed its deadline {misses} time{plural} on this machine"], []
+    if (summary.get("planning") or {}).get("clock_enforced"):
+        return (
+            [f"late: planning missed its deadline {misses} time{plural} with the clock in force"],
+            [],
+            [],
+        )
+    return [], [f"note: planning missed its deadline {misses} time{plural} on this machine"], []
 
 
 def _vehicle_notes(vehicles: Sequence[Mapping[str, Any]] | None) -> list[str]:
