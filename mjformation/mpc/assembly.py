@@ -51,11 +51,6 @@ _NO_GROUPS = ExclusionGroups(
 )
 """The tube QP's exclusion groups: none (built once, not every period)."""
 
-GUIDANCE_SWEEP_BOXES = 3
-"""Boxes covering a moving box's future path in the guidance: a few, each the bounding box of
-consecutive sweep segments (coarser than the rest point's groups: the path only shapes the
-cost, and the visibility search's cost grows with the square of the box count)."""
-
 _NO_GUESS = np.zeros(0, dtype=np.int64)
 """The face guesses of a problem without groups."""
 
@@ -207,36 +202,37 @@ class ProblemAssembler:
         if c.guidance_speed is None:
             return ref
         t = state.k * c.Ts
-        lowers, uppers = [], []
-        for box in self.obstacles:
+        lowers, uppers, groups = [], [], []
+        for b, box in enumerate(self.obstacles):
             lo, hi = box.at(t)
             grow = float(np.max(self._obstacle_grow(state, box)))
             lowers.append(lo - grow)
             uppers.append(hi + grow)
+            groups.append(-1)
             if np.any(box.velocity):
                 # The plan may not rest where the box will pass (its groups at the rest
-                # point), so the path keeps off that too: it passes behind the box.
-                sweep_lo, sweep_hi = _guidance_sweep(
-                    box,
-                    t + c.N * c.Ts,
-                    state.r_min - grow,
-                    state.r_max + grow,
-                    state.p,
-                    ref[-1],
-                    grow,
+                # point), so the path keeps off that too when it is in the way: it passes
+                # behind the box.
+                _, sweep_lo, sweep_hi = box.sweep(
+                    t + c.N * c.Ts, state.r_min - grow, state.r_max + grow, SWEEP_STEP
                 )
+                sweep_lo, sweep_hi = guidance.sweep_cover(sweep_lo, sweep_hi, ref[-1], grow)
                 lowers.extend(sweep_lo)
                 uppers.extend(sweep_hi)
+                groups.extend([b] * len(sweep_lo))
         half = np.max(self._neighbour_half(state), axis=0) + c.tube_radius  # the end step's box
         for plan in neighbours:
             if plan.sender != self.index:
                 end = CommittedPlan(round(plan.start / c.Ts), plan.positions).at(state.k, c.N)[-1]
                 lowers.append(end - half)
                 uppers.append(end + half)
+                groups.append(-1)
         if not lowers:
             return ref
         arena = (state.r_min, state.r_max)
-        path = guidance.shortest_path(state.p, ref[-1], np.array(lowers), np.array(uppers), arena)
+        path = guidance.shortest_path(
+            state.p, ref[-1], np.array(lowers), np.array(uppers), arena, np.array(groups)
+        )
         if path is None or len(path) == 2:
             return ref
         return guidance.along(path, c.guidance_speed * c.Ts * np.arange(1.0, c.N + 1.0))
@@ -389,29 +385,6 @@ class ProblemAssembler:
         c = self.config
         corner = corner_margin(state.segment_speed, np.full(3, c.max_speed), self._segments)
         return np.asarray(c.safety_distance) + self._own_promise + corner
-
-
-def _guidance_sweep(
-    box: Box, t_from: float, r_min: Array, r_max: Array, start: Array, goal: Array, grow: float
-) -> tuple[Array, Array]:
-    """(k, 3) lower and upper corners of at most :data:`GUIDANCE_SWEEP_BOXES` boxes covering
-    everything ``box`` sweeps from ``t_from`` (s) on inside ``[r_min, r_max]``, grown by
-    ``grow`` (m); none when they leave the straight way ``start -> goal`` free (the search's
-    cost grows with the square of the box count). A box holding the guidance's ``goal`` is
-    left out: the goal lies on the path and can be held only once the box has passed, so the
-    vehicle heads for it and the MIQP keeps it off the path meanwhile."""
-    _, lo, hi = box.sweep(t_from, r_min, r_max, SWEEP_STEP)
-    if lo.shape[0] == 0:
-        return lo, hi
-    starts = np.linspace(0, lo.shape[0], min(GUIDANCE_SWEEP_BOXES, lo.shape[0]), endpoint=False)
-    cuts = np.unique(starts.astype(np.int64))
-    lo = np.minimum.reduceat(lo, cuts, axis=0) - grow
-    hi = np.maximum.reduceat(hi, cuts, axis=0) + grow
-    keep = ~np.all((goal > lo) & (goal < hi), axis=1)
-    lo, hi = lo[keep], hi[keep]
-    if not guidance.blocked(start, goal, lo, hi).any():
-        return lo[:0], hi[:0]
-    return lo, hi
 
 
 def _box_distance(p: Array, lower: Array, upper: Array) -> float:

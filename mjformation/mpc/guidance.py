@@ -29,6 +29,10 @@ CORNER_CLEARANCE = 0.05
 """Distance (m) outside each box at which the path's corner nodes lie."""
 KEEP_RIGHT_PENALTY = 0.05
 """Extra length (m) of a path through a corner on the left of the direct line."""
+SWEEP_BOXES = 3
+"""Boxes covering a moving box's future path in the guidance: a few, each the bounding box of
+consecutive sweep segments (coarser than the rest point's groups: the path only shapes the
+cost, and the visibility search's cost grows with the square of the box count)."""
 _EPS = 1e-9
 
 
@@ -48,12 +52,29 @@ def blocked(start: Array, goal: Array, lowers: Array, uppers: Array) -> NDArray[
     return np.asarray((enter < leave - _EPS) & (leave > _EPS) & (enter < 1.0 - _EPS))
 
 
+def sweep_cover(lowers: Array, uppers: Array, goal: Array, grow: float) -> tuple[Array, Array]:
+    """(k, 3) lower and upper corners of at most :data:`SWEEP_BOXES` boxes, each the bounding
+    box of consecutive segments ``[lowers, uppers]`` (s, 3) of a moving box's swept path,
+    grown by ``grow`` (m). A box holding ``goal`` is left out: the goal lies on the path and
+    can be held only once the box has passed, so the vehicle heads for it and the MIQP keeps
+    it off the path meanwhile."""
+    if lowers.shape[0] == 0:
+        return lowers, uppers
+    starts = np.linspace(0, lowers.shape[0], min(SWEEP_BOXES, lowers.shape[0]), endpoint=False)
+    cuts = np.unique(starts.astype(np.int64))
+    lo = np.minimum.reduceat(lowers, cuts, axis=0) - grow
+    hi = np.maximum.reduceat(uppers, cuts, axis=0) + grow
+    keep = ~np.all((goal > lo) & (goal < hi), axis=1)
+    return lo[keep], hi[keep]
+
+
 def shortest_path(
     start: Array,
     goal: Array,
     lowers: Array,
     uppers: Array,
     arena: tuple[Array, Array] | None = None,
+    groups: NDArray[np.int64] | None = None,
 ) -> Array | None:
     """Corner and edge points (m) of the shortest path ``start -> goal`` round the boxes, start and
     goal included, or None when there is none. A box that contains ``start`` is shrunk to
@@ -62,12 +83,25 @@ def shortest_path(
     outside it, so the vehicle shadows its target round the box instead of waiting at the
     face it first met; a goal that stays inside (overlapping boxes) has no path. With
     ``arena = (r_min, r_max)`` the path's corners lie inside it (the arena is convex, so the
-    whole path does when start and goal do): a way under a box through the floor is none."""
-    lowers, uppers = _excluding(lowers, uppers, start)
-    goal = _pushed_out(goal, lowers, uppers, arena)
-    if _contains(lowers, uppers, goal).any():
+    whole path does when start and goal do): a way under a box through the floor is none.
+    ``groups`` (b,) labels the boxes: those of a group ``g >= 0`` (a moving box's
+    :func:`sweep_cover`) count only when one of them crosses the straight segment
+    ``start -> goal`` (the search's cost grows with the square of the box count); ``-1``
+    always counts."""
+    crossed = blocked(start, goal, lowers, uppers)
+    if groups is not None:
+        keep = (groups < 0) | np.isin(groups, groups[crossed & (groups >= 0)])
+        lowers, uppers, crossed = lowers[keep], uppers[keep], crossed[keep]
+    shrunk = bool(_contains(lowers, uppers, start).any())
+    if shrunk:
+        lowers, uppers = _excluding(lowers, uppers, start)
+    pushed = _pushed_out(goal, lowers, uppers, arena)
+    if _contains(lowers, uppers, pushed).any():
         return None  # still inside overlapping boxes: no segment reaches it
-    if not blocked(start, goal, lowers, uppers).any():
+    if shrunk or not np.array_equal(pushed, goal):
+        crossed = blocked(start, pushed, lowers, uppers)  # the straight way has changed
+    goal = pushed
+    if not crossed.any():
         return np.vstack([start, goal])
     corners = _corners(lowers - CORNER_CLEARANCE, uppers + CORNER_CLEARANCE)
     keep = ~_inside_any(corners, lowers, uppers)

@@ -9,6 +9,7 @@ import pytest
 from scipy.sparse.csgraph import dijkstra
 
 from mjformation.mpc import guidance
+from mjformation.obstacles import Box
 
 
 def _exact_length(start, goal, lowers, uppers):  # type: ignore[no-untyped-def]
@@ -76,3 +77,38 @@ def test_a_goal_is_pushed_out_of_a_box_through_a_face_inside_the_arena() -> None
     assert path is not None
     assert np.all((path >= arena[0]) & (path <= arena[1]))
     assert not guidance._contains(lower, upper, path[-1]).any()
+
+
+def test_sweep_cover_covers_the_path_but_not_a_goal_on_it() -> None:
+    # The guidance's few boxes cover every segment of the box's future path (outside them a
+    # plan could rest); a goal on that path is left uncovered, so a path to it is still found
+    # (round the other boxes) and the MIQP keeps the plan off the band until the box passes.
+    box = Box(
+        "mover", np.array([-3.0, -3.0, 0.5]), np.array([-2.5, -2.5, 1.5]), np.array([0.2, 0.3, 0])
+    )
+    r_min, r_max = np.array([-4.0, -4.0, 0.15]), np.array([4.0, 4.0, 12.0])
+    _, seg_lo, seg_hi = box.sweep(1.4, r_min, r_max, 0.05)
+    lo, hi = guidance.sweep_cover(seg_lo, seg_hi, np.array([5.0, -2.0, 1.0]), 0.1)
+    assert 1 <= len(lo) <= guidance.SWEEP_BOXES
+    covered = np.all((seg_lo[:, None] >= lo - 1e-12) & (seg_hi[:, None] <= hi + 1e-12), axis=2)
+    assert covered.any(axis=1).all()
+    on_path = 0.5 * (seg_lo[len(seg_lo) // 2] + seg_hi[len(seg_hi) // 2])
+    lo, hi = guidance.sweep_cover(seg_lo, seg_hi, on_path, 0.1)
+    assert not np.any(np.all((on_path > lo) & (on_path < hi), axis=1))
+
+
+def test_a_group_counts_only_when_it_crosses_the_straight_way() -> None:
+    """A wall across the way and a band closing its near end, clear of the straight way: as a
+    group the band is dropped (it does not cross the straight segment) and the path keeps
+    left round the wall's near end as if the band were absent; as a plain box it counts."""
+    wall_lo, wall_hi = np.array([-0.5, -2.0, 0.0]), np.array([0.5, 1.0, 3.0])
+    band_lo, band_hi = np.array([-0.3, 0.9, 0.0]), np.array([0.3, 1.8, 3.0])
+    lowers, uppers = np.array([wall_lo, band_lo]), np.array([wall_hi, band_hi])
+    start, goal = np.array([-3.0, 0.5, 1.0]), np.array([3.0, 0.5, 1.0])
+    alone = guidance.shortest_path(start, goal, lowers[:1], uppers[:1])
+    grouped = guidance.shortest_path(start, goal, lowers, uppers, groups=np.array([-1, 0]))
+    plain = guidance.shortest_path(start, goal, lowers, uppers, groups=np.array([-1, -1]))
+    assert alone is not None and grouped is not None and plain is not None
+    assert np.array_equal(grouped, alone)
+    assert not np.array_equal(plain, alone)
+    assert np.array_equal(guidance.shortest_path(start, goal, lowers, uppers), plain)

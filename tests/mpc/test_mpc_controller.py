@@ -21,7 +21,7 @@ from mjformation.mpc import (
     NeighbourPlan,
     PlanSource,
 )
-from mjformation.mpc.assembly import NO_FACES, FaceMemory, _guidance_sweep
+from mjformation.mpc.assembly import NO_FACES, FaceMemory
 from mjformation.mpc.constraints import ExclusionGroups, GroupKind, ThrustPolytope
 from mjformation.mpc.model import PredictionModel, discrete_double_integrator, interleave
 from mjformation.obstacles import Box
@@ -495,25 +495,6 @@ def test_guidance_passes_behind_a_moving_box_and_stays_in_the_arena() -> None:
     _, lowers, uppers = box.sweep(config.N * config.Ts, r_min - grow, r_max + grow, 0.05)
     inside = np.all((guided[:, None] > lowers - grow) & (guided[:, None] < uppers + grow), axis=2)
     assert not inside.any()
-
-
-def test_guidance_sweep_covers_the_path_but_not_a_goal_on_it() -> None:
-    # The guidance's few boxes cover every segment of the box's future path (outside them a
-    # plan could rest); a goal on that path is left uncovered, so a path to it is still found
-    # (round the other boxes) and the MIQP keeps the plan off the band until the box passes.
-    box = Box(
-        "mover", np.array([-3.0, -3.0, 0.5]), np.array([-2.5, -2.5, 1.5]), np.array([0.2, 0.3, 0])
-    )
-    r_min, r_max = np.asarray(CONFIG.r_min), np.asarray(CONFIG.r_max)
-    _, seg_lo, seg_hi = box.sweep(1.4, r_min, r_max, 0.05)
-    start, far = np.array([-1.0, 2.5, 1.0]), np.array([5.0, -2.0, 1.0])  # across the path
-    lo, hi = _guidance_sweep(box, 1.4, r_min, r_max, start, far, 0.1)
-    assert 1 <= len(lo) <= 3
-    covered = np.all((seg_lo[:, None] >= lo - 1e-12) & (seg_hi[:, None] <= hi + 1e-12), axis=2)
-    assert covered.any(axis=1).all()
-    on_path = 0.5 * (seg_lo[len(seg_lo) // 2] + seg_hi[len(seg_hi) // 2])
-    lo, hi = _guidance_sweep(box, 1.4, r_min, r_max, start, on_path, 0.1)
-    assert not np.any(np.all((on_path > lo) & (on_path < hi), axis=1))
 
 
 def test_face_memory_finds_each_group_again_by_its_key() -> None:
