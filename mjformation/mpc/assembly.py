@@ -16,7 +16,7 @@ from numpy.typing import NDArray
 
 from mjformation.mpc import guidance
 from mjformation.mpc.commitment import CommittedPlan
-from mjformation.mpc.config import MPCConfig
+from mjformation.mpc.config import MPCConfig, obstacle_grow
 from mjformation.mpc.constraints import (
     ExclusionGroups,
     GroupKind,
@@ -171,8 +171,7 @@ class ProblemAssembler:
         self._previous_steps = np.concatenate([[0], self._steps[:-1]])
         self._segments = ((self._steps - self._previous_steps) * c.Ts)[:, None]  # (S, 1) s
         self._own_promise = c.promise(self._steps)[:, None]  # a commit's own, at its steps
-        ramp = np.minimum(1.0, (self._steps - 1) / c.tightening_steps)
-        self._tightening = (c.obstacle_tightening * ramp)[:, None]
+        self._tightening = c.tightening(self._steps)[:, None]
         self._thrust_matrix = thrust_matrix(thrust, model)
         self._no_faces = _NO_GROUPS.face_rows(model, np.zeros(3 * c.N))
         self._slew = [] if c.max_du is None else [slew_rows(model, c.max_du)]
@@ -375,8 +374,13 @@ class ProblemAssembler:
     def _obstacle_grow(self, state: PeriodState, box: Box) -> Array:
         """(S, 3) inflation (m) of ``box`` at the constrained steps: protection radius, own
         promise and corner-cutting margin."""
-        corner = corner_margin(state.segment_speed, box.velocity, self._segments)
-        return self.config.protection_radius + self._own_promise + corner
+        return obstacle_grow(
+            self.config.protection_radius,
+            self._own_promise,
+            state.segment_speed,
+            box.velocity,
+            self._segments,
+        )
 
     def _neighbour_half(self, state: PeriodState) -> Array:
         """(S, 3) half-size (m) of the box round a neighbour's committed position at the

@@ -9,6 +9,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from mjformation.errors import FieldError
+from mjformation.mpc.constraints import corner_margin
 from mjformation.obstacles import SWEEP_STEP
 
 Vec3 = tuple[float, float, float]
@@ -51,15 +52,35 @@ def rest_separation(
     return float(np.max(rest_gaps(safety_distance, tube_radius, max_speed, Ts)))
 
 
+def obstacle_grow(
+    protection_radius: float,
+    promise: ArrayLike,
+    speed: ArrayLike,
+    box_velocity: ArrayLike,
+    segment: ArrayLike,
+) -> NDArray[np.float64]:
+    """Per-axis inflation (m) of a box at a constrained step of the commit MIQP, before the
+    tightening (:meth:`MPCConfig.tightening`): the protection radius, the plan's own promise
+    (m) and the corner-cutting margin (:func:`~mjformation.mpc.constraints.corner_margin`) of
+    a ``segment`` (s) flown at up to ``speed`` (m/s) past a box moving at ``box_velocity``
+    (m/s). Arrays broadcast (one row per constrained step)."""
+    return np.asarray(
+        protection_radius
+        + np.asarray(promise)
+        + corner_margin(np.asarray(speed), np.asarray(box_velocity), np.asarray(segment))
+    )
+
+
 def rest_clearance(
     tube_radius: float, max_speed: float, Ts: float, stride: int, tightening: float
 ) -> float:
     """Upper bound (m) of what the commit MIQP adds to the protection radius round a static
-    box at a resting plan, late in a horizon: the plan's own promise (``tube_radius``),
-    the corner-cutting margin at ``max_speed`` over a ``stride``-period segment
-    (``max_speed stride Ts / 2``) and the ``obstacle_tightening``. A start or target nearer a
-    box than this cannot be a committed plan's rest point."""
-    return tube_radius + max_speed * stride * Ts / 2.0 + tightening
+    box at a resting plan, late in a horizon: :func:`obstacle_grow` beyond the protection
+    radius with the full promise ``tube_radius``, at ``max_speed`` over a ``stride``-period
+    segment, plus the tightening's full value ``tightening``. A start or target nearer a box
+    than this cannot be a committed plan's rest point."""
+    grow = obstacle_grow(0.0, tube_radius, max_speed, 0.0, stride * Ts)
+    return float(grow) + tightening
 
 
 @dataclass(frozen=True)
@@ -326,6 +347,11 @@ class MPCConfig:
         commit (array in, array out)."""
         grow = np.minimum(1.0, np.maximum(age, 0) / self.tube_ramp_steps)
         return self.tube_start + (self.tube_radius - self.tube_start) * grow
+
+    def tightening(self, steps: NDArray[np.int64]) -> NDArray[np.float64]:
+        """Obstacle tightening (m) at prediction ``steps`` (array in, array out): 0 at step 1,
+        rising linearly to ``obstacle_tightening`` at step ``tightening_steps + 1``, held on."""
+        return self.obstacle_tightening * np.minimum(1.0, (steps - 1) / self.tightening_steps)
 
     @property
     def budget(self) -> float:

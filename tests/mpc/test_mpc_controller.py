@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+from types import SimpleNamespace
+from typing import cast
 
 import numpy as np
 import pytest
@@ -21,7 +23,8 @@ from mjformation.mpc import (
     NeighbourPlan,
     PlanSource,
 )
-from mjformation.mpc.assembly import NO_FACES, FaceMemory
+from mjformation.mpc.assembly import NO_FACES, FaceMemory, PeriodState
+from mjformation.mpc.config import rest_clearance
 from mjformation.mpc.constraints import ExclusionGroups, GroupKind, ThrustPolytope
 from mjformation.mpc.model import PredictionModel, discrete_double_integrator, interleave
 from mjformation.obstacles import Box
@@ -438,6 +441,30 @@ def test_obstacle_tightening_ramps_from_the_first_step() -> None:
     extra = paper - lower_x(obstacle_tightening=0.05, tightening_steps=4)
     np.testing.assert_allclose(extra[:6], [0.0, 0.0125, 0.025, 0.0375, 0.05, 0.05], atol=1e-12)
     np.testing.assert_allclose(extra[6:], 0.05, atol=1e-12)
+
+
+@pytest.mark.parametrize(
+    "changes",
+    [{}, {"obstacle_tightening": 0.03}, {"constraint_stride": 2, "tube_radius": 0.08}],
+)
+def test_rest_clearance_is_what_the_assembler_adds_round_a_static_box_at_rest(
+    changes: dict[str, object],
+) -> None:
+    """The bound the scenario checks and the campaign use is the MIQP's own inflation and
+    tightening at the terminal step, at max_speed, once both ramps are full."""
+    config = dataclasses.replace(CONFIG, **changes)
+    assembler = MPCController(config, [BOX], 0).assembler
+    speed = np.full((len(assembler._steps), 3), config.max_speed)
+    state = cast(PeriodState, SimpleNamespace(segment_speed=speed))
+    terminal = assembler._obstacle_grow(state, BOX)[-1] + assembler._tightening[-1]
+    bound = rest_clearance(
+        config.tube_radius,
+        config.max_speed,
+        config.Ts,
+        config.constraint_stride,
+        config.obstacle_tightening,
+    )
+    np.testing.assert_allclose(terminal - config.protection_radius, bound, rtol=0.0, atol=1e-12)
 
 
 def test_moving_box_through_the_target_the_plan_rests_off_its_path() -> None:
