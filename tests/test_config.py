@@ -235,6 +235,37 @@ def test_offsets_inside_the_rest_separation_warn(tmp_path: Path) -> None:
         _load(tmp_path, tall.replace("[1.0, 1.0, 0.0]]", "[0.95, 0.0, 0.0]]"), "tall.toml")
 
 
+def test_rest_points_inside_the_rest_clearance_of_a_static_box_warn(tmp_path: Path) -> None:
+    """0.4 m from the paper's box on x (above the protection radius 0.35 m, below it plus
+    tube_radius 0.05 m and the corner margin 0.05 m = 0.45 m): valid, but no committed plan
+    can rest there, so the loader names the vehicle, the box, the gap and the clearance; at
+    0.46 m, or with the box moving, it is quiet."""
+    near = PAPER.replace("[1.5, 1.5, 0.0]]", "[2.3, 1.5, 1.5]]")
+    assert near != PAPER
+    pattern = (
+        r"vehicles.initial_positions\[2\]: vehicle 2's start .* 0.400 m from static obstacle "
+        r"'obstacle' .* inside the 0.450 m .* move it or the box 0.450 m apart"
+    )
+    with pytest.warns(ScenarioWarning, match=pattern):
+        _load(tmp_path, near)
+    end = load_scenario("paper")
+    target = end.formation().target(0, [end.duration])[0]
+    box = (
+        f'[[obstacles]]\nname = "late"\nlower = {np.add(target, [0.4, -0.2, -0.2]).tolist()}\n'
+        f"upper = {np.add(target, [0.9, 0.2, 0.2]).tolist()}\n\n[comms]"
+    )
+    with pytest.warns(ScenarioWarning, match=r"vehicles.offsets\[0\]: vehicle 0's final target"):
+        _load(tmp_path, PAPER.replace("[comms]", box, 1), "target.toml")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        _load(tmp_path, PAPER.replace("[1.5, 1.5, 0.0]]", "[2.36, 1.5, 1.5]]"), "ok.toml")
+        moving = near.replace(
+            "upper = [1.9, 2.5, 2.9]", "upper = [1.9, 2.5, 2.9]\nvelocity = [0, 0, 0.1]"
+        )
+        assert moving != near
+        _load(tmp_path, moving, "moving.toml")
+
+
 def test_offset_switch_closer_than_the_safety_distance(tmp_path: Path) -> None:
     text = PAPER.replace(
         "[reference]",
@@ -380,8 +411,8 @@ def test_extends_merges_tables_and_replaces_arrays(tmp_path: Path) -> None:
 
 
 def test_extends_a_different_type_replaces_the_table(tmp_path: Path) -> None:
-    text = 'extends = "paper"\n[reference]\ntype = "hover"\npoint = [0, 0, 2]\n'
-    assert _load(tmp_path, text).reference == Hover((0.0, 0.0, 2.0))
+    text = 'extends = "paper"\n[reference]\ntype = "hover"\npoint = [-1, 0, 2]\n'
+    assert _load(tmp_path, text).reference == Hover((-1.0, 0.0, 2.0))
 
 
 def test_extends_errors(tmp_path: Path) -> None:

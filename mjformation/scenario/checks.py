@@ -16,7 +16,7 @@ import numpy as np
 from mjformation import disturbances, world
 from mjformation.comms import CommsError
 from mjformation.errors import FieldError
-from mjformation.mpc.config import rest_gaps
+from mjformation.mpc.config import rest_clearance, rest_gaps
 from mjformation.mpc.model import PredictionModel
 from mjformation.scenario import limits
 
@@ -259,6 +259,43 @@ def check_formation(s: Scenario) -> None:
             )
 
 
+def check_rest_points(s: Scenario) -> None:
+    """Warn of starts and final targets nearer a static box (largest per-axis gap) than the
+    protection radius plus :func:`~mjformation.mpc.config.rest_clearance`: no committed
+    plan can rest there, so the vehicle never commits (a start) or never holds it."""
+    m = s.mpc
+    extra = rest_clearance(
+        m.tube_radius, m.max_speed, m.Ts, m.constraint_stride, m.obstacle_tightening
+    )
+    clearance = m.protection_radius + extra
+    formation = s.formation()
+    points = {
+        "start": (np.asarray(s.initial_positions(), dtype=float), "vehicles.initial_positions"),
+        "final target": (
+            np.array([formation.target(i, [s.duration])[0] for i in range(s.n_vehicles)]),
+            "vehicles.offsets",
+        ),
+    }
+    for box in s.obstacles:
+        if np.any(box.velocity):
+            continue
+        for what, (positions, field) in points.items():
+            gaps = np.max(np.maximum(box.lower - positions, positions - box.upper), axis=1)
+            for i in np.flatnonzero(gaps < clearance):
+                warnings.warn(
+                    ScenarioWarning(
+                        f"{field}[{i}]: vehicle {i}'s {what} {_vec(positions[i])} m is "
+                        f"{max(0.0, float(gaps[i])):.3f} m from static obstacle {box.name!r} "
+                        f"(largest per-axis gap), inside the {clearance:.3f} m a resting plan "
+                        f"keeps from it (protection_radius {m.protection_radius:g} m + "
+                        f"{extra:.3f} m: tube_radius, max_speed x constraint_stride x Ts / 2 "
+                        "and obstacle_tightening, mpc.config.rest_clearance): no committed plan "
+                        f"can rest there; move it or the box {clearance:.3f} m apart on one axis"
+                    ),
+                    stacklevel=2,
+                )
+
+
 def check_scenario(s: Scenario) -> None:
     """Every cross-field rule, cheapest and most basic first."""
     check_timing(s)
@@ -267,3 +304,4 @@ def check_scenario(s: Scenario) -> None:
     with np.errstate(over="ignore", invalid="ignore"):  # huge coordinates: inf, NaN
         check_start(s)
         check_formation(s)
+        check_rest_points(s)
