@@ -24,9 +24,10 @@ Algorithm (see :class:`BranchAndBound`):
   it satisfies the problem's rows (and integrality) to ``feas_tol``.
 * Node selection: depth-first dive (hinted face or rounding direction first) until the first
   incumbent, best-bound after that (ties: deeper first, then creation order).
-* Limits: ``node_limit`` (deterministic) and ``time_limit`` (wall clock, checked before every
-  node: a solve overruns it by at most one node's work, after a set-up (presolve, seeded
-  leaves) that is not interrupted).
+* Limits: ``node_limit`` (deterministic) and ``time_limit`` (wall clock: a node starts only if
+  it would end in time at the pace of the slowest node so far, so a solve overruns the limit
+  only by how much one node outlasts all before it; the set-up (presolve, seeded leaves) is
+  not interrupted).
 """
 
 from __future__ import annotations
@@ -61,10 +62,12 @@ class BranchAndBound:
     """Exact branch-and-bound for MIQPs and disjunctive QPs (see the module docstring).
 
     Args:
-        time_limit: wall-clock budget (s) or None; checked before every node, so a solve
-            exceeds it by at most one node's work (the set-up before the first node, about
-            2 ms of CPU for a full-size MPC MIQP, is not interrupted). When hit, the best
-            incumbent is returned as FEASIBLE with its true gap (NO_SOLUTION without one).
+        time_limit: wall-clock budget (s) or None. A node is started only if it would end
+            within the budget taking as long as the slowest node of this solve so far, so a
+            solve exceeds it only by how much a node outlasts all before it (the set-up
+            before the first node, about 2 ms of CPU for a full-size MPC MIQP, is not
+            interrupted). When hit, the best incumbent is returned as FEASIBLE with its true
+            gap (NO_SOLUTION without one).
         gap_tol: relative optimality gap ``(ub - lb) / max(1, |ub|)`` at which nodes are pruned.
         node_limit: maximal number of node QP solves, or None (deterministic limit).
         int_tol: distance to 0/1 under which a relaxed binary counts as integral.
@@ -168,17 +171,20 @@ class BranchAndBound:
             search.seed_leaf(hinted)
         search.dive = Node(-np.inf, 0, space.root(), None, None)
         exhausted = True
+        slowest = 0.0  # longest node processing of this solve (s): the next node's forecast
         while True:
             if self.node_limit is not None and search.nodes >= self.node_limit:
                 exhausted = False
                 break
-            if self.time_limit is not None and time.perf_counter() - start > self.time_limit:
+            now = time.perf_counter()
+            if self.time_limit is not None and now - start + slowest > self.time_limit:
                 exhausted = False
                 break
             node = search.pop()
             if node is None:
                 break
             search.process(node)
+            slowest = max(slowest, time.perf_counter() - now)
             if search.unbounded:
                 break
         return _result(search, exhausted, time.perf_counter() - start)

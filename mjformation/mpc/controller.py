@@ -52,9 +52,9 @@ step ``j`` is ``max(promise, deviation + tube_start - RETURN_SPEED j Ts)``."""
 
 DEADLINE_MARGIN_S = 0.003
 """Time (s) a commit search leaves of the period's compute budget when ``deterministic`` is
-off: the node under way when the clock runs out (up to about 1 ms for a commit against several
-neighbours here), the tube QP should the search find nothing (about 1 ms) and the period's
-book-keeping (0.3 ms)."""
+off: the tube QP should the search find nothing (about 1 ms here), the period's book-keeping
+(0.3 ms) and a node that outlasts the search's slowest so far (the solver starts a node only
+if it would end in time at that pace, see ``BranchAndBound.time_limit``)."""
 
 
 @dataclass(frozen=True)

@@ -196,6 +196,30 @@ def test_osqp_path_writes_nothing_to_stdout_or_stderr(capfd: pytest.CaptureFixtu
     assert out == "" and err == ""
 
 
+def test_time_limit_forecasts_the_next_node(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A node is started only if it would end within the limit taking as long as the slowest
+    node so far. On a clock that advances exactly 1 ms per node, a 10.5 ms limit allows 10
+    nodes (ending at 10 ms), not an 11th that would end at 11 ms."""
+    from mjformation.miqp import bnb, search
+
+    clock = [0.0]
+    monkeypatch.setattr(bnb.time, "perf_counter", lambda: clock[0])
+    process = search.Search.process
+
+    def one_ms(self: search.Search, node: search.Node) -> None:
+        process(self, node)
+        clock[0] += 1e-3
+
+    monkeypatch.setattr(search.Search, "process", one_ms)
+    prob = random_miqp(7, n_bin=24, n_cont=20, m=30, infinite_bounds=False)
+    assert BranchAndBound().solve(prob).nodes > 20  # the search is longer than the limit
+    clock[0] = 0.0
+    res = BranchAndBound(time_limit=10.5e-3).solve(prob)
+    assert res.nodes == 10
+    assert res.solve_time == pytest.approx(10e-3)
+    assert res.status in (Status.FEASIBLE, Status.NO_SOLUTION)
+
+
 def test_time_limit_is_checked_before_every_node() -> None:
     """A search much longer than the limit stops within about one node's work of it: the
     overshoot stays under three times the full solve's mean time per node (plus 50 ms for a
