@@ -24,6 +24,7 @@ import scipy.sparse as sp
 from numpy.typing import NDArray
 
 from mjformation.miqp.factor_memo import cost_inverse
+from mjformation.miqp.kernels import dual_support
 
 
 class LagrangianBound:
@@ -97,11 +98,8 @@ class LagrangianBound:
         """
         # Only the nonzero components matter (active-set duals are sparse); those pushing on
         # an infinite bound or on a folded box row are dropped.
-        nz = np.flatnonzero(y)
+        nz = dual_support(y, l, u, self._is_box_row)
         y_nz, l_nz, u_nz = y[nz], l[nz], u[nz]
-        keep = ~self._is_box_row[nz] & ~((y_nz > 0.0) & np.isinf(u_nz))
-        keep &= ~((y_nz < 0.0) & np.isinf(l_nz))
-        nz, y_nz, l_nz, u_nz = nz[keep], y_nz[keep], l_nz[keep], u_nz[keep]
         if self._dense_at is not None:
             c = self._q + self._dense_at[:, nz] @ y_nz
         else:

@@ -26,6 +26,13 @@ from mjformation.miqp.disjunctive import DisjunctiveQP
 from mjformation.miqp.dual_bound import LagrangianBound
 from mjformation.miqp.exact_qp import ExactSolution, ExactSolveError, solve_exact
 from mjformation.miqp.factor_memo import upper_cholesky
+from mjformation.miqp.kernels import (
+    TOUCH_TOL,
+    branching_group,
+    chosen_bounds,
+    face_violations,
+    satisfied_faces,
+)
 from mjformation.miqp.node_dense import DenseNodeQP
 from mjformation.miqp.node_qp import NodeQP
 from mjformation.miqp.presolve import presolve
@@ -89,7 +96,10 @@ class FaceSpace:
         self._l_table = pre.face_l[pad] if any_face else np.zeros(pad.shape)
         self._u_table = pre.face_u[pad] if any_face else np.zeros(pad.shape)
         factor = upper_cholesky(qp.P)
-        self._gain_scale: NDArray[np.float64] | None = None  # None: no one-row dual steps
+        # 2 d'P^-1 d per kept face, for the one-row dual steps (none without a Cholesky
+        # factor: then a face's violation ranks it and children inherit the parent's bound)
+        self._dual_steps = factor is not None
+        self._gain_scale = np.ones(pad.shape)
         if factor is not None:
             half = la.solve_triangular(factor, D.T, trans="T", lower=False)
             norm = np.sum(half * half, axis=0)[self._class_table]  # d'P^-1 d per face
@@ -114,18 +124,9 @@ class FaceSpace:
         round-off (:func:`_touching`) made equal. Only the chosen faces' classes and
         ``touching0`` (those of ``l0, u0`` itself) can cross."""
         pre = self._pre
-        l = l0.copy()
-        u = u0.copy()
-        decided = np.flatnonzero(decisions >= 0)
-        faces = pre.table[decided, decisions[decided]]
-        cls = pre.face_class[faces]
-        np.maximum.at(l, cls, pre.face_l[faces])
-        np.minimum.at(u, cls, pre.face_u[faces])
-        if touching0.size:
-            cls = np.concatenate([cls, touching0])
-        cross = cls[_touching(l[cls], u[cls])]
-        u[cross] = l[cross]
-        return l, u
+        return chosen_bounds(
+            decisions, pre.table, pre.face_class, pre.face_l, pre.face_u, l0, u0, touching0
+        )
 
     def is_complete(self, decisions: Decisions) -> bool:
         """Every disjunction has a chosen face."""
@@ -133,24 +134,15 @@ class FaceSpace:
 
     def _violations(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
         """(G', K) violation of each kept face's enforced interval at ``x``; inf on padding."""
-        fx = (self._pre.D @ x)[self._class_table]
-        viol = np.maximum(np.maximum(self._l_table - fx, fx - self._u_table), 0.0)
-        return np.where(self._valid, viol, np.inf)
+        fx = self._pre.D @ x
+        return face_violations(fx, self._class_table, self._l_table, self._u_table, self._valid)
 
     def candidate(self, x: NDArray[np.float64], decisions: Decisions) -> Decisions | None:
         """Satisfied faces for all undecided disjunctions (hinted face preferred), or None."""
-        viol = self._violations(x)
-        und = np.flatnonzero(decisions < 0)
-        if und.size and np.max(np.min(viol[und], axis=1)) > self._sat_tol:
-            return None
-        complete = decisions.copy()
-        complete[und] = np.argmin(viol[und], axis=1)
-        hint = self._hint[und]
-        has_hint = hint >= 0
-        rows = und[has_hint]
-        ok = viol[rows, hint[has_hint]] <= self._sat_tol
-        complete[rows[ok]] = hint[has_hint][ok]
-        return complete
+        satisfied, complete = satisfied_faces(
+            self._violations(x), decisions, self._hint, self._sat_tol
+        )
+        return complete if satisfied else None
 
     def rounded(self, x: NDArray[np.float64], decisions: Decisions) -> Decisions:
         """Per undecided disjunction: a face ``x`` satisfies (hinted one preferred), else the
@@ -219,14 +211,9 @@ class FaceSpace:
         = delta^2 / (2 d'P^-1 d)`` at ``(y, t)``: a valid bound for the child before it is
         solved. Children: hinted face first, then by increasing gain.
         """
-        viol = self._violations(x)
-        und = np.flatnonzero(decisions < 0)
-        if self._gain_scale is None:
-            gain = np.where(self._valid, viol, np.inf)
-        else:
-            gain = np.where(self._valid, viol**2 / self._gain_scale, np.inf)
-        k = int(und[np.argmax(np.min(gain[und], axis=1))])
-        by_gain = np.argsort(gain[k], kind="stable")
+        squared = self._dual_steps
+        k, gain_k = branching_group(self._violations(x), decisions, self._gain_scale, squared)
+        by_gain = np.argsort(gain_k, kind="stable")
         order: list[int] = by_gain[self._valid[k, by_gain]].tolist()
         hint = int(self._hint[k])
         if hint >= 0 and hint in order:
@@ -236,7 +223,7 @@ class FaceSpace:
         for p in order:
             child = decisions.copy()
             child[k] = p
-            children.append((child, float(gain[k, p]) if self._gain_scale is not None else 0.0))
+            children.append((child, float(gain_k[p]) if squared else 0.0))
         return children
 
     def decisions_of(self, x: NDArray[np.float64]) -> Decisions | None:
@@ -268,4 +255,4 @@ class FaceSpace:
 
 def _touching(l: NDArray[np.float64], u: NDArray[np.float64]) -> NDArray[np.bool_]:
     """Where a lower bound exceeds its upper bound by round-off only (1e-12 relative)."""
-    return (l > u) & (l <= u + 1e-12 * np.maximum(1.0, np.abs(u)))
+    return (l > u) & (l <= u + TOUCH_TOL * np.maximum(1.0, np.abs(u)))

@@ -17,6 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mjformation.miqp.exact_qp import PRIMAL_TOL, ExactSolution, ExactSolveError
+from mjformation.miqp.kernels import daqp_bounds
 from mjformation.miqp.node_qp import NodeSolution, NodeStatus
 
 _DAQP_INF = 1e30
@@ -97,13 +98,10 @@ class DenseNodeQP:
         self, l: NDArray[np.float64], u: NDArray[np.float64], y0: NDArray[np.float64] | None
     ) -> NodeSolution:
         """One DAQP solve on the workspace, warm when ``y0`` is given."""
-        lo = np.maximum(l, -_DAQP_INF)
-        hi = np.minimum(u, _DAQP_INF)
-        sense = np.zeros(self.m, dtype=np.int32)
-        if y0 is not None:
-            sense[(y0 > 0.0) & (hi < _DAQP_INF)] = _ACTIVE
-            sense[(y0 < 0.0) & (lo > -_DAQP_INF)] = _ACTIVE | _LOWER
-        sense[lo == hi] = _EQUALITY
+        warm = l if y0 is None else y0  # read only when y0 is given
+        lo, hi, sense = daqp_bounds(
+            l, u, warm, y0 is not None, _DAQP_INF, _ACTIVE, _LOWER, _EQUALITY
+        )
         self._model.update(bupper=hi, blower=lo, sense=sense)
         x, _, flag, info = self._model.solve()
         iters = int(info["iterations"])
