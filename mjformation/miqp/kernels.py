@@ -5,22 +5,35 @@ the rest was some 60 NumPy calls on arrays of a few hundred entries, each paying
 overhead. These loops do that work in one call each. They use only exact operations
 (comparisons, gathers, min/max, one subtraction, product or quotient per entry, in the same
 order as the NumPy they replace), never a sum, so every result is bit-identical to it; the
-sums and matrix products stay in NumPy. Compiled on first use and cached next to the module.
+sums and matrix products stay in NumPy. Each is compiled for its one signature when this module
+is imported (about 3 s the first time, then loaded from the cache next to the module in about
+0.3 s), so no compilation ever lands in a control period; other argument types are refused.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import Any
+
 import numba
 import numpy as np
+from numba import types as nt
 from numpy.typing import NDArray
 
 #: Relative slack below which a lower bound above its upper bound counts as touching.
 TOUCH_TOL = 1e-12
 
-_jit = numba.njit(cache=True, nogil=True)
+_F1, _F2 = nt.float64[:], nt.float64[:, :]
+_I1, _I2 = nt.int64[:], nt.int64[:, :]
+_B1, _B2 = nt.boolean[:], nt.boolean[:, :]
 
 
-@_jit
+def _jit(*signature: nt.Type) -> Callable[[Callable[..., Any]], Any]:
+    """Compile at import for exactly ``signature``, cached on disk."""
+    return numba.njit([signature], cache=True, nogil=True)
+
+
+@_jit(_I1, _I2, _I1, _F1, _F1, _F1, _F1, _I1)
 def chosen_bounds(
     decisions: NDArray[np.int64],
     table: NDArray[np.int64],
@@ -57,7 +70,7 @@ def chosen_bounds(
     return l, u
 
 
-@_jit
+@_jit(_F1, _I2, _F2, _F2, _B2)
 def face_violations(
     fx: NDArray[np.float64],
     class_table: NDArray[np.int64],
@@ -79,7 +92,7 @@ def face_violations(
     return viol
 
 
-@_jit
+@_jit(_F2, _I1, _I1, nt.float64)
 def satisfied_faces(
     viol: NDArray[np.float64],
     decisions: NDArray[np.int64],
@@ -104,7 +117,7 @@ def satisfied_faces(
     return True, complete
 
 
-@_jit
+@_jit(_F2, _I1, _F2, nt.boolean)
 def branching_group(
     viol: NDArray[np.float64],
     decisions: NDArray[np.int64],
@@ -132,7 +145,7 @@ def branching_group(
     return best_group, gains
 
 
-@_jit
+@_jit(_F1, _F1, _F1, _B1)
 def dual_support(
     y: NDArray[np.float64],
     l: NDArray[np.float64],
@@ -154,7 +167,7 @@ def dual_support(
     return keep[:n]
 
 
-@_jit
+@_jit(_F1, _F1, _F1, nt.boolean, nt.float64, nt.int64, nt.int64, nt.int64)
 def daqp_bounds(
     l: NDArray[np.float64],
     u: NDArray[np.float64],
