@@ -240,10 +240,16 @@ class World:
         return self.data.qvel[a : a + 3].copy()
 
     def quaternion(self, i: int) -> NDArray[np.float64]:
-        """Attitude of vehicle i, body to world, unit quaternion (w, x, y, z)."""
+        """Attitude of vehicle i, body to world, unit quaternion (w, x, y, z).
+
+        The stored quaternion over its 2-norm, the squares summed in the order w, x, y, z (not
+        BLAS's dot, whose order depends on the CPU's kernel), so the result is the same on
+        every machine.
+        """
         a = self.vehicles[i].qpos_adr
-        q = self.data.qpos[a + 3 : a + 7].copy()
-        return q / np.linalg.norm(q)
+        w, x, y, z = self.data.qpos[a + 3 : a + 7].tolist()
+        norm = math.sqrt(w * w + x * x + y * y + z * z)
+        return np.array([w / norm, x / norm, y / norm, z / norm])
 
     def rotation(self, i: int) -> NDArray[np.float64]:
         """Rotation matrix of vehicle i, body to world (columns: body axes in world), (3, 3)."""

@@ -70,8 +70,7 @@ class InnerLoop:
         """Fill the (n, 3, 3) rotation buffer from the current attitudes.
 
         The same numbers as ``World.rotation(i)``: the quaternion divided by its 2-norm (the
-        dot product summed in order, as the BLAS dot of ``np.linalg.norm`` does for 4
-        elements), then ``mju_quat2Mat``.
+        squares summed in order w, x, y, z), then ``mju_quat2Mat``.
         """
         q = self._qpos.tolist()
         unit = []

@@ -7,6 +7,8 @@ reproduce it to the last bit: it performs the same floating-point operations in 
 
 from __future__ import annotations
 
+import math
+
 import mujoco
 import numpy as np
 from numpy.typing import NDArray
@@ -15,11 +17,12 @@ from mjformation.world import World
 
 
 def rotation(world: World, i: int) -> NDArray[np.float64]:
-    """Body-to-world DCM of vehicle i: the quaternion over its norm, then ``mju_quat2Mat``."""
+    """Body-to-world DCM of vehicle i: the quaternion over its norm (squares summed in order
+    w, x, y, z), then ``mju_quat2Mat``."""
     a = world.vehicles[i].qpos_adr
     q = world.data.qpos[a + 3 : a + 7].copy()
     mat = np.empty(9)
-    mujoco.mju_quat2Mat(mat, q / np.linalg.norm(q))
+    mujoco.mju_quat2Mat(mat, q / math.sqrt(float(q[0] ** 2 + q[1] ** 2 + q[2] ** 2 + q[3] ** 2)))
     return mat.reshape(3, 3)
 
 
