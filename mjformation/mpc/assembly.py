@@ -219,19 +219,36 @@ class ProblemAssembler:
                 lowers.extend(sweep_lo)
                 uppers.extend(sweep_hi)
                 groups.extend([b] * len(sweep_lo))
+        n_boxes = len(lowers)
         half = np.max(self._neighbour_half(state), axis=0) + c.tube_radius  # the end step's box
+        flown = []  # (N, 3) each neighbour's promised positions at steps 1..N
         for plan in neighbours:
             if plan.sender != self.index:
-                end = CommittedPlan(round(plan.start / c.Ts), plan.positions).at(state.k, c.N)[-1]
-                lowers.append(end - half)
-                uppers.append(end + half)
+                flown.append(
+                    CommittedPlan(round(plan.start / c.Ts), plan.positions).at(state.k, c.N)
+                )
+                lowers.append(flown[-1][-1] - half)
+                uppers.append(flown[-1][-1] + half)
                 groups.append(-1)
         if not lowers:
             return ref
+        lower, upper = np.array(lowers), np.array(uppers)
+        # Track the reference unless its own way (from here, step by step) crosses a box or
+        # breaks the separation rule (D per axis) against where a neighbour promised to be
+        # at that step. Not the straight chord to its end point against the neighbours'
+        # rest boxes: on a curve the chord cuts inside, through the rest point of a
+        # neighbour flying alongside, which is there only at the end; nor the rest box at
+        # every step: a neighbour's plan held at that distance by this vehicle's own plan
+        # grazes it. Either detour pulled the vehicle off its target.
+        way = np.vstack([state.p, ref])
+        beside = np.stack(flown, axis=1) if flown else np.zeros((c.N, 0, 3))
+        rule = np.asarray(c.safety_distance)
+        if not guidance.way_blocked(
+            way, lower[:n_boxes], upper[:n_boxes]
+        ) and not guidance.way_blocked(way, beside - rule, beside + rule):
+            return ref
         arena = (state.r_min, state.r_max)
-        path = guidance.shortest_path(
-            state.p, ref[-1], np.array(lowers), np.array(uppers), arena, np.array(groups)
-        )
+        path = guidance.shortest_path(state.p, ref[-1], lower, upper, arena, np.array(groups))
         if path is None or len(path) == 2:
             return ref
         return guidance.along(path, c.guidance_speed * c.Ts * np.arange(1.0, c.N + 1.0))

@@ -38,7 +38,8 @@ _EPS = 1e-9
 
 def blocked(start: Array, goal: Array, lowers: Array, uppers: Array) -> NDArray[np.bool_]:
     """Which boxes ``[lowers, uppers]`` (b, 3) each segment ``start -> goal`` crosses: for
-    ``goal`` (m, 3) (or (3,)) the result is (m, b) (or (b,)). Slab test on the open boxes."""
+    ``goal`` (m, 3) (or (3,)) the result is (m, b) (or (b,)); ``start`` is (3,), or (m, 1, 3)
+    for one start per segment. Slab test on the open boxes."""
     d = np.asarray(goal)[..., None, :] - start  # (m, b, 3) or (b, 3)
     moving = np.abs(d) > _EPS
     safe = np.where(moving, d, 1.0)
@@ -50,6 +51,13 @@ def blocked(start: Array, goal: Array, lowers: Array, uppers: Array) -> NDArray[
     enter = np.max(lo, axis=-1)
     leave = np.min(hi, axis=-1)
     return np.asarray((enter < leave - _EPS) & (leave > _EPS) & (enter < 1.0 - _EPS))
+
+
+def way_blocked(way: Array, lowers: Array, uppers: Array) -> bool:
+    """Whether the polyline ``way`` (k + 1, 3) crosses a box: ``lowers`` and ``uppers`` are
+    (b, 3), the same boxes for every segment, or (k, b, 3), each segment's own (where a
+    neighbour is at that segment's step)."""
+    return bool(blocked(way[:-1, None, :], way[1:], lowers, uppers).any())
 
 
 def sweep_cover(lowers: Array, uppers: Array, goal: Array, grow: float) -> tuple[Array, Array]:
