@@ -1,4 +1,5 @@
-"""The guidance's shortest path round boxes against an exact all-pairs search."""
+"""The guidance: its shortest path round boxes against an exact all-pairs search, and when it
+diverts a reference (a neighbour alongside on a curve: not; one resting in the way: round it)."""
 
 from __future__ import annotations
 
@@ -8,7 +9,8 @@ import numpy as np
 import pytest
 from scipy.sparse.csgraph import dijkstra
 
-from mjformation.mpc import guidance
+from mjformation.mpc import MPCConfig, MPCController, NeighbourPlan, guidance
+from mjformation.mpc.config import rest_separation
 from mjformation.obstacles import Box
 
 
@@ -112,3 +114,58 @@ def test_a_group_counts_only_when_it_crosses_the_straight_way() -> None:
     assert np.array_equal(grouped, alone)
     assert not np.array_equal(plain, alone)
     assert np.array_equal(guidance.shortest_path(start, goal, lowers, uppers), plain)
+
+
+# A formation flying a curve: the structure's centre on a circle (the campaign spiral where the
+# old test diverted a vehicle 0.5 m, seen from 6.74 s), the two vehicles 0.85 m and 0.60 m apart
+# on x and y: clear of the separation rule (D = 0.7 m on some axis) all along, but inside the
+# rest box (0.9 m), where a neighbour's promise held off by this vehicle's own plan can be.
+CURVE = MPCConfig(r_min=(-4.0, -4.0, 0.15), r_max=(4.0, 4.0, 12.0), protection_radius=0.35)
+OFFSETS = np.array([[-0.8454, 0.143, 0.0], [0.0046, 0.743, 0.0]])
+
+
+def _curve(offset: np.ndarray, steps: np.ndarray) -> np.ndarray:
+    """Positions (m) of a vehicle at ``offset`` from the structure at ``steps`` (periods)."""
+    angle = 0.3546 - 0.2725 * (6.74 + CURVE.Ts * steps)
+    centre = np.stack(
+        [-0.1941 + 2.2516 * np.cos(angle), 0.3351 + 2.2516 * np.sin(angle), 2.73 + 0 * angle], 1
+    )
+    return centre + offset
+
+
+def _guided(reference: np.ndarray, neighbour: np.ndarray) -> np.ndarray:
+    """Vehicle 0's guided reference with vehicle 1's promise ``neighbour`` (N + 1, 3) from now."""
+    mpc = MPCController(CURVE, [], 0)
+    mpc.reset(reference[0], np.zeros(3))
+    state = mpc._estimate(0.0, reference[0], np.zeros(3), None)
+    plan = NeighbourPlan(sender=1, stamp=0.0, positions=neighbour)
+    return mpc.assembler.guided(state, mpc._reference(reference[1:]), [plan])
+
+
+def test_a_neighbour_alongside_on_a_curve_does_not_divert_the_reference() -> None:
+    """The chord from here to the horizon's end cuts inside the curve, through the neighbour's
+    rest box, and the rest box round where the neighbour is at each step holds the reference;
+    neither is a conflict (the rule holds with 0.15 m to spare), so the vehicle tracks its
+    reference."""
+    steps = np.arange(CURVE.N + 1)
+    # the neighbour 0.1 s behind its place in the formation
+    reference, neighbour = _curve(OFFSETS[0], steps), _curve(OFFSETS[1], np.maximum(steps - 5, 0))
+    gap = np.abs(reference - neighbour).max(axis=1)
+    half = rest_separation(CURVE.safety_distance, CURVE.tube_radius, CURVE.max_speed, CURVE.Ts)
+    assert CURVE.safety_distance[0] + 0.1 < gap.min() and gap.min() < np.min(half)
+    end = neighbour[-1]
+    # what the old test saw: the chord to the end point crosses the neighbour's rest box
+    assert guidance.blocked(reference[0], reference[-1], end - half, end + half)
+    np.testing.assert_array_equal(_guided(reference, neighbour), reference[1:])
+
+
+def test_a_neighbour_resting_across_the_reference_diverts_it_round() -> None:
+    """A neighbour resting on the straight way is a conflict: the guided reference goes
+    round its rest box (D + tubes per axis) and reaches the far side."""
+    steps = np.arange(CURVE.N + 1)[:, None]
+    reference = np.array([-1.5, 0.0, 2.0]) + steps * np.array([3.0 / CURVE.N, 0.0, 0.0])
+    neighbour = np.tile([0.0, 0.1, 2.0], (CURVE.N + 1, 1))
+    guided = _guided(reference, neighbour)
+    assert not np.array_equal(guided, reference[1:])
+    gap = np.abs(guided - neighbour[1:]).max(axis=1)
+    assert gap.min() >= CURVE.safety_distance[0]
