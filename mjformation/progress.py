@@ -61,15 +61,25 @@ def vehicle_progress(time: NDArray[np.float64], error: NDArray[np.float64]) -> V
 
 
 def period_progress(
-    time: NDArray[np.float64], error: NDArray[np.float64], steps_per_period: int
+    time: NDArray[np.float64],
+    error: NDArray[np.float64],
+    record_steps: int,
+    steps_per_period: int,
+    final: tuple[float, NDArray[np.float64]],
 ) -> tuple[VehicleProgress, ...]:
-    """Liveness of every vehicle from the recorded tracking errors ``error`` (T, n) (m) at
-    times ``time`` (T,) (s), sampled every ``steps_per_period`` records from the first (the
-    start of every period when every physics step is recorded) and at the last record."""
-    idx = np.unique(np.append(np.arange(0, time.size, steps_per_period), time.size - 1))
-    if time.size == 0:
-        idx = np.zeros(0, dtype=np.int64)
-    return tuple(vehicle_progress(time[idx], error[idx][:, i]) for i in range(error.shape[1]))
+    """Liveness of every vehicle from the logged tracking errors ``error`` (T, n) (m) at times
+    ``time`` (T,) (s), one record every ``record_steps`` physics steps from the first: sampled
+    at the start of every period whose first step is a record, and at ``final`` = (time (s),
+    (n,) errors (m)) of the last physics step, logged or not. Every logging rate that records
+    each period's start (1 or ``steps_per_period`` steps, the library's and the CLI's) gives
+    the same figures."""
+    idx = np.flatnonzero(np.arange(time.size) * record_steps % steps_per_period == 0)
+    t_final, e_final = final
+    sampled_t, sampled_e = time[idx], error[idx]
+    if np.isfinite(t_final) and (sampled_t.size == 0 or t_final > sampled_t[-1]):
+        sampled_t = np.append(sampled_t, t_final)
+        sampled_e = np.vstack([sampled_e.reshape(-1, np.size(e_final)), e_final])
+    return tuple(vehicle_progress(sampled_t, sampled_e[:, i]) for i in range(sampled_e.shape[1]))
 
 
 def _stalls(time: NDArray[np.float64], error: NDArray[np.float64]) -> tuple[int, float]:

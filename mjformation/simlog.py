@@ -145,6 +145,8 @@ class Recorder:
             }
         )
         self._step = 0
+        self.final: tuple[float, Array] = (float("-inf"), np.full(n, np.nan))
+        """Time (s) and (n,) tracking errors (m) of the last step seen, logged or not."""
         self._trail_start: Array | None = None
         self.extrema = Extrema(np.full(n, np.inf), np.full(p, np.inf), np.full(n, -np.inf))
 
@@ -182,6 +184,7 @@ class Recorder:
         fold_min(e.clearance_vehicles, clearance_vehicles)
         fold_max(e.tilt_deg, tilt_deg)
         k = len(t)
+        self.final = (float(t[-1]), np.linalg.norm(position[-1] - target[-1], axis=-1))
         keep = slice((-self._step) % self.log_every, k, self.log_every)
         rows = len(range(k)[keep])
         if rows:

@@ -215,3 +215,17 @@ def test_missing_vehicle_0s_first_commit_makes_the_next_slot_stale() -> None:
     first = sim.step()
     assert first.mpc[0].stats.commit is CommitOutcome.COMMITTED
     assert sim.step().mpc[1].stats.commit is CommitOutcome.STALE
+
+
+def test_liveness_figures_do_not_depend_on_the_logging_rate() -> None:
+    """The library logs every physics step, the CLI one step per period: reached, time to
+    reach, final error and stalls are the same (sampled at period starts and at the last
+    step), so a campaign's record and `mjformation run` of its saved scenario agree."""
+    scenario = dataclasses.replace(load_scenario("paper"), duration=3.0)
+    figures = []
+    for every in (1, Simulation(scenario).world.steps_per_period):
+        sim = Simulation(scenario, log_every=every)
+        sim.run(progress=False)
+        figures.append(sim.summary()["vehicles"])
+    assert figures[0] == figures[1]
+    assert all(v["final_error_m"] > 0.0 for v in figures[0])
