@@ -171,12 +171,14 @@ class MPCController:
             realized_thrust: thrust vector (3,) (N, world) the vehicle realized over the last
                 period, averaged; used with ``disturbance_from_thrust`` (None: the commanded
                 one).
-            commit: True: the commit MIQP (against ``neighbours``); False: the tube QP.
+            commit: True: the commit MIQP (against ``neighbours``, tracking the guided
+                reference, as :meth:`step` builds it); False: the tube QP.
         """
         state = self._estimate(t, position, velocity, realized_thrust)
         ref = self._reference(reference)
         if commit:
-            return self.assembler.commit_problem(state, ref, neighbours, self._warm)
+            guided = self.assembler.guided(state, ref, neighbours)
+            return self.assembler.commit_problem(state, guided, neighbours, self._warm)
         return self._tube_problem(state, self._tube_radius(state.k))
 
     def step(

@@ -169,3 +169,30 @@ def test_a_neighbour_resting_across_the_reference_diverts_it_round() -> None:
     assert not np.array_equal(guided, reference[1:])
     gap = np.abs(guided - neighbour[1:]).max(axis=1)
     assert gap.min() >= CURVE.safety_distance[0]
+
+
+def test_the_exported_commit_problem_is_the_one_step_solves(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """``MPCController.problem`` (what benchmarks and users export) tracks the guided
+    reference, as ``step`` does: with a neighbour resting in the way their cost terms agree,
+    and differ from the unguided problem's."""
+    steps = np.arange(CURVE.N + 1)[:, None]
+    reference = np.array([-1.5, 0.0, 2.0]) + steps * np.array([3.0 / CURVE.N, 0.0, 0.0])
+    plan = NeighbourPlan(sender=1, stamp=0.0, positions=np.tile([0.0, 0.1, 2.0], (CURVE.N + 1, 1)))
+    mpc = MPCController(CURVE, [], 0)
+    mpc.reset(reference[0], np.zeros(3))
+    exported = mpc.problem(0.0, reference[0], np.zeros(3), reference[1:], [plan])
+    built = []
+    commit_problem = mpc.assembler.commit_problem
+    monkeypatch.setattr(
+        mpc.assembler, "commit_problem", lambda *a: built.append(commit_problem(*a)) or built[-1]
+    )
+    mpc.step(0.0, reference[0], np.zeros(3), reference[1:], [plan])
+    assert len(built) == 1
+    np.testing.assert_array_equal(exported.disjunctive[0].q, built[0].disjunctive[0].q)
+    fresh = MPCController(CURVE, [], 0)
+    fresh.reset(reference[0], np.zeros(3))
+    state = fresh._estimate(0.0, reference[0], np.zeros(3), None)
+    plain = fresh.assembler.commit_problem(state, reference[1:], [plan], fresh._warm)
+    assert not np.array_equal(plain.disjunctive[0].q, exported.disjunctive[0].q)
