@@ -25,6 +25,7 @@ from mjformation.campaign import (
     load_ranges,
     replay,
     run_campaign,
+    runner,
 )
 from mjformation.campaign.ranges import REFERENCE_KINDS
 from mjformation.campaign.records import exit_status, identity, make_record, read_journal
@@ -378,3 +379,16 @@ def test_cli_report_only_and_bad_options(
 )
 def test_exit_status_says_the_worst_failure(reasons: list[str], status: int) -> None:
     assert exit_status([{"failure_reasons": r} for r in reasons]) == status
+
+
+def test_a_campaign_logged_to_a_file_prints_status_lines(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """With stderr not a terminal (pytest captures it) the bar is off and plain lines report
+    episodes done, rate, ETA, failures and collisions; here one per episode (interval 0)."""
+    monkeypatch.setattr(runner, "STATUS_INTERVAL_S", 0.0)
+    result = run_campaign(tmp_path / "c", 3, seed=7, ranges=tiny(), workers=1, report=False)
+    lines = [line for line in capsys.readouterr().err.splitlines() if line.startswith("campaign:")]
+    assert [line.split(" episodes")[0] for line in lines] == [f"campaign: {k}/3" for k in (1, 2, 3)]
+    failures = sum(r["failed"] for r in result.records)
+    assert lines[-1].endswith(f"failures {failures}, collisions 0")

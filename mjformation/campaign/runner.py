@@ -102,6 +102,7 @@ def run_campaign(
     done = _prepare(out, seed, episodes, ranges, resume)
     todo = [(seed, i, ranges) for i in range(episodes) if i not in done]
     bar = _bar(episodes, episodes - len(todo), progress)
+    lines = _StatusLines(episodes, episodes - len(todo)) if _lines_wanted(progress) else None
     old = [r for i, r in done.items() if i < episodes]
     failures = sum(1 for r in old if r["failed"])
     collisions = sum(1 for r in old if r["collisions"] > 0)
@@ -114,6 +115,8 @@ def run_campaign(
             collisions += record["collisions"] > 0
             bar.set_postfix(failures=failures, collisions=collisions, refresh=False)
             bar.update(1)
+            if lines is not None:
+                lines.update(failures, collisions)
             if on_record is not None:
                 on_record(record)
     finally:
@@ -147,6 +150,39 @@ def _bar(total: int, initial: int, progress: bool | None) -> tqdm:
         bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} [{elapsed}<{remaining}, "
         "{rate_noinv_fmt}{postfix}]",  # episodes/s even below one per second
     )
+
+
+STATUS_INTERVAL_S = 60.0
+"""Seconds between two status lines when stderr is not a terminal (a log, CI, nohup)."""
+
+
+def _lines_wanted(progress: bool | None) -> bool:
+    """Status lines instead of the bar: progress left to the terminal test, and no terminal."""
+    return progress is None and not sys.stderr.isatty()
+
+
+class _StatusLines:
+    """One plain line on stderr at most every :data:`STATUS_INTERVAL_S` and at the end: the
+    bar's figures (episodes, rate, ETA, failures, collisions) for a log that keeps no ``\r``."""
+
+    def __init__(self, total: int, done: int) -> None:
+        self.total, self.done, self.first = total, done, done
+        self.start = self.last = time.monotonic()
+
+    def update(self, failures: int, collisions: int) -> None:
+        self.done += 1
+        now = time.monotonic()
+        if now - self.last < STATUS_INTERVAL_S and self.done < self.total:
+            return
+        self.last = now
+        rate = (self.done - self.first) / max(now - self.start, 1e-9) * 60.0
+        eta = (self.total - self.done) / rate if rate > 0 else float("inf")
+        print(
+            f"campaign: {self.done}/{self.total} episodes, {rate:.1f} per min, "
+            f"ETA {eta:.0f} min, failures {failures}, collisions {collisions}",
+            file=sys.stderr,
+            flush=True,
+        )
 
 
 def _check_options(episodes: int, seed: int, workers: int, backend: str, address: str | None):
