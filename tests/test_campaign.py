@@ -32,6 +32,7 @@ from mjformation.campaign.records import exit_status, identity, make_record, rea
 from mjformation.campaign.runner import failure_path
 from mjformation.campaign.stats import clopper_pearson_interval, clopper_pearson_upper
 from mjformation.campaign.toml_text import dumps
+from mjformation.mpc import CommitOutcome
 from mjformation.mpc.config import rest_separation
 
 EPISODES = 20
@@ -392,3 +393,16 @@ def test_a_campaign_logged_to_a_file_prints_status_lines(
     assert [line.split(" episodes")[0] for line in lines] == [f"campaign: {k}/3" for k in (1, 2, 3)]
     failures = sum(r["failed"] for r in result.records)
     assert lines[-1].endswith(f"failures {failures}, collisions 0")
+
+
+def test_records_count_commit_slots_and_stale_ones(reference: Any) -> None:
+    """Every ``max(1, delay)``-th period is one vehicle's commit slot (the round-robin
+    schedule), so an episode of K periods has ceil(K / L) slots; the stale ones are among
+    them, and the outcome names are the controller's."""
+    assert (CommitOutcome.NOT_SLOT.value, CommitOutcome.STALE.value) == ("not-slot", "stale")
+    for r in reference.records:
+        periods = round(r["duration_s"] / 0.02)
+        latency = max(1, r["delay_periods"])
+        assert r["commit_slots"] == math.ceil(periods / latency), r
+        assert 0 <= r["commit_stale"] <= r["commit_slots"]
+    assert any(r["commit_stale"] > 0 for r in reference.records)

@@ -112,6 +112,7 @@ def make_record(
         "recovery_periods": summary.get("recovery_periods"),
         "left_arena": _count(summary.get("left_arena")),
         "nodes_max": planning.get("nodes_max"),
+        **_commits(planning.get("commit_counts")),
         "tracking_rms_error_m": _num(summary.get("tracking_rms_error_m")),
         "messages_lost": summary.get("messages_lost", (summary.get("messages") or {}).get("lost")),
         "deadline_misses": summary.get("deadline_misses"),
@@ -124,6 +125,16 @@ def make_record(
     rec["failure_reasons"] = ";".join(reasons)
     rec["failed"] = bool(reasons)
     return rec
+
+
+def _commits(counts: dict[str, int] | None) -> dict[str, int | None]:
+    """Commit slots over all vehicles and how many were stale (no fresh view of every
+    neighbour): the starvation that leaves vehicles short under loss. Keys are
+    ``mjformation.mpc.CommitOutcome`` values ("not-slot" is every other period)."""
+    if not counts:
+        return {"commit_slots": None, "commit_stale": None}
+    slots = sum(n for outcome, n in counts.items() if outcome != "not-slot")
+    return {"commit_slots": slots, "commit_stale": counts.get("stale", 0)}
 
 
 UNSAFE_REASONS = frozenset({"collision", "floor", "rule", "tilt", "left_arena"})
