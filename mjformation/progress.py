@@ -78,7 +78,7 @@ def period_progress(
     sampled_t, sampled_e = time[idx], error[idx]
     if np.isfinite(t_final) and (sampled_t.size == 0 or t_final > sampled_t[-1]):
         sampled_t = np.append(sampled_t, t_final)
-        sampled_e = np.vstack([sampled_e.reshape(-1, np.size(e_final)), e_final])
+        sampled_e = np.vstack([sampled_e, e_final])
     return tuple(vehicle_progress(sampled_t, sampled_e[:, i]) for i in range(sampled_e.shape[1]))
 
 
