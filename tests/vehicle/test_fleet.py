@@ -78,3 +78,16 @@ def test_bad_mixers_and_non_finite_commands_are_rejected() -> None:
     loop = InnerLoop(world)
     with pytest.raises(ValueError, match="not finite"):
         loop.apply(np.array([np.nan]), np.eye(3)[None])
+
+
+def test_fleet_rotations_equal_the_worlds_to_the_last_bit() -> None:
+    """``InnerLoop.rotations`` and ``World.rotation`` normalize the quaternion the same way
+    (squares summed in order w, x, y, z, not BLAS's CPU-dependent dot): the same bits."""
+    world = build_world([(1.5 * i, 0.0, 1.0) for i in range(N)])
+    loop = InnerLoop(world)
+    rng = np.random.default_rng(11)
+    for trial in range(200):
+        _random_state(world, rng, wild=trial % 2 == 1)
+        rotations = loop.rotations()
+        for i in range(N):
+            np.testing.assert_array_equal(rotations[i], world.rotation(i))
