@@ -72,3 +72,63 @@ def test_dual_support_keeps_what_enters_the_dual_function(seed: int) -> None:
     box = rng.random(m) < 0.2
     keep = (y != 0) & ~box & ~((y > 0) & np.isinf(u)) & ~((y < 0) & np.isinf(l))
     np.testing.assert_array_equal(kernels.dual_support(y, l, u, box), np.flatnonzero(keep))
+
+
+@pytest.mark.parametrize("seed", RNG_SEEDS)
+def test_chosen_bounds_intersect_the_decided_faces(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    groups, faces, classes = int(rng.integers(1, 8)), int(rng.integers(2, 6)), 10
+    n_faces = groups * faces
+    table = rng.permutation(n_faces).reshape(groups, faces)
+    face_class = rng.integers(0, classes, n_faces)
+    face_l = np.where(rng.random(n_faces) < 0.3, -np.inf, rng.normal(size=n_faces))
+    face_u = np.where(rng.random(n_faces) < 0.3, np.inf, rng.normal(size=n_faces))
+    l0 = np.where(rng.random(classes) < 0.3, -np.inf, rng.normal(size=classes) - 1.0)
+    u0 = np.where(rng.random(classes) < 0.3, np.inf, rng.normal(size=classes) + 1.0)
+    touching0 = np.flatnonzero(rng.random(classes) < 0.2)
+    l0[touching0] = u0[touching0] = rng.normal(size=touching0.size)
+    u0[touching0] -= 1e-14 * np.maximum(1.0, np.abs(u0[touching0]))  # crossed by round-off
+    decisions = np.where(rng.random(groups) < 0.6, rng.integers(0, faces, groups), -1)
+    chosen = [int(table[g, d]) for g, d in enumerate(decisions) if d >= 0]
+    if chosen:  # a chosen face ending a round-off below its class's lower bound: touching
+        f, c = chosen[0], face_class[chosen[0]]
+        l0[c] = 0.0 if np.isinf(l0[c]) else l0[c]
+        face_l[f], face_u[f] = -np.inf, l0[c] - 1e-14 * max(1.0, abs(l0[c]))
+    want_l, want_u = l0.copy(), u0.copy()
+    for f in chosen:
+        c = face_class[f]
+        want_l[c] = max(want_l[c], face_l[f])
+        want_u[c] = min(want_u[c], face_u[f])
+    crossed = set(face_class[chosen].tolist()) | set(touching0.tolist())
+    for c in crossed:
+        slack = kernels.TOUCH_TOL * max(1.0, abs(want_u[c]))
+        if want_u[c] < want_l[c] <= want_u[c] + slack:
+            want_u[c] = want_l[c]
+    got_l, got_u = kernels.chosen_bounds(
+        decisions, table, face_class, face_l, face_u, l0, u0, touching0
+    )
+    np.testing.assert_array_equal(got_l, want_l)
+    np.testing.assert_array_equal(got_u, want_u)
+
+
+@pytest.mark.parametrize("seed", RNG_SEEDS)
+def test_daqp_bounds_clip_and_flag_the_working_set(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    m, big = int(rng.integers(1, 30)), 1e30
+    l = np.where(rng.random(m) < 0.3, -np.inf, rng.normal(size=m))
+    u = np.where(rng.random(m) < 0.3, np.inf, np.abs(rng.normal(size=m)) + np.maximum(l, 0))
+    equal = rng.random(m) < 0.2
+    l[equal] = u[equal] = rng.normal(size=int(equal.sum()))
+    y0 = np.where(rng.random(m) < 0.3, 0.0, rng.normal(size=m))
+    active, lower, equality = 1, 2, 5
+    for warm in (False, True):
+        lo, hi, sense = kernels.daqp_bounds(l, u, y0, warm, big, active, lower, equality)
+        np.testing.assert_array_equal(lo, np.maximum(l, -big))
+        np.testing.assert_array_equal(hi, np.minimum(u, big))
+        want = np.zeros(m, dtype=np.int32)
+        if warm:
+            want[(y0 > 0) & (hi < big)] = active
+            want[(y0 < 0) & (lo > -big)] = active | lower
+        want[lo == hi] = equality
+        assert sense.dtype == np.int32
+        np.testing.assert_array_equal(sense, want)
