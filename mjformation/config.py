@@ -82,7 +82,7 @@ class Scenario:
         mpc: every vehicle's MPC and branch-and-bound settings (TOML ``[mpc]``, ``[solver]``,
             ``vehicles.protection_radius``; ``Ts`` is ``control_period``, kept only here);
             ``mass`` is the default, the simulation passes the compiled model's to
-            :meth:`mpc_config`.
+            :meth:`mpc_config`; its sensor noise is always ``sensors``'.
         video: video settings.
         sensors: measurement noise fed to the MPC (TOML ``[sensors]``).
         rotor_faults: motors delivering part of their thrust (TOML ``[[rotor_faults]]``).
@@ -113,6 +113,11 @@ class Scenario:
     integrator: str | None = None
 
     def __post_init__(self) -> None:
+        noise = self.sensors.position_noise, self.sensors.velocity_noise
+        if (self.mpc.position_noise, self.mpc.velocity_noise) != noise:
+            # every vehicle's estimator assumes the sensors' noise (MPCConfig.position_noise)
+            sensed = dataclasses.replace(self.mpc, position_noise=noise[0], velocity_noise=noise[1])
+            object.__setattr__(self, "mpc", sensed)
         try:
             checks.check_scenario(self)
         except FieldError as exc:

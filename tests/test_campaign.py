@@ -154,8 +154,8 @@ def test_generator_is_a_function_of_seed_and_index() -> None:
 
 
 def test_switching_a_part_on_keeps_the_other_draws() -> None:
-    off = generate(5, 9, load_ranges())
-    on = generate(5, 9, load_ranges(overrides={"sensors": {"enabled": True}}))
+    off = generate(5, 9, load_ranges(overrides={"sensors": {"enabled": False}}))
+    on = generate(5, 9, load_ranges())
     data_off, data_on = tomllib.loads(off.text), tomllib.loads(on.text)
     assert "sensors" in data_on and "sensors" not in data_off
     del data_on["sensors"]

@@ -31,6 +31,7 @@ from mjformation.campaign.toml_text import dumps
 from mjformation.config import SCENARIO_DIR, Scenario, builtin_scenarios, load_scenario
 from mjformation.formation import Formation, Hover, Line, OffsetSwitch, Spiral, Waypoints
 from mjformation.mpc.config import rest_clearance, rest_separation
+from mjformation.mpc.estimator import estimation_margin
 from mjformation.obstacles import SWEEP_STEP, Box
 from mjformation.world import LANDING_HEIGHT
 
@@ -232,14 +233,20 @@ def _base(ranges: Ranges) -> dict[str, Any]:
     data, resolved = tomllib.loads(text), json.loads(resolved_json)
     mpc = {k: resolved[k] for k in ("r_min", "r_max", "safety_distance")} | data.get("mpc", {})
     mpc = merge(mpc, ranges.base_overrides.get("mpc", {}))
+    # the full promise with the estimation margin of the noisiest sensors the ranges allow,
+    # switched on or not: turning them on moves no other draw
+    noise = ranges.sensors
+    period = resolved["control_period"]
+    margin = estimation_margin(period, noise.position_noise[1], noise.velocity_noise[1])
+    promise = mpc.get("tube_radius", resolved["tube_radius"]) + margin
     rest = rest_separation(
         mpc["safety_distance"],
-        mpc.get("tube_radius", resolved["tube_radius"]),
+        promise,
         mpc.get("max_speed", resolved["max_speed"]),
         resolved["control_period"],
     )
     clearance = rest_clearance(
-        mpc.get("tube_radius", resolved["tube_radius"]),
+        promise,
         mpc.get("max_speed", resolved["max_speed"]),
         resolved["control_period"],
         mpc.get("constraint_stride", resolved["constraint_stride"]),

@@ -220,7 +220,7 @@ class ProblemAssembler:
                 uppers.extend(sweep_hi)
                 groups.extend([b] * len(sweep_lo))
         n_boxes = len(lowers)
-        half = np.max(self._neighbour_half(state), axis=0) + c.tube_radius  # the end step's box
+        half = np.max(self._neighbour_half(state), axis=0) + c.promise_radius  # end step's box
         flown = []  # (N, 3) each neighbour's promised positions at steps 1..N
         for plan in neighbours:
             if plan.sender != self.index:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -10,6 +11,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from mjformation.errors import FieldError
 from mjformation.mpc.constraints import corner_margin
+from mjformation.mpc.estimator import estimation_margin
 from mjformation.obstacles import SWEEP_STEP
 
 Vec3 = tuple[float, float, float]
@@ -166,6 +168,12 @@ class MPCConfig:
             incumbent (or the committed plan) is flown.
         node_solver: the branch-and-bound's node QP solver ("auto", "daqp" or "osqp").
         gap_tol: relative optimality gap at which the solver stops.
+        position_noise: standard deviation (m, per axis) of the position the vehicle measures;
+            set from the scenario's ``[sensors]``, not from ``[mpc]``. With either noise > 0
+            the vehicle plans from a Kalman filter's estimate
+            (:mod:`mjformation.mpc.estimator`) and its promise grows by the estimate's error
+            bound (:attr:`estimation_margin`); both 0 (default) = the paper's exact state.
+        velocity_noise: standard deviation (m/s, per axis) of the measured velocity; likewise.
     """
 
     Ts: float = 0.02
@@ -204,6 +212,8 @@ class MPCConfig:
     deterministic: bool = True
     node_solver: str = "auto"
     gap_tol: float = 1e-6
+    position_noise: float = 0.0
+    velocity_noise: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("r_min", "r_max", "safety_distance"):
@@ -291,6 +301,8 @@ class MPCConfig:
             ("tube_start", "m"),
             ("disturbance_filter_s", "s"),
             ("obstacle_tightening", "m"),
+            ("position_noise", "m"),
+            ("velocity_noise", "m/s"),
         ):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
@@ -342,11 +354,28 @@ class MPCConfig:
         """Prediction step of the late move, or None."""
         return None if self.brake_periods is None else self.N - self.brake_periods
 
-    def promise(self, age: NDArray[np.int64]) -> NDArray[np.float64]:
-        """Per-axis tube radius (m) round a committed plan at ``age`` periods after its
-        commit (array in, array out)."""
+    def tube(self, age: NDArray[np.int64]) -> NDArray[np.float64]:
+        """Per-axis tube radius (m) round a committed plan within which the vehicle keeps its
+        *estimated* position, ``age`` periods after the commit (array in, array out)."""
         grow = np.minimum(1.0, np.maximum(age, 0) / self.tube_ramp_steps)
         return self.tube_start + (self.tube_radius - self.tube_start) * grow
+
+    def promise(self, age: NDArray[np.int64]) -> NDArray[np.float64]:
+        """Per-axis distance (m) from a committed plan within which the vehicle's *true*
+        position stays, ``age`` periods after the commit: the tube plus the estimation margin
+        (array in, array out). Every obstacle and neighbour margin is sized with it."""
+        return self.tube(age) + self.estimation_margin
+
+    @functools.cached_property
+    def estimation_margin(self) -> float:
+        """Bound (m, per axis) on the estimated position's error with the configured sensor
+        noise (:func:`mjformation.mpc.estimator.estimation_margin`); 0 with exact sensors."""
+        return estimation_margin(self.Ts, self.position_noise, self.velocity_noise)
+
+    @property
+    def promise_radius(self) -> float:
+        """The full promise (m): ``tube_radius`` plus the estimation margin."""
+        return self.tube_radius + self.estimation_margin
 
     def tightening(self, steps: NDArray[np.int64]) -> NDArray[np.float64]:
         """Obstacle tightening (m) at prediction ``steps`` (array in, array out): 0 at step 1,

@@ -35,6 +35,7 @@ from mjformation.mpc.assembly import NO_FACES, FaceMemory, PeriodState, ProblemA
 from mjformation.mpc.commitment import CommitSchedule, CommittedPlan
 from mjformation.mpc.config import MPCConfig
 from mjformation.mpc.constraints import ThrustPolytope, reachable_box, velocity_reach
+from mjformation.mpc.estimator import KalmanEstimator
 from mjformation.mpc.messages import NeighbourPlan
 from mjformation.mpc.model import PredictionModel, interleave
 from mjformation.mpc.problem import MPCProblem, meets
@@ -110,6 +111,10 @@ class MPCController:
         self.solver = BranchAndBound(
             gap_tol=c.gap_tol, node_limit=c.node_limit, node_solver=c.node_solver
         )
+        self.estimator: KalmanEstimator | None = None
+        if c.position_noise > 0.0 or c.velocity_noise > 0.0:
+            self.estimator = KalmanEstimator(c.Ts, c.position_noise, c.velocity_noise)
+        self._filter = np.zeros((3, 3))
         self._ready = False
         self._prev_position = np.zeros(3)
         self._prev_velocity = np.zeros(3)
@@ -124,9 +129,12 @@ class MPCController:
     def reset(self, position: ArrayLike, velocity: ArrayLike, period: int = 0) -> None:
         """Start at control period ``period`` from ``position`` (m) and ``velocity`` (m/s),
         world frame, with ``u(k-1) = 0`` (hover thrust), the previous state consistent with it,
-        and the pre-flight committed plan: rest at ``position``."""
+        and the pre-flight committed plan: rest at ``position``. With noisy sensors the
+        filter starts there too (the pre-flight pad is known exactly)."""
         p = _state_vec("position", position)
         v = _state_vec("velocity", velocity)
+        if self.estimator is not None:
+            self._filter = self.estimator.start(p, v)
         self._prev_position = p - v * self.config.Ts
         self._prev_velocity = v
         self._u_prev = np.zeros(3)
@@ -231,7 +239,7 @@ class MPCController:
     def _tube_radius(self, k: int) -> Array:
         """(N,) the promised tube radius round the committed plan at periods ``k+1 .. k+N``."""
         age = k - self._committed.period + np.arange(1, self.config.N + 1)
-        return self.config.promise(age)
+        return self.config.tube(age)
 
     def _finish(
         self,
@@ -301,11 +309,22 @@ class MPCController:
         c = self.config
         p = _state_vec("position", position)
         v = _state_vec("velocity", velocity)
-        disturbance = self._disturbance_estimate(v, realized)
+        applied = self._applied(realized)
+        p_prev = self._prev_position
+        if self.estimator is None:
+            disturbance = self._disturbance_estimate(v, applied)
+        else:
+            self._filter = self.estimator.update(self._filter, applied, p, v)
+            p, v, disturbance = self._filter
+            disturbance = self._bounded(disturbance)
+            # The last position step as the motion that the estimated velocity and
+            # acceleration imply, not the difference of two estimates: a filter's correction
+            # is no motion, and the incremental model would carry it on as a speed.
+            p_prev = p - (v * c.Ts - 0.5 * (self._u_prev + disturbance) * c.Ts**2)
         # The previous velocity as the model sees it: its change over one period is u(k-1)
         # plus the disturbance estimate (the paper's model takes the measured change whole).
         v_prev = v - (self._u_prev + disturbance) * c.Ts
-        xi = np.concatenate([interleave(p, v) - interleave(self._prev_position, v_prev), p])
+        xi = np.concatenate([interleave(p, v) - interleave(p_prev, v_prev), p])
         free = self.model.free_response(xi)
         reach_lo, reach_hi = reachable_box(self.model, self.thrust, free, self._u_prev)
         r_min = np.minimum(np.asarray(c.r_min), p)
@@ -386,22 +405,31 @@ class MPCController:
         dU[:3] = step
         return dU
 
-    def _disturbance_estimate(self, velocity: Array, realized: ArrayLike | None) -> Array:
-        """Disturbance acceleration (3,) (m/s^2, world) the incremental model is given this
-        period: the inferred ``(v(k) - v(k-1)) / Ts - u(k-1)`` (with ``disturbance_from_thrust``
-        and a ``realized`` thrust f (N), ``u(k-1)`` replaced by ``f / m - g e3``), low-passed
-        with time constant ``disturbance_filter_s`` and bounded by ``disturbance_max``."""
+    def _applied(self, realized: ArrayLike | None) -> Array:
+        """Acceleration (3,) (m/s^2, world, gravity removed) applied over the last period as
+        the model sees it: ``u(k-1)``, or with ``disturbance_from_thrust`` and a ``realized``
+        thrust f (N), ``f / m - g e3``."""
         c = self.config
-        applied = self._u_prev
         if c.disturbance_from_thrust and realized is not None:
             f = _state_vec("realized_thrust", realized)
-            applied = f / c.mass - np.array([0.0, 0.0, c.g])
+            return f / c.mass - np.array([0.0, 0.0, c.g])
+        return self._u_prev
+
+    def _disturbance_estimate(self, velocity: Array, applied: Array) -> Array:
+        """Disturbance acceleration (3,) (m/s^2, world) the incremental model is given this
+        period with exact sensors: the inferred ``(v(k) - v(k-1)) / Ts - applied``, low-passed
+        with time constant ``disturbance_filter_s`` and bounded by ``disturbance_max``."""
+        c = self.config
         inferred = (velocity - self._prev_velocity) / c.Ts - applied
         gain = c.Ts / (c.disturbance_filter_s + c.Ts)
-        estimate = self._disturbance + gain * (inferred - self._disturbance)
-        if c.disturbance_max is not None:
-            estimate = np.minimum(np.maximum(estimate, -c.disturbance_max), c.disturbance_max)
-        return estimate
+        return self._bounded(self._disturbance + gain * (inferred - self._disturbance))
+
+    def _bounded(self, disturbance: Array) -> Array:
+        """``disturbance`` (3,) clipped to ``disturbance_max`` per axis, when set."""
+        bound = self.config.disturbance_max
+        if bound is None:
+            return disturbance
+        return np.minimum(np.maximum(disturbance, -bound), bound)
 
 
 def _failed(status: Status) -> CommitOutcome:

@@ -220,7 +220,7 @@ def check_formation(s: Scenario) -> None:
         raise FieldError(path, str(exc), exc.allowed) from exc
     d = np.array(s.mpc.safety_distance)
     m = s.mpc
-    at_rest = rest_gaps(d, m.tube_radius, m.max_speed, m.Ts)
+    at_rest = rest_gaps(d, m.promise_radius, m.max_speed, m.Ts)
     for k, offsets in enumerate(formation.offset_sets()):
         base = "vehicles.offsets" if k == 0 else f"vehicles.offset_switch[{k - 1}].offsets"
         rho = np.array(offsets)
@@ -238,7 +238,7 @@ def check_formation(s: Scenario) -> None:
                         ScenarioWarning(
                             f"{base}[{i}]: offsets of vehicles {j} and {i} are {_vec(gap)} m "
                             f"apart per axis, under the {_vec(at_rest)} m that two plans at rest "
-                            "are kept apart (D + 2 tube_radius + max_speed Ts, docs/safety.md): "
+                            "are kept apart (D + 2 promise + max_speed Ts, docs/safety.md): "
                             "both cannot hold their targets; space them that far on one axis"
                         ),
                         stacklevel=2,
@@ -265,7 +265,7 @@ def check_rest_points(s: Scenario) -> None:
     plan can rest there, so the vehicle never commits (a start) or never holds it."""
     m = s.mpc
     extra = rest_clearance(
-        m.tube_radius, m.max_speed, m.Ts, m.constraint_stride, m.obstacle_tightening
+        m.promise_radius, m.max_speed, m.Ts, m.constraint_stride, m.obstacle_tightening
     )
     clearance = m.protection_radius + extra
     formation = s.formation()
@@ -288,7 +288,7 @@ def check_rest_points(s: Scenario) -> None:
                         f"{max(0.0, float(gaps[i])):.3f} m from static obstacle {box.name!r} "
                         f"(largest per-axis gap), inside the {clearance:.3f} m a resting plan "
                         f"keeps from it (protection_radius {m.protection_radius:g} m + "
-                        f"{extra:.3f} m: tube_radius, max_speed x constraint_stride x Ts / 2 "
+                        f"{extra:.3f} m: promise, max_speed x constraint_stride x Ts / 2 "
                         "and obstacle_tightening, mpc.config.rest_clearance): no committed plan "
                         f"can rest there; move it or the box {clearance:.3f} m apart on one axis"
                     ),

@@ -36,8 +36,8 @@ _MPC_PATHS = {"Ts": "control_period", "protection_radius": "vehicles.protection_
     k: f"solver.{k}" for k in _SOLVER_KEYS
 }
 """TOML path of the ``MPCConfig`` fields that do not live in ``[mpc]``."""
-_NOT_IN_FILES = ("mass", "g")
-"""``MPCConfig`` fields read from the compiled model, not from a scenario file."""
+_NOT_IN_FILES = ("mass", "g", "position_noise", "velocity_noise")
+"""``MPCConfig`` fields not read from ``[mpc]``: from the compiled model, or ``[sensors]``."""
 _MPC_HINTS = typing.get_type_hints(MPCConfig)
 _BY_TYPE: dict[Any, Callable[[Table, str, Any], Any]] = {
     float: Table.number,
