@@ -303,7 +303,8 @@ class MPCController:
         self, t: float, position: ArrayLike, velocity: ArrayLike, realized: ArrayLike | None
     ) -> PeriodState:
         """The period's state: measurement, incremental state, free response, reachable box
-        and the arena (a vehicle outside it may not move further out)."""
+        and the arena (a vehicle outside it, or nearer its edge than the estimation margin,
+        may not move further out than it is less that margin)."""
         if not self._ready:
             raise RuntimeError("MPCController.step: call reset(position, velocity) first")
         c = self.config
@@ -327,8 +328,11 @@ class MPCController:
         xi = np.concatenate([interleave(p, v) - interleave(p_prev, v_prev), p])
         free = self.model.free_response(xi)
         reach_lo, reach_hi = reachable_box(self.model, self.thrust, free, self._u_prev)
-        r_min = np.minimum(np.asarray(c.r_min), p)
-        r_max = np.maximum(np.asarray(c.r_max), p)
+        # outward by the estimate's error bound: a vehicle at a noisy edge (on the floor) whose
+        # estimate says it moves out cannot be asked to stop within one slew-bounded period
+        e = c.estimation_margin
+        r_min = np.minimum(np.asarray(c.r_min), p - e)
+        r_max = np.maximum(np.asarray(c.r_max), p + e)
         k = round(t / c.Ts)
         free_velocity = self.model.free_velocity(xi, v)
         v_lo, v_hi = velocity_reach(self.model, self.thrust, free_velocity, self._u_prev)

@@ -21,7 +21,7 @@ The error bound: the filter's steady-state position error is Gaussian with stand
 :attr:`KalmanEstimator.position_sigma`; :attr:`KalmanEstimator.position_bound` is
 :data:`BOUND_SIGMAS` of those, the distance the MPC adds to its promise (see
 :func:`estimation_margin`), so the rules hold for the true position whenever the estimate is
-within it (per axis, a 4-sigma excess has probability 6e-5).
+within it (per axis, a 5-sigma excess has probability 6e-7).
 """
 
 from __future__ import annotations
@@ -39,7 +39,7 @@ DISTURBANCE_JERK_PSD = 4.0
 whose change over 0.1 s has 2 m/s^2 standard deviation (a 2 N gust on a 1 kg vehicle rising in
 0.1 s, or the attitude loop's lag after an abrupt thrust change)."""
 
-BOUND_SIGMAS = 4.0
+BOUND_SIGMAS = 5.0
 """Standard deviations of the steady-state position error the MPC adds to its promise."""
 
 NOISE_FLOOR = 1e-6
