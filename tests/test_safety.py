@@ -7,8 +7,9 @@ internal box sizes):
   separation ``D + P_i + P_j + m_n`` on some axis at every common period, and every committed
   plan keeps ``l + P + m_o`` outside every static box (P: the promised tube at that age, m: the
   corner-cutting margins);
-* the tube premise: the measured CoM within the promise of its committed plan, plus
-  :data:`MODEL_TOL`;
+* the tube premise: the CoM the MPC planned from within the tube of its committed plan, plus
+  :data:`MODEL_TOL`, and that estimate within the estimation margin of the true CoM (exact
+  with exact sensors), so the true CoM is within the promise;
 * the rules on the simulated CoM at every physics step (obstacle: outside the box inflated
   by ``l``; separation: ``D`` on some axis), minus :data:`MODEL_TOL`;
 * 0 contacts, realized tilt <= limit + 2 deg, realized thrust within the limits, every vehicle
@@ -25,6 +26,7 @@ import pytest
 
 from mjformation.config import Scenario, load_scenario
 from mjformation.mpc import CommitOutcome, CommittedPlan, MPCConfig
+from mjformation.scenario.settings import RotorFault, SensorSettings
 from mjformation.sim import Simulation
 from mjformation.summary import RunSummary
 
@@ -87,7 +89,11 @@ def fly_checked(scenario: Scenario) -> RunSummary:
     config = sim.configs[0]
     pairs = [(i, j) for i, j in itertools.combinations(range(sim.n), 2)]
     for k in range(scenario.control_steps):
+        truth = [sim.world.position(i) for i in range(sim.n)]  # what the sensors measure
         report = sim.step()
+        for i, controller in enumerate(sim.controllers):  # the estimate within its bound
+            error = float(np.max(np.abs(controller.estimate[0] - truth[i])))
+            assert error <= config.estimation_margin, (k, i, error, config.estimation_margin)
         plans = [s.committed for s in report.mpc if s is not None]
         for i, j in pairs:
             margin = invariant_margin(config, plans[i], plans[j], k)
@@ -139,6 +145,18 @@ SLOW = [
 )
 def test_builtin_scenario_is_safe_and_live(name: str) -> None:
     scenario = load_scenario(name)
+    summary = fly_checked(scenario)
+    assert_safe_and_live(summary, scenario.mpc)
+
+
+def test_noisy_sensors_and_a_weak_rotor_keep_it_safe_and_live() -> None:
+    """The campaign's noisiest sensors and weakest rotor on four-swap (the raw measurements
+    once made every vehicle brake, fall to the floor and reach nothing)."""
+    scenario = load_scenario("four-swap").replace(
+        sensors=SensorSettings(position_noise=0.02, velocity_noise=0.05),
+        rotor_faults=(RotorFault(vehicle=0, rotor=1, thrust_scale=0.7),),
+    )
+    assert scenario.mpc.estimation_margin > 0.0
     summary = fly_checked(scenario)
     assert_safe_and_live(summary, scenario.mpc)
 

@@ -115,6 +115,7 @@ class MPCController:
         if c.position_noise > 0.0 or c.velocity_noise > 0.0:
             self.estimator = KalmanEstimator(c.Ts, c.position_noise, c.velocity_noise)
         self._filter = np.zeros((3, 3))
+        self._last_estimate = np.zeros((3, 3))
         self._ready = False
         self._prev_position = np.zeros(3)
         self._prev_velocity = np.zeros(3)
@@ -142,7 +143,15 @@ class MPCController:
         self._plan = None
         self._faces = NO_FACES
         self._committed = CommittedPlan.rest(period, p)
+        self._last_estimate = np.vstack([p, v, np.zeros(3)])
         self._ready = True
+
+    @property
+    def estimate(self) -> Array:
+        """(3, 3) rows: the position (m), velocity (m/s) and disturbance acceleration (m/s^2),
+        world, that the last period planned from (the measurement itself with exact sensors,
+        else the Kalman filter's estimate); after :meth:`reset`, the reset state."""
+        return self._last_estimate
 
     @property
     def committed(self) -> CommittedPlan:
@@ -266,6 +275,7 @@ class MPCController:
         self._plan = None if source is PlanSource.BRAKE else dU
         du = u - self._u_prev
         self._disturbance = state.disturbance
+        self._last_estimate = np.vstack([state.p, state.v, state.disturbance])
         self._u_prev = u
         self._prev_position, self._prev_velocity = state.p.copy(), state.v.copy()
         stats = SolveStats(
