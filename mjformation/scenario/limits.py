@@ -82,8 +82,8 @@ POSITION_NOISE_REASON = (
 )
 MAX_VELOCITY_NOISE = 0.5
 VELOCITY_NOISE_REASON = (
-    "m/s; the MPC infers its disturbance from velocity differences over one period, which "
-    "amplify the noise by sqrt(2) / Ts (70x at 20 ms): 0.5 m/s already reads as 3.5 g"
+    "m/s; with 0.1 m and 0.5 m/s the Kalman filter's 5-sigma position error is 0.15 m at "
+    "20 ms, which every margin adds on top of the protection radius"
 )
 MIN_THRUST_SCALE = 0.5
 THRUST_SCALE_REASON = (
