@@ -589,7 +589,8 @@ def test_sensors_faults_and_solver_settings(tmp_path: Path) -> None:
     ("extra", "field", "allowed"),
     [
         ("[sensors]\nposition_noise = 0.2", "sensors.position_noise", r"\[0, 0.1\]"),
-        ("[sensors]\nvelocity_noise = -0.1", "sensors.velocity_noise", r"\[0, 0.5\]"),
+        ("[sensors]\nvelocity_noise = -0.1", "sensors.velocity_noise", r"\[0, 0.1\]"),
+        ("[sensors]\nvelocity_noise = 0.5", "sensors.velocity_noise", r"tube QP can follow"),
         (
             "[[rotor_faults]]\nvehicle = 3\nrotor = 0\nthrust_scale = 0.9",
             r"rotor_faults\[0\].vehicle",

@@ -80,10 +80,11 @@ MAX_POSITION_NOISE = 0.1
 POSITION_NOISE_REASON = (
     "m; 0.1 m is twice the 0.05 m margin between the protection radius and the vehicle's size"
 )
-MAX_VELOCITY_NOISE = 0.5
+MAX_VELOCITY_NOISE = 0.1
 VELOCITY_NOISE_REASON = (
-    "m/s; with 0.1 m and 0.5 m/s the Kalman filter's 5-sigma position error is 0.15 m at "
-    "20 ms, which every margin adds on top of the protection radius"
+    "m/s; at 0.5 m/s the Kalman filter's velocity estimate jumps by 0.06-0.07 m/s (std) "
+    "every period, more than the slew-bounded tube QP can follow: paper braked in 137 of "
+    "1500 vehicle-periods, with 0.1 m of position noise too vehicles struck the floor"
 )
 MIN_THRUST_SCALE = 0.5
 THRUST_SCALE_REASON = (

@@ -54,7 +54,7 @@ def _fly_model(estimator: KalmanEstimator, seed: int) -> tuple[np.ndarray, np.nd
     return np.array(true_pv)[100:], np.array(est_pv)[100:]  # past the start transient
 
 
-@pytest.mark.parametrize(("position_noise", "velocity_noise"), [(0.02, 0.05), (0.1, 0.5)])
+@pytest.mark.parametrize(("position_noise", "velocity_noise"), [(0.02, 0.05), (0.1, 0.1)])
 def test_filter_error_matches_its_covariance(position_noise: float, velocity_noise: float) -> None:
     est = KalmanEstimator(TS, position_noise, velocity_noise)
     truth, estimate = _fly_model(est, seed=3)
