@@ -366,6 +366,32 @@ def test_cli_report_only_and_bad_options(
     assert "vehicles.count: got [3, 2]" in capsys.readouterr().err
 
 
+def test_cli_bad_output_folders_are_usage_errors(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A file as --out, a folder without a campaign for --report-only, a corrupt manifest or
+    journal: exit 2 with one error line naming the file and the fix (was a traceback, 1)."""
+    a_file = tmp_path / "file"
+    a_file.write_text("x", encoding="utf-8")
+    assert cli.main(["campaign", "--episodes", "1", "--out", str(a_file)]) == 2
+    err = capsys.readouterr().err
+    assert f"error: --out {a_file}: cannot create the output folder" in err
+    assert "Traceback" not in err
+    empty = tmp_path / "empty"
+    assert cli.main(["campaign", "--out", str(empty), "--report-only"]) == 2
+    assert "campaign.json: cannot read the campaign manifest" in capsys.readouterr().err
+    for name, text in (("notjson", "{bad"), ("nokeys", "{}")):
+        folder = tmp_path / name
+        folder.mkdir()
+        (folder / "campaign.json").write_text(text, encoding="utf-8")
+        assert cli.main(["campaign", "--episodes", "1", "--out", str(folder), "--resume"]) == 2
+        assert f"error: {folder / 'campaign.json'}: " in capsys.readouterr().err
+    journal = tmp_path / "records.jsonl"
+    journal.write_text('{"episode": 0}\ngarbage\n', encoding="utf-8")
+    with pytest.raises(ValueError, match=r"records.jsonl: line 2 is not an episode record"):
+        read_journal(journal)
+
+
 @pytest.mark.parametrize(
     ("reasons", "status"),
     [

@@ -50,11 +50,12 @@ def add_parser(sub: Any) -> None:
 def run(args: argparse.Namespace) -> int:
     """Run the subcommand; returns the exit status (2 with one ``error:`` line on bad input)."""
     from mjformation.campaign.ranges import RangesError
+    from mjformation.campaign.records import CampaignFileError
     from mjformation.campaign.runner import CampaignError
 
     try:
         return _run(args)
-    except (CampaignError, RangesError) as err:
+    except (CampaignError, CampaignFileError, RangesError) as err:
         print(f"error: {err}", file=sys.stderr)
         return EXIT_USAGE
 

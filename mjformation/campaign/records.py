@@ -235,10 +235,52 @@ def _joined(value: Any) -> str | None:
 # --------------------------------------------------------------------------- journal
 
 
+class CampaignFileError(ValueError):
+    """A campaign folder's file that cannot be read back (the message names it and the fix)."""
+
+
+def read_manifest(out: Path) -> dict[str, Any]:
+    """``out/campaign.json`` with its ``seed``, ``ranges_digest`` and ``ranges``.
+
+    Raises:
+        CampaignFileError: missing, unreadable, not JSON or without those keys.
+    """
+    path = out / "campaign.json"
+    try:
+        manifest = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError) as err:
+        raise CampaignFileError(
+            f"{path}: cannot read the campaign manifest ({err}): give --out a folder a "
+            "campaign wrote, or choose a new one"
+        ) from err
+    missing = [
+        k
+        for k in ("seed", "ranges_digest", "ranges")
+        if not isinstance(manifest, dict) or k not in manifest
+    ]
+    if missing:
+        raise CampaignFileError(
+            f"{path}: not a campaign manifest (no {', '.join(missing)}): give --out a folder "
+            "a campaign wrote, or choose a new one"
+        )
+    return manifest
+
+
 def read_journal(path: Path) -> dict[int, dict[str, Any]]:
-    """Records by episode index; a cut last line (crash mid-write) is removed from the file."""
+    """Records by episode index; a cut last line (crash mid-write) is removed from the file.
+
+    Raises:
+        CampaignFileError: unreadable, or a complete line that is not a record.
+    """
     if not path.exists():
         return {}
+    try:
+        return _read_journal(path)
+    except (OSError, UnicodeDecodeError) as err:
+        raise CampaignFileError(f"{path}: cannot read the journal ({err})") from err
+
+
+def _read_journal(path: Path) -> dict[int, dict[str, Any]]:
     data = path.read_bytes()
     complete = data[: data.rfind(b"\n") + 1]
     if len(complete) != len(data):
@@ -246,10 +288,16 @@ def read_journal(path: Path) -> dict[int, dict[str, Any]]:
         with path.open("r+b") as f:
             f.truncate(len(complete))
     records: dict[int, dict[str, Any]] = {}
-    for line in complete.decode("utf-8").splitlines():
+    for number, line in enumerate(complete.decode("utf-8").splitlines(), start=1):
         if line.strip():
-            rec = json.loads(line)
-            records[int(rec["episode"])] = rec
+            try:
+                rec = json.loads(line)
+                records[int(rec["episode"])] = rec
+            except (ValueError, TypeError, KeyError) as err:
+                raise CampaignFileError(
+                    f"{path}: line {number} is not an episode record ({err!r}): remove that "
+                    "line (the episode runs again with --resume) or choose another --out"
+                ) from err
     return records
 
 

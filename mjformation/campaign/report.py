@@ -7,7 +7,6 @@ ten worst episodes, each with the command that renders it to MP4.
 
 from __future__ import annotations
 
-import json
 import os
 from collections.abc import Sequence
 from pathlib import Path
@@ -18,7 +17,7 @@ import numpy as np
 from mjformation.campaign import stats
 from mjformation.campaign.generator import generate
 from mjformation.campaign.ranges import Ranges, load_ranges
-from mjformation.campaign.records import read_journal
+from mjformation.campaign.records import read_journal, read_manifest
 from mjformation.campaign.stats import Record
 
 FIGURES = "figures"
@@ -27,7 +26,7 @@ FIGURES = "figures"
 def report_from_dir(out: str | Path) -> Path:
     """Rewrite the report of the campaign in ``out`` from its journal; returns its path."""
     out = Path(out)
-    manifest = json.loads((out / "campaign.json").read_text(encoding="utf-8"))
+    manifest = read_manifest(out)
     records = [r for _, r in sorted(read_journal(out / "records.jsonl").items())]
     return write_report(out, records, load_ranges(overrides=manifest["ranges"]))
 

@@ -25,7 +25,13 @@ from tqdm import tqdm
 
 from mjformation.campaign.episode import Task, run_task
 from mjformation.campaign.ranges import Ranges, load_ranges
-from mjformation.campaign.records import Journal, read_journal, versions, write_parquet
+from mjformation.campaign.records import (
+    Journal,
+    read_journal,
+    read_manifest,
+    versions,
+    write_parquet,
+)
 
 logger = logging.getLogger(__name__)
 
@@ -205,7 +211,7 @@ def _prepare(
     manifest = out / "campaign.json"
     journal = out / "records.jsonl"
     if manifest.exists():
-        old = json.loads(manifest.read_text(encoding="utf-8"))
+        old = read_manifest(out)
         if not resume:
             raise CampaignError(
                 f"{out} already holds a campaign (seed {old['seed']}): pass --resume to "
@@ -219,7 +225,13 @@ def _prepare(
             )
         done = read_journal(journal)
     else:
-        out.mkdir(parents=True, exist_ok=True)
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+        except OSError as err:
+            raise CampaignError(
+                f"--out {out}: cannot create the output folder ({err.strerror}): give a "
+                "writable directory path"
+            ) from err
         if journal.exists():
             raise CampaignError(f"{journal} exists without campaign.json: choose another --out")
         done = {}
