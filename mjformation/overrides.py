@@ -19,6 +19,9 @@ from numpy.typing import ArrayLike, NDArray
 
 from mjformation.formation import StructureShift
 
+ROTATION_TOLERANCE = 1e-6
+"""Largest entry of ``R'R - I`` an attitude command's ``R_des`` may have."""
+
 
 class OverrideError(ValueError):
     """Bad :class:`Overrides`: wrong shape, non-finite values or not a :data:`Command`."""
@@ -84,13 +87,21 @@ def validated(o: Overrides, n: int) -> Overrides:
         OverrideError: a command that is not a :data:`Command`, a wrong shape or a
             non-finite value (the message names the field).
     """
+    if not isinstance(o, Overrides):
+        raise OverrideError(f"overrides must be an Overrides or None, got {o!r}")
     command = _validated_command(o.command, n)
     forces = None if o.forces is None else _checked(o.forces, (n, 3), "forces")
     return Overrides(command, forces)
 
 
 def _validated_command(command: Command | None, n: int) -> Command | None:
-    if command is None or isinstance(command, FormationShift):
+    if command is None:
+        return command
+    if isinstance(command, FormationShift):
+        if not isinstance(command.shift, StructureShift):
+            raise OverrideError(
+                f"formation_shift.shift must be a StructureShift, got {command.shift!r}"
+            )
         return command
     if isinstance(command, PositionTargets):
         return PositionTargets(_checked(command.targets, (n, 3), "position_targets"))
@@ -105,23 +116,47 @@ def _validated_command(command: Command | None, n: int) -> Command | None:
 def _attitude_commands(
     commands: Sequence[tuple[float, ArrayLike]], n: int
 ) -> list[tuple[float, NDArray[np.float64]]]:
+    if not isinstance(commands, Sequence) or isinstance(commands, str):
+        raise OverrideError(
+            f"attitude_commands must be a sequence of (F, R_des) pairs, got {commands!r}"
+        )
     if len(commands) != n:
         raise OverrideError(
             f"attitude_commands needs one (F, R_des) per vehicle ({n}), got {len(commands)}"
         )
     out = []
-    for i, (force, r_des) in enumerate(commands):
+    for i, pair in enumerate(commands):
+        if not isinstance(pair, Sequence) or isinstance(pair, str) or len(pair) != 2:
+            raise OverrideError(f"attitude_commands[{i}] must be a pair (F, R_des), got {pair!r}")
+        force, r_des = pair
         rot = _checked(r_des, (3, 3), f"attitude_commands[{i}] R_des")
-        if not np.isfinite(force) or force < 0.0:
+        if not np.allclose(rot.T @ rot, np.eye(3), atol=ROTATION_TOLERANCE) or not (
+            np.linalg.det(rot) > 0.0
+        ):
             raise OverrideError(
-                f"attitude_commands[{i}] F must be a finite thrust >= 0 N, got {force}"
+                f"attitude_commands[{i}] R_des must be a rotation matrix (R'R = I within "
+                f"{ROTATION_TOLERANCE:g}, det R = +1), got {rot.tolist()}"
+            )
+        if (
+            isinstance(force, bool)
+            or not isinstance(force, int | float | np.integer | np.floating)
+            or not np.isfinite(force)
+            or force < 0.0
+        ):
+            raise OverrideError(
+                f"attitude_commands[{i}] F must be a finite thrust >= 0 N, got {force!r}"
             )
         out.append((float(force), rot))
     return out
 
 
 def _checked(value: ArrayLike, shape: tuple[int, ...], name: str) -> NDArray[np.float64]:
-    array = np.asarray(value, dtype=float)
+    try:
+        array = np.asarray(value, dtype=float)
+    except (TypeError, ValueError) as err:
+        raise OverrideError(
+            f"{name} must be finite numbers with shape {shape}, got {value!r} ({err})"
+        ) from err
     if array.shape != shape or not np.all(np.isfinite(array)):
         raise OverrideError(f"{name} must be finite with shape {shape}, got shape {array.shape}")
     return array

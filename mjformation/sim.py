@@ -68,6 +68,7 @@ from mjformation.overrides import (
 )
 from mjformation.period import PeriodMeasures, PeriodReport
 from mjformation.rules import RuleMeter, mutual_pairs
+from mjformation.scenario import limits
 from mjformation.simlog import Recorder, SimLog
 from mjformation.stepblock import StepBlock
 from mjformation.summary import PlanningTally, RunSummary, summarize
@@ -116,9 +117,14 @@ class Simulation:
         distmax: float = DEFAULT_DISTMAX,
         log_every: int = 1,
     ) -> None:
+        if not isinstance(scenario, Scenario):
+            raise TypeError(
+                f"Simulation: scenario must be a Scenario (load_scenario(name_or_path) gives "
+                f"one), got {scenario!r}"
+            )
         self.scenario = scenario
         self.log_every = log_every
-        self.seed = scenario.seed if seed is None else int(seed)
+        self.seed = scenario.seed if seed is None else _seed(seed)
         self.world: World = build_world(
             list(scenario.initial_positions()),
             obstacles=list(scenario.obstacles),
@@ -158,7 +164,7 @@ class Simulation:
             seed: new seed for the random draws; None keeps :attr:`seed`.
         """
         if seed is not None:
-            self.seed = int(seed)
+            self.seed = _seed(seed)
         self.world.reset()
         self.bus = self.scenario.message_bus(self.seed)
         self.disturbances = self.scenario.disturbance_schedule(self.seed)
@@ -418,7 +424,7 @@ class Simulation:
         Returns:
             The log of the whole run so far.
         """
-        total = self.scenario.duration if duration is None else float(duration)
+        total = self.scenario.duration if duration is None else self._duration(duration)
         periods = max(0, round(total / self.scenario.control_period) - self.k)
         if progress is None:
             progress = sys.stderr.isatty() and total > PROGRESS_MIN_DURATION
@@ -437,6 +443,22 @@ class Simulation:
                 bar.update(1)
         return self.log
 
+    def _duration(self, duration: Any) -> float:
+        """``duration`` (s) checked as :meth:`run`'s: a finite time >= 0 within the record's
+        memory bound (the one the scenario's ``duration`` obeys)."""
+        s = self.scenario
+        longest = limits.MAX_VEHICLE_PERIODS * s.control_period / s.n_vehicles
+        if (
+            isinstance(duration, bool)
+            or not isinstance(duration, int | float | np.integer | np.floating)
+            or not 0.0 <= duration <= longest
+        ):
+            raise ValueError(
+                f"Simulation.run: duration must be a number of seconds in [0, {longest:.6g}] "
+                f"({limits.LOG_REASON}), got {duration!r}"
+            )
+        return float(duration)
+
     @property
     def log(self) -> SimLog:
         """The run so far as arrays (copied), at the recording rate (see ``log_every``)."""
@@ -451,3 +473,10 @@ class Simulation:
         why the physics diverged), ``status`` and ``status_reasons`` (see ``outcome``)."""
         summary = self.record().as_dict() | {"divergence": self.divergence}
         return summary | assess(summary).to_json()
+
+
+def _seed(seed: Any) -> int:
+    """``seed`` checked as a scenario's: an integer >= 0 (numpy integers too)."""
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+        raise ValueError(f"Simulation: seed must be an integer >= 0, got {seed!r}")
+    return int(seed)

@@ -133,6 +133,49 @@ def test_overrides_are_checked(sim: Simulation) -> None:
     assert sim.k == 0  # nothing was simulated
 
 
+@pytest.mark.parametrize(
+    ("overrides", "match"),
+    [
+        ("abc", "overrides must be an Overrides or None"),
+        (Overrides(PositionTargets("abc")), "position_targets must be finite numbers"),
+        (Overrides(FormationShift("abc")), "formation_shift.shift must be a StructureShift"),  # type: ignore[arg-type]
+        (Overrides(AttitudeCommands(None)), "attitude_commands must be a sequence"),  # type: ignore[arg-type]
+        (Overrides(AttitudeCommands([1, 2, 3])), r"attitude_commands\[0\] must be a pair"),  # type: ignore[list-item]
+        (Overrides(AttitudeCommands([("a", np.eye(3))] * 3)), r"\[0\] F must be a finite"),  # type: ignore[list-item]
+        (Overrides(AttitudeCommands([(np.ones(2), np.eye(3))] * 3)), r"\[0\] F must be"),  # type: ignore[list-item]
+        (Overrides(AttitudeCommands([(9.8, np.ones((3, 3)))] * 3)), "must be a rotation matrix"),
+        (Overrides(AttitudeCommands([(9.8, -np.eye(3))] * 3)), "must be a rotation matrix"),
+    ],
+)
+def test_garbage_overrides_are_refused_by_name(
+    sim: Simulation, overrides: object, match: str
+) -> None:
+    """Garbage inside an override was a deep AttributeError, TypeError or numpy error, or
+    (a matrix that is no rotation for R_des) flown silently."""
+    sim.reset()
+    with pytest.raises(OverrideError, match=match):
+        sim.step(overrides)  # type: ignore[arg-type]
+    assert sim.k == 0
+
+
+@pytest.mark.parametrize("duration", [-1.0, float("nan"), float("inf"), 1e300, "1", True])
+def test_run_refuses_a_duration_it_cannot_run(sim: Simulation, duration: object) -> None:
+    """run(nan) / run(inf) raised a bare float-to-int error, run(1e300) never returned and
+    run(-1) or run("1") passed silently."""
+    sim.reset()
+    with pytest.raises(ValueError, match=r"Simulation.run: duration must be a number of seconds"):
+        sim.run(duration, progress=False)  # type: ignore[arg-type]
+    assert sim.k == 0
+
+
+@pytest.mark.parametrize("seed", [-1, "a", float("nan"), 1.5, True])
+def test_simulation_refuses_a_bad_seed_or_scenario(sim: Simulation, seed: object) -> None:
+    with pytest.raises(ValueError, match="Simulation: seed must be an integer >= 0"):
+        sim.reset(seed=seed)  # type: ignore[arg-type]
+    with pytest.raises(TypeError, match="Simulation: scenario must be a Scenario"):
+        Simulation("paper")  # type: ignore[arg-type]
+
+
 def test_figures_draw_the_log_and_the_limits(sim: Simulation, tmp_path: Path) -> None:
     sim.reset()
     commands = [(sim.world.mass(i) * 11.0, np.eye(3)) for i in range(3)]
