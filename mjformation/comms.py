@@ -86,13 +86,19 @@ class MessageBus:
     ) -> None:
         if n < 1:
             raise CommsError("n", f"n must be >= 1 vehicle, got {n}", ">= 1")
-        if delay_periods < 0:
+        if (
+            isinstance(delay_periods, bool)
+            or not isinstance(delay_periods, int)
+            or delay_periods < 0
+        ):
             raise CommsError(
                 "delay_periods",
                 f"delay_periods must be an integer >= 0, got {delay_periods}",
                 "an integer >= 0",
             )
-        if not 0.0 <= loss_probability < 1.0:
+        if not isinstance(relay, bool):
+            raise CommsError("relay", f"relay must be true or false, got {relay!r}", "a boolean")
+        if isinstance(loss_probability, bool) or not 0.0 <= loss_probability < 1.0:
             raise CommsError(
                 "loss_probability",
                 f"loss_probability must lie in [0, 1), got {loss_probability}",
@@ -102,7 +108,14 @@ class MessageBus:
             raise CommsError(
                 "control_period", f"control_period must be > 0 s, got {control_period}", "> 0 (s)"
             )
-        graph = all_to_all(n) if neighbours is None else tuple(tuple(s) for s in neighbours)
+        try:
+            graph = all_to_all(n) if neighbours is None else tuple(tuple(s) for s in neighbours)
+        except TypeError as err:
+            raise CommsError(
+                "neighbours",
+                f"neighbours must be one list of vehicle indices per vehicle, got {neighbours!r}",
+                f'"all" or {n} arrays of neighbour indices (neighbours[i] = the vehicles i hears)',
+            ) from err
         if len(graph) != n:
             raise CommsError(
                 "neighbours",
@@ -110,7 +123,11 @@ class MessageBus:
                 f'"all" or {n} arrays of neighbour indices (neighbours[i] = the vehicles i hears)',
             )
         for i, heard in enumerate(graph):
-            bad = [j for j in heard if not 0 <= j < n or j == i]
+            bad = [
+                j
+                for j in heard
+                if isinstance(j, bool) or not isinstance(j, int) or not 0 <= j < n or j == i
+            ]
             if bad or len(set(heard)) != len(heard):
                 raise CommsError(
                     f"neighbours[{i}]",

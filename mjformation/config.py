@@ -113,6 +113,7 @@ class Scenario:
     integrator: str | None = None
 
     def __post_init__(self) -> None:
+        _check_types(self)
         noise = self.sensors.position_noise, self.sensors.velocity_noise
         if (self.mpc.position_noise, self.mpc.velocity_noise) != noise:
             # every vehicle's estimator assumes the sensors' noise (MPCConfig.position_noise)
@@ -213,6 +214,47 @@ class Scenario:
         """Every disturbance as force pulses; gusts k drawn from ``[seed, 2, k]``."""
         base = self.seed if seed is None else seed
         return build_schedule(self.disturbances, self.n_vehicles, self.duration, base)
+
+
+_FIELD_TYPES: dict[str, tuple[type, ...]] = {
+    "name": (str,),
+    "description": (str,),
+    "source": (Path, type(None)),
+    "vehicles": (VehicleSettings,),
+    "reference": (Reference,),
+    "comms": (CommsSettings,),
+    "mpc": (MPCConfig,),
+    "video": (VideoSettings,),
+    "sensors": (SensorSettings,),
+    "integrator": (str, type(None)),
+}
+"""The type each single-valued field of :class:`Scenario` must have."""
+
+_ITEM_TYPES: dict[str, tuple[type, ...]] = {
+    "obstacles": (Box,),
+    "disturbances": (ConstantForce, StepForce, Gusts),
+    "rotor_faults": (RotorFault,),
+}
+"""The type of every item of each tuple field of :class:`Scenario`."""
+
+
+def _check_types(s: Scenario) -> None:
+    """Every field of the type its rules read (a ``replace`` can pass anything), else a
+    :class:`ScenarioError` naming the field and the type."""
+    where = f"<scenario {s.name!r}>" if not isinstance(s.source, Path) else str(s.source)
+    for key, types in _FIELD_TYPES.items():
+        value = getattr(s, key)
+        if not isinstance(value, types):
+            names = " or ".join("None" if t is type(None) else t.__name__ for t in types)
+            raise ScenarioError(f"{where}: {key}: got {value!r}; allowed: a {names}")
+    for key, types in _ITEM_TYPES.items():
+        value = getattr(s, key)
+        names = " or ".join(t.__name__ for t in types)
+        if not isinstance(value, tuple | list):
+            raise ScenarioError(f"{where}: {key}: got {value!r}; allowed: a tuple of {names}")
+        for k, item in enumerate(value):
+            if not isinstance(item, types):
+                raise ScenarioError(f"{where}: {key}[{k}]: got {item!r}; allowed: a {names}")
 
 
 def _parse(data: dict[str, Any], file: str, stem: str) -> Scenario:

@@ -13,12 +13,15 @@ import pytest
 
 from mjformation.config import (
     SCENARIO_DIR,
+    CommsSettings,
     RotorFault,
     ScenarioError,
     SensorSettings,
+    VideoSettings,
     builtin_scenarios,
     load_scenario,
 )
+from mjformation.errors import FieldError
 from mjformation.formation import Hover, Spiral
 from mjformation.mpc import MPCConfig
 from mjformation.scenario.checks import ScenarioWarning
@@ -119,6 +122,64 @@ def test_replace_revalidates() -> None:
     assert (short.duration, short.seed, short.control_steps) == (2.0, 7, 100)
     with pytest.raises(ScenarioError, match=r"paper\.toml: duration: .*allowed"):
         s.replace(duration=-1.0)
+
+
+def test_replace_refuses_fields_of_the_wrong_type() -> None:
+    """``replace(vehicles=None)``, ``obstacles=("abc",)`` ... raised AttributeError or
+    TypeError from deep in the checks; ``name=3`` passed."""
+    s = load_scenario("paper")
+    for changes, field in (
+        ({"vehicles": None}, "vehicles"),
+        ({"mpc": None}, "mpc"),
+        ({"sensors": None}, "sensors"),
+        ({"obstacles": ("abc",)}, r"obstacles\[0\]"),
+        ({"obstacles": None}, "obstacles"),
+        ({"disturbances": ("abc",)}, r"disturbances\[0\]"),
+        ({"rotor_faults": None}, "rotor_faults"),
+        ({"integrator": []}, "integrator"),
+        ({"name": 3}, "name"),
+    ):
+        with pytest.raises(ScenarioError, match=rf"paper\.toml: {field}: got .*; allowed: a "):
+            s.replace(**changes)
+
+
+def test_domain_types_refuse_garbage_built_in_code() -> None:
+    """Built in Python (not read from TOML), a NaN start reached the physics, a float rotor or
+    vehicle index crashed the world's build, ``relay = "no"`` and ``delay_periods = 1.5``
+    passed, a text noise raised TypeError and the same rotor twice multiplied its scale."""
+    s = load_scenario("paper")
+    with pytest.raises(FieldError, match=r"got \(nan, 0.5, 0.0\)") as info:
+        dataclasses.replace(
+            s.vehicles, initial_positions=((np.nan, 0.5, 0.0), (-0.5, -0.5, 0.0), (1.5, 1.5, 0.0))
+        )
+    assert (info.value.field, info.value.allowed) == (
+        "initial_positions[0]",
+        "[x, y, z]: three finite numbers (m)",
+    )
+    with pytest.raises(FieldError) as info:
+        dataclasses.replace(s.vehicles, offsets=((0.0, 0.0), (1, 1, 0), (2, 2, 0)))
+    assert info.value.field == "offsets[0]"
+    for vehicle, rotor in ((1.5, 0), (True, 0), (0, 1.5), ("0", 0)):
+        with pytest.raises(FieldError):
+            RotorFault(vehicle, rotor, 0.7)  # type: ignore[arg-type]
+    with pytest.raises(FieldError) as info:
+        SensorSettings(position_noise="a")  # type: ignore[arg-type]
+    assert info.value.field == "position_noise"
+    for key, value in (("fps", 30.5), ("width", "a")):
+        with pytest.raises(FieldError) as info:
+            VideoSettings(**{key: value})
+        assert info.value.field == key
+    for comms, field in (
+        (CommsSettings(delay_periods=1.5), "delay_periods"),  # type: ignore[arg-type]
+        (CommsSettings(relay="no"), "relay"),  # type: ignore[arg-type]
+        (CommsSettings(neighbours="abc"), r"neighbours\[0\]"),  # type: ignore[arg-type]
+        (CommsSettings(neighbours=5), "neighbours"),  # type: ignore[arg-type]
+    ):
+        with pytest.raises(ScenarioError, match=rf": comms\.{field}: "):
+            s.replace(comms=comms)
+    twice = (RotorFault(0, 1, 0.7), RotorFault(0, 1, 0.7))
+    with pytest.raises(ScenarioError, match=r"rotor_faults\[1\]: vehicle 0 rotor 1 is already"):
+        s.replace(rotor_faults=twice)
 
 
 def test_gusts_are_seeded_horizontal_and_bounded(tmp_path: Path) -> None:

@@ -107,9 +107,17 @@ def check_indices(s: Scenario) -> None:
             f"at most {disturbances.MAX_PULSES} (every pulse is weighed at each physics step): "
             "longer gust_duration, fewer vehicles or a shorter start..end",
         )
+    seen: dict[tuple[int, int], int] = {}
     for k, fault in enumerate(s.rotor_faults):
         if fault.vehicle >= n:
             raise FieldError(f"rotor_faults[{k}].vehicle", f"got {fault.vehicle}", f"0..{n - 1}")
+        first = seen.setdefault((fault.vehicle, fault.rotor), k)
+        if first != k:
+            raise FieldError(
+                f"rotor_faults[{k}]",
+                f"vehicle {fault.vehicle} rotor {fault.rotor} is already rotor_faults[{first}]",
+                "one fault per (vehicle, rotor): the scales would multiply past the 0.5 bound",
+            )
     try:
         s.message_bus()
     except CommsError as exc:

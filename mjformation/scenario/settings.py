@@ -45,9 +45,14 @@ class VehicleSettings:
         n = len(self.initial_positions)
         if n < 1:
             raise FieldError("initial_positions", "no vehicle", "one [x, y, z] per vehicle")
+        for key in ("initial_positions", "offsets"):
+            for i, p in enumerate(getattr(self, key)):
+                _check_vec3(f"{key}[{i}]", p)
         if len(self.offsets) != n:
             raise FieldError("offsets", f"got {len(self.offsets)} offsets", f"{n} offsets")
         for k, switch in enumerate(self.offset_switches):
+            if not isinstance(switch, OffsetSwitch):
+                raise FieldError(f"offset_switch[{k}]", f"got {switch!r}", "an OffsetSwitch")
             if len(switch.offsets) != n:
                 raise FieldError(
                     f"offset_switch[{k}].offsets", f"got {len(switch.offsets)}", f"{n} offsets"
@@ -68,6 +73,26 @@ class VehicleSettings:
     def count(self) -> int:
         """Number of vehicles n."""
         return len(self.initial_positions)
+
+
+def _check_vec3(field: str, value: object) -> None:
+    """``value`` as a position in metres: three finite real numbers."""
+    if (
+        not isinstance(value, tuple | list | np.ndarray)
+        or len(value) != 3
+        or not all(
+            isinstance(x, int | float | np.integer | np.floating)
+            and not isinstance(x, bool)
+            and math.isfinite(x)
+            for x in value
+        )
+    ):
+        raise FieldError(field, f"got {value!r}", "[x, y, z]: three finite numbers (m)")
+
+
+def _is_int(value: object) -> bool:
+    """An integer, not a bool (``True`` is no vehicle or rotor index)."""
+    return isinstance(value, int) and not isinstance(value, bool)
 
 
 @dataclass(frozen=True)
@@ -109,7 +134,11 @@ class VideoSettings:
     def __post_init__(self) -> None:
         for key in ("width", "height"):
             value = getattr(self, key)
-            if not limits.MIN_IMAGE_SIDE <= value <= limits.MAX_IMAGE_SIDE or value % 2:
+            if (
+                not _is_int(value)
+                or not limits.MIN_IMAGE_SIDE <= value <= limits.MAX_IMAGE_SIDE
+                or value % 2
+            ):
                 raise FieldError(
                     key,
                     f"got {value}",
@@ -122,14 +151,14 @@ class VideoSettings:
                 f"{self.width} x {self.height} = {self.width * self.height} pixels",
                 f"at most {limits.MAX_IMAGE_PIXELS} pixels ({limits.IMAGE_PIXELS_REASON})",
             )
-        if not limits.MIN_FPS <= self.fps <= limits.MAX_FPS:
+        if not _is_int(self.fps) or not limits.MIN_FPS <= self.fps <= limits.MAX_FPS:
             raise FieldError(
                 "fps",
                 f"got {self.fps}",
                 f"{limits.MIN_FPS}..{limits.MAX_FPS} ({limits.FPS_REASON})",
             )
         cameras = limits.scene_cameras()
-        if self.camera not in cameras:
+        if not isinstance(self.camera, str) or self.camera not in cameras:
             raise FieldError(
                 "camera", f"no camera {self.camera!r} in the scene", str(list(cameras))
             )
@@ -153,7 +182,8 @@ class SensorSettings:
             ("velocity_noise", limits.MAX_VELOCITY_NOISE, limits.VELOCITY_NOISE_REASON),
         ):
             value = getattr(self, key)
-            if not (math.isfinite(value) and 0.0 <= value <= most):
+            real = isinstance(value, int | float) and not isinstance(value, bool)
+            if not (real and math.isfinite(value) and 0.0 <= value <= most):
                 raise FieldError(key, f"got {value}", f"a number in [0, {most}] ({reason})")
 
     def measure(
@@ -183,13 +213,15 @@ class RotorFault:
     thrust_scale: float
 
     def __post_init__(self) -> None:
-        if self.vehicle < 0:
-            raise FieldError("vehicle", f"got {self.vehicle}", "a vehicle index >= 0")
+        if not _is_int(self.vehicle) or self.vehicle < 0:
+            raise FieldError("vehicle", f"got {self.vehicle!r}", "a vehicle index >= 0")
         rotors = limits.rotor_count()
-        if not 0 <= self.rotor < rotors:
+        if not _is_int(self.rotor) or not 0 <= self.rotor < rotors:
             raise FieldError("rotor", f"got {self.rotor}", f"0..{rotors - 1}")
         low = limits.MIN_THRUST_SCALE
-        if not (math.isfinite(self.thrust_scale) and low <= self.thrust_scale <= 1.0):
+        scale = self.thrust_scale
+        real = isinstance(scale, int | float) and not isinstance(scale, bool)
+        if not (real and math.isfinite(scale) and low <= scale <= 1.0):
             raise FieldError(
                 "thrust_scale",
                 f"got {self.thrust_scale}",
