@@ -51,6 +51,10 @@ RETURN_SPEED = 0.5
 """Speed (m/s) at which a recovery period's funnel closes back onto the tube: its radius at
 step ``j`` is ``max(promise, deviation + tube_start - RETURN_SPEED j Ts)``."""
 
+MAX_PERIOD_INDEX = 2.0**53
+"""Bound on ``|t| / Ts`` (the period index, exact in a double) that :meth:`MPCController.step`
+accepts."""
+
 DEADLINE_MARGIN_S = 0.003
 """Time (s) a commit search leaves of the period's compute budget when ``deterministic`` is
 off: the tube QP should the search find nothing (about 1 ms here), the period's book-keeping
@@ -103,6 +107,7 @@ class MPCController:
         self.index = index
         self.schedule = CommitSchedule(1) if schedule is None else schedule
         self._slot = 0 if schedule is None else index
+        self._fleet = None if schedule is None else schedule.n  # senders 0..n-1 when known
         self.model = PredictionModel.build(c.Ts, c.N, c.M, c.brake_step)
         self.thrust = ThrustPolytope.build(
             c.mass, c.g, c.tilt_max_deg, c.thrust_min, c.thrust_max, c.pyramid_faces
@@ -132,6 +137,8 @@ class MPCController:
         world frame, with ``u(k-1) = 0`` (hover thrust), the previous state consistent with it,
         and the pre-flight committed plan: rest at ``position``. With noisy sensors the
         filter starts there too (the pre-flight pad is known exactly)."""
+        if isinstance(period, bool) or not isinstance(period, int | np.integer) or period < 0:
+            raise ValueError(f"MPCController.reset: period must be an integer >= 0, got {period!r}")
         p = _state_vec("position", position)
         v = _state_vec("velocity", velocity)
         if self.estimator is not None:
@@ -142,7 +149,7 @@ class MPCController:
         self._disturbance = np.zeros(3)
         self._plan = None
         self._faces = NO_FACES
-        self._committed = CommittedPlan.rest(period, p)
+        self._committed = CommittedPlan.rest(int(period), p)
         self._last_estimate = np.vstack([p, v, np.zeros(3)])
         self._ready = True
 
@@ -191,6 +198,7 @@ class MPCController:
             commit: True: the commit MIQP (against ``neighbours``, tracking the guided
                 reference, as :meth:`step` builds it); False: the tube QP.
         """
+        neighbours = self._neighbours(neighbours)
         state = self._estimate(t, position, velocity, realized_thrust)
         ref = self._reference(reference)
         if commit:
@@ -209,6 +217,7 @@ class MPCController:
     ) -> MPCStep:
         """One control period at time ``t`` (s); arguments as :meth:`problem`."""
         start = time.perf_counter()
+        neighbours = self._neighbours(neighbours)
         state = self._estimate(t, position, velocity, realized_thrust)
         ref = self._reference(reference)
         commit = self._commit_chance(state.k, neighbours)
@@ -318,6 +327,15 @@ class MPCController:
         if not self._ready:
             raise RuntimeError("MPCController.step: call reset(position, velocity) first")
         c = self.config
+        if (
+            isinstance(t, bool)
+            or not isinstance(t, int | float | np.integer | np.floating)
+            or not abs(t) / c.Ts < MAX_PERIOD_INDEX
+        ):
+            raise ValueError(
+                f"MPCController.step: t must be a finite time (s) with |t| / Ts < "
+                f"{MAX_PERIOD_INDEX:.3g}, got {t!r}"
+            )
         p = _state_vec("position", position)
         v = _state_vec("velocity", velocity)
         applied = self._applied(realized)
@@ -363,9 +381,31 @@ class MPCController:
             segment_speed=self.assembler.segment_speed(speed),
         )
 
+    def _neighbours(self, neighbours: Sequence[NeighbourPlan]) -> Sequence[NeighbourPlan]:
+        """``neighbours`` checked: a sequence of plans from vehicle indices (those of the
+        schedule when one was given)."""
+        if not isinstance(neighbours, Sequence) or isinstance(neighbours, str):
+            raise ValueError(
+                f"MPCController.step: neighbours must be a sequence of NeighbourPlan, got "
+                f"{neighbours!r}"
+            )
+        n = self._fleet
+        for k, plan in enumerate(neighbours):
+            if not isinstance(plan, NeighbourPlan):
+                raise ValueError(
+                    f"MPCController.step: neighbours[{k}] must be a NeighbourPlan, got {plan!r}"
+                )
+            if plan.sender < 0 or (n is not None and plan.sender >= n):
+                allowed = ">= 0" if n is None else f"in 0..{n - 1} (the schedule's vehicles)"
+                raise ValueError(
+                    f"MPCController.step: neighbours[{k}].sender must be a vehicle index "
+                    f"{allowed}, got {plan.sender}"
+                )
+        return neighbours
+
     def _reference(self, reference: ArrayLike) -> Array:
         c = self.config
-        ref = np.asarray(reference, dtype=float)
+        ref = _array("reference", reference)
         if ref.shape != (c.N, 3) or not np.all(np.isfinite(ref)):
             raise ValueError(
                 f"MPCController.step: reference must be a finite (N, 3) = ({c.N}, 3) array "
@@ -450,8 +490,16 @@ def _failed(status: Status) -> CommitOutcome:
     return CommitOutcome.INFEASIBLE if status is Status.INFEASIBLE else CommitOutcome.NO_SOLUTION
 
 
+def _array(name: str, value: ArrayLike) -> Array:
+    """``value`` as a float array, or a ValueError naming the argument."""
+    try:
+        return np.asarray(value, dtype=float)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"MPCController: {name} must be real numbers, got {value!r}") from err
+
+
 def _state_vec(name: str, value: ArrayLike) -> Array:
-    arr = np.asarray(value, dtype=float).reshape(-1)
+    arr = _array(name, value).reshape(-1)
     if arr.shape != (3,) or not np.all(np.isfinite(arr)):
         raise ValueError(f"MPCController: {name} must be 3 finite numbers, got {value!r}")
     return arr

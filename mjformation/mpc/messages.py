@@ -34,7 +34,25 @@ class NeighbourPlan:
         return self.stamp if self.origin is None else self.origin
 
     def __post_init__(self) -> None:
-        pos = np.asarray(self.positions, dtype=float)
+        if isinstance(self.sender, bool) or not isinstance(self.sender, int | np.integer):
+            raise ValueError(f"NeighbourPlan.sender must be a vehicle index, got {self.sender!r}")
+        for name in ("stamp", "origin"):
+            value = getattr(self, name)
+            if name == "origin" and value is None:
+                continue
+            if (
+                isinstance(value, bool)
+                or not isinstance(value, int | float | np.integer | np.floating)
+                or not np.isfinite(value)
+            ):
+                raise ValueError(f"NeighbourPlan.{name} must be a finite time (s), got {value!r}")
+        try:
+            pos = np.asarray(self.positions, dtype=float)
+        except (TypeError, ValueError) as err:
+            raise ValueError(
+                f"NeighbourPlan.positions must be a finite (K >= 1, 3) array, got "
+                f"{self.positions!r}"
+            ) from err
         if pos.ndim != 2 or pos.shape[0] < 1 or pos.shape[1] != 3 or not np.all(np.isfinite(pos)):
             raise ValueError(
                 f"NeighbourPlan.positions must be a finite (K >= 1, 3) array, got shape {pos.shape}"

@@ -552,3 +552,37 @@ def test_face_memory_finds_each_group_again_by_its_key() -> None:
     )
     assert memory.lookup(new).tolist() == [5, -1, -1, 2, 4]
     assert NO_FACES.lookup(new).tolist() == [-1] * 5
+
+
+def test_hostile_arguments_are_refused_by_name() -> None:
+    """A NaN/inf/huge/text ``t``, garbage in ``neighbours``, a sender outside the schedule, a
+    plan's NaN stamp, text for a state and a bad reset ``period`` were bare numpy/int errors,
+    AttributeErrors deep in the assembly, or (sender 99, period -1 or 1.5) accepted."""
+    ctrl = MPCController(CONFIG, [BOX], 0, CommitSchedule(3))
+    ctrl.reset([0.0, 0.0, 1.0], [0.0, 0.0, 0.0])
+    ref = np.tile([0.0, 0.0, 1.0], (CONFIG.N, 1))
+    plan = NeighbourPlan(1, -CONFIG.Ts, np.tile([3.0, 2.0, 1.0], (CONFIG.N + 1, 1)))
+    state = ([0.0, 0.0, 1.0], [0.0, 0.0, 0.0])
+    for t in (float("nan"), float("inf"), 1e300, "0"):
+        with pytest.raises(ValueError, match=r"MPCController\.step: t must be a finite time"):
+            ctrl.step(t, *state, ref)  # type: ignore[arg-type]
+    for neighbours, match in (
+        (None, "neighbours must be a sequence of NeighbourPlan"),
+        ("abc", "neighbours must be a sequence of NeighbourPlan"),
+        ([plan, None], r"neighbours\[1\] must be a NeighbourPlan"),
+        ([dataclasses.replace(plan, sender=99)], r"neighbours\[0\]\.sender must be a vehicle"),
+        ([dataclasses.replace(plan, sender=-1)], r"neighbours\[0\]\.sender must be a vehicle"),
+    ):
+        with pytest.raises(ValueError, match=match):
+            ctrl.step(0.0, *state, ref, neighbours)  # type: ignore[arg-type]
+    for field, value in (("stamp", float("nan")), ("origin", float("inf")), ("sender", 1.5)):
+        with pytest.raises(ValueError, match=rf"NeighbourPlan\.{field} must be"):
+            dataclasses.replace(plan, **{field: value})
+    with pytest.raises(ValueError, match="MPCController: position must be real numbers"):
+        ctrl.step(0.0, "abc", state[1], ref)
+    with pytest.raises(ValueError, match="MPCController: reference must be real numbers"):
+        ctrl.step(0.0, *state, "abc")
+    for period in (-1, 1.5, float("nan"), "a"):
+        with pytest.raises(ValueError, match=r"MPCController\.reset: period must be an integer"):
+            ctrl.reset(*state, period=period)  # type: ignore[arg-type]
+    assert ctrl.step(0.0, *state, ref, [plan]).stats.commit is CommitOutcome.COMMITTED
