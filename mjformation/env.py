@@ -287,21 +287,32 @@ class FormationEnv(gymnasium.Env[dict[str, Any], NDArray[np.float32]]):
             duration: how long it acts from the current time (s), > 0; rounded up to whole
                 control periods. Cleared by ``reset``.
         """
-        if not 0 <= vehicle < self.n_vehicles:
-            raise ValueError(f"vehicle must be in 0..{self.n_vehicles - 1}, got {vehicle}")
+        if (
+            isinstance(vehicle, bool)
+            or not isinstance(vehicle, int | np.integer)
+            or not 0 <= vehicle < self.n_vehicles
+        ):
+            raise ValueError(
+                f"vehicle must be in 0..{self.n_vehicles - 1} (an integer index), got {vehicle!r}"
+            )
         value = np.asarray(force, dtype=float)
         if value.shape != (3,) or not np.all(np.isfinite(value)):
             raise ValueError(f"force must be 3 finite newtons (world frame), got {force!r}")
         if not (math.isfinite(duration) and duration > 0.0):
             raise ValueError(f"duration must be a positive time (s), got {duration}")
-        self._pushes.append((vehicle, value, self.sim.time + duration))
+        self._pushes.append((int(vehicle), value, self.sim.time + duration))
 
     def position_action(self, targets: ArrayLike) -> NDArray[np.float32]:
         """The ``position``-mode action that commands CoM ``targets`` (n, 3) (m, world frame);
         targets outside the arena map outside [-1, 1] and are clipped by ``step``."""
-        goal = np.asarray(targets, dtype=float)
-        if goal.shape != (self.n_vehicles, 3):
-            raise ValueError(f"targets must have shape ({self.n_vehicles}, 3), got {goal.shape}")
+        try:
+            goal = np.asarray(targets, dtype=float)
+        except (TypeError, ValueError) as err:
+            raise ValueError(f"targets must be real numbers (m), got {targets!r}") from err
+        if goal.shape != (self.n_vehicles, 3) or not np.all(np.isfinite(goal)):
+            raise ValueError(
+                f"targets must be finite with shape ({self.n_vehicles}, 3), got shape {goal.shape}"
+            )
         scaled = 2.0 * (goal - self._arena_low) / (self._arena_high - self._arena_low) - 1.0
         return scaled.astype(np.float32)
 

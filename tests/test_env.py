@@ -193,6 +193,22 @@ def test_formation_and_position_actions_set_the_mpc_targets() -> None:
     np.testing.assert_allclose(env.sim.log.target[-1], np.tile(centre, (3, 1)))
 
 
+def test_push_and_position_action_refuse_garbage() -> None:
+    """push(0.5, ...) was accepted and crashed the next step with numpy's IndexError, push(True)
+    pushed vehicle 1; position_action(NaN) returned a NaN action."""
+    env = FormationEnv("paper", control_mode="position", duration=0.04)
+    env.reset(seed=0)
+    for vehicle in (0.5, True, "0", np.float64(1.0)):
+        with pytest.raises(ValueError, match=r"vehicle must be in 0\.\.2 \(an integer index\)"):
+            env.push(vehicle, (0.0, 0.0, 1.0), 1.0)  # type: ignore[arg-type]
+    env.push(np.int64(1), (0.0, 0.0, 1.0), 1.0)
+    with pytest.raises(ValueError, match=r"targets must be finite with shape \(3, 3\)"):
+        env.position_action(np.full((3, 3), np.nan))
+    with pytest.raises(ValueError, match="targets must be real numbers"):
+        env.position_action("abc")
+    env.step(np.zeros((3, 3), dtype=np.float32))
+
+
 def test_push_accelerates_only_the_pushed_vehicle() -> None:
     """2 N along +x for 0.2 s on a hovering 1 kg vehicle: its x velocity grows by
     F t / m = 0.4 m/s (within 1 %, the attitude loop keeps it level); the others not at all."""
