@@ -26,6 +26,7 @@ from mjformation.campaign import (
     replay,
     run_campaign,
     runner,
+    stats,
 )
 from mjformation.campaign.ranges import REFERENCE_KINDS
 from mjformation.campaign.records import exit_status, identity, make_record, read_journal
@@ -432,3 +433,10 @@ def test_records_count_commit_slots_and_stale_ones(reference: Any) -> None:
         assert r["commit_slots"] == math.ceil(periods / latency), r
         assert 0 <= r["commit_stale"] <= r["commit_slots"]
     assert any(r["commit_stale"] > 0 for r in reference.records)
+
+
+def test_noise_and_fault_bins_label_the_ranges_edges() -> None:
+    bins = [stats.noise_bin({"position_noise_m": x}) for x in (0.0, 1e-4, 0.005, 0.0051, 0.02)]
+    assert bins == ["none", "00-05 mm", "00-05 mm", "05-10 mm", "15-20 mm"]
+    scales = [stats.fault_bin({"rotor_fault_scale": x}) for x in (0.7, 0.79, 0.8, 0.9999, 1.0)]
+    assert scales == ["70-80 %", "70-80 %", "80-90 %", "90-100 %", "none"]

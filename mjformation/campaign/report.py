@@ -151,6 +151,8 @@ def _breakdowns(records: Sequence[Record]) -> str:
         ("delay (periods)", lambda r: r["delay_periods"]),
         ("boxes", lambda r: r["n_boxes"]),
         ("reference", lambda r: r["reference_kind"]),
+        ("sensor position noise (std)", stats.noise_bin),
+        ("degraded rotor (thrust scale)", stats.fault_bin),
     ]
     out = ["## Breakdowns", ""]
     for title, key in keys:

@@ -108,6 +108,26 @@ def loss_bin(r: Record, width: float = 0.1) -> str:
     return f"{round(100 * k * width):02d}-{round(100 * (k + 1) * width):02d} %"
 
 
+def noise_bin(r: Record, width: float = 0.005) -> str:
+    """The sensor position-noise bin of an episode (std, mm), e.g. ``"5-10 mm"``; exact
+    sensors are ``"none"``."""
+    noise = r.get("position_noise_m", 0.0)
+    if noise == 0.0:
+        return "none"
+    k = max(0, math.ceil(noise / width) - 1)
+    return f"{round(1000 * k * width):02d}-{round(1000 * (k + 1) * width):02d} mm"
+
+
+def fault_bin(r: Record) -> str:
+    """The degraded rotor's thrust-scale bin of an episode, e.g. ``"70-80 %"``; a healthy
+    vehicle set is ``"none"``."""
+    scale = r.get("rotor_fault_scale", 1.0)
+    if scale >= 1.0:
+        return "none"
+    k = math.floor(scale * 10)
+    return f"{10 * k}-{10 * (k + 1)} %"
+
+
 def worst(records: Sequence[Record], count: int = 10) -> list[Record]:
     """The ``count`` worst episodes: collisions first, then other failures, then by the
     smallest clearance."""
