@@ -90,6 +90,11 @@ class MPCController:
         index: this vehicle's index (its commit slot in ``schedule``).
         schedule: the formation's commit schedule; None = a lone vehicle (every period).
 
+    Raises:
+        ValueError: ``config`` not an MPCConfig, ``obstacles`` not a sequence of Box,
+            ``schedule`` not a CommitSchedule, or ``index`` not an integer >= 0 (below the
+            schedule's vehicle count when one is given).
+
     Call :meth:`reset` once with the initial state, announce ``broadcast(-Ts)`` (the rest plan,
     stamped before the first period) to the neighbours, then call :meth:`step` every ``Ts`` and
     send :meth:`broadcast` after it.
@@ -102,6 +107,7 @@ class MPCController:
         index: int,
         schedule: CommitSchedule | None = None,
     ) -> None:
+        _check_arguments(config, obstacles, index, schedule)
         self.config = c = config
         self.obstacles: tuple[Box, ...] = tuple(obstacles)
         self.index = index
@@ -484,6 +490,33 @@ class MPCController:
         if bound is None:
             return disturbance
         return np.minimum(np.maximum(disturbance, -bound), bound)
+
+
+def _check_arguments(
+    config: MPCConfig, obstacles: Sequence[Box], index: int, schedule: CommitSchedule | None
+) -> None:
+    """The constructor's arguments checked, or a ValueError naming the bad one."""
+    if not isinstance(config, MPCConfig):
+        raise ValueError(f"MPCController: config must be an MPCConfig, got {config!r}")
+    if (
+        not isinstance(obstacles, Sequence)
+        or isinstance(obstacles, str)
+        or not all(isinstance(box, Box) for box in obstacles)
+    ):
+        raise ValueError(f"MPCController: obstacles must be a sequence of Box, got {obstacles!r}")
+    if schedule is not None and not isinstance(schedule, CommitSchedule):
+        raise ValueError(
+            f"MPCController: schedule must be a CommitSchedule or None, got {schedule!r}"
+        )
+    n = None if schedule is None else schedule.n
+    if (
+        isinstance(index, bool)
+        or not isinstance(index, int | np.integer)
+        or index < 0
+        or (n is not None and index >= n)
+    ):
+        allowed = ">= 0" if n is None else f"in 0..{n - 1} (the schedule's vehicles)"
+        raise ValueError(f"MPCController: index must be a vehicle index {allowed}, got {index!r}")
 
 
 def _failed(status: Status) -> CommitOutcome:

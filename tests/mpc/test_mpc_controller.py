@@ -586,3 +586,21 @@ def test_hostile_arguments_are_refused_by_name() -> None:
         with pytest.raises(ValueError, match=r"MPCController\.reset: period must be an integer"):
             ctrl.reset(*state, period=period)  # type: ignore[arg-type]
     assert ctrl.step(0.0, *state, ref, [plan]).stats.commit is CommitOutcome.COMMITTED
+
+
+def test_hostile_constructor_arguments_are_refused_by_name() -> None:
+    """No config was an AttributeError; text for obstacles and an index outside the schedule
+    (-1, 5 of 3 vehicles, text) were accepted silently."""
+    for args, match in (
+        ((None, [], 0), "config must be an MPCConfig"),
+        ((CONFIG, ["abc"], 0), "obstacles must be a sequence of Box"),
+        ((CONFIG, "abc", 0), "obstacles must be a sequence of Box"),
+        ((CONFIG, [BOX], 0, "3"), "schedule must be a CommitSchedule or None"),
+        ((CONFIG, [BOX], -1), r"index must be a vehicle index >= 0"),
+    ):
+        with pytest.raises(ValueError, match=rf"MPCController: {match}"):
+            MPCController(*args)  # type: ignore[arg-type]
+    for index in (-1, 5, 3, "a", 1.0, True):
+        with pytest.raises(ValueError, match=r"index must be a vehicle index in 0\.\.2"):
+            MPCController(CONFIG, [BOX], index, CommitSchedule(3))  # type: ignore[arg-type]
+    assert MPCController(CONFIG, (BOX,), np.int64(2), CommitSchedule(3)).index == 2
