@@ -12,6 +12,7 @@ says so.
 from __future__ import annotations
 
 import dataclasses
+import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -291,8 +292,13 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     """Load and validate a scenario: a built-in name (see :func:`builtin_scenarios`) or a path.
 
     Raises:
-        ScenarioError: the file is missing, not UTF-8 TOML, or breaks the schema, a bound or the
-            geometry.
+        ScenarioError: ``name_or_path`` is no text or path; the file is missing, not UTF-8
+            TOML, or breaks the schema, a bound or the geometry.
     """
+    if not isinstance(name_or_path, str | os.PathLike):
+        raise ScenarioError(
+            f"load_scenario: name_or_path must be a built-in scenario name (str) or a path to a "
+            f".toml file, got {name_or_path!r}; allowed names: {builtin_scenarios()}"
+        )
     path = locate(name_or_path)
     return _parse(read_document(path), str(path), path.stem)

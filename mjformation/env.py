@@ -164,14 +164,21 @@ class FormationEnv(gymnasium.Env[dict[str, Any], NDArray[np.float32]]):
                 f"render_mode must be None or one of {self.metadata['render_modes']}, "
                 f"got {render_mode!r}"
             )
-        if not (math.isfinite(max_shift) and max_shift > 0.0):
-            raise ValueError(f"max_shift must be a positive distance (m), got {max_shift}")
+        if not (_is_real(max_shift) and math.isfinite(max_shift) and max_shift > 0.0):
+            raise ValueError(f"max_shift must be a positive distance (m), got {max_shift!r}")
+        if not isinstance(scenario, Scenario | str | Path):
+            raise ValueError(
+                "scenario must be a built-in scenario name, a path to a scenario file or a "
+                f"Scenario, got {scenario!r}"
+            )
         loaded = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
         if duration is not None:
-            if not (math.isfinite(duration) and duration >= loaded.control_period):
+            if not (
+                _is_real(duration) and math.isfinite(duration) and duration >= loaded.control_period
+            ):
                 raise ValueError(
-                    f"duration must be at least one control period ({loaded.control_period} s), "
-                    f"got {duration}"
+                    f"duration must be None or a time (s) of at least one control period "
+                    f"({loaded.control_period} s), got {duration!r}"
                 )
             # settle_s (when formation errors start to count) must lie inside the run.
             settle = loaded.settle_s if loaded.settle_s < duration else 0.0
@@ -405,6 +412,11 @@ class FormationEnv(gymnasium.Env[dict[str, Any], NDArray[np.float32]]):
         if self.solve_times_in_info:
             info["solve_time_s"] = np.array([0.0 if s is None else s.compute_time_s for s in stats])
         return info
+
+
+def _is_real(value: Any) -> bool:
+    """Whether ``value`` is a real number (an int or float, numpy's too; not a bool)."""
+    return not isinstance(value, bool) and isinstance(value, int | float | np.integer | np.floating)
 
 
 def _pixels(name: str, value: Any) -> int:

@@ -143,6 +143,14 @@ def test_replace_refuses_fields_of_the_wrong_type() -> None:
             s.replace(**changes)
 
 
+def test_load_scenario_refuses_what_is_no_name_or_path() -> None:
+    """``load_scenario(None)`` / ``(3)`` raised os' ``TypeError: expected str, bytes or
+    os.PathLike object``."""
+    for value in (None, 3, ["paper"]):
+        with pytest.raises(ScenarioError, match=r"name_or_path must be a built-in scenario name"):
+            load_scenario(value)  # type: ignore[arg-type]
+
+
 def test_domain_types_refuse_garbage_built_in_code() -> None:
     """Built in Python (not read from TOML), a NaN start reached the physics, a float rotor or
     vehicle index crashed the world's build, ``relay = "no"`` and ``delay_periods = 1.5``

@@ -245,6 +245,21 @@ def test_bad_arguments_name_the_field() -> None:
     env.close()
 
 
+def test_bad_scenario_duration_and_max_shift_are_refused_by_name() -> None:
+    """``scenario=3`` / ``None`` raised os' ``TypeError: expected str, bytes or os.PathLike``;
+    ``duration="5"`` and ``max_shift="a"`` ``TypeError: must be real number, not str``."""
+    for scenario in (3, None):
+        with pytest.raises(ValueError, match="scenario must be a built-in scenario name"):
+            gymnasium.make(ENV_ID, scenario=scenario)
+    for duration in ("5", True, float("nan"), 0.0):
+        with pytest.raises(ValueError, match="duration must be None or a time"):
+            FormationEnv("paper", duration=duration)  # type: ignore[arg-type]
+    for max_shift in ("a", None, float("inf"), 0.0):
+        with pytest.raises(ValueError, match="max_shift must be a positive distance"):
+            FormationEnv("paper", max_shift=max_shift)  # type: ignore[arg-type]
+    assert FormationEnv("paper", duration=np.int64(1), max_shift=np.float32(1.0)).max_steps == 50
+
+
 def test_scripted_flight_example_runs_headless(tmp_path: Path) -> None:
     """The example as a user runs it from a fresh clone (no MUJOCO_GL set, no display): exit
     status 0 (no contact other than touchdowns) and a 1 s x 30 fps MP4 that is not blank."""
