@@ -27,7 +27,7 @@ from mjformation.actions import CONTROL_MODES, ActionMap, ControlMode
 from mjformation.config import Scenario, load_scenario
 from mjformation.divergence import DivergenceError
 from mjformation.period import PeriodReport
-from mjformation.render import FrameRenderer
+from mjformation.render import FrameRenderer, camera_id
 from mjformation.sim import Simulation
 
 CONTACT_PENALTY = 10.0
@@ -69,7 +69,8 @@ class FormationEnv(gymnasium.Env[dict[str, Any], NDArray[np.float32]]):
             default: wall time differs between identical runs, so it would make ``info``
             non-deterministic (``gymnasium.utils.env_checker.check_env`` rejects that).
         width, height, camera: rendered frame size (pixels) and scene camera (``"wide"`` or
-            ``"follow"``); None = the scenario's ``[video]`` settings.
+            ``"follow"``); None = the scenario's ``[video]`` settings. Checked at construction
+            against the compiled scene's cameras (ValueError).
 
     Actions (``Box(-1, 1)``, float32, affine in each component; ``n`` vehicles):
         - ``formation``, shape (3,): shift of the whole virtual structure, ``a * max_shift``
@@ -199,6 +200,7 @@ class FormationEnv(gymnasium.Env[dict[str, Any], NDArray[np.float32]]):
 
         self.sim = Simulation(loaded)
         world = self.sim.world
+        camera_id(world.model, self._camera)  # an unknown camera fails here, not at render()
         n, m = world.n_vehicles, len(world.obstacles)
         self.n_vehicles = n
         mpc = loaded.mpc

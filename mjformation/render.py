@@ -109,6 +109,21 @@ class ClosedOnExit(abc.ABC):
         self.close()
 
 
+def camera_id(model: mujoco.MjModel, camera: str) -> int:
+    """The id of the scene camera named ``camera`` in the compiled ``model``.
+
+    Raises:
+        ValueError: no camera of that name (the message lists the scene's cameras).
+    """
+    found = -1
+    if isinstance(camera, str):
+        found = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, camera)
+    if found < 0:
+        names = [model.camera(i).name for i in range(model.ncam)]
+        raise ValueError(f"camera {camera!r} is not in the scene: use one of {names}")
+    return int(found)
+
+
 class FrameRenderer(ClosedOnExit):
     """Renders annotated frames of a `World` offscreen.
 
@@ -145,10 +160,7 @@ class FrameRenderer(ClosedOnExit):
         if max_points < 2:
             raise ValueError(f"max_points must be >= 2, got {max_points}")
         model = world.model
-        self._camera = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, camera)
-        if self._camera < 0:
-            names = [model.camera(i).name for i in range(model.ncam)]
-            raise ValueError(f"camera {camera!r} is not in the scene: use one of {names}")
+        self._camera = camera_id(model, camera)
         self._world = world
         self._safety_margin = float(safety_margin)
         self._max_points = max_points

@@ -260,6 +260,14 @@ def test_bad_scenario_duration_and_max_shift_are_refused_by_name() -> None:
     assert FormationEnv("paper", duration=np.int64(1), max_shift=np.float32(1.0)).max_steps == 50
 
 
+def test_unknown_camera_is_refused_at_construction() -> None:
+    """``camera="nope"`` was accepted and failed only at the first ``render()``."""
+    for camera in ("nope", 3):
+        with pytest.raises(ValueError, match=rf"camera {camera!r} is not in the scene.*'wide'"):
+            FormationEnv("paper", render_mode="rgb_array", camera=camera)  # type: ignore[arg-type]
+    assert FormationEnv("paper", render_mode="rgb_array", camera="follow").render_mode
+
+
 def test_scripted_flight_example_runs_headless(tmp_path: Path) -> None:
     """The example as a user runs it from a fresh clone (no MUJOCO_GL set, no display): exit
     status 0 (no contact other than touchdowns) and a 1 s x 30 fps MP4 that is not blank."""
