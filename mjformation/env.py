@@ -220,7 +220,17 @@ class FormationEnv(gymnasium.Env[dict[str, Any], NDArray[np.float32]]):
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[Observation, dict[str, Any]]:
-        """Back to t = 0; the simulation seed is drawn from ``np_random``. No options."""
+        """Back to t = 0; the simulation seed is drawn from ``np_random``. No options.
+
+        Raises:
+            ValueError: ``options`` other than None or an empty dict (none is understood).
+        """
+        if options is not None and (not isinstance(options, dict) or options):
+            names = sorted(options, key=repr) if isinstance(options, dict) else options
+            raise ValueError(
+                f"reset: options must be None or empty (this environment takes no options), "
+                f"got {names!r}"
+            )
         super().reset(seed=seed)
         self.sim.reset(seed=int(self.np_random.integers(2**31 - 1)))
         self._pushes = []

@@ -268,6 +268,15 @@ def test_unknown_camera_is_refused_at_construction() -> None:
     assert FormationEnv("paper", render_mode="rgb_array", camera="follow").render_mode
 
 
+def test_reset_refuses_options_it_does_not_know() -> None:
+    """``reset(options={"x": 1})`` was silently ignored although none is understood."""
+    env = FormationEnv("paper", duration=0.04)
+    for options, match in (({"x": 1}, r"\['x'\]"), ("x", "'x'"), ([1], r"\[1\]")):
+        with pytest.raises(ValueError, match=rf"options must be None or empty.*got {match}"):
+            env.reset(seed=0, options=options)  # type: ignore[arg-type]
+    assert env.reset(seed=0, options={})[1]["time"] == 0.0
+
+
 def test_scripted_flight_example_runs_headless(tmp_path: Path) -> None:
     """The example as a user runs it from a fresh clone (no MUJOCO_GL set, no display): exit
     status 0 (no contact other than touchdowns) and a 1 s x 30 fps MP4 that is not blank."""
