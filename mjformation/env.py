@@ -28,6 +28,7 @@ from mjformation.config import Scenario, load_scenario
 from mjformation.divergence import DivergenceError
 from mjformation.period import PeriodReport
 from mjformation.render import FrameRenderer, camera_id
+from mjformation.scenario import limits
 from mjformation.sim import Simulation
 
 CONTACT_PENALTY = 10.0
@@ -302,7 +303,10 @@ class FormationEnv(gymnasium.Env[dict[str, Any], NDArray[np.float32]]):
 
         Args:
             vehicle: vehicle index.
-            force: world-frame force (N), added to the scenario's disturbances.
+            force: world-frame force (N), added to the scenario's disturbances; its
+                magnitude at most ``MAX_PUSH_THRUST_RATIO`` (10) times the sum of the vehicle's
+                largest rotor thrusts (``World.total_thrust``, 320 N for
+                ``assets/quadrotor.xml``): no controller can oppose more.
             duration: how long it acts from the current time (s), > 0; rounded up to whole
                 control periods. Cleared by ``reset``.
         """
@@ -317,6 +321,13 @@ class FormationEnv(gymnasium.Env[dict[str, Any], NDArray[np.float32]]):
         value = np.asarray(force, dtype=float)
         if value.shape != (3,) or not np.all(np.isfinite(value)):
             raise ValueError(f"force must be 3 finite newtons (world frame), got {force!r}")
+        bound = limits.MAX_PUSH_THRUST_RATIO * self.sim.world.total_thrust(int(vehicle))
+        # the largest component first: the norm of 1e300 N would overflow
+        if float(np.max(np.abs(value))) > bound or float(np.linalg.norm(value)) > bound:
+            raise ValueError(
+                f"force must be at most {bound:g} N in magnitude ({limits.PUSH_REASON}), "
+                f"got {force!r}"
+            )
         if not (math.isfinite(duration) and duration > 0.0):
             raise ValueError(f"duration must be a positive time (s), got {duration}")
         self._pushes.append((int(vehicle), value, self.sim.time + duration))

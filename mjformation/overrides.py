@@ -18,6 +18,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from mjformation.formation import StructureShift
+from mjformation.scenario import limits
 
 ROTATION_TOLERANCE = 1e-6
 """Largest entry of ``R'R - I`` an attitude command's ``R_des`` may have."""
@@ -47,7 +48,9 @@ class PositionTargets:
 @dataclass(frozen=True)
 class AttitudeCommands:
     """n pairs ``(F, R_des)``: total thrust (N) and desired body-to-world rotation (3, 3),
-    flown by the attitude loops. The MPCs do not run and send nothing this period."""
+    flown by the attitude loops. The MPCs do not run and send nothing this period. ``F`` lies
+    in ``[0, World.total_thrust(i)]``, 0 to the sum of the vehicle's largest rotor thrusts
+    (32 N for ``assets/quadrotor.xml``): the vehicle cannot make more."""
 
     commands: Sequence[tuple[float, ArrayLike]]
 
@@ -80,21 +83,29 @@ class Overrides:
     forces: ArrayLike | None = None
 
 
-def validated(o: Overrides, n: int) -> Overrides:
+def validated(o: Overrides, n: int, max_thrust: Sequence[float]) -> Overrides:
     """``o`` for ``n`` vehicles with every array checked and converted to float arrays.
 
+    Args:
+        o: the overrides.
+        n: number of vehicles.
+        max_thrust: per vehicle, the largest total thrust ``F`` an attitude command may ask
+            for (N): ``World.total_thrust(i)``.
+
     Raises:
-        OverrideError: a command that is not a :data:`Command`, a wrong shape or a
-            non-finite value (the message names the field).
+        OverrideError: a command that is not a :data:`Command`, a wrong shape, a non-finite
+            value or a thrust out of range (the message names the field).
     """
     if not isinstance(o, Overrides):
         raise OverrideError(f"overrides must be an Overrides or None, got {o!r}")
-    command = _validated_command(o.command, n)
+    command = _validated_command(o.command, n, max_thrust)
     forces = None if o.forces is None else _checked(o.forces, (n, 3), "forces")
     return Overrides(command, forces)
 
 
-def _validated_command(command: Command | None, n: int) -> Command | None:
+def _validated_command(
+    command: Command | None, n: int, max_thrust: Sequence[float]
+) -> Command | None:
     if command is None:
         return command
     if isinstance(command, FormationShift):
@@ -108,13 +119,13 @@ def _validated_command(command: Command | None, n: int) -> Command | None:
     if isinstance(command, RotorThrusts):
         return RotorThrusts(_checked(command.thrusts, (n, 4), "rotor_thrusts"))
     if isinstance(command, AttitudeCommands):
-        return AttitudeCommands(_attitude_commands(command.commands, n))
+        return AttitudeCommands(_attitude_commands(command.commands, n, max_thrust))
     names = ", ".join(c.__name__ for c in get_args(Command))
     raise OverrideError(f"command must be one of {names} or None, got {command!r}")
 
 
 def _attitude_commands(
-    commands: Sequence[tuple[float, ArrayLike]], n: int
+    commands: Sequence[tuple[float, ArrayLike]], n: int, max_thrust: Sequence[float]
 ) -> list[tuple[float, NDArray[np.float64]]]:
     if not isinstance(commands, Sequence) or isinstance(commands, str):
         raise OverrideError(
@@ -145,6 +156,11 @@ def _attitude_commands(
         ):
             raise OverrideError(
                 f"attitude_commands[{i}] F must be a finite thrust >= 0 N, got {force!r}"
+            )
+        if force > max_thrust[i]:
+            raise OverrideError(
+                f"attitude_commands[{i}] F must be at most {max_thrust[i]:g} N "
+                f"({limits.THRUST_COMMAND_REASON}), got {force!r}"
             )
         out.append((float(force), rot))
     return out

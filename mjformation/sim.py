@@ -134,6 +134,7 @@ class Simulation:
         )
         world = self.world
         self.n = world.n_vehicles
+        self._max_thrust = tuple(world.total_thrust(i) for i in range(self.n))
         for fault in scenario.rotor_faults:
             # The motor delivers thrust_scale of its command: its gain, not its range (the
             # attitude loop and the command stay unaware; actuator_force shows the truth).
@@ -235,7 +236,7 @@ class Simulation:
             DivergenceError: the physics diverged; :attr:`divergence` says how.
         """
         wall_start = time.perf_counter()
-        o = validated(overrides if overrides is not None else Overrides(), self.n)
+        o = validated(overrides if overrides is not None else Overrides(), self.n, self._max_thrust)
         command = o.command
         t = self.k * self.scenario.control_period
         step_times = (

@@ -280,6 +280,10 @@ class World:
         ranges = self.model.actuator_ctrlrange[self.vehicles[i].actuator_ids]
         return float(ranges[:, 0].max()), float(ranges[:, 1].min())
 
+    def total_thrust(self, i: int) -> float:
+        """Sum of the largest thrusts of vehicle i's rotors (N), the ctrlranges' upper ends."""
+        return float(self.model.actuator_ctrlrange[self.vehicles[i].actuator_ids, 1].sum())
+
     def apply_force(self, i: int, force_world: ArrayLike) -> None:
         """Apply an external force (N, world frame) at vehicle i's CoM until changed.
 

@@ -15,7 +15,7 @@ from gymnasium.error import ResetNeeded
 from gymnasium.utils.env_checker import check_env
 
 import mjformation  # noqa: F401  (registers mjformation/Formation-v0)
-from mjformation.config import Gusts, Scenario, load_scenario
+from mjformation.config import Gusts, Scenario, StepForce, load_scenario
 from mjformation.env import (
     ARENA_PENALTY,
     CONTACT_PENALTY,
@@ -209,6 +209,18 @@ def test_push_and_position_action_refuse_garbage() -> None:
     env.step(np.zeros((3, 3), dtype=np.float32))
 
 
+def test_push_is_bounded_by_the_rotors_thrust() -> None:
+    """``push(0, [0, 0, 1e300], 1)`` was accepted and ended the episode as a divergence: a push
+    is at most 10 x the vehicle's total rotor thrust (4 x 8 N)."""
+    env = FormationEnv("paper", duration=0.04)
+    env.reset(seed=0)
+    assert env.sim.world.total_thrust(0) == 32.0
+    for force in ((0.0, 0.0, 1e300), (1e200, 1e200, 1e200), (0.0, 0.0, -320.1), (200, 200, 200)):
+        with pytest.raises(ValueError, match=r"force must be at most 320 N in magnitude .*rotors"):
+            env.push(0, force, 1.0)
+    env.push(0, (0.0, 0.0, -320.0), 0.02)
+
+
 def test_push_accelerates_only_the_pushed_vehicle() -> None:
     """2 N along +x for 0.2 s on a hovering 1 kg vehicle: its x velocity grows by
     F t / m = 0.4 m/s (within 1 %, the attitude loop keeps it level); the others not at all."""
@@ -307,14 +319,16 @@ def test_scripted_flight_example_runs_headless(tmp_path: Path) -> None:
 
 
 def test_diverged_physics_terminates_with_the_cause_not_the_floor() -> None:
-    """A 1e12 N push: MuJoCo flags the acceleration. The episode terminates in that step with
-    the cause in info (it used to auto-reset onto the floor and blame a floor contact); the
-    observation is the last valid one (finite, inside the space); the next step must reset."""
-    env = FormationEnv(_open_sky(), control_mode="thrust_attitude", duration=1.0)
+    """A 1e12 N step force in the second period (a scenario disturbance: ``push`` refuses
+    it): MuJoCo flags the acceleration. The episode terminates in that step with the cause in
+    info (it used to auto-reset onto the floor and blame a floor contact); the observation is
+    the last valid one (finite, inside the space); the next step must reset."""
+    kick = StepForce(vehicles=(0,), force=(1e12, 0.0, 0.0), start=0.02, end=0.04)
+    scenario = _open_sky().replace(disturbances=(kick,))
+    env = FormationEnv(scenario, control_mode="thrust_attitude", duration=1.0)
     env.reset(seed=0)
     action = np.zeros((3, 4), dtype=np.float32)
     before, *_ = env.step(action)
-    env.push(0, (1e12, 0.0, 0.0), duration=0.02)
     obs, reward, terminated, truncated, info = env.step(action)
     assert terminated and not truncated
     assert "mjWARN_BADQACC" in info["divergence"] and info["status"] == "diverged"

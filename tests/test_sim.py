@@ -128,6 +128,10 @@ def test_overrides_are_checked(sim: Simulation) -> None:
         sim.step(Overrides(RotorThrusts(np.zeros((2, 4)))))
     with pytest.raises(OverrideError, match="F must be"):
         sim.step(Overrides(AttitudeCommands([(-1.0, np.eye(3))] * 3)))
+    # F = 1e300 overflowed the attitude loop: F is bounded by the rotors' 4 x 8 N.
+    for force in (1e300, 32.5):
+        with pytest.raises(OverrideError, match=r"\[0\] F must be at most 32 N \(the sum of"):
+            sim.step(Overrides(AttitudeCommands([(force, np.eye(3))] * 3)))
     with pytest.raises(OverrideError, match="forces"):
         sim.step(Overrides(FormationShift(StructureShift()), forces=np.zeros((3, 2))))
     assert sim.k == 0  # nothing was simulated

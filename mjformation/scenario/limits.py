@@ -86,6 +86,20 @@ VELOCITY_NOISE_REASON = (
     "every period, more than the slew-bounded tube QP can follow: paper braked in 137 of "
     "1500 vehicle-periods, with 0.1 m of position noise too vehicles struck the floor"
 )
+# --- scripted commands (Gym env, Overrides)
+
+MAX_PUSH_THRUST_RATIO = 10.0
+"""A scripted push (``FormationEnv.push``) is at most this many times the sum of the pushed
+vehicle's largest rotor thrusts (32 N for ``assets/quadrotor.xml``, so 320 N)."""
+PUSH_REASON = (
+    f"at most {MAX_PUSH_THRUST_RATIO:g} x what the vehicle's rotors give together: no "
+    "controller can oppose more, and larger forces (1e300 N) only make the physics diverge"
+)
+THRUST_COMMAND_REASON = (
+    "the sum of the rotors' largest thrusts (their actuators' ctrlrange): the vehicle cannot "
+    "make more, and larger commands (1e300 N) overflow the attitude loop"
+)
+
 MIN_THRUST_SCALE = 0.5
 THRUST_SCALE_REASON = (
     "fraction of the commanded thrust the motor delivers: a weakened motor; a dead or nearly "
