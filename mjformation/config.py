@@ -146,7 +146,14 @@ class Scenario:
 
         ``control_period`` sets the MPC's ``Ts``, its only home (with ``mpc`` given too, on
         that ``mpc``).
+
+        Raises:
+            ScenarioError: a field the scenario does not have, or a value it does not accept.
         """
+        allowed = [f.name for f in dataclasses.fields(self)] + ["control_period"]
+        unknown = sorted(set(changes) - set(allowed))
+        if unknown:
+            raise ScenarioError(f"replace: fields {unknown}: unknown; allowed: {allowed}")
         if "control_period" in changes:
             mpc = changes.get("mpc", self.mpc)
             changes["mpc"] = dataclasses.replace(mpc, Ts=changes.pop("control_period"))
@@ -188,6 +195,10 @@ class Scenario:
             IndexError: ``i`` is not a vehicle of this scenario.
             MPCConfigError: the hover thrust ``mass g`` lies outside the thrust limits.
         """
+        if isinstance(i, bool) or not isinstance(i, int | np.integer):
+            raise IndexError(
+                f"vehicle index must be an integer in 0..{self.n_vehicles - 1}, got {i!r}"
+            )
         if not 0 <= i < self.n_vehicles:
             raise IndexError(f"vehicle index {i} outside 0..{self.n_vehicles - 1}")
         return self.mpc if mass is None else dataclasses.replace(self.mpc, mass=mass)

@@ -116,6 +116,19 @@ def test_mpc_config_carries_the_file_and_the_model_mass() -> None:
     assert s.replace(control_period=0.04, physics_step=0.004).mpc_config(0).Ts == 0.04
 
 
+def test_mpc_config_and_replace_name_what_they_refuse() -> None:
+    """``mpc_config("a")`` raised a bare TypeError, ``replace(foo=1)`` dataclasses' TypeError."""
+    s = load_scenario("paper")
+    for i in ("a", 1.0, True, None):
+        with pytest.raises(IndexError, match=r"vehicle index must be an integer in 0\.\.2"):
+            s.mpc_config(i)  # type: ignore[arg-type]
+    assert s.mpc_config(np.int64(1)) is s.mpc
+    with pytest.raises(
+        ScenarioError, match=r"replace: fields \['foo'\]: unknown; allowed: .*'seed'"
+    ):
+        s.replace(foo=1, seed=2)
+
+
 def test_replace_revalidates() -> None:
     s = load_scenario("paper")
     short = s.replace(duration=2.0, seed=7, settle_s=1.0)
