@@ -12,6 +12,7 @@ says so.
 from __future__ import annotations
 
 import dataclasses
+import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -145,7 +146,14 @@ class Scenario:
 
         ``control_period`` sets the MPC's ``Ts``, its only home (with ``mpc`` given too, on
         that ``mpc``).
+
+        Raises:
+            ScenarioError: a field the scenario does not have, or a value it does not accept.
         """
+        allowed = [f.name for f in dataclasses.fields(self)] + ["control_period"]
+        unknown = sorted(set(changes) - set(allowed))
+        if unknown:
+            raise ScenarioError(f"replace: fields {unknown}: unknown; allowed: {allowed}")
         if "control_period" in changes:
             mpc = changes.get("mpc", self.mpc)
             changes["mpc"] = dataclasses.replace(mpc, Ts=changes.pop("control_period"))
@@ -187,6 +195,10 @@ class Scenario:
             IndexError: ``i`` is not a vehicle of this scenario.
             MPCConfigError: the hover thrust ``mass g`` lies outside the thrust limits.
         """
+        if isinstance(i, bool) or not isinstance(i, int | np.integer):
+            raise IndexError(
+                f"vehicle index must be an integer in 0..{self.n_vehicles - 1}, got {i!r}"
+            )
         if not 0 <= i < self.n_vehicles:
             raise IndexError(f"vehicle index {i} outside 0..{self.n_vehicles - 1}")
         return self.mpc if mass is None else dataclasses.replace(self.mpc, mass=mass)
@@ -291,8 +303,13 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     """Load and validate a scenario: a built-in name (see :func:`builtin_scenarios`) or a path.
 
     Raises:
-        ScenarioError: the file is missing, not UTF-8 TOML, or breaks the schema, a bound or the
-            geometry.
+        ScenarioError: ``name_or_path`` is no text or path; the file is missing, not UTF-8
+            TOML, or breaks the schema, a bound or the geometry.
     """
+    if not isinstance(name_or_path, str | os.PathLike):
+        raise ScenarioError(
+            f"load_scenario: name_or_path must be a built-in scenario name (str) or a path to a "
+            f".toml file, got {name_or_path!r}; allowed names: {builtin_scenarios()}"
+        )
     path = locate(name_or_path)
     return _parse(read_document(path), str(path), path.stem)

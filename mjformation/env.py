@@ -27,7 +27,8 @@ from mjformation.actions import CONTROL_MODES, ActionMap, ControlMode
 from mjformation.config import Scenario, load_scenario
 from mjformation.divergence import DivergenceError
 from mjformation.period import PeriodReport
-from mjformation.render import FrameRenderer
+from mjformation.render import FrameRenderer, camera_id
+from mjformation.scenario import limits
 from mjformation.sim import Simulation
 
 CONTACT_PENALTY = 10.0
@@ -69,7 +70,8 @@ class FormationEnv(gymnasium.Env[dict[str, Any], NDArray[np.float32]]):
             default: wall time differs between identical runs, so it would make ``info``
             non-deterministic (``gymnasium.utils.env_checker.check_env`` rejects that).
         width, height, camera: rendered frame size (pixels) and scene camera (``"wide"`` or
-            ``"follow"``); None = the scenario's ``[video]`` settings.
+            ``"follow"``); None = the scenario's ``[video]`` settings. Checked at construction
+            against the compiled scene's cameras (ValueError).
 
     Actions (``Box(-1, 1)``, float32, affine in each component; ``n`` vehicles):
         - ``formation``, shape (3,): shift of the whole virtual structure, ``a * max_shift``
@@ -164,14 +166,21 @@ class FormationEnv(gymnasium.Env[dict[str, Any], NDArray[np.float32]]):
                 f"render_mode must be None or one of {self.metadata['render_modes']}, "
                 f"got {render_mode!r}"
             )
-        if not (math.isfinite(max_shift) and max_shift > 0.0):
-            raise ValueError(f"max_shift must be a positive distance (m), got {max_shift}")
+        if not (_is_real(max_shift) and math.isfinite(max_shift) and max_shift > 0.0):
+            raise ValueError(f"max_shift must be a positive distance (m), got {max_shift!r}")
+        if not isinstance(scenario, Scenario | str | Path):
+            raise ValueError(
+                "scenario must be a built-in scenario name, a path to a scenario file or a "
+                f"Scenario, got {scenario!r}"
+            )
         loaded = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
         if duration is not None:
-            if not (math.isfinite(duration) and duration >= loaded.control_period):
+            if not (
+                _is_real(duration) and math.isfinite(duration) and duration >= loaded.control_period
+            ):
                 raise ValueError(
-                    f"duration must be at least one control period ({loaded.control_period} s), "
-                    f"got {duration}"
+                    f"duration must be None or a time (s) of at least one control period "
+                    f"({loaded.control_period} s), got {duration!r}"
                 )
             # settle_s (when formation errors start to count) must lie inside the run.
             settle = loaded.settle_s if loaded.settle_s < duration else 0.0
@@ -192,6 +201,7 @@ class FormationEnv(gymnasium.Env[dict[str, Any], NDArray[np.float32]]):
 
         self.sim = Simulation(loaded)
         world = self.sim.world
+        camera_id(world.model, self._camera)  # an unknown camera fails here, not at render()
         n, m = world.n_vehicles, len(world.obstacles)
         self.n_vehicles = n
         mpc = loaded.mpc
@@ -211,7 +221,17 @@ class FormationEnv(gymnasium.Env[dict[str, Any], NDArray[np.float32]]):
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[Observation, dict[str, Any]]:
-        """Back to t = 0; the simulation seed is drawn from ``np_random``. No options."""
+        """Back to t = 0; the simulation seed is drawn from ``np_random``. No options.
+
+        Raises:
+            ValueError: ``options`` other than None or an empty dict (none is understood).
+        """
+        if options is not None and (not isinstance(options, dict) or options):
+            names = sorted(options, key=repr) if isinstance(options, dict) else options
+            raise ValueError(
+                f"reset: options must be None or empty (this environment takes no options), "
+                f"got {names!r}"
+            )
         super().reset(seed=seed)
         self.sim.reset(seed=int(self.np_random.integers(2**31 - 1)))
         self._pushes = []
@@ -283,7 +303,10 @@ class FormationEnv(gymnasium.Env[dict[str, Any], NDArray[np.float32]]):
 
         Args:
             vehicle: vehicle index.
-            force: world-frame force (N), added to the scenario's disturbances.
+            force: world-frame force (N), added to the scenario's disturbances; its
+                magnitude at most ``MAX_PUSH_THRUST_RATIO`` (10) times the sum of the vehicle's
+                largest rotor thrusts (``World.total_thrust``, 320 N for
+                ``assets/quadrotor.xml``): no controller can oppose more.
             duration: how long it acts from the current time (s), > 0; rounded up to whole
                 control periods. Cleared by ``reset``.
         """
@@ -298,6 +321,13 @@ class FormationEnv(gymnasium.Env[dict[str, Any], NDArray[np.float32]]):
         value = np.asarray(force, dtype=float)
         if value.shape != (3,) or not np.all(np.isfinite(value)):
             raise ValueError(f"force must be 3 finite newtons (world frame), got {force!r}")
+        bound = limits.MAX_PUSH_THRUST_RATIO * self.sim.world.total_thrust(int(vehicle))
+        # the largest component first: the norm of 1e300 N would overflow
+        if float(np.max(np.abs(value))) > bound or float(np.linalg.norm(value)) > bound:
+            raise ValueError(
+                f"force must be at most {bound:g} N in magnitude ({limits.PUSH_REASON}), "
+                f"got {force!r}"
+            )
         if not (math.isfinite(duration) and duration > 0.0):
             raise ValueError(f"duration must be a positive time (s), got {duration}")
         self._pushes.append((int(vehicle), value, self.sim.time + duration))
@@ -405,6 +435,11 @@ class FormationEnv(gymnasium.Env[dict[str, Any], NDArray[np.float32]]):
         if self.solve_times_in_info:
             info["solve_time_s"] = np.array([0.0 if s is None else s.compute_time_s for s in stats])
         return info
+
+
+def _is_real(value: Any) -> bool:
+    """Whether ``value`` is a real number (an int or float, numpy's too; not a bool)."""
+    return not isinstance(value, bool) and isinstance(value, int | float | np.integer | np.floating)
 
 
 def _pixels(name: str, value: Any) -> int:

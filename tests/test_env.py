@@ -15,7 +15,7 @@ from gymnasium.error import ResetNeeded
 from gymnasium.utils.env_checker import check_env
 
 import mjformation  # noqa: F401  (registers mjformation/Formation-v0)
-from mjformation.config import Gusts, Scenario, load_scenario
+from mjformation.config import Gusts, Scenario, StepForce, load_scenario
 from mjformation.env import (
     ARENA_PENALTY,
     CONTACT_PENALTY,
@@ -209,6 +209,18 @@ def test_push_and_position_action_refuse_garbage() -> None:
     env.step(np.zeros((3, 3), dtype=np.float32))
 
 
+def test_push_is_bounded_by_the_rotors_thrust() -> None:
+    """``push(0, [0, 0, 1e300], 1)`` was accepted and ended the episode as a divergence: a push
+    is at most 10 x the vehicle's total rotor thrust (4 x 8 N)."""
+    env = FormationEnv("paper", duration=0.04)
+    env.reset(seed=0)
+    assert env.sim.world.total_thrust(0) == 32.0
+    for force in ((0.0, 0.0, 1e300), (1e200, 1e200, 1e200), (0.0, 0.0, -320.1), (200, 200, 200)):
+        with pytest.raises(ValueError, match=r"force must be at most 320 N in magnitude .*rotors"):
+            env.push(0, force, 1.0)
+    env.push(0, (0.0, 0.0, -320.0), 0.02)
+
+
 def test_push_accelerates_only_the_pushed_vehicle() -> None:
     """2 N along +x for 0.2 s on a hovering 1 kg vehicle: its x velocity grows by
     F t / m = 0.4 m/s (within 1 %, the attitude loop keeps it level); the others not at all."""
@@ -245,6 +257,38 @@ def test_bad_arguments_name_the_field() -> None:
     env.close()
 
 
+def test_bad_scenario_duration_and_max_shift_are_refused_by_name() -> None:
+    """``scenario=3`` / ``None`` raised os' ``TypeError: expected str, bytes or os.PathLike``;
+    ``duration="5"`` and ``max_shift="a"`` ``TypeError: must be real number, not str``."""
+    for scenario in (3, None):
+        with pytest.raises(ValueError, match="scenario must be a built-in scenario name"):
+            gymnasium.make(ENV_ID, scenario=scenario)
+    for duration in ("5", True, float("nan"), 0.0):
+        with pytest.raises(ValueError, match="duration must be None or a time"):
+            FormationEnv("paper", duration=duration)  # type: ignore[arg-type]
+    for max_shift in ("a", None, float("inf"), 0.0):
+        with pytest.raises(ValueError, match="max_shift must be a positive distance"):
+            FormationEnv("paper", max_shift=max_shift)  # type: ignore[arg-type]
+    assert FormationEnv("paper", duration=np.int64(1), max_shift=np.float32(1.0)).max_steps == 50
+
+
+def test_unknown_camera_is_refused_at_construction() -> None:
+    """``camera="nope"`` was accepted and failed only at the first ``render()``."""
+    for camera in ("nope", 3):
+        with pytest.raises(ValueError, match=rf"camera {camera!r} is not in the scene.*'wide'"):
+            FormationEnv("paper", render_mode="rgb_array", camera=camera)  # type: ignore[arg-type]
+    assert FormationEnv("paper", render_mode="rgb_array", camera="follow").render_mode
+
+
+def test_reset_refuses_options_it_does_not_know() -> None:
+    """``reset(options={"x": 1})`` was silently ignored although none is understood."""
+    env = FormationEnv("paper", duration=0.04)
+    for options, match in (({"x": 1}, r"\['x'\]"), ("x", "'x'"), ([1], r"\[1\]")):
+        with pytest.raises(ValueError, match=rf"options must be None or empty.*got {match}"):
+            env.reset(seed=0, options=options)  # type: ignore[arg-type]
+    assert env.reset(seed=0, options={})[1]["time"] == 0.0
+
+
 def test_scripted_flight_example_runs_headless(tmp_path: Path) -> None:
     """The example as a user runs it from a fresh clone (no MUJOCO_GL set, no display): exit
     status 0 (no contact other than touchdowns) and a 1 s x 30 fps MP4 that is not blank."""
@@ -275,14 +319,16 @@ def test_scripted_flight_example_runs_headless(tmp_path: Path) -> None:
 
 
 def test_diverged_physics_terminates_with_the_cause_not_the_floor() -> None:
-    """A 1e12 N push: MuJoCo flags the acceleration. The episode terminates in that step with
-    the cause in info (it used to auto-reset onto the floor and blame a floor contact); the
-    observation is the last valid one (finite, inside the space); the next step must reset."""
-    env = FormationEnv(_open_sky(), control_mode="thrust_attitude", duration=1.0)
+    """A 1e12 N step force in the second period (a scenario disturbance: ``push`` refuses
+    it): MuJoCo flags the acceleration. The episode terminates in that step with the cause in
+    info (it used to auto-reset onto the floor and blame a floor contact); the observation is
+    the last valid one (finite, inside the space); the next step must reset."""
+    kick = StepForce(vehicles=(0,), force=(1e12, 0.0, 0.0), start=0.02, end=0.04)
+    scenario = _open_sky().replace(disturbances=(kick,))
+    env = FormationEnv(scenario, control_mode="thrust_attitude", duration=1.0)
     env.reset(seed=0)
     action = np.zeros((3, 4), dtype=np.float32)
     before, *_ = env.step(action)
-    env.push(0, (1e12, 0.0, 0.0), duration=0.02)
     obs, reward, terminated, truncated, info = env.step(action)
     assert terminated and not truncated
     assert "mjWARN_BADQACC" in info["divergence"] and info["status"] == "diverged"
