@@ -440,3 +440,24 @@ def test_noise_and_fault_bins_label_the_ranges_edges() -> None:
     assert bins == ["none", "00-05 mm", "00-05 mm", "05-10 mm", "15-20 mm"]
     scales = [stats.fault_bin({"rotor_fault_scale": x}) for x in (0.7, 0.79, 0.8, 0.9999, 1.0)]
     assert scales == ["70-80 %", "70-80 %", "80-90 %", "90-100 %", "none"]
+
+
+def test_worst_episodes_rank_unsafe_before_unreached() -> None:
+    def rec(ep: int, collisions: int, status: str, failed: bool, clear: float) -> dict[str, Any]:
+        return {
+            "episode": ep,
+            "collisions": collisions,
+            "status": status,
+            "failed": failed,
+            "min_clearance_obstacle_m": None,
+            "min_clearance_vehicles_m": clear,
+        }
+
+    records = [
+        rec(0, 0, "completed", False, 0.10),  # fine, however close
+        rec(1, 0, "completed", True, 0.15),  # not reached
+        rec(2, 0, "unsafe", True, 0.50),  # a floor strike, far from everything
+        rec(3, 1, "unsafe", True, 0.60),  # a collision
+        rec(4, 0, "completed", True, 0.12),  # not reached, closer
+    ]
+    assert [r["episode"] for r in stats.worst(records, count=5)] == [3, 2, 4, 1, 0]

@@ -193,7 +193,8 @@ def _worst_table(worst: Sequence[Record], commands: dict[int, str]) -> str:
     lines = [
         "## The worst episodes",
         "",
-        "Collisions first, then other failures, then by the smallest clearance.",
+        "Collisions first, then other unsafe episodes (floor strikes, broken rules, tilt, left "
+        "the arena), then other failures, then by the smallest clearance.",
         "",
         "| episode | reference | vehicles | boxes | loss | delay | collisions | min clearance (m) "
         "| max tilt (deg) | failure | render |",

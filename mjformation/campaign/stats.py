@@ -129,11 +129,18 @@ def fault_bin(r: Record) -> str:
 
 
 def worst(records: Sequence[Record], count: int = 10) -> list[Record]:
-    """The ``count`` worst episodes: collisions first, then other failures, then by the
-    smallest clearance."""
+    """The ``count`` worst episodes: collisions first, then other unsafe ones (floor strikes,
+    broken rules, left the arena, too much tilt), then other failures, then by the smallest
+    clearance."""
 
-    def rank(r: Record) -> tuple[int, int, float]:
+    def rank(r: Record) -> tuple[int, int, int, float]:
         clear = min_clearance(r)
-        return (-int(collided(r)), -int(r["failed"]), np.inf if clear is None else clear)
+        unsafe = r.get("status") == "unsafe"
+        return (
+            -int(collided(r)),
+            -int(unsafe),
+            -int(r["failed"]),
+            np.inf if clear is None else clear,
+        )
 
     return sorted(records, key=rank)[:count]
