@@ -11,7 +11,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from mjformation.errors import FieldError
 from mjformation.mpc.constraints import corner_margin
-from mjformation.mpc.estimator import estimation_margin
+from mjformation.mpc.estimator import KalmanEstimator, sensor_filter
 from mjformation.obstacles import SWEEP_STEP
 
 Vec3 = tuple[float, float, float]
@@ -367,10 +367,16 @@ class MPCConfig:
         return self.tube(age) + self.estimation_margin
 
     @functools.cached_property
+    def estimator(self) -> KalmanEstimator | None:
+        """The Kalman filter the configured sensor noise needs (solved once per config); None
+        with exact sensors."""
+        return sensor_filter(self.Ts, self.position_noise, self.velocity_noise)
+
+    @property
     def estimation_margin(self) -> float:
         """Bound (m, per axis) on the estimated position's error with the configured sensor
-        noise (:func:`mjformation.mpc.estimator.estimation_margin`); 0 with exact sensors."""
-        return estimation_margin(self.Ts, self.position_noise, self.velocity_noise)
+        noise (:attr:`KalmanEstimator.position_bound`); 0 with exact sensors."""
+        return 0.0 if self.estimator is None else self.estimator.position_bound
 
     @property
     def promise_radius(self) -> float:

@@ -122,9 +122,7 @@ class MPCController:
         self.solver = BranchAndBound(
             gap_tol=c.gap_tol, node_limit=c.node_limit, node_solver=c.node_solver
         )
-        self.estimator: KalmanEstimator | None = None
-        if c.position_noise > 0.0 or c.velocity_noise > 0.0:
-            self.estimator = KalmanEstimator(c.Ts, c.position_noise, c.velocity_noise)
+        self.estimator: KalmanEstimator | None = c.estimator
         self._filter = np.zeros((3, 3))
         self._last_estimate = np.zeros((3, 3))
         self._ready = False
@@ -328,8 +326,8 @@ class MPCController:
         self, t: float, position: ArrayLike, velocity: ArrayLike, realized: ArrayLike | None
     ) -> PeriodState:
         """The period's state: measurement, incremental state, free response, reachable box
-        and the arena (a vehicle outside it, or nearer its edge than the estimation margin,
-        may not move further out than it is less that margin)."""
+        and the arena (a vehicle outside it, or within the estimation margin of its edge, may
+        move out to its estimate less that margin, no further)."""
         if not self._ready:
             raise RuntimeError("MPCController.step: call reset(position, velocity) first")
         c = self.config

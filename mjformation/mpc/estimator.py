@@ -107,9 +107,18 @@ class KalmanEstimator:
         return prior + self.gain @ innovation
 
 
+def sensor_filter(
+    Ts: float, position_noise: float, velocity_noise: float
+) -> KalmanEstimator | None:
+    """The filter sensors of these standard deviations need; None with exact sensors (the MPC
+    then plans from the measurement itself)."""
+    if position_noise == 0.0 and velocity_noise == 0.0:
+        return None
+    return KalmanEstimator(Ts, position_noise, velocity_noise)
+
+
 def estimation_margin(Ts: float, position_noise: float, velocity_noise: float) -> float:
     """The distance (m) the MPC adds to its promise for the error of its estimated position:
     :attr:`KalmanEstimator.position_bound`, 0 with exact sensors (no filter then)."""
-    if position_noise == 0.0 and velocity_noise == 0.0:
-        return 0.0
-    return KalmanEstimator(Ts, position_noise, velocity_noise).position_bound
+    f = sensor_filter(Ts, position_noise, velocity_noise)
+    return 0.0 if f is None else f.position_bound
