@@ -43,6 +43,7 @@ from mjformation.scenario.settings import (
 )
 from mjformation.scenario.source import SCENARIO_DIR, builtin_scenarios, locate, read_document
 from mjformation.scenario.table import Table
+from mjformation.values import is_whole
 from mjformation.world import DEFAULT_PHYSICS_STEP, LANDING_HEIGHT
 
 __all__ = [
@@ -195,7 +196,7 @@ class Scenario:
             IndexError: ``i`` is not a vehicle of this scenario.
             MPCConfigError: the hover thrust ``mass g`` lies outside the thrust limits.
         """
-        if isinstance(i, bool) or not isinstance(i, int | np.integer):
+        if not is_whole(i):
             raise IndexError(
                 f"vehicle index must be an integer in 0..{self.n_vehicles - 1}, got {i!r}"
             )

@@ -30,6 +30,7 @@ from mjformation.period import PeriodReport
 from mjformation.render import FrameRenderer, camera_id
 from mjformation.scenario import limits
 from mjformation.sim import Simulation
+from mjformation.values import is_real, is_whole
 
 CONTACT_PENALTY = 10.0
 """Reward lost per new contact event (a collision, or touching the floor after take-off)."""
@@ -166,7 +167,7 @@ class FormationEnv(gymnasium.Env[dict[str, Any], NDArray[np.float32]]):
                 f"render_mode must be None or one of {self.metadata['render_modes']}, "
                 f"got {render_mode!r}"
             )
-        if not (_is_real(max_shift) and math.isfinite(max_shift) and max_shift > 0.0):
+        if not (is_real(max_shift) and math.isfinite(max_shift) and max_shift > 0.0):
             raise ValueError(f"max_shift must be a positive distance (m), got {max_shift!r}")
         if not isinstance(scenario, Scenario | str | Path):
             raise ValueError(
@@ -176,7 +177,7 @@ class FormationEnv(gymnasium.Env[dict[str, Any], NDArray[np.float32]]):
         loaded = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
         if duration is not None:
             if not (
-                _is_real(duration) and math.isfinite(duration) and duration >= loaded.control_period
+                is_real(duration) and math.isfinite(duration) and duration >= loaded.control_period
             ):
                 raise ValueError(
                     f"duration must be None or a time (s) of at least one control period "
@@ -310,11 +311,7 @@ class FormationEnv(gymnasium.Env[dict[str, Any], NDArray[np.float32]]):
             duration: how long it acts from the current time (s), > 0; rounded up to whole
                 control periods. Cleared by ``reset``.
         """
-        if (
-            isinstance(vehicle, bool)
-            or not isinstance(vehicle, int | np.integer)
-            or not 0 <= vehicle < self.n_vehicles
-        ):
+        if not is_whole(vehicle) or not 0 <= vehicle < self.n_vehicles:
             raise ValueError(
                 f"vehicle must be in 0..{self.n_vehicles - 1} (an integer index), got {vehicle!r}"
             )
@@ -437,14 +434,9 @@ class FormationEnv(gymnasium.Env[dict[str, Any], NDArray[np.float32]]):
         return info
 
 
-def _is_real(value: Any) -> bool:
-    """Whether ``value`` is a real number (an int or float, numpy's too; not a bool)."""
-    return not isinstance(value, bool) and isinstance(value, int | float | np.integer | np.floating)
-
-
 def _pixels(name: str, value: Any) -> int:
     """``value`` checked as a frame size: a positive even whole number of pixels."""
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value <= 0:
+    if not is_whole(value) or value <= 0:
         raise ValueError(f"{name} must be a positive even number of pixels, got {value!r}")
     if value % 2:
         raise ValueError(f"{name} must be even (H.264 yuv420p), got {value}")

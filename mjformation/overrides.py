@@ -19,6 +19,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from mjformation.formation import StructureShift
 from mjformation.scenario import limits
+from mjformation.values import is_real
 
 ROTATION_TOLERANCE = 1e-6
 """Largest entry of ``R'R - I`` an attitude command's ``R_des`` may have."""
@@ -148,12 +149,7 @@ def _attitude_commands(
                 f"attitude_commands[{i}] R_des must be a rotation matrix (R'R = I within "
                 f"{ROTATION_TOLERANCE:g}, det R = +1), got {rot.tolist()}"
             )
-        if (
-            isinstance(force, bool)
-            or not isinstance(force, int | float | np.integer | np.floating)
-            or not np.isfinite(force)
-            or force < 0.0
-        ):
+        if not is_real(force) or not np.isfinite(force) or force < 0.0:
             raise OverrideError(
                 f"attitude_commands[{i}] F must be a finite thrust >= 0 N, got {force!r}"
             )

@@ -72,6 +72,7 @@ from mjformation.scenario import limits
 from mjformation.simlog import Recorder, SimLog
 from mjformation.stepblock import StepBlock
 from mjformation.summary import PlanningTally, RunSummary, summarize
+from mjformation.values import is_real, is_whole
 from mjformation.vehicle.attitude import thrust_and_attitude
 from mjformation.vehicle.inner_loop import InnerLoop
 from mjformation.world import World, build_world
@@ -449,11 +450,7 @@ class Simulation:
         memory bound (the one the scenario's ``duration`` obeys)."""
         s = self.scenario
         longest = limits.MAX_VEHICLE_PERIODS * s.control_period / s.n_vehicles
-        if (
-            isinstance(duration, bool)
-            or not isinstance(duration, int | float | np.integer | np.floating)
-            or not 0.0 <= duration <= longest
-        ):
+        if not is_real(duration) or not 0.0 <= duration <= longest:
             raise ValueError(
                 f"Simulation.run: duration must be a number of seconds in [0, {longest:.6g}] "
                 f"({limits.LOG_REASON}), got {duration!r}"
@@ -478,6 +475,6 @@ class Simulation:
 
 def _seed(seed: Any) -> int:
     """``seed`` checked as a scenario's: an integer >= 0 (numpy integers too)."""
-    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+    if not is_whole(seed) or seed < 0:
         raise ValueError(f"Simulation: seed must be an integer >= 0, got {seed!r}")
     return int(seed)

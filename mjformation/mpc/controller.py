@@ -41,6 +41,7 @@ from mjformation.mpc.model import PredictionModel, interleave
 from mjformation.mpc.problem import MPCProblem, meets
 from mjformation.mpc.stats import CommitOutcome, MPCStep, PlanSource, SolveStats
 from mjformation.obstacles import Box
+from mjformation.values import is_real, is_whole
 
 log = logging.getLogger(__name__)
 
@@ -141,7 +142,7 @@ class MPCController:
         world frame, with ``u(k-1) = 0`` (hover thrust), the previous state consistent with it,
         and the pre-flight committed plan: rest at ``position``. With noisy sensors the
         filter starts there too (the pre-flight pad is known exactly)."""
-        if isinstance(period, bool) or not isinstance(period, int | np.integer) or period < 0:
+        if not is_whole(period) or period < 0:
             raise ValueError(f"MPCController.reset: period must be an integer >= 0, got {period!r}")
         p = _state_vec("position", position)
         v = _state_vec("velocity", velocity)
@@ -331,11 +332,7 @@ class MPCController:
         if not self._ready:
             raise RuntimeError("MPCController.step: call reset(position, velocity) first")
         c = self.config
-        if (
-            isinstance(t, bool)
-            or not isinstance(t, int | float | np.integer | np.floating)
-            or not abs(t) / c.Ts < MAX_PERIOD_INDEX
-        ):
+        if not is_real(t) or not abs(t) / c.Ts < MAX_PERIOD_INDEX:
             raise ValueError(
                 f"MPCController.step: t must be a finite time (s) with |t| / Ts < "
                 f"{MAX_PERIOD_INDEX:.3g}, got {t!r}"
@@ -507,12 +504,7 @@ def _check_arguments(
             f"MPCController: schedule must be a CommitSchedule or None, got {schedule!r}"
         )
     n = None if schedule is None else schedule.n
-    if (
-        isinstance(index, bool)
-        or not isinstance(index, int | np.integer)
-        or index < 0
-        or (n is not None and index >= n)
-    ):
+    if not is_whole(index) or index < 0 or (n is not None and index >= n):
         allowed = ">= 0" if n is None else f"in 0..{n - 1} (the schedule's vehicles)"
         raise ValueError(f"MPCController: index must be a vehicle index {allowed}, got {index!r}")
 

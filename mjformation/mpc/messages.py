@@ -7,6 +7,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from mjformation.values import is_real, is_whole
+
 Array = NDArray[np.float64]
 
 
@@ -34,17 +36,13 @@ class NeighbourPlan:
         return self.stamp if self.origin is None else self.origin
 
     def __post_init__(self) -> None:
-        if isinstance(self.sender, bool) or not isinstance(self.sender, int | np.integer):
+        if not is_whole(self.sender):
             raise ValueError(f"NeighbourPlan.sender must be a vehicle index, got {self.sender!r}")
         for name in ("stamp", "origin"):
             value = getattr(self, name)
             if name == "origin" and value is None:
                 continue
-            if (
-                isinstance(value, bool)
-                or not isinstance(value, int | float | np.integer | np.floating)
-                or not np.isfinite(value)
-            ):
+            if not is_real(value) or not np.isfinite(value):
                 raise ValueError(f"NeighbourPlan.{name} must be a finite time (s), got {value!r}")
         try:
             pos = np.asarray(self.positions, dtype=float)
