@@ -22,6 +22,7 @@ rows and disjunctions that no input within the thrust limits can violate are lef
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import time
 from collections.abc import Sequence
@@ -327,8 +328,7 @@ class MPCController:
         self, t: float, position: ArrayLike, velocity: ArrayLike, realized: ArrayLike | None
     ) -> PeriodState:
         """The period's state: measurement, incremental state, free response, reachable box
-        and the arena (a vehicle outside it, or within the estimation margin of its edge, may
-        move out to its estimate less that margin, no further)."""
+        and the arena (a vehicle outside it may not move further out)."""
         if not self._ready:
             raise RuntimeError("MPCController.step: call reset(position, velocity) first")
         c = self.config
@@ -357,11 +357,8 @@ class MPCController:
         xi = np.concatenate([interleave(p, v) - interleave(p_prev, v_prev), p])
         free = self.model.free_response(xi)
         reach_lo, reach_hi = reachable_box(self.model, self.thrust, free, self._u_prev)
-        # outward by the estimate's error bound: a vehicle at a noisy edge (on the floor) whose
-        # estimate says it moves out cannot be asked to stop within one slew-bounded period
-        e = c.estimation_margin
-        r_min = np.minimum(np.asarray(c.r_min), p - e)
-        r_max = np.maximum(np.asarray(c.r_max), p + e)
+        r_min = np.minimum(np.asarray(c.r_min), p)
+        r_max = np.maximum(np.asarray(c.r_max), p)
         k = round(t / c.Ts)
         free_velocity = self.model.free_velocity(xi, v)
         v_lo, v_hi = velocity_reach(self.model, self.thrust, free_velocity, self._u_prev)
@@ -426,6 +423,16 @@ class MPCController:
     def _tube_problem(self, state: PeriodState, radius: Array) -> MPCProblem:
         """The tube QP round the committed plan (see :meth:`ProblemAssembler.tube_problem`)."""
         promised = self._committed.at(state.k, self.config.N)
+        if self.estimator is not None:
+            # With a noisy estimate the arena holds where the tube round the committed plan
+            # reaches, not where the estimate is: a vehicle at the edge (on the floor) whose
+            # estimate points out is not asked to stop within one slew-bounded period, and the
+            # bound cannot follow the estimate down (the plan obeyed the arena when committed).
+            low = np.min(promised - radius[:, None], axis=0)
+            high = np.max(promised + radius[:, None], axis=0)
+            state = dataclasses.replace(
+                state, r_min=np.minimum(state.r_min, low), r_max=np.maximum(state.r_max, high)
+            )
         return self.assembler.tube_problem(state, promised, radius, self._warm)
 
     def _solve(self, prob: MPCProblem, start: float) -> tuple[Array | None, _Outcome]:
