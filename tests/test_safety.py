@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -159,6 +160,22 @@ def test_noisy_sensors_and_a_weak_rotor_keep_it_safe_and_live() -> None:
     assert scenario.mpc.estimation_margin > 0.0
     summary = fly_checked(scenario)
     assert_safe_and_live(summary, scenario.mpc)
+
+
+CAMPAIGN_FLOOR_STRIKES = sorted((Path(__file__).parent / "data" / "campaign").glob("floor_*.toml"))
+"""Campaign episodes (seed 0) whose vehicles once struck the floor with noisy sensors: the
+arena bound followed a sinking estimate down (353 at take-off, 727 below the arena's bottom)."""
+
+
+@pytest.mark.parametrize("path", CAMPAIGN_FLOOR_STRIKES, ids=lambda p: p.stem)
+def test_noisy_campaign_episodes_keep_off_the_floor(path: Path) -> None:
+    scenario = load_scenario(path)
+    assert scenario.mpc.estimation_margin > 0.0
+    sim = Simulation(scenario)
+    sim.run(progress=False)
+    record = sim.record()
+    assert record.contacts == 0, record.contact_events
+    assert record.planning.recovery_periods == 0, record.planning
 
 
 @pytest.mark.slow
