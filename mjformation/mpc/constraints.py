@@ -186,11 +186,26 @@ def speed_rows(
     return Rows(A=model.Gv[idx], l=-max_speed - F, u=max_speed - F)
 
 
+LATE_MOVE_RAMP = 2
+"""Periods over which a plan's late increment (``MPCConfig.brake_periods``) may be realized:
+it is bounded by ``LATE_MOVE_RAMP max_du``. The late move lies 25 periods ahead and is never
+flown as one jump: by the time it comes near, the tube QP's early moves, each within
+``max_du``, realize it as a ramp over ``LATE_MOVE_RAMP`` periods (``du/2, du, du/2`` for twice
+the bound), which departs from the plan by about ``max_du Ts^2 / 4`` (0.1 mm at 1 m/s^2 per
+period), far inside the tube. Bounded by ``max_du`` alone, the late move could not absorb the
+braking of a plan that must end at rest, so every plan decelerated from its first move and a
+vehicle trailed a moving reference (a point mass on a 0.92 m/s spiral: 0.131 m behind, 0.020 m
+with the ramp)."""
+
+
 def slew_rows(model: PredictionModel, max_du: float) -> Rows:
     """``|du_n(k+i)| <= max_du`` per axis and control step (m/s^2 per period): the thrust
-    vector the attitude loop must follow changes at a bounded rate."""
-    size = model.n_inputs
-    return Rows(A=np.eye(size), l=np.full(size, -max_du), u=np.full(size, max_du))
+    vector the attitude loop must follow changes at a bounded rate. The late move, if the model
+    has one, gets :data:`LATE_MOVE_RAMP` times the bound."""
+    bound = np.full(model.n_inputs, max_du)
+    if model.moves.size > model.M:
+        bound[3 * model.M :] *= LATE_MOVE_RAMP
+    return Rows(A=np.eye(bound.size), l=-bound, u=bound)
 
 
 def tube_rows(model: PredictionModel, free: Array, promised: Array, radius: Array) -> Rows:

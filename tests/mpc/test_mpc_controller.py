@@ -12,6 +12,7 @@ from typing import cast
 import numpy as np
 import pytest
 
+from mjformation.formation import Spiral
 from mjformation.miqp import Status
 from mjformation.mpc import (
     CommitOutcome,
@@ -300,6 +301,28 @@ def test_commit_schedule_slots() -> None:
     assert schedule.last_slot(1, 2) == -1 and schedule.last_slot(1, 3) == 2
     assert schedule.last_slot(0, 7) == 6 and schedule.last_slot(2, 10) == 4
     assert CommitSchedule.for_bus(3, delay_periods=0).latency == 1
+
+
+def test_a_plan_that_must_end_at_rest_keeps_up_with_a_moving_reference() -> None:
+    """Every commit ends at rest, yet a vehicle flying a 0.92 m/s circle keeps up with it: the
+    late move (bounded by LATE_MOVE_RAMP max_du) does the braking at the horizon's end. With
+    the late move bounded by max_du alone every plan decelerated from its first move and the
+    vehicle trailed the reference by 0.129 m on average (0.019 m now)."""
+    config = CONFIG
+    circle = Spiral(center=(2.0, 0.0), radius=2.4, angular_rate=0.38, z0=1.5, climb_rate=0.0)
+    mpc = MPCController(config, [], 0)
+    state = PointMass(circle.positions([0.0])[0], np.zeros(3), config.Ts)
+    mpc.reset(state.p, state.v)
+    errors = []
+    for k in range(600):
+        t = k * config.Ts
+        out = mpc.step(
+            t, state.p, state.v, circle.positions(t + config.Ts * np.arange(1, config.N + 1))
+        )
+        assert out.stats.source is PlanSource.COMMITTED, (k, out.stats)
+        state.advance(out.u)
+        errors.append(np.linalg.norm(state.p - circle.positions([t + config.Ts])[0]))
+    assert float(np.mean(errors[-200:])) <= 0.04, np.mean(errors[-200:])
 
 
 def test_infeasible_commit_keeps_the_committed_plan_and_flies_its_tube() -> None:
