@@ -121,6 +121,7 @@ class MPCController:
             c.mass, c.g, c.tilt_max_deg, c.thrust_min, c.thrust_max, c.pyramid_faces
         )
         self.assembler = ProblemAssembler(c, obstacles, index, self.model, self.thrust)
+        self._aligned: dict[int, ProblemAssembler] = {}  # tube QPs' assemblers by late step
         self.solver = BranchAndBound(
             gap_tol=c.gap_tol, node_limit=c.node_limit, node_solver=c.node_solver
         )
@@ -281,7 +282,7 @@ class MPCController:
         # Solver tolerance may leave u a hair outside the polytope: pull it onto the boundary.
         u = self.thrust.toward(np.zeros(3), self._u_prev + dU[:3])
         dU = np.concatenate([u - self._u_prev, dU[3:]])
-        predicted = np.vstack([state.p, self.model.positions(state.xi, dU)])
+        predicted = np.vstack([state.p, prob.model.positions(state.xi, dU)])
         if source is PlanSource.COMMITTED:
             self._committed = CommittedPlan(state.k, predicted)
         self._faces = NO_FACES  # the tube QP has no groups
@@ -433,7 +434,26 @@ class MPCController:
             state = dataclasses.replace(
                 state, r_min=np.minimum(state.r_min, low), r_max=np.maximum(state.r_max, high)
             )
-        return self.assembler.tube_problem(state, promised, radius, self._warm)
+        assembler = self._tube_assembler(state.k - self._committed.period)
+        return assembler.tube_problem(state, promised, radius, self._warm)
+
+    def _tube_assembler(self, age: int) -> ProblemAssembler:
+        """The tube QP's assembler ``age`` periods after the commit: its late move falls where
+        the committed plan's does (``brake_step - age`` steps ahead), so the tube QP can follow
+        the plan's braking when it comes; with the late move at the usual step it could not,
+        and an old plan's braking pushed the vehicle out of its tube (campaign episode 628: 163
+        recovery periods at plan ages 5-40). Once the plan's late move is inside the first M
+        steps, the early moves follow it and the usual assembler serves."""
+        c = self.config
+        if c.brake_step is None or age <= 0 or c.brake_step - age < c.M:
+            return self.assembler
+        step = c.brake_step - age
+        if step not in self._aligned:
+            model = PredictionModel.build(c.Ts, c.N, c.M, step)
+            self._aligned[step] = ProblemAssembler(
+                c, self.obstacles, self.index, model, self.thrust
+            )
+        return self._aligned[step]
 
     def _solve(self, prob: MPCProblem, start: float) -> tuple[Array | None, _Outcome]:
         """The best ``dU`` of ``prob`` within the budget (None when there is none)."""
