@@ -178,6 +178,20 @@ def test_noisy_campaign_episodes_keep_off_the_floor(path: Path) -> None:
     assert record.planning.recovery_periods == 0, record.planning
 
 
+def test_an_old_plan_is_followed_through_its_braking() -> None:
+    """Campaign episode 628 (seed 0: 8 vehicles swap, 3 periods of delay, 22 % loss, so a
+    vehicle flies a plan up to a cycle of 24 periods old): the tube QP follows the committed
+    plan's late braking, with no recovery period, and every vehicle arrives. With the tube QP's
+    late move at the usual step instead of the plan's, 163 periods were recoveries."""
+    scenario = load_scenario(Path(__file__).parent / "data" / "campaign" / "tube_e000628.toml")
+    sim = Simulation(scenario)
+    sim.run(progress=False)
+    record = sim.record()
+    assert record.contacts == 0, record.contact_events
+    assert record.planning.recovery_periods == 0, record.planning
+    assert record.reached, [v.final_error_m for v in record.vehicles]
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("name", ["four-swap", "obstacle-on-path"])
 @pytest.mark.parametrize(("delay", "loss"), [(1, 0.2), (3, 0.2), (1, 0.5), (3, 0.5)])
