@@ -15,6 +15,7 @@ Divergence: a :class:`World` turns MuJoCo's silent auto-reset off (``mjDSBL_AUTO
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
 from collections.abc import Sequence
@@ -118,22 +119,39 @@ def _lowest_point(model: mujoco.MjModel, data: mujoco.MjData, geom: int) -> floa
     )
 
 
-def _landing_height() -> float:
-    """CoM height (m) of an upright vehicle whose lowest collision geom touches z = 0."""
+TILT_AXES = 72
+"""Horizontal tilt axes (evenly spaced headings) over which :func:`depth_below_com` takes the
+worst case."""
+
+
+@functools.cache
+def depth_below_com(tilt_deg: float) -> float:
+    """Largest depth (m) of the vehicle's collision geometry below its CoM when tilted by
+    ``tilt_deg`` about any horizontal axis (the worst of :data:`TILT_AXES` headings; exact per
+    heading). At 0 deg it is the landing height; at the tilt limit it is how far above the
+    floor a flying CoM must stay for nothing to touch it."""
     model = mujoco.MjModel.from_xml_path(str(QUADROTOR_XML))
     data = mujoco.MjData(model)
-    mujoco.mj_kinematics(model, data)  # qpos0: CoM at the origin, upright
     body = model.body(_VEHICLE_BODY).id
-    com_z = float(data.xipos[body][2])
     collision = [
         g
         for g in range(model.ngeom)
         if model.geom_bodyid[g] == body and (model.geom_contype[g] or model.geom_conaffinity[g])
     ]
-    return com_z - min(_lowest_point(model, data, g) for g in collision)
+    half = math.radians(tilt_deg) / 2.0
+    depth = 0.0
+    for heading in np.linspace(0.0, 2.0 * math.pi, TILT_AXES, endpoint=False):
+        data.qpos[3:7] = [
+            math.cos(half),
+            *(math.sin(half) * np.array([np.cos(heading), np.sin(heading), 0.0])),
+        ]
+        mujoco.mj_kinematics(model, data)
+        com_z = float(data.xipos[body][2])
+        depth = max(depth, com_z - min(_lowest_point(model, data, g) for g in collision))
+    return depth
 
 
-LANDING_HEIGHT = _landing_height()
+LANDING_HEIGHT = depth_below_com(0.0)
 """CoM height (m) of a vehicle resting upright on the floor, from the collision geometry of
 ``assets/quadrotor.xml`` (the bottoms of the landing legs)."""
 

@@ -109,7 +109,7 @@ def test_mpc_config_carries_the_file_and_the_model_mass() -> None:
     config = s.mpc_config(2, mass=1.1)
     assert isinstance(config, MPCConfig)
     assert (config.Ts, config.N, config.mass, config.protection_radius) == (0.02, 70, 1.1, 0.35)
-    assert config.r_min == (-4.0, -4.0, 0.15) and config.safety_distance == (0.7, 0.7, 0.7)
+    assert config.r_min == (-4.0, -4.0, 0.25) and config.safety_distance == (0.7, 0.7, 0.7)
     assert s.mpc_config(0).mass == MPCConfig().mass
     with pytest.raises(IndexError):
         s.mpc_config(3)
@@ -298,6 +298,18 @@ def test_vehicles_inside_each_other(tmp_path: Path) -> None:
 def test_offsets_closer_than_the_safety_distance(tmp_path: Path) -> None:
     text = PAPER.replace("[1.0, 1.0, 0.0]]", "[0.5, 0.5, 0.5]]")
     _rejects(tmp_path, text, r"vehicles.offsets\[2\]", "safety_distance")
+
+
+def test_an_arena_bottom_a_tilted_vehicle_can_touch_the_floor_from_warns(tmp_path: Path) -> None:
+    """Tilted 32 deg (the realized limit) the landing legs reach 0.160 m below the CoM, and
+    the CoM is within the 0.05 m promise of a plan resting at the bottom: 0.15 m (the
+    arena's old bottom) warns and names the height that does not (0.210 m); 0.25 m is quiet."""
+    low = PAPER.replace("r_min = [-4.0, -4.0, 0.25]", "r_min = [-4.0, -4.0, 0.15]")
+    with pytest.warns(ScenarioWarning, match=r"mpc.r_min: .* 0.15 m .* at least 0.210 m"):
+        _load(tmp_path, low)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        _load(tmp_path, PAPER, "ok.toml")
 
 
 def test_offsets_inside_the_rest_separation_warn(tmp_path: Path) -> None:
@@ -552,7 +564,7 @@ def test_fuzz_findings(tmp_path: Path) -> None:
     text = PAPER.replace("max_speed = 5.0", "max_speed = 1e308")
     _rejects(tmp_path, text, "mpc.max_speed", "corner-cutting margins")
     _rejects(tmp_path, PAPER.replace("eta = 1.0", "eta = 1e308"), "mpc.eta", "finite")
-    text = PAPER.replace("r_min = [-4.0, -4.0, 0.15]", "r_min = [-1e308, -4.0, 0.15]")
+    text = PAPER.replace("r_min = [-4.0, -4.0, 0.25]", "r_min = [-1e308, -4.0, 0.25]")
     assert (
         _load(tmp_path, text.replace("[4.0, 4.0, 12.0]", "[1e308, 4.0, 12.0]")).mpc.r_max[0]
         == 1e308

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import mujoco
 import numpy as np
 import pytest
@@ -13,6 +15,7 @@ from mjformation.world import (
     LANDING_HEIGHT,
     TimingError,
     build_world,
+    depth_below_com,
     steps_per_period,
 )
 
@@ -162,6 +165,18 @@ def test_integrator_choice_and_check() -> None:
     assert euler == mujoco.mjtIntegrator.mjINT_EULER
     with pytest.raises(ValueError, match="integrator"):
         build_world(_grid(1), integrator="rk4")
+
+
+def test_depth_below_the_com_at_a_tilt_is_the_landing_legs_reach() -> None:
+    """Upright the legs' bottoms are the landing height (0.1 m below the CoM plus the 8 mm
+    capsule radius); tilted about the axis across a leg's diagonal the foot at 0.09 sqrt 2 m
+    out swings down by that times sin(tilt)."""
+    assert depth_below_com(0.0) == pytest.approx(LANDING_HEIGHT, abs=1e-12)
+    assert pytest.approx(0.108, abs=1e-9) == LANDING_HEIGHT
+    for tilt in (10.0, 30.0, 32.0):
+        rad = math.radians(tilt)
+        foot = 0.1 * math.cos(rad) + 0.09 * math.sqrt(2.0) * math.sin(rad) + 0.008
+        assert depth_below_com(tilt) == pytest.approx(foot, abs=1e-9), tilt
 
 
 def test_vehicles_rest_at_the_landing_height() -> None:

@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import IO, Any
 
 from mjformation.outcome import EXIT_CODES, RunStatus
+from mjformation.rules import TILT_SLACK_DEG
 
 logger = logging.getLogger(__name__)
 
@@ -51,9 +52,6 @@ FAILED_STATUSES = ("diverged", "aborted")
 (``status:<name>``). "unsafe" is not read: its parts are checked one by one here (contacts,
 rules, arena, tilt), except deadline misses, which depend on the machine's speed and are
 reported as a timing field."""
-TILT_SLACK_DEG = 2.0
-"""Realized tilt above ``tilt_max_deg`` plus this is a failure (the realized limit of
-docs/safety.md)."""
 
 
 @functools.lru_cache(maxsize=1)
