@@ -182,7 +182,8 @@ def test_an_old_plan_is_followed_through_its_braking() -> None:
     """Campaign episode 628 (seed 0: 8 vehicles swap, 3 periods of delay, 22 % loss, so a
     vehicle flies a plan up to a cycle of 24 periods old): the tube QP follows the committed
     plan's late braking, with no recovery period, and every vehicle arrives. With the tube QP's
-    late move at the usual step instead of the plan's, 163 periods were recoveries."""
+    late move at the usual step instead of the plan's, 1091 of 4800 vehicle-periods were
+    recoveries (1070 braking)."""
     scenario = load_scenario(Path(__file__).parent / "data" / "campaign" / "tube_e000628.toml")
     sim = Simulation(scenario)
     sim.run(progress=False)
