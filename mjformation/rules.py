@@ -22,10 +22,6 @@ from mjformation.obstacles import Box
 
 Array = NDArray[np.float64]
 
-TILT_SLACK_DEG = 2.0
-"""Realized tilt above ``tilt_max_deg`` plus this breaks the realized tilt limit of
-docs/safety.md (the attitude loop's overshoot of the commanded tilt)."""
-
 
 @dataclass(frozen=True)
 class RuleMargins:

@@ -120,16 +120,17 @@ def _lowest_point(model: mujoco.MjModel, data: mujoco.MjData, geom: int) -> floa
 
 
 TILT_AXES = 72
-"""Horizontal tilt axes (evenly spaced headings) over which :func:`depth_below_com` takes the
-worst case."""
+"""Horizontal tilt axes (evenly spaced headings, 5 deg apart) over which
+:func:`depth_below_com` takes the worst case: exact for this asset, whose legs and propellers
+lie on that grid (45 and 0 deg), a lower bound for geometry off it."""
 
 
 @functools.cache
 def depth_below_com(tilt_deg: float) -> float:
     """Largest depth (m) of the vehicle's collision geometry below its CoM when tilted by
-    ``tilt_deg`` about any horizontal axis (the worst of :data:`TILT_AXES` headings; exact per
-    heading). At 0 deg it is the landing height; at the tilt limit it is how far above the
-    floor a flying CoM must stay for nothing to touch it."""
+    ``tilt_deg`` about any horizontal axis (the worst of :data:`TILT_AXES` headings). At
+    0 deg it is the landing height; at the tilt limit it is how far above the floor a flying
+    CoM must stay for nothing to touch it."""
     model = mujoco.MjModel.from_xml_path(str(QUADROTOR_XML))
     data = mujoco.MjData(model)
     body = model.body(_VEHICLE_BODY).id

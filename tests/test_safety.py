@@ -27,6 +27,7 @@ import pytest
 
 from mjformation.config import Scenario, load_scenario
 from mjformation.mpc import CommitOutcome, CommittedPlan, MPCConfig
+from mjformation.outcome import TILT_TOLERANCE_DEG
 from mjformation.scenario.settings import RotorFault, SensorSettings
 from mjformation.sim import Simulation
 from mjformation.summary import RunSummary
@@ -34,8 +35,6 @@ from mjformation.summary import RunSummary
 MODEL_TOL = 0.005
 """m: what one period's model error (attitude lag, disturbance estimate) may add between the
 planned and the simulated CoM."""
-TILT_TOL_DEG = 2.0
-"""deg: realized tilt above the commanded limit that the issue allows."""
 TAIL = 20
 """Periods past the horizon over which the committed plans' rest tails are compared."""
 
@@ -116,7 +115,7 @@ def assert_safe_and_live(summary: RunSummary, config: MPCConfig) -> None:
     if rules.separation_margin_min_m is not None:
         assert rules.separation_margin_min_m >= -MODEL_TOL, rules
     assert summary.max_tilt_deg is not None
-    assert summary.max_tilt_deg <= config.tilt_max_deg + TILT_TOL_DEG
+    assert summary.max_tilt_deg <= config.tilt_max_deg + TILT_TOLERANCE_DEG
     assert summary.realized_thrust_min_n is not None and summary.realized_thrust_max_n is not None
     assert config.thrust_min - 0.5 <= summary.realized_thrust_min_n
     assert summary.realized_thrust_max_n <= config.thrust_max + 0.5

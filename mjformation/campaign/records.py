@@ -23,8 +23,7 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import IO, Any
 
-from mjformation.outcome import EXIT_CODES, RunStatus
-from mjformation.rules import TILT_SLACK_DEG
+from mjformation.outcome import EXIT_CODES, TILT_TOLERANCE_DEG, RunStatus
 
 logger = logging.getLogger(__name__)
 
@@ -170,7 +169,7 @@ def failure_reasons(rec: dict[str, Any]) -> list[str]:
     if rec["left_arena"]:
         reasons.append("left_arena")
     tilt, limit = rec["max_tilt_deg"], rec["tilt_limit_deg"]
-    if tilt is not None and limit is not None and tilt > limit + TILT_SLACK_DEG:
+    if tilt is not None and limit is not None and tilt > limit + TILT_TOLERANCE_DEG:
         reasons.append("tilt")
     if rec["status"] is not None and str(rec["status"]).lower() in FAILED_STATUSES:
         reasons.append(f"status:{rec['status']}")

@@ -150,9 +150,10 @@ class MPCConfig:
             vehicle is, so only the one-period model error separates them; the room between
             the two promises is what lets the next commit start from a slightly deviated state.
         tube_ramp_steps: periods over which the promise grows (>= 1).
-        max_du: bound (m/s^2 per period, per axis) on every input increment, so the thrust
-            direction the attitude loop tracks turns at a bounded rate (realized tilt stays
-            near the commanded one); None = the paper's problem (no bound).
+        max_du: bound (m/s^2 per period, per axis) on every input increment (the late move:
+            ``LATE_MOVE_RAMP`` times it, realized later as a ramp), so the thrust direction the
+            attitude loop tracks turns at a bounded rate (realized tilt stays near the
+            commanded one); None = the paper's problem (no bound).
         guidance_speed: speed (m/s) of the reference re-drawn along the shortest path round
             the boxes when they block the way (:mod:`mjformation.mpc.guidance`); None = the
             paper's reference, unchanged.

@@ -188,14 +188,15 @@ def speed_rows(
 
 LATE_MOVE_RAMP = 2
 """Periods over which a plan's late increment (``MPCConfig.brake_periods``) may be realized:
-it is bounded by ``LATE_MOVE_RAMP max_du``. The late move lies 25 periods ahead and is never
-flown as one jump: by the time it comes near, the tube QP's early moves, each within
-``max_du``, realize it as a ramp over ``LATE_MOVE_RAMP`` periods (``du/2, du, du/2`` for twice
-the bound), which departs from the plan by about ``max_du Ts^2 / 4`` (0.1 mm at 1 m/s^2 per
-period), far inside the tube. Bounded by ``max_du`` alone, the late move could not absorb the
-braking of a plan that must end at rest, so every plan decelerated from its first move and a
-vehicle trailed a moving reference (a point mass on a 0.92 m/s spiral: 0.131 m behind, 0.020 m
-with the ramp)."""
+it is bounded by ``LATE_MOVE_RAMP max_du``. The late move lies ``N - brake_periods`` (45)
+steps ahead and is never flown as one jump: by the time it comes near, the tube QP's early
+moves, each within ``max_du``, realize it as a ramp over ``LATE_MOVE_RAMP`` periods
+(``max_du/2, max_du, max_du/2`` for twice the bound), which departs from the plan by about
+``max_du Ts^2 / 4`` (0.1 mm at 1 m/s^2 per period), far inside the tube. Bounded by ``max_du``
+alone, the late move could not absorb the braking of a plan that must end at rest, so every
+plan decelerated from its first move and a vehicle trailed a moving reference (a point mass
+on a 0.92 m/s circle: 0.129 m behind on average, 0.019 m with the ramp;
+``tests/mpc/test_mpc_controller.py``)."""
 
 
 def slew_rows(model: PredictionModel, max_du: float) -> Rows:

@@ -11,7 +11,8 @@ increments and applies ``u(k) = u(k-1) + du*(k)``. What constrains ``dU`` depend
   solution becomes the new committed plan;
 * otherwise, or when that MIQP has no solution within the budget: the tube QP, which tracks the
   committed plan itself (same weights) within the promised tube (and avoids moving obstacles).
-  The committed plan, shifted, is a point of it, so there is no infeasible period while the
+  The committed plan, shifted, is a point of it (up to the late move's two-period ramp; the
+  tube QP's late move falls where the plan's does), so there is no infeasible period while the
   vehicle stays in its tube; when a disturbance has pushed it out, a funnel closing back onto
   the tube replaces it (a recovery period, recorded), and braking is the last resort.
 
@@ -425,10 +426,10 @@ class MPCController:
         """The tube QP round the committed plan (see :meth:`ProblemAssembler.tube_problem`)."""
         promised = self._committed.at(state.k, self.config.N)
         if self.estimator is not None:
-            # With a noisy estimate the arena holds where the tube round the committed plan
-            # reaches, not where the estimate is: a vehicle at the edge (on the floor) whose
-            # estimate points out is not asked to stop within one slew-bounded period, and the
-            # bound cannot follow the estimate down (the plan obeyed the arena when committed).
+            # With a noisy estimate the arena reaches as far as the tube round the committed
+            # plan (the plan obeyed the arena when committed), so the tube rows imply it: a
+            # vehicle at the edge (on the floor) whose estimate points out is not asked to stop
+            # within one slew-bounded period, and the bound cannot follow the estimate down.
             low = np.min(promised - radius[:, None], axis=0)
             high = np.max(promised + radius[:, None], axis=0)
             state = dataclasses.replace(
@@ -441,9 +442,10 @@ class MPCController:
         """The tube QP's assembler ``age`` periods after the commit: its late move falls where
         the committed plan's does (``brake_step - age`` steps ahead), so the tube QP can follow
         the plan's braking when it comes; with the late move at the usual step it could not,
-        and an old plan's braking pushed the vehicle out of its tube (campaign episode 628: 163
-        recovery periods at plan ages 5-40). Once the plan's late move is inside the first M
-        steps, the early moves follow it and the usual assembler serves."""
+        and an old plan's braking pushed the vehicle out of its tube (campaign episode 628, in
+        ``tests/test_safety.py``: 1091 of 4800 vehicle-periods were recoveries, at plan ages
+        5-40). Once the plan's late move is inside the first M steps, the early moves follow it
+        and the usual assembler serves."""
         c = self.config
         if c.brake_step is None or age <= 0 or c.brake_step - age < c.M:
             return self.assembler

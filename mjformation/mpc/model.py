@@ -7,6 +7,7 @@ and the input increment ``du(k) = u(k) - u(k-1)``.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -103,9 +104,12 @@ class PredictionModel:
         return 3 * int(self.moves.size)
 
     @classmethod
+    @functools.lru_cache(maxsize=256)
     def build(cls, Ts: float, N: int, M: int, brake_step: int | None = None) -> PredictionModel:
         """Build the matrices for period ``Ts`` (s), horizons ``N >= M >= 1``, and optionally
-        one late increment at step ``brake_step`` (``M <= brake_step < N``)."""
+        one late increment at step ``brake_step`` (``M <= brake_step < N``). Built once per
+        arguments and shared (the tube QPs' aligned late steps, every vehicle): its arrays are
+        read-only."""
         if not (Ts > 0 and np.isfinite(Ts)):
             raise ValueError(f"PredictionModel: Ts = {Ts} must be a positive number of seconds")
         if not 1 <= M <= N:
@@ -135,6 +139,8 @@ class PredictionModel:
         # = Ts sum_l (j - l) du(k+l) over the moves l < j.
         lag = np.arange(1, N + 1)[:, None] - moves[None, :]
         Gv = np.kron(Ts * np.maximum(lag, 0), np.eye(3))
+        for array in (G, Phi, S, reach_gain, Gv, moves):
+            array.flags.writeable = False
         return cls(Ts=Ts, N=N, M=M, G=G, Phi=Phi, S=S, reach_gain=reach_gain, Gv=Gv, moves=moves)
 
     def free_response(self, xi: Array) -> Array:

@@ -18,7 +18,7 @@ from mjformation.comms import CommsError
 from mjformation.errors import FieldError
 from mjformation.mpc.config import rest_clearance, rest_gaps
 from mjformation.mpc.model import PredictionModel
-from mjformation.rules import TILT_SLACK_DEG
+from mjformation.outcome import TILT_TOLERANCE_DEG
 from mjformation.scenario import limits
 
 NODE_SOLVERS = ("auto", "daqp", "osqp")
@@ -308,19 +308,20 @@ def check_rest_points(s: Scenario) -> None:
 def check_floor(s: Scenario) -> None:
     """Warn of an arena bottom (``mpc.r_min`` z) from which a flying vehicle can touch the
     floor: a plan may rest at the bottom, the true CoM is within the promise below it, and at
-    the realized tilt limit the collision geometry reaches :func:`mjformation.world.
-    depth_below_com` below the CoM. Take-off and landing start below the bottom and are
-    exempt (the arena rule only keeps them from going further down)."""
+    the realized tilt limit the collision geometry reaches
+    :func:`mjformation.world.depth_below_com` below the CoM. Take-off and landing start below
+    the bottom and are exempt (the arena rule only keeps them from going further down)."""
     m = s.mpc
-    tilt = m.tilt_max_deg + TILT_SLACK_DEG
-    needed = world.depth_below_com(tilt) + m.promise_radius
+    tilt = m.tilt_max_deg + TILT_TOLERANCE_DEG
+    depth = world.depth_below_com(tilt)
+    needed = depth + m.promise_radius
     if float(m.r_min[2]) < needed:
         warnings.warn(
             ScenarioWarning(
                 f"mpc.r_min: the arena's bottom z = {float(m.r_min[2]):g} m lets a flying "
                 f"vehicle touch the floor: a plan may rest there, the CoM is within the "
                 f"{m.promise_radius:.3f} m promise below it, and tilted {tilt:g} deg (the "
-                f"realized limit) the vehicle reaches {world.depth_below_com(tilt):.3f} m below "
+                f"realized limit) the vehicle reaches {depth:.3f} m below "
                 f"its CoM; raise r_min z to at least {needed:.3f} m"
             ),
             stacklevel=2,
