@@ -192,6 +192,23 @@ def test_an_old_plan_is_followed_through_its_braking() -> None:
     assert record.reached, [v.final_error_m for v in record.vehicles]
 
 
+def test_a_vehicle_a_gust_throws_off_its_plan_rejoins_it() -> None:
+    """Campaign episode 241 (seed 0: 6 vehicles, gusts up to 1.6 N, 41 % loss): a gust
+    throws a vehicle out of its tube. It rejoins its plan through a widened funnel (at most 20
+    recovery periods; 9 here), every vehicle arrives and the separation rule holds. With the
+    narrowest funnel only, it braked 360 periods 0.54 m off its plan and a neighbour broke the
+    separation rule by 0.130 m."""
+    scenario = load_scenario(Path(__file__).parent / "data" / "campaign" / "funnel_e000241.toml")
+    sim = Simulation(scenario)
+    sim.run(progress=False)
+    record = sim.record()
+    assert record.contacts == 0, record.contact_events
+    assert record.rules.separation_margin_min_m is not None
+    assert record.rules.separation_margin_min_m > 0.0, record.rules
+    assert record.planning.recovery_periods <= 20, record.planning
+    assert record.reached, [v.final_error_m for v in record.vehicles]
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("name", ["four-swap", "obstacle-on-path"])
 @pytest.mark.parametrize(("delay", "loss"), [(1, 0.2), (3, 0.2), (1, 0.5), (3, 0.5)])

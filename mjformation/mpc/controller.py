@@ -52,7 +52,16 @@ Array = NDArray[np.float64]
 
 RETURN_SPEED = 0.5
 """Speed (m/s) at which a recovery period's funnel closes back onto the tube: its radius at
-step ``j`` is ``max(promise, deviation + tube_start - RETURN_SPEED j Ts)``."""
+step ``j`` is ``max(promise, deviation + widening + tube_start - RETURN_SPEED j Ts)``."""
+
+FUNNEL_WIDENING = (0.0, 0.1, 0.2, 0.4, 0.8)
+"""Extra funnel width (m) tried in turn, narrowest first, before a recovery period brakes.
+The narrowest funnel asks the vehicle to close on its plan at ``RETURN_SPEED`` from the first
+step, which a vehicle at rest, or moving away, cannot do under the slew bound (it needs about
+0.1 s to reach that speed); braking then holds it where it is, away from the plan its
+neighbours trust, period after period (campaign episode 241: a vehicle braked 360 periods,
+0.54 m off its resting plan, and a neighbour broke the separation rule by 0.13 m). A wider
+funnel gives it the time to turn back, and it rejoins its plan."""
 
 MAX_PERIOD_INDEX = 2.0**53
 """Bound on ``|t| / Ts`` (the period index, exact in a double) that :meth:`MPCController.step`
@@ -247,15 +256,17 @@ class MPCController:
     def _fly_tube(
         self, state: PeriodState, deviation: float, outcome: _Outcome, start: float
     ) -> tuple[Array, MPCProblem, PlanSource, _Outcome]:
-        """The tube QP's plan, else a funnel's back onto the tube, else braking."""
+        """The tube QP's plan, else the narrowest funnel's back onto the tube, else braking."""
         c = self.config
         tube = self._tube_radius(state.k)
         steps = np.arange(1, c.N + 1)
-        funnel = np.maximum(tube, deviation + c.tube_start - RETURN_SPEED * c.Ts * steps)
-        prob = self._tube_problem(state, tube)
-        for source, radius in ((PlanSource.TUBE, tube), (PlanSource.TUBE_WIDENED, funnel)):
-            if radius is funnel:
-                prob = self._tube_problem(state, funnel)
+        closing = deviation + c.tube_start - RETURN_SPEED * c.Ts * steps
+        tries = [(PlanSource.TUBE, tube)] + [
+            (PlanSource.TUBE_WIDENED, np.maximum(tube, closing + widening))
+            for widening in FUNNEL_WIDENING
+        ]
+        for source, radius in tries:
+            prob = self._tube_problem(state, radius)
             dU, extra = self._solve(prob, start)
             outcome = outcome.plus(extra)
             if dU is not None:

@@ -325,6 +325,32 @@ def test_a_plan_that_must_end_at_rest_keeps_up_with_a_moving_reference() -> None
     assert float(np.mean(errors[-200:])) <= 0.04, np.mean(errors[-200:])
 
 
+def test_a_vehicle_pushed_off_its_plan_rejoins_it_instead_of_braking_away() -> None:
+    """A push (6 m/s^2 for 0.3 s, no commit slot for 2 s) throws the vehicle 0.11 m off its
+    resting plan. The narrowest funnel demands closing at RETURN_SPEED from the first step,
+    which the slew bound does not allow from rest; a wider one (FUNNEL_WIDENING) does, and the
+    vehicle is back on its plan within 0.6 s of the push. Braking alone held it 0.116 m off
+    the plan for the rest of the run."""
+    config = CONFIG
+    mpc = MPCController(config, [], 99, CommitSchedule(100))
+    home = np.array([0.0, 0.0, 1.0])
+    state = PointMass(home, np.zeros(3), config.Ts)
+    mpc.reset(state.p, state.v)
+    ref = np.tile(home, (config.N, 1))
+    sources, off = set(), []
+    for k in range(99):
+        out = mpc.step(k * config.Ts, state.p, state.v, ref)
+        assert_thrust_within_limits(out, config)
+        assert out.stats.commit is not CommitOutcome.COMMITTED  # the rest plan holds
+        sources.add(out.stats.source)
+        push = np.array([6.0, 0.0, 0.0]) if 5 <= k < 20 else np.zeros(3)
+        state.advance(out.u + push)
+        off.append(float(np.max(np.abs(state.p - home))))
+    assert max(off) >= 0.1  # the push did throw it out of its tube
+    assert PlanSource.TUBE_WIDENED in sources
+    assert max(off[50:]) <= config.tube_radius, max(off[50:])
+
+
 def test_infeasible_commit_keeps_the_committed_plan_and_flies_its_tube() -> None:
     """Inside the inflated margin of a box no commit is feasible; the vehicle keeps its
     (safe) committed plan, every period has a command within the limits, none is braking."""
