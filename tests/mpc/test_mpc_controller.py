@@ -24,7 +24,7 @@ from mjformation.mpc import (
     NeighbourPlan,
     PlanSource,
 )
-from mjformation.mpc.assembly import NO_FACES, FaceMemory, PeriodState
+from mjformation.mpc.assembly import NO_FACES, FaceMemory, PeriodState, ProblemAssembler
 from mjformation.mpc.config import rest_clearance
 from mjformation.mpc.constraints import ExclusionGroups, GroupKind, ThrustPolytope
 from mjformation.mpc.model import PredictionModel, discrete_double_integrator, interleave
@@ -323,6 +323,36 @@ def test_a_plan_that_must_end_at_rest_keeps_up_with_a_moving_reference() -> None
         state.advance(out.u)
         errors.append(np.linalg.norm(state.p - circle.positions([t + config.Ts])[0]))
     assert float(np.mean(errors[-200:])) <= 0.04, np.mean(errors[-200:])
+
+
+def test_the_tube_qp_late_move_falls_where_the_committed_plans_does() -> None:
+    """``age`` periods after a commit the committed plan's late move is ``brake_step - age``
+    steps ahead, and the tube QP's is there too, until it would enter the first M steps (then
+    the usual layout, late move at ``brake_step``)."""
+    config = CONFIG
+    assert config.brake_step is not None
+    mpc = MPCController(config, [], 0, CommitSchedule(60))  # commits at 0, then at 60
+    state = PointMass(np.array([0.0, 0.0, 1.0]), np.zeros(3), config.Ts)
+    mpc.reset(state.p, state.v)
+    ref = np.tile([3.0, 0.0, 1.0], (config.N, 1))
+    assembler_for = mpc._tube_assembler
+    seen: dict[int, int] = {}
+
+    def spy(age: int) -> ProblemAssembler:
+        assembler = assembler_for(age)
+        seen[age] = int(assembler.model.moves[-1])
+        return assembler
+
+    mpc._tube_assembler = spy  # type: ignore[method-assign]
+    for k in range(60):
+        out = mpc.step(k * config.Ts, state.p, state.v, ref)
+        assert out.committed.period == 0
+        assert out.stats.source is (PlanSource.COMMITTED if k == 0 else PlanSource.TUBE)
+        state.advance(out.u)
+    ages = np.arange(1, 60)
+    aligned = config.brake_step - ages
+    assert list(seen) == ages.tolist()
+    assert list(seen.values()) == np.where(aligned >= config.M, aligned, config.brake_step).tolist()
 
 
 def test_a_vehicle_pushed_off_its_plan_rejoins_it_instead_of_braking_away() -> None:
