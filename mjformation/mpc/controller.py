@@ -265,7 +265,11 @@ class MPCController:
             (PlanSource.TUBE_WIDENED, np.maximum(tube, closing + widening))
             for widening in FUNNEL_WIDENING
         ]
+        tried = None
         for source, radius in tries:
+            if tried is not None and np.array_equal(radius, tried):
+                continue  # the same QP as the last try (a funnel no wider than the tube)
+            tried = radius
             prob = self._tube_problem(state, radius)
             dU, extra = self._solve(prob, start)
             outcome = outcome.plus(extra)
