@@ -143,7 +143,9 @@ class Simulation:
             world.model.actuator_gainprm[actuator, 0] *= fault.thrust_scale
         self.formation: Formation = scenario.formation()
         self.configs = [scenario.mpc_config(i, mass=world.mass(i)) for i in range(self.n)]
-        self.schedule = CommitSchedule.for_bus(self.n, scenario.comms.delay_periods)
+        self.schedule = CommitSchedule.for_bus(
+            self.n, scenario.comms.delay_periods, scenario.comms.slot_margin
+        )
         self.controllers = [
             MPCController(self.configs[i], list(scenario.obstacles), i, self.schedule)
             for i in range(self.n)

@@ -423,14 +423,14 @@ def test_a_campaign_logged_to_a_file_prints_status_lines(
 
 
 def test_records_count_commit_slots_and_stale_ones(reference: Any) -> None:
-    """Every ``max(1, delay)``-th period is one vehicle's commit slot (the round-robin
-    schedule), so an episode of K periods has ceil(K / L) slots; the stale ones are among
-    them, and the outcome names are the controller's."""
+    """Every ``max(1, delay) + slot_margin``-th period is one vehicle's commit slot (the
+    round-robin schedule), so an episode of K periods has ceil(K / spacing) slots; the stale
+    ones are among them, and the outcome names are the controller's."""
     assert (CommitOutcome.NOT_SLOT.value, CommitOutcome.STALE.value) == ("not-slot", "stale")
     for r in reference.records:
         periods = round(r["duration_s"] / 0.02)
-        latency = max(1, r["delay_periods"])
-        assert r["commit_slots"] == math.ceil(periods / latency), r
+        spacing = max(1, r["delay_periods"]) + r["slot_margin"]
+        assert r["commit_slots"] == math.ceil(periods / spacing), r
         assert 0 <= r["commit_stale"] <= r["commit_slots"]
     assert any(r["commit_stale"] > 0 for r in reference.records)
 

@@ -195,6 +195,8 @@ def test_domain_types_refuse_garbage_built_in_code() -> None:
         (CommsSettings(relay="no"), "relay"),  # type: ignore[arg-type]
         (CommsSettings(neighbours="abc"), r"neighbours\[0\]"),  # type: ignore[arg-type]
         (CommsSettings(neighbours=5), "neighbours"),  # type: ignore[arg-type]
+        (CommsSettings(slot_margin=-1), "slot_margin"),
+        (CommsSettings(slot_margin=0.5), "slot_margin"),  # type: ignore[arg-type]
     ):
         with pytest.raises(ScenarioError, match=rf": comms\.{field}: "):
             s.replace(comms=comms)

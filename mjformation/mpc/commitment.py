@@ -9,9 +9,14 @@ neighbours can plan around the plan alone.
 A vehicle replaces its plan only in its own commit slot of a fixed round-robin schedule
 (:class:`CommitSchedule`), and only when it holds, for every neighbour, a message sent at or
 after that neighbour's last slot: its view of every committed plan is then exact, and no other
-vehicle changes its plan while this one's new plan travels (slots are ``latency`` periods
-apart). Two committed plans are therefore never made against each other's stale versions, which
-is what lets symmetric set-ups collide when every vehicle replans at once. See docs/safety.md.
+vehicle changes its plan while this one's new plan travels (slots are at least the bus
+latency apart). Two committed plans are therefore never made against each other's stale
+versions, which is what lets symmetric set-ups collide when every vehicle replans at once. On a
+bus that loses messages, slots may be spaced further apart than the latency
+(``comms.slot_margin``): with one period more, the plan a vehicle sends in its slot has two
+chances to reach the next vehicle in time, not one, so that vehicle finds its view stale with
+probability ``p^2`` instead of ``p`` (loss ``p``), at the price of a longer cycle. See
+docs/safety.md.
 """
 
 from __future__ import annotations
@@ -27,42 +32,49 @@ Array = NDArray[np.float64]
 @dataclass(frozen=True)
 class CommitSchedule:
     """Round-robin commit slots: vehicle ``i`` may commit in the periods ``k`` with
-    ``k mod (n latency) == i latency``.
+    ``k mod (n spacing) == i spacing``.
 
     Attributes:
         n: number of vehicles.
-        latency: periods from a send to the first period a receiver acts on it (>= 1): with
-            every vehicle receiving before anyone sends, ``max(1, delay_periods)``.
+        spacing: periods between consecutive slots (>= 1). It must be at least the bus
+            latency (periods from a send to the first period a receiver acts on it), so that
+            a plan committed in one slot reaches every receiver that hears it before the next
+            slot; :meth:`for_bus` sees to it.
     """
 
     n: int
-    latency: int = 1
+    spacing: int = 1
 
     def __post_init__(self) -> None:
-        if self.n < 1 or self.latency < 1:
+        if self.n < 1 or self.spacing < 1:
             raise ValueError(
-                f"CommitSchedule: need n >= 1 vehicles and latency >= 1 period, "
-                f"got n = {self.n}, latency = {self.latency}"
+                f"CommitSchedule: need n >= 1 vehicles and spacing >= 1 period, "
+                f"got n = {self.n}, spacing = {self.spacing}"
             )
 
     @classmethod
-    def for_bus(cls, n: int, delay_periods: int) -> CommitSchedule:
-        """The schedule for ``n`` vehicles on a bus with ``delay_periods`` of delay."""
-        return cls(n, max(1, delay_periods))
+    def for_bus(cls, n: int, delay_periods: int, slot_margin: int = 0) -> CommitSchedule:
+        """The schedule for ``n`` vehicles on a bus with ``delay_periods`` of delay: slots
+        ``max(1, delay_periods)`` apart (the latency: every vehicle receives before anyone
+        sends), plus ``slot_margin`` periods (each one more chance for a slot's plan to
+        reach the next vehicle in time on a lossy bus)."""
+        if slot_margin < 0:
+            raise ValueError(f"CommitSchedule: slot_margin must be >= 0 periods, got {slot_margin}")
+        return cls(n, max(1, delay_periods) + slot_margin)
 
     @property
     def cycle(self) -> int:
         """Periods between two slots of the same vehicle."""
-        return self.n * self.latency
+        return self.n * self.spacing
 
     def is_slot(self, vehicle: int, k: int) -> bool:
         """Whether period ``k`` is ``vehicle``'s commit slot."""
-        return k % self.cycle == vehicle * self.latency
+        return k % self.cycle == vehicle * self.spacing
 
     def last_slot(self, vehicle: int, k: int) -> int:
         """The last slot of ``vehicle`` strictly before period ``k`` (-1: none yet, the
         pre-flight plan holds)."""
-        offset = vehicle * self.latency
+        offset = vehicle * self.spacing
         if k <= offset:
             return -1
         return offset + ((k - 1 - offset) // self.cycle) * self.cycle

@@ -20,6 +20,7 @@ from mjformation.mpc.config import rest_clearance, rest_gaps
 from mjformation.mpc.model import PredictionModel
 from mjformation.outcome import TILT_TOLERANCE_DEG
 from mjformation.scenario import limits
+from mjformation.values import is_whole
 
 NODE_SOLVERS = ("auto", "daqp", "osqp")
 
@@ -119,6 +120,13 @@ def check_indices(s: Scenario) -> None:
                 f"vehicle {fault.vehicle} rotor {fault.rotor} is already rotor_faults[{first}]",
                 "one fault per (vehicle, rotor): the scales would multiply past the 0.5 bound",
             )
+    margin = s.comms.slot_margin
+    if not is_whole(margin) or margin < 0:
+        raise FieldError(
+            "comms.slot_margin",
+            f"got {margin!r}",
+            "an integer >= 0 (periods between commit slots beyond the bus latency)",
+        )
     try:
         s.message_bus()
     except CommsError as exc:

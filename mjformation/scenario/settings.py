@@ -106,12 +106,15 @@ class CommsSettings:
             all-to-all.
         relay: every broadcast also carries the newest plans its sender holds from the
             others (see :mod:`mjformation.comms`).
+        slot_margin: periods between commit slots beyond the bus latency (>= 0; see
+            :meth:`~mjformation.mpc.CommitSchedule.for_bus`).
     """
 
     delay_periods: int = 0
     loss_probability: float = 0.0
     neighbours: tuple[tuple[int, ...], ...] | None = None
     relay: bool = True
+    slot_margin: int = 0
 
 
 @dataclass(frozen=True)

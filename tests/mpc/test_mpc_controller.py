@@ -300,7 +300,24 @@ def test_commit_schedule_slots() -> None:
     assert [k for k in range(13) if schedule.is_slot(1, k)] == [2, 8]
     assert schedule.last_slot(1, 2) == -1 and schedule.last_slot(1, 3) == 2
     assert schedule.last_slot(0, 7) == 6 and schedule.last_slot(2, 10) == 4
-    assert CommitSchedule.for_bus(3, delay_periods=0).latency == 1
+    assert CommitSchedule.for_bus(3, delay_periods=0).spacing == 1
+
+
+def test_a_slot_margin_spaces_slots_beyond_the_latency() -> None:
+    """With a margin of one period a slot's plan gets two send periods to arrive before the
+    next slot: the next vehicle is fresh with the message sent one period after its
+    predecessor's slot."""
+    spaced = CommitSchedule.for_bus(3, delay_periods=2, slot_margin=1)
+    assert spaced.spacing == 3 and spaced.cycle == 9
+    assert [k for k in range(20) if spaced.is_slot(1, k)] == [3, 12]
+    # vehicle 1's slot at 12 needs vehicle 0's message sent at or after 9: sent at 9 or 10,
+    # each arrives (delay 2) by period 12
+    assert spaced.last_slot(0, 12) == 9
+    assert CommitSchedule.for_bus(3, delay_periods=0, slot_margin=1).spacing == 2
+    with pytest.raises(ValueError, match="slot_margin"):
+        CommitSchedule.for_bus(3, 1, slot_margin=-1)
+    with pytest.raises(ValueError, match="spacing"):
+        CommitSchedule(3, 0)
 
 
 def test_a_plan_that_must_end_at_rest_keeps_up_with_a_moving_reference() -> None:
