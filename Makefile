@@ -53,14 +53,16 @@ bench-campaign: $(STAMP)
 bench: bench-random bench-mpc bench-closed-loop bench-deadline bench-memory bench-period bench-campaign
 
 # The safety campaign (docs/campaign.md): EPISODES, SEED, WORKERS and OUT can be overridden,
-# e.g. `make campaign EPISODES=100`; an interrupted run continues with `make campaign RESUME=1`.
+# e.g. `make campaign EPISODES=100`; an interrupted run continues with `make campaign RESUME=1`;
+# RANGES=FILE merges generator ranges, e.g. the stress set: `make campaign EPISODES=300
+# RANGES=benchmarks/campaign_stress.toml OUT=stress-out`.
 EPISODES ?= 1000
 SEED ?= 0
 WORKERS ?= 2
 OUT ?= campaign-out
 campaign: $(STAMP)
 	$(VENV)/bin/mjformation campaign --episodes $(EPISODES) --seed $(SEED) --workers $(WORKERS) \
-		--out $(OUT) $(if $(RESUME),--resume)
+		--out $(OUT) $(if $(RESUME),--resume) $(if $(RANGES),--ranges $(RANGES))
 
 clean:
 	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache

@@ -163,6 +163,25 @@ def test_switching_a_part_on_keeps_the_other_draws() -> None:
     assert data_on == data_off
 
 
+def test_stress_ranges_change_only_the_comms_and_a_margin_only_its_key() -> None:
+    """benchmarks/campaign_stress.toml draws 2-3 periods of delay and 20-50 % loss on the
+    default campaign's scenarios (the comms have their own stream); ``comms.slot_margin``
+    adds its key to the scenario's ``[comms]`` and nothing else."""
+    stress = load_ranges(Path(__file__).parents[1] / "benchmarks" / "campaign_stress.toml")
+    margin = load_ranges(overrides={"comms": {"slot_margin": 1}})
+    for index in range(6):
+        plain = tomllib.loads(generate(0, index, load_ranges()).text)
+        hard = tomllib.loads(generate(0, index, stress).text)
+        assert 2 <= hard["comms"]["delay_periods"] <= 3
+        assert 0.2 <= hard["comms"]["loss_probability"] <= 0.5
+        del plain["comms"], hard["comms"]
+        assert hard == plain
+        spaced = tomllib.loads(generate(0, index, margin).text)
+        assert spaced["comms"].pop("slot_margin") == 1
+        assert spaced == tomllib.loads(generate(0, index, load_ranges()).text)
+    assert "slot_margin" not in tomllib.loads(generate(0, 0, load_ranges()).text)["comms"]
+
+
 def test_toml_writer_round_trips_doubles_exactly() -> None:
     rng = np.random.default_rng(0)
     values = [float(v) for v in rng.normal(0.0, 1e3, 200)] + [1e-300, -0.0, 5e-324, 2.0**60]
