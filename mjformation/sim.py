@@ -144,7 +144,10 @@ class Simulation:
         self.formation: Formation = scenario.formation()
         self.configs = [scenario.mpc_config(i, mass=world.mass(i)) for i in range(self.n)]
         self.schedule = CommitSchedule.for_bus(
-            self.n, scenario.comms.delay_periods, scenario.comms.slot_margin
+            self.n,
+            scenario.comms.delay_periods,
+            scenario.comms.loss_probability,
+            scenario.comms.slot_margin,
         )
         self.controllers = [
             MPCController(self.configs[i], list(scenario.obstacles), i, self.schedule)

@@ -163,12 +163,10 @@ def test_switching_a_part_on_keeps_the_other_draws() -> None:
     assert data_on == data_off
 
 
-def test_stress_ranges_change_only_the_comms_and_a_margin_only_its_key() -> None:
+def test_stress_ranges_change_only_the_comms() -> None:
     """benchmarks/campaign_stress.toml draws 2-3 periods of delay and 20-50 % loss on the
-    default campaign's scenarios (the comms have their own stream); ``comms.slot_margin``
-    adds its key to the scenario's ``[comms]`` and nothing else."""
+    default campaign's scenarios (the comms have their own stream)."""
     stress = load_ranges(Path(__file__).parents[1] / "benchmarks" / "campaign_stress.toml")
-    margin = load_ranges(overrides={"comms": {"slot_margin": 1}})
     for index in range(6):
         plain = tomllib.loads(generate(0, index, load_ranges()).text)
         hard = tomllib.loads(generate(0, index, stress).text)
@@ -176,10 +174,6 @@ def test_stress_ranges_change_only_the_comms_and_a_margin_only_its_key() -> None
         assert 0.2 <= hard["comms"]["loss_probability"] <= 0.5
         del plain["comms"], hard["comms"]
         assert hard == plain
-        spaced = tomllib.loads(generate(0, index, margin).text)
-        assert spaced["comms"].pop("slot_margin") == 1
-        assert spaced == tomllib.loads(generate(0, index, load_ranges()).text)
-    assert "slot_margin" not in tomllib.loads(generate(0, 0, load_ranges()).text)["comms"]
 
 
 def test_toml_writer_round_trips_doubles_exactly() -> None:
@@ -442,13 +436,14 @@ def test_a_campaign_logged_to_a_file_prints_status_lines(
 
 
 def test_records_count_commit_slots_and_stale_ones(reference: Any) -> None:
-    """Every ``max(1, delay) + slot_margin``-th period is one vehicle's commit slot (the
-    round-robin schedule), so an episode of K periods has ceil(K / spacing) slots; the stale
-    ones are among them, and the outcome names are the controller's."""
+    """Every ``max(1, delay) + (loss > 0)``-th period is one vehicle's commit slot (the
+    round-robin schedule, one period of margin on a lossy bus), so an episode of K periods has
+    ceil(K / spacing) slots; the stale ones are among them, and the outcome names are the
+    controller's."""
     assert (CommitOutcome.NOT_SLOT.value, CommitOutcome.STALE.value) == ("not-slot", "stale")
     for r in reference.records:
         periods = round(r["duration_s"] / 0.02)
-        spacing = max(1, r["delay_periods"]) + r["slot_margin"]
+        spacing = max(1, r["delay_periods"]) + (r["loss_probability"] > 0)
         assert r["commit_slots"] == math.ceil(periods / spacing), r
         assert 0 <= r["commit_stale"] <= r["commit_slots"]
     assert any(r["commit_stale"] > 0 for r in reference.records)

@@ -209,12 +209,12 @@ def test_a_vehicle_a_gust_throws_off_its_plan_rejoins_it() -> None:
     assert record.reached, [v.final_error_m for v in record.vehicles]
 
 
-def test_a_slot_margin_gives_each_slot_plan_two_chances_to_arrive() -> None:
+def test_a_lossy_bus_gives_each_slot_plan_two_chances_to_arrive() -> None:
     """Campaign episode 307 (seed 0: 4 vehicles swap a pair among 4 boxes, 2 periods of delay,
-    24 % loss) with ``comms.slot_margin = 1``: a slot's plan has two send periods to reach the
-    next vehicle in time, 7.5 % of the slots are stale (loss squared is 5.6 %) and every
-    vehicle arrives. Without the margin (the default) 20 % are stale (as many as the loss) and
-    the swapping vehicle ends 0.44 m from its target."""
+    24 % loss). With the default slot margin of a lossy bus (one period), a slot's plan has two
+    send periods to reach the next vehicle in time: 7.5 % of the slots are stale (loss squared
+    is 5.6 %) and every vehicle arrives. With slots the latency apart (``slot_margin = 0``) 20 %
+    were stale (as many as the loss) and the swapping vehicle ended 0.44 m from its target."""
     scenario = load_scenario(Path(__file__).parent / "data" / "campaign" / "live_e000307.toml")
     sim = Simulation(scenario)
     sim.run(progress=False)

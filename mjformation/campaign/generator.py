@@ -151,8 +151,7 @@ def generate(campaign_seed: int, index: int, ranges: Ranges) -> Episode:
         "seed": int(children[0].generate_state(1)[0]),
         "vehicles": vehicles | {"protection_radius": radius},
         "reference": plan.reference,
-        "comms": {"delay_periods": delay, "loss_probability": loss, "neighbours": "all"}
-        | ({"slot_margin": ranges.comms.slot_margin} if ranges.comms.slot_margin else {}),
+        "comms": {"delay_periods": delay, "loss_probability": loss, "neighbours": "all"},
         "mpc": mpc,
         "solver": base["solver"],
         "video": base["video"],
@@ -170,7 +169,6 @@ def generate(campaign_seed: int, index: int, ranges: Ranges) -> Episode:
         "n_moving_boxes": sum(1 for b in boxes if "velocity" in b),
         "loss_probability": loss,
         "delay_periods": delay,
-        "slot_margin": ranges.comms.slot_margin,
         "ground_start": ground,
         "horizon_N": int(mpc.get("N", 70)),
         "duration_s": ranges.duration,

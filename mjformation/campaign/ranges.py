@@ -83,12 +83,10 @@ class DisturbanceRanges:
 
 @dataclass(frozen=True)
 class CommsRanges:
-    """Message loss probability and delay (control periods), and the commit slots' margin
-    beyond the latency (periods, every episode; ``comms.slot_margin`` of the scenarios)."""
+    """Message loss probability and delay (control periods)."""
 
     loss: tuple[float, float]
     delay: tuple[int, int]
-    slot_margin: int
 
 
 @dataclass(frozen=True)
@@ -264,7 +262,6 @@ def _check(r: Ranges, where: str) -> None:
     need(r.obstacles.size[0] > 0.0, "obstacles.size", "> 0 m")
     need(r.comms.loss[1] < 1.0 and r.comms.loss[0] >= 0.0, "comms.loss", "within [0, 1)")
     need(r.comms.delay[0] >= 0, "comms.delay", ">= 0 periods")
-    need(r.comms.slot_margin >= 0, "comms.slot_margin", ">= 0 periods")
     scale = r.rotor_faults.thrust_scale
     need(scale[0] >= 0.5 and scale[1] <= 1.0, "rotor_faults.thrust_scale", "within [0.5, 1]")
     for name, value in _probabilities(r):

@@ -12,11 +12,10 @@ after that neighbour's last slot: its view of every committed plan is then exact
 vehicle changes its plan while this one's new plan travels (slots are at least the bus
 latency apart). Two committed plans are therefore never made against each other's stale
 versions, which is what lets symmetric set-ups collide when every vehicle replans at once. On a
-bus that loses messages, slots may be spaced further apart than the latency
-(``comms.slot_margin``): with one period more, the plan a vehicle sends in its slot has two
-chances to reach the next vehicle in time, not one, so that vehicle finds its view stale with
-probability ``p^2`` instead of ``p`` (loss ``p``), at the price of a longer cycle. See
-docs/safety.md.
+bus that loses messages, slots are one period further apart than the latency (by default;
+``comms.slot_margin`` sets it): the plan a vehicle sends in its slot then has two chances to
+reach the next vehicle in time, not one, so that vehicle finds its view stale with probability
+``p^2`` instead of ``p`` (loss ``p``), at the price of a longer cycle. See docs/safety.md.
 """
 
 from __future__ import annotations
@@ -53,11 +52,19 @@ class CommitSchedule:
             )
 
     @classmethod
-    def for_bus(cls, n: int, delay_periods: int, slot_margin: int = 0) -> CommitSchedule:
+    def for_bus(
+        cls,
+        n: int,
+        delay_periods: int,
+        loss_probability: float = 0.0,
+        slot_margin: int | None = None,
+    ) -> CommitSchedule:
         """The schedule for ``n`` vehicles on a bus with ``delay_periods`` of delay: slots
         ``max(1, delay_periods)`` apart (the latency: every vehicle receives before anyone
-        sends), plus ``slot_margin`` periods (each one more chance for a slot's plan to
-        reach the next vehicle in time on a lossy bus)."""
+        sends) plus ``slot_margin`` periods, by default 1 on a bus that can lose messages (two
+        chances for a slot's plan to reach the next vehicle in time) and 0 on a lossless one."""
+        if slot_margin is None:
+            slot_margin = 1 if loss_probability > 0.0 else 0
         if slot_margin < 0:
             raise ValueError(f"CommitSchedule: slot_margin must be >= 0 periods, got {slot_margin}")
         return cls(n, max(1, delay_periods) + slot_margin)

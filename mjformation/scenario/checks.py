@@ -121,7 +121,7 @@ def check_indices(s: Scenario) -> None:
                 "one fault per (vehicle, rotor): the scales would multiply past the 0.5 bound",
             )
     margin = s.comms.slot_margin
-    if not is_whole(margin) or margin < 0:
+    if margin is not None and (not is_whole(margin) or margin < 0):
         raise FieldError(
             "comms.slot_margin",
             f"got {margin!r}",

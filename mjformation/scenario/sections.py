@@ -172,7 +172,7 @@ def read_comms(tab: Table) -> CommsSettings:
         tab.number("loss_probability", 0.0),
         graph,
         tab.boolean("relay", True),
-        tab.integer("slot_margin", 0),
+        tab.integer("slot_margin", None),
     )
     tab.close()
     return settings

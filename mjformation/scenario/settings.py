@@ -106,7 +106,8 @@ class CommsSettings:
             all-to-all.
         relay: every broadcast also carries the newest plans its sender holds from the
             others (see :mod:`mjformation.comms`).
-        slot_margin: periods between commit slots beyond the bus latency (>= 0; see
+        slot_margin: periods between commit slots beyond the bus latency (>= 0); None: 1
+            when messages can be lost, else 0 (see
             :meth:`~mjformation.mpc.CommitSchedule.for_bus`).
     """
 
@@ -114,7 +115,7 @@ class CommsSettings:
     loss_probability: float = 0.0
     neighbours: tuple[tuple[int, ...], ...] | None = None
     relay: bool = True
-    slot_margin: int = 0
+    slot_margin: int | None = None
 
 
 @dataclass(frozen=True)

@@ -303,17 +303,21 @@ def test_commit_schedule_slots() -> None:
     assert CommitSchedule.for_bus(3, delay_periods=0).spacing == 1
 
 
-def test_a_slot_margin_spaces_slots_beyond_the_latency() -> None:
-    """With a margin of one period a slot's plan gets two send periods to arrive before the
-    next slot: the next vehicle is fresh with the message sent one period after its
-    predecessor's slot."""
-    spaced = CommitSchedule.for_bus(3, delay_periods=2, slot_margin=1)
-    assert spaced.spacing == 3 and spaced.cycle == 9
-    assert [k for k in range(20) if spaced.is_slot(1, k)] == [3, 12]
+def test_a_lossy_bus_spaces_slots_one_period_beyond_its_latency() -> None:
+    """By default a lossy bus gets a slot margin of one period: a slot's plan has two send
+    periods to arrive before the next slot, so the next vehicle is fresh with the message sent
+    one period after its predecessor's slot. A lossless bus keeps slots the latency apart; an
+    explicit margin overrides either."""
+    lossy = CommitSchedule.for_bus(3, delay_periods=2, loss_probability=0.1)
+    assert lossy.spacing == 3 and lossy.cycle == 9
+    assert [k for k in range(20) if lossy.is_slot(1, k)] == [3, 12]
     # vehicle 1's slot at 12 needs vehicle 0's message sent at or after 9: sent at 9 or 10,
     # each arrives (delay 2) by period 12
-    assert spaced.last_slot(0, 12) == 9
-    assert CommitSchedule.for_bus(3, delay_periods=0, slot_margin=1).spacing == 2
+    assert lossy.last_slot(0, 12) == 9
+    assert CommitSchedule.for_bus(3, delay_periods=2).spacing == 2
+    assert CommitSchedule.for_bus(3, 0, loss_probability=0.5).spacing == 2
+    assert CommitSchedule.for_bus(3, 2, loss_probability=0.1, slot_margin=0).spacing == 2
+    assert CommitSchedule.for_bus(3, 2, slot_margin=2).spacing == 4
     with pytest.raises(ValueError, match="slot_margin"):
         CommitSchedule.for_bus(3, 1, slot_margin=-1)
     with pytest.raises(ValueError, match="spacing"):
