@@ -25,6 +25,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from mjformation.values import is_whole
+
 Array = NDArray[np.float64]
 
 
@@ -45,10 +47,10 @@ class CommitSchedule:
     spacing: int = 1
 
     def __post_init__(self) -> None:
-        if self.n < 1 or self.spacing < 1:
+        if not is_whole(self.n) or not is_whole(self.spacing) or self.n < 1 or self.spacing < 1:
             raise ValueError(
-                f"CommitSchedule: need n >= 1 vehicles and spacing >= 1 period, "
-                f"got n = {self.n}, spacing = {self.spacing}"
+                f"CommitSchedule: need integers n >= 1 vehicles and spacing >= 1 period, "
+                f"got n = {self.n!r}, spacing = {self.spacing!r}"
             )
 
     @classmethod
@@ -65,8 +67,10 @@ class CommitSchedule:
         chances for a slot's plan to reach the next vehicle in time) and 0 on a lossless one."""
         if slot_margin is None:
             slot_margin = 1 if loss_probability > 0.0 else 0
-        if slot_margin < 0:
-            raise ValueError(f"CommitSchedule: slot_margin must be >= 0 periods, got {slot_margin}")
+        if not is_whole(slot_margin) or slot_margin < 0:
+            raise ValueError(
+                f"CommitSchedule: slot_margin must be an integer >= 0 periods, got {slot_margin!r}"
+            )
         return cls(n, max(1, delay_periods) + slot_margin)
 
     @property

@@ -16,11 +16,11 @@ import numpy as np
 from mjformation import disturbances, world
 from mjformation.comms import CommsError
 from mjformation.errors import FieldError
+from mjformation.mpc.commitment import CommitSchedule
 from mjformation.mpc.config import rest_clearance, rest_gaps
 from mjformation.mpc.model import PredictionModel
 from mjformation.outcome import TILT_TOLERANCE_DEG
 from mjformation.scenario import limits
-from mjformation.values import is_whole
 
 NODE_SOLVERS = ("auto", "daqp", "osqp")
 
@@ -120,17 +120,19 @@ def check_indices(s: Scenario) -> None:
                 f"vehicle {fault.vehicle} rotor {fault.rotor} is already rotor_faults[{first}]",
                 "one fault per (vehicle, rotor): the scales would multiply past the 0.5 bound",
             )
-    margin = s.comms.slot_margin
-    if margin is not None and (not is_whole(margin) or margin < 0):
-        raise FieldError(
-            "comms.slot_margin",
-            f"got {margin!r}",
-            "an integer >= 0 (periods between commit slots beyond the bus latency)",
-        )
     try:
         s.message_bus()
     except CommsError as exc:
         raise FieldError(f"comms.{exc.field}", str(exc), exc.allowed) from exc
+    c = s.comms
+    try:  # the schedule's own rule, once the bus (delay, loss) is known to be valid
+        CommitSchedule.for_bus(n, c.delay_periods, c.loss_probability, c.slot_margin)
+    except ValueError as exc:
+        raise FieldError(
+            "comms.slot_margin",
+            str(exc),
+            "an integer >= 0 (periods between commit slots beyond the bus latency)",
+        ) from exc
 
 
 _WEIGHTS = "weights whose cost Hessian eta G'G + rho I is finite (overflows; scale both down)"
