@@ -8,10 +8,14 @@ never called safe on checks it does not carry.
 Exit codes of ``mjformation run`` (see :data:`EXIT_CODES`):
 
 ====  ==========================================================================
- 0    completed: the whole duration simulated, no safety check failed
+ 0    completed: the whole duration simulated, no safety check failed, every
+      vehicle at its target at the end
  2    usage: bad option or scenario, an output path that cannot be written
  3    unsafe: a contact, a centre-of-mass rule violated, a vehicle out of the
       arena, or the realized tilt above its limit
+ 7    unreached: safe, but a vehicle ended farther than
+      :data:`mjformation.progress.REACHED_M` from its target (trapped, still
+      converging, or lagging a moving target when the run ended)
  6    late: safe, but with the clock in force (``solver.deterministic = false``)
       a vehicle's planning missed the compute budget (with the deterministic
       node budget a miss is a note only, see :func:`assess`)
@@ -29,6 +33,8 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+from mjformation.progress import REACHED_M
+
 
 class RunStatus(enum.StrEnum):
     """How a run ended (the summary's ``"status"``), worst first in :data:`SEVERITY`."""
@@ -37,6 +43,8 @@ class RunStatus(enum.StrEnum):
     """Simulated to the end, no safety check failed (unchecked ones are named in reasons)."""
     LATE = "late"
     """Simulated safely, but with the clock in force a planning period missed its budget."""
+    UNREACHED = "unreached"
+    """Simulated safely, but a vehicle did not end at its target (a liveness failure)."""
     UNSAFE = "unsafe"
     """Simulated, but a contact, rule, arena or realized-limit check failed."""
     DIVERGED = "diverged"
@@ -59,6 +67,7 @@ EXIT_OUTPUT = 5
 EXIT_CODES: dict[RunStatus, int] = {
     RunStatus.COMPLETED: 0,
     RunStatus.LATE: 6,
+    RunStatus.UNREACHED: 7,
     RunStatus.UNSAFE: 3,
     RunStatus.DIVERGED: 4,
     RunStatus.ABORTED: 130,
@@ -99,14 +108,15 @@ def assess(summary: Mapping[str, Any], aborted: bool = False) -> Outcome:
         aborted: the run was interrupted before its end.
 
     Returns:
-        The worst status that applies (aborted, then diverged, then unsafe, then late, else
-        completed) and the reasons: every failed check, the checks the summary does not
-        allow, then notes that do not change the status. Missed planning deadlines make the
-        run late when the clock was in force (the solves were told to stop at the budget and
-        one period still overran it); with the deterministic node budget they are a note (the
-        simulated flight never waits for this machine's wall clock, so counting them would
-        make two identical runs differ). Vehicles that did not reach their target or stalled
-        are notes.
+        The worst status that applies (aborted, then diverged, then unsafe, then unreached,
+        then late, else completed) and the reasons: every failed check, the checks the
+        summary does not allow, then notes that do not change the status. Missed planning
+        deadlines make the run late when the clock was in force (the solves were told to stop
+        at the budget and one period still overran it); with the deterministic node budget
+        they are a note (the simulated flight never waits for this machine's wall clock, so
+        counting them would make two identical runs differ). A vehicle that did not end at
+        its target makes the run unreached (the run's own duration is the time it was given:
+        a shortened run is judged on what it simulated); stalls on the way are notes.
     """
     failed: list[str] = []
     missing: list[tuple[str, str]] = []
@@ -120,8 +130,11 @@ def assess(summary: Mapping[str, Any], aborted: bool = False) -> Outcome:
     missing += absent
     late = bool(misses)
     failed += misses
+    unreached, absent = _unreached(summary)
+    missing += absent
+    failed += unreached
     unchecked = [f"{what}: not assessed (no {key!r} in the summary)" for what, key in missing]
-    notes = deadline_notes + _vehicle_notes(summary.get("vehicles"))
+    notes = deadline_notes + _stall_notes(summary.get("vehicles"))
     first = [f"aborted by the user at t = {_time(summary)}"] if aborted else []
     if divergence is not None:
         first.append(f"diverged: {divergence}")
@@ -130,7 +143,15 @@ def assess(summary: Mapping[str, Any], aborted: bool = False) -> Outcome:
     elif divergence is not None:
         status = RunStatus.DIVERGED
     else:
-        status = RunStatus.UNSAFE if unsafe else RunStatus.LATE if late else RunStatus.COMPLETED
+        status = (
+            RunStatus.UNSAFE
+            if unsafe
+            else RunStatus.UNREACHED
+            if unreached
+            else RunStatus.LATE
+            if late
+            else RunStatus.COMPLETED
+        )
     return Outcome(status, tuple(first + failed + unchecked + notes))
 
 
@@ -215,14 +236,27 @@ def _deadlines(summary: Mapping[str, Any]) -> tuple[list[str], list[str], list[t
     return [], [f"note: planning missed its deadline {misses} time{plural} on this machine"], []
 
 
-def _vehicle_notes(vehicles: Sequence[Mapping[str, Any]] | None) -> list[str]:
-    """Notes (no change of status) on vehicles that never reached their target or stalled."""
-    notes = []
-    for i, v in enumerate(vehicles or ()):
+def _unreached(summary: Mapping[str, Any]) -> _Check:
+    """One failure per vehicle that did not end at its target (``reached`` false)."""
+    vehicles = summary.get("vehicles")
+    if vehicles is None:
+        return [], [("targets reached", "vehicles")]
+    failed = []
+    for i, v in enumerate(vehicles):
         if v.get("reached") is False:
             error = v.get("final_error_m")
-            tail = "" if error is None else f" (final error {error:.3f} m)"
-            notes.append(f"note: vehicle {i} did not reach its target{tail}")
+            tail = "" if error is None else f", {error:.3f} m away"
+            failed.append(
+                f"unreached: vehicle {i} did not end at its target (within {REACHED_M:g} m) "
+                f"by t = {_time(summary)}{tail}"
+            )
+    return failed, []
+
+
+def _stall_notes(vehicles: Sequence[Mapping[str, Any]] | None) -> list[str]:
+    """Notes (no change of status) on vehicles that stalled on the way."""
+    notes = []
+    for i, v in enumerate(vehicles or ()):
         stalls = v.get("stall_events")
         if stalls:
             notes.append(f"note: vehicle {i} stalled {stalls} time{'s' if stalls != 1 else ''}")

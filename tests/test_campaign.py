@@ -266,10 +266,8 @@ def test_saved_failure_reproduces_its_record(reference: Any, tmp_path: Path) -> 
     path = failure_path(reference.out, rec["episode"])
     assert identity(replay(path)) == identity(rec)
     summary = tmp_path / "summary.json"
-    assert cli.main(["run", str(path), "--summary", str(summary), "--no-progress"]) in (
-        0,
-        3,
-    )  # 3: unsafe
+    code = cli.main(["run", str(path), "--summary", str(summary), "--no-progress"])
+    assert code == exit_status([rec]) != 0  # the run's verdict is the campaign's
     s = json.loads(summary.read_text())
     for key in ("min_clearance_obstacle_m", "min_clearance_vehicles_m", "max_tilt_deg"):
         assert s[key] == rec[key], key  # bit-identical floats
@@ -410,7 +408,7 @@ def test_cli_bad_output_folders_are_usage_errors(
     ("reasons", "status"),
     [
         (["", ""], 0),
-        (["", "not_reached"], 1),
+        (["", "not_reached"], 7),
         (["not_reached", "error"], 4),
         (["status:diverged", ""], 4),
         (["not_reached;tilt", "error"], 3),

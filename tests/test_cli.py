@@ -75,8 +75,10 @@ def test_run_writes_the_summary_with_the_issue_keys(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     out = tmp_path / "s.json"
-    assert main(["run", "paper", "--duration", "0.1", "--seed", "3", "--summary", str(out)]) == 0
+    argv = ["run", "paper", "--duration", "0.1", "--seed", "3", "--summary", str(out)]
+    assert main(argv) == 7  # unreached: 0.1 s is too short to arrive
     summary = json.loads(out.read_text())
+    assert summary["status"] == "unreached"
     assert summary.keys() >= SUMMARY_KEYS
     assert (summary["scenario"], summary["seed"], summary["control_steps"]) == ("paper", 3, 5)
     assert summary["duration_s"] == pytest.approx(0.1)
@@ -184,19 +186,20 @@ def test_sustained_push_out_of_the_arena_fails_the_run(tmp_path: Path) -> None:
 
 
 def test_video_summary_and_plots_written_as_a_set(tmp_path: Path) -> None:
-    """A complete run: the three outputs under their final names, readable, no temporaries,
-    and the files have the usual permissions (not mkstemp's private 0600)."""
+    """A complete run (unreached, exit 7: 0.2 s is too short to arrive): the three outputs
+    under their final names, readable, no temporaries, and the files have the usual
+    permissions (not mkstemp's private 0600)."""
     out = tmp_path / "out"
     argv = ["run", str(_scenario_file(tmp_path)), "--duration", "0.2", "--no-progress"]
     argv += ["--summary", str(out / "s.json"), "--video", str(out / "v.mp4")]
-    assert main([*argv, "--plots", str(out / "plots")]) == 0
+    assert main([*argv, "--plots", str(out / "plots")]) == 7
     names = _files(out)
     assert names == ["plots/" + n for n in sorted(p.name for p in (out / "plots").iterdir())] + [
         "s.json",
         "v.mp4",
     ]
     assert len(names) == 7
-    assert json.loads((out / "s.json").read_text())["status"] == "completed"
+    assert json.loads((out / "s.json").read_text())["status"] == "unreached"
     video, _ = read_video(out / "v.mp4")
     assert video.shape == (6, 120, 160, 3)  # 0.2 s x 30 fps
     assert (out / "s.json").stat().st_mode & 0o044 == 0o044  # group/other readable
@@ -315,7 +318,7 @@ def test_full_disk_during_the_video_keeps_the_summary(tmp_path: Path) -> None:
     MP4 and no figure under a final name, the earlier run's MP4 removed, no temporary left."""
     report, stderr = _run_on_tiny_disk(tmp_path, 24, fill=False)
     assert report["rc"] == 5
-    assert report["summary"]["status"] == "completed"
+    assert report["summary"]["status"] == "unreached"  # 1 s: still flying to the targets
     assert report["summary"]["duration_s"] == pytest.approx(1.0)
     assert list(report["files"]) == ["s.json"]
     assert "error: --video" in stderr and "error: --plots" in stderr

@@ -352,7 +352,7 @@ def test_step_outside_an_episode_raises_reset_needed() -> None:
     env.reset(seed=0)
     env.step(action)
     *_, truncated, info = env.step(action)
-    assert truncated and info["status"] == "completed"
+    assert truncated and info["status"] == "unreached"  # 0.04 s: nobody at the target yet
     assert isinstance(info["status_reasons"], list)
     with pytest.raises(ResetNeeded, match=r"truncated at t = 0\.04 s"):
         env.step(action)

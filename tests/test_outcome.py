@@ -67,6 +67,7 @@ def test_missing_keys_are_not_assessed_and_say_so() -> None:
         "centre-of-mass rules: not assessed (no 'rules' in the summary)",
         "arena: not assessed (no 'left_arena' in the summary)",
         "control deadlines: not assessed (no 'deadline_misses' in the summary)",
+        "targets reached: not assessed (no 'vehicles' in the summary)",
     )
     assert assess({}).reasons[0] == "contacts: not assessed (no 'contacts' in the summary)"
 
@@ -91,16 +92,37 @@ def test_tilt_within_the_tolerance_is_not_unsafe() -> None:
 
 
 def test_notes_do_not_change_the_status() -> None:
-    """Missed deadlines (wall clock: they would make identical runs differ), vehicles short of
-    their target, stalls: noted, still completed."""
-    vehicles = [{"reached": False, "final_error_m": 0.4, "stall_events": 2}]
+    """Missed deadlines (wall clock: they would make identical runs differ) and stalls of a
+    vehicle that got there in the end: noted, still completed."""
+    vehicles = [{"reached": True, "final_error_m": 0.04, "stall_events": 2}]
     outcome = assess(SAFE | {"vehicles": vehicles, "deadline_misses": 1})
     assert outcome.status == RunStatus.COMPLETED
     assert outcome.reasons == (
         "note: planning missed its deadline 1 time on this machine",
-        "note: vehicle 0 did not reach its target (final error 0.400 m)",
         "note: vehicle 0 stalled 2 times",
     )
+
+
+def test_a_vehicle_short_of_its_target_makes_the_run_unreached() -> None:
+    """Safe but not live (trapped, still converging, lagging): unreached, exit 7, one reason
+    per vehicle; below unsafe, above late."""
+    vehicles = [
+        {"reached": True, "final_error_m": 0.02},
+        {"reached": False, "final_error_m": 0.4, "stall_events": 1},
+        {"reached": False, "final_error_m": 0.13},
+    ]
+    outcome = assess(SAFE | {"vehicles": vehicles})
+    assert (outcome.status, outcome.exit_code) == (RunStatus.UNREACHED, 7)
+    assert outcome.reasons == (
+        "unreached: vehicle 1 did not end at its target (within 0.1 m) by t = 30.00 s, "
+        "0.400 m away",
+        "unreached: vehicle 2 did not end at its target (within 0.1 m) by t = 30.00 s, "
+        "0.130 m away",
+        "note: vehicle 1 stalled 1 time",
+    )
+    late = SAFE | {"vehicles": vehicles, "deadline_misses": 1, "planning": {"clock_enforced": 1}}
+    assert assess(late).status == RunStatus.UNREACHED
+    assert assess(late | {"contacts": 1}).status == RunStatus.UNSAFE
 
 
 def test_a_missed_deadline_with_the_clock_in_force_makes_the_run_late() -> None:
@@ -118,4 +140,4 @@ def test_a_missed_deadline_with_the_clock_in_force_makes_the_run_late() -> None:
 
 def test_exit_codes_are_distinct() -> None:
     codes = [*EXIT_CODES.values(), EXIT_USAGE, EXIT_OUTPUT]
-    assert sorted(codes) == [0, 2, 3, 4, 5, 6, 130]
+    assert sorted(codes) == [0, 2, 3, 4, 5, 6, 7, 130]

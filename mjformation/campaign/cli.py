@@ -26,7 +26,7 @@ def add_parser(sub: Any) -> None:
         help="run randomized episodes and write records and a safety report",
         description="Randomized safety campaign: records.jsonl, episodes.parquet, report.md "
         "and the scenario of every failing episode under DIR (docs/campaign.md).",
-        epilog="exit status: 0 every episode passed, 1 some did not reach their targets (and "
+        epilog="exit status: 0 every episode passed, 7 some did not reach their targets (and "
         "none failed otherwise), 2 bad input, 3 some broke a safety criterion, 4 some raised "
         "or diverged, 130 interrupted",
     )

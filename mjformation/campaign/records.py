@@ -48,9 +48,9 @@ REACH_TOLERANCE = 0.25
 within this distance of its final target (``reached_source = "final_error"``)."""
 FAILED_STATUSES = ("diverged", "aborted")
 """Run statuses (``mjformation.outcome.RunStatus``) that are a failure reason by themselves
-(``status:<name>``). "unsafe" is not read: its parts are checked one by one here (contacts,
-rules, arena, tilt), except deadline misses, which depend on the machine's speed and are
-reported as a timing field."""
+(``status:<name>``). "unsafe" and "unreached" are not read: their parts are checked one by
+one here (contacts, rules, arena, tilt; the vehicles' ``reached``), except deadline misses,
+which depend on the machine's speed and are reported as a timing field."""
 
 
 @functools.lru_cache(maxsize=1)
@@ -141,13 +141,13 @@ UNSAFE_REASONS = frozenset({"collision", "floor", "rule", "tilt", "left_arena"})
 def exit_status(records: list[dict[str, Any]]) -> int:
     """The campaign's exit status: 3 when some episode broke a safety criterion
     (:data:`UNSAFE_REASONS`, the run's "unsafe"), else 4 when one raised, diverged or was
-    aborted, else 1 when one did not reach its targets, else 0."""
+    aborted, else 7 when one did not reach its targets (the run's "unreached"), else 0."""
     reasons = {r for rec in records for r in rec["failure_reasons"].split(";") if r}
     if reasons & UNSAFE_REASONS:
         return EXIT_CODES[RunStatus.UNSAFE]
     if reasons - {"not_reached"}:
         return EXIT_CODES[RunStatus.DIVERGED]
-    return 1 if reasons else 0
+    return EXIT_CODES[RunStatus.UNREACHED] if reasons else 0
 
 
 def failure_reasons(rec: dict[str, Any]) -> list[str]:
