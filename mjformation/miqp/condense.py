@@ -87,9 +87,11 @@ def condense(prob: MIQP, disjunctions: tuple[Disjunction, ...] | None = None) ->
     if np.bincount(face_rows, minlength=prob.m).max() > 1:
         raise NotCondensable("a row is the face of two binaries")
     p_csc = prob.P.tocsc()
-    if _columns(p_csc, binary).nnz or np.any(prob.q[binary] != 0.0):
-        raise NotCondensable("binaries carry cost (P or q entries)")
-    cont = np.setdiff1d(np.arange(prob.n), binary)
+    if np.any(np.diff(p_csc.indptr)[binary]) or np.any(prob.q[binary] != 0.0):
+        raise NotCondensable("binaries carry cost (P or q entries)")  # a stored entry counts
+    is_binary = np.zeros(prob.n, dtype=bool)
+    is_binary[binary] = True
+    cont = np.flatnonzero(~is_binary)
     if cont.size == 0:
         raise NotCondensable("no continuous variables")
     a_csc = prob.A.tocsc()

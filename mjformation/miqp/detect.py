@@ -20,33 +20,45 @@ from mjformation.miqp.problem import MIQP, Disjunction
 
 
 def detect_disjunctions(prob: MIQP) -> tuple[Disjunction, ...]:
-    """Disjunction hints read off ``prob``'s sparsity; () when the structure is absent."""
+    """Disjunction hints read off ``prob``'s sparsity; () when the structure is absent.
+
+    Works on the CSR arrays of ``A`` (no sparse slicing or products: they cost more than the
+    rest of a one-node solve on the paper's MIQPs); binaries tied by a binary-only row are
+    joined by a chain of edges through that row's binaries, which has the components of the
+    row's clique.
+    """
     binary = prob.binary
     if binary.size < 2:
         return ()
     a = prob.A.tocsr()
     a.eliminate_zeros()
-    a_bin = a[:, binary].tocsr()
-    n_bin_row = np.diff(a_bin.indptr)
+    position = np.full(prob.n, -1, dtype=np.int64)  # position in ``binary``, -1: continuous
+    position[binary] = np.arange(binary.size)
+    row = np.repeat(np.arange(prob.m), np.diff(a.indptr))
+    entry_pos = position[a.indices]
+    on_binary = entry_pos >= 0
+    n_bin_row = np.bincount(row[on_binary], minlength=prob.m)
     n_cont_row = np.diff(a.indptr) - n_bin_row
     one_sided = np.isfinite(prob.l) != np.isfinite(prob.u)
     face = (n_bin_row == 1) & (n_cont_row > 0) & one_sided
     if np.any((n_bin_row > 1) & (n_cont_row > 0)):
         return ()  # a row couples continuous variables with several binaries
-    face_rows = np.flatnonzero(face)
-    face_bin = a_bin.indices[a_bin.indptr[face_rows]]  # position in ``binary``
+    face_entry = on_binary & face[row]
+    face_rows, face_bin = row[face_entry], entry_pos[face_entry]  # rows in order, one each
     if face_bin.size != binary.size or np.bincount(face_bin, minlength=binary.size).max() > 1:
         return ()  # some binary has no big-M row, or two
-    pattern = a_bin[np.flatnonzero((n_bin_row > 1) & (n_cont_row == 0))]
-    pattern.data[:] = 1.0
-    adjacency = (pattern.T @ pattern).tocsr()
-    n_groups, label = connected_components(adjacency + sp.eye(binary.size), directed=False)
+    pattern = on_binary & ((n_bin_row > 1) & (n_cont_row == 0))[row]
+    members = entry_pos[pattern]  # CSR order: a row's binaries are consecutive
+    chained = row[pattern][1:] == row[pattern][:-1]
+    edges = sp.csr_matrix(
+        (np.ones(int(chained.sum())), (members[:-1][chained], members[1:][chained])),
+        shape=(binary.size, binary.size),
+    )
+    n_groups, label = connected_components(edges, directed=False)
     row_of = np.empty(binary.size, dtype=np.int64)
     row_of[face_bin] = face_rows
-    groups = []
-    for g in range(n_groups):
-        members = np.flatnonzero(label == g)
-        if members.size < 2:
-            return ()  # a lone indicator: no covering row ties it to others
-        groups.append(Disjunction(binary[members], row_of[members]))
-    return tuple(groups)
+    if np.bincount(label, minlength=n_groups).min() < 2:
+        return ()  # a lone indicator: no covering row ties it to others
+    order = np.argsort(label, kind="stable")  # members of each group in increasing order
+    splits = np.cumsum(np.bincount(label, minlength=n_groups))[:-1]
+    return tuple(Disjunction(binary[m], row_of[m]) for m in np.split(order, splits))

@@ -147,3 +147,10 @@ def test_structure_checks() -> None:
         condense(costed)
     res = BranchAndBound().solve(costed)
     assert res.objective == pytest.approx(brute_force(costed), rel=REL, abs=REL)
+    b = int(good.binary[0])  # a cost on a binary through P (a stored entry) is refused too
+    p_binary = sp.csc_matrix(good.P) + sp.csc_matrix(([0.2], ([b], [b])), shape=good.P.shape)
+    quadratic = MIQP(p_binary, good.q, good.A, good.l, good.u, good.binary, good.disjunctions)
+    with pytest.raises(NotCondensable, match="carry cost"):
+        condense(quadratic)
+    res = BranchAndBound().solve(quadratic)
+    assert res.objective == pytest.approx(brute_force(quadratic), rel=REL, abs=REL)
