@@ -32,6 +32,30 @@ from mjformation.miqp.problem import MIQP, Disjunction
 _PATTERN_TOL = 1e-9
 
 
+@dataclass(frozen=True)
+class _CSR:
+    """The arrays of a CSR matrix (rows in order, a row's entries by column), without
+    scipy.sparse's construction checks, which cost more here than the work itself."""
+
+    indptr: NDArray[np.int64]
+    indices: NDArray[np.int64]
+    data: NDArray[np.float64]
+
+    @property
+    def nnz(self) -> int:
+        """Stored entries."""
+        return int(self.data.size)
+
+    def rows(self, rows: NDArray[np.int64]) -> _CSR:
+        """Rows ``rows`` (sorted, unique), as ``matrix[rows]``."""
+        counts = np.diff(self.indptr)
+        picked = np.zeros(counts.size, dtype=bool)
+        picked[rows] = True
+        entries = np.repeat(picked, counts)
+        indptr = np.concatenate([[0], np.cumsum(counts[rows])])
+        return _CSR(indptr, self.indices[entries], self.data[entries])
+
+
 class NotCondensable(ValueError):
     """The MIQP lacks the disjunctive structure; the message says which part fails."""
 
@@ -94,11 +118,7 @@ def condense(prob: MIQP, disjunctions: tuple[Disjunction, ...] | None = None) ->
     cont = np.flatnonzero(~is_binary)
     if cont.size == 0:
         raise NotCondensable("no continuous variables")
-    a_csc = prob.A.tocsc()
-    a_bin = _columns(a_csc, binary).tocsr()
-    a_bin.sum_duplicates()
-    a_bin.eliminate_zeros()
-    a_cont = _columns(a_csc, cont).toarray()
+    a_bin, a_cont = _split_columns(prob, is_binary, cont)
     is_face = np.zeros(prob.m, dtype=bool)
     is_face[face_rows] = True
     bin_row_nnz = np.diff(a_bin.indptr)
@@ -128,7 +148,7 @@ def condense(prob: MIQP, disjunctions: tuple[Disjunction, ...] | None = None) ->
 
 def _face_bounds(
     prob: MIQP,
-    a_bin: sp.csr_matrix,
+    a_bin: _CSR,
     a_cont: NDArray[np.float64],
     face_rows: NDArray[np.int64],
     face_binary: NDArray[np.int64],
@@ -170,6 +190,33 @@ def _face_bounds(
     return holds_at, face_l, face_u, relax_l, relax_u
 
 
+def _split_columns(
+    prob: MIQP, is_binary: NDArray[np.bool_], cont: NDArray[np.int64]
+) -> tuple[_CSR, NDArray[np.float64]]:
+    """``A``'s binary columns (CSR, a column per binary in index order, no stored zeros) and
+    its continuous columns (dense), read off ``A``'s CSR arrays in one pass.
+
+    Sparse column slicing and format conversions cost more than the rest of a one-node solve
+    of the paper's MIQPs. Duplicate entries are summed first (``sum_duplicates``); when ``A``
+    has three or more duplicates of one entry their sum may round differently from a
+    column-wise sum, the only case where the result is not bit-identical to slicing.
+    """
+    a = prob.A.tocsr()
+    if not a.has_canonical_format:
+        a.sum_duplicates()
+    m, cols, data = prob.m, a.indices, a.data
+    row = np.repeat(np.arange(m), np.diff(a.indptr))
+    position = np.cumsum(is_binary) - 1  # column -> position among binaries (or continuous)
+    position[~is_binary] = np.arange(cont.size)
+    on_binary = is_binary[cols]
+    keep = on_binary & (data != 0.0)  # rows sorted by column: positions sorted, no duplicates
+    indptr = np.concatenate([[0], np.cumsum(np.bincount(row[keep], minlength=m))])
+    a_bin = _CSR(indptr, position[cols[keep]], data[keep])
+    a_cont = np.zeros((m, cont.size))
+    a_cont[row[~on_binary], position[cols[~on_binary]]] = data[~on_binary]
+    return a_bin, a_cont
+
+
 def _columns(mat: sp.csc_matrix, idx: NDArray[np.int64]) -> sp.csc_matrix:
     """Columns ``idx`` of ``mat``; a slice when they are contiguous (much cheaper)."""
     if idx.size and idx[-1] - idx[0] == idx.size - 1:
@@ -179,7 +226,7 @@ def _columns(mat: sp.csc_matrix, idx: NDArray[np.int64]) -> sp.csc_matrix:
 
 def _check_pattern_rows(
     prob: MIQP,
-    a_bin: sp.csr_matrix,
+    a_bin: _CSR,
     a_cont: NDArray[np.float64],
     owner: NDArray[np.int64],
     relaxed_value: NDArray[np.float64],
@@ -198,7 +245,7 @@ def _check_pattern_rows(
     if np.any(mixed):
         r = int(rows[np.argmax(mixed)])
         raise NotCondensable(f"row {r} mixes continuous variables and non-face binaries")
-    sub = a_bin[rows]
+    sub = a_bin.rows(rows)
     starts = sub.indptr[:-1]
     groups = owner[sub.indices]
     g_min = np.minimum.reduceat(groups, starts)

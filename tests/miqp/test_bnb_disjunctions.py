@@ -154,3 +154,18 @@ def test_structure_checks() -> None:
         condense(quadratic)
     res = BranchAndBound().solve(quadratic)
     assert res.objective == pytest.approx(brute_force(quadratic), rel=REL, abs=REL)
+
+
+def test_duplicate_entries_condense_as_their_sum() -> None:
+    """A constraint matrix with every entry stored as two halves (not canonical CSC) condenses
+    to the same disjunctive QP, array for array, as the canonical one (x/2 + x/2 = x exactly)."""
+    prob = obstacle_miqp(3, points=2, boxes=2)
+    a = prob.A.tocsc()
+    doubled = sp.csc_matrix(
+        (np.repeat(a.data, 2) / 2.0, np.repeat(a.indices, 2), 2 * a.indptr), shape=a.shape
+    )
+    dup = MIQP(prob.P, prob.q, doubled, prob.l, prob.u, prob.binary, prob.disjunctions)
+    assert dup.A.nnz == 2 * a.nnz and not dup.A.has_canonical_format
+    want, got = condense(prob).qp, condense(dup).qp
+    for name in ("P", "q", "A", "l", "u", "F", "face_l", "face_u", "relax_l", "relax_u"):
+        assert np.array_equal(getattr(want, name), getattr(got, name)), name
