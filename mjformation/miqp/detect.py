@@ -48,8 +48,8 @@ def detect_disjunctions(prob: MIQP) -> tuple[Disjunction, ...]:
     if face_bin.size != binary.size or np.bincount(face_bin, minlength=binary.size).max() > 1:
         return ()  # some binary has no big-M row, or two
     pattern = on_binary & ((n_bin_row > 1) & (n_cont_row == 0))[row]
-    members = entry_pos[pattern]  # CSR order: a row's binaries are consecutive
-    chained = row[pattern][1:] == row[pattern][:-1]
+    members, member_row = entry_pos[pattern], row[pattern]  # a row's binaries consecutive
+    chained = member_row[1:] == member_row[:-1]
     edges = sp.csr_matrix(
         (np.ones(int(chained.sum())), (members[:-1][chained], members[1:][chained])),
         shape=(binary.size, binary.size),
@@ -57,8 +57,8 @@ def detect_disjunctions(prob: MIQP) -> tuple[Disjunction, ...]:
     n_groups, label = connected_components(edges, directed=False)
     row_of = np.empty(binary.size, dtype=np.int64)
     row_of[face_bin] = face_rows
-    if np.bincount(label, minlength=n_groups).min() < 2:
+    sizes = np.bincount(label, minlength=n_groups)
+    if sizes.min() < 2:
         return ()  # a lone indicator: no covering row ties it to others
     order = np.argsort(label, kind="stable")  # members of each group in increasing order
-    splits = np.cumsum(np.bincount(label, minlength=n_groups))[:-1]
-    return tuple(Disjunction(binary[m], row_of[m]) for m in np.split(order, splits))
+    return tuple(Disjunction(binary[m], row_of[m]) for m in np.split(order, np.cumsum(sizes)[:-1]))
