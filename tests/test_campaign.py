@@ -434,15 +434,18 @@ def test_a_campaign_logged_to_a_file_prints_status_lines(
 
 
 def test_records_count_commit_slots_and_stale_ones(reference: Any) -> None:
-    """Every ``max(1, delay) + (loss > 0)``-th period is one vehicle's commit slot (the
-    round-robin schedule, one period of margin on a lossy bus), so an episode of K periods has
-    ceil(K / spacing) slots; the stale ones are among them, and the outcome names are the
-    controller's."""
+    """Every ``S = max(1, delay) + (loss > 0)``-th period opens one vehicle's commit window of
+    ``W = 1 + (loss > 0)`` periods (the round-robin schedule, one period of margin on a lossy
+    bus), so an episode of K periods has ceil(K / S) windows: each is one chance to commit, or
+    up to W when the first does not commit, and has at most one commit. The stale chances are
+    among them, and the outcome names are the controller's."""
     assert (CommitOutcome.NOT_SLOT.value, CommitOutcome.STALE.value) == ("not-slot", "stale")
     for r in reference.records:
         periods = round(r["duration_s"] / 0.02)
-        spacing = max(1, r["delay_periods"]) + (r["loss_probability"] > 0)
-        assert r["commit_slots"] == math.ceil(periods / spacing), r
+        lossy = r["loss_probability"] > 0
+        windows = math.ceil(periods / (max(1, r["delay_periods"]) + lossy))
+        assert windows <= r["commit_slots"] <= (1 + lossy) * windows, r
+        assert r["commits"] <= windows, r
         assert 0 <= r["commit_stale"] <= r["commit_slots"]
     assert any(r["commit_stale"] > 0 for r in reference.records)
 

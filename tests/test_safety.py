@@ -212,14 +212,19 @@ def test_a_vehicle_a_gust_throws_off_its_plan_rejoins_it() -> None:
 def test_a_lossy_bus_gives_each_slot_plan_two_chances_to_arrive() -> None:
     """Campaign episode 307 (seed 0: 4 vehicles swap a pair among 4 boxes, 2 periods of delay,
     24 % loss). With the default slot margin of a lossy bus (one period), a slot's plan has two
-    send periods to reach the next vehicle in time: 7.5 % of the slots are stale (loss squared
-    is 5.6 %) and every vehicle arrives. With slots the latency apart (``slot_margin = 0``) 20 %
-    were stale (as many as the loss) and the swapping vehicle ended 0.44 m from its target."""
+    send periods to reach the next vehicle in time, and a vehicle stale in its slot tries again
+    one period later: 198 of the 200 windows commit (22 of 220 chances stale) and every vehicle
+    arrives. With slots alone (no second try) 180 of 200 committed (10 % of the slots stale);
+    with slots the latency apart (``slot_margin = 0``) 20 % were stale (as many as the loss)
+    and the swapping vehicle ended 0.44 m from its target."""
     scenario = load_scenario(Path(__file__).parent / "data" / "campaign" / "live_e000307.toml")
     sim = Simulation(scenario)
     sim.run(progress=False)
     record = sim.record()
     counts = record.planning.commit_counts
+    windows = sim.n * sim.k // sim.schedule.cycle
+    assert windows == 200 and sim.schedule.window == 2
+    assert counts.get(CommitOutcome.COMMITTED.value, 0) >= 0.97 * windows, counts
     slots = sum(n for outcome, n in counts.items() if outcome != CommitOutcome.NOT_SLOT.value)
     assert counts.get(CommitOutcome.STALE.value, 0) <= 0.12 * slots, counts
     assert record.contacts == 0, record.contact_events

@@ -125,13 +125,18 @@ def make_record(
 
 
 def _commits(counts: dict[str, int] | None) -> dict[str, int | None]:
-    """Commit slots over all vehicles and how many were stale (no fresh view of every
-    neighbour): the starvation that leaves vehicles short under loss. Keys are
+    """Commit chances over all vehicles (the periods of their commit windows up to and
+    including the window's commit), how many were stale (no settled view of every neighbour:
+    the starvation that leaves vehicles short under loss) and how many committed. Keys are
     ``mjformation.mpc.CommitOutcome`` values ("not-slot" is every other period)."""
     if not counts:
-        return {"commit_slots": None, "commit_stale": None}
+        return {"commit_slots": None, "commit_stale": None, "commits": None}
     slots = sum(n for outcome, n in counts.items() if outcome != "not-slot")
-    return {"commit_slots": slots, "commit_stale": counts.get("stale", 0)}
+    return {
+        "commit_slots": slots,
+        "commit_stale": counts.get("stale", 0),
+        "commits": counts.get("committed", 0),
+    }
 
 
 UNSAFE_REASONS = frozenset({"collision", "floor", "rule", "tilt", "left_arena"})

@@ -6,16 +6,17 @@ committed plan and every obstacle when it was made. It broadcasts that plan ever
 flies within ``tube_radius`` of it (the tube QP of :mod:`mjformation.mpc.controller`), so its
 neighbours can plan around the plan alone.
 
-A vehicle replaces its plan only in its own commit slot of a fixed round-robin schedule
-(:class:`CommitSchedule`), and only when it holds, for every neighbour, a message sent at or
-after that neighbour's last slot: its view of every committed plan is then exact, and no other
-vehicle changes its plan while this one's new plan travels (slots are at least the bus
+A vehicle replaces its plan only in its own commit window of a fixed round-robin schedule
+(:class:`CommitSchedule`), at most once per window, and only when it holds, for every
+neighbour, a message that settles that neighbour's last window: sent after the window closed,
+or carrying a plan committed in it. Its view of every committed plan is then exact, and no
+other vehicle changes its plan while this one's new plan travels (windows are at least the bus
 latency apart). Two committed plans are therefore never made against each other's stale
 versions, which is what lets symmetric set-ups collide when every vehicle replans at once. On a
-bus that loses messages, slots are one period further apart than the latency (by default;
-``comms.slot_margin`` sets it): the plan a vehicle sends in its slot then has two chances to
-reach the next vehicle in time, not one, so that vehicle finds its view stale with probability
-``p^2`` instead of ``p`` (loss ``p``), at the price of a longer cycle. See docs/safety.md.
+bus that loses messages, windows are two periods long and start one period further apart than
+the latency (by default; ``comms.slot_margin`` sets the extra periods): a vehicle whose view is
+stale in the window's first period tries again in its second, and a plan committed in the
+first has two send periods to reach the next vehicle in time. See docs/safety.md.
 """
 
 from __future__ import annotations
@@ -32,25 +33,31 @@ Array = NDArray[np.float64]
 
 @dataclass(frozen=True)
 class CommitSchedule:
-    """Round-robin commit slots: vehicle ``i`` may commit in the periods ``k`` with
-    ``k mod (n spacing) == i spacing``.
+    """Round-robin commit windows: vehicle ``i`` may commit, once, in the ``window`` periods
+    from each ``k`` with ``k mod (n spacing) == i spacing`` (its slots).
 
     Attributes:
         n: number of vehicles.
-        spacing: periods between consecutive slots (>= 1). It must be at least the bus
-            latency (periods from a send to the first period a receiver acts on it), so that
-            a plan committed in one slot reaches every receiver that hears it before the next
-            slot; :meth:`for_bus` sees to it.
+        spacing: periods between consecutive slots (>= 1).
+        window: periods from a slot in which its vehicle may commit (1 <= window <= spacing).
+            ``spacing - window + 1`` must be at least the bus latency (periods from a send to
+            the first period a receiver acts on it), so that a plan committed in the last
+            period of a window reaches every receiver that hears it by the next slot;
+            :meth:`for_bus` sees to it.
     """
 
     n: int
     spacing: int = 1
+    window: int = 1
 
     def __post_init__(self) -> None:
-        if not is_whole(self.n) or not is_whole(self.spacing) or self.n < 1 or self.spacing < 1:
+        if not all(is_whole(v) for v in (self.n, self.spacing, self.window)) or not (
+            self.n >= 1 and 1 <= self.window <= self.spacing
+        ):
             raise ValueError(
-                f"CommitSchedule: need integers n >= 1 vehicles and spacing >= 1 period, "
-                f"got n = {self.n!r}, spacing = {self.spacing!r}"
+                f"CommitSchedule: need integers n >= 1 vehicles, spacing >= 1 period and "
+                f"1 <= window <= spacing, got n = {self.n!r}, spacing = {self.spacing!r}, "
+                f"window = {self.window!r}"
             )
 
     @classmethod
@@ -63,15 +70,16 @@ class CommitSchedule:
     ) -> CommitSchedule:
         """The schedule for ``n`` vehicles on a bus with ``delay_periods`` of delay: slots
         ``max(1, delay_periods)`` apart (the latency: every vehicle receives before anyone
-        sends) plus ``slot_margin`` periods, by default 1 on a bus that can lose messages (two
-        chances for a slot's plan to reach the next vehicle in time) and 0 on a lossless one."""
+        sends) plus ``slot_margin`` periods, by default 1 on a bus that can lose messages and 0
+        on a lossless one; each window is the slot and its margin (``slot_margin + 1``
+        periods), so the last period of a window is still the latency before the next slot."""
         if slot_margin is None:
             slot_margin = 1 if loss_probability > 0.0 else 0
         if not is_whole(slot_margin) or slot_margin < 0:
             raise ValueError(
                 f"CommitSchedule: slot_margin must be an integer >= 0 periods, got {slot_margin!r}"
             )
-        return cls(n, max(1, delay_periods) + slot_margin)
+        return cls(n, max(1, delay_periods) + slot_margin, slot_margin + 1)
 
     @property
     def cycle(self) -> int:
@@ -79,8 +87,14 @@ class CommitSchedule:
         return self.n * self.spacing
 
     def is_slot(self, vehicle: int, k: int) -> bool:
-        """Whether period ``k`` is ``vehicle``'s commit slot."""
+        """Whether period ``k`` is ``vehicle``'s commit slot (the first period of a window)."""
         return k % self.cycle == vehicle * self.spacing
+
+    def window_start(self, vehicle: int, k: int) -> int | None:
+        """The slot whose window holds period ``k``, None when ``k`` is outside ``vehicle``'s
+        windows."""
+        into = (k - vehicle * self.spacing) % self.cycle
+        return k - into if into < self.window else None
 
     def last_slot(self, vehicle: int, k: int) -> int:
         """The last slot of ``vehicle`` strictly before period ``k`` (-1: none yet, the
@@ -89,6 +103,16 @@ class CommitSchedule:
         if k <= offset:
             return -1
         return offset + ((k - 1 - offset) // self.cycle) * self.cycle
+
+    def settles(self, vehicle: int, k: int, sent: int, origin: int) -> bool:
+        """Whether a message of ``vehicle`` sent in period ``sent`` with a plan committed in
+        period ``origin`` is its committed plan as of period ``k`` outside its window: sent
+        after its last window before ``k`` closed, or sent in it with a plan committed in it
+        (a window has at most one commit)."""
+        slot = self.last_slot(vehicle, k)
+        if slot < 0:
+            return True  # no window yet: the pre-flight plan holds
+        return sent >= slot + self.window - 1 or (sent >= slot and origin >= slot)
 
 
 @dataclass(frozen=True)

@@ -152,7 +152,9 @@ class MPCController:
     def reset(self, position: ArrayLike, velocity: ArrayLike, period: int = 0) -> None:
         """Start at control period ``period`` from ``position`` (m) and ``velocity`` (m/s),
         world frame, with ``u(k-1) = 0`` (hover thrust), the previous state consistent with it,
-        and the pre-flight committed plan: rest at ``position``. With noisy sensors the
+        and the pre-flight committed plan: rest at ``position``, dated one period before
+        ``period`` like its announcement (so it is never taken for a commit in a window that
+        starts at ``period``). With noisy sensors the
         filter starts there too (the pre-flight pad is known exactly)."""
         if not is_whole(period) or period < 0:
             raise ValueError(f"MPCController.reset: period must be an integer >= 0, got {period!r}")
@@ -166,7 +168,7 @@ class MPCController:
         self._disturbance = np.zeros(3)
         self._plan = None
         self._faces = NO_FACES
-        self._committed = CommittedPlan.rest(int(period), p)
+        self._committed = CommittedPlan.rest(int(period) - 1, p)
         self._last_estimate = np.vstack([p, v, np.zeros(3)])
         self._ready = True
 
@@ -329,15 +331,18 @@ class MPCController:
     # ------------------------------------------------------------------ pieces
 
     def _commit_chance(self, k: int, neighbours: Sequence[NeighbourPlan]) -> CommitOutcome | None:
-        """None when this period may commit, else why not."""
+        """None when this period may commit, else why not: outside this vehicle's windows or
+        already committed in this one (NOT_SLOT), or a neighbour's plan not settled (STALE)."""
         schedule = self.schedule
-        if not schedule.is_slot(self._slot, k):
+        start = schedule.window_start(self._slot, k)
+        if start is None or self._committed.period >= start:
             return CommitOutcome.NOT_SLOT
+        Ts = self.config.Ts
         for plan in neighbours:
             if plan.sender == self.index:
                 continue
-            sent = round(plan.stamp / self.config.Ts)
-            if sent < schedule.last_slot(plan.sender, k):
+            sent, origin = round(plan.stamp / Ts), round(plan.start / Ts)
+            if not schedule.settles(plan.sender, k, sent, origin):
                 return CommitOutcome.STALE
         return None
 

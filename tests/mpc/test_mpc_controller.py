@@ -288,7 +288,7 @@ def test_stale_view_of_a_neighbour_forbids_the_commit() -> None:
     assert schedule.is_slot(0, 2) and schedule.last_slot(1, 2) == 1
     out = mpc.step(2 * config.Ts, p, np.zeros(3), ref, [stale])
     assert out.stats.commit is CommitOutcome.STALE and out.stats.source is PlanSource.TUBE
-    assert out.committed.period == 0  # the pre-flight plan holds
+    assert out.committed.period == -1  # the pre-flight plan (dated as its announcement) holds
     mpc.reset(p, np.zeros(3))
     out = mpc.step(2 * config.Ts, p, np.zeros(3), ref, [fresh])
     assert out.stats.commit is CommitOutcome.COMMITTED and out.committed.period == 2
@@ -309,7 +309,7 @@ def test_a_lossy_bus_spaces_slots_one_period_beyond_its_latency() -> None:
     one period after its predecessor's slot. A lossless bus keeps slots the latency apart; an
     explicit margin overrides either."""
     lossy = CommitSchedule.for_bus(3, delay_periods=2, loss_probability=0.1)
-    assert lossy.spacing == 3 and lossy.cycle == 9
+    assert lossy.spacing == 3 and lossy.cycle == 9 and lossy.window == 2
     assert [k for k in range(20) if lossy.is_slot(1, k)] == [3, 12]
     # vehicle 1's slot at 12 needs vehicle 0's message sent at or after 9: sent at 9 or 10,
     # each arrives (delay 2) by period 12
@@ -322,6 +322,56 @@ def test_a_lossy_bus_spaces_slots_one_period_beyond_its_latency() -> None:
         CommitSchedule.for_bus(3, 1, slot_margin=-1)
     with pytest.raises(ValueError, match="spacing"):
         CommitSchedule(3, 0)
+    with pytest.raises(ValueError, match="window"):
+        CommitSchedule(3, 2, window=3)
+
+
+def test_a_window_settles_a_neighbour_by_a_commit_in_it_or_by_its_close() -> None:
+    """Windows of two periods, slots three apart (latency 2, margin 1): vehicle 1's window
+    before period 12 is [3, 4]; a message settles it if sent at 4 or later, or sent at 3 with
+    the plan committed at 3 (at most one commit per window). A lossless bus keeps windows of
+    one period, where any message sent at or after the slot settles."""
+    lossy = CommitSchedule.for_bus(3, delay_periods=2, loss_probability=0.1)
+    assert [k for k in range(20) if lossy.window_start(1, k) is not None] == [3, 4, 12, 13]
+    assert lossy.window_start(1, 13) == 12 and lossy.window_start(1, 14) is None
+    assert lossy.settles(1, 9, sent=3, origin=3)  # committed in its window's first period
+    assert not lossy.settles(1, 9, sent=3, origin=-1)  # may still commit in period 4
+    assert lossy.settles(1, 9, sent=4, origin=-1)  # the window closed without a commit
+    assert lossy.settles(1, 9, sent=5, origin=4)
+    assert not lossy.settles(1, 9, sent=2, origin=2)  # before the window
+    assert lossy.settles(1, 3, sent=-1, origin=-1)  # no window yet: the pre-flight plan
+    lossless = CommitSchedule.for_bus(3, delay_periods=2)
+    assert lossless.window == 1 and lossless.settles(1, 7, sent=2, origin=-1)
+
+
+def test_a_vehicle_stale_in_its_slot_commits_later_in_its_window_once() -> None:
+    """Latency 1 with a margin: slots two apart, windows of two periods. Vehicle 0's window
+    [4, 5] follows vehicle 1's [2, 3]. Holding only vehicle 1's message of period 2, whose plan
+    predates the window, vehicle 0 may not commit in 4 (vehicle 1 might commit in 3); with the
+    message of period 3 it commits in 5. A vehicle that commits in its slot does not commit
+    again in the window."""
+    config = CONFIG
+    schedule = CommitSchedule.for_bus(2, delay_periods=1, loss_probability=0.2)
+    assert (schedule.spacing, schedule.window) == (2, 2)
+    mpc = MPCController(config, [], 0, schedule)
+    p = np.array([0.0, 0.0, 1.0])
+    ref = np.tile([1.0, 0.0, 1.0], (config.N, 1))
+    far = np.array([[0.0, 3.0, 1.0]])
+    old = -config.Ts  # the pre-flight plan's date
+    in_slot = NeighbourPlan(1, 2 * config.Ts, far, origin=old)
+    at_close = NeighbourPlan(1, 3 * config.Ts, far, origin=old)
+    mpc.reset(p, np.zeros(3))
+    out = mpc.step(4 * config.Ts, p, np.zeros(3), ref, [in_slot])
+    assert out.stats.commit is CommitOutcome.STALE and out.committed.period == -1
+    out = mpc.step(5 * config.Ts, p, np.zeros(3), ref, [at_close])
+    assert out.stats.commit is CommitOutcome.COMMITTED and out.committed.period == 5
+    out = mpc.step(6 * config.Ts, p, np.zeros(3), ref, [at_close])
+    assert out.stats.commit is CommitOutcome.NOT_SLOT  # outside the window
+    mpc.reset(p, np.zeros(3))
+    out = mpc.step(4 * config.Ts, p, np.zeros(3), ref, [at_close])
+    assert out.stats.commit is CommitOutcome.COMMITTED and out.committed.period == 4
+    out = mpc.step(5 * config.Ts, p, np.zeros(3), ref, [at_close])
+    assert out.stats.commit is CommitOutcome.NOT_SLOT and out.committed.period == 4
 
 
 def test_a_plan_that_must_end_at_rest_keeps_up_with_a_moving_reference() -> None:
