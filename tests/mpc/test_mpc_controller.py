@@ -12,6 +12,7 @@ from typing import cast
 import numpy as np
 import pytest
 
+from mjformation.comms import MessageBus
 from mjformation.formation import Spiral
 from mjformation.miqp import Status
 from mjformation.mpc import (
@@ -177,33 +178,36 @@ def fly(
     seconds: float,
     delay: int = 1,
     config: MPCConfig = CONFIG,
+    loss: float = 0.0,
+    seed: int = 0,
 ) -> tuple[list[PointMass], list[list[MPCStep]]]:
-    """Point masses under their MPCs with a commit schedule; plans reach the others ``delay``
-    periods after they are sent (the pre-flight rest plans at once). Asserts at every period
-    the limits, the separation and that no vehicle flies a recovery command."""
+    """Point masses under their MPCs with a commit schedule, talking over a
+    :class:`MessageBus`: plans reach the others ``delay`` periods after they are sent unless
+    lost (``loss`` per receiver and message, drawn from ``seed``), the pre-flight rest plans
+    at once. Asserts at every period the limits, the separation and that no vehicle flies a
+    recovery command."""
     n = len(starts)
-    schedule = CommitSchedule.for_bus(n, delay)
+    schedule = CommitSchedule.for_bus(n, delay, loss)
     mpcs = [MPCController(config, [], i, schedule) for i in range(n)]
     states = [PointMass(s, np.zeros(3), config.Ts) for s in starts]
-    sent: list[list[NeighbourPlan]] = []
+    bus = MessageBus(n, delay, loss, seed=seed, control_period=config.Ts)
     for mpc, state in zip(mpcs, states, strict=True):
         mpc.reset(state.p, state.v)
-    inbox = [mpc.broadcast(0.0) for mpc in mpcs]
+        bus.announce(mpc.broadcast(-config.Ts))
     history: list[list[MPCStep]] = []
     D = np.asarray(config.safety_distance)
     for k in range(round(seconds / config.Ts)):
         t = k * config.Ts
-        if k >= delay and k - delay < len(sent):
-            inbox = sent[k - delay]
+        ref = [np.tile(target, (config.N, 1)) for target in targets]
         outs = [
-            mpcs[i].step(t, states[i].p, states[i].v, np.tile(targets[i], (config.N, 1)), inbox)
-            for i in range(n)
+            mpcs[i].step(t, states[i].p, states[i].v, ref[i], bus.receive(i, t)) for i in range(n)
         ]
         for i in range(n):
             assert not outs[i].stats.recovery, (k, i, outs[i].stats)
             assert_thrust_within_limits(outs[i], config)
             states[i].advance(outs[i].u)
-        sent.append([mpc.broadcast(t) for mpc in mpcs])
+        for mpc in mpcs:
+            bus.send(mpc.broadcast(t))
         history.append(outs)
         for i, j in itertools.combinations(range(n), 2):
             gap = np.abs(states[i].p - states[j].p)
@@ -253,24 +257,47 @@ def test_four_way_swap_with_three_periods_of_delay() -> None:
     assert slots[:3] == [0, 12, 24]
 
 
-def test_committed_plans_stay_safe_against_each_other() -> None:
-    """At every period the two committed plans, sampled on their common periods, keep the
+def assert_committed_plans_apart(history: list[list[MPCStep]]) -> None:
+    """At every period every two committed plans, sampled on their common periods, keep the
     rectangular separation D plus both promises on some axis (the premise of docs/safety.md)."""
+    D = np.asarray(CONFIG.safety_distance)
+    for k, outs in enumerate(history):
+        for i, j in itertools.combinations(range(len(outs)), 2):
+            a, b = outs[i].committed, outs[j].committed
+            pa, pb = a.at(k, CONFIG.N + 20), b.at(k, CONFIG.N + 20)
+            steps = k + np.arange(1, CONFIG.N + 21)
+            margin = (
+                D
+                + CONFIG.promise(steps - a.period)[:, None]
+                + CONFIG.promise(steps - b.period)[:, None]
+            )
+            ok = np.any(np.abs(pa - pb) >= margin - 1e-6, axis=1)
+            assert ok.all(), f"period {k}: plans {i}, {j} conflict at {np.flatnonzero(~ok)}"
+
+
+def test_committed_plans_stay_safe_against_each_other() -> None:
     starts = [np.array([0.0, 0.0, 1.0]), np.array([3.0, 0.0, 1.0])]
     targets = [starts[1].copy(), starts[0].copy()]
     _, history = fly(starts, targets, 4.0)
-    D = np.asarray(CONFIG.safety_distance)
-    for k, outs in enumerate(history):
-        a, b = (out.committed for out in outs)
-        pa, pb = a.at(k, CONFIG.N + 20), b.at(k, CONFIG.N + 20)
-        steps = k + np.arange(1, CONFIG.N + 21)
-        margin = (
-            D
-            + CONFIG.promise(steps - a.period)[:, None]
-            + CONFIG.promise(steps - b.period)[:, None]
-        )
-        ok = np.any(np.abs(pa - pb) >= margin - 1e-6, axis=1)
-        assert ok.all(), f"period {k}: committed plans conflict at steps {np.flatnonzero(~ok)}"
+    assert_committed_plans_apart(history)
+
+
+def test_committed_plans_stay_safe_on_a_lossy_bus_with_second_tries() -> None:
+    """A four-way swap at 40 % loss: vehicles stale in their slots commit one period later in
+    their windows, and the committed plans stay apart at every period all the same."""
+    r = 1.5
+    starts = [np.array(p, dtype=float) for p in ([-r, 0, 1], [r, 0, 1], [0, -r, 1], [0, r, 1])]
+    targets = [starts[1], starts[0], starts[3], starts[2]]
+    _, history = fly(starts, targets, 6.0, delay=1, loss=0.4)
+    assert_committed_plans_apart(history)
+    schedule = CommitSchedule.for_bus(4, 1, 0.4)
+    late = [
+        (k, i)
+        for k, outs in enumerate(history)
+        for i, out in enumerate(outs)
+        if out.stats.commit is CommitOutcome.COMMITTED and not schedule.is_slot(i, k)
+    ]
+    assert len(late) >= 10, late  # second tries happened (12)
 
 
 def test_stale_view_of_a_neighbour_forbids_the_commit() -> None:
