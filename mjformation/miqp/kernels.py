@@ -1,4 +1,5 @@
-"""Compiled (numba) inner loops of a face-branching node: bounds, face violations, choices.
+"""Compiled (numba) inner loops: a face-branching node's bounds, face violations and choices,
+and the pass that reads a big-M MIQP's disjunctions off its sparsity (:func:`disjunction_groups`).
 
 A node of the condensed MPC QP costs about 0.4 ms here, of which the DAQP solve is a quarter;
 the rest was some 60 NumPy calls on arrays of a few hundred entries, each paying its call
@@ -196,3 +197,88 @@ def daqp_bounds(
             elif y0[i] > 0.0 and hi[i] < big:
                 sense[i] = active
     return lo, hi, sense
+
+
+#: :func:`disjunction_groups` outcomes: the structure found, or which part of it is absent.
+GROUPS_FOUND, GROUPS_MIXED_ROW, GROUPS_NO_FACE_ROW, GROUPS_LONE = 0, 1, 2, 3
+
+
+@_jit(_I1, _I1, _F1, _I1, _B1, nt.int64)
+def disjunction_groups(
+    indptr: NDArray[np.int64],
+    indices: NDArray[np.int64],
+    data: NDArray[np.float64],
+    position: NDArray[np.int64],
+    one_sided: NDArray[np.bool_],
+    m: int,
+) -> tuple[int, NDArray[np.int64], NDArray[np.int64]]:
+    """The big-M structure of ``A`` (CSC arrays, ``m`` rows; stored zeros skipped), for
+    :func:`mjformation.miqp.detect.detect_disjunctions`: ``(outcome, label, face_row)`` with,
+    per binary (``position`` of a column: its index among the binaries, -1 when continuous),
+    its group (groups numbered by their smallest binary) and its face row.
+
+    A face row holds one binary and continuous variables and is one-sided; every binary needs
+    exactly one. Rows on several binaries and no continuous variable tie their binaries into
+    one group (union-find); every group needs two binaries. A row on continuous variables and
+    several binaries is no structure (``GROUPS_MIXED_ROW``)."""
+    n_bin = 0
+    for j in range(position.size):
+        if position[j] >= 0:
+            n_bin += 1
+    n_b = np.zeros(m, dtype=np.int64)
+    n_c = np.zeros(m, dtype=np.int64)
+    for j in range(position.size):
+        for e in range(indptr[j], indptr[j + 1]):
+            if data[e] != 0.0:
+                if position[j] >= 0:
+                    n_b[indices[e]] += 1
+                else:
+                    n_c[indices[e]] += 1
+    label = np.full(n_bin, -1, dtype=np.int64)
+    face_row = np.full(n_bin, -1, dtype=np.int64)
+    for r in range(m):
+        if n_b[r] > 1 and n_c[r] > 0:
+            return GROUPS_MIXED_ROW, label, face_row
+    parent = np.arange(n_bin)
+    first = np.full(m, -1, dtype=np.int64)  # a pattern row's first binary met
+    faces = np.zeros(n_bin, dtype=np.int64)
+    for j in range(position.size):
+        b = position[j]
+        if b < 0:
+            continue
+        for e in range(indptr[j], indptr[j + 1]):
+            r = indices[e]
+            if data[e] == 0.0:
+                continue
+            if n_b[r] == 1 and n_c[r] > 0 and one_sided[r]:
+                faces[b] += 1
+                face_row[b] = r
+            elif n_b[r] > 1 and n_c[r] == 0:
+                if first[r] < 0:
+                    first[r] = b
+                else:
+                    x, y = b, first[r]
+                    while parent[x] != x:
+                        x = parent[x]
+                    while parent[y] != y:
+                        y = parent[y]
+                    if x != y:
+                        parent[max(x, y)] = min(x, y)
+    for b in range(n_bin):
+        if faces[b] != 1:
+            return GROUPS_NO_FACE_ROW, label, face_row
+    size = np.zeros(n_bin, dtype=np.int64)
+    n_groups = 0
+    for b in range(n_bin):
+        root = b
+        while parent[root] != root:
+            root = parent[root]
+        if label[root] < 0:
+            label[root] = n_groups
+            n_groups += 1
+        label[b] = label[root]
+        size[label[b]] += 1
+    for g in range(n_groups):
+        if size[g] < 2:
+            return GROUPS_LONE, label, face_row
+    return GROUPS_FOUND, label, face_row

@@ -76,6 +76,42 @@ def test_plain_big_m_is_detected_and_solved_by_faces() -> None:
     assert res.nodes < binary.nodes
 
 
+def _groups(prob: MIQP) -> list[tuple[list[int], list[int]]]:
+    return [(g.binaries.tolist(), g.rows.tolist()) for g in detect_disjunctions(prob)]
+
+
+def test_detection_reads_stored_entries_one_sided_rows_and_numbers_groups() -> None:
+    """Detection returns the builder's own hints (groups by their smallest binary, faces in
+    increasing order); a stored zero is no entry; a two-sided row is no face, so its binary
+    has none and nothing is detected; interleaved binaries keep each group's members in order
+    and number groups by their smallest member."""
+    hinted = obstacle_miqp(4, points=1, boxes=2)
+    prob = _unhinted(hinted)
+    expected = [(g.binaries.tolist(), g.rows.tolist()) for g in hinted.disjunctions]
+    assert _groups(prob) == expected == [([2, 3, 4, 5], [0, 1, 2, 3]), ([6, 7, 8, 9], [5, 6, 7, 8])]
+    a = prob.A.tocoo()
+    zero = sp.coo_matrix(([0.0], ([0], [6])), shape=a.shape)  # group 1's binary in row 0
+    stored = sp.csc_matrix(
+        (np.append(a.data, zero.data), (np.append(a.row, 0), np.append(a.col, 6)))
+    )
+    assert stored.nnz == a.nnz + 1  # the zero is stored
+    assert _groups(MIQP(prob.P, prob.q, stored, prob.l, prob.u, prob.binary)) == expected
+    two_sided = prob.l.copy()
+    two_sided[1] = -1e3  # row 1 was an upper-bounded face row
+    assert _groups(MIQP(prob.P, prob.q, prob.A, two_sided, prob.u, prob.binary)) == []
+    order = np.array([0, 1, 2, 6, 3, 7, 4, 8, 5, 9])  # new column k is old column order[k]
+    where = np.argsort(order)
+    mixed = MIQP(
+        prob.P.toarray()[np.ix_(order, order)],
+        prob.q[order],
+        prob.A.toarray()[:, order],
+        prob.l,
+        prob.u,
+        np.sort(where[prob.binary]),
+    )
+    assert _groups(mixed) == [([2, 4, 6, 8], [0, 1, 2, 3]), ([3, 5, 7, 9], [5, 6, 7, 8])]
+
+
 def test_indicator_polarity_d_equals_one_enforces() -> None:
     """Rows ``a'x <= b + M (1 - d)`` with ``sum d >= 1`` (the face holds at d = 1): detected
     and solved to the enumerated optimum."""
