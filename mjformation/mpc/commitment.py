@@ -96,6 +96,12 @@ class CommitSchedule:
         into = (k - vehicle * self.spacing) % self.cycle
         return k - into if into < self.window else None
 
+    def may_commit(self, vehicle: int, k: int, committed: int) -> bool:
+        """Whether period ``k`` lies in a window of ``vehicle`` whose vehicle has not yet
+        committed in it (``committed``: the period of its committed plan)."""
+        start = self.window_start(vehicle, k)
+        return start is not None and committed < start
+
     def last_slot(self, vehicle: int, k: int) -> int:
         """The last slot of ``vehicle`` strictly before period ``k`` (-1: none yet, the
         pre-flight plan holds)."""

@@ -334,8 +334,7 @@ class MPCController:
         """None when this period may commit, else why not: outside this vehicle's windows or
         already committed in this one (NOT_SLOT), or a neighbour's plan not settled (STALE)."""
         schedule = self.schedule
-        start = schedule.window_start(self._slot, k)
-        if start is None or self._committed.period >= start:
+        if not schedule.may_commit(self._slot, k, self._committed.period):
             return CommitOutcome.NOT_SLOT
         Ts = self.config.Ts
         for plan in neighbours:

@@ -371,6 +371,53 @@ def test_a_window_settles_a_neighbour_by_a_commit_in_it_or_by_its_close() -> Non
     assert lossless.window == 1 and lossless.settles(1, 7, sent=2, origin=-1)
 
 
+@pytest.mark.parametrize("relay", [True, False])
+@pytest.mark.parametrize("margin", [None, 0, 1, 2])
+@pytest.mark.parametrize(("n", "delay"), [(2, 0), (3, 1), (4, 2), (5, 3)])
+def test_the_window_protocol_commits_alone_and_on_exact_plans(
+    n: int, delay: int, margin: int | None, relay: bool
+) -> None:
+    """The schedule's rules (``may_commit``, ``settles``) over the real MessageBus at 40 %
+    loss, every attempt failing (no solution) with probability 1/2, 300 periods: never two
+    commits in one period, and whenever a vehicle may commit, every plan it holds is its
+    sender's current one. Plans are tagged by their commit period."""
+    Ts = CONFIG.Ts
+    schedule = CommitSchedule.for_bus(n, delay, 0.4, margin)
+    bus = MessageBus(n, delay, 0.4, seed=n + delay, control_period=Ts, relay=relay)
+    rng = np.random.default_rng(7)
+    committed = [-1] * n  # the pre-flight plans' date
+
+    def message(i: int, t: float) -> NeighbourPlan:
+        return NeighbourPlan(i, t, np.array([[float(committed[i]), 0.0, 0.0]]), committed[i] * Ts)
+
+    for i in range(n):
+        bus.announce(message(i, -Ts))
+    commits = 0
+    for k in range(300):
+        t = k * Ts
+        committers = []
+        for i in range(n):
+            plans = [p for p in bus.receive(i, t) if p.sender != i]
+            if not schedule.may_commit(i, k, committed[i]):
+                continue
+            if all(
+                schedule.settles(p.sender, k, round(p.stamp / Ts), round(p.start / Ts))
+                for p in plans
+            ):
+                for p in plans:
+                    assert p.positions[0, 0] == committed[p.sender], (k, i, p.sender)
+                if rng.random() < 0.5:
+                    committers.append(i)
+        assert len(committers) <= 1, (k, committers)
+        for i in committers:
+            committed[i] = k
+            commits += 1
+        for i in range(n):
+            bus.send(message(i, t))
+    # live too: a window commits with probability 1/2 once its view settles (28-45 % here)
+    assert commits >= 0.15 * (300 // schedule.spacing), commits
+
+
 def test_a_vehicle_stale_in_its_slot_commits_later_in_its_window_once() -> None:
     """Latency 1 with a margin: slots two apart, windows of two periods. Vehicle 0's window
     [4, 5] follows vehicle 1's [2, 3]. Holding only vehicle 1's message of period 2, whose plan
