@@ -86,13 +86,9 @@ class CommitSchedule:
         """Periods between two slots of the same vehicle."""
         return self.n * self.spacing
 
-    def is_slot(self, vehicle: int, k: int) -> bool:
-        """Whether period ``k`` is ``vehicle``'s commit slot (the first period of a window)."""
-        return k % self.cycle == vehicle * self.spacing
-
     def window_start(self, vehicle: int, k: int) -> int | None:
-        """The slot whose window holds period ``k``, None when ``k`` is outside ``vehicle``'s
-        windows."""
+        """The slot whose window holds period ``k`` (``k`` itself when it is a slot), None when
+        ``k`` is outside ``vehicle``'s windows."""
         into = (k - vehicle * self.spacing) % self.cycle
         return k - into if into < self.window else None
 

@@ -295,7 +295,7 @@ def test_committed_plans_stay_safe_on_a_lossy_bus_with_second_tries() -> None:
         (k, i)
         for k, outs in enumerate(history)
         for i, out in enumerate(outs)
-        if out.stats.commit is CommitOutcome.COMMITTED and not schedule.is_slot(i, k)
+        if out.stats.commit is CommitOutcome.COMMITTED and schedule.window_start(i, k) != k
     ]
     assert len(late) >= 10, late  # second tries happened (12)
 
@@ -312,7 +312,7 @@ def test_stale_view_of_a_neighbour_forbids_the_commit() -> None:
     # period 0 may predate its commit, one sent at period 1 does not.
     stale = NeighbourPlan(1, 0.0, far)
     fresh = NeighbourPlan(1, config.Ts, far)
-    assert schedule.is_slot(0, 2) and schedule.last_slot(1, 2) == 1
+    assert schedule.window_start(0, 2) == 2 and schedule.last_slot(1, 2) == 1
     out = mpc.step(2 * config.Ts, p, np.zeros(3), ref, [stale])
     assert out.stats.commit is CommitOutcome.STALE and out.stats.source is PlanSource.TUBE
     assert out.committed.period == -1  # the pre-flight plan (dated as its announcement) holds
@@ -324,7 +324,7 @@ def test_stale_view_of_a_neighbour_forbids_the_commit() -> None:
 def test_commit_schedule_slots() -> None:
     schedule = CommitSchedule.for_bus(3, delay_periods=2)
     assert schedule.cycle == 6
-    assert [k for k in range(13) if schedule.is_slot(1, k)] == [2, 8]
+    assert [k for k in range(13) if schedule.window_start(1, k) == k] == [2, 8]
     assert schedule.last_slot(1, 2) == -1 and schedule.last_slot(1, 3) == 2
     assert schedule.last_slot(0, 7) == 6 and schedule.last_slot(2, 10) == 4
     assert CommitSchedule.for_bus(3, delay_periods=0).spacing == 1
@@ -337,7 +337,7 @@ def test_a_lossy_bus_spaces_slots_one_period_beyond_its_latency() -> None:
     explicit margin overrides either."""
     lossy = CommitSchedule.for_bus(3, delay_periods=2, loss_probability=0.1)
     assert lossy.spacing == 3 and lossy.cycle == 9 and lossy.window == 2
-    assert [k for k in range(20) if lossy.is_slot(1, k)] == [3, 12]
+    assert [k for k in range(20) if lossy.window_start(1, k) == k] == [3, 12]
     # vehicle 1's slot at 12 needs vehicle 0's message sent at or after 9: sent at 9 or 10,
     # each arrives (delay 2) by period 12
     assert lossy.last_slot(0, 12) == 9
