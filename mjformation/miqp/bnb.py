@@ -40,8 +40,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from mjformation.miqp.binary_space import BinarySpace
-from mjformation.miqp.condense import NotCondensable, condense
-from mjformation.miqp.detect import detect_disjunctions
+from mjformation.miqp.condense import NotCondensable, condense_faces, hint_faces
+from mjformation.miqp.detect import detect_faces
 from mjformation.miqp.disjunctive import DisjunctiveQP
 from mjformation.miqp.face_space import FaceSpace
 from mjformation.miqp.node_dense import DenseNodeQP
@@ -124,9 +124,9 @@ class BranchAndBound:
         hint_table = _hint_table(prob)
         hint = _check_hint(hint_table, face_hint)
         if self.use_disjunctions:
-            dis = prob.disjunctions or detect_disjunctions(prob)
+            faces = hint_faces(prob.disjunctions) if prob.disjunctions else detect_faces(prob)
             try:
-                cond = condense(prob, dis) if dis else None
+                cond = condense_faces(prob, *faces) if faces is not None else None
             except NotCondensable as err:
                 logger.info("binary branching: disjunctions not usable (%s)", err)
                 cond = None

@@ -13,13 +13,31 @@ answer.
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import NDArray
 
-from mjformation.miqp.kernels import GROUPS_FOUND, disjunction_groups
 from mjformation.miqp.problem import MIQP, Disjunction
+from mjformation.miqp.setup_kernels import GROUPS_FOUND, csc_arrays, disjunction_groups
 
 
 def detect_disjunctions(prob: MIQP) -> tuple[Disjunction, ...]:
-    """Disjunction hints read off ``prob``'s sparsity; () when the structure is absent.
+    """Disjunction hints read off ``prob``'s sparsity; () when the structure is absent."""
+    faces = detect_faces(prob)
+    if faces is None:
+        return ()
+    face_binary, face_rows, sizes = faces
+    ends = np.cumsum(sizes)[:-1]
+    return tuple(
+        Disjunction(b, r)
+        for b, r in zip(np.split(face_binary, ends), np.split(face_rows, ends), strict=True)
+    )
+
+
+def detect_faces(
+    prob: MIQP,
+) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64]] | None:
+    """The disjunctions :func:`detect_disjunctions` finds, as arrays: each face's binary and
+    row, the disjunctions one after the other (a disjunction's binaries in increasing order),
+    and the number of faces of each; None when the structure is absent.
 
     One compiled pass over ``A``'s CSC arrays (:func:`~mjformation.miqp.kernels.
     disjunction_groups`): no conversion, slicing or graph construction, which cost more than
@@ -27,21 +45,17 @@ def detect_disjunctions(prob: MIQP) -> tuple[Disjunction, ...]:
     """
     binary = prob.binary
     if binary.size < 2:
-        return ()
-    a = prob.A
+        return None
     position = np.full(prob.n, -1, dtype=np.int64)  # position in ``binary``, -1: continuous
     position[binary] = np.arange(binary.size)
     one_sided = np.isfinite(prob.l) != np.isfinite(prob.u)
     outcome, label, row_of = disjunction_groups(
-        a.indptr.astype(np.int64),
-        a.indices.astype(np.int64),
-        a.data,
+        *csc_arrays(prob.A),
         position,
         one_sided,
         prob.m,
     )
     if outcome != GROUPS_FOUND:
-        return ()
-    sizes = np.bincount(label)
+        return None
     order = np.argsort(label, kind="stable")  # members of each group in increasing order
-    return tuple(Disjunction(binary[m], row_of[m]) for m in np.split(order, np.cumsum(sizes)[:-1]))
+    return binary[order].astype(np.int64), row_of[order], np.bincount(label)

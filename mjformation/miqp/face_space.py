@@ -101,7 +101,7 @@ class FaceSpace:
         self._dual_steps = factor is not None
         self._gain_scale = np.ones(pad.shape)
         if factor is not None:
-            half = la.solve_triangular(factor, D.T, trans="T", lower=False)
+            half = la.solve_triangular(factor, D.T, trans="T", lower=False, check_finite=False)
             norm = np.sum(half * half, axis=0)[self._class_table]  # d'P^-1 d per face
             self._gain_scale = 2.0 * np.maximum(norm, 1e-300)
 

@@ -1,5 +1,5 @@
-"""Compiled (numba) inner loops: a face-branching node's bounds, face violations and choices,
-and the pass that reads a big-M MIQP's disjunctions off its sparsity (:func:`disjunction_groups`).
+"""Compiled (numba) inner loops of a face-branching node: its bounds, face violations and
+choices (the set-up's passes are in :mod:`mjformation.miqp.setup_kernels`).
 
 A node of the condensed MPC QP costs about 0.4 ms here, of which the DAQP solve is a quarter;
 the rest was some 60 NumPy calls on arrays of a few hundred entries, each paying its call
@@ -29,12 +29,12 @@ _I1, _I2 = nt.int64[:], nt.int64[:, :]
 _B1, _B2 = nt.boolean[:], nt.boolean[:, :]
 
 
-def _jit(*signature: nt.Type) -> Callable[[Callable[..., Any]], Any]:
+def jit(*signature: nt.Type) -> Callable[[Callable[..., Any]], Any]:
     """Compile at import for exactly ``signature``, cached on disk."""
     return numba.njit([signature], cache=True, nogil=True)
 
 
-@_jit(_I1, _I2, _I1, _F1, _F1, _F1, _F1, _I1)
+@jit(_I1, _I2, _I1, _F1, _F1, _F1, _F1, _I1)
 def chosen_bounds(
     decisions: NDArray[np.int64],
     table: NDArray[np.int64],
@@ -71,7 +71,7 @@ def chosen_bounds(
     return l, u
 
 
-@_jit(_F1, _I2, _F2, _F2, _B2)
+@jit(_F1, _I2, _F2, _F2, _B2)
 def face_violations(
     fx: NDArray[np.float64],
     class_table: NDArray[np.int64],
@@ -93,7 +93,7 @@ def face_violations(
     return viol
 
 
-@_jit(_F2, _I1, _I1, nt.float64)
+@jit(_F2, _I1, _I1, nt.float64)
 def satisfied_faces(
     viol: NDArray[np.float64],
     decisions: NDArray[np.int64],
@@ -118,7 +118,7 @@ def satisfied_faces(
     return True, complete
 
 
-@_jit(_F2, _I1, _F2, nt.boolean)
+@jit(_F2, _I1, _F2, nt.boolean)
 def branching_group(
     viol: NDArray[np.float64],
     decisions: NDArray[np.int64],
@@ -146,7 +146,7 @@ def branching_group(
     return best_group, gains
 
 
-@_jit(_F1, _F1, _F1, _B1)
+@jit(_F1, _F1, _F1, _B1)
 def dual_support(
     y: NDArray[np.float64],
     l: NDArray[np.float64],
@@ -168,7 +168,7 @@ def dual_support(
     return keep[:n]
 
 
-@_jit(_F1, _F1, _F1, nt.boolean, nt.float64, nt.int64, nt.int64, nt.int64)
+@jit(_F1, _F1, _F1, nt.boolean, nt.float64, nt.int64, nt.int64, nt.int64)
 def daqp_bounds(
     l: NDArray[np.float64],
     u: NDArray[np.float64],
@@ -197,88 +197,3 @@ def daqp_bounds(
             elif y0[i] > 0.0 and hi[i] < big:
                 sense[i] = active
     return lo, hi, sense
-
-
-#: :func:`disjunction_groups` outcomes: the structure found, or which part of it is absent.
-GROUPS_FOUND, GROUPS_MIXED_ROW, GROUPS_NO_FACE_ROW, GROUPS_LONE = 0, 1, 2, 3
-
-
-@_jit(_I1, _I1, _F1, _I1, _B1, nt.int64)
-def disjunction_groups(
-    indptr: NDArray[np.int64],
-    indices: NDArray[np.int64],
-    data: NDArray[np.float64],
-    position: NDArray[np.int64],
-    one_sided: NDArray[np.bool_],
-    m: int,
-) -> tuple[int, NDArray[np.int64], NDArray[np.int64]]:
-    """The big-M structure of ``A`` (CSC arrays, ``m`` rows; stored zeros skipped), for
-    :func:`mjformation.miqp.detect.detect_disjunctions`: ``(outcome, label, face_row)`` with,
-    per binary (``position`` of a column: its index among the binaries, -1 when continuous),
-    its group (groups numbered by their smallest binary) and its face row.
-
-    A face row holds one binary and continuous variables and is one-sided; every binary needs
-    exactly one. Rows on several binaries and no continuous variable tie their binaries into
-    one group (union-find); every group needs two binaries. A row on continuous variables and
-    several binaries is no structure (``GROUPS_MIXED_ROW``)."""
-    n_bin = 0
-    for j in range(position.size):
-        if position[j] >= 0:
-            n_bin += 1
-    n_b = np.zeros(m, dtype=np.int64)
-    n_c = np.zeros(m, dtype=np.int64)
-    for j in range(position.size):
-        for e in range(indptr[j], indptr[j + 1]):
-            if data[e] != 0.0:
-                if position[j] >= 0:
-                    n_b[indices[e]] += 1
-                else:
-                    n_c[indices[e]] += 1
-    label = np.full(n_bin, -1, dtype=np.int64)
-    face_row = np.full(n_bin, -1, dtype=np.int64)
-    for r in range(m):
-        if n_b[r] > 1 and n_c[r] > 0:
-            return GROUPS_MIXED_ROW, label, face_row
-    parent = np.arange(n_bin)
-    first = np.full(m, -1, dtype=np.int64)  # a pattern row's first binary met
-    faces = np.zeros(n_bin, dtype=np.int64)
-    for j in range(position.size):
-        b = position[j]
-        if b < 0:
-            continue
-        for e in range(indptr[j], indptr[j + 1]):
-            r = indices[e]
-            if data[e] == 0.0:
-                continue
-            if n_b[r] == 1 and n_c[r] > 0 and one_sided[r]:
-                faces[b] += 1
-                face_row[b] = r
-            elif n_b[r] > 1 and n_c[r] == 0:
-                if first[r] < 0:
-                    first[r] = b
-                else:
-                    x, y = b, first[r]
-                    while parent[x] != x:
-                        x = parent[x]
-                    while parent[y] != y:
-                        y = parent[y]
-                    if x != y:
-                        parent[max(x, y)] = min(x, y)
-    for b in range(n_bin):
-        if faces[b] != 1:
-            return GROUPS_NO_FACE_ROW, label, face_row
-    size = np.zeros(n_bin, dtype=np.int64)
-    n_groups = 0
-    for b in range(n_bin):
-        root = b
-        while parent[root] != root:
-            root = parent[root]
-        if label[root] < 0:
-            label[root] = n_groups
-            n_groups += 1
-        label[b] = label[root]
-        size[label[b]] += 1
-    for g in range(n_groups):
-        if size[g] < 2:
-            return GROUPS_LONE, label, face_row
-    return GROUPS_FOUND, label, face_row

@@ -29,11 +29,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mjformation.miqp.disjunctive import DisjunctiveQP
+from mjformation.miqp.setup_kernels import class_bounds, row_classes, row_directions
 
 #: Two rows are parallel when their normalised directions agree to this (max-abs entry 1).
 _PARALLEL_TOL = 1e-12
-#: Relative slack below which two class bounds that cross are taken as touching.
-_TOUCH_TOL = 1e-12
 
 
 @dataclass(frozen=True)
@@ -90,105 +89,60 @@ class Presolved:
 
 
 def presolve(qp: DisjunctiveQP) -> Presolved:
-    """Merge parallel rows and decide what bound tightening decides (see module docstring)."""
-    m, f = qp.A.shape[0], qp.F.shape[0]
+    """Merge parallel rows and decide what bound tightening decides (see module docstring);
+    the reductions run in one compiled pass (:func:`~mjformation.miqp.setup_kernels.
+    class_bounds`)."""
+    m = qp.A.shape[0]
     D, cls, scale = _classes(np.vstack([qp.A, qp.F]))
-    lo_all, hi_all = _to_class_units(
-        np.concatenate([qp.l, qp.face_l]), np.concatenate([qp.u, qp.face_u]), scale
+    base_l, base_u, leaf_l, leaf_u, face_l, face_u, fixed, keep_face, face_pos, infeasible = (
+        class_bounds(
+            cls,
+            scale,
+            np.concatenate([qp.l, qp.face_l]),
+            np.concatenate([qp.u, qp.face_u]),
+            qp.relax_l,
+            qp.relax_u,
+            D,
+            m,
+            qp.table,
+            qp.group,
+        )
     )
-    rl, ru = _to_class_units(qp.relax_l, qp.relax_u, scale[m:])
-    n_cls = D.shape[0]
-    base_l = np.full(n_cls, -np.inf)
-    base_u = np.full(n_cls, np.inf)
-    np.maximum.at(base_l, cls[:m], lo_all[:m])
-    np.minimum.at(base_u, cls[:m], hi_all[:m])
-    zero = ~np.any(D != 0.0, axis=1)  # constant rows: the class value is 0
-    infeasible = bool(np.any(base_l > _touch(base_u))) or bool(
-        np.any(zero & ((base_l > 0.0) | (base_u < 0.0)))
-    )
-    base_l[zero], base_u[zero] = 0.0, 0.0
-    fc, fl, fu = cls[m:], lo_all[m:], hi_all[m:]
-    never = (fl > _touch(base_u[fc])) | (fu < -_touch(-base_l[fc]))
-    always = (fl <= base_l[fc]) & (fu >= base_u[fc])
-    relax_kept = ~((rl <= base_l[fc]) & (ru >= base_u[fc]))
-    base_l[zero], base_u[zero] = -np.inf, np.inf  # no row for the solvers
-    leaf_l, leaf_u = base_l.copy(), base_u.copy()
-    np.maximum.at(leaf_l, fc[relax_kept], rl[relax_kept])
-    np.minimum.at(leaf_u, fc[relax_kept], ru[relax_kept])
-    n_groups = qp.n_groups
-    pos_in_group = np.zeros(f, dtype=np.int64)
-    valid = qp.table >= 0
-    pos_in_group[qp.table[valid]] = np.nonzero(valid)[1]
-    fixed = np.full(n_groups, -1, dtype=np.int64)
-    sat_face = np.where(valid, always[np.maximum(qp.table, 0)], False)
-    sat = np.any(sat_face, axis=1)
-    fixed[sat] = np.argmax(sat_face[sat], axis=1)
-    keep_face = ~never & ~sat[qp.group]
-    kept_group = np.flatnonzero(~sat)
-    counts = np.bincount(qp.group[keep_face], minlength=n_groups)
-    if np.any(counts[kept_group] == 0):
-        infeasible = True
+    kept_group = np.flatnonzero(fixed < 0)
     faces = np.flatnonzero(keep_face)
     new_group = np.searchsorted(kept_group, qp.group[faces])
-    table = _table(new_group, kept_group.size)
     return Presolved(
         D=D,
         base_l=base_l,
         base_u=base_u,
         leaf_l=leaf_l,
         leaf_u=leaf_u,
-        face_class=fc[faces],
-        face_l=fl[faces],
-        face_u=fu[faces],
-        table=table,
+        face_class=cls[m:][faces],
+        face_l=face_l[faces],
+        face_u=face_u[faces],
+        table=_table(new_group, kept_group.size),
         kept_group=kept_group,
-        face_pos=pos_in_group[faces],
+        face_pos=face_pos[faces],
         fixed=fixed,
         infeasible=infeasible,
     )
-
-
-def _touch(bound: NDArray[np.float64]) -> NDArray[np.float64]:
-    """``bound`` loosened by the touching tolerance (upper bounds; negate for lower)."""
-    return bound + _TOUCH_TOL * np.maximum(1.0, np.abs(bound))
 
 
 def _classes(
     rows: NDArray[np.float64],
 ) -> tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.float64]]:
     """Class directions (C, n), class of each row and its scale ``s`` (row = s d)."""
-    k = rows.shape[0]
-    if k == 0:
+    if rows.shape[0] == 0:
         return np.zeros((0, rows.shape[1])), np.zeros(0, dtype=np.int64), np.ones(0)
-    piv = np.argmax(np.abs(rows), axis=1)
-    scale = rows[np.arange(k), piv]
-    scale = np.where(scale == 0.0, 1.0, scale)
-    d = rows / scale[:, None]
-    key = np.round(d @ _weights(rows.shape[1]), 9)
-    _, first, cls = np.unique(key, return_index=True, return_inverse=True)
-    cls = cls.reshape(-1)
-    mismatch = np.max(np.abs(d - d[first[cls]]), axis=1) > _PARALLEL_TOL
-    n_cls = first.size
-    if np.any(mismatch):  # same key, different direction: own classes
-        extra = np.flatnonzero(mismatch)
-        cls[extra] = n_cls + np.arange(extra.size)
-        first = np.concatenate([first, extra])
-    return d[first], cls.astype(np.int64), scale
+    d, scale = row_directions(rows)
+    first, cls = row_classes(d, np.round(d @ _weights(rows.shape[1]), 9), _PARALLEL_TOL)
+    return d[first], cls, scale
 
 
 @functools.lru_cache(maxsize=8)
 def _weights(n: int) -> NDArray[np.float64]:
     """Fixed projection weights that hash a direction to one number (seeded, so runs repeat)."""
     return np.random.default_rng(0).uniform(0.5, 1.5, n)
-
-
-def _to_class_units(
-    lo: NDArray[np.float64], hi: NDArray[np.float64], scale: NDArray[np.float64]
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Bounds on ``s d'x`` as bounds on ``d'x``."""
-    a, b = lo / scale, hi / scale
-    neg = scale < 0.0
-    return np.where(neg, b, a), np.where(neg, a, b)
 
 
 def _table(group: NDArray[np.int64], n_groups: int) -> NDArray[np.int64]:

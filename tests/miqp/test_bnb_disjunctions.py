@@ -169,3 +169,53 @@ def test_duplicate_entries_condense_as_their_sum() -> None:
     want, got = condense(prob).qp, condense(dup).qp
     for name in ("P", "q", "A", "l", "u", "F", "face_l", "face_u", "relax_l", "relax_u"):
         assert np.array_equal(getattr(want, name), getattr(got, name)), name
+
+
+def _broken(good: MIQP, a: np.ndarray, l: np.ndarray, u: np.ndarray) -> MIQP:
+    """``good`` with constraint rows ``a, l, u`` (the first ``good.m`` in place), same hints."""
+    return MIQP(good.P, good.q, sp.csc_matrix(a), l, u, good.binary, good.disjunctions)
+
+
+def test_each_structure_break_is_named_and_still_solved_exactly() -> None:
+    """Every check of the condensation names what breaks (face row, row or disjunction), and
+    the refused MIQP is still solved exactly by binary branching. One point, two boxes:
+    binaries 2-5 (faces in rows 0-3, cardinality row 4) and 6-9 (rows 5-8, row 9)."""
+    good = obstacle_miqp(2, points=1, boxes=2)
+    a0, l0, u0 = good.A.toarray(), good.l, good.u
+    assert [d.rows.tolist() for d in good.disjunctions] == [[0, 1, 2, 3], [5, 6, 7, 8]]
+    cases = []
+    a = a0.copy()
+    a[0, 3] = 1.0  # face row 0 also holds binary 3
+    cases.append((_broken(good, a, l0, u0), "face row 0 must hold exactly its binary 2"))
+    a = a0.copy()
+    a[1, :2] = 0.0  # face row 1 on its binary only
+    cases.append((_broken(good, a, l0, u0), "face row 1 holds no continuous variable"))
+    u = u0.copy()
+    u[2] = 50.0  # face row 2 bounded on both sides
+    cases.append((_broken(good, a0, l0, u), "face row 2 is not one-sided"))
+    a = a0.copy()
+    a[4, 0] = 1.0  # the cardinality row on a continuous variable
+    cases.append((_broken(good, a, l0, u0), "row 4 mixes continuous variables"))
+    a = a0.copy()
+    a[4, 6] = 1.0  # the cardinality row on a binary of the other box
+    cases.append((_broken(good, a, l0, u0), "row 4 couples binaries of several disjunctions"))
+    row = np.zeros((1, good.n))
+    row[0, 2] = 1.0  # b_2 >= 1: face 0 (holding at b_2 = 0) can never hold alone
+    forbid = np.vstack([a0, row]), np.append(l0, 1.0), np.append(u0, np.inf)
+    cases.append((_broken(good, *forbid), f"row {good.m} forbids enforcing a single face"))
+    row = np.zeros((1, good.n))
+    row[0, [2, 3]] = 1.0  # b_2 + b_3 <= 1 (both relax at 1): face 2 or 3 alone breaks it
+    partial = np.vstack([a0, row]), np.append(l0, -np.inf), np.append(u0, 1.0)
+    cases.append((_broken(good, *partial), f"row {good.m} forbids enforcing a single face"))
+    u = u0.copy()
+    u[4] = np.inf  # box 0's cardinality row no longer rejects "all faces relaxed"
+    cases.append((_broken(good, a0, l0, u), "disjunction 0 has no row forbidding all faces"))
+    keep = np.setdiff1d(np.arange(good.m), [4, 9])  # no binary-only row at all
+    hints = tuple(Disjunction(d.binaries, np.searchsorted(keep, d.rows)) for d in good.disjunctions)
+    no_rows = MIQP(good.P, good.q, sp.csc_matrix(a0[keep]), l0[keep], u0[keep], good.binary, hints)
+    cases.append((no_rows, r"no row forbidding all faces relaxed \(add sum b <= K - 1 rows\)"))
+    for prob, message in cases:
+        with pytest.raises(NotCondensable, match=message):
+            condense(prob)
+        res = BranchAndBound().solve(prob)
+        assert res.objective == pytest.approx(brute_force(prob), rel=REL, abs=REL), message

@@ -10,7 +10,7 @@ from miqp_cases import brute_force, obstacle_miqp
 
 from mjformation.miqp import MIQP, BranchAndBound, DisjunctiveQP, Status
 from mjformation.miqp.detect import detect_disjunctions
-from mjformation.miqp.presolve import presolve
+from mjformation.miqp.presolve import _weights, presolve
 
 REL = 1e-6
 
@@ -159,6 +159,28 @@ def test_presolve_decides_faces_and_drops_big_m_rows() -> None:
     assert res.status is Status.OPTIMAL and res.faces is not None
     assert res.objective == pytest.approx(min(leaves), rel=1e-9, abs=1e-9)
     assert res.faces[1] == 0
+
+
+def test_presolve_separates_rows_whose_hash_collides() -> None:
+    """Rows are grouped by a hash of their direction, then checked entry by entry: two rows
+    with the same hash and different directions get a class each (their bounds are not
+    intersected), and parallel rows still share one."""
+    w = _weights(3)
+    s = 0.5 * w[1] / w[2]  # (1, 0.5, 0) and (1, 0, s) hash alike
+    rows = np.array([[1.0, 0.5, 0.0], [2.0, 0.0, 2.0 * s], [-3.0, -1.5, 0.0]])
+    d = rows / np.array([1.0, 2.0, -3.0])[:, None]
+    assert np.unique(np.round(d @ w, 9)).size == 1
+    lo, hi = [-np.inf, -np.inf, -1.2], [0.5, 1.0, np.inf]  # d'x <= 0.5, 0.5 and 0.4
+    face = [[0.0, 0.0, 1.0]]
+    qp = DisjunctiveQP(np.eye(3), -np.ones(3), rows, lo, hi, face, [-np.inf], [10.0], [0])
+    pre = presolve(qp)
+    cls = {tuple(row): c for c, row in enumerate(pre.D.tolist())}
+    assert len(cls) == 3  # the two colliding directions and the face's
+    assert pre.base_u[cls[(1.0, 0.5, 0.0)]] == pytest.approx(0.4, rel=1e-15)
+    assert pre.base_u[cls[(1.0, 0.0, s)]] == pytest.approx(0.5, rel=1e-15)
+    res = BranchAndBound().solve(qp)
+    plain = MIQP(np.eye(3), -np.ones(3), rows, lo, hi)
+    assert res.objective == pytest.approx(BranchAndBound().solve(plain).objective, rel=1e-9)
 
 
 def test_presolve_proves_infeasibility() -> None:

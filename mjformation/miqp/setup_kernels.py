@@ -1,0 +1,480 @@
+"""Compiled (numba) passes of a MIQP's set-up: reading a big-M MIQP's disjunctions off its
+sparsity (:func:`disjunction_groups`), splitting its columns into the condensed QP
+(:func:`split_columns`, :func:`dense_block`) and the presolve's row classes and bounds
+(:func:`row_directions`, :func:`row_classes`, :func:`class_bounds`).
+
+Each replaced some tens of NumPy and scipy.sparse calls on arrays of a few hundred entries,
+whose call overheads were most of a one-node solve of the paper's MIQPs. Like
+:mod:`mjformation.miqp.kernels` they are compiled at import for one signature each and use
+only exact operations (no sums but the duplicate entries of a sparse matrix, summed in storage
+order), so their results equal the NumPy they replace.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+from numba import types as nt
+from numpy.typing import NDArray
+
+from mjformation.miqp.kernels import TOUCH_TOL, jit
+
+_F1, _F2 = nt.float64[:], nt.float64[:, :]
+_I1, _I2 = nt.int64[:], nt.int64[:, :]
+_B1 = nt.boolean[:]
+
+
+def csc_arrays(
+    mat: sp.csc_matrix,
+) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64]]:
+    """A CSC matrix's ``indptr``, ``indices`` (as int64, the kernels' one signature), ``data``."""
+    return mat.indptr.astype(np.int64), mat.indices.astype(np.int64), mat.data
+
+
+#: :func:`disjunction_groups` outcomes: the structure found, or which part of it is absent.
+GROUPS_FOUND, GROUPS_MIXED_ROW, GROUPS_NO_FACE_ROW, GROUPS_LONE = 0, 1, 2, 3
+
+
+@jit(_I1, _I1, _F1, _I1, _B1, nt.int64)
+def disjunction_groups(
+    indptr: NDArray[np.int64],
+    indices: NDArray[np.int64],
+    data: NDArray[np.float64],
+    position: NDArray[np.int64],
+    one_sided: NDArray[np.bool_],
+    m: int,
+) -> tuple[int, NDArray[np.int64], NDArray[np.int64]]:
+    """The big-M structure of ``A`` (CSC arrays, ``m`` rows; stored zeros skipped), for
+    :func:`mjformation.miqp.detect.detect_disjunctions`: ``(outcome, label, face_row)`` with,
+    per binary (``position`` of a column: its index among the binaries, -1 when continuous),
+    its group (groups numbered by their smallest binary) and its face row.
+
+    A face row holds one binary and continuous variables and is one-sided; every binary needs
+    exactly one. Rows on several binaries and no continuous variable tie their binaries into
+    one group (union-find); every group needs two binaries. A row on continuous variables and
+    several binaries is no structure (``GROUPS_MIXED_ROW``)."""
+    n_bin = 0
+    for j in range(position.size):
+        if position[j] >= 0:
+            n_bin += 1
+    n_b = np.zeros(m, dtype=np.int64)
+    n_c = np.zeros(m, dtype=np.int64)
+    for j in range(position.size):
+        for e in range(indptr[j], indptr[j + 1]):
+            if data[e] != 0.0:
+                if position[j] >= 0:
+                    n_b[indices[e]] += 1
+                else:
+                    n_c[indices[e]] += 1
+    label = np.full(n_bin, -1, dtype=np.int64)
+    face_row = np.full(n_bin, -1, dtype=np.int64)
+    for r in range(m):
+        if n_b[r] > 1 and n_c[r] > 0:
+            return GROUPS_MIXED_ROW, label, face_row
+    parent = np.arange(n_bin)
+    first = np.full(m, -1, dtype=np.int64)  # a pattern row's first binary met
+    faces = np.zeros(n_bin, dtype=np.int64)
+    for j in range(position.size):
+        b = position[j]
+        if b < 0:
+            continue
+        for e in range(indptr[j], indptr[j + 1]):
+            r = indices[e]
+            if data[e] == 0.0:
+                continue
+            if n_b[r] == 1 and n_c[r] > 0 and one_sided[r]:
+                faces[b] += 1
+                face_row[b] = r
+            elif n_b[r] > 1 and n_c[r] == 0:
+                if first[r] < 0:
+                    first[r] = b
+                else:
+                    x, y = b, first[r]
+                    while parent[x] != x:
+                        x = parent[x]
+                    while parent[y] != y:
+                        y = parent[y]
+                    if x != y:
+                        parent[max(x, y)] = min(x, y)
+    for b in range(n_bin):
+        if faces[b] != 1:
+            return GROUPS_NO_FACE_ROW, label, face_row
+    size = np.zeros(n_bin, dtype=np.int64)
+    n_groups = 0
+    for b in range(n_bin):
+        root = b
+        while parent[root] != root:
+            root = parent[root]
+        if label[root] < 0:
+            label[root] = n_groups
+            n_groups += 1
+        label[b] = label[root]
+        size[label[b]] += 1
+    for g in range(n_groups):
+        if size[g] < 2:
+            return GROUPS_LONE, label, face_row
+    return GROUPS_FOUND, label, face_row
+
+
+@jit(_I1, _I1, _F1, _B1, _I1, nt.int64, nt.int64)
+def split_columns(
+    indptr: NDArray[np.int64],
+    indices: NDArray[np.int64],
+    data: NDArray[np.float64],
+    is_binary: NDArray[np.bool_],
+    position: NDArray[np.int64],
+    m: int,
+    n_cont: int,
+) -> tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.int64], NDArray[np.float64]]:
+    """``A`` (CSC arrays, ``m`` rows) split by column kind, for
+    :func:`mjformation.miqp.condense.condense`: ``(a_cont, indptr, indices, data)``, the
+    continuous columns dense (m, n_cont) and the binary columns as CSR arrays (a row's entries
+    by binary, no stored zeros). ``position``: a column's index among its kind.
+
+    Duplicate entries are summed in storage order (each column's in turn), as ``toarray``
+    and ``sum_duplicates`` do; an entry whose sum is zero is not stored."""
+    a_cont = np.zeros((m, n_cont))
+    start = np.zeros(m + 1, dtype=np.int64)
+    for j in range(is_binary.size):
+        if is_binary[j]:
+            for e in range(indptr[j], indptr[j + 1]):
+                start[indices[e] + 1] += 1
+        else:
+            c = position[j]
+            for e in range(indptr[j], indptr[j + 1]):
+                a_cont[indices[e], c] += data[e]
+    for r in range(m):
+        start[r + 1] += start[r]
+    fill = start[:-1].copy()
+    cols = np.empty(start[m], dtype=np.int64)
+    vals = np.empty(start[m])
+    for j in range(is_binary.size):  # by column: a row's entries come sorted, duplicates adjacent
+        if is_binary[j]:
+            for e in range(indptr[j], indptr[j + 1]):
+                k = fill[indices[e]]
+                cols[k] = position[j]
+                vals[k] = data[e]
+                fill[indices[e]] = k + 1
+    out_ptr = np.zeros(m + 1, dtype=np.int64)
+    n = 0
+    for r in range(m):
+        k = start[r]
+        while k < start[r + 1]:
+            col, total = cols[k], vals[k]
+            k += 1
+            while k < start[r + 1] and cols[k] == col:
+                total += vals[k]
+                k += 1
+            if total != 0.0:
+                cols[n], vals[n] = col, total
+                n += 1
+        out_ptr[r + 1] = n
+    return a_cont, out_ptr, cols[:n].copy(), vals[:n].copy()
+
+
+@jit(_I1, _I1, _F1, _B1, _I1, nt.int64)
+def dense_block(
+    indptr: NDArray[np.int64],
+    indices: NDArray[np.int64],
+    data: NDArray[np.float64],
+    keep: NDArray[np.bool_],
+    position: NDArray[np.int64],
+    k: int,
+) -> NDArray[np.float64]:
+    """(k, k) dense block of a square CSC matrix on the rows and columns ``keep``, each at its
+    ``position``; duplicate entries summed in storage order, as ``toarray`` does."""
+    out = np.zeros((k, k))
+    for j in range(keep.size):
+        if keep[j]:
+            for e in range(indptr[j], indptr[j + 1]):
+                i = indices[e]
+                if keep[i]:
+                    out[position[i], position[j]] += data[e]
+    return out
+
+
+#: :func:`face_rows_check` outcomes: the structure holds, or which part of it breaks.
+(
+    FACES_OK,
+    FACE_NOT_ITS_BINARY,
+    FACE_NO_CONTINUOUS,
+    FACE_TWO_SIDED,
+    PATTERN_NONE,
+    PATTERN_MIXED,
+    PATTERN_COUPLED,
+    PATTERN_FORBIDS_FACE,
+    PATTERN_UNGUARDED,
+) = range(9)
+
+
+@jit(_I1, _I1, _F1, _F2, _I1, _I1, _I1, _I1, _F1, _F1, nt.float64)
+def face_rows_check(
+    indptr: NDArray[np.int64],
+    indices: NDArray[np.int64],
+    data: NDArray[np.float64],
+    a_cont: NDArray[np.float64],
+    face_rows: NDArray[np.int64],
+    face_pos: NDArray[np.int64],
+    owner: NDArray[np.int64],
+    sizes: NDArray[np.int64],
+    l: NDArray[np.float64],
+    u: NDArray[np.float64],
+    tol: float,
+) -> tuple[int, int, NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """The structure checks of :func:`mjformation.miqp.condense.condense` and the faces'
+    bounds, on ``A`` split by :func:`split_columns` (binary part ``indptr, indices, data``,
+    continuous part ``a_cont``): ``(outcome, where, holds_at, face_bounds, relax_bounds)``.
+
+    ``face_pos``: each face's binary as a position among the binaries; ``owner``: the
+    disjunction of each binary position; ``where``: the face, row or disjunction that breaks
+    the structure. ``face_bounds`` and ``relax_bounds`` are (2, F): lower, upper.
+
+    Faces (in order of the checks): a face row holds exactly its binary, some continuous
+    variable, and one finite bound. The face holds at the binary's value that tightens it.
+    Pattern rows (rows on binaries that are no face): they hold no continuous variable and
+    the binaries of one disjunction only; they admit every single-face pattern (``tol``); and
+    every disjunction has one that rejects the pattern with all faces relaxed."""
+    n_faces = face_rows.size
+    m = indptr.size - 1
+    holds_at = np.zeros(n_faces)
+    bounds = np.full((2, n_faces), np.inf)
+    relax = np.full((2, n_faces), np.inf)
+    for f in range(n_faces):
+        r = face_rows[f]
+        if indptr[r + 1] - indptr[r] != 1 or indices[indptr[r]] != face_pos[f]:
+            return FACE_NOT_ITS_BINARY, f, holds_at, bounds, relax
+    for f in range(n_faces):
+        r = face_rows[f]
+        cont = False
+        for j in range(a_cont.shape[1]):
+            if a_cont[r, j] != 0.0:
+                cont = True
+                break
+        if not cont:
+            return FACE_NO_CONTINUOUS, f, holds_at, bounds, relax
+    for f in range(n_faces):
+        r = face_rows[f]
+        if np.isinf(l[r]) == np.isinf(u[r]):
+            return FACE_TWO_SIDED, f, holds_at, bounds, relax
+    relaxed_value = np.zeros(owner.size)
+    is_face = np.zeros(m, dtype=np.bool_)
+    for f in range(n_faces):
+        r = face_rows[f]
+        is_face[r] = True
+        coef = data[indptr[r]]
+        upper = np.isinf(l[r])
+        # a'x <= u - c b is tightest at b = 1 when c > 0; a'x >= l - c b is tightest at b = 0.
+        held = 1.0 if (coef > 0.0 if upper else coef < 0.0) else 0.0
+        holds_at[f] = held
+        relaxed_value[face_pos[f]] = 1.0 - held
+        side, bound = (1, u[r]) if upper else (0, l[r])
+        bounds[side, f] = bound - coef * held
+        relax[side, f] = bound - coef * (1.0 - held)
+        bounds[1 - side, f] = -np.inf if upper else np.inf
+        relax[1 - side, f] = bounds[1 - side, f]
+    rows = np.empty(m, dtype=np.int64)
+    n_rows = 0
+    for r in range(m):
+        if indptr[r + 1] > indptr[r] and not is_face[r]:
+            rows[n_rows] = r
+            n_rows += 1
+    if n_rows == 0:
+        return PATTERN_NONE, -1, holds_at, bounds, relax
+    for i in range(n_rows):
+        for j in range(a_cont.shape[1]):
+            if a_cont[rows[i], j] != 0.0:
+                return PATTERN_MIXED, rows[i], holds_at, bounds, relax
+    for i in range(n_rows):
+        r = rows[i]
+        for e in range(indptr[r] + 1, indptr[r + 1]):
+            if owner[indices[e]] != owner[indices[indptr[r]]]:
+                return PATTERN_COUPLED, r, holds_at, bounds, relax
+    guarded = np.zeros(sizes.size, dtype=np.bool_)
+    for i in range(n_rows):
+        r = rows[i]
+        g = owner[indices[indptr[r]]]
+        relaxed, c_max, c_min = 0.0, -np.inf, np.inf
+        for e in range(indptr[r], indptr[r + 1]):
+            v = relaxed_value[indices[e]]
+            relaxed += data[e] * v
+            # holding one face moves the row by +-c (its binary flips)
+            step = data[e] * (1.0 - 2.0 * v)
+            c_max, c_min = max(c_max, step), min(c_min, step)
+        if indptr[r + 1] - indptr[r] < sizes[g]:  # absent faces move it by 0
+            c_max, c_min = max(c_max, 0.0), min(c_min, 0.0)
+        if relaxed + c_min < l[r] - tol or relaxed + c_max > u[r] + tol:
+            return PATTERN_FORBIDS_FACE, r, holds_at, bounds, relax
+        if relaxed < l[r] - tol or relaxed > u[r] + tol:
+            guarded[g] = True
+    for g in range(sizes.size):
+        if not guarded[g]:
+            return PATTERN_UNGUARDED, g, holds_at, bounds, relax
+    return FACES_OK, -1, holds_at, bounds, relax
+
+
+@jit(_F2)
+def row_directions(rows: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Each row as ``s d`` with ``d``'s entry of largest magnitude (the first of ties) equal
+    to 1: ``(d, s)``; a zero row has ``s = 1``."""
+    k, n = rows.shape
+    d = np.empty((k, n))
+    scale = np.empty(k)
+    for i in range(k):
+        piv = 0
+        for j in range(1, n):
+            if abs(rows[i, j]) > abs(rows[i, piv]):
+                piv = j
+        s = rows[i, piv] if n > 0 else 0.0
+        s = 1.0 if s == 0.0 else s
+        scale[i] = s
+        for j in range(n):
+            d[i, j] = rows[i, j] / s
+    return d, scale
+
+
+@jit(_F2, _F1, nt.float64)
+def row_classes(
+    d: NDArray[np.float64], key: NDArray[np.float64], tol: float
+) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """Classes of rows with equal directions ``d``, found through their hash ``key``:
+    ``(first, cls)``, the first row of each class and the class of each row. Classes are
+    numbered by increasing key (as ``np.unique`` numbers them); a row whose direction differs
+    by more than ``tol`` (max-abs) from its class's first row's (a hash collision) gets a class
+    of its own, numbered after all others in row order."""
+    k = key.size
+    order = np.argsort(key, kind="mergesort")  # stable: a class's first row comes first
+    cls = np.empty(k, dtype=np.int64)
+    first = np.empty(k, dtype=np.int64)
+    n_cls = 0
+    for i in range(k):
+        r = order[i]
+        if i == 0 or key[r] != key[order[i - 1]]:
+            first[n_cls] = r
+            n_cls += 1
+        cls[r] = n_cls - 1
+    for r in range(k):
+        ref = first[cls[r]]
+        for j in range(d.shape[1]):
+            if abs(d[r, j] - d[ref, j]) > tol:
+                first[n_cls] = r
+                cls[r] = n_cls
+                n_cls += 1
+                break
+    return first[:n_cls].copy(), cls
+
+
+@jit(nt.float64)
+def _touch(bound: float) -> float:
+    """``bound`` loosened by the touching tolerance (upper bounds; negate for lower)."""
+    return bound + TOUCH_TOL * max(1.0, abs(bound))
+
+
+@jit(_I1, _F1, _F1, _F1, _F1, _F1, _F2, nt.int64, _I2, _I1)
+def class_bounds(
+    cls: NDArray[np.int64],
+    scale: NDArray[np.float64],
+    lo: NDArray[np.float64],
+    hi: NDArray[np.float64],
+    relax_lo: NDArray[np.float64],
+    relax_hi: NDArray[np.float64],
+    D: NDArray[np.float64],
+    m: int,
+    table: NDArray[np.int64],
+    group: NDArray[np.int64],
+) -> tuple[
+    NDArray[np.float64],
+    NDArray[np.float64],
+    NDArray[np.float64],
+    NDArray[np.float64],
+    NDArray[np.float64],
+    NDArray[np.float64],
+    NDArray[np.int64],
+    NDArray[np.bool_],
+    NDArray[np.int64],
+    bool,
+]:
+    """The bound reductions of :func:`mjformation.miqp.presolve.presolve` (its module
+    docstring says why each is exact), from each row's class ``cls`` and scale: the ``m``
+    plain rows first, then the faces, with bounds ``lo, hi`` (and the faces' relaxed bounds)
+    on the rows as given; ``D`` the class directions, ``table`` and ``group`` the faces of
+    each group and the group of each face.
+
+    Returns ``(base_l, base_u, leaf_l, leaf_u, face_l, face_u, fixed, keep_face, face_pos,
+    infeasible)``: the class bounds of the plain rows (free for constant classes), those
+    intersected with every kept relaxed row, the faces' enforced bounds in class units, per
+    group the face that always holds (-1: none), whether a face stays in its group, each
+    face's position in its group, and whether a class or a group is proven empty."""
+    n_cls = D.shape[0]
+    n_rows = cls.size
+    f = n_rows - m
+    lo_c = np.empty(n_rows)
+    hi_c = np.empty(n_rows)
+    for i in range(n_rows):  # bounds on s d'x as bounds on d'x
+        a, b = lo[i] / scale[i], hi[i] / scale[i]
+        lo_c[i], hi_c[i] = (b, a) if scale[i] < 0.0 else (a, b)
+    rl = np.empty(f)
+    ru = np.empty(f)
+    for i in range(f):
+        s = scale[m + i]
+        a, b = relax_lo[i] / s, relax_hi[i] / s
+        rl[i], ru[i] = (b, a) if s < 0.0 else (a, b)
+    base_l = np.full(n_cls, -np.inf)
+    base_u = np.full(n_cls, np.inf)
+    for i in range(m):
+        c = cls[i]
+        base_l[c] = max(base_l[c], lo_c[i])
+        base_u[c] = min(base_u[c], hi_c[i])
+    infeasible = False
+    zero = np.zeros(n_cls, dtype=np.bool_)  # constant rows: the class value is 0
+    for c in range(n_cls):
+        zero[c] = True
+        for j in range(D.shape[1]):
+            if D[c, j] != 0.0:
+                zero[c] = False
+                break
+        if base_l[c] > _touch(base_u[c]):
+            infeasible = True
+        if zero[c]:
+            if base_l[c] > 0.0 or base_u[c] < 0.0:
+                infeasible = True
+            base_l[c], base_u[c] = 0.0, 0.0
+    face_l = lo_c[m:].copy()
+    face_u = hi_c[m:].copy()
+    never = np.zeros(f, dtype=np.bool_)
+    always = np.zeros(f, dtype=np.bool_)
+    relax_kept = np.zeros(f, dtype=np.bool_)
+    for i in range(f):
+        c = cls[m + i]
+        never[i] = face_l[i] > _touch(base_u[c]) or face_u[i] < -_touch(-base_l[c])
+        always[i] = face_l[i] <= base_l[c] and face_u[i] >= base_u[c]
+        relax_kept[i] = not (rl[i] <= base_l[c] and ru[i] >= base_u[c])
+    for c in range(n_cls):
+        if zero[c]:  # no row for the solvers
+            base_l[c], base_u[c] = -np.inf, np.inf
+    leaf_l = base_l.copy()
+    leaf_u = base_u.copy()
+    for i in range(f):
+        if relax_kept[i]:
+            c = cls[m + i]
+            leaf_l[c] = max(leaf_l[c], rl[i])
+            leaf_u[c] = min(leaf_u[c], ru[i])
+    n_groups, width = table.shape
+    face_pos = np.zeros(f, dtype=np.int64)
+    fixed = np.full(n_groups, -1, dtype=np.int64)
+    for g in range(n_groups):
+        for p in range(width):
+            face = table[g, p]
+            if face >= 0:
+                face_pos[face] = p
+                if fixed[g] < 0 and always[face]:
+                    fixed[g] = p
+    keep_face = np.zeros(f, dtype=np.bool_)
+    kept = np.zeros(n_groups, dtype=np.int64)
+    for i in range(f):
+        keep_face[i] = not never[i] and fixed[group[i]] < 0
+        if keep_face[i]:
+            kept[group[i]] += 1
+    for g in range(n_groups):
+        if fixed[g] < 0 and kept[g] == 0:
+            infeasible = True
+    return base_l, base_u, leaf_l, leaf_u, face_l, face_u, fixed, keep_face, face_pos, infeasible
