@@ -8,7 +8,8 @@ committed plans every period. Every period in which vehicle 0's solver runs, its
 * ``obstacle``: three vehicles, one box on vehicle 0's straight path, vehicles 1 and 2 cross
   it (one obstacle and two neighbours);
 * ``swap``: four vehicles swap places through a common centre at one height, no obstacle
-  (three neighbours, the symmetric set-up of the four-vehicle swap).
+  (three neighbours, the symmetric set-up of the four-vehicle swap);
+* ``alone``: one vehicle past two boxes, the second off its straight path (no neighbours).
 
 :func:`paper_miqp` writes a recorded problem as the paper's equations give it: one binary per
 face and step, a single big-M, the covering rows ``sum a <= 5`` (19), (35), no hint.
@@ -55,6 +56,10 @@ SCENES = {
             for a in (0.0, 0.5 * np.pi, np.pi, 1.5 * np.pi)
         ),
         (),
+    ),
+    "alone": Scene(
+        ((np.array([-3.0, 0.1, 2.0]), np.array([3.0, 0.0, 2.0])),),
+        (_BOX, Box("second", np.array([1.2, -1.0, 1.0]), np.array([1.8, 0.3, 3.0]))),
     ),
 }
 

@@ -11,8 +11,9 @@ the MIQP, along point-mass closed-loop runs).
 * ``paper``: the same scenes' problems written as the paper's equations give them
   (:func:`~benchmarks.mpc_instances.paper_miqp`: six binaries per box and step, one big-M,
   ``sum a <= 5``, binaries without cost), ``N = 30`` with avoidance rows every 3rd step (the
-  problem stays within Gurobi's licence), no hint, no incumbent; two scenes: ``obstacle``
-  (one box, two neighbours) and ``swap`` (four vehicles, three neighbours, no box).
+  problem stays within Gurobi's licence), no hint, no incumbent; three scenes: ``obstacle``
+  (one box, two neighbours), ``swap`` (four vehicles, three neighbours, no box) and ``alone``
+  (one vehicle, two boxes, no neighbours).
 
 Every instance is solved by ours (auto; daqp and osqp as columns), Gurobi and CPLEX where
 their licences allow (CPLEX beyond 200 variables on every 5th only: it takes seconds there);

@@ -33,7 +33,7 @@ def main() -> None:
     budget = 1e-3 * args.budget_ms
     solver = BranchAndBound(time_limit=budget)
     limited, per_node, setup_cpu, node_cpu = [], [], [], []
-    for scene in SCENES:
+    for scene in ("obstacle", "swap"):
         for prob in record(MPCConfig(), SCENES[scene], args.periods):
             qp, hint, incumbent = prob.disjunctive
             res = solver.solve(qp, incumbent=incumbent, face_hint=hint)

@@ -21,6 +21,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from mjformation.miqp.checks import as_matrix, as_vector, check_bounds, check_psd
+from mjformation.miqp.setup_kernels import face_table
 
 
 class DisjunctiveQP:
@@ -86,7 +87,7 @@ class DisjunctiveQP:
         )
         check_bounds("DisjunctiveQP", "relax_l", "relax_u", self.relax_l, self.relax_u)
         self.group: NDArray[np.int64] = _group_index(group, f)
-        self.table: NDArray[np.int64] = _face_table(self.group)
+        self.table: NDArray[np.int64] = face_table(self.group, int(self.group.max(initial=-1)) + 1)
 
     @classmethod
     def trusted(
@@ -109,7 +110,7 @@ class DisjunctiveQP:
         qp.P, qp.q, qp.A, qp.l, qp.u = P, q, A, l, u
         qp.F, qp.face_l, qp.face_u, qp.relax_l, qp.relax_u = F, face_l, face_u, relax_l, relax_u
         qp.group = group
-        qp.table = _face_table(group)
+        qp.table = face_table(group, int(group.max(initial=-1)) + 1)
         return qp
 
     @property
@@ -174,16 +175,3 @@ def _group_index(group: ArrayLike, f: int) -> NDArray[np.int64]:
         missing = int(np.argmin(np.bincount(idx) > 0))
         raise ValueError(f"DisjunctiveQP: group {missing} has no face; number groups 0 .. G-1")
     return idx
-
-
-def _face_table(group: NDArray[np.int64]) -> NDArray[np.int64]:
-    """(G, K) face rows of each group in row order, -1 padded."""
-    if group.size == 0:
-        return np.zeros((0, 1), dtype=np.int64)
-    order = np.argsort(group, kind="stable")
-    sizes = np.bincount(group)
-    starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
-    table = np.full((sizes.size, int(sizes.max())), -1, dtype=np.int64)
-    g_sorted = group[order]
-    table[g_sorted, np.arange(group.size) - starts[g_sorted]] = order
-    return table

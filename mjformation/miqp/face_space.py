@@ -95,15 +95,26 @@ class FaceSpace:
         self._class_table = pre.face_class[pad] if any_face else np.zeros_like(pad)
         self._l_table = pre.face_l[pad] if any_face else np.zeros(pad.shape)
         self._u_table = pre.face_u[pad] if any_face else np.zeros(pad.shape)
-        factor = upper_cholesky(qp.P)
-        # 2 d'P^-1 d per kept face, for the one-row dual steps (none without a Cholesky
-        # factor: then a face's violation ranks it and children inherit the parent's bound)
-        self._dual_steps = factor is not None
-        self._gain_scale = np.ones(pad.shape)
-        if factor is not None:
-            half = la.solve_triangular(factor, D.T, trans="T", lower=False, check_finite=False)
-            norm = np.sum(half * half, axis=0)[self._class_table]  # d'P^-1 d per face
-            self._gain_scale = 2.0 * np.maximum(norm, 1e-300)
+        self._dual_steps = False
+        self._gain_scale: NDArray[np.float64] | None = None  # at the first branching
+
+    def _gains(self) -> tuple[bool, NDArray[np.float64]]:
+        """Whether children get one-row dual steps, and ``2 d'P^-1 d`` per kept face (G', K).
+
+        None without a Cholesky factor of ``P``: then a face's violation ranks it and children
+        inherit the parent's bound. Computed when a node first branches (most solves of the
+        paper's MIQPs end at the root)."""
+        if self._gain_scale is None:
+            factor = upper_cholesky(self._qp.P)
+            self._dual_steps = factor is not None
+            self._gain_scale = np.ones(self._safe_table.shape)
+            if factor is not None:
+                half = la.solve_triangular(
+                    factor, self._pre.D.T, trans="T", lower=False, check_finite=False
+                )
+                norm = np.sum(half * half, axis=0)[self._class_table]  # d'P^-1 d per face
+                self._gain_scale = 2.0 * np.maximum(norm, 1e-300)
+        return self._dual_steps, self._gain_scale
 
     def root(self) -> Decisions:
         """No face chosen."""
@@ -211,8 +222,8 @@ class FaceSpace:
         = delta^2 / (2 d'P^-1 d)`` at ``(y, t)``: a valid bound for the child before it is
         solved. Children: hinted face first, then by increasing gain.
         """
-        squared = self._dual_steps
-        k, gain_k = branching_group(self._violations(x), decisions, self._gain_scale, squared)
+        squared, gain_scale = self._gains()
+        k, gain_k = branching_group(self._violations(x), decisions, gain_scale, squared)
         by_gain = np.argsort(gain_k, kind="stable")
         order: list[int] = by_gain[self._valid[k, by_gain]].tolist()
         hint = int(self._hint[k])

@@ -29,7 +29,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mjformation.miqp.disjunctive import DisjunctiveQP
-from mjformation.miqp.setup_kernels import class_bounds, row_classes, row_directions
+from mjformation.miqp.setup_kernels import class_bounds, face_table, row_classes, row_directions
 
 #: Two rows are parallel when their normalised directions agree to this (max-abs entry 1).
 _PARALLEL_TOL = 1e-12
@@ -77,9 +77,9 @@ class Presolved:
         """(G',) positions in the kept table of original face indices (-1 where the face is
         unknown or was dropped)."""
         out = np.full(self.kept_group.size, -1, dtype=np.int64)
-        if self.face_pos.size == 0:
-            return out
         want = faces[self.kept_group]
+        if self.face_pos.size == 0 or not np.any(want >= 0):
+            return out
         valid = self.table >= 0
         pos = np.where(valid, self.face_pos[np.maximum(self.table, 0)], -2)
         match = (pos == want[:, None]) & (want[:, None] >= 0)
@@ -120,7 +120,7 @@ def presolve(qp: DisjunctiveQP) -> Presolved:
         face_class=cls[m:][faces],
         face_l=face_l[faces],
         face_u=face_u[faces],
-        table=_table(new_group, kept_group.size),
+        table=face_table(new_group, kept_group.size),
         kept_group=kept_group,
         face_pos=face_pos[faces],
         fixed=fixed,
@@ -143,16 +143,3 @@ def _classes(
 def _weights(n: int) -> NDArray[np.float64]:
     """Fixed projection weights that hash a direction to one number (seeded, so runs repeat)."""
     return np.random.default_rng(0).uniform(0.5, 1.5, n)
-
-
-def _table(group: NDArray[np.int64], n_groups: int) -> NDArray[np.int64]:
-    """(G, K) faces of each group in order, -1 padded."""
-    if group.size == 0:
-        return np.zeros((n_groups, 1), dtype=np.int64) - 1
-    sizes = np.bincount(group, minlength=n_groups)
-    starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])
-    table = np.full((n_groups, max(1, int(sizes.max()))), -1, dtype=np.int64)
-    order = np.argsort(group, kind="stable")
-    g = group[order]
-    table[g, np.arange(group.size) - starts[g]] = order
-    return table

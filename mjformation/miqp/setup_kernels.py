@@ -478,3 +478,22 @@ def class_bounds(
         if fixed[g] < 0 and kept[g] == 0:
             infeasible = True
     return base_l, base_u, leaf_l, leaf_u, face_l, face_u, fixed, keep_face, face_pos, infeasible
+
+
+@jit(_I1, nt.int64)
+def face_table(group: NDArray[np.int64], n_groups: int) -> NDArray[np.int64]:
+    """(G, K) faces of each of ``n_groups`` groups in index order, -1 padded (K >= 1), from
+    each face's ``group``."""
+    sizes = np.zeros(n_groups, dtype=np.int64)
+    for g in group:
+        sizes[g] += 1
+    width = 1
+    for g in range(n_groups):
+        width = max(width, sizes[g])
+    table = np.full((n_groups, width), -1, dtype=np.int64)
+    fill = np.zeros(n_groups, dtype=np.int64)
+    for f in range(group.size):
+        g = group[f]
+        table[g, fill[g]] = f
+        fill[g] += 1
+    return table
