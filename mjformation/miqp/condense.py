@@ -27,19 +27,35 @@ from numpy.typing import NDArray
 from mjformation.miqp.disjunctive import DisjunctiveQP
 from mjformation.miqp.problem import MIQP, Disjunction
 from mjformation.miqp.setup_kernels import (
+    BINARY_COSTED,
+    BINARY_TWICE,
+    BINARY_UNOWNED,
     FACE_NO_CONTINUOUS,
     FACE_NOT_ITS_BINARY,
     FACE_TWO_SIDED,
     FACES_OK,
+    NO_CONTINUOUS,
+    OWNERS_OK,
     PATTERN_COUPLED,
     PATTERN_FORBIDS_FACE,
     PATTERN_MIXED,
     PATTERN_NONE,
+    ROW_TWICE,
     csc_arrays,
     dense_block,
+    face_owners,
     face_rows_check,
     split_columns,
 )
+
+#: What each :func:`~mjformation.miqp.setup_kernels.face_owners` outcome means ({} the binary).
+_OWNER_BREAKS = {
+    BINARY_TWICE: "a binary belongs to two disjunctions (or twice to one)",
+    BINARY_UNOWNED: "binary {} is in no disjunction",
+    ROW_TWICE: "a row is the face of two binaries",
+    BINARY_COSTED: "binaries carry cost (P or q entries)",  # a stored entry counts
+    NO_CONTINUOUS: "no continuous variables",
+}
 
 #: Row tolerance when checking that binary-only rows accept the single-face patterns.
 _PATTERN_TOL = 1e-9
@@ -115,27 +131,15 @@ def condense_faces(
         NotCondensable: naming the disjunction, row or variable that breaks the structure.
     """
     binary = prob.binary
-    group = np.repeat(np.arange(sizes.size), sizes)
-    owner = np.full(prob.n, -1)
-    if np.bincount(face_binary, minlength=prob.n).max() > 1:
-        raise NotCondensable("a binary belongs to two disjunctions (or twice to one)")
-    owner[face_binary] = group
-    if np.any(owner[binary] < 0):
-        raise NotCondensable(f"binary {int(binary[owner[binary] < 0][0])} is in no disjunction")
-    if np.bincount(face_rows, minlength=prob.m).max() > 1:
-        raise NotCondensable("a row is the face of two binaries")
     p_csc = prob.P
-    if np.any(p_csc.indptr[binary + 1] != p_csc.indptr[binary]) or np.any(prob.q[binary] != 0.0):
-        raise NotCondensable("binaries carry cost (P or q entries)")  # a stored entry counts
-    is_binary = np.zeros(prob.n, dtype=bool)
-    is_binary[binary] = True
+    outcome, where, group, owner, is_binary, position = face_owners(
+        face_binary, face_rows, sizes, binary, p_csc.indptr.astype(np.int64), prob.q, prob.m
+    )
+    if outcome != OWNERS_OK:
+        raise NotCondensable(_OWNER_BREAKS[outcome].format(where))
     cont = np.flatnonzero(~is_binary)
-    if cont.size == 0:
-        raise NotCondensable("no continuous variables")
     # A's binary columns as CSR arrays and its continuous ones dense, in one compiled pass:
     # sparse slicing and format conversions cost more than a one-node solve of the paper's MIQPs
-    position = np.cumsum(is_binary) - 1  # column -> position among binaries (or continuous)
-    position[~is_binary] = np.arange(cont.size)
     a_cont, bin_indptr, bin_indices, bin_data = split_columns(
         *csc_arrays(prob.A),
         is_binary,
@@ -150,7 +154,7 @@ def condense_faces(
         a_cont,
         face_rows,
         position[face_binary],
-        owner[binary],
+        owner,
         sizes,
         prob.l,
         prob.u,

@@ -69,10 +69,10 @@ class LagrangianBound:
         # K: directions along which c must vanish for the inner minimum to be finite.
         k_cols = null_basis.shape[1] + free_vars.size
         self._K = np.zeros((n, k_cols))
-        self._K[np.ix_(self._support, np.arange(null_basis.shape[1]))] = null_basis
-        self._K[free_vars, null_basis.shape[1] + np.arange(free_vars.size)] = 1.0
         self._correction: NDArray[np.float64] | None = None
-        if k_cols:
+        if k_cols:  # none for a positive definite P (the condensed MPC QP)
+            self._K[np.ix_(self._support, np.arange(null_basis.shape[1]))] = null_basis
+            self._K[free_vars, null_basis.shape[1] + np.arange(free_vars.size)] = 1.0
             kat = (A @ self._K).T  # (k, m)
             kat[:, self._box_rows] = 0.0
             self._correction = np.linalg.pinv(kat)  # (m, k)

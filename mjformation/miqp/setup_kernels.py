@@ -193,6 +193,70 @@ def dense_block(
     return out
 
 
+#: :func:`face_owners` outcomes: the faces name each binary once, or what breaks that.
+OWNERS_OK, BINARY_TWICE, BINARY_UNOWNED, ROW_TWICE, BINARY_COSTED, NO_CONTINUOUS = range(6)
+
+
+@jit(_I1, _I1, _I1, _I1, _I1, _F1, nt.int64)
+def face_owners(
+    face_binary: NDArray[np.int64],
+    face_rows: NDArray[np.int64],
+    sizes: NDArray[np.int64],
+    binary: NDArray[np.int64],
+    p_indptr: NDArray[np.int64],
+    q: NDArray[np.float64],
+    m: int,
+) -> tuple[int, int, NDArray[np.int64], NDArray[np.int64], NDArray[np.bool_], NDArray[np.int64]]:
+    """Who owns what, for :func:`mjformation.miqp.condense.condense_faces`: ``(outcome,
+    where, group, owner, is_binary, position)``, the disjunction of each face and of each
+    binary (by position in ``binary``), whether each of the ``n`` variables is binary and its
+    position among its kind.
+
+    Checks, in order: no binary is the face of two disjunctions (or twice of one); every
+    binary is some face's (``where``: the first that is not); no row is two faces; binaries
+    carry no cost (no stored entry in their columns of ``P``, CSC ``p_indptr``, and ``q`` zero
+    on them); some variable is continuous."""
+    n = q.size
+    n_faces = face_binary.size
+    group = np.empty(n_faces, dtype=np.int64)
+    owner_of = np.full(n, -1, dtype=np.int64)
+    is_binary = np.zeros(n, dtype=np.bool_)
+    position = np.zeros(n, dtype=np.int64)
+    owner = np.full(binary.size, -1, dtype=np.int64)
+    f = 0
+    for g in range(sizes.size):
+        for _ in range(sizes[g]):
+            group[f] = g
+            if owner_of[face_binary[f]] >= 0:
+                return BINARY_TWICE, -1, group, owner, is_binary, position
+            owner_of[face_binary[f]] = g
+            f += 1
+    for b in range(binary.size):
+        j = binary[b]
+        if owner_of[j] < 0:
+            return BINARY_UNOWNED, j, group, owner, is_binary, position
+        owner[b] = owner_of[j]
+    seen = np.zeros(m, dtype=np.bool_)
+    for f in range(n_faces):
+        if seen[face_rows[f]]:
+            return ROW_TWICE, -1, group, owner, is_binary, position
+        seen[face_rows[f]] = True
+    for b in range(binary.size):
+        j = binary[b]
+        if p_indptr[j + 1] != p_indptr[j] or q[j] != 0.0:
+            return BINARY_COSTED, -1, group, owner, is_binary, position
+        is_binary[j] = True
+        position[j] = b
+    n_cont = 0
+    for j in range(n):
+        if not is_binary[j]:
+            position[j] = n_cont
+            n_cont += 1
+    if n_cont == 0:
+        return NO_CONTINUOUS, -1, group, owner, is_binary, position
+    return OWNERS_OK, -1, group, owner, is_binary, position
+
+
 #: :func:`face_rows_check` outcomes: the structure holds, or which part of it breaks.
 (
     FACES_OK,

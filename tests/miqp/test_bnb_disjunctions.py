@@ -176,10 +176,17 @@ def _broken(good: MIQP, a: np.ndarray, l: np.ndarray, u: np.ndarray) -> MIQP:
     return MIQP(good.P, good.q, sp.csc_matrix(a), l, u, good.binary, good.disjunctions)
 
 
+def _hinted(good: MIQP, disjunctions: tuple[Disjunction, ...]) -> MIQP:
+    """``good`` with other disjunction hints."""
+    return MIQP(good.P, good.q, good.A, good.l, good.u, good.binary, disjunctions)
+
+
 def test_each_structure_break_is_named_and_still_solved_exactly() -> None:
     """Every check of the condensation names what breaks (face row, row or disjunction), and
     the refused MIQP is still solved exactly by binary branching. One point, two boxes:
-    binaries 2-5 (faces in rows 0-3, cardinality row 4) and 6-9 (rows 5-8, row 9)."""
+    binaries 2-5 (faces in rows 0-3, cardinality row 4) and 6-9 (rows 5-8, row 9); then the
+    hints themselves broken (a binary or a row in two disjunctions, a binary in none) and a
+    MIQP without continuous variables."""
     good = obstacle_miqp(2, points=1, boxes=2)
     a0, l0, u0 = good.A.toarray(), good.l, good.u
     assert [d.rows.tolist() for d in good.disjunctions] == [[0, 1, 2, 3], [5, 6, 7, 8]]
@@ -214,6 +221,22 @@ def test_each_structure_break_is_named_and_still_solved_exactly() -> None:
     hints = tuple(Disjunction(d.binaries, np.searchsorted(keep, d.rows)) for d in good.disjunctions)
     no_rows = MIQP(good.P, good.q, sp.csc_matrix(a0[keep]), l0[keep], u0[keep], good.binary, hints)
     cases.append((no_rows, r"no row forbidding all faces relaxed \(add sum b <= K - 1 rows\)"))
+    d0, d1 = good.disjunctions
+    shared = Disjunction(np.append(d1.binaries[:3], d0.binaries[0]), d1.rows)
+    cases.append((_hinted(good, (d0, shared)), "a binary belongs to two disjunctions"))
+    cases.append((_hinted(good, (d0,)), f"binary {int(d1.binaries[0])} is in no disjunction"))
+    same_row = Disjunction(d1.binaries, np.append(d1.rows[:3], d0.rows[0]))
+    cases.append((_hinted(good, (d0, same_row)), "a row is the face of two binaries"))
+    only_binaries = MIQP(
+        np.zeros((2, 2)),
+        np.zeros(2),
+        [[1.0, 0.0], [0.0, 1.0], [1.0, 1.0]],
+        [-np.inf, -np.inf, -np.inf],
+        [1.0, 1.0, 1.0],
+        [0, 1],
+        (Disjunction(np.array([0, 1]), np.array([0, 1])),),
+    )
+    cases.append((only_binaries, "no continuous variables"))
     for prob, message in cases:
         with pytest.raises(NotCondensable, match=message):
             condense(prob)
