@@ -30,6 +30,7 @@ from mjformation.miqp.setup_kernels import (
     BINARY_COSTED,
     BINARY_TWICE,
     BINARY_UNOWNED,
+    FACE_CONTINUOUS,
     FACE_NO_CONTINUOUS,
     FACE_NOT_ITS_BINARY,
     FACE_TWO_SIDED,
@@ -55,6 +56,7 @@ _OWNER_BREAKS = {
     ROW_TWICE: "a row is the face of two binaries",
     BINARY_COSTED: "binaries carry cost (P or q entries)",  # a stored entry counts
     NO_CONTINUOUS: "no continuous variables",
+    FACE_CONTINUOUS: "variable {} of a face is not binary",
 }
 
 #: Row tolerance when checking that binary-only rows accept the single-face patterns.
@@ -129,7 +131,20 @@ def condense_faces(
 
     Raises:
         NotCondensable: naming the disjunction, row or variable that breaks the structure.
+        ValueError: when the arrays do not describe faces of ``prob`` (the compiled passes
+            index with them unchecked).
     """
+    n_faces = face_binary.size
+    if not (
+        face_rows.size == n_faces == int(sizes.sum())
+        and np.all(sizes >= 0)
+        and (n_faces == 0 or 0 <= face_binary.min() <= face_binary.max() < prob.n)
+        and (n_faces == 0 or 0 <= face_rows.min() <= face_rows.max() < prob.m)
+    ):
+        raise ValueError(
+            "condense_faces: face_binary and face_rows need one entry per face (sizes.sum()), "
+            f"variables in [0, {prob.n}) and rows in [0, {prob.m})"
+        )
     binary = prob.binary
     p_csc = prob.P
     outcome, where, group, owner, is_binary, position = face_owners(

@@ -194,7 +194,15 @@ def dense_block(
 
 
 #: :func:`face_owners` outcomes: the faces name each binary once, or what breaks that.
-OWNERS_OK, BINARY_TWICE, BINARY_UNOWNED, ROW_TWICE, BINARY_COSTED, NO_CONTINUOUS = range(6)
+(
+    OWNERS_OK,
+    BINARY_TWICE,
+    BINARY_UNOWNED,
+    ROW_TWICE,
+    BINARY_COSTED,
+    NO_CONTINUOUS,
+    FACE_CONTINUOUS,
+) = range(7)
 
 
 @jit(_I1, _I1, _I1, _I1, _I1, _F1, nt.int64)
@@ -215,7 +223,8 @@ def face_owners(
     Checks, in order: no binary is the face of two disjunctions (or twice of one); every
     binary is some face's (``where``: the first that is not); no row is two faces; binaries
     carry no cost (no stored entry in their columns of ``P``, CSC ``p_indptr``, and ``q`` zero
-    on them); some variable is continuous."""
+    on them); some variable is continuous; every face's variable is binary (``where``: the
+    first that is not)."""
     n = q.size
     n_faces = face_binary.size
     group = np.empty(n_faces, dtype=np.int64)
@@ -254,6 +263,9 @@ def face_owners(
             n_cont += 1
     if n_cont == 0:
         return NO_CONTINUOUS, -1, group, owner, is_binary, position
+    for f in range(n_faces):
+        if not is_binary[face_binary[f]]:
+            return FACE_CONTINUOUS, face_binary[f], group, owner, is_binary, position
     return OWNERS_OK, -1, group, owner, is_binary, position
 
 

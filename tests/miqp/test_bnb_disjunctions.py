@@ -9,7 +9,7 @@ import scipy.sparse as sp
 from miqp_cases import brute_force, obstacle_miqp
 
 from mjformation.miqp import MIQP, BranchAndBound, Disjunction, Status
-from mjformation.miqp.condense import NotCondensable, condense
+from mjformation.miqp.condense import NotCondensable, condense, condense_faces, hint_faces
 
 REL = 1e-6
 
@@ -237,6 +237,15 @@ def test_each_structure_break_is_named_and_still_solved_exactly() -> None:
         (Disjunction(np.array([0, 1]), np.array([0, 1])),),
     )
     cases.append((only_binaries, "no continuous variables"))
+    faces = hint_faces(good.disjunctions)
+    with pytest.raises(NotCondensable, match="variable 0 of a face is not binary"):
+        sizes = faces[2].copy()
+        sizes[-1] += 1  # box 1 gains a face: continuous variable 0 on arena row 10
+        condense_faces(good, np.append(faces[0], 0), np.append(faces[1], 10), sizes)
+    with pytest.raises(ValueError, match="one entry per face"):
+        condense_faces(good, faces[0], faces[1][:-1], faces[2])
+    with pytest.raises(ValueError, match=r"rows in \[0, "):
+        condense_faces(good, faces[0], np.append(faces[1][:-1], good.m), faces[2])
     for prob, message in cases:
         with pytest.raises(NotCondensable, match=message):
             condense(prob)
