@@ -4,10 +4,10 @@ A binary is a face indicator when exactly one row of ``A`` holds it together wit
 variables (its big-M row, one-sided); indicators tied together by rows on binaries only (the
 covering row ``sum a <= K - 1`` or ``sum d >= 1``, SOS-like rows such as ``sum d = 1``) form
 one group. :func:`detect_disjunctions` proposes one :class:`~mjformation.miqp.problem.
-Disjunction` per group; :func:`~mjformation.miqp.condense.condense` then checks that the
-proposal is exact (every single-face pattern admitted, the all-relaxed pattern rejected) and
-refuses it otherwise, so a wrong guess costs a fallback to binary branching, never a wrong
-answer.
+Disjunction` per group (:func:`detect_faces`: the same as arrays, what the solver uses);
+:func:`~mjformation.miqp.condense.condense` then checks that the proposal is exact (every
+single-face pattern admitted, the all-relaxed pattern rejected) and refuses it otherwise, so
+a wrong guess costs a fallback to binary branching, never a wrong answer.
 """
 
 from __future__ import annotations

@@ -1,13 +1,16 @@
 """Compiled (numba) passes of a MIQP's set-up: reading a big-M MIQP's disjunctions off its
-sparsity (:func:`disjunction_groups`), splitting its columns into the condensed QP
-(:func:`split_columns`, :func:`dense_block`) and the presolve's row classes and bounds
-(:func:`row_directions`, :func:`row_classes`, :func:`class_bounds`).
+sparsity (:func:`disjunction_groups`), the condensation's checks and arrays
+(:func:`face_owners`, :func:`split_columns`, :func:`face_rows_check`, :func:`dense_block`),
+the presolve's row classes and bounds (:func:`row_directions`, :func:`row_classes`,
+:func:`class_bounds`) and the face tables of both (:func:`face_table`).
 
 Each replaced some tens of NumPy and scipy.sparse calls on arrays of a few hundred entries,
 whose call overheads were most of a one-node solve of the paper's MIQPs. Like
 :mod:`mjformation.miqp.kernels` they are compiled at import for one signature each and use
-only exact operations (no sums but the duplicate entries of a sparse matrix, summed in storage
-order), so their results equal the NumPy they replace.
+only exact operations, so their results equal the NumPy they replace; the only sums are a
+sparse matrix's duplicate entries (in storage order, as scipy sums them) and the pattern
+check's row values (compared against a tolerance). They do not bounds-check: callers pass
+indices already checked.
 """
 
 from __future__ import annotations
