@@ -442,6 +442,19 @@ def row_classes(
     return first[:n_cls].copy(), cls
 
 
+@jit(nt.float64, nt.float64)
+def _maximum(a: float, b: float) -> float:
+    """``np.maximum(a, b)`` on two non-nan floats: ``b`` on ties, so -0.0 and 0.0 come out as
+    NumPy's (Python's ``max`` keeps ``a``)."""
+    return a if a > b else b
+
+
+@jit(nt.float64, nt.float64)
+def _minimum(a: float, b: float) -> float:
+    """``np.minimum(a, b)`` on two non-nan floats: ``b`` on ties."""
+    return a if a < b else b
+
+
 @jit(nt.float64)
 def _touch(bound: float) -> float:
     """``bound`` loosened by the touching tolerance (upper bounds; negate for lower)."""
@@ -501,8 +514,8 @@ def class_bounds(
     base_u = np.full(n_cls, np.inf)
     for i in range(m):
         c = cls[i]
-        base_l[c] = max(base_l[c], lo_c[i])
-        base_u[c] = min(base_u[c], hi_c[i])
+        base_l[c] = _maximum(base_l[c], lo_c[i])
+        base_u[c] = _minimum(base_u[c], hi_c[i])
     infeasible = False
     zero = np.zeros(n_cls, dtype=np.bool_)  # constant rows: the class value is 0
     for c in range(n_cls):
@@ -535,8 +548,8 @@ def class_bounds(
     for i in range(f):
         if relax_kept[i]:
             c = cls[m + i]
-            leaf_l[c] = max(leaf_l[c], rl[i])
-            leaf_u[c] = min(leaf_u[c], ru[i])
+            leaf_l[c] = _maximum(leaf_l[c], rl[i])
+            leaf_u[c] = _minimum(leaf_u[c], ru[i])
     n_groups, width = table.shape
     face_pos = np.zeros(f, dtype=np.int64)
     fixed = np.full(n_groups, -1, dtype=np.int64)

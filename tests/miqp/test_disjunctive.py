@@ -183,6 +183,20 @@ def test_presolve_separates_rows_whose_hash_collides() -> None:
     assert res.objective == pytest.approx(BranchAndBound().solve(plain).objective, rel=1e-9)
 
 
+def test_presolve_intersects_bounds_as_numpy_does_signs_of_zero_included() -> None:
+    """Parallel rows' bounds are intersected with NumPy's ``maximum`` / ``minimum`` rule (the
+    later operand on ties), so presolved bounds repeat bit for bit what the NumPy code gave,
+    down to the sign of a zero bound."""
+    a = np.ones((3, 1))
+    lo, hi = np.array([-0.0, 0.0, -1.0]), np.array([2.0, 0.0, -0.0])
+    qp = DisjunctiveQP(np.eye(1), [0.0], a, lo, hi, [[1.0]], [-np.inf], [10.0], [0])
+    pre = presolve(qp)
+    want_l = np.maximum(np.maximum(np.maximum(-np.inf, lo[0]), lo[1]), lo[2])
+    want_u = np.minimum(np.minimum(np.minimum(np.inf, hi[0]), hi[1]), hi[2])
+    assert pre.base_l[0] == 0.0 and np.signbit(pre.base_l[0]) == np.signbit(want_l)
+    assert pre.base_u[0] == 0.0 and np.signbit(pre.base_u[0]) == np.signbit(want_u)
+
+
 def test_presolve_proves_infeasibility() -> None:
     """A group whose every face misses the plain bounds: INFEASIBLE without a node."""
     qp = DisjunctiveQP(
