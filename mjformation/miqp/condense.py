@@ -146,9 +146,9 @@ def condense_faces(
             f"variables in [0, {prob.n}) and rows in [0, {prob.m})"
         )
     binary = prob.binary
-    p_csc = prob.P
+    p_arrays = csc_arrays(prob.P)
     outcome, where, group, owner, is_binary, position = face_owners(
-        face_binary, face_rows, sizes, binary, p_csc.indptr.astype(np.int64), prob.q, prob.m
+        face_binary, face_rows, sizes, binary, p_arrays[0], prob.q, prob.m
     )
     if outcome != OWNERS_OK:
         raise NotCondensable(_OWNER_BREAKS[outcome].format(where))
@@ -181,7 +181,7 @@ def condense_faces(
     is_face[face_rows] = True
     bin_row_nnz = np.diff(bin_indptr)
     plain_rows = np.flatnonzero((bin_row_nnz == 0) & ~is_face)
-    p_cont = dense_block(*csc_arrays(p_csc), ~is_binary, position, cont.size)
+    p_cont = dense_block(*p_arrays, ~is_binary, position, cont.size)
     qp = DisjunctiveQP.trusted(
         p_cont,
         prob.q[cont],

@@ -87,7 +87,7 @@ class DisjunctiveQP:
         )
         check_bounds("DisjunctiveQP", "relax_l", "relax_u", self.relax_l, self.relax_u)
         self.group: NDArray[np.int64] = _group_index(group, f)
-        self.table: NDArray[np.int64] = face_table(self.group, int(self.group.max(initial=-1)) + 1)
+        self.table: NDArray[np.int64] = _face_table(self.group)
 
     @classmethod
     def trusted(
@@ -110,7 +110,7 @@ class DisjunctiveQP:
         qp.P, qp.q, qp.A, qp.l, qp.u = P, q, A, l, u
         qp.F, qp.face_l, qp.face_u, qp.relax_l, qp.relax_u = F, face_l, face_u, relax_l, relax_u
         qp.group = group
-        qp.table = face_table(group, int(group.max(initial=-1)) + 1)
+        qp.table = _face_table(group)
         return qp
 
     @property
@@ -175,3 +175,8 @@ def _group_index(group: ArrayLike, f: int) -> NDArray[np.int64]:
         missing = int(np.argmin(np.bincount(idx) > 0))
         raise ValueError(f"DisjunctiveQP: group {missing} has no face; number groups 0 .. G-1")
     return idx
+
+
+def _face_table(group: NDArray[np.int64]) -> NDArray[np.int64]:
+    """(G, K) faces of each group in row order, -1 padded; G from the largest group index."""
+    return face_table(group, int(group.max(initial=-1)) + 1)

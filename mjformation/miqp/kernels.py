@@ -34,6 +34,13 @@ def jit(*signature: nt.Type) -> Callable[[Callable[..., Any]], Any]:
     return numba.njit([signature], cache=True, nogil=True)
 
 
+@jit(nt.float64)
+def touch(bound: float) -> float:
+    """``bound`` loosened by ``TOUCH_TOL`` (relative, at least absolute): a lower bound up to
+    this far above an upper ``bound`` crosses it by round-off only (negate for lower bounds)."""
+    return bound + TOUCH_TOL * max(1.0, abs(bound))
+
+
 @jit(_I1, _I2, _I1, _F1, _F1, _F1, _F1, _I1)
 def chosen_bounds(
     decisions: NDArray[np.int64],
@@ -66,7 +73,7 @@ def chosen_bounds(
         n += 1
     for i in range(n):
         c = crossing[i]
-        if l[c] > u[c] and l[c] <= u[c] + TOUCH_TOL * max(1.0, abs(u[c])):
+        if l[c] > u[c] and l[c] <= touch(u[c]):
             u[c] = l[c]
     return l, u
 

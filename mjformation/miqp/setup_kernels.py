@@ -20,7 +20,7 @@ import scipy.sparse as sp
 from numba import types as nt
 from numpy.typing import NDArray
 
-from mjformation.miqp.kernels import TOUCH_TOL, jit
+from mjformation.miqp.kernels import jit, touch
 
 _F1, _F2 = nt.float64[:], nt.float64[:, :]
 _I1, _I2 = nt.int64[:], nt.int64[:, :]
@@ -455,12 +455,6 @@ def _minimum(a: float, b: float) -> float:
     return a if a < b else b
 
 
-@jit(nt.float64)
-def _touch(bound: float) -> float:
-    """``bound`` loosened by the touching tolerance (upper bounds; negate for lower)."""
-    return bound + TOUCH_TOL * max(1.0, abs(bound))
-
-
 @jit(_I1, _F1, _F1, _F1, _F1, _F1, _F2, nt.int64, _I2, _I1)
 def class_bounds(
     cls: NDArray[np.int64],
@@ -524,7 +518,7 @@ def class_bounds(
             if D[c, j] != 0.0:
                 zero[c] = False
                 break
-        if base_l[c] > _touch(base_u[c]):
+        if base_l[c] > touch(base_u[c]):
             infeasible = True
         if zero[c]:
             if base_l[c] > 0.0 or base_u[c] < 0.0:
@@ -537,7 +531,7 @@ def class_bounds(
     relax_kept = np.zeros(f, dtype=np.bool_)
     for i in range(f):
         c = cls[m + i]
-        never[i] = face_l[i] > _touch(base_u[c]) or face_u[i] < -_touch(-base_l[c])
+        never[i] = face_l[i] > touch(base_u[c]) or face_u[i] < -touch(-base_l[c])
         always[i] = face_l[i] <= base_l[c] and face_u[i] >= base_u[c]
         relax_kept[i] = not (rl[i] <= base_l[c] and ru[i] >= base_u[c])
     for c in range(n_cls):
