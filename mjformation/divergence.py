@@ -14,6 +14,12 @@ from typing import TYPE_CHECKING
 
 import mujoco
 import numpy as np
+from numba import types as nt
+from numpy.typing import NDArray
+
+from mjformation.compiled import jit
+
+_F1 = nt.float64[:]
 
 if TYPE_CHECKING:
     from mjformation.world import World
@@ -55,30 +61,67 @@ def divergence(
         arena_low, arena_high: arena corners (3,) in the world frame (m), or None.
     """
     data = world.data
-    counts = data.warning.number.tolist()  # one read of MuJoCo's counters
-    for warning in DIVERGENCE_WARNINGS:
-        if counts[warning]:
-            text = mujoco.mju_warningText(warning, data.warning[warning].lastinfo)
-            return f"MuJoCo {warning.name}: {text}"
-    q = data.qpos.tolist()  # plain floats: a few vehicles, checked after every step
-    if not math.isfinite(sum(q) + sum(data.qvel.tolist())):  # nan and inf propagate
-        for name, values in (("qpos", data.qpos), ("qvel", data.qvel)):
-            finite = np.isfinite(values)
-            if not finite.all():
-                return f"non-finite {name} at index {int(np.argmin(finite))}"
-    if arena_low is None or arena_high is None:
+    adr = world.com_qpos_adr
+    low, high = _NO_ARENA, _NO_ARENA
+    if arena_low is not None and arena_high is not None:
+        low, high = np.asarray(arena_low, dtype=float), np.asarray(arena_high, dtype=float)
+        if low.shape != (3,) or high.shape != (3,):
+            raise ValueError(
+                f"divergence: arena_low and arena_high must be (3,) corners (m), got shapes "
+                f"{low.shape} and {high.shape}"
+            )
+    sign, index, worst = _first_sign(
+        data.warning.number, _WATCHED, data.qpos, data.qvel, adr, low, high
+    )
+    if sign == _NONE:
         return None
-    worst, lost = LOST_MARGIN, None
-    for handles in world.vehicles:
-        for k in range(3):
-            x = q[handles.qpos_adr + k]
-            gap = max(arena_low[k] - x, x - arena_high[k])
-            if gap > worst:
-                worst, lost = gap, handles
-    if lost is None:
-        return None
-    com = q[lost.qpos_adr : lost.qpos_adr + 3]
+    if sign == _WARNING:
+        warning = mujoco.mjtWarning(index)
+        text = mujoco.mju_warningText(warning, data.warning[warning].lastinfo)
+        return f"MuJoCo {warning.name}: {text}"
+    if sign in (_QPOS, _QVEL):
+        return f"non-finite {'qpos' if sign == _QPOS else 'qvel'} at index {index}"
+    com = data.qpos[adr[index] : adr[index] + 3].tolist()
     return (
-        f"vehicle {lost.index} lost {worst:.1f} m outside the arena "
+        f"vehicle {world.vehicles[index].index} lost {worst:.1f} m outside the arena "
         f"(CoM {[round(c, 1) for c in com]} m; lost beyond {LOST_MARGIN:g} m)"
     )
+
+
+_NONE, _WARNING, _QPOS, _QVEL, _LOST = range(5)
+_WATCHED = np.array([int(w) for w in DIVERGENCE_WARNINGS], dtype=np.int64)
+_NO_ARENA = np.empty(0)
+
+
+@jit(nt.int32[:], nt.int64[:], nt.float64[:], nt.float64[:], nt.int64[:], _F1, _F1)
+def _first_sign(
+    counts: NDArray[np.int32],
+    watched: NDArray[np.int64],
+    qpos: NDArray[np.float64],
+    qvel: NDArray[np.float64],
+    com_adr: NDArray[np.int64],
+    low: NDArray[np.float64],
+    high: NDArray[np.float64],
+) -> tuple[int, int, float]:
+    """The first sign, in :func:`divergence`'s order: (kind, index, gap). A warning (its
+    number), a non-finite qpos / qvel entry (its index), a vehicle CoM (at ``qpos[com_adr[i]]``)
+    more than ``LOST_MARGIN`` outside ``[low, high]`` (the farthest: i and its gap, m); an
+    empty arena is not checked."""
+    for warning in watched:
+        if counts[warning]:
+            return _WARNING, warning, 0.0
+    for kind, values in ((_QPOS, qpos), (_QVEL, qvel)):
+        for k in range(values.size):
+            if not math.isfinite(values[k]):
+                return kind, k, 0.0
+    worst, lost = LOST_MARGIN, -1
+    if low.size:
+        for i in range(com_adr.size):
+            for k in range(3):
+                x = qpos[com_adr[i] + k]
+                gap = max(low[k] - x, x - high[k])
+                if gap > worst:
+                    worst, lost = gap, i
+    if lost < 0:
+        return _NONE, 0, 0.0
+    return _LOST, lost, worst

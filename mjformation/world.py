@@ -198,6 +198,7 @@ class World:
         control_period: control period (s).
         steps_per_period: physics steps per control period.
         vehicles: one :class:`VehicleHandles` per vehicle.
+        com_qpos_adr: (n,) address of each vehicle's CoM position in ``qpos``.
         obstacle_geom_ids: geom id of each obstacle.
     """
 
@@ -227,6 +228,7 @@ class World:
             self.vehicles.append(_vehicle_handles(model, i))
             i += 1
         self.n_vehicles = len(self.vehicles)
+        self.com_qpos_adr = np.array([h.qpos_adr for h in self.vehicles], dtype=np.int64)
         self._key = model.key(_INITIAL_KEY).id
         self.reset()
 

@@ -260,3 +260,11 @@ def test_non_finite_and_lost_states_are_divergence() -> None:
     assert world.divergence() is None  # no arena given: not checked
     cause = world.divergence(*ARENA)
     assert cause is not None and cause.startswith("vehicle 1 lost 101.0 m outside the arena")
+    # Every axis, either side, and the farthest vehicle named: vehicle 0 below the floor.
+    world.reset()
+    world.data.qpos[world.vehicles[0].qpos_adr + 2] = 0.15 - LOST_MARGIN - 7.0
+    world.data.qpos[adr + 1] = 4.0 + LOST_MARGIN + 2.0
+    cause = world.divergence(*ARENA)
+    assert cause is not None and cause.startswith("vehicle 0 lost 107.0 m outside the arena")
+    with pytest.raises(ValueError, match=r"arena_low and arena_high must be \(3,\) corners"):
+        world.divergence(ARENA[0][:2], ARENA[1][:2])

@@ -13,13 +13,11 @@ is imported (about 3 s the first time, then loaded from the cache next to the mo
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from typing import Any
-
-import numba
 import numpy as np
 from numba import types as nt
 from numpy.typing import NDArray
+
+from mjformation.compiled import jit
 
 #: Relative slack below which a lower bound above its upper bound counts as touching.
 TOUCH_TOL = 1e-12
@@ -27,11 +25,6 @@ TOUCH_TOL = 1e-12
 _F1, _F2 = nt.float64[:], nt.float64[:, :]
 _I1, _I2 = nt.int64[:], nt.int64[:, :]
 _B1, _B2 = nt.boolean[:], nt.boolean[:, :]
-
-
-def jit(*signature: nt.Type) -> Callable[[Callable[..., Any]], Any]:
-    """Compile at import for exactly ``signature``, cached on disk."""
-    return numba.njit([signature], cache=True, nogil=True)
 
 
 @jit(nt.float64)

@@ -20,7 +20,8 @@ import scipy.sparse as sp
 from numba import types as nt
 from numpy.typing import NDArray
 
-from mjformation.miqp.kernels import jit, touch
+from mjformation.compiled import jit
+from mjformation.miqp.kernels import touch
 
 _F1, _F2 = nt.float64[:], nt.float64[:, :]
 _I1, _I2 = nt.int64[:], nt.int64[:, :]

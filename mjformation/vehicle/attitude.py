@@ -14,6 +14,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from mjformation.vehicle import kernels
+
 DEFAULT_TILT_LIMIT = math.radians(60.0)
 """Largest tilt (rad) :func:`thrust_and_attitude` commands; the MPC itself stays within 30 deg,
 so this only bounds degenerate or infeasible requests."""
@@ -123,7 +125,6 @@ class AttitudeController:
     kw: NDArray[np.float64]
     inertia: NDArray[np.float64]
     _neg_kr: NDArray[np.float64] = field(init=False, repr=False, compare=False)
-    _gains: list[tuple[list[float], list[float]]] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         lead = np.shape(self.inertia)[:-2]
@@ -138,7 +139,6 @@ class AttitudeController:
         if np.any(self.kr <= 0.0) or np.any(self.kw <= 0.0):
             raise ValueError("AttitudeController gains kr and kw must be positive on every axis")
         object.__setattr__(self, "_neg_kr", -self.kr)
-        object.__setattr__(self, "_gains", _rows(self._neg_kr, self.kw, self.kr.shape[:-1]))
 
     @classmethod
     def from_inertia(
@@ -174,41 +174,25 @@ class AttitudeController:
         """
         rot = np.asarray(r, dtype=float)
         omega = np.asarray(omega_body, dtype=float)
-        a = np.swapaxes(np.asarray(r_des, dtype=float), -1, -2) @ rot  # R_des' R
-        j_omega = (self.inertia @ omega[..., None])[..., 0]
-        lead = j_omega.shape[:-1]
-        if a.shape[:-2] != lead:
-            lead = np.broadcast_shapes(a.shape[:-2], lead)
-        gains = self._gains if lead == self.kr.shape[:-1] else _rows(self._neg_kr, self.kw, lead)
-        # The products, elementwise, in Python floats: cheaper than numpy calls on a few
-        # vehicles, the same IEEE operations in the same order (no fused multiply-add).
-        # e_R = 1/2 vee(A - A') (see attitude_error); torque = (-Kr e_R - Kw w) + w x (J w).
-        out = []
-        for m, (w0, w1, w2), (j0, j1, j2), ((k0, k1, k2), (d0, d1, d2)) in zip(
-            _flat(a, lead, 9), _flat(omega, lead, 3), _flat(j_omega, lead, 3), gains, strict=True
-        ):
-            out.append(
-                [
-                    (k0 * (0.5 * (m[7] - m[5])) - d0 * w0) + (w1 * j2 - w2 * j1),
-                    (k1 * (0.5 * (m[2] - m[6])) - d1 * w1) + (w2 * j0 - w0 * j2),
-                    (k2 * (0.5 * (m[3] - m[1])) - d2 * w2) + (w0 * j1 - w1 * j0),
-                ]
-            )
-        return np.array(out).reshape(*lead, 3)
+        desired = np.asarray(r_des, dtype=float)
+        lead = np.broadcast_shapes(
+            rot.shape[:-2], omega.shape[:-1], desired.shape[:-2], self.kr.shape[:-1]
+        )
+        # One compiled pass over the vehicles (mjformation.vehicle.kernels), flat (count, ...).
+        out = np.empty((*lead, 3))
+        kernels.torques(
+            _flat(rot, lead, 9),
+            _flat(omega, lead, 3),
+            _flat(desired, lead, 9),
+            _flat(self._neg_kr, lead, 3),
+            _flat(self.kw, lead, 3),
+            np.broadcast_to(self.inertia, (*lead, 3, 3)).reshape(-1, 3, 3).copy(),
+            out.reshape(-1, 3),
+        )
+        return out
 
 
-def _flat(x: NDArray[np.float64], lead: tuple[int, ...], width: int) -> list[list[float]]:
-    """``x`` (..., width) or (..., 3, 3) broadcast to ``lead``: one list of floats per
-    leading index, in C order."""
+def _flat(x: NDArray[np.float64], lead: tuple[int, ...], width: int) -> NDArray[np.float64]:
+    """``x`` (..., width) or (..., 3, 3) broadcast to ``lead``, as a new (count, width) array."""
     tail = x.shape[-2:] if width == 9 else x.shape[-1:]
-    if x.shape[: x.ndim - len(tail)] != lead:
-        x = np.broadcast_to(x, (*lead, *tail))
-    rows: list[list[float]] = x.reshape(-1, width).tolist()
-    return rows
-
-
-def _rows(
-    neg_kr: NDArray[np.float64], kw: NDArray[np.float64], lead: tuple[int, ...]
-) -> list[tuple[list[float], list[float]]]:
-    """``(-Kr, Kw)`` per leading index of ``lead`` (the gains broadcast), as float lists."""
-    return list(zip(_flat(neg_kr, lead, 3), _flat(kw, lead, 3), strict=True))
+    return np.broadcast_to(x, (*lead, *tail)).reshape(-1, width).copy()

@@ -1,19 +1,18 @@
 """The fleet's inner loop: (F, R_des) per vehicle -> PD attitude torque -> mixer -> rotor thrusts.
 
-One :meth:`InnerLoop.apply` serves every vehicle of the world: the attitude law and the mixer
-are evaluated on stacked arrays, so a physics step costs a fixed handful of numpy calls
-whatever the number of vehicles (plus one ``mju_quat2Mat`` per vehicle, MuJoCo's own
-quaternion-to-matrix conversion, which numpy cannot reproduce to the last bit).
+One :meth:`InnerLoop.apply` serves every vehicle of the world: the attitudes, the attitude law
+and the mixer of all vehicles are one compiled call (:mod:`mjformation.vehicle.kernels`), so a
+physics step costs a few microseconds whatever the number of vehicles.
 """
 
 from __future__ import annotations
 
 import math
 
-import mujoco
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from mjformation.vehicle import kernels
 from mjformation.vehicle.attitude import (
     ATTITUDE_DAMPING,
     ATTITUDE_NATURAL_FREQUENCY,
@@ -53,42 +52,37 @@ class InnerLoop:
         handles = world.vehicles
         data = world.data
         self._qpos, self._qvel, self._ctrl = data.qpos, data.qvel, data.ctrl  # views, no copy
-        self._quat_adr = [h.qpos_adr + 3 for h in handles]
+        self._quat_adr = np.array([h.qpos_adr + 3 for h in handles])
         self._omega_idx = np.array([[h.qvel_adr + 3 + k for k in range(3)] for h in handles])
         self._ctrl_idx = np.array([list(h.actuator_ids) for h in handles])
+        self._neg_kr = -self.controller.kr
         self._unit = np.empty((n, 4))
         self._rotation = np.empty((n, 9))
-        self._rotation_3x3 = self._rotation.reshape(n, 3, 3)  # a view of _rotation
-        self._rows = list(zip(self._rotation, self._unit, strict=True))
+        self._wrench = np.empty((n, 4))
+        self._thrusts = np.empty((n, 4))
+        self._inside = np.empty(n, dtype=bool)
 
     @property
     def hover_thrust(self) -> NDArray[np.float64]:
         """(n,) total thrust balancing gravity, m g (N)."""
         return self.mass * self.world.gravity
 
-    def _update_rotations(self) -> None:
-        """Fill the (n, 3, 3) rotation buffer from the current attitudes.
+    def rotations(self) -> NDArray[np.float64]:
+        """(n, 3, 3) body-to-world rotation matrices of the current attitudes (a copy).
 
         The same numbers as ``World.rotation(i)``: the quaternion divided by its 2-norm (the
         squares summed in order w, x, y, z), then ``mju_quat2Mat``.
         """
-        q = self._qpos.tolist()
-        unit = []
-        for a in self._quat_adr:
-            w, x, y, z = q[a : a + 4]
-            norm = math.sqrt(w * w + x * x + y * y + z * z)
-            unit.append([w / norm, x / norm, y / norm, z / norm])
-        self._unit[:] = unit
-        for rotation, quaternion in self._rows:
-            mujoco.mju_quat2Mat(rotation, quaternion)
-
-    def rotations(self) -> NDArray[np.float64]:
-        """(n, 3, 3) body-to-world rotation matrices of the current attitudes (a copy)."""
-        self._update_rotations()
-        return self._rotation_3x3.copy()
+        kernels.rotations(self._qpos, self._quat_adr, self._unit, self._rotation)
+        return self._rotation.reshape(-1, 3, 3).copy()
 
     def apply(self, thrust: ArrayLike, r_des: ArrayLike) -> NDArray[np.float64]:
         """Compute every vehicle's rotor thrusts from the current state; write ``data.ctrl``.
+
+        One compiled pass (:func:`~mjformation.vehicle.kernels.fleet_thrusts`) computes the
+        attitudes, :meth:`AttitudeController.torque` and the unsaturated :meth:`Mixer.thrusts`
+        for all vehicles, the same numbers as those methods; only a vehicle beyond its rotor
+        limits goes through the mixer's prioritized saturation.
 
         Args:
             thrust: (n,) total thrust F per vehicle (N) along its body z.
@@ -98,18 +92,46 @@ class InnerLoop:
             The commanded rotor thrusts (N), shape (n, 4), rotor order 0..3.
 
         Raises:
-            ValueError: if a commanded thrust is not finite (e.g. a non-finite state).
+            ValueError: if a commanded thrust is not finite (e.g. a non-finite state), or
+                the commands are not of shapes (n,) and (n, 3, 3).
         """
-        self._update_rotations()
-        omega = self._qvel[self._omega_idx]
-        torque = self.controller.torque(self._rotation_3x3, omega, r_des)
-        thrusts = self.mixer.thrusts(thrust, torque)
-        # Mixed thrusts lie within the rotor limits or are nan (clamping keeps nan), so their
-        # sum is finite exactly when all of them are (rotor limits are far from overflow).
-        if not math.isfinite(np.add.reduce(thrusts, axis=None)):
+        n = self.mass.size
+        thrust = np.asarray(thrust, dtype=float)
+        r_des = np.asarray(r_des, dtype=float)
+        if thrust.shape != (n,) or r_des.shape != (n, 3, 3):
             raise ValueError(
-                f"InnerLoop.apply: rotor thrusts {thrusts} are not finite; check the thrust "
-                "commands and the state (qpos, qvel) for nan or inf"
+                f"InnerLoop.apply: thrust must be of shape ({n},) and r_des ({n}, 3, 3), got "
+                f"{thrust.shape} and {r_des.shape}"
             )
-        self._ctrl[self._ctrl_idx] = thrusts
-        return thrusts
+        c, m, out = self.controller, self.mixer, self._thrusts
+        if not kernels.fleet_thrusts(
+            self._qpos,
+            self._qvel,
+            self._quat_adr,
+            self._omega_idx,
+            thrust,
+            r_des.reshape(n, 9),
+            self._neg_kr,
+            c.kw,
+            c.inertia,
+            m.inverse,
+            m.thrust_min,
+            m.thrust_max,
+            self._unit,
+            self._rotation,
+            self._wrench,
+            out,
+            self._inside,
+            self._ctrl,
+            self._ctrl_idx,
+        ):
+            m.saturate(self._wrench, out, self._inside)
+            # Saturated thrusts lie within the rotor limits or are nan (clamping keeps nan),
+            # so their sum is finite exactly when all of them are.
+            if not math.isfinite(np.add.reduce(out, axis=None)):
+                raise ValueError(
+                    f"InnerLoop.apply: rotor thrusts {out} are not finite; check the thrust "
+                    "commands and the state (qpos, qvel) for nan or inf"
+                )
+            self._ctrl[self._ctrl_idx] = out
+        return out.copy()

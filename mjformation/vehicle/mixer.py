@@ -17,6 +17,7 @@ import mujoco
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from mjformation.vehicle import kernels
 from mjformation.world import World
 
 
@@ -36,14 +37,13 @@ class Mixer:
             rotors 0..3.
         thrust_min: lowest rotor thrust per vehicle (N), shape (n,).
         thrust_max: highest rotor thrust per vehicle (N), shape (n,).
+        inverse: ``A^-1`` per vehicle, shape (n, 4, 4) (derived).
     """
 
     allocation: NDArray[np.float64]
     thrust_min: NDArray[np.float64]
     thrust_max: NDArray[np.float64]
-    _inverse: NDArray[np.float64] = field(init=False, repr=False, compare=False)
-    _low: NDArray[np.float64] = field(init=False, repr=False, compare=False)
-    _high: NDArray[np.float64] = field(init=False, repr=False, compare=False)
+    inverse: NDArray[np.float64] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         a = np.asarray(self.allocation, dtype=float)
@@ -67,9 +67,7 @@ class Mixer:
         object.__setattr__(self, "allocation", a)
         object.__setattr__(self, "thrust_min", low)
         object.__setattr__(self, "thrust_max", high)
-        object.__setattr__(self, "_inverse", inverse)
-        object.__setattr__(self, "_low", low[:, None])  # (n, 1): against (n, 4) thrusts
-        object.__setattr__(self, "_high", high[:, None])
+        object.__setattr__(self, "inverse", inverse)
 
     @classmethod
     def from_world(cls, world: World, i: int) -> Mixer:
@@ -126,20 +124,27 @@ class Mixer:
             thrust: total thrust F along body z per vehicle (N), shape (n,).
             torque: body torques (tau_x, tau_y, tau_z) about the CoM (N m), shape (n, 3).
         """
-        wrench = np.empty((self.allocation.shape[0], 4))
+        n = self.allocation.shape[0]
+        wrench = np.empty((n, 4))
         wrench[:, 0] = thrust
         wrench[:, 1:] = torque
-        out = (self._inverse @ wrench[:, :, None])[:, :, 0]
-        inside = (out >= self._low) & (out <= self._high)
-        if inside.all():
-            return out
-        saturated = np.flatnonzero(~inside.all(axis=1))
-        out[saturated] = self._saturated(saturated, wrench[saturated])
+        out, inside = np.empty((n, 4)), np.empty(n, dtype=bool)
+        kernels.unsaturated(self.inverse, self.thrust_min, self.thrust_max, wrench, out, inside)
+        return self.saturate(wrench, out, inside)
+
+    def saturate(
+        self, wrench: NDArray[np.float64], out: NDArray[np.float64], inside: NDArray[np.bool_]
+    ) -> NDArray[np.float64]:
+        """``out`` (n, 4) with the rows of the vehicles not ``inside`` their rotor limits
+        replaced by their prioritized thrusts for ``wrench`` (n, 4) (in place; returned)."""
+        if not inside.all():
+            saturated = np.flatnonzero(~inside)
+            out[saturated] = self._saturated(saturated, wrench[saturated])
         return out
 
     def _saturated(self, rows: NDArray[np.intp], w: NDArray[np.float64]) -> NDArray[np.float64]:
         """Prioritized thrusts of vehicles ``rows`` for their wrenches ``w`` (k, 4)."""
-        inv = self._inverse[rows]
+        inv = self.inverse[rows]
         lo, hi = self.thrust_min[rows, None], self.thrust_max[rows, None]
         # (1) total thrust: the range four rotors reach with zero torque.
         share = inv[:, :, 0]

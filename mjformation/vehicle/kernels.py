@@ -1,0 +1,218 @@
+"""Compiled (numba) inner loop of a fleet: attitude law and mixer per physics step, one call.
+
+A physics step of the inner loop used to be about 25 NumPy and Python calls (the rotation
+matrices, two batched matrix products, the torque, the mixer, the checks), 72 us here, for a
+few hundred floating-point operations. :func:`fleet_thrusts` does the whole step for every
+vehicle in one call (3.7 us for three vehicles); :func:`torques` and :func:`unsaturated` are
+its two halves, the only implementation of :meth:`AttitudeController.torque` and of the
+unsaturated :meth:`Mixer.thrusts` (the prioritized saturation, rare, stays in NumPy).
+
+The arithmetic is written out in the order the NumPy code computed it here, so flights are
+unchanged to the last bit (checked on all built-in scenarios):
+
+- the body rotation is MuJoCo's own ``mju_quat2Mat``, called from the compiled code (its
+  symbol resolved in ``libmujoco``), of the quaternion divided by its 2-norm, the squares
+  summed in order w, x, y, z;
+- ``A = R_des' R``: each entry ``fma(a2, b2, fma(a1, b1, a0 b0))``, the fused multiply-adds
+  of the BLAS matrix kernel NumPy's ``matmul`` called;
+- ``J omega``: products summed in index order (exact for the diagonal inertia the MJCF
+  models give, whatever the order);
+- the torque ``(-Kr e_R - Kw omega) + omega x (J omega)``, as the Python floats gave it;
+- ``T = A^-1 w``: ``(m0 w0 + m2 w2) + (m1 w1 + m3 w3)`` per rotor, the two-lane order of the
+  BLAS matrix-vector kernel.
+
+Each function is compiled for its one signature at import and cached next to this module.
+"""
+
+from __future__ import annotations
+
+import glob
+import math
+import os
+from typing import Any
+
+import mujoco
+import numba
+import numpy as np
+from llvmlite import binding, ir
+from numba import types as nt
+from numba.core import cgutils
+from numba.extending import intrinsic
+from numpy.typing import NDArray
+
+from mjformation.compiled import jit
+
+_F1, _F2, _F3 = nt.float64[:], nt.float64[:, :], nt.float64[:, :, :]
+_I1, _I2 = nt.int64[:], nt.int64[:, :]
+_C2 = nt.float64[:, ::1]
+_B1 = nt.boolean[:]
+Array = NDArray[np.float64]
+Index = NDArray[np.int64]
+Mask = NDArray[np.bool_]
+
+
+def _load_mujoco() -> None:
+    """Make libmujoco's symbols visible to compiled code (the Python bindings load it too)."""
+    found = glob.glob(os.path.join(os.path.dirname(mujoco.__file__), "libmujoco.so*"))
+    found += glob.glob(os.path.join(os.path.dirname(mujoco.__file__), "libmujoco*.dylib"))
+    if not found:
+        raise ImportError(
+            f"mjformation.vehicle.kernels: no libmujoco shared library next to {mujoco.__file__}"
+        )
+    binding.load_library_permanently(found[0])
+
+
+_load_mujoco()
+
+
+@intrinsic
+def _quat2mat(typingctx: Any, out: Any, quat: Any) -> tuple[Any, Any]:
+    """``mju_quat2Mat(out, quat)``: out (9,) and quat (4,) contiguous float64 arrays."""
+    sig = nt.void(out, quat)
+
+    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+        double_ptr = ir.DoubleType().as_pointer()
+        fn_type = ir.FunctionType(ir.VoidType(), [double_ptr, double_ptr])
+        fn = cgutils.get_or_insert_function(builder.module, fn_type, "mju_quat2Mat")
+        res = context.make_array(signature.args[0])(context, builder, args[0])
+        q = context.make_array(signature.args[1])(context, builder, args[1])
+        builder.call(fn, [res.data, q.data])
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
+@intrinsic
+def _fma(typingctx: Any, a: Any, b: Any, c: Any) -> tuple[Any, Any]:
+    """``a b + c`` rounded once (IEEE fused multiply-add), float64."""
+    sig = nt.float64(nt.float64, nt.float64, nt.float64)
+
+    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+        return builder.fma(*args)
+
+    return sig, codegen
+
+
+@jit(_F1, _I1, _C2, _C2)
+def rotations(qpos: Array, quat_adr: Index, unit: Array, rotation: Array) -> None:
+    """Body-to-world matrices (n, 9), row-major, of the quaternions at ``qpos[quat_adr[i]:+4]``
+    normalized into ``unit`` (n, 4) (the same numbers as ``World.rotation``)."""
+    for i in range(quat_adr.size):
+        a = quat_adr[i]
+        w, x, y, z = qpos[a], qpos[a + 1], qpos[a + 2], qpos[a + 3]
+        norm = math.sqrt(w * w + x * x + y * y + z * z)
+        unit[i, 0], unit[i, 1], unit[i, 2], unit[i, 3] = w / norm, x / norm, y / norm, z / norm
+        _quat2mat(rotation[i], unit[i])  # type: ignore[call-arg]
+
+
+@numba.njit(cache=True, nogil=True)
+def _product(r_des: Array, r: Array, row: int, col: int) -> float:
+    """Entry (row, col) of ``R_des' R`` from the flat row-major (9,) matrices."""
+    acc = r_des[row] * r[col]
+    acc = _fma(r_des[3 + row], r[3 + col], acc)  # type: ignore[call-arg]
+    return _fma(r_des[6 + row], r[6 + col], acc)
+
+
+@numba.njit(cache=True, nogil=True)
+def _torque_row(
+    r: Array,
+    w0: float,
+    w1: float,
+    w2: float,
+    r_des: Array,
+    neg_kr: Array,
+    kw: Array,
+    j: Array,
+    out: Array,
+) -> None:
+    """One vehicle's torque (3,) into ``out``: r, r_des flat (9,), body rates w, gains (3,),
+    inertia J (3, 3)."""
+    j0 = j[0, 0] * w0 + j[0, 1] * w1 + j[0, 2] * w2
+    j1 = j[1, 0] * w0 + j[1, 1] * w1 + j[1, 2] * w2
+    j2 = j[2, 0] * w0 + j[2, 1] * w1 + j[2, 2] * w2
+    e0 = 0.5 * (_product(r_des, r, 2, 1) - _product(r_des, r, 1, 2))
+    e1 = 0.5 * (_product(r_des, r, 0, 2) - _product(r_des, r, 2, 0))
+    e2 = 0.5 * (_product(r_des, r, 1, 0) - _product(r_des, r, 0, 1))
+    out[0] = (neg_kr[0] * e0 - kw[0] * w0) + (w1 * j2 - w2 * j1)
+    out[1] = (neg_kr[1] * e1 - kw[1] * w1) + (w2 * j0 - w0 * j2)
+    out[2] = (neg_kr[2] * e2 - kw[2] * w2) + (w0 * j1 - w1 * j0)
+
+
+@numba.njit(cache=True, nogil=True)
+def _mix_row(inverse: Array, low: float, high: float, wrench: Array, out: Array) -> bool:
+    """One vehicle's rotor thrusts (4,) ``A^-1 w`` into ``out``; whether all lie in
+    ``[low, high]`` (False for nan)."""
+    inside = True
+    for rotor in range(4):
+        m = inverse[rotor]
+        t = (m[0] * wrench[0] + m[2] * wrench[2]) + (m[1] * wrench[1] + m[3] * wrench[3])
+        out[rotor] = t
+        inside &= low <= t <= high
+    return inside
+
+
+@jit(_F2, _F2, _F2, _F2, _F2, _F3, _F2)
+def torques(
+    r: Array, omega: Array, r_des: Array, neg_kr: Array, kw: Array, inertia: Array, out: Array
+) -> None:
+    """PD attitude torques (n, 3) into ``out`` (see :meth:`AttitudeController.torque`);
+    ``r`` and ``r_des`` flat row-major (n, 9)."""
+    for i in range(out.shape[0]):
+        w = omega[i]
+        _torque_row(r[i], w[0], w[1], w[2], r_des[i], neg_kr[i], kw[i], inertia[i], out[i])
+
+
+@jit(_F3, _F1, _F1, _F2, _F2, _B1)
+def unsaturated(
+    inverse: Array, low: Array, high: Array, wrench: Array, out: Array, inside: Mask
+) -> None:
+    """Rotor thrusts ``A^-1 w`` (n, 4) into ``out`` and per vehicle whether all lie within
+    the rotor limits ``[low, high]`` into ``inside``."""
+    for i in range(out.shape[0]):
+        inside[i] = _mix_row(inverse[i], low[i], high[i], wrench[i], out[i])
+
+
+@jit(_F1, _F1, _I1, _I2, _F1, _F2, _F2, _F2, _F3, _F3, _F1, _F1, _C2, _C2, _F2, _F2, _B1, _F1, _I2)
+def fleet_thrusts(
+    qpos: Array,
+    qvel: Array,
+    quat_adr: Index,
+    omega_idx: Index,
+    thrust: Array,
+    r_des: Array,
+    neg_kr: Array,
+    kw: Array,
+    inertia: Array,
+    inverse: Array,
+    low: Array,
+    high: Array,
+    unit: Array,
+    rotation: Array,
+    wrench: Array,
+    out: Array,
+    inside: Mask,
+    ctrl: Array,
+    ctrl_idx: Index,
+) -> bool:
+    """One physics step of every vehicle's inner loop (see :class:`InnerLoop`).
+
+    Reads attitudes and body rates from ``qpos`` / ``qvel``; ``r_des`` flat row-major (n, 9).
+    Fills ``unit`` (n, 4), ``rotation`` (n, 9), the wrenches ``(F, tau)`` (n, 4), the
+    unsaturated rotor thrusts ``out`` (n, 4) and ``inside`` (n,). Returns whether every
+    vehicle is within its rotor limits; then (only then) writes the thrusts to
+    ``ctrl[ctrl_idx]``.
+    """
+    rotations(qpos, quat_adr, unit, rotation)
+    n = quat_adr.size
+    all_inside = True
+    for i in range(n):
+        w0, w1, w2 = qvel[omega_idx[i, 0]], qvel[omega_idx[i, 1]], qvel[omega_idx[i, 2]]
+        wrench[i, 0] = thrust[i]
+        _torque_row(rotation[i], w0, w1, w2, r_des[i], neg_kr[i], kw[i], inertia[i], wrench[i, 1:])
+        inside[i] = _mix_row(inverse[i], low[i], high[i], wrench[i], out[i])
+        all_inside &= inside[i]
+    if all_inside:
+        for i in range(n):
+            for rotor in range(4):
+                ctrl[ctrl_idx[i, rotor]] = out[i, rotor]
+    return all_inside
