@@ -21,7 +21,10 @@ import heapq
 from collections.abc import Sequence
 
 import numpy as np
+from numba import types as nt
 from numpy.typing import NDArray
+
+from mjformation.compiled import jit
 
 Array = NDArray[np.float64]
 
@@ -56,8 +59,43 @@ def blocked(start: Array, goal: Array, lowers: Array, uppers: Array) -> NDArray[
 def way_blocked(way: Array, lowers: Array, uppers: Array) -> bool:
     """Whether the polyline ``way`` (k + 1, 3) crosses a box: ``lowers`` and ``uppers`` are
     (b, 3), the same boxes for every segment, or (k, b, 3), each segment's own (where a
-    neighbour is at that segment's step)."""
-    return bool(blocked(way[:-1, None, :], way[1:], lowers, uppers).any())
+    neighbour is at that segment's step). The slab test of :func:`blocked`, compiled, stopping
+    at the first crossing."""
+    low, high = np.asarray(lowers, dtype=float), np.asarray(uppers, dtype=float)
+    segments = way.shape[0] - 1
+    if low.ndim == 2:
+        low, high = low[None], high[None]
+    if low.shape != high.shape or low.shape[0] not in (1, segments) or low.shape[2] != 3:
+        raise ValueError(
+            f"way_blocked: lowers and uppers must be (b, 3) or ({segments}, b, 3) alike, got "
+            f"{np.shape(lowers)} and {np.shape(uppers)}"
+        )
+    return bool(_way_crosses(np.asarray(way, dtype=float), low, high))
+
+
+@jit(nt.float64[:, :], nt.float64[:, :, :], nt.float64[:, :, :])
+def _way_crosses(way: Array, lowers: Array, uppers: Array) -> bool:
+    """Whether segment i of ``way`` crosses a box of ``lowers[i], uppers[i]`` (b, 3) (or of
+    the only ones, ``lowers[0]``): :func:`blocked`'s operations per segment, box and axis."""
+    shared = lowers.shape[0] == 1
+    for i in range(way.shape[0] - 1):
+        own = 0 if shared else i
+        for j in range(lowers.shape[1]):
+            enter, leave = -np.inf, np.inf
+            for k in range(3):
+                start, low, high = way[i, k], lowers[own, j, k], uppers[own, j, k]
+                d = way[i + 1, k] - start
+                if abs(d) > _EPS:
+                    t1, t2 = (low - start) / d, (high - start) / d
+                    if t1 != t1 or t2 != t2:  # nan through NumPy's min and max: no crossing
+                        enter = np.inf
+                        break
+                    enter, leave = max(enter, min(t1, t2)), min(leave, max(t1, t2))
+                elif not low < start < high:
+                    enter = np.inf
+            if enter < leave - _EPS and leave > _EPS and enter < 1.0 - _EPS:
+                return True
+    return False
 
 
 def sweep_cover(lowers: Array, uppers: Array, goal: Array, grow: float) -> tuple[Array, Array]:

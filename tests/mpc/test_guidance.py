@@ -196,3 +196,39 @@ def test_the_exported_commit_problem_is_the_one_step_solves(
     state = fresh._estimate(0.0, reference[0], np.zeros(3), None)
     plain = fresh.assembler.commit_problem(state, reference[1:], [plan], fresh._warm)
     assert not np.array_equal(plain.disjunctive[0].q, exported.disjunctive[0].q)
+
+
+def test_compiled_way_test_equals_the_slab_test_of_every_segment() -> None:
+    """``way_blocked`` (compiled, stops at the first crossing) gives ``blocked(...).any()``
+    over the way's segments: random ways, shared or per-segment boxes, axis-parallel segments
+    (the slab test's ``|d| <= eps`` branch), unbounded boxes and nan (in a way: no motion on
+    that axis; in a box: no crossing of it); a way along a face of an open box does not
+    cross it."""
+    rng = np.random.default_rng(3)
+    crossed = 0
+    for trial in range(4000):
+        k, b = int(rng.integers(1, 8)), int(rng.integers(0, 4))
+        way = rng.uniform(-2.0, 2.0, (k + 1, 3))
+        if trial % 3 == 0:
+            way[:, trial % 9 // 3] = 0.5
+        if trial % 10 == 0:
+            way[rng.integers(0, k + 1), rng.integers(0, 3)] = np.nan
+        shape = (k, b, 3) if trial % 2 else (b, 3)
+        centre, half = rng.uniform(-2.0, 2.0, shape), rng.uniform(0.0, 1.0, shape)
+        lowers, uppers = centre - half, centre + half
+        if trial % 7 == 0:
+            lowers[...] = -np.inf
+        if trial % 5 == 0 and b:
+            bound = lowers if trial % 4 else uppers
+            bound.reshape(-1, 3)[rng.integers(0, bound.size // 3), rng.integers(0, 3)] = np.nan
+        with np.errstate(invalid="ignore"):
+            expected = bool(guidance.blocked(way[:-1, None, :], way[1:], lowers, uppers).any())
+        assert guidance.way_blocked(way, lowers, uppers) == expected
+        crossed += expected
+    assert 1000 < crossed < 3000  # both answers exercised
+    box = (np.array([[-0.5, -0.5, -0.5]]), np.array([[0.5, 0.5, 0.5]]))
+    assert guidance.way_blocked(np.array([[-1.0, 0, 0], [1.0, 0, 0]]), *box)
+    assert not guidance.way_blocked(np.array([[-1.0, 1, 0], [1.0, 1, 0]]), *box)
+    assert not guidance.way_blocked(np.array([[-1.0, -0.5, 0], [1.0, -0.5, 0]]), *box)  # a face
+    with pytest.raises(ValueError, match=r"lowers and uppers must be \(b, 3\) or \(1, b, 3\)"):
+        guidance.way_blocked(np.zeros((2, 3)), np.zeros((2, 2, 3)), np.zeros((2, 2, 3)))
