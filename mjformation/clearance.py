@@ -6,14 +6,14 @@ distance between two geoms, negative when they penetrate), on the kinematics sto
 
 Clearances are capped at ``distmax`` (m): a pair further apart than ``distmax`` reports
 ``distmax``. Bounding volumes give lower bounds on the distance: spheres around vehicle geoms,
-world-frame boxes around obstacle geoms (read once for obstacles that cannot move). With many
-geom pairs (:data:`BLOCK_FILTER_ROWS`) a first level, one sphere per vehicle against the
-obstacle boxes and the other vehicles' spheres, keeps only the near vehicle-obstacle and
-vehicle-vehicle slots before the geom pairs are bounded. Pairs whose bound
-exceeds the cap, or the best distance already found for their slot, never reach the narrow
-phase, so the cost per physics step grows with the number of *near* pairs only, and the result
-is the minimum over all geom pairs (exact). Without the first level the bounds of a whole
-period's recorded steps are computed in one vectorized pass.
+world-frame boxes around obstacle geoms (read once for obstacles that cannot move). A first
+level, one sphere per vehicle against the obstacle boxes and the other vehicles' spheres,
+keeps only the near vehicle-obstacle and vehicle-vehicle slots before their geom pairs are
+bounded (one compiled pass over a period's recorded steps, :func:`_candidates`). Pairs whose
+bound exceeds the cap, or the best distance already found for their slot, never reach the
+narrow phase, so the cost per physics step grows with the number of *near* pairs only, and the
+result is the minimum over all geom pairs (exact, whatever the rounding of the bounds: a
+skipped pair's distance is at least its bound).
 """
 
 from __future__ import annotations
@@ -24,11 +24,18 @@ from itertools import combinations
 from typing import TYPE_CHECKING
 
 import mujoco
+import numba
 import numpy as np
+from numba import types as nt
 from numpy.typing import NDArray
+
+from mjformation.compiled import jit
 
 if TYPE_CHECKING:
     from mjformation.world import World
+
+Array = NDArray[np.float64]
+Index = NDArray[np.int64]
 
 DEFAULT_DISTMAX = 1.0
 """Clearance cap (m): distances beyond it are reported as this value."""
@@ -75,9 +82,6 @@ class ClearanceMeter:
         geoms = [np.asarray(world.vehicle_geom_ids(i), dtype=int) for i in range(n)]
         self._obstacles = np.asarray(world.obstacle_geom_ids, dtype=int)
         n_obs = self._obstacles.size
-        # (n, g) geoms when every vehicle has g: the rows below are then a grid over it.
-        same = len({g.size for g in geoms}) == 1
-        self._grid = np.stack(geoms) if n and same else None
         # One row per measured geom pair: (result slot, block, vehicle geom a, other geom b),
         # the obstacle rows first. Slot i < n is vehicle i against the obstacles, slot n + p is
         # vehicle pair p. Block i * n_obs + o is vehicle i against obstacle o (index o kept),
@@ -102,7 +106,6 @@ class ClearanceMeter:
         self._radius = rbound[self._a]
         self._radius[k:] += rbound[self._b[k:]]
         self._pair_geoms = np.stack([self._slot, self._a, self._b], axis=1)  # (rows, 3)
-        self._block_filter = self._slot.size > BLOCK_FILTER_ROWS
         self._bodies = np.array([h.body_id for h in world.vehicles], dtype=int)
         sphere = np.array([_vehicle_radius(world, i) for i in range(n)])
         pair_index = np.array(self.pairs, dtype=int).reshape(-1, 2).T
@@ -119,6 +122,15 @@ class ClearanceMeter:
         self._xmat = np.empty((recorded, model.ngeom, 9))
         self._centres = np.empty((recorded, n, 3))
         self._boxes = np.empty((recorded, 2, n_obs, 3))
+        self._static_boxes = np.stack([self._box_centre, self._box_half])[None]  # (1, 2, o, 3)
+        # Candidates of a measurement (step, row, lower bound, first of its step and slot).
+        size = (recorded - 1) * self._slot.size
+        self._found = (
+            np.empty(size, dtype=np.int64),
+            np.empty(size, dtype=np.int64),
+            np.empty(size),
+            np.empty(size, dtype=bool),
+        )
 
     def record(self, s: int) -> None:
         """Keep the configuration in ``data`` (geom poses, vehicle origins, obstacle boxes) as
@@ -149,42 +161,37 @@ class ClearanceMeter:
         """(steps, slots) best distance per slot of recorded steps ``start..stop-1``; ``live``:
         the only step is the configuration in ``data``.
 
-        Candidate pairs (lower bound below the cap) are visited in increasing lower bound; a
-        pair whose bound is not below its slot's best distance so far cannot change the
-        result and is skipped, so the result equals the minimum over all pairs.
+        Candidate pairs (lower bound below the cap, found by :func:`_candidates`) are visited
+        in increasing lower bound; a pair whose bound is not below its slot's best distance so
+        far cannot change the result and is skipped, so the result equals the minimum over all
+        pairs.
         """
-        cap = self.distmax
-        if self._block_filter:  # the near rows differ per step
-            parts = [self._near_candidates(s) for s in range(start, stop)]
-            steps = np.repeat(np.arange(start, stop), [r.size for r, _ in parts])
-            rows = np.concatenate([r for r, _ in parts])
-            bounds = np.concatenate([lower for _, lower in parts])
-        else:
-            lower = (
-                self._lower_bounds(start, stop, slice(None), self._n_ob_rows)
-                if self._grid is None
-                else self._grid_bounds(start, stop)
-            )
-            step, row = (lower < cap).nonzero()
-            bound = lower[step, row]
-            order = np.lexsort((bound, step))  # by step, then bound, ties in row order
-            steps, rows, bounds = step[order] + start, row[order], bound[order]
-        best = np.full((stop - start, self.n_vehicles + len(self.pairs)), cap)
-        self._narrow(start, best, steps, rows, bounds, live)
+        boxes = self._boxes if self._any_moving else self._static_boxes
+        count = _candidates(
+            start,
+            stop,
+            self._any_moving,
+            self._centres,
+            boxes,
+            self._sphere,
+            self._pair_i,
+            self._pair_j,
+            self._pair_radius,
+            self._xpos,
+            self._block,
+            self._slot,
+            self._a,
+            self._b,
+            self._box_of_row,
+            self._radius,
+            self._n_ob_rows,
+            self.distmax,
+            *self._found,
+        )
+        steps, rows, bounds, first = (found[:count] for found in self._found)
+        best = np.full((stop - start, self.n_vehicles + len(self.pairs)), self.distmax)
+        self._narrow(start, best, steps, rows, bounds, first, live)
         return best
-
-    def _near_candidates(self, s: int) -> tuple[NDArray[np.intp], NDArray[np.float64]]:
-        """Rows of recorded step ``s`` whose lower bound is below the cap, by increasing bound
-        (ties in row order), and their bounds; only rows of near blocks are bounded."""
-        cap = self.distmax
-        centre, half = self._step_boxes(s, s + 1)
-        near = self._block_bounds(self._centres[s], centre[0], half[0]) < cap
-        rows = np.flatnonzero(near[self._block])
-        ob = int(np.searchsorted(rows, self._n_ob_rows))
-        lower = self._lower_bounds(s, s + 1, rows, ob)[0]
-        keep = (lower < cap).nonzero()[0]
-        order = keep[np.argsort(lower[keep], kind="stable")]
-        return rows[order], lower[order]
 
     def _narrow(
         self,
@@ -193,11 +200,13 @@ class ClearanceMeter:
         steps: NDArray[np.intp],
         rows: NDArray[np.intp],
         bounds: NDArray[np.float64],
+        first: NDArray[np.bool_],
         live: bool,
     ) -> None:
         """``mj_geomDistance`` of the candidate ``rows`` of recorded ``steps`` (in order: by
-        step, then increasing ``bounds``) into ``best`` (steps, slots), on each recorded step's
-        poses (put back into ``data``, then the live ones restored).
+        step, then increasing ``bounds``; ``first`` marks the first of each step and slot) into
+        ``best`` (steps, slots), on each recorded step's poses (put back into ``data``, then the
+        live ones restored).
 
         First the smallest-bound candidate of every (step, slot); then, in order, the others
         whose bound is below their slot's best: the pairs the one-pass rule (skip a pair whose
@@ -206,9 +215,6 @@ class ClearanceMeter:
         """
         model, data, cap = self._model, self._data, self.distmax
         slots = self._slot[rows]
-        key = (steps - start) * best.shape[1] + slots
-        first = np.zeros(key.size, dtype=bool)
-        first[np.unique(key, return_index=True)[1]] = True
         keep, shown = len(self._xpos) - 1, -1
         for take in (first, None):
             if take is None:  # second pass: only what can still lower its slot's best
@@ -234,76 +240,6 @@ class ClearanceMeter:
         if shown >= 0:
             data.geom_xpos[:], data.geom_xmat[:] = self._xpos[keep], self._xmat[keep]
 
-    def _step_boxes(self, start: int, stop: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Obstacle boxes (centre, half size), (k or 1, n_obs, 3) each, of recorded steps."""
-        if not self._any_moving:
-            return self._box_centre[None], self._box_half[None]
-        boxes = self._boxes[start:stop]
-        return boxes[:, 0], boxes[:, 1]
-
-    def _block_bounds(
-        self,
-        centre: NDArray[np.float64],
-        box_centre: NDArray[np.float64],
-        box_half: NDArray[np.float64],
-    ) -> NDArray[np.float64]:
-        """Lower bounds (m) of every block from one sphere per vehicle at ``centre`` (n, 3)
-        and the obstacle boxes: (n * n_obs,) vehicle-obstacle blocks, then (P,) pairs."""
-        q = np.abs(centre[:, None, :] - box_centre[None]) - box_half[None]
-        obstacle = _box_signed_distance(q) - self._sphere[:, None]
-        gap = centre[self._pair_i] - centre[self._pair_j]
-        vehicles = np.sqrt(np.einsum("pk,pk->p", gap, gap)) - self._pair_radius
-        return np.concatenate([obstacle.ravel(), vehicles])
-
-    def _grid_bounds(self, start: int, stop: int) -> NDArray[np.float64]:
-        """:meth:`_lower_bounds` of every row from one gather of the (n, g) vehicle geoms per
-        step: the obstacle rows are (vehicle, box, geom) and the pair rows (pair, geom of i,
-        geom of j) grids, broadcast instead of gathered row by row. The same numbers, except
-        inf for obstacle rows that cannot be candidates (every vehicle sphere beyond the cap)."""
-        assert self._grid is not None
-        steps = stop - start
-        g = self._xpos[start:stop][:, self._grid]  # (steps, n, g, 3)
-        gap = g[:, self._pair_i, :, None] - g[:, self._pair_j, None, :]
-        flat = gap.reshape(-1, 3)
-        lower = np.sqrt(np.einsum("pk,pk->p", flat, flat)).reshape(steps, -1)
-        if self._n_ob_rows:
-            centre, half = self._step_boxes(start, stop)
-            # Every vehicle sphere beyond the cap from every box (in every step) bounds every
-            # obstacle row beyond it too: none is a candidate, so none is computed.
-            c = self._centres[start:stop]
-            spheres = np.abs(c[:, :, None] - centre[:, None]) - half[:, None]
-            if np.any(_box_signed_distance(spheres) - self._sphere[:, None] < self.distmax):
-                q = np.abs(g[:, :, None] - centre[:, None, :, None]) - half[:, None, :, None]
-                box = _box_signed_distance(q.reshape(-1, 3)).reshape(steps, -1)
-            else:
-                box = np.full((steps, self._n_ob_rows), np.inf)
-            lower = np.concatenate([box, lower], axis=1)
-        return np.asarray(lower - self._radius)
-
-    def _lower_bounds(
-        self, start: int, stop: int, rows: slice | NDArray[np.intp], k: int
-    ) -> NDArray[np.float64]:
-        """(steps, rows) lower bounds (m) of the geom pairs ``rows`` (all of them: a slice) in
-        recorded steps ``start..stop-1``; the first ``k`` rows are vehicle-obstacle rows
-        (bounding box), the rest vehicle pairs."""
-        xpos = self._xpos[start:stop]
-        steps = stop - start
-        a = xpos[:, self._a[rows]]
-        gap = (a[:, k:] - xpos[:, self._b[rows][k:]]).reshape(-1, 3)
-        lower = np.sqrt(np.einsum("pk,pk->p", gap, gap)).reshape(steps, -1)
-        if k:
-            boxes = self._box_of_row[:k] if isinstance(rows, slice) else self._box_of_row[rows[:k]]
-            centre, half = self._step_boxes(start, stop)
-            q = np.abs(a[:, :k] - centre[:, boxes]) - half[:, boxes]
-            box = _box_signed_distance(q.reshape(-1, 3)).reshape(steps, -1)
-            lower = np.concatenate([box, lower], axis=1)
-        return np.asarray(lower - self._radius[rows])
-
-
-BLOCK_FILTER_ROWS = 1000
-"""Above this many geom pairs the meter first bounds whole blocks (one sphere per vehicle);
-below it one vectorized pass over all pairs costs less than the extra level (numpy's per-call
-overhead dominates small arrays)."""
 
 _SPHERE_MARGIN = 1e-9
 """Added to each vehicle's bounding radius (m) so that rounding in the bound can never skip a
@@ -347,11 +283,123 @@ def _world_boxes(
     return centre, half
 
 
-def _box_signed_distance(q: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Signed distance of points to boxes (negative inside) from ``q = |p - c| - h`` (..., 3).
+@numba.njit(cache=True, nogil=True)
+def _box_signed_distance(qx: float, qy: float, qz: float) -> float:
+    """Signed distance of a point to a box (negative inside) from ``q = |p - c| - h``.
 
     Lower bounds hold for penetration too: separating the bounding volumes separates the
     geoms, so the signed distance of the geoms is at least that of their bounding volumes.
     """
-    outside = np.maximum(q, 0.0)
-    return np.sqrt(np.einsum("...k,...k->...", outside, outside)) + np.minimum(q.max(-1), 0.0)
+    ox, oy, oz = max(qx, 0.0), max(qy, 0.0), max(qz, 0.0)
+    return math.sqrt(ox * ox + oy * oy + oz * oz) + min(max(qx, qy, qz), 0.0)
+
+
+@numba.njit(cache=True, nogil=True)
+def _box_bound(p: Array, box: Array, o: int) -> float:
+    """Signed distance (m) of point ``p`` (3,) to box ``o`` of ``box`` (2, n_obs, 3)."""
+    c, h = box[0, o], box[1, o]
+    return _box_signed_distance(
+        abs(p[0] - c[0]) - h[0], abs(p[1] - c[1]) - h[1], abs(p[2] - c[2]) - h[2]
+    )
+
+
+@numba.njit(cache=True, nogil=True)
+def _distance(p: Array, q: Array) -> float:
+    """Euclidean distance (m) of points ``p``, ``q`` (3,)."""
+    dx, dy, dz = p[0] - q[0], p[1] - q[1], p[2] - q[2]
+    return math.sqrt(dx * dx + dy * dy + dz * dz)
+
+
+_I1, _F1 = nt.int64[:], nt.float64[:]
+
+
+@jit(
+    nt.int64,
+    nt.int64,
+    nt.boolean,
+    nt.float64[:, :, :],
+    nt.float64[:, :, :, :],
+    _F1,
+    _I1,
+    _I1,
+    _F1,
+    nt.float64[:, :, :],
+    _I1,
+    _I1,
+    _I1,
+    _I1,
+    _I1,
+    _F1,
+    nt.int64,
+    nt.float64,
+    _I1,
+    _I1,
+    _F1,
+    nt.boolean[:],
+)
+def _candidates(
+    start: int,
+    stop: int,
+    moving: bool,
+    centres: Array,
+    boxes: Array,
+    sphere: Array,
+    pair_i: Index,
+    pair_j: Index,
+    pair_radius: Array,
+    xpos: Array,
+    block: Index,
+    slot: Index,
+    a: Index,
+    b: Index,
+    box_of_row: Index,
+    radius: Array,
+    n_ob_rows: int,
+    cap: float,
+    steps: Index,
+    rows: Index,
+    bounds: Array,
+    first: NDArray[np.bool_],
+) -> int:
+    """The geom pairs of recorded steps ``start..stop-1`` whose lower bound is below ``cap``:
+    written to ``steps``, ``rows``, ``bounds`` by step, then increasing bound (ties in row
+    order), with ``first`` marking the first of each (step, slot); returns their count.
+
+    Two levels per step: a block (vehicle i against obstacle o, or a vehicle pair) is near when
+    its bound from the vehicles' spheres (``centres``, ``sphere``, ``pair_radius``) is below
+    the cap; only near blocks' rows are bounded, each from its geom's bounding sphere against
+    the other geom's (``radius``: the sum) or against the obstacle's world box. ``boxes``
+    (steps or 1, 2, n_obs, 3): each step's boxes (``moving``) or the fixed ones.
+    """
+    n, n_obs, n_rows = sphere.size, boxes.shape[2], block.size
+    near = np.empty(n * n_obs + pair_i.size, dtype=np.bool_)
+    seen = np.zeros(slot.max() + 1 if n_rows else 0, dtype=np.int64)
+    count = 0
+    for s in range(start, stop):
+        box = boxes[s if moving else 0]
+        centre = centres[s]
+        for i in range(n):
+            for o in range(n_obs):
+                near[i * n_obs + o] = _box_bound(centre[i], box, o) - sphere[i] < cap
+        for p in range(pair_i.size):
+            gap = _distance(centre[pair_i[p]], centre[pair_j[p]]) - pair_radius[p]
+            near[n * n_obs + p] = gap < cap
+        begin = count
+        for r in range(n_rows):
+            if not near[block[r]]:
+                continue
+            if r < n_ob_rows:
+                lower = _box_bound(xpos[s, a[r]], box, box_of_row[r]) - radius[r]
+            else:
+                lower = _distance(xpos[s, a[r]], xpos[s, b[r]]) - radius[r]
+            if lower < cap:
+                rows[count], bounds[count] = r, lower
+                count += 1
+        order = np.argsort(bounds[begin:count], kind="mergesort")  # stable: ties in row order
+        picked, lowers = rows[begin:count][order], bounds[begin:count][order]
+        for k in range(count - begin):
+            r = picked[k]
+            steps[begin + k], rows[begin + k], bounds[begin + k] = s, r, lowers[k]
+            first[begin + k] = seen[slot[r]] != s + 1
+            seen[slot[r]] = s + 1
+    return count

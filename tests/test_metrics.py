@@ -169,19 +169,18 @@ def test_rms() -> None:
 
 @pytest.mark.parametrize("n", [3, 8])
 def test_clearances_equal_all_pairs_exactly_with_moving_obstacle(n: int) -> None:
-    """Both broad-phase levels (whole vehicles, then geom pairs; eight vehicles use the first)
-    never change the result: equal to the minimum over every geom pair, to the last bit, with
-    a moving obstacle (its box is re-read each call) and vehicles crowded round the boxes."""
+    """The two broad-phase levels (whole vehicles, then geom pairs) never change the result:
+    equal to the minimum over every geom pair, to the last bit, with a moving obstacle (its
+    box is re-read each call) and vehicles crowded round the boxes."""
     moving = Box("mover", np.array([-0.3, -0.3, 0.8]), np.array([0.3, 0.3, 1.4]), [0.5, 0, 0])
     grid = [(1.0 * (k % 4) - 1.5, 1.0 * (k // 4) - 0.5, 1.5) for k in range(n)]
     world = build_world(grid, obstacles=[BOX, moving])
     meter = ClearanceMeter(world, distmax=0.6)
-    assert meter._block_filter == (n == 8)
     m, d = world.model, world.data
     geoms = [world.vehicle_geom_ids(i) for i in range(n)]
     boxes = [int(g) for g in world.obstacle_geom_ids]
     rng = np.random.default_rng(11)
-    seen = []
+    seen, period = [], []
     for step in range(25):
         d.time = 0.1 * step
         world.move_obstacles()
@@ -203,6 +202,15 @@ def test_clearances_equal_all_pairs_exactly_with_moving_obstacle(n: int) -> None
             pairs = [(int(a), int(b)) for a in geoms[i] for b in geoms[j]]
             assert got.vehicles[p] == brute(pairs)
         seen.extend([*got.obstacle, *got.vehicles])
+        # The closed loop's way: record each step, measure a period's steps at once.
+        k = step % world.steps_per_period
+        meter.record(k)
+        period.append(np.concatenate([got.obstacle, got.vehicles]))
+        if k == world.steps_per_period - 1 or step == 24:
+            live = d.geom_xpos.copy()
+            np.testing.assert_array_equal(meter.measure_recorded(k + 1), np.array(period))
+            np.testing.assert_array_equal(d.geom_xpos, live)  # data left as it was
+            period = []
     values = np.array(seen)
     assert (values < 0).sum() >= 5 and ((values > 0) & (values < 0.6)).sum() >= 20
     assert (values == 0.6).sum() >= 20
