@@ -53,8 +53,12 @@ Mask = NDArray[np.bool_]
 
 def _load_mujoco() -> None:
     """Make libmujoco's symbols visible to compiled code (the Python bindings load it too)."""
-    found = glob.glob(os.path.join(os.path.dirname(mujoco.__file__), "libmujoco.so*"))
-    found += glob.glob(os.path.join(os.path.dirname(mujoco.__file__), "libmujoco*.dylib"))
+    here = os.path.dirname(mujoco.__file__)
+    found = [
+        path
+        for pattern in ("libmujoco.so*", "libmujoco*.dylib", "mujoco*.dll")
+        for path in glob.glob(os.path.join(here, pattern))
+    ]
     if not found:
         raise ImportError(
             f"mjformation.vehicle.kernels: no libmujoco shared library next to {mujoco.__file__}"
