@@ -5,6 +5,14 @@ needs thousands of iterations per node, while a dual active-set method ends in a
 iterations on an exact KKT point. :class:`DenseNodeQP` has :class:`~mjformation.miqp.node_qp.
 NodeQP`'s interface: one DAQP workspace per solve, factored once; the parent's active set
 (signs of its multipliers) seeds the child's working set.
+
+Early termination: DAQP is a dual method, so the objective of its working set's subproblem
+rises from iteration to iteration and is, by weak duality, a lower bound on the node's
+optimum. Given the search's cutoff (the incumbent's objective less the gap tolerance), DAQP
+stops once that bound passes it (its ``fval_bound``, on ``J + 1/2 q'P^-1 q``, set a hair above
+the cutoff so rounding never cuts a node the cutoff would keep): the node is CUT, settled
+without its optimum. A child whose fixing moves the optimum far (most of the random MIQPs'
+``x_j = 1`` children) is cut after 10-30 iterations instead of 120-170.
 """
 
 from __future__ import annotations
@@ -14,13 +22,17 @@ from dataclasses import replace
 
 import daqp
 import numpy as np
+import scipy.linalg as la
 from numpy.typing import NDArray
 
 from mjformation.miqp.exact_qp import PRIMAL_TOL, ExactSolution, ExactSolveError
+from mjformation.miqp.factor_memo import upper_cholesky
 from mjformation.miqp.kernels import daqp_bounds
 from mjformation.miqp.node_qp import NodeSolution, NodeStatus
 
 _DAQP_INF = 1e30
+#: Relative margin (of ``max(1, |cutoff|, 1/2 q'P^-1 q)``) above the cutoff for DAQP's bound.
+CUTOFF_MARGIN = 1e-9
 #: DAQP constraint flags: active, lower bound active, equality (active and immutable).
 _ACTIVE, _LOWER, _EQUALITY = 1, 2, 5
 
@@ -59,6 +71,9 @@ class DenseNodeQP:
         settings["primal_tol"] = PRIMAL_TOL
         settings["iter_limit"] = 100000
         self._model.settings = settings
+        self._fval_bound = _DAQP_INF  # DAQP's objective bound, set per solve
+        self._shift: float | None = None  # 1/2 q'P^-1 q, at the first finite cutoff
+        self._cut_bound = -np.inf  # the node bound a cut proves at the current cutoff
 
     def solve(
         self,
@@ -67,16 +82,21 @@ class DenseNodeQP:
         x0: NDArray[np.float64] | None,
         y0: NDArray[np.float64] | None,
         prunes: Callable[[NDArray[np.float64]], bool] | None = None,
+        cutoff: float = np.inf,
     ) -> NodeSolution:
-        """Solve with bounds ``l, u``; the parent's multipliers ``y0`` seed the working set
-        (``prunes`` is unused: an active-set solve has no intermediate dual to test).
+        """Solve with bounds ``l, u``; the parent's multipliers ``y0`` seed the working set.
+        With a finite ``cutoff`` the solve may end CUT (see the module docstring; ``prunes``
+        is OSQP's test and unused here).
 
-        An infeasibility found from a warm working set is confirmed by a cold solve.
+        An infeasibility found from a warm working set is confirmed by a cold solve; a cut is
+        not (DAQP tests its bound only at dual feasible working sets, wherever it started, and
+        its own branch-and-bound trusts a warm cut alike).
         """
+        self._set_cutoff(cutoff)
         sol = self._solve(l, u, y0)
         if sol.status is NodeStatus.INFEASIBLE and y0 is not None:
             cold = self._solve(l, u, None)
-            return NodeSolution(cold.status, cold.x, cold.y, sol.iterations + cold.iterations, True)
+            return replace(cold, iterations=sol.iterations + cold.iterations, exact=True)
         return sol
 
     def exact(self, l: NDArray[np.float64], u: NDArray[np.float64]) -> ExactSolution | None:
@@ -85,6 +105,7 @@ class DenseNodeQP:
         Raises:
             ExactSolveError: when DAQP stops without an answer (its exit flag named).
         """
+        self._set_cutoff(np.inf)
         sol = self._solve(l, u, None)
         if sol.status is NodeStatus.INFEASIBLE:
             return None
@@ -93,6 +114,27 @@ class DenseNodeQP:
         x = sol.x
         objective = float(0.5 * x @ (self._p @ x) + self._q @ x)
         return ExactSolution(x, sol.y, objective, sol.iterations)
+
+    def _set_cutoff(self, cutoff: float) -> None:
+        """DAQP's objective bound for ``cutoff`` (none when it is infinite)."""
+        bound = _DAQP_INF
+        if np.isfinite(cutoff):
+            if self._shift is None:
+                factor = upper_cholesky(self._p)  # P = R'R, so 1/2 q'P^-1 q = 1/2 |R^-T q|^2
+                if factor is None:
+                    raise ValueError("DenseNodeQP: P must be positive definite")
+                v = la.solve_triangular(factor, self._q, trans="T", check_finite=False)
+                self._shift = 0.5 * float(v @ v)
+            scale = max(1.0, abs(cutoff), self._shift)
+            bound = cutoff + self._shift + CUTOFF_MARGIN * scale
+            # What a cut proves: the optimum exceeds DAQP's bound less the shift, up to
+            # rounding far below the margin; half the margin above the cutoff is safe.
+            self._cut_bound = cutoff + 0.5 * CUTOFF_MARGIN * scale
+        if bound != self._fval_bound:
+            settings = self._model.settings
+            settings["fval_bound"] = bound
+            self._model.settings = settings
+            self._fval_bound = bound
 
     def _solve(
         self, l: NDArray[np.float64], u: NDArray[np.float64], y0: NDArray[np.float64] | None
@@ -106,8 +148,13 @@ class DenseNodeQP:
         x, _, flag, info = self._model.solve()
         iters = int(info["iterations"])
         if flag == -1:  # DAQP leaves no certificate: y is zero, the proof is the active set's
+            # With an objective bound, -1 is also DAQP's "bound passed": either way nothing
+            # in the node beats the cutoff.
             zeros = np.zeros(self.m)
-            return NodeSolution(NodeStatus.INFEASIBLE, np.zeros(self.n), zeros, iters, exact=True)
+            if self._fval_bound == _DAQP_INF:
+                return NodeSolution(NodeStatus.INFEASIBLE, np.zeros(self.n), zeros, iters, True)
+            cut = NodeSolution(NodeStatus.CUT, np.zeros(self.n), zeros, iters, True)
+            return replace(cut, bound=self._cut_bound)
         if flag != 1:
             failed = NodeSolution(NodeStatus.FAILED, np.zeros(self.n), np.zeros(self.m), iters)
             return replace(failed, flag=int(flag))

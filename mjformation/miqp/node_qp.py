@@ -49,6 +49,7 @@ class NodeStatus(enum.Enum):
 
     SOLVED = "solved"  # x, y usable (possibly to a loose tolerance)
     INFEASIBLE = "infeasible"  # OSQP returned a primal infeasibility certificate in y
+    CUT = "cut"  # DAQP's dual objective passed the cutoff: the optimum lies above it
     UNBOUNDED = "unbounded"  # OSQP returned a dual infeasibility certificate
     FAILED = "failed"  # iteration limit or numerical trouble; y still a valid dual guess
 
@@ -65,6 +66,7 @@ class NodeSolution:
         exact: whether the answer is an exact KKT point (active-set solver): then its bound
             needs no refinement and INFEASIBLE is proven.
         flag: DAQP's exit flag when a DAQP solve FAILED (0 otherwise).
+        bound: when CUT, the lower bound on the node's optimum that ended the solve.
     """
 
     status: NodeStatus
@@ -73,6 +75,7 @@ class NodeSolution:
     iterations: int
     exact: bool = False
     flag: int = 0
+    bound: float = -np.inf
 
 
 _SOLVED = {osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE}
@@ -124,8 +127,10 @@ class NodeQP:
         x0: NDArray[np.float64] | None,
         y0: NDArray[np.float64] | None,
         prunes: Callable[[NDArray[np.float64]], bool] | None = None,
+        cutoff: float = np.inf,
     ) -> NodeSolution:
-        """Solve with bounds ``l, u``, warm-started from ``(x0, y0)`` when given.
+        """Solve with bounds ``l, u``, warm-started from ``(x0, y0)`` when given (``cutoff``
+        is for :class:`~mjformation.miqp.node_dense.DenseNodeQP`; ADMM's test is ``prunes``).
 
         With ``prunes`` (a test on a dual vector, e.g. "its weak-duality bound reaches the
         incumbent"), ADMM runs in chunks of :data:`PRUNE_CHECK_ITERATIONS` and stops as soon

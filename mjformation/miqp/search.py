@@ -111,9 +111,12 @@ class Search:
         prunes = None
         if np.isfinite(cutoff):
             prunes = lambda y: space.bound.evaluate(y, l, u) >= cutoff  # noqa: E731
-        sol = space.qp.solve(l, u, node.warm_x, node.warm_y, prunes)
+        sol = space.qp.solve(l, u, node.warm_x, node.warm_y, prunes, cutoff)
         self.nodes += 1
         self.iterations += sol.iterations
+        if sol.status is NodeStatus.CUT:  # its optimum lies above the cutoff
+            self.close(max(node.bound, sol.bound))
+            return
         x, y = sol.x, sol.y
         if sol.status is NodeStatus.UNBOUNDED:
             self.unbounded = True

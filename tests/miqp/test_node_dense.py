@@ -1,0 +1,87 @@
+"""DAQP node solves under the search's cutoff: a cut is cheaper than the solve it replaces and
+proves that the node's optimum exceeds the cutoff; above the optimum the cutoff changes
+nothing; leaves (exact solves) never see it."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mjformation.miqp.node_dense import DenseNodeQP
+from mjformation.miqp.node_qp import NodeStatus
+
+
+def _parent_and_child(seed: int) -> tuple[DenseNodeQP, tuple[np.ndarray, ...], float]:
+    """A QP with 30 random rows on 40 variables, its "parent" bounds and a "child" that fixes
+    the first variable far from the parent's optimum (as a binary fixed to 1 does), and the
+    objective ``1/2 x'Px + q'x`` of a point."""
+    rng = np.random.default_rng(seed)
+    n, m = 40, 30
+    root = rng.standard_normal((n, n))
+    P = root @ root.T / n + 0.1 * np.eye(n)
+    q = rng.standard_normal(n)
+    A = np.vstack([rng.standard_normal((m, n)), np.eye(n)[:1]])
+    l = np.concatenate([-np.full(m, 0.2), [-np.inf]])
+    u = np.concatenate([np.full(m, 0.2), [np.inf]])
+    l_child, u_child = l.copy(), u.copy()
+    l_child[-1] = u_child[-1] = 3.0
+    return DenseNodeQP(P, q, A), (l, u, l_child, u_child), 0.0
+
+
+def _objective(qp: DenseNodeQP, x: np.ndarray) -> float:
+    return float(0.5 * x @ qp._p @ x + qp._q @ x)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_a_cut_proves_the_optimum_lies_above_the_cutoff(seed: int) -> None:
+    qp, (l, u, l_child, u_child), _ = _parent_and_child(seed)
+    parent = qp.solve(l, u, None, None)
+    full = qp.solve(l_child, u_child, None, parent.y)
+    assert parent.status is full.status is NodeStatus.SOLVED
+    low, best = _objective(qp, parent.x), _objective(qp, full.x)
+    assert best > low + 1.0  # the fixing moves the optimum far
+    for share in (0.2, 0.6, 0.95):
+        cutoff = low + share * (best - low)
+        cut = qp.solve(l_child, u_child, None, parent.y, cutoff=cutoff)
+        assert cut.status is NodeStatus.CUT
+        assert cutoff < cut.bound <= best  # a valid bound, above the cutoff
+        if share < 0.9:
+            assert cut.iterations < full.iterations  # the point: fewer iterations
+    # A cutoff the optimum does not reach changes nothing, to the last bit.
+    above = qp.solve(l_child, u_child, None, parent.y, cutoff=best + 1e-6 * max(1.0, abs(best)))
+    assert above.status is NodeStatus.SOLVED and above.iterations == full.iterations
+    np.testing.assert_array_equal(above.x, full.x)
+    # A leaf's exact solve after a cut ignores the cutoff.
+    qp.solve(l_child, u_child, None, parent.y, cutoff=low)
+    exact = qp.exact(l_child, u_child)
+    assert exact is not None
+    assert exact.objective == pytest.approx(best, rel=1e-12, abs=1e-12)
+
+
+def test_the_search_settles_nodes_by_cuts_with_the_same_answer(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Binary branching on random MIQPs: with cuts the search spends fewer DAQP iterations
+    (node and leaf solves together: a cut node needs no exact re-solve) and returns the
+    brute-force optimum, the same as without them."""
+    from miqp_cases import brute_force, random_miqp
+
+    from mjformation.miqp import BranchAndBound, Status
+
+    problems = [random_miqp(seed, n_bin=7, n_cont=6, m=10) for seed in range(12)]
+    with_cuts = [BranchAndBound().solve(p) for p in problems]
+    monkeypatch.setattr(DenseNodeQP, "_set_cutoff", lambda self, cutoff: None)  # never cut
+    without = [BranchAndBound().solve(p) for p in problems]
+    for prob, cut, plain in zip(problems, with_cuts, without, strict=True):
+        best = brute_force(prob)
+        if np.isinf(best):
+            assert cut.status is plain.status is Status.INFEASIBLE
+            continue
+        assert cut.status is Status.OPTIMAL and plain.status is Status.OPTIMAL
+        assert cut.objective == pytest.approx(best, rel=1e-6, abs=1e-6)
+        assert cut.objective == pytest.approx(plain.objective, rel=1e-9, abs=1e-9)
+
+    def spent(results: list) -> int:  # type: ignore[type-arg]
+        return sum(r.qp_iterations + r.leaf_iterations for r in results)
+
+    assert spent(with_cuts) < 0.9 * spent(without)  # 1302 against 1775 here
