@@ -1,13 +1,16 @@
 """Reference for the fleet inner loop: the one-vehicle attitude law and mixer, one vehicle per call.
 
-This is the scalar code the package ran before the inner loop was vectorized over vehicles
-(kept here, not in the package, so the package has one implementation). The fleet code must
-reproduce it to the last bit: it performs the same floating-point operations in the same order.
+The scalar code the package ran before the inner loop was vectorized over vehicles and then
+compiled (kept here, not in the package, so the package has one implementation), with its two
+matrix products written out as the package rounds them (``R_des' R`` by fused multiply-adds,
+``A^-1 w`` in two lanes, the orders NumPy's BLAS kernels had here): the fleet code must
+reproduce it to the last bit, on any machine, whatever its BLAS.
 """
 
 from __future__ import annotations
 
 import math
+from fractions import Fraction
 
 import mujoco
 import numpy as np
@@ -35,7 +38,8 @@ def torque(
     r_des: NDArray[np.float64],
 ) -> NDArray[np.float64]:
     """``-Kr e_R - Kw omega + omega x (J omega)`` of one vehicle (N m, body frame)."""
-    m = r_des.T @ r - r.T @ r_des
+    a = _transposed_product(r_des, r)
+    m = a - a.T  # R_des' R - R' R_des: the same products, transposed
     e_r = 0.5 * np.array([m[2, 1], m[0, 2], m[1, 0]])
     return -kr * e_r - kw * omega + np.cross(omega, inertia @ omega)
 
@@ -44,7 +48,10 @@ def thrusts(
     inv: NDArray[np.float64], lo: float, hi: float, thrust: float, tau: NDArray[np.float64]
 ) -> NDArray[np.float64]:
     """One vehicle's prioritized mixer (``inv`` = A^-1, (4, 4)); rotor thrusts (N), (4,)."""
-    exact = inv @ np.array([thrust, tau[0], tau[1], tau[2]])
+    w = [thrust, float(tau[0]), float(tau[1]), float(tau[2])]
+    exact = np.array(
+        [(row[0] * w[0] + row[2] * w[2]) + (row[1] * w[1] + row[3] * w[3]) for row in inv.tolist()]
+    )
     if np.all(exact >= lo) and np.all(exact <= hi):
         return exact
     share = inv[:, 0]
@@ -65,3 +72,19 @@ def thrusts(
     s_hi = float(np.min(p_hi + alpha * q))
     s = min(max(float(tau[2]), s_lo), s_hi)
     return np.asarray(np.clip(base + alpha * rp + s * yaw, lo, hi))
+
+
+def _fma(a: float, b: float, c: float) -> float:
+    """``a b + c`` rounded once: exact rational arithmetic, then the nearest double."""
+    return float(Fraction(a) * Fraction(b) + Fraction(c))
+
+
+def _transposed_product(x: NDArray[np.float64], y: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``x' y`` of 3 x 3 matrices, each entry ``fma(x2 y2, fma(x1 y1, x0 y0))``."""
+    out = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            acc = float(x[0, i]) * float(y[0, j])
+            acc = _fma(float(x[1, i]), float(y[1, j]), acc)
+            out[i, j] = _fma(float(x[2, i]), float(y[2, j]), acc)
+    return out
