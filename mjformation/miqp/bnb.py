@@ -15,7 +15,9 @@ Algorithm (see :class:`BranchAndBound`):
   bounds-only updates, warm starts). Nodes are evaluated lazily (children inherit the parent's
   bound and are solved when popped).
 * Bounds: weak duality from the node's dual vector (:mod:`mjformation.miqp.dual_bound`), valid
-  whatever its accuracy; along OSQP's infeasibility certificate for infeasible nodes. An OSQP
+  whatever its accuracy; along OSQP's infeasibility certificate for infeasible nodes. A DAQP
+  node solve stops once its dual objective passes the cutoff (early termination, see
+  :mod:`mjformation.miqp.node_dense`), closing the node with that bound. An OSQP
   node whose bound does not settle it is re-solved exactly (DAQP) before it is declared
   infeasible or, when its relaxed point looks integer-feasible but the bound does not close
   it, to tighten the bound.
