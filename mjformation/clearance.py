@@ -12,8 +12,8 @@ keeps only the near vehicle-obstacle and vehicle-vehicle slots before their geom
 bounded (one compiled pass over a period's recorded steps, :func:`_candidates`). Pairs whose
 bound exceeds the cap, or the best distance already found for their slot, never reach the
 narrow phase, so the cost per physics step grows with the number of *near* pairs only, and the
-result is the minimum over all geom pairs (exact, whatever the rounding of the bounds: a
-skipped pair's distance is at least its bound).
+result is the minimum over all geom pairs (a skipped pair's distance is at least its bound, up
+to the bound's rounding, about 1e-16 m).
 """
 
 from __future__ import annotations
@@ -99,7 +99,7 @@ class ClearanceMeter:
             for a in geoms[i]
             for b in geoms[j]
         ]
-        table = np.array(rows, dtype=int).reshape(-1, 5).T.copy()
+        table = np.array(rows, dtype=np.int64).reshape(-1, 5).T.copy()
         self._slot, self._block, self._a, self._b, self._box_of_row = table
         k = self._n_ob_rows
         rbound = model.geom_rbound
@@ -108,7 +108,7 @@ class ClearanceMeter:
         self._pair_geoms = np.stack([self._slot, self._a, self._b], axis=1)  # (rows, 3)
         self._bodies = np.array([h.body_id for h in world.vehicles], dtype=int)
         sphere = np.array([_vehicle_radius(world, i) for i in range(n)])
-        pair_index = np.array(self.pairs, dtype=int).reshape(-1, 2).T
+        pair_index = np.array(self.pairs, dtype=np.int64).reshape(-1, 2).T
         self._pair_i, self._pair_j = pair_index
         self._sphere = sphere
         self._pair_radius = sphere[self._pair_i] + sphere[self._pair_j]
@@ -154,7 +154,16 @@ class ClearanceMeter:
 
     def measure_recorded(self, k: int) -> NDArray[np.float64]:
         """(k, n + P) clearances (m) of recorded steps 0..k-1: per step, vehicle-obstacle then
-        pairs. ``data`` is left as it was."""
+        pairs. ``data`` is left as it was.
+
+        Raises:
+            ValueError: unless ``0 <= k <= world.steps_per_period``.
+        """
+        if not 0 <= k <= len(self._xpos) - 2:
+            raise ValueError(
+                f"measure_recorded: k must be in 0..{len(self._xpos) - 2} (recorded steps of a "
+                f"period), got {k}"
+            )
         return self._measure_rows(0, k, live=False)
 
     def _measure_rows(self, start: int, stop: int, live: bool) -> NDArray[np.float64]:
@@ -188,9 +197,9 @@ class ClearanceMeter:
             self.distmax,
             *self._found,
         )
-        steps, rows, bounds, first = (found[:count] for found in self._found)
+        steps, rows, bounds, first = self._found
         best = np.full((stop - start, self.n_vehicles + len(self.pairs)), self.distmax)
-        self._narrow(start, best, steps, rows, bounds, first, live)
+        self._narrow(start, best, steps[:count], rows[:count], bounds[:count], first[:count], live)
         return best
 
     def _narrow(

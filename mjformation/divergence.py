@@ -19,7 +19,7 @@ from numpy.typing import NDArray
 
 from mjformation.compiled import jit
 
-_F1 = nt.float64[:]
+_READ1 = nt.Array(nt.float64, 1, "A", readonly=True)
 
 if TYPE_CHECKING:
     from mjformation.world import World
@@ -59,6 +59,9 @@ def divergence(
     Args:
         world: the world, after a physics step.
         arena_low, arena_high: arena corners (3,) in the world frame (m), or None.
+
+    Raises:
+        ValueError: if the arena corners are not of shape (3,).
     """
     data = world.data
     adr = world.com_qpos_adr
@@ -93,7 +96,7 @@ _WATCHED = np.array([int(w) for w in DIVERGENCE_WARNINGS], dtype=np.int64)
 _NO_ARENA = np.empty(0)
 
 
-@jit(nt.int32[:], nt.int64[:], nt.float64[:], nt.float64[:], nt.int64[:], _F1, _F1)
+@jit(nt.int32[:], nt.int64[:], nt.float64[:], nt.float64[:], nt.int64[:], _READ1, _READ1)
 def _first_sign(
     counts: NDArray[np.int32],
     watched: NDArray[np.int64],

@@ -213,6 +213,9 @@ def test_clearances_equal_all_pairs_exactly_with_moving_obstacle(n: int) -> None
             period = []
     values = np.array(seen)
     assert (values < 0).sum() >= 5 and ((values > 0) & (values < 0.6)).sum() >= 20
+    steps = world.steps_per_period
+    with pytest.raises(ValueError, match=rf"measure_recorded: k must be in 0\.\.{steps}"):
+        meter.measure_recorded(steps + 1)
     assert (values == 0.6).sum() >= 20
 
 

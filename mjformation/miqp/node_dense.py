@@ -9,10 +9,16 @@ NodeQP`'s interface: one DAQP workspace per solve, factored once; the parent's a
 Early termination: DAQP is a dual method, so the objective of its working set's subproblem
 rises from iteration to iteration and is, by weak duality, a lower bound on the node's
 optimum. Given the search's cutoff (the incumbent's objective less the gap tolerance), DAQP
-stops once that bound passes it (its ``fval_bound``, on ``J + 1/2 q'P^-1 q``, set a hair above
-the cutoff so rounding never cuts a node the cutoff would keep): the node is CUT, settled
-without its optimum. A child whose fixing moves the optimum far (most of the random MIQPs'
-``x_j = 1`` children) is cut after 10-30 iterations instead of 120-170.
+stops once that bound passes it (its ``fval_bound``, on ``J + 1/2 q'P^-1 q``, set above the
+cutoff by a margin that covers the rounding of the shift ``1/2 q'P^-1 q``, so a cut never
+drops a node the cutoff would keep; cuts are off when ``P`` is too ill-conditioned for a
+margin below a tenth of the gap tolerance): the node is CUT, closed just above the cutoff
+without its optimum. DAQP reports a cut with its infeasibility flag; either way no point of
+the node beats the cutoff, and both tests run at a dual-feasible working set however it was
+reached, so a warm cut is trusted, as DAQP's own branch-and-bound trusts it (confirming it
+cold cost 2.5x the iterations on the random MIQPs at (150,300,20): 6107 against 2409 over ten
+instances). A child whose fixing moves the optimum far (most of the random MIQPs' ``x_j = 1``
+children) is cut after 10-30 iterations instead of 120-170.
 """
 
 from __future__ import annotations
@@ -33,6 +39,11 @@ from mjformation.miqp.node_qp import NodeSolution, NodeStatus
 _DAQP_INF = 1e30
 #: Relative margin (of ``max(1, |cutoff|, 1/2 q'P^-1 q)``) above the cutoff for DAQP's bound.
 CUTOFF_MARGIN = 1e-9
+#: The margin is at least this many times the shift's relative rounding error ``2 eps cond(R)``
+#: (``P = R'R``, the condition number estimated by LAPACK's ``dtrcon``).
+ROUNDING_SAFETY = 20.0
+#: Largest relative margin with cuts on (a tenth of the default gap tolerance).
+MAX_CUTOFF_MARGIN = 1e-7
 #: DAQP constraint flags: active, lower bound active, equality (active and immutable).
 _ACTIVE, _LOWER, _EQUALITY = 1, 2, 5
 
@@ -73,6 +84,7 @@ class DenseNodeQP:
         self._model.settings = settings
         self._fval_bound = _DAQP_INF  # DAQP's objective bound, set per solve
         self._shift: float | None = None  # 1/2 q'P^-1 q, at the first finite cutoff
+        self._margin = np.inf  # relative margin of DAQP's bound (with _shift)
         self._cut_bound = -np.inf  # the node bound a cut proves at the current cutoff
 
     def solve(
@@ -88,9 +100,8 @@ class DenseNodeQP:
         With a finite ``cutoff`` the solve may end CUT (see the module docstring; ``prunes``
         is OSQP's test and unused here).
 
-        An infeasibility found from a warm working set is confirmed by a cold solve; a cut is
-        not (DAQP tests its bound only at dual feasible working sets, wherever it started, and
-        its own branch-and-bound trusts a warm cut alike).
+        Without a cutoff an infeasibility found from a warm working set is confirmed by a
+        cold solve; with one, DAQP's exit flag -1 is a cut (see the module docstring).
         """
         self._set_cutoff(cutoff)
         sol = self._solve(l, u, y0)
@@ -115,21 +126,32 @@ class DenseNodeQP:
         objective = float(0.5 * x @ (self._p @ x) + self._q @ x)
         return ExactSolution(x, sol.y, objective, sol.iterations)
 
+    def _cuts_sound(self) -> bool:
+        """Whether cuts are on, with the shift and the margin (computed once): the shift's
+        relative rounding error is about ``2 eps cond(R)`` for ``P = R'R``; the margin is
+        :data:`ROUNDING_SAFETY` times that, at least :data:`CUTOFF_MARGIN`, and cuts stay off
+        when it would exceed :data:`MAX_CUTOFF_MARGIN`."""
+        if self._shift is None:
+            factor = upper_cholesky(self._p)  # P = R'R, so 1/2 q'P^-1 q = 1/2 |R^-T q|^2
+            if factor is None:
+                raise ValueError("DenseNodeQP: P must be positive definite")
+            rcond, info = la.lapack.dtrcon(factor, norm="1", uplo="U")
+            rounding = 2.0 * np.finfo(float).eps / rcond if info == 0 and rcond > 0 else np.inf
+            self._margin = max(CUTOFF_MARGIN, ROUNDING_SAFETY * rounding)
+            v = la.solve_triangular(factor, self._q, trans="T", check_finite=False)
+            self._shift = 0.5 * float(v @ v)
+        return self._margin <= MAX_CUTOFF_MARGIN
+
     def _set_cutoff(self, cutoff: float) -> None:
         """DAQP's objective bound for ``cutoff`` (none when it is infinite)."""
         bound = _DAQP_INF
-        if np.isfinite(cutoff):
-            if self._shift is None:
-                factor = upper_cholesky(self._p)  # P = R'R, so 1/2 q'P^-1 q = 1/2 |R^-T q|^2
-                if factor is None:
-                    raise ValueError("DenseNodeQP: P must be positive definite")
-                v = la.solve_triangular(factor, self._q, trans="T", check_finite=False)
-                self._shift = 0.5 * float(v @ v)
+        if np.isfinite(cutoff) and self._cuts_sound():
+            assert self._shift is not None
             scale = max(1.0, abs(cutoff), self._shift)
-            bound = cutoff + self._shift + CUTOFF_MARGIN * scale
+            bound = cutoff + self._shift + self._margin * scale
             # What a cut proves: the optimum exceeds DAQP's bound less the shift, up to
             # rounding far below the margin; half the margin above the cutoff is safe.
-            self._cut_bound = cutoff + 0.5 * CUTOFF_MARGIN * scale
+            self._cut_bound = cutoff + 0.5 * self._margin * scale
         if bound != self._fval_bound:
             settings = self._model.settings
             settings["fval_bound"] = bound

@@ -37,6 +37,8 @@ SWEEP_BOXES = 3
 consecutive sweep segments (coarser than the rest point's groups: the path only shapes the
 cost, and the visibility search's cost grows with the square of the box count)."""
 _EPS = 1e-9
+_READ2 = nt.Array(nt.float64, 2, "A", readonly=True)
+_READ3 = nt.Array(nt.float64, 3, "A", readonly=True)
 
 
 def blocked(start: Array, goal: Array, lowers: Array, uppers: Array) -> NDArray[np.bool_]:
@@ -61,19 +63,27 @@ def way_blocked(way: Array, lowers: Array, uppers: Array) -> bool:
     (b, 3), the same boxes for every segment, or (k, b, 3), each segment's own (where a
     neighbour is at that segment's step). The slab test of :func:`blocked`, compiled, stopping
     at the first crossing."""
+    points = np.asarray(way, dtype=float)
+    if points.ndim != 2 or points.shape[1] != 3:
+        raise ValueError(f"way_blocked: way must be (k + 1, 3) points, got {points.shape}")
     low, high = np.asarray(lowers, dtype=float), np.asarray(uppers, dtype=float)
-    segments = way.shape[0] - 1
+    segments = points.shape[0] - 1
     if low.ndim == 2:
         low, high = low[None], high[None]
-    if low.shape != high.shape or low.shape[0] not in (1, segments) or low.shape[2] != 3:
+    if (
+        low.ndim != 3
+        or low.shape != high.shape
+        or low.shape[0] not in (1, segments)
+        or low.shape[2] != 3
+    ):
         raise ValueError(
             f"way_blocked: lowers and uppers must be (b, 3) or ({segments}, b, 3) alike, got "
             f"{np.shape(lowers)} and {np.shape(uppers)}"
         )
-    return bool(_way_crosses(np.asarray(way, dtype=float), low, high))
+    return bool(_way_crosses(points, low, high))
 
 
-@jit(nt.float64[:, :], nt.float64[:, :, :], nt.float64[:, :, :])
+@jit(_READ2, _READ3, _READ3)
 def _way_crosses(way: Array, lowers: Array, uppers: Array) -> bool:
     """Whether segment i of ``way`` crosses a box of ``lowers[i], uppers[i]`` (b, 3) (or of
     the only ones, ``lowers[0]``): :func:`blocked`'s operations per segment, box and axis."""

@@ -4,6 +4,9 @@ Frames: world frame z-up; R maps body to world (columns are the body axes in wor
 coordinates); body rates and torques in the body frame. Units: N, N m, rad, rad/s, kg m^2.
 :func:`attitude_error` and :class:`AttitudeController` take any leading (vehicle) dimensions,
 so one call serves a whole fleet; the arithmetic per element is the same as for one vehicle.
+The controller's torque runs in :mod:`mjformation.vehicle.kernels` (``R_des' R`` by fused
+multiply-adds); :func:`attitude_error` uses NumPy's matrix product, which may differ from it in
+the last bit on another BLAS.
 """
 
 from __future__ import annotations
@@ -99,8 +102,8 @@ def attitude_error(r: NDArray[np.float64], r_des: NDArray[np.float64]) -> NDArra
 class AttitudeController:
     """PD attitude law on SO(3) with gyroscopic compensation (desired body rate zero).
 
-    ``torque = -Kr e_R - Kw omega + omega x (J omega)``, with ``e_R`` from
-    :func:`attitude_error`. Linearized about the target, each axis is
+    ``torque = -Kr e_R - Kw omega + omega x (J omega)``, with ``e_R`` as
+    :func:`attitude_error` defines it. Linearized about the target, each axis is
     ``J_a theta'' + Kw_a theta' + Kr_a theta = 0``; :meth:`from_inertia` places it at natural
     frequency omega_n and damping zeta via ``Kr = J omega_n^2`` and ``Kw = 2 zeta omega_n J``.
 

@@ -52,10 +52,11 @@ class InnerLoop:
         handles = world.vehicles
         data = world.data
         self._qpos, self._qvel, self._ctrl = data.qpos, data.qvel, data.ctrl  # views, no copy
-        self._quat_adr = np.array([h.qpos_adr + 3 for h in handles])
-        self._omega_idx = np.array([[h.qvel_adr + 3 + k for k in range(3)] for h in handles])
-        self._ctrl_idx = np.array([list(h.actuator_ids) for h in handles])
-        self._neg_kr = -self.controller.kr
+        self._quat_adr = np.array([h.qpos_adr + 3 for h in handles], dtype=np.int64)
+        omega = [[h.qvel_adr + 3 + k for k in range(3)] for h in handles]
+        self._omega_idx = np.array(omega, dtype=np.int64).reshape(-1, 3)
+        rotors = [list(h.actuator_ids) for h in handles]
+        self._ctrl_idx = np.array(rotors, dtype=np.int64).reshape(-1, 4)
         self._unit = np.empty((n, 4))
         self._rotation = np.empty((n, 9))
         self._wrench = np.empty((n, 4))
@@ -111,7 +112,7 @@ class InnerLoop:
             self._omega_idx,
             thrust,
             r_des.reshape(n, 9),
-            self._neg_kr,
+            -c.kr,
             c.kw,
             c.inertia,
             m.inverse,

@@ -10,8 +10,8 @@ unsaturated :meth:`Mixer.thrusts` (the prioritized saturation, rare, stays in Nu
 The arithmetic is written out in the order the NumPy code computed it here, so flights are
 unchanged to the last bit (checked on all built-in scenarios):
 
-- the body rotation is MuJoCo's own ``mju_quat2Mat``, called from the compiled code (its
-  symbol resolved in ``libmujoco``), of the quaternion divided by its 2-norm, the squares
+- the body rotation is MuJoCo's own ``mju_quat2Mat``, called from the compiled code (at the
+  address the bindings' library has it), of the quaternion divided by its 2-norm, the squares
   summed in order w, x, y, z;
 - ``A = R_des' R``: each entry ``fma(a2, b2, fma(a1, b1, a0 b0))``, the fused multiply-adds
   of the BLAS matrix kernel NumPy's ``matmul`` called;
@@ -21,14 +21,16 @@ unchanged to the last bit (checked on all built-in scenarios):
 - ``T = A^-1 w``: ``(m0 w0 + m2 w2) + (m1 w1 + m3 w3)`` per rotor, the two-lane order of the
   BLAS matrix-vector kernel.
 
-Each function is compiled for its one signature at import and cached next to this module.
+The public functions are compiled for one signature each at import, the row helpers with
+them, and cached next to this module. They do not bounds-check: :class:`InnerLoop` and the
+callers in :mod:`~mjformation.vehicle.attitude` and :mod:`~mjformation.vehicle.mixer` pass
+arrays of the shapes documented.
 """
 
 from __future__ import annotations
 
-import glob
+import ctypes
 import math
-import os
 from typing import Any
 
 import mujoco
@@ -45,28 +47,23 @@ from mjformation.compiled import jit
 _F1, _F2, _F3 = nt.float64[:], nt.float64[:, :], nt.float64[:, :, :]
 _I1, _I2 = nt.int64[:], nt.int64[:, :]
 _C2 = nt.float64[:, ::1]
+_R1 = nt.Array(nt.float64, 1, "A", readonly=True)
+_R2 = nt.Array(nt.float64, 2, "A", readonly=True)
 _B1 = nt.boolean[:]
 Array = NDArray[np.float64]
 Index = NDArray[np.int64]
 Mask = NDArray[np.bool_]
 
 
-def _load_mujoco() -> None:
-    """Make libmujoco's symbols visible to compiled code (the Python bindings load it too)."""
-    here = os.path.dirname(mujoco.__file__)
-    found = [
-        path
-        for pattern in ("libmujoco.so*", "libmujoco*.dylib", "mujoco*.dll")
-        for path in glob.glob(os.path.join(here, pattern))
-    ]
-    if not found:
-        raise ImportError(
-            f"mjformation.vehicle.kernels: no libmujoco shared library next to {mujoco.__file__}"
-        )
-    binding.load_library_permanently(found[0])
+def _link_mujoco(name: str) -> None:
+    """Make MuJoCo's C function ``name`` callable from compiled code: its address in the
+    library the Python bindings loaded (looked up through their extension module, so wherever
+    the library lives), registered under its own name for numba's linker and cache."""
+    function = getattr(ctypes.CDLL(mujoco._functions.__file__), name)
+    binding.add_symbol(name, ctypes.cast(function, ctypes.c_void_p).value)
 
 
-_load_mujoco()
+_link_mujoco("mju_quat2Mat")
 
 
 @intrinsic
@@ -176,7 +173,7 @@ def unsaturated(
         inside[i] = _mix_row(inverse[i], low[i], high[i], wrench[i], out[i])
 
 
-@jit(_F1, _F1, _I1, _I2, _F1, _F2, _F2, _F2, _F3, _F3, _F1, _F1, _C2, _C2, _F2, _F2, _B1, _F1, _I2)
+@jit(_F1, _F1, _I1, _I2, _R1, _R2, _F2, _F2, _F3, _F3, _F1, _F1, _C2, _C2, _F2, _F2, _B1, _F1, _I2)
 def fleet_thrusts(
     qpos: Array,
     qvel: Array,

@@ -7,14 +7,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mjformation.miqp.node_dense import DenseNodeQP
+from mjformation.miqp.node_dense import CUTOFF_MARGIN, DenseNodeQP
 from mjformation.miqp.node_qp import NodeStatus
 
 
-def _parent_and_child(seed: int) -> tuple[DenseNodeQP, tuple[np.ndarray, ...], float]:
-    """A QP with 30 random rows on 40 variables, its "parent" bounds and a "child" that fixes
-    the first variable far from the parent's optimum (as a binary fixed to 1 does), and the
-    objective ``1/2 x'Px + q'x`` of a point."""
+def _parent_and_child(seed: int) -> tuple[DenseNodeQP, tuple[np.ndarray, ...]]:
+    """A QP with 30 random rows on 40 variables, and bounds ``(l, u, l_child, u_child)``: the
+    child fixes the first variable far from the parent's optimum, as fixing a binary to 1
+    does."""
     rng = np.random.default_rng(seed)
     n, m = 40, 30
     root = rng.standard_normal((n, n))
@@ -25,7 +25,7 @@ def _parent_and_child(seed: int) -> tuple[DenseNodeQP, tuple[np.ndarray, ...], f
     u = np.concatenate([np.full(m, 0.2), [np.inf]])
     l_child, u_child = l.copy(), u.copy()
     l_child[-1] = u_child[-1] = 3.0
-    return DenseNodeQP(P, q, A), (l, u, l_child, u_child), 0.0
+    return DenseNodeQP(P, q, A), (l, u, l_child, u_child)
 
 
 def _objective(qp: DenseNodeQP, x: np.ndarray) -> float:
@@ -34,7 +34,7 @@ def _objective(qp: DenseNodeQP, x: np.ndarray) -> float:
 
 @pytest.mark.parametrize("seed", range(6))
 def test_a_cut_proves_the_optimum_lies_above_the_cutoff(seed: int) -> None:
-    qp, (l, u, l_child, u_child), _ = _parent_and_child(seed)
+    qp, (l, u, l_child, u_child) = _parent_and_child(seed)
     parent = qp.solve(l, u, None, None)
     full = qp.solve(l_child, u_child, None, parent.y)
     assert parent.status is full.status is NodeStatus.SOLVED
@@ -44,9 +44,19 @@ def test_a_cut_proves_the_optimum_lies_above_the_cutoff(seed: int) -> None:
         cutoff = low + share * (best - low)
         cut = qp.solve(l_child, u_child, None, parent.y, cutoff=cutoff)
         assert cut.status is NodeStatus.CUT
-        assert cutoff < cut.bound <= best  # a valid bound, above the cutoff
+        assert cutoff < cut.bound <= best  # closed just above the cutoff
         if share < 0.9:
             assert cut.iterations < full.iterations  # the point: fewer iterations
+    # The margin: a cutoff a quarter margin below the optimum may not cut (DAQP's bound lies
+    # above the optimum), one four margins below must (DAQP passes it at the latest when
+    # optimal).
+    shift = 0.5 * qp._q @ np.linalg.solve(qp._p, qp._q)
+    margin = CUTOFF_MARGIN * max(1.0, abs(best), shift)
+    near = qp.solve(l_child, u_child, None, parent.y, cutoff=best - 0.25 * margin)
+    assert near.status is NodeStatus.SOLVED
+    assert qp.solve(l_child, u_child, None, parent.y, cutoff=best - 4 * margin).status is (
+        NodeStatus.CUT
+    )
     # A cutoff the optimum does not reach changes nothing, to the last bit.
     above = qp.solve(l_child, u_child, None, parent.y, cutoff=best + 1e-6 * max(1.0, abs(best)))
     assert above.status is NodeStatus.SOLVED and above.iterations == full.iterations
@@ -85,3 +95,15 @@ def test_the_search_settles_nodes_by_cuts_with_the_same_answer(
         return sum(r.qp_iterations + r.leaf_iterations for r in results)
 
     assert spent(with_cuts) < 0.9 * spent(without)  # 1302 against 1775 here
+
+
+def test_no_cuts_when_the_shift_cannot_be_trusted() -> None:
+    """With ``cond(R) = 1e9`` (``P = R'R``) the margin covering the rounding of
+    ``1/2 q'P^-1 q`` would exceed MAX_CUTOFF_MARGIN: no cut then, whatever the cutoff."""
+    P = np.diag([1.0, 1e-18])  # cond(R) = 1e9
+    qp = DenseNodeQP(P, np.array([1.0, 1e-12]), np.eye(2))
+    l, u = np.array([2.0, -1.0]), np.array([2.0, 1.0])  # x_0 = 2: optimum 4
+    sol = qp.solve(l, u, None, None, cutoff=-10.0)
+    assert sol.status is NodeStatus.SOLVED and sol.x[0] == pytest.approx(2.0)
+    well = DenseNodeQP(np.eye(2), np.array([1.0, 0.0]), np.eye(2))
+    assert well.solve(l, u, None, None, cutoff=-10.0).status is NodeStatus.CUT

@@ -232,3 +232,7 @@ def test_compiled_way_test_equals_the_slab_test_of_every_segment() -> None:
     assert not guidance.way_blocked(np.array([[-1.0, -0.5, 0], [1.0, -0.5, 0]]), *box)  # a face
     with pytest.raises(ValueError, match=r"lowers and uppers must be \(b, 3\) or \(1, b, 3\)"):
         guidance.way_blocked(np.zeros((2, 3)), np.zeros((2, 2, 3)), np.zeros((2, 2, 3)))
+    with pytest.raises(ValueError, match=r"way must be \(k \+ 1, 3\) points, got \(2, 2\)"):
+        guidance.way_blocked(np.zeros((2, 2)), *box)
+    shared = [np.broadcast_to(b, (1, 3)) for b in box]  # read-only views are fine
+    assert guidance.way_blocked(np.array([[-1.0, 0, 0], [1.0, 0, 0]]), *shared)
