@@ -50,6 +50,22 @@ def upper_cholesky(P: NDArray[np.float64]) -> NDArray[np.float64] | None:
     return _upper_cholesky(p.tobytes(), p.shape[0])
 
 
+def cholesky_rcond(P: NDArray[np.float64]) -> float:
+    """LAPACK's ``dtrcon`` estimate (1-norm) of the reciprocal condition number of
+    :func:`upper_cholesky`'s factor; 0 when ``P`` is not positive definite."""
+    p = np.ascontiguousarray(P, dtype=float)
+    return _cholesky_rcond(p.tobytes(), p.shape[0])
+
+
+@functools.lru_cache(maxsize=MEMO_SIZE)
+def _cholesky_rcond(key: bytes, n: int) -> float:
+    factor = _upper_cholesky(key, n)
+    if factor is None:
+        return 0.0
+    rcond, info = la.lapack.dtrcon(factor, norm="1", uplo="U")
+    return float(rcond) if info == 0 else 0.0
+
+
 @functools.lru_cache(maxsize=MEMO_SIZE)
 def _cost_inverse(key: bytes, n: int) -> CostInverse:
     dense_p = np.frombuffer(key, dtype=float).reshape(n, n)

@@ -32,11 +32,12 @@ import scipy.linalg as la
 from numpy.typing import NDArray
 
 from mjformation.miqp.exact_qp import PRIMAL_TOL, ExactSolution, ExactSolveError
-from mjformation.miqp.factor_memo import upper_cholesky
+from mjformation.miqp.factor_memo import cholesky_rcond, upper_cholesky
 from mjformation.miqp.kernels import daqp_bounds
 from mjformation.miqp.node_qp import NodeSolution, NodeStatus
 
 _DAQP_INF = 1e30
+_EPS = float(np.finfo(float).eps)
 #: Relative margin (of ``max(1, |cutoff|, 1/2 q'P^-1 q)``) above the cutoff for DAQP's bound.
 CUTOFF_MARGIN = 1e-9
 #: The margin is at least this many times the shift's relative rounding error ``2 eps cond(R)``
@@ -135,10 +136,10 @@ class DenseNodeQP:
             factor = upper_cholesky(self._p)  # P = R'R, so 1/2 q'P^-1 q = 1/2 |R^-T q|^2
             if factor is None:
                 raise ValueError("DenseNodeQP: P must be positive definite")
-            rcond, info = la.lapack.dtrcon(factor, norm="1", uplo="U")
-            rounding = 2.0 * np.finfo(float).eps / rcond if info == 0 and rcond > 0 else np.inf
+            rcond = cholesky_rcond(self._p)
+            rounding = 2.0 * _EPS / rcond if rcond > 0.0 else np.inf
             self._margin = max(CUTOFF_MARGIN, ROUNDING_SAFETY * rounding)
-            v = la.solve_triangular(factor, self._q, trans="T", check_finite=False)
+            v, _ = la.lapack.dtrtrs(factor, self._q, lower=0, trans=1)  # R' v = q
             self._shift = 0.5 * float(v @ v)
         return self._margin <= MAX_CUTOFF_MARGIN
 
