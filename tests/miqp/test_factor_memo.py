@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import scipy.linalg as la
 
-from mjformation.miqp.factor_memo import cost_inverse, upper_cholesky
+from mjformation.miqp.factor_memo import cholesky_rcond, cost_inverse, upper_cholesky
 
 
 def _spd(seed: int, n: int = 6) -> np.ndarray:
@@ -46,3 +46,11 @@ def test_a_semidefinite_cost_gets_its_pseudo_inverse_and_null_space() -> None:
     assert abs(abs(float(inverse.null_basis[:, 0] @ v)) - 1.0) < 1e-12
     singular = np.diag([1.0, 0.0, 1.0])  # LAPACK stops at the zero pivot
     assert upper_cholesky(singular) is None
+
+
+def test_cholesky_rcond_estimates_the_factors_condition() -> None:
+    """``dtrcon`` of the upper factor: exact for a diagonal ``P`` (cond(R) = 1e9 here), 0 for a
+    ``P`` that is not positive definite."""
+    assert cholesky_rcond(np.diag([1.0, 1e-18])) == pytest.approx(1e-9, rel=1e-12)
+    assert cholesky_rcond(np.eye(3)) == 1.0
+    assert cholesky_rcond(np.diag([1.0, -1.0])) == 0.0
