@@ -266,5 +266,7 @@ def test_non_finite_and_lost_states_are_divergence() -> None:
     world.data.qpos[adr + 1] = 4.0 + LOST_MARGIN + 2.0
     cause = world.divergence(*ARENA)
     assert cause is not None and cause.startswith("vehicle 0 lost 107.0 m outside the arena")
+    low, high = (np.broadcast_to(c, (3,)) for c in ARENA)  # read-only corners are fine
+    assert world.divergence(low, high) is not None
     with pytest.raises(ValueError, match=r"arena_low and arena_high must be \(3,\) corners"):
         world.divergence(ARENA[0][:2], ARENA[1][:2])

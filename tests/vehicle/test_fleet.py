@@ -78,6 +78,10 @@ def test_bad_mixers_and_non_finite_commands_are_rejected() -> None:
     loop = InnerLoop(world)
     with pytest.raises(ValueError, match="not finite"):
         loop.apply(np.array([np.nan]), np.eye(3)[None])
+    with pytest.raises(ValueError, match=r"thrust must be of shape \(1,\) and r_des \(1, 3, 3\)"):
+        loop.apply(np.array([5.0, 5.0]), np.eye(3)[None])
+    # Read-only commands (a broadcast attitude) are fine.
+    loop.apply(np.array([5.0]), np.broadcast_to(np.eye(3), (1, 3, 3)))
 
 
 def test_fleet_rotations_equal_the_worlds_to_the_last_bit() -> None:
