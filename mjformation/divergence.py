@@ -9,13 +9,12 @@ the first sign instead: a MuJoCo warning on bad state, control or full buffers, 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
 import mujoco
 import numpy as np
 from numba import types as nt
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from mjformation.compiled import jit
 
@@ -46,8 +45,8 @@ class DivergenceError(RuntimeError):
 
 def divergence(
     world: World,
-    arena_low: Sequence[float] | None = None,
-    arena_high: Sequence[float] | None = None,
+    arena_low: ArrayLike | None = None,
+    arena_high: ArrayLike | None = None,
 ) -> str | None:
     """What shows that the physics of ``world`` diverged, or None when nothing does.
 

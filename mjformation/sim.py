@@ -203,6 +203,9 @@ class Simulation:
             np.asarray(cfg.r_max) + grow,
         )
         self.left_arena = np.zeros(self.n, dtype=bool)
+        # The arena a vehicle is lost beyond (by LOST_MARGIN), as arrays once, not per step.
+        mpc = self.scenario.mpc
+        self._lost_box = (np.asarray(mpc.r_min, dtype=float), np.asarray(mpc.r_max, dtype=float))
         self.realized_thrust_range = (np.full(self.n, np.inf), np.full(self.n, -np.inf))
         self.wall_time_s = 0.0
         self.recorder = Recorder(
@@ -326,7 +329,6 @@ class Simulation:
         thrust_cmd = np.array([f for f, _ in commands])
         r_des = np.array([r for _, r in commands])
         measures = PeriodMeasures.start(n, len(self.pairs))
-        arena = self.scenario.mpc.r_min, self.scenario.mpc.r_max
         block.started = block.ended = 0
         try:
             for s_idx, state_time in enumerate(step_times.tolist()):
@@ -339,7 +341,7 @@ class Simulation:
                 block.start(s_idx, push)
                 mujoco.mj_step(model, data)
                 # Issue 11: stop at the first sign of divergence (the world disables auto-reset).
-                cause = world.divergence(*arena)
+                cause = world.divergence(*self._lost_box)
                 if cause is not None:
                     self.divergence = f"t = {state_time:.3f} s: {cause}"
                     raise DivergenceError(self.divergence)

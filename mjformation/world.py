@@ -240,7 +240,7 @@ class World:
         mujoco.mj_forward(self.model, self.data)
 
     def divergence(
-        self, arena_low: Sequence[float] | None = None, arena_high: Sequence[float] | None = None
+        self, arena_low: ArrayLike | None = None, arena_high: ArrayLike | None = None
     ) -> str | None:
         """The first sign of divergence, or None (:func:`mjformation.divergence.divergence`)."""
         return divergence(self, arena_low, arena_high)

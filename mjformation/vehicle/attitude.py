@@ -122,12 +122,13 @@ class AttitudeController:
         kr: attitude gain per body axis (N m / rad), shape (..., 3).
         kw: rate gain per body axis (N m s / rad), shape (..., 3).
         inertia: inertia tensor about the CoM in the body frame (kg m^2), shape (..., 3, 3).
+        neg_kr: ``-kr`` (derived), the sign the torque law uses.
     """
 
     kr: NDArray[np.float64]
     kw: NDArray[np.float64]
     inertia: NDArray[np.float64]
-    _neg_kr: NDArray[np.float64] = field(init=False, repr=False, compare=False)
+    neg_kr: NDArray[np.float64] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         lead = np.shape(self.inertia)[:-2]
@@ -141,7 +142,7 @@ class AttitudeController:
             object.__setattr__(self, name, value)
         if np.any(self.kr <= 0.0) or np.any(self.kw <= 0.0):
             raise ValueError("AttitudeController gains kr and kw must be positive on every axis")
-        object.__setattr__(self, "_neg_kr", -self.kr)
+        object.__setattr__(self, "neg_kr", -self.kr)
 
     @classmethod
     def from_inertia(
@@ -187,7 +188,7 @@ class AttitudeController:
             _flat(rot, lead, 9),
             _flat(omega, lead, 3),
             _flat(desired, lead, 9),
-            _flat(self._neg_kr, lead, 3),
+            _flat(self.neg_kr, lead, 3),
             _flat(self.kw, lead, 3),
             np.broadcast_to(self.inertia, (*lead, 3, 3)).reshape(-1, 3, 3).copy(),
             out.reshape(-1, 3),

@@ -112,7 +112,7 @@ class InnerLoop:
             self._omega_idx,
             thrust,
             r_des.reshape(n, 9),
-            -c.kr,
+            c.neg_kr,
             c.kw,
             c.inertia,
             m.inverse,
