@@ -22,17 +22,13 @@ from mjformation.mpc.constraints import (
     GroupKind,
     Rows,
     ThrustPolytope,
-    arena_rows,
     corner_margin,
     exclusion_groups,
     face_slack,
-    slew_rows,
-    speed_rows,
-    terminal_rest_rows,
+    slew_bounds,
     thrust_matrix,
-    thrust_rows,
-    tube_rows,
 )
+from mjformation.mpc.kernels import plain_rows
 from mjformation.mpc.messages import NeighbourPlan
 from mjformation.mpc.model import PredictionModel
 from mjformation.mpc.problem import MPCProblem
@@ -53,6 +49,9 @@ _NO_GROUPS = ExclusionGroups(
 
 _NO_GUESS = np.zeros(0, dtype=np.int64)
 """The face guesses of a problem without groups."""
+
+_NO_TUBE = np.zeros((0, 3))
+"""The tube positions of a commit: none."""
 
 
 @dataclass(frozen=True)
@@ -166,15 +165,21 @@ class ProblemAssembler:
         G = model.G
         self.hessian = c.eta * G.T @ G + c.rho * np.eye(model.n_inputs)  # (65) = dU'H dU + ...
         self._hessian_factor = scipy.linalg.cho_factor(self.hessian)
+        self._eta_gt = c.eta * G.T  # (3M, 3N) of the linear cost term, in G.T's (F) order
         # Avoidance rows every stride-th step, and always at the terminal (rest) step.
-        self._steps = np.union1d(np.arange(c.constraint_stride, c.N + 1, c.constraint_stride), c.N)
-        self._previous_steps = np.concatenate([[0], self._steps[:-1]])
+        self._steps = np.union1d(
+            np.arange(c.constraint_stride, c.N + 1, c.constraint_stride, dtype=np.int64), c.N
+        ).astype(np.int64)
+        self._previous_steps = np.concatenate([[0], self._steps[:-1]]).astype(np.int64)
+        self.segments = (self._previous_steps, self._steps)
+        """The segments of the constrained steps: (S,) step at each one's start and end
+        (steps ``0 .. N``; the end steps are those with avoidance rows)."""
         self._segments = ((self._steps - self._previous_steps) * c.Ts)[:, None]  # (S, 1) s
         self._own_promise = c.promise(self._steps)[:, None]  # a commit's own, at its steps
         self._tightening = c.tightening(self._steps)[:, None]
         self._thrust_matrix = thrust_matrix(thrust, model)
         self._no_faces = _NO_GROUPS.face_rows(model, np.zeros(3 * c.N))
-        self._slew = [] if c.max_du is None else [slew_rows(model, c.max_du)]
+        self._slew = np.zeros(0) if c.max_du is None else slew_bounds(model, c.max_du)
 
     def _hessian_solve(self, b: Array) -> Array:
         """``H^-1 b`` from the Cholesky factor: LAPACK's ``potrs``, as
@@ -184,15 +189,6 @@ class ProblemAssembler:
         if info != 0:
             raise RuntimeError(f"dpotrs: illegal argument {-info}")
         return np.asarray(x)
-
-    def segment_speed(self, speed: Array) -> Array:
-        """(S, 3) bound on the per-axis speed over the segment ending at each constrained step
-        (m/s), from the speed bounds ``speed`` (N+1, 3) at steps ``0 .. N``: the larger of its
-        end samples' (the acceleration is constant over each period, so the speed is monotone
-        in between) and of every sample inside it."""
-        return np.maximum(
-            np.maximum.reduceat(speed, self._previous_steps, axis=0), speed[self._steps]
-        )
 
     def guided(self, state: PeriodState, ref: Array, neighbours: Sequence[NeighbourPlan]) -> Array:
         """The reference re-drawn along the shortest path round the boxes when they block
@@ -253,32 +249,43 @@ class ProblemAssembler:
             return ref
         return guidance.along(path, c.guidance_speed * c.Ts * np.arange(1.0, c.N + 1.0))
 
-    def _common_rows(self, state: PeriodState, u_prev: Array) -> list[Rows]:
+    def _plain_rows(
+        self, state: PeriodState, u_prev: Array, tube: tuple[Array, Array] | None
+    ) -> Rows:
+        """Slew, thrust, arena and speed rows, then the tube ``(promised, radius)`` or, for a
+        commit (``tube`` None), the terminal rest (:func:`~mjformation.mpc.kernels.plain_rows`)."""
         c, model = self.config, self.model
-        return [
-            *self._slew,
-            thrust_rows(self.thrust, self._thrust_matrix, u_prev),
-            arena_rows(
-                model,
+        promised, radius = (_NO_TUBE, np.zeros(0)) if tube is None else tube
+        return Rows(
+            *plain_rows(
+                self._slew,
+                self._thrust_matrix,
+                self.thrust.H,
+                self.thrust.h,
+                u_prev,
+                model.G,
+                model.Gv,
                 state.free,
+                state.free_velocity,
                 state.r_min,
                 state.r_max,
                 state.reach_lo,
                 state.reach_hi,
+                *state.velocity_reach,
                 c.prune_unreachable,
-            ),
-            speed_rows(model, state.free_velocity, state.velocity_reach, c.max_speed),
-        ]
+                c.max_speed,
+                promised,
+                radius,
+                tube is not None,
+            )
+        )
 
     def commit_problem(
         self, state: PeriodState, ref: Array, neighbours: Sequence[NeighbourPlan], warm: Warm
     ) -> MPCProblem:
         """The commit MIQP: paper's rows against obstacles and neighbours' committed plans,
         speed bound and terminal rest."""
-        rows = Rows.stack(
-            *self._common_rows(state, warm.u_prev),
-            terminal_rest_rows(self.model, state.free_velocity),
-        )
+        rows = self._plain_rows(state, warm.u_prev, None)
         groups = self._groups(state, neighbours)
         return self._assembled(state, ref, rows, groups, warm)
 
@@ -290,10 +297,7 @@ class ProblemAssembler:
         or neighbour rows: the committed plan keeps the box inflated by the protection radius
         plus the promise clear of every box, static or moving (its rest point outside a moving
         box's whole path), and of every neighbour."""
-        rows = Rows.stack(
-            *self._common_rows(state, warm.u_prev),
-            tube_rows(self.model, state.free, promised, radius),
-        )
+        rows = self._plain_rows(state, warm.u_prev, (promised, radius))
         return self._assembled(state, promised, rows, _NO_GROUPS, warm)
 
     def _assembled(
@@ -301,7 +305,7 @@ class ProblemAssembler:
     ) -> MPCProblem:
         c, model = self.config, self.model
         err = state.free - ref.reshape(-1)
-        lin = c.eta * model.G.T @ err  # (65) = dU'H dU + 2 lin'dU + const
+        lin = self._eta_gt @ err  # (65) = dU'H dU + 2 lin'dU + const
         shifted = None
         if warm.plan is not None:  # the M moves shifted; the late move kept
             m = 3 * c.M

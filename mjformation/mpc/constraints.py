@@ -1,6 +1,9 @@
 """Constraint rows of the per-vehicle MIQP, all on the condensed increments ``dU`` (3M,).
 
-Rows are returned in OSQP form ``l <= A x <= u`` with ``x = [dU; binaries]``.
+Rows are returned in OSQP form ``l <= A x <= u`` with ``x = [dU; binaries]``. A period's plain
+rows (slew, thrust, arena, speed, then the tube or the terminal rest) are written in one compiled
+pass, :func:`mjformation.mpc.kernels.plain_rows`; this module holds what is built once (the
+polytope, the thrust matrix, the slew bounds) and the exclusion groups.
 
 * Thrust (Problem 1): the tilt cone ``phi <= phi_max`` is replaced by an inscribed pyramid with
   ``K`` faces whose edges lie on the cone. ``|f| <= f_max`` is made linear from the inside by
@@ -23,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from mjformation.mpc.kernels import row_violation, toward
 from mjformation.mpc.model import PredictionModel
 
 Array = NDArray[np.float64]
@@ -94,12 +98,7 @@ class ThrustPolytope:
     def toward(self, inside: Array, target: Array) -> Array:
         """The point of the segment from ``inside`` (strictly inside) to ``target`` that is
         closest to ``target`` and still in the polytope (m/s^2)."""
-        step = target - inside
-        rate = self.H @ step
-        room = self.h - self.H @ inside
-        limits = room[rate > 0] / rate[rate > 0]
-        s = min(1.0, float(np.min(limits, initial=1.0)))
-        return inside + max(s, 0.0) * step
+        return toward(self.H, self.h, inside, target)
 
 
 @dataclass(frozen=True)
@@ -110,80 +109,16 @@ class Rows:
     l: Array
     u: Array
 
-    @classmethod
-    def stack(cls, *blocks: Rows) -> Rows:
-        """All ``blocks`` as one block, in order."""
-        return cls(
-            A=np.vstack([b.A for b in blocks]),
-            l=np.concatenate([b.l for b in blocks]),
-            u=np.concatenate([b.u for b in blocks]),
-        )
-
     def violation(self, dU: Array) -> float:
-        """Largest violation at ``dU`` (0 when satisfied)."""
-        ax = self.A @ dU
-        return float(np.max(np.maximum(self.l - ax, ax - self.u), initial=0.0))
+        """Largest violation at ``dU`` (0 when satisfied, inf at a nan)."""
+        return float(row_violation(self.A, self.l, self.u, np.ascontiguousarray(dU)))
 
 
 def thrust_matrix(poly: ThrustPolytope, model: PredictionModel) -> Array:
-    """The rows of :func:`thrust_rows` on ``dU`` (the same every period)."""
+    """The thrust rows of :func:`~mjformation.mpc.kernels.plain_rows` on ``dU``: the polytope
+    on the input of every move, ``u(k-1)`` plus the increments so far (the same every
+    period)."""
     return np.vstack([poly.H @ model.S[3 * i : 3 * i + 3] for i in range(int(model.moves.size))])
-
-
-def thrust_rows(poly: ThrustPolytope, matrix: Array, u_prev: Array) -> Rows:
-    """Thrust polytope on the input of every move, ``u(k-1) + sum of the increments so far``;
-    ``matrix`` from :func:`thrust_matrix`."""
-    upper = np.tile(poly.h - poly.H @ u_prev, matrix.shape[0] // poly.h.size)
-    return Rows(A=matrix, l=np.full(upper.size, -np.inf), u=upper)
-
-
-def reachable_box(
-    model: PredictionModel, poly: ThrustPolytope, free: Array, u_prev: Array
-) -> tuple[Array, Array]:
-    """Per-step bounding box (N, 3) of every position the thrust limits can reach (m).
-
-    ``y_j = F_j + sum_i c_ji (u(k+i) - u(k-1))`` with ``c_ji >= 0`` summing to
-    ``reach_gain[j]``, and each ``u(k+i)`` ranges over the polytope independently, so the
-    per-axis extremes are ``F_j + reach_gain[j] (u_lower - u(k-1))`` and likewise for the upper.
-    """
-    F = free.reshape(model.N, 3)
-    gain = model.reach_gain[:, None]
-    return F + gain * (poly.u_lower - u_prev), F + gain * (poly.u_upper - u_prev)
-
-
-def terminal_rest_rows(model: PredictionModel, free_velocity: Array) -> Rows:
-    """``v(k+N) = 0``: the plan ends at rest (m/s), so it can be held there forever;
-    ``free_velocity`` (3N,) is :meth:`PredictionModel.free_velocity`."""
-    free = free_velocity[-3:]
-    return Rows(A=model.Gv[-3:], l=-free, u=-free)
-
-
-def velocity_reach(
-    model: PredictionModel, poly: ThrustPolytope, free_velocity: Array, u_prev: Array
-) -> tuple[Array, Array]:
-    """Per-step bounds ``(lo, hi)`` (N, 3) of the velocities ``v(k+1) .. v(k+N)`` (m/s) over
-    every input within the thrust limits: ``v(k+j) = free_j + Ts sum_{i<j} (u(k+i) - u(k-1))``
-    with each ``u(k+i)`` in the polytope's bounding box; ``free_velocity`` (3N,) is
-    :meth:`PredictionModel.free_velocity`."""
-    free = free_velocity.reshape(model.N, 3)
-    gain = model.Ts * np.arange(1, model.N + 1)[:, None]
-    return free + gain * (poly.u_lower - u_prev), free + gain * (poly.u_upper - u_prev)
-
-
-def speed_rows(
-    model: PredictionModel,
-    free_velocity: Array,
-    reach: tuple[Array, Array],
-    max_speed: float,
-) -> Rows:
-    """``|v_n(k+j)| <= max_speed`` per axis and step (m/s): the premise of the corner-cutting
-    margins. Rows that no input within the thrust limits can violate (``reach``, the bounds of
-    :func:`velocity_reach`) are left out (exact)."""
-    lo, hi = reach
-    need = (hi > max_speed) | (lo < -max_speed)
-    idx = np.flatnonzero(need.reshape(-1))
-    F = free_velocity[idx]
-    return Rows(A=model.Gv[idx], l=-max_speed - F, u=max_speed - F)
 
 
 LATE_MOVE_RAMP = 2
@@ -199,47 +134,14 @@ on a 0.92 m/s circle: 0.129 m behind on average, 0.019 m with the ramp;
 ``tests/mpc/test_mpc_controller.py``)."""
 
 
-def slew_rows(model: PredictionModel, max_du: float) -> Rows:
-    """``|du_n(k+i)| <= max_du`` per axis and control step (m/s^2 per period): the thrust
+def slew_bounds(model: PredictionModel, max_du: float) -> Array:
+    """(3m,) bound on ``|du_n(k+i)|`` per axis and control step (m/s^2 per period): the thrust
     vector the attitude loop must follow changes at a bounded rate. The late move, if the model
     has one, gets :data:`LATE_MOVE_RAMP` times the bound."""
     bound = np.full(model.n_inputs, max_du)
     if model.moves.size > model.M:
         bound[3 * model.M :] *= LATE_MOVE_RAMP
-    return Rows(A=np.eye(bound.size), l=-bound, u=bound)
-
-
-def tube_rows(model: PredictionModel, free: Array, promised: Array, radius: Array) -> Rows:
-    """``|y(k+j) - c(k+j)| <= radius_j`` per axis at every step: stay within the tube round
-    the committed positions ``promised`` (N, 3) (m), radii ``radius`` (N,) (m)."""
-    c = promised.reshape(-1) - free
-    r = np.repeat(radius, 3)
-    return Rows(A=model.G, l=c - r, u=c + r)
-
-
-def arena_rows(
-    model: PredictionModel,
-    free: Array,
-    r_min: Array,
-    r_max: Array,
-    reach_lo: Array,
-    reach_hi: Array,
-    prune: bool,
-) -> Rows:
-    """``r_min <= y(k+j) <= r_max`` for every step and axis (m).
-
-    With ``prune`` a row is left out when the reachable box already lies inside the arena on
-    that axis at that step: the row could never bind, so the optimum is unchanged.
-    """
-    need = np.ones((model.N, 3), dtype=bool)
-    if prune:
-        need = (reach_lo < r_min) | (reach_hi > r_max)
-    idx = np.flatnonzero(need.reshape(-1))
-    F = free[idx]
-    axis = idx % 3
-    lower = r_min[axis]
-    upper = r_max[axis]
-    return Rows(A=model.G[idx], l=lower - F, u=upper - F)
+    return bound
 
 
 class GroupKind(enum.IntEnum):

@@ -36,10 +36,11 @@ from mjformation.miqp import BranchAndBound, Status
 from mjformation.mpc.assembly import NO_FACES, FaceMemory, PeriodState, ProblemAssembler, Warm
 from mjformation.mpc.commitment import CommitSchedule, CommittedPlan
 from mjformation.mpc.config import MPCConfig
-from mjformation.mpc.constraints import ThrustPolytope, reachable_box, velocity_reach
+from mjformation.mpc.constraints import ThrustPolytope
 from mjformation.mpc.estimator import KalmanEstimator
+from mjformation.mpc.kernels import period_state
 from mjformation.mpc.messages import NeighbourPlan
-from mjformation.mpc.model import PredictionModel, interleave
+from mjformation.mpc.model import PredictionModel
 from mjformation.mpc.problem import MPCProblem, meets
 from mjformation.mpc.stats import CommitOutcome, MPCStep, PlanSource, SolveStats
 from mjformation.obstacles import Box
@@ -131,6 +132,8 @@ class MPCController:
             c.mass, c.g, c.tilt_max_deg, c.thrust_min, c.thrust_max, c.pyramid_faces
         )
         self.assembler = ProblemAssembler(c, obstacles, index, self.model, self.thrust)
+        self._arena = (np.asarray(c.r_min, dtype=float), np.asarray(c.r_max, dtype=float))
+        self._gravity = np.array([0.0, 0.0, c.g])  # (3,) the model's g e3 (m/s^2)
         self._aligned: dict[int, ProblemAssembler] = {}  # tube QPs' assemblers by late step
         self.solver = BranchAndBound(
             gap_tol=c.gap_tol, node_limit=c.node_limit, node_solver=c.node_solver
@@ -300,7 +303,7 @@ class MPCController:
         # Solver tolerance may leave u a hair outside the polytope: pull it onto the boundary.
         u = self.thrust.toward(np.zeros(3), self._u_prev + dU[:3])
         dU = np.concatenate([u - self._u_prev, dU[3:]])
-        predicted = np.vstack([state.p, prob.model.positions(state.xi, dU)])
+        predicted = prob.model.trajectory(state.xi, dU)
         if source is PlanSource.COMMITTED:
             self._committed = CommittedPlan(state.k, predicted)
         self._faces = NO_FACES  # the tube QP has no groups
@@ -309,7 +312,7 @@ class MPCController:
         self._plan = None if source is PlanSource.BRAKE else dU
         du = u - self._u_prev
         self._disturbance = state.disturbance
-        self._last_estimate = np.vstack([state.p, state.v, state.disturbance])
+        self._last_estimate = np.array((state.p, state.v, state.disturbance))
         self._u_prev = u
         self._prev_position, self._prev_velocity = state.p.copy(), state.v.copy()
         stats = SolveStats(
@@ -325,7 +328,7 @@ class MPCController:
         )
         if stats.recovery:
             log.info("vehicle %d, period %d: recovery (%s)", self.index, state.k, source.value)
-        f = c.mass * (u + np.array([0.0, 0.0, c.g]))
+        f = c.mass * (u + self._gravity)
         return MPCStep(u, f, predicted, self._committed, stats, du)
 
     # ------------------------------------------------------------------ pieces
@@ -375,17 +378,26 @@ class MPCController:
         # The previous velocity as the model sees it: its change over one period is u(k-1)
         # plus the disturbance estimate (the paper's model takes the measured change whole).
         v_prev = v - (self._u_prev + disturbance) * c.Ts
-        xi = np.concatenate([interleave(p, v) - interleave(p_prev, v_prev), p])
-        free = self.model.free_response(xi)
-        reach_lo, reach_hi = reachable_box(self.model, self.thrust, free, self._u_prev)
-        r_min = np.minimum(np.asarray(c.r_min), p)
-        r_max = np.maximum(np.asarray(c.r_max), p)
-        k = round(t / c.Ts)
-        free_velocity = self.model.free_velocity(xi, v)
-        v_lo, v_hi = velocity_reach(self.model, self.thrust, free_velocity, self._u_prev)
-        speed = np.minimum(np.vstack([np.abs(v), np.maximum(-v_lo, v_hi)]), c.max_speed)
+        xi, free, reach_lo, reach_hi, r_min, r_max, free_velocity, v_lo, v_hi, segment_speed = (
+            period_state(
+                p,
+                v,
+                p_prev,
+                v_prev,
+                self.model.Phi,
+                self.model.reach_gain,
+                self.thrust.u_lower,
+                self.thrust.u_upper,
+                self._u_prev,
+                self._arena[0],
+                self._arena[1],
+                c.Ts,
+                c.max_speed,
+                *self.assembler.segments,
+            )
+        )
         return PeriodState(
-            k=k,
+            k=round(t / c.Ts),
             p=p,
             v=v,
             xi=xi,
@@ -397,7 +409,7 @@ class MPCController:
             disturbance=disturbance,
             free_velocity=free_velocity,
             velocity_reach=(v_lo, v_hi),
-            segment_speed=self.assembler.segment_speed(speed),
+            segment_speed=segment_speed,
         )
 
     def _neighbours(self, neighbours: Sequence[NeighbourPlan]) -> Sequence[NeighbourPlan]:
@@ -515,7 +527,7 @@ class MPCController:
         c = self.config
         if c.disturbance_from_thrust and realized is not None:
             f = _state_vec("realized_thrust", realized)
-            return f / c.mass - np.array([0.0, 0.0, c.g])
+            return f / c.mass - self._gravity
         return self._u_prev
 
     def _disturbance_estimate(self, velocity: Array, applied: Array) -> Array:
@@ -571,6 +583,6 @@ def _array(name: str, value: ArrayLike) -> Array:
 
 def _state_vec(name: str, value: ArrayLike) -> Array:
     arr = _array(name, value).reshape(-1)
-    if arr.shape != (3,) or not np.all(np.isfinite(arr)):
+    if arr.shape != (3,) or not np.isfinite(arr).all():
         raise ValueError(f"MPCController: {name} must be 3 finite numbers, got {value!r}")
     return arr

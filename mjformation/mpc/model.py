@@ -13,6 +13,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from mjformation.mpc.kernels import trajectory
+
 Array = NDArray[np.float64]
 
 
@@ -149,7 +151,12 @@ class PredictionModel:
 
     def positions(self, xi: Array, dU: Array) -> Array:
         """Predicted positions ``y(k+1) .. y(k+N)`` as (N, 3) (m) for increments ``dU`` (3M,)."""
-        return (self.G @ dU + self.Phi @ xi).reshape(self.N, 3)
+        return self.trajectory(xi, dU)[1:]
+
+    def trajectory(self, xi: Array, dU: Array) -> Array:
+        """(N+1, 3) positions ``y(k) .. y(k+N)`` (m): now (from ``xi``), then as predicted for
+        increments ``dU`` (3M,)."""
+        return trajectory(self.G, self.Phi, np.ascontiguousarray(xi), np.ascontiguousarray(dU))
 
     def free_velocity(self, xi: Array, velocity: Array) -> Array:
         """(3N,) predicted velocities ``v(k+1) .. v(k+N)`` with ``u`` held (m/s), from ``xi``

@@ -1,0 +1,293 @@
+"""Compiled (numba) numerics of a vehicle's control period: its model state and plain rows.
+
+A period's state (:meth:`~mjformation.mpc.controller.MPCController._estimate`) and its plain
+rows (slew, thrust, arena, speed, tube or terminal rest) used to be some 80 NumPy calls on
+arrays of a few hundred entries, about 200 us per vehicle and period, most of it call
+overhead. :func:`period_state` and :func:`plain_rows` compute them in one call each. The
+arithmetic is that of the NumPy code they replaced, operation for operation, so flights are
+unchanged to the last bit: elementwise operations in the same order, and the products
+(``Phi xi``, ``H u``, ``A x``) through the same BLAS matrix-vector routine NumPy calls (numba's
+``@`` calls BLAS for contiguous float64 arrays).
+
+Compiled for one signature at import and cached next to this module; no bounds checks: the
+controller passes arrays of the documented shapes.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import types as nt
+from numpy.typing import NDArray
+
+from mjformation.compiled import jit
+
+_F1 = nt.Array(nt.float64, 1, "A", readonly=True)
+_C2 = nt.Array(nt.float64, 2, "C", readonly=True)
+_I1 = nt.Array(nt.int64, 1, "C", readonly=True)
+_R2 = nt.Array(nt.float64, 2, "A", readonly=True)
+_V1 = nt.Array(nt.float64, 1, "C", readonly=True)
+Array = NDArray[np.float64]
+
+
+@jit(
+    _F1,  # p
+    _F1,  # v
+    _F1,  # p_prev
+    _F1,  # v_prev
+    _C2,  # Phi
+    _F1,  # reach_gain
+    _F1,  # u_lower
+    _F1,  # u_upper
+    _F1,  # u_prev
+    _F1,  # r_min
+    _F1,  # r_max
+    nt.float64,  # Ts
+    nt.float64,  # max_speed
+    _I1,  # previous_steps
+    _I1,  # steps
+)
+def period_state(
+    p: Array,
+    v: Array,
+    p_prev: Array,
+    v_prev: Array,
+    Phi: Array,
+    reach_gain: Array,
+    u_lower: Array,
+    u_upper: Array,
+    u_prev: Array,
+    r_min: Array,
+    r_max: Array,
+    Ts: float,
+    max_speed: float,
+    previous_steps: NDArray[np.int64],
+    steps: NDArray[np.int64],
+) -> tuple[Array, Array, Array, Array, Array, Array, Array, Array, Array, Array]:
+    """The period's model state from position ``p``, velocity ``v`` (3,) and the previous
+    period's ``p_prev``, ``v_prev`` as the model sees them (m, m/s, world frame).
+
+    Returns, in order:
+
+    - ``xi`` (9,): the incremental state ``[x(k) - x(k-1); y(k)]``, states in the paper's
+      order ``[r_x v_x r_y v_y r_z v_z]``;
+    - ``free`` (3N,): the free response ``F = Phi xi`` (m);
+    - ``reach_lo``, ``reach_hi`` (N, 3): per-step bounding box of every position the thrust
+      limits can reach: ``y_j = F_j + sum_i c_ji (u(k+i) - u(k-1))`` with ``c_ji >= 0`` summing
+      to ``reach_gain[j]`` (s^2) and each ``u(k+i)`` in the polytope's bounding box
+      ``[u_lower, u_upper]`` (m/s^2), so the per-axis extremes are
+      ``F_j + reach_gain[j] (u_lower - u(k-1))`` and likewise for the upper;
+    - ``r_min``, ``r_max`` (3,): the arena widened to hold ``p`` (a vehicle outside it may
+      not move further out);
+    - ``free_velocity`` (3N,): velocities ``v(k+1) .. v(k+N)`` with ``u`` held,
+      ``v + j dv(k)`` (m/s);
+    - ``v_lo``, ``v_hi`` (N, 3): their bounds over every input within the thrust limits,
+      ``free_j + j Ts (u_lower - u(k-1))`` and likewise for the upper;
+    - ``segment_speed`` (S, 3): the per-axis speed bound over the segment ending at each
+      constrained step ``steps`` (from ``previous_steps``; both ends included: the
+      acceleration is constant over each period, so the speed is monotone in between) of the
+      per-step bound ``min(max(|v|, -v_lo, v_hi), max_speed)`` (m/s).
+    """
+    n = reach_gain.size
+    xi = np.empty(9)
+    for a in range(3):
+        xi[2 * a] = p[a] - p_prev[a]
+        xi[2 * a + 1] = v[a] - v_prev[a]
+        xi[6 + a] = p[a]
+    free = Phi @ xi
+    reach_lo = np.empty((n, 3))
+    reach_hi = np.empty((n, 3))
+    free_velocity = np.empty(3 * n)
+    v_lo = np.empty((n, 3))
+    v_hi = np.empty((n, 3))
+    speed = np.empty((n + 1, 3))
+    box_min = np.empty(3)
+    box_max = np.empty(3)
+    for a in range(3):
+        down = u_lower[a] - u_prev[a]
+        up = u_upper[a] - u_prev[a]
+        box_min[a] = min(r_min[a], p[a])
+        box_max[a] = max(r_max[a], p[a])
+        speed[0, a] = min(abs(v[a]), max_speed)
+        for j in range(n):
+            f = free[3 * j + a]
+            reach_lo[j, a] = f + reach_gain[j] * down
+            reach_hi[j, a] = f + reach_gain[j] * up
+            fv = v[a] + float(j + 1) * xi[2 * a + 1]
+            free_velocity[3 * j + a] = fv
+            gain = Ts * float(j + 1)
+            lo = fv + gain * down
+            hi = fv + gain * up
+            v_lo[j, a] = lo
+            v_hi[j, a] = hi
+            speed[j + 1, a] = min(max(-lo, hi), max_speed)
+    segment = np.empty((steps.size, 3))
+    for s in range(steps.size):
+        for a in range(3):
+            top = speed[previous_steps[s], a]
+            for j in range(previous_steps[s] + 1, steps[s] + 1):
+                top = max(top, speed[j, a])
+            segment[s, a] = top
+    return xi, free, reach_lo, reach_hi, box_min, box_max, free_velocity, v_lo, v_hi, segment
+
+
+_B = nt.boolean
+
+
+@jit(
+    _F1,  # slew
+    _C2,  # thrust_matrix
+    _C2,  # H
+    _F1,  # h
+    _V1,  # u_prev
+    _C2,  # G
+    _C2,  # Gv
+    _F1,  # free
+    _F1,  # free_velocity
+    _F1,  # r_min
+    _F1,  # r_max
+    _R2,  # reach_lo
+    _R2,  # reach_hi
+    _R2,  # v_lo
+    _R2,  # v_hi
+    _B,  # prune
+    nt.float64,  # max_speed
+    _R2,  # promised
+    _F1,  # radius
+    _B,  # tube
+)
+def plain_rows(
+    slew: Array,
+    thrust_matrix: Array,
+    H: Array,
+    h: Array,
+    u_prev: Array,
+    G: Array,
+    Gv: Array,
+    free: Array,
+    free_velocity: Array,
+    r_min: Array,
+    r_max: Array,
+    reach_lo: Array,
+    reach_hi: Array,
+    v_lo: Array,
+    v_hi: Array,
+    prune: bool,
+    max_speed: float,
+    promised: Array,
+    radius: Array,
+    tube: bool,
+) -> tuple[Array, Array, Array]:
+    """A period's plain rows ``l <= A dU <= u`` (m, n) on the increments, in this order:
+
+    - slew: ``|du_n(k+i)| <= slew`` per entry of ``dU`` (``slew`` (n,) or empty for none);
+    - thrust: the polytope ``H u <= h`` on the input of every move, ``u(k-1)`` plus the
+      increments so far: ``thrust_matrix dU <= h - H u(k-1)`` per move (``l = -inf``);
+    - arena: ``r_min <= y(k+j) <= r_max`` per step and axis (m), ``G dU`` plus the free
+      response ``free``; with ``prune`` a row is left out when the reachable box
+      ``reach_lo, reach_hi`` (N, 3) lies inside the arena on that axis at that step (it could
+      never bind, so the optimum is unchanged);
+    - speed: ``|v_n(k+j)| <= max_speed`` per axis and step (m/s), ``Gv dU`` plus
+      ``free_velocity``: the premise of the corner-cutting margins; rows that no input within
+      the thrust limits can violate (the velocity bounds ``v_lo, v_hi`` (N, 3)) are left out;
+    - with ``tube``, the tube: ``|y(k+j) - c(k+j)| <= radius_j`` per axis at every step round
+      the committed positions ``promised`` (N, 3) (m), radii ``radius`` (N,) (m); else the
+      terminal rest ``v(k+N) = 0`` (the plan ends at rest, so it can be held forever).
+    """
+    n = G.shape[1]
+    n_steps = reach_lo.shape[0]
+    arena = np.empty(3 * n_steps, dtype=np.int64)
+    n_arena = 0
+    speed = np.empty(3 * n_steps, dtype=np.int64)
+    n_speed = 0
+    for j in range(n_steps):
+        for a in range(3):
+            if not prune or reach_lo[j, a] < r_min[a] or reach_hi[j, a] > r_max[a]:
+                arena[n_arena] = 3 * j + a
+                n_arena += 1
+            if v_hi[j, a] > max_speed or v_lo[j, a] < -max_speed:
+                speed[n_speed] = 3 * j + a
+                n_speed += 1
+    n_tail = 3 * n_steps if tube else 3
+    m = slew.size + thrust_matrix.shape[0] + n_arena + n_speed + n_tail
+    A = np.zeros((m, n))
+    lower = np.empty(m)
+    upper = np.empty(m)
+    row = 0
+    for i in range(slew.size):
+        A[row, i] = 1.0
+        lower[row] = -slew[i]
+        upper[row] = slew[i]
+        row += 1
+    room = h - H @ u_prev
+    for i in range(thrust_matrix.shape[0]):
+        A[row] = thrust_matrix[i]
+        lower[row] = -np.inf
+        upper[row] = room[i % h.size]
+        row += 1
+    for i in range(n_arena):
+        r = arena[i]
+        A[row] = G[r]
+        lower[row] = r_min[r % 3] - free[r]
+        upper[row] = r_max[r % 3] - free[r]
+        row += 1
+    for i in range(n_speed):
+        r = speed[i]
+        A[row] = Gv[r]
+        lower[row] = -max_speed - free_velocity[r]
+        upper[row] = max_speed - free_velocity[r]
+        row += 1
+    if tube:
+        for r in range(3 * n_steps):
+            c = promised[r // 3, r % 3] - free[r]
+            A[row] = G[r]
+            lower[row] = c - radius[r // 3]
+            upper[row] = c + radius[r // 3]
+            row += 1
+    else:
+        for r in range(3 * n_steps - 3, 3 * n_steps):
+            A[row] = Gv[r]
+            lower[row] = -free_velocity[r]
+            upper[row] = -free_velocity[r]
+            row += 1
+    return A, lower, upper
+
+
+@jit(_C2, _F1, _F1, _V1)
+def row_violation(A: Array, lower: Array, upper: Array, x: Array) -> float:
+    """Largest violation of ``lower <= A x <= upper`` at ``x`` (0 when satisfied; inf when a
+    row's value is nan)."""
+    ax = A @ x
+    worst = 0.0
+    for i in range(ax.size):
+        d = max(lower[i] - ax[i], ax[i] - upper[i])
+        if d != d:
+            return np.inf  # nan: no number meets a row
+        worst = max(worst, d)
+    return worst
+
+
+@jit(_C2, _F1, _V1, _V1)
+def toward(H: Array, h: Array, inside: Array, target: Array) -> Array:
+    """The point of the segment from ``inside`` (strictly inside ``H u <= h``) to ``target``
+    (3,) that is closest to ``target`` and still in the polytope (m/s^2)."""
+    step = target - inside
+    rate = H @ step
+    room = h - H @ inside
+    s = 1.0
+    for i in range(rate.size):
+        if rate[i] > 0.0:
+            s = min(s, room[i] / rate[i])
+    return inside + max(s, 0.0) * step
+
+
+@jit(_C2, _C2, _V1, _V1)
+def trajectory(G: Array, Phi: Array, xi: Array, dU: Array) -> Array:
+    """(N+1, 3) the position ``y(k)`` now (the last three entries of ``xi``), then the
+    predicted positions ``G dU + Phi xi`` at steps ``1 .. N`` (m) for the increments ``dU``."""
+    forced = G @ dU
+    free = Phi @ xi
+    out = np.empty((forced.size // 3 + 1, 3))
+    out[0] = xi[6:]
+    for r in range(forced.size):
+        out[1 + r // 3, r % 3] = forced[r] + free[r]
+    return out

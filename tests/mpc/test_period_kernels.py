@@ -1,0 +1,210 @@
+"""The compiled numerics of a control period (mjformation/mpc/kernels.py) against their
+definitions: the reachable boxes against inputs at the polytope's extremes and random ones
+inside, the plain rows against the rows written out in NumPy, the polytope projection against
+its boundary."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mjformation.mpc import kernels
+from mjformation.mpc.config import MPCConfig
+from mjformation.mpc.constraints import ThrustPolytope, slew_bounds, thrust_matrix
+from mjformation.mpc.model import PredictionModel, incremental_state
+
+Array = np.ndarray
+
+MODEL = PredictionModel.build(0.02, 70, 5, 45)
+POLY = ThrustPolytope.build(1.0, 9.81, 30.0, 2.0, 20.0, 8)
+PREVIOUS = np.array([0, 3, 6, 9], dtype=np.int64)
+STEPS = np.array([3, 6, 9, 70], dtype=np.int64)
+
+
+def _state(seed: int, max_speed: float = 1.5) -> tuple[tuple[Array, ...], tuple[Array, ...]]:
+    """Random arguments of period_state and its outputs."""
+    rng = np.random.default_rng(seed)
+    p, v = rng.uniform(-2, 2, 3), rng.uniform(-1, 1, 3)
+    p_prev, v_prev = p - 0.02 * v + rng.normal(0, 1e-3, 3), v + rng.normal(0, 0.05, 3)
+    u_prev = rng.uniform(0.3, 0.7) * (POLY.u_lower + POLY.u_upper)
+    r_min, r_max = np.array([-1.5, -1.5, 0.2]), np.array([1.5, 1.5, 3.0])
+    args = (p, v, p_prev, v_prev, MODEL.Phi, MODEL.reach_gain, POLY.u_lower, POLY.u_upper)
+    more = (u_prev, r_min, r_max, 0.02, max_speed, PREVIOUS, STEPS)
+    return args + more, kernels.period_state(*args, *more)
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_period_state_is_the_models_state(seed: int) -> None:
+    args, out = _state(seed)
+    p, v, p_prev, v_prev = args[:4]
+    xi, free, _, _, r_min, r_max, free_velocity = out[:7]
+    np.testing.assert_array_equal(xi, incremental_state(p, v, p_prev, v_prev))
+    np.testing.assert_allclose(free, MODEL.Phi @ xi, rtol=0, atol=1e-14)
+    # u held at u(k-1): v(k+j) = v + j dv(k), the model's free velocity
+    steps = np.arange(1, MODEL.N + 1)[:, None]
+    np.testing.assert_allclose(free_velocity, (v + steps * xi[1:6:2]).ravel(), rtol=0, atol=1e-14)
+    np.testing.assert_array_equal(r_min, np.minimum([-1.5, -1.5, 0.2], p))
+    np.testing.assert_array_equal(r_max, np.maximum([1.5, 1.5, 3.0], p))
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_reach_boxes_hold_every_input_in_the_thrust_box_and_are_attained(seed: int) -> None:
+    """Positions and velocities of random inputs within the polytope's bounding box stay
+    within the boxes; all inputs at the lower (upper) corner attain them."""
+    args, out = _state(seed)
+    u_prev = args[8]
+    _, free, reach_lo, reach_hi, _, _, free_velocity, v_lo, v_hi, _ = out
+    rng = np.random.default_rng(100 + seed)
+    m = MODEL.moves.size
+    for corner, lo_or_hi in ((POLY.u_lower, 0), (POLY.u_upper, 1)):
+        dU = np.zeros(3 * m)
+        dU[:3] = corner - u_prev  # every later input equal: the corner held
+        y = (MODEL.G @ dU + free).reshape(-1, 3)
+        vel = (MODEL.Gv @ dU + free_velocity).reshape(-1, 3)
+        np.testing.assert_allclose(y, (reach_lo, reach_hi)[lo_or_hi], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(vel, (v_lo, v_hi)[lo_or_hi], rtol=0, atol=1e-12)
+    for _ in range(50):
+        U = rng.uniform(POLY.u_lower, POLY.u_upper, (m, 3))
+        dU = np.diff(np.vstack([u_prev, U]), axis=0).ravel()
+        y = (MODEL.G @ dU + free).reshape(-1, 3)
+        vel = (MODEL.Gv @ dU + free_velocity).reshape(-1, 3)
+        assert np.all(y >= reach_lo - 1e-12) and np.all(y <= reach_hi + 1e-12)
+        assert np.all(vel >= v_lo - 1e-12) and np.all(vel <= v_hi + 1e-12)
+
+
+@pytest.mark.parametrize("max_speed", [0.5, 1.5, 100.0])
+def test_segment_speed_is_the_largest_bound_on_each_segment_both_ends_included(
+    max_speed: float,
+) -> None:
+    args, out = _state(3, max_speed)
+    v = args[1]
+    v_lo, v_hi, segment = out[7], out[8], out[9]
+    bound = np.minimum(np.vstack([np.abs(v), np.maximum(-v_lo, v_hi)]), max_speed)
+    for s, (first, last) in enumerate(zip(PREVIOUS, STEPS, strict=True)):
+        np.testing.assert_array_equal(segment[s], bound[first : last + 1].max(axis=0))
+
+
+def _reference_rows(
+    out: tuple[Array, ...], u_prev: Array, prune: bool, max_speed: float, tube: tuple | None
+) -> tuple[Array, Array, Array]:
+    """The plain rows written out block by block in NumPy (constraints.py's docstring)."""
+    _, free, reach_lo, reach_hi, r_min, r_max, free_velocity, v_lo, v_hi, _ = out
+    slew = slew_bounds(MODEL, 0.5)
+    blocks = [(np.eye(slew.size), -slew, slew)]
+    matrix = thrust_matrix(POLY, MODEL)
+    room = np.tile(POLY.h - POLY.H @ u_prev, matrix.shape[0] // POLY.h.size)
+    blocks.append((matrix, np.full(room.size, -np.inf), room))
+    need = (reach_lo < r_min) | (reach_hi > r_max) if prune else np.ones_like(reach_lo, bool)
+    idx = np.flatnonzero(need)
+    blocks.append((MODEL.G[idx], r_min[idx % 3] - free[idx], r_max[idx % 3] - free[idx]))
+    idx = np.flatnonzero((v_hi > max_speed) | (v_lo < -max_speed))
+    F = free_velocity[idx]
+    blocks.append((MODEL.Gv[idx], -max_speed - F, max_speed - F))
+    if tube is None:
+        F = free_velocity[-3:]
+        blocks.append((MODEL.Gv[-3:], -F, -F))
+    else:
+        c, r = tube[0].ravel() - free, np.repeat(tube[1], 3)
+        blocks.append((MODEL.G, c - r, c + r))
+    return tuple(np.concatenate(part) for part in zip(*blocks, strict=True))  # type: ignore[return-value]
+
+
+@pytest.mark.parametrize("prune", [True, False])
+@pytest.mark.parametrize("is_tube", [True, False])
+def test_plain_rows_are_the_documented_blocks(prune: bool, is_tube: bool) -> None:
+    args, out = _state(1, 1.0)
+    u_prev = args[8]
+    rng = np.random.default_rng(4)
+    promised = out[1].reshape(-1, 3) + rng.normal(0, 0.01, (MODEL.N, 3))
+    radius = np.linspace(0.01, 0.05, MODEL.N)
+    tube = (promised, radius) if is_tube else None
+    A, lower, upper = kernels.plain_rows(
+        slew_bounds(MODEL, 0.5),
+        thrust_matrix(POLY, MODEL),
+        POLY.H,
+        POLY.h,
+        u_prev,
+        MODEL.G,
+        MODEL.Gv,
+        out[1],
+        out[6],
+        out[4],
+        out[5],
+        out[2],
+        out[3],
+        out[7],
+        out[8],
+        prune,
+        1.0,
+        promised if is_tube else np.zeros((0, 3)),
+        radius if is_tube else np.zeros(0),
+        is_tube,
+    )
+    ref_A, ref_l, ref_u = _reference_rows(out, u_prev, prune, 1.0, tube)
+    np.testing.assert_array_equal(A, ref_A)
+    np.testing.assert_allclose(lower, ref_l, rtol=1e-15, atol=0)
+    np.testing.assert_allclose(upper, ref_u, rtol=1e-15, atol=0)
+    if prune:  # some arena rows are left out, and only those that cannot bind
+        assert A.shape[0] < _reference_rows(out, u_prev, False, 1.0, tube)[0].shape[0]
+
+
+def test_row_violation_is_the_largest_and_nan_violates() -> None:
+    rng = np.random.default_rng(2)
+    A = rng.normal(size=(40, 15))
+    x = rng.normal(size=15)
+    ax = A @ x
+    lower, upper = ax - rng.uniform(-0.1, 1, 40), ax + rng.uniform(-0.1, 1, 40)
+    expected = max(0.0, float(np.max(np.maximum(lower - ax, ax - upper))))
+    assert kernels.row_violation(A, lower, upper, x) == pytest.approx(expected, abs=1e-14)
+    assert kernels.row_violation(A, ax - 1, ax + 1, x) == 0.0
+    lower[7] = np.nan
+    assert kernels.row_violation(A, lower, upper, x) == np.inf
+
+
+def test_toward_keeps_inside_targets_and_stops_on_the_boundary() -> None:
+    rng = np.random.default_rng(5)
+    inside = np.zeros(3)
+    for _ in range(200):
+        target = rng.normal(0, 8, 3)
+        out = POLY.toward(inside, target)
+        worst = float(np.max(POLY.H @ target - POLY.h))
+        if worst <= 0:
+            np.testing.assert_array_equal(out, target)
+        else:
+            assert abs(float(np.max(POLY.H @ out - POLY.h))) < 1e-9
+            s = out / target  # on the segment from 0: one common fraction
+            np.testing.assert_allclose(s, s[0], rtol=1e-9)
+            assert 0 <= s[0] < 1
+
+
+def test_trajectory_starts_at_the_position_now() -> None:
+    rng = np.random.default_rng(6)
+    xi, dU = rng.normal(size=9), rng.normal(size=MODEL.n_inputs)
+    path = MODEL.trajectory(xi, dU)
+    np.testing.assert_array_equal(path[0], xi[6:])
+    np.testing.assert_array_equal(path[1:], MODEL.positions(xi, dU))
+    np.testing.assert_allclose(path[1:].ravel(), MODEL.G @ dU + MODEL.Phi @ xi, atol=1e-14)
+
+
+def test_config_arena_types_reach_the_kernel() -> None:
+    """The controller's arena and steps arrays are the kernel's types (int64, float64)."""
+    from mjformation.mpc.controller import MPCController
+
+    ctrl = MPCController(MPCConfig(), [], 0)
+    previous, steps = ctrl.assembler.segments
+    assert previous.dtype == np.int64 and steps.dtype == np.int64
+    assert steps[-1] == ctrl.config.N and previous[0] == 0
+    np.testing.assert_array_equal(previous[1:], steps[:-1])
+
+
+def test_the_speed_now_bounds_the_first_segment_when_braking() -> None:
+    """Flying at -1 m/s and slowing down by 0.1 m/s per period with the input at its lower
+    corner: every later sample is slower, so the first segment's bound is |v| = 1 m/s."""
+    p, v = np.zeros(3), np.array([-1.0, 0.0, 0.0])
+    v_prev = v - np.array([0.1, 0.0, 0.0])
+    args = (p, v, p - 0.02 * v, v_prev, MODEL.Phi, MODEL.reach_gain, POLY.u_lower, POLY.u_upper)
+    out = kernels.period_state(
+        *args, POLY.u_lower.copy(), -np.ones(3), np.ones(3), 0.02, 5.0, PREVIOUS, STEPS
+    )
+    assert np.max(np.maximum(-out[7], out[8])[:3, 0]) < 0.95  # later samples slower
+    assert out[9][0, 0] == 1.0
