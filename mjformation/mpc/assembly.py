@@ -309,7 +309,9 @@ class ProblemAssembler:
         shifted = None
         if warm.plan is not None:  # the M moves shifted; the late move kept
             m = 3 * c.M
-            shifted = np.concatenate([warm.plan[3:m], np.zeros(3), warm.plan[m:]])
+            shifted = np.zeros(warm.plan.size)
+            shifted[: m - 3] = warm.plan[3:m]
+            shifted[m:] = warm.plan[m:]
         if groups.count == 0:  # the tube QP: nothing to look up or guess
             faces, guess = self._no_faces, _NO_GUESS
         else:

@@ -25,8 +25,9 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import math
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -134,6 +135,7 @@ class MPCController:
         self.assembler = ProblemAssembler(c, obstacles, index, self.model, self.thrust)
         self._arena = (np.asarray(c.r_min, dtype=float), np.asarray(c.r_max, dtype=float))
         self._gravity = np.array([0.0, 0.0, c.g])  # (3,) the model's g e3 (m/s^2)
+        self._radius_memo: dict[int, Array] = {}  # tube radii by plan age (_tube_radius)
         self._aligned: dict[int, ProblemAssembler] = {}  # tube QPs' assemblers by late step
         self.solver = BranchAndBound(
             gap_tol=c.gap_tol, node_limit=c.node_limit, node_solver=c.node_solver
@@ -262,16 +264,8 @@ class MPCController:
         self, state: PeriodState, deviation: float, outcome: _Outcome, start: float
     ) -> tuple[Array, MPCProblem, PlanSource, _Outcome]:
         """The tube QP's plan, else the narrowest funnel's back onto the tube, else braking."""
-        c = self.config
-        tube = self._tube_radius(state.k)
-        steps = np.arange(1, c.N + 1)
-        closing = deviation + c.tube_start - RETURN_SPEED * c.Ts * steps
-        tries = [(PlanSource.TUBE, tube)] + [
-            (PlanSource.TUBE_WIDENED, np.maximum(tube, closing + widening))
-            for widening in FUNNEL_WIDENING
-        ]
         tried = None
-        for source, radius in tries:
+        for source, radius in self._tube_tries(state.k, deviation):
             if tried is not None and np.array_equal(radius, tried):
                 continue  # the same QP as the last try (a funnel no wider than the tube)
             tried = radius
@@ -282,10 +276,28 @@ class MPCController:
                 return dU, prob, source, outcome
         return self._brake(state), prob, PlanSource.BRAKE, outcome.plus(_Outcome(Status.INFEASIBLE))
 
+    def _tube_tries(self, k: int, deviation: float) -> Iterator[tuple[PlanSource, Array]]:
+        """The tube's radii (N,) at period ``k``, then the funnels' for ``deviation`` (m),
+        narrowest first (each computed when the one before failed)."""
+        c = self.config
+        tube = self._tube_radius(k)
+        yield PlanSource.TUBE, tube
+        closing = deviation + c.tube_start - RETURN_SPEED * c.Ts * np.arange(1, c.N + 1)
+        for widening in FUNNEL_WIDENING:
+            yield PlanSource.TUBE_WIDENED, np.maximum(tube, closing + widening)
+
     def _tube_radius(self, k: int) -> Array:
-        """(N,) the promised tube radius round the committed plan at periods ``k+1 .. k+N``."""
-        age = k - self._committed.period + np.arange(1, self.config.N + 1)
-        return self.config.tube(age)
+        """(N,) the promised tube radius round the committed plan at periods ``k+1 .. k+N``
+        (read-only). Built once per plan age: ages at or beyond the ramp give the full radius
+        at every step, and those at or below ``-N`` the start radius, so the memo is bounded."""
+        c = self.config
+        age = min(max(k - self._committed.period, -c.N), math.ceil(c.tube_ramp_steps))
+        radius = self._radius_memo.get(age)
+        if radius is None:
+            radius = c.tube(age + np.arange(1, c.N + 1))
+            radius.flags.writeable = False
+            self._radius_memo[age] = radius
+        return radius
 
     def _finish(
         self,
@@ -446,7 +458,7 @@ class MPCController:
 
     def _deviation(self, state: PeriodState) -> float:
         """Largest per-axis distance (m) of the measured position from the committed one."""
-        promised = self._committed.at(state.k - 1, 1)[0]
+        promised = self._committed.position(state.k)
         return float(np.max(np.abs(state.p - promised)))
 
     @property

@@ -23,6 +23,10 @@ Array = NDArray[np.float64]
 VALID_TOL = 1e-9
 """Row violation (m, or m/s^2 for thrust rows) up to which a given ``dU`` counts as feasible."""
 
+_NO_SLACK = np.zeros((0, 6))
+"""The face slacks of a problem without groups."""
+_NO_SLACK.flags.writeable = False
+
 
 @dataclass(frozen=True)
 class MPCProblem:
@@ -90,6 +94,8 @@ class MPCProblem:
 
     def slack(self, dU: Array) -> Array:
         """(g, 6) slack of every face at ``dU`` (m); ``-inf`` for inactive faces."""
+        if self.groups.count == 0:
+            return _NO_SLACK
         return face_slack(self.groups.active, *self.faces, dU)
 
     def cost(self, dU: Array) -> float:
@@ -196,4 +202,4 @@ def meets(rows: Rows, slack: Array, dU: Array) -> bool:
     (g, 6) >= 0, all to :data:`VALID_TOL`."""
     if rows.violation(dU) > VALID_TOL:
         return False
-    return bool(np.all(slack.max(axis=1, initial=-np.inf) >= -VALID_TOL))
+    return slack.size == 0 or bool(np.all(slack.max(axis=1, initial=-np.inf) >= -VALID_TOL))

@@ -26,6 +26,7 @@ from mjformation.mpc import (
     PlanSource,
 )
 from mjformation.mpc.assembly import NO_FACES, FaceMemory, PeriodState, ProblemAssembler
+from mjformation.mpc.commitment import CommittedPlan
 from mjformation.mpc.config import rest_clearance
 from mjformation.mpc.constraints import ExclusionGroups, GroupKind, ThrustPolytope
 from mjformation.mpc.model import PredictionModel, discrete_double_integrator, interleave
@@ -828,3 +829,23 @@ def test_hostile_constructor_arguments_are_refused_by_name() -> None:
         with pytest.raises(ValueError, match=r"index must be a vehicle index in 0\.\.2"):
             MPCController(CONFIG, [BOX], index, CommitSchedule(3))  # type: ignore[arg-type]
     assert MPCController(CONFIG, (BOX,), np.int64(2), CommitSchedule(3)).index == 2
+
+
+def test_the_tube_radius_is_the_promise_at_every_plan_age_and_its_memo_bounded() -> None:
+    """The memoized tube radius equals ``MPCConfig.tube`` at the plan's ages for offsets on
+    both sides of the clamps (``-N`` and the ramp), and a vehicle that never commits again
+    adds no entry after the ramp."""
+    config = MPCConfig(N=12, M=3, brake_periods=None, tube_ramp_steps=4)
+    ctrl = MPCController(config, [], 0)
+    ctrl.reset([0.0, 0.0, 1.0], [0.0, 0.0, 0.0], period=0)
+    period = ctrl._committed.period
+    for k in range(period - config.N - 3, period + 400):
+        expected = config.tube(k - period + np.arange(1, config.N + 1))
+        np.testing.assert_array_equal(ctrl._tube_radius(k), expected)
+    assert len(ctrl._radius_memo) <= config.N + config.tube_ramp_steps + 1
+
+
+def test_a_committed_plans_position_is_its_one_step_slice() -> None:
+    plan = CommittedPlan(7, np.arange(15.0).reshape(5, 3))
+    for k in range(0, 20):
+        np.testing.assert_array_equal(plan.position(k), plan.at(k - 1, 1)[0])
