@@ -8,6 +8,7 @@ metres, seconds.
 
 from __future__ import annotations
 
+import functools
 import math
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
@@ -285,12 +286,22 @@ class Formation:
         """Offset ``rho_i`` of vehicle ``i`` at ``times`` (K,) s, as (K, 3) m."""
         if not 0 <= i < self.n_vehicles:
             raise IndexError(f"vehicle index {i} outside 0..{self.n_vehicles - 1}")
-        t = _times(times)
-        rho = np.tile(np.asarray(self.offsets[i]), (t.size, 1))
-        for sw in self.switches:
-            blend = minimum_jerk((t - sw.time) / sw.duration)[:, None]
-            rho = rho + blend * (np.asarray(sw.offsets[i]) - rho)
+        return self._offsets(_times(times))[i]
+
+    def _offsets(self, t: NDArray[np.float64]) -> NDArray[np.float64]:
+        """(n, K, 3) every vehicle's offset at times ``t`` (K,) s (m): the initial offsets
+        blended towards each switch's by its minimum-jerk profile, switch by switch."""
+        initial, switched = self._offset_arrays
+        rho = np.repeat(initial[:, None, :], t.size, axis=1)
+        for sw, offsets in zip(self.switches, switched, strict=True):
+            blend = minimum_jerk((t - sw.time) / sw.duration)[None, :, None]
+            rho = rho + blend * (offsets[:, None, :] - rho)
         return rho
+
+    @functools.cached_property
+    def _offset_arrays(self) -> tuple[NDArray[np.float64], list[NDArray[np.float64]]]:
+        """(n, 3) initial offsets and each switch's (n, 3) (m), as arrays once."""
+        return np.array(self.offsets), [np.array(sw.offsets) for sw in self.switches]
 
     def target(self, i: int, times: ArrayLike) -> NDArray[np.float64]:
         """Desired CoM positions of vehicle ``i`` at ``times`` (K,) s, as (K, 3) m."""
@@ -299,10 +310,10 @@ class Formation:
 
     def targets(self, times: ArrayLike) -> NDArray[np.float64]:
         """Desired CoM positions of every vehicle at ``times`` (K,) s, as (n, K, 3) m: each
-        vehicle's :meth:`target`, the reference and the shift evaluated once for all."""
+        vehicle's :meth:`target`, the reference, the offsets and the shift evaluated once for
+        all."""
         t = _times(times)
-        structure, shift = self.reference.positions(t), self.shift.at(t)
-        return np.stack([structure + self.offsets_at(i, t) + shift for i in range(self.n_vehicles)])
+        return self.reference.positions(t) + self._offsets(t) + self.shift.at(t)
 
     def with_shift(self, shift: StructureShift) -> Formation:
         """The same formation moved by ``shift`` (replaces any previous shift)."""
