@@ -166,6 +166,9 @@ class ProblemAssembler:
         self.hessian = c.eta * G.T @ G + c.rho * np.eye(model.n_inputs)  # (65) = dU'H dU + ...
         self._hessian_factor = scipy.linalg.cho_factor(self.hessian)
         self._eta_gt = c.eta * G.T  # (3M, 3N) of the linear cost term, in G.T's (F) order
+        self._max_speed = np.full(3, c.max_speed)  # a neighbour's per-axis speed bound (m/s)
+        self._safety_distance = np.asarray(c.safety_distance)  # D (3,) (m)
+        self._promise_memo: dict[int, Array] = {}  # neighbours' promises by age
         # Avoidance rows every stride-th step, and always at the terminal (rest) step.
         self._steps = np.union1d(
             np.arange(c.constraint_stride, c.N + 1, c.constraint_stride, dtype=np.int64), c.N
@@ -347,6 +350,7 @@ class ProblemAssembler:
         lowers: list[Array] = []
         uppers: list[Array] = []
         all_steps: list[NDArray[np.int64]] = []
+        half: Array | None = None  # the neighbours' box half-size, when one is near
         for o, box in enumerate(self.obstacles):
             grow = self._obstacle_grow(state, box)
             lo0, hi0 = box.at(t)
@@ -368,7 +372,7 @@ class ProblemAssembler:
                 lowers.append(lo - rest)
                 uppers.append(hi + rest)
                 keys.append(_group_key(GroupKind.SWEEP, o, ids))
-                all_steps.append(np.full(ids.size, c.N))
+                all_steps.append(np.full(ids.size, c.N, dtype=np.int64))
         for plan in neighbours:
             if plan.sender == self.index:
                 continue
@@ -377,7 +381,9 @@ class ProblemAssembler:
             if np.linalg.norm(promised[0] - state.p) > radius:
                 continue
             centre = promised[steps - 1]
-            grow = self._neighbour_half(state) + c.promise(state.k + steps - origin)[:, None]
+            if half is None:
+                half = self._neighbour_half(state)
+            grow = half + self._promise_after(state.k - origin)
             lowers.append(centre - grow)
             uppers.append(centre + grow)
             keys.append(_group_key(GroupKind.NEIGHBOUR, plan.sender, state.k + steps))
@@ -409,9 +415,22 @@ class ProblemAssembler:
         """(S, 3) half-size (m) of the box round a neighbour's committed position at the
         constrained steps, before the neighbour's promise: ``D``, own promise and the
         corner-cutting margin against a neighbour at ``max_speed``."""
+        corner = corner_margin(state.segment_speed, self._max_speed, self._segments)
+        return self._safety_distance + self._own_promise + corner
+
+    def _promise_after(self, age: int) -> Array:
+        """(S, 1) a neighbour's promise (m) at the constrained steps of a plan committed
+        ``age`` periods before this one (:meth:`MPCConfig.promise`, read-only). Built once per
+        age: ages at or beyond the ramp give the full promise at every step, and those at or
+        below ``-N`` the start one, so the memo is bounded."""
         c = self.config
-        corner = corner_margin(state.segment_speed, np.full(3, c.max_speed), self._segments)
-        return np.asarray(c.safety_distance) + self._own_promise + corner
+        age = min(max(age, -c.N), math.ceil(c.tube_ramp_steps))
+        promise = self._promise_memo.get(age)
+        if promise is None:
+            promise = c.promise(age + self._steps)[:, None]
+            promise.flags.writeable = False
+            self._promise_memo[age] = promise
+        return promise
 
 
 def _box_distance(p: Array, lower: Array, upper: Array) -> float:

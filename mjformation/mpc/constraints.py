@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from mjformation.mpc.kernels import exclusion_groups as _exclusion_groups
 from mjformation.mpc.kernels import row_violation, toward
 from mjformation.mpc.model import PredictionModel
 
@@ -224,27 +225,13 @@ def exclusion_groups(
     With ``prune`` (both exact: the feasible set of ``dU``, hence the optimum, is unchanged):
     a group where one face has ``M <= 0`` holds at every reachable point and is left out; a
     face that no reachable point satisfies (``hi_n < U_n`` or ``lo_n > L_n``) is left out of its
-    group. A group with no satisfiable face keeps all six, and the MIQP is infeasible.
+    group. A group with no satisfiable face keeps all six, and the MIQP is infeasible. One
+    compiled pass (:func:`mjformation.mpc.kernels.exclusion_groups`).
     """
-    j = steps - 1
-    lo = np.maximum(r_min, reach_lo[j])
-    hi = np.minimum(r_max, reach_hi[j])
-    need = np.concatenate([upper - lo, hi - lower], axis=1)  # relaxation each face needs
-    possible = np.concatenate([hi >= upper, lo <= lower], axis=1)
-    satisfiable: NDArray[np.bool_] = np.any(possible, axis=1)
-    keep = np.ones(steps.size, dtype=bool)
-    active = np.ones((steps.size, N_FACES), dtype=bool)
-    if prune:
-        keep = np.all(need > 0.0, axis=1)
-        active = np.where(satisfiable[:, None], possible, True)
     return ExclusionGroups(
-        steps=steps[keep],
-        lower=lower[keep],
-        upper=upper[keep],
-        big_m=np.maximum(need[keep], 0.0) + BIG_M_PAD,
-        active=active[keep],
-        satisfiable=satisfiable[keep],
-        key=key[keep],
+        *_exclusion_groups(
+            key, steps, lower, upper, r_min, r_max, reach_lo, reach_hi, prune, BIG_M_PAD
+        )
     )
 
 

@@ -291,3 +291,64 @@ def trajectory(G: Array, Phi: Array, xi: Array, dU: Array) -> Array:
     for r in range(forced.size):
         out[1 + r // 3, r % 3] = forced[r] + free[r]
     return out
+
+
+_I2 = nt.Array(nt.int64, 2, "A", readonly=True)
+_A1i = nt.Array(nt.int64, 1, "A", readonly=True)
+
+
+@jit(_I2, _A1i, _R2, _R2, _F1, _F1, _R2, _R2, _B, nt.float64)
+def exclusion_groups(
+    key: NDArray[np.int64],
+    steps: NDArray[np.int64],
+    lower: Array,
+    upper: Array,
+    r_min: Array,
+    r_max: Array,
+    reach_lo: Array,
+    reach_hi: Array,
+    prune: bool,
+    pad: float,
+) -> tuple[
+    NDArray[np.int64], Array, Array, Array, NDArray[np.bool_], NDArray[np.bool_], NDArray[np.int64]
+]:
+    """The big-M, active faces and pruning of exclusion boxes ``[lower, upper]`` (g, 3) at
+    prediction steps ``steps`` (g,) (see :func:`~mjformation.mpc.constraints.exclusion_groups`);
+    returns the kept groups' ``(steps, lower, upper, big_m, active, satisfiable, key)``."""
+    g = steps.size
+    need = np.empty((g, 6))
+    possible = np.empty((g, 6), dtype=np.bool_)
+    satisfiable = np.empty(g, dtype=np.bool_)
+    keep = np.empty(g, dtype=np.bool_)
+    for i in range(g):
+        j = steps[i] - 1
+        any_face = False
+        all_need = True
+        for a in range(3):
+            lo = max(r_min[a], reach_lo[j, a])
+            hi = min(r_max[a], reach_hi[j, a])
+            need[i, a] = upper[i, a] - lo
+            need[i, a + 3] = hi - lower[i, a]
+            possible[i, a] = hi >= upper[i, a]
+            possible[i, a + 3] = lo <= lower[i, a]
+        for p in range(6):
+            any_face = any_face or possible[i, p]
+            all_need = all_need and need[i, p] > 0.0
+        satisfiable[i] = any_face
+        keep[i] = all_need or not prune
+    kept = np.flatnonzero(keep)
+    big_m = np.empty((kept.size, 6))
+    active = np.empty((kept.size, 6), dtype=np.bool_)
+    for r in range(kept.size):
+        i = kept[r]
+        for p in range(6):
+            big_m[r, p] = max(need[i, p], 0.0) + pad
+            active[r, p] = possible[i, p] or not prune or not satisfiable[i]
+    out_lower = np.empty((kept.size, 3))
+    out_upper = np.empty((kept.size, 3))
+    out_key = np.empty((kept.size, key.shape[1]), dtype=np.int64)
+    for r in range(kept.size):
+        out_lower[r] = lower[kept[r]]
+        out_upper[r] = upper[kept[r]]
+        out_key[r] = key[kept[r]]
+    return steps[kept], out_lower, out_upper, big_m, active, satisfiable[kept], out_key

@@ -208,3 +208,54 @@ def test_the_speed_now_bounds_the_first_segment_when_braking() -> None:
     )
     assert np.max(np.maximum(-out[7], out[8])[:3, 0]) < 0.95  # later samples slower
     assert out[9][0, 0] == 1.0
+
+
+@pytest.mark.parametrize("prune", [True, False])
+def test_exclusion_groups_are_the_documented_big_m_and_pruning(prune: bool) -> None:
+    """Random boxes round the reachable boxes (some out of reach, some always held, some
+    with unsatisfiable faces): the kept groups, big-M and active faces equal the NumPy
+    write-out of the rule in ``constraints.exclusion_groups``'s docstring."""
+    from mjformation.mpc.constraints import BIG_M_PAD, exclusion_groups
+
+    rng = np.random.default_rng(8)
+    n_steps, g = 20, 400
+    reach_lo = rng.uniform(-1.0, 0.0, (n_steps, 3))
+    reach_hi = reach_lo + rng.uniform(0.1, 1.5, (n_steps, 3))
+    r_min, r_max = np.array([-0.8, -0.9, -0.5]), np.array([0.9, 0.7, 0.6])
+    steps = rng.integers(1, n_steps + 1, g).astype(np.int64)
+    centre = rng.uniform(-1.5, 1.5, (g, 3))
+    half = rng.uniform(0.01, 1.2, (g, 3))
+    lower, upper = centre - half, centre + half
+    tie = np.arange(0, g, 10)  # faces exactly at the reach: satisfiable (ties count)
+    lower[tie, 0] = np.maximum(r_min[0], reach_lo[steps[tie] - 1, 0])
+    upper[tie, 1] = np.minimum(r_max[1], reach_hi[steps[tie] - 1, 1])
+    key = rng.integers(0, 100, (g, 3)).astype(np.int64)
+    got = exclusion_groups(key, steps, lower, upper, r_min, r_max, reach_lo, reach_hi, prune)
+    lo = np.maximum(r_min, reach_lo[steps - 1])
+    hi = np.minimum(r_max, reach_hi[steps - 1])
+    need = np.concatenate([upper - lo, hi - lower], axis=1)
+    possible = np.concatenate([hi >= upper, lo <= lower], axis=1)
+    satisfiable = possible.any(axis=1)
+    keep = np.all(need > 0.0, axis=1) if prune else np.ones(g, bool)
+    active = np.where(satisfiable[:, None], possible, True) if prune else np.ones((g, 6), bool)
+    assert 0 < keep.sum() < g or not prune  # the draw exercises the pruning
+    assert (~satisfiable[keep]).any() and (~possible[keep]).any()
+    np.testing.assert_array_equal(got.steps, steps[keep])
+    np.testing.assert_array_equal(got.lower, lower[keep])
+    np.testing.assert_array_equal(got.upper, upper[keep])
+    np.testing.assert_array_equal(got.key, key[keep])
+    np.testing.assert_array_equal(got.big_m, np.maximum(need[keep], 0.0) + BIG_M_PAD)
+    np.testing.assert_array_equal(got.active, active[keep])
+    np.testing.assert_array_equal(got.satisfiable, satisfiable[keep])
+
+
+def test_a_neighbours_promise_is_the_configs_at_every_age() -> None:
+    from mjformation.mpc.controller import MPCController
+
+    ctrl = MPCController(MPCConfig(tube_ramp_steps=7), [], 0)
+    assembler, config = ctrl.assembler, ctrl.config
+    steps = assembler.segments[1]
+    for age in range(-config.N - 4, 40):
+        expected = config.promise(age + steps)[:, None]
+        np.testing.assert_array_equal(assembler._promise_after(age), expected)
+    assert len(assembler._promise_memo) <= config.N + config.tube_ramp_steps + 1
