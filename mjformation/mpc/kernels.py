@@ -352,3 +352,93 @@ def exclusion_groups(
         out_upper[r] = upper[kept[r]]
         out_key[r] = key[kept[r]]
     return steps[kept], out_lower, out_upper, big_m, active, satisfiable[kept], out_key
+
+
+_R3 = nt.Array(nt.float64, 3, "A", readonly=True)
+_Bo2 = nt.Array(nt.boolean, 2, "A", readonly=True)
+
+
+@jit(_R2, _F1, _F1, _Bo2, _R3, _R2, _R2, _A1i)
+def disjunctive_parts(
+    A: Array,
+    lower: Array,
+    upper: Array,
+    active: NDArray[np.bool_],
+    a: Array,
+    lo: Array,
+    big_m: Array,
+    guess: NDArray[np.int64],
+) -> tuple[
+    Array,
+    Array,
+    Array,
+    Array,
+    Array,
+    Array,
+    NDArray[np.int64],
+    NDArray[np.int64],
+    NDArray[np.int64],
+    NDArray[np.int64],
+]:
+    """A problem's disjunctions from its plain rows ``lower <= A dU <= upper`` and its
+    exclusion groups' face rows ``a_p' dU >= lo_p`` ((g, 6, n), (g, 6)), big-M (g, 6) and
+    active faces (g, 6): a group with one active face is a plain row, one with two or more a
+    disjunction, its active faces in face order.
+
+    Returns ``(A, l, u)`` of the plain rows (the given ones, then the single faces, ``u``
+    infinite), then per disjunction face its row ``F``, enforced lower bound ``face_l``, big-M,
+    disjunction, group and face index ``p``, and per disjunction the position of the face
+    ``guess`` (g,) names among its active faces (-1 when unknown or inactive)."""
+    g, n = active.shape[0], A.shape[1]
+    count = np.zeros(g, dtype=np.int64)
+    for i in range(g):
+        for p in range(6):
+            count[i] += active[i, p]
+    n_one = 0
+    n_faces = 0
+    n_multi = 0
+    for i in range(g):
+        if count[i] == 1:
+            n_one += 1
+        elif count[i] > 1:
+            n_faces += count[i]
+            n_multi += 1
+    m = A.shape[0]
+    plain = np.empty((m + n_one, n))
+    plain[:m] = A
+    plain_l = np.empty(m + n_one)
+    plain_l[:m] = lower
+    plain_u = np.full(m + n_one, np.inf)
+    plain_u[:m] = upper
+    F = np.empty((n_faces, n))
+    face_l = np.empty(n_faces)
+    face_m = np.empty(n_faces)
+    disjunction = np.empty(n_faces, dtype=np.int64)
+    source = np.empty(n_faces, dtype=np.int64)
+    index = np.empty(n_faces, dtype=np.int64)
+    hint = np.empty(n_multi, dtype=np.int64)
+    row, face, k = m, 0, 0
+    for i in range(g):
+        if count[i] == 1:
+            for p in range(6):
+                if active[i, p]:
+                    plain[row] = a[i, p]
+                    plain_l[row] = lo[i, p]
+                    row += 1
+        elif count[i] > 1:
+            hint[k] = -1
+            position = 0
+            for p in range(6):
+                if active[i, p]:
+                    if p == guess[i]:
+                        hint[k] = position
+                    F[face] = a[i, p]
+                    face_l[face] = lo[i, p]
+                    face_m[face] = big_m[i, p]
+                    disjunction[face] = k
+                    source[face] = i
+                    index[face] = p
+                    face += 1
+                    position += 1
+            k += 1
+    return plain, plain_l, plain_u, F, face_l, face_m, disjunction, source, index, hint

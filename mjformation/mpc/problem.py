@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 import scipy.sparse as sp
@@ -16,6 +17,7 @@ from numpy.typing import NDArray
 
 from mjformation.miqp import MIQP, Disjunction, DisjunctiveQP
 from mjformation.mpc.constraints import ExclusionGroups, Rows, face_slack
+from mjformation.mpc.kernels import disjunctive_parts
 from mjformation.mpc.model import PredictionModel
 
 Array = NDArray[np.float64]
@@ -103,35 +105,56 @@ class MPCProblem:
         return float(dU @ self.hessian @ dU + 2.0 * self.lin @ dU + self.cost_constant)
 
 
+class _Split(NamedTuple):
+    """A problem's plain rows and disjunctions (:func:`~mjformation.mpc.kernels.
+    disjunctive_parts`): per disjunction face its row, bounds, big-M, disjunction, group and
+    face index; per disjunction the hinted face's position."""
+
+    A: Array
+    l: Array
+    u: Array
+    F: Array
+    face_l: Array
+    face_m: Array
+    disjunction: NDArray[np.int64]
+    group: NDArray[np.int64]
+    face: NDArray[np.int64]
+    hint: NDArray[np.int64]
+
+
+def _split(prob: MPCProblem) -> _Split:
+    groups, rows = prob.groups, prob.rows
+    return _Split(
+        *disjunctive_parts(
+            rows.A, rows.l, rows.u, groups.active, *prob.faces, groups.big_m, prob.face_guess
+        )
+    )
+
+
 def _assemble(prob: MPCProblem) -> tuple[MIQP, tuple[int, ...], Array | None]:
     """Rows ``[plain rows; single faces; disjunction faces; cardinality]`` over
     ``x = [dU; binaries]``, the face hints and the shifted plan as incumbent."""
-    groups, rows = prob.groups, prob.rows
+    s = _split(prob)
     nc = prob.lin.size
-    a, lo = prob.faces
-    n_active = groups.active.sum(axis=1)
-    one = np.flatnonzero(n_active == 1)  # a single face left: a plain row, no binary
-    one_face = np.argmax(groups.active[one], axis=1)
-    multi = np.flatnonzero(n_active > 1)
-    mg, mf = np.nonzero(groups.active[multi])  # binaries: (group in multi, face), sorted
-    gi, nb, nd = multi[mg], mg.size, multi.size
-    first_face = rows.A.shape[0] + one.size
+    nb, nd = s.disjunction.size, s.hint.size  # binaries: one per disjunction face
+    first_face = s.A.shape[0]
     face_row = first_face + np.arange(nb)
     local_col = np.arange(nb)
     bin_part = sp.csc_matrix(
         (
-            np.concatenate([groups.big_m[gi, mf], np.ones(nb)]),
-            (np.concatenate([face_row, first_face + nb + mg]), np.tile(local_col, 2)),
+            np.concatenate([s.face_m, np.ones(nb)]),
+            (np.concatenate([face_row, first_face + nb + s.disjunction]), np.tile(local_col, 2)),
         ),
         shape=(first_face + nb + nd, nb),
     )
-    A_cont = np.vstack([rows.A, a[one, one_face], a[gi, mf], np.zeros((nd, nc))])
+    A_cont = np.vstack([s.A, s.F, np.zeros((nd, nc))])
     A = sp.hstack([sp.csc_matrix(A_cont), bin_part], format="csc")
-    lower = np.concatenate([rows.l, lo[one, one_face], lo[gi, mf], np.full(nd, -np.inf)])
-    upper = np.concatenate([rows.u, np.full(one.size + nb, np.inf), n_active[multi] - 1.0])
+    lower = np.concatenate([s.l, s.face_l, np.full(nd, -np.inf)])
+    faces_per = np.bincount(s.disjunction, minlength=nd)
+    upper = np.concatenate([s.u, np.full(nb, np.inf), faces_per - 1.0])
     P = sp.block_diag([2.0 * prob.hessian, sp.csc_matrix((nb, nb))])
     q = np.concatenate([2.0 * prob.lin, np.zeros(nb)])
-    bounds = np.searchsorted(mg, np.arange(nd + 1))  # binaries of disjunction k
+    bounds = np.searchsorted(s.disjunction, np.arange(nd + 1))  # binaries of disjunction k
     disjunctions = tuple(
         Disjunction(
             binaries=nc + local_col[bounds[k] : bounds[k + 1]],
@@ -140,15 +163,14 @@ def _assemble(prob: MPCProblem) -> tuple[MIQP, tuple[int, ...], Array | None]:
         for k in range(nd)
     )
     miqp = MIQP(P, q, A, lower, upper, binary=nc + local_col, disjunctions=disjunctions)
-    hint = _face_hint(prob, multi)
     incumbent = None
     if prob.shifted is not None:
         slack = prob.slack(prob.shifted)
-        if meets(rows, slack, prob.shifted):
+        if meets(prob.rows, slack, prob.shifted):
             binaries = np.ones(nb)
-            binaries[mf == np.argmax(slack, axis=1)[gi]] = 0.0
+            binaries[s.face == np.argmax(slack, axis=1)[s.group]] = 0.0
             incumbent = np.concatenate([prob.shifted, binaries])
-    return miqp, hint, incumbent
+    return miqp, tuple(s.hint.tolist()), incumbent
 
 
 def _assemble_disjunctive(
@@ -157,44 +179,26 @@ def _assemble_disjunctive(
     """Plain rows ``[rows; single faces]``, one group per exclusion box with two or more
     active faces (its big-M relaxed rows kept as the faces' relaxed bounds), the face hints
     and the shifted plan when it meets every row."""
-    groups, rows = prob.groups, prob.rows
-    a, lo = prob.faces
-    n_active = groups.active.sum(axis=1)
-    one = np.flatnonzero(n_active == 1)
-    one_face = np.argmax(groups.active[one], axis=1)
-    multi = np.flatnonzero(n_active > 1)
-    mg, mf = np.nonzero(groups.active[multi])
-    gi = multi[mg]
+    s = _split(prob)
     qp = DisjunctiveQP.trusted(
         2.0 * prob.hessian,
         2.0 * prob.lin,
-        np.vstack([rows.A, a[one, one_face]]),
-        np.concatenate([rows.l, lo[one, one_face]]),
-        np.concatenate([rows.u, np.full(one.size, np.inf)]),
-        np.ascontiguousarray(a[gi, mf]),
-        lo[gi, mf],
-        np.full(mg.size, np.inf),
-        mg.astype(np.int64),
-        lo[gi, mf] - groups.big_m[gi, mf],
-        np.full(mg.size, np.inf),
+        s.A,
+        s.l,
+        s.u,
+        s.F,
+        s.face_l,
+        np.full(s.disjunction.size, np.inf),
+        s.disjunction,
+        s.face_l - s.face_m,
+        np.full(s.disjunction.size, np.inf),
     )
-    hint = _face_hint(prob, multi)
     incumbent = None
     if prob.shifted is not None:
         slack = prob.slack(prob.shifted)
-        if meets(rows, slack, prob.shifted):
+        if meets(prob.rows, slack, prob.shifted):
             incumbent = prob.shifted
-    return qp, hint, incumbent
-
-
-def _face_hint(prob: MPCProblem, multi: NDArray[np.int64]) -> tuple[int, ...]:
-    """Per group in ``multi``, the position of the guessed face among its active faces
-    (-1 = unknown)."""
-    active, guess = prob.groups.active[multi], prob.face_guess[multi]
-    face = np.maximum(guess, 0)[:, None]
-    before = np.sum(active & (np.arange(active.shape[1]) < face), axis=1)
-    known = (guess >= 0) & np.take_along_axis(active, face, axis=1)[:, 0]
-    return tuple(np.where(known, before, -1).tolist())
+    return qp, tuple(s.hint.tolist()), incumbent
 
 
 def meets(rows: Rows, slack: Array, dU: Array) -> bool:

@@ -259,3 +259,35 @@ def test_a_neighbours_promise_is_the_configs_at_every_age() -> None:
         expected = config.promise(age + steps)[:, None]
         np.testing.assert_array_equal(assembler._promise_after(age), expected)
     assert len(assembler._promise_memo) <= config.N + config.tube_ramp_steps + 1
+
+
+def test_disjunctive_parts_split_single_faces_from_disjunctions_and_place_the_hints() -> None:
+    """Random active faces (one, several or all six per group) and guesses (unknown, an
+    inactive face, an active one): the NumPy write-out of the split, face for face."""
+    rng = np.random.default_rng(9)
+    g, n, m = 300, 6, 11
+    active = rng.random((g, 6)) < rng.choice([0.1, 0.5, 1.0], g)[:, None]
+    active[~active.any(axis=1), rng.integers(0, 6)] = True
+    guess = rng.integers(-1, 6, g).astype(np.int64)
+    a, lo, big_m = rng.normal(size=(g, 6, n)), rng.normal(size=(g, 6)), rng.uniform(1, 5, (g, 6))
+    A, lower, upper = rng.normal(size=(m, n)), rng.normal(size=m), rng.normal(size=m) + 3
+    out = kernels.disjunctive_parts(A, lower, upper, active, a, lo, big_m, guess)
+    plain, plain_l, plain_u, F, face_l, face_m, disjunction, group, face, hint = out
+    count = active.sum(axis=1)
+    one, multi = np.flatnonzero(count == 1), np.flatnonzero(count > 1)
+    one_face = np.argmax(active[one], axis=1)
+    mg, mf = np.nonzero(active[multi])
+    assert one.size and multi.size and (count == 6).any()
+    np.testing.assert_array_equal(plain, np.vstack([A, a[one, one_face]]))
+    np.testing.assert_array_equal(plain_l, np.concatenate([lower, lo[one, one_face]]))
+    np.testing.assert_array_equal(plain_u, np.concatenate([upper, np.full(one.size, np.inf)]))
+    np.testing.assert_array_equal(F, a[multi[mg], mf])
+    np.testing.assert_array_equal(face_l, lo[multi[mg], mf])
+    np.testing.assert_array_equal(face_m, big_m[multi[mg], mf])
+    np.testing.assert_array_equal(disjunction, mg)
+    np.testing.assert_array_equal(group, multi[mg])
+    np.testing.assert_array_equal(face, mf)
+    for k, i in enumerate(multi):
+        faces = np.flatnonzero(active[i]).tolist()
+        assert hint[k] == (faces.index(guess[i]) if guess[i] in faces else -1)
+    assert (hint >= 0).any() and (hint == -1).any()
