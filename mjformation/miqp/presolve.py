@@ -29,7 +29,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mjformation.miqp.disjunctive import DisjunctiveQP
-from mjformation.miqp.setup_kernels import class_bounds, face_table, row_classes, row_directions
+from mjformation.miqp.setup_kernels import (
+    class_bounds,
+    face_table,
+    kept_positions,
+    row_classes,
+    row_directions,
+)
 
 #: Two rows are parallel when their normalised directions agree to this (max-abs entry 1).
 _PARALLEL_TOL = 1e-12
@@ -76,16 +82,9 @@ class Presolved:
     def decisions_of(self, faces: NDArray[np.int64]) -> NDArray[np.int64]:
         """(G',) positions in the kept table of original face indices (-1 where the face is
         unknown or was dropped)."""
-        out = np.full(self.kept_group.size, -1, dtype=np.int64)
-        want = faces[self.kept_group]
-        if self.face_pos.size == 0 or not np.any(want >= 0):
-            return out
-        valid = self.table >= 0
-        pos = np.where(valid, self.face_pos[np.maximum(self.table, 0)], -2)
-        match = (pos == want[:, None]) & (want[:, None] >= 0)
-        has = np.any(match, axis=1)
-        out[has] = np.argmax(match[has], axis=1)
-        return out
+        return kept_positions(
+            np.ascontiguousarray(faces, dtype=np.int64), self.kept_group, self.table, self.face_pos
+        )
 
 
 def presolve(qp: DisjunctiveQP) -> Presolved:

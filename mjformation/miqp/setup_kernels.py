@@ -584,3 +584,26 @@ def face_table(group: NDArray[np.int64], n_groups: int) -> NDArray[np.int64]:
         table[g, fill[g]] = f
         fill[g] += 1
     return table
+
+
+@jit(_I1, _I1, _I2, _I1)
+def kept_positions(
+    faces: NDArray[np.int64],
+    kept_group: NDArray[np.int64],
+    table: NDArray[np.int64],
+    face_pos: NDArray[np.int64],
+) -> NDArray[np.int64]:
+    """(G',) position in the kept table ``table`` (G', K') of each kept group's face
+    ``faces[kept_group]`` (an original face index, ``face_pos`` of each kept face), -1 where
+    the face is unknown (< 0) or was dropped."""
+    out = np.full(kept_group.size, -1, dtype=np.int64)
+    for k in range(kept_group.size):
+        want = faces[kept_group[k]]
+        if want < 0:
+            continue
+        for c in range(table.shape[1]):
+            f = table[k, c]
+            if f >= 0 and face_pos[f] == want:
+                out[k] = c
+                break
+    return out

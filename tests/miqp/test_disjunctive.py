@@ -159,6 +159,33 @@ def test_presolve_decides_faces_and_drops_big_m_rows() -> None:
     assert res.status is Status.OPTIMAL and res.faces is not None
     assert res.objective == pytest.approx(min(leaves), rel=1e-9, abs=1e-9)
     assert res.faces[1] == 0
+    # hints map to positions among the kept faces: the dropped face 0 and unknowns give -1
+    for hint, position in (([1, -1], 0), ([2, 0], 1), ([0, 0], -1), ([-1, 1], -1)):
+        faces = np.array(hint, dtype=np.int64)
+        assert pre.decisions_of(faces).tolist() == [position]
+        if position >= 0:
+            assert pre.faces_of(pre.decisions_of(faces))[0] == hint[0]
+
+
+def test_face_hints_map_to_kept_table_positions_and_back() -> None:
+    """Two groups of two and three kept faces (the first padded): a hint names a face by its
+    index in its group; its position in the kept table round-trips, a face the group lacks
+    (or -1) maps to -1, whatever the padding reads."""
+    P, q = np.eye(2), np.zeros(2)
+    A, l, u = np.eye(2), -np.ones(2), np.ones(2)
+    F = np.array([[1.0, 0.0], [1.0, 0.0], [0.0, 1.0], [1.0, 0.0], [0.0, 1.0]])
+    fl = np.array([0.5, -np.inf, -np.inf, 0.8, 0.3])
+    fu = np.array([np.inf, -0.5, -0.5, np.inf, np.inf])
+    qp = DisjunctiveQP(P, q, A, l, u, F, fl, fu, [0, 0, 1, 1, 1], relax_l=np.full(5, -50.0))
+    pre = presolve(qp)
+    assert pre.kept_group.tolist() == [0, 1] and pre.table.tolist() == [[0, 1, -1], [2, 3, 4]]
+    cases = [([1, 2], [1, 2]), ([0, 0], [0, 0]), ([2, 1], [-1, 1]), ([-1, -1], [-1, -1])]
+    for hint, positions in cases:
+        faces = np.array(hint, dtype=np.int64)
+        assert pre.decisions_of(faces).tolist() == positions
+        known = np.array(positions) >= 0
+        if known.all():
+            np.testing.assert_array_equal(pre.faces_of(pre.decisions_of(faces)), faces)
 
 
 def test_presolve_separates_rows_whose_hash_collides() -> None:
