@@ -21,15 +21,18 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from itertools import combinations
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import mujoco
 import numba
 import numpy as np
+from llvmlite import ir
 from numba import types as nt
+from numba.core import cgutils
+from numba.extending import intrinsic
 from numpy.typing import NDArray
 
-from mjformation.compiled import jit
+from mjformation.compiled import jit, link_mujoco
 
 if TYPE_CHECKING:
     from mjformation.world import World
@@ -105,7 +108,6 @@ class ClearanceMeter:
         rbound = model.geom_rbound
         self._radius = rbound[self._a]
         self._radius[k:] += rbound[self._b[k:]]
-        self._pair_geoms = np.stack([self._slot, self._a, self._b], axis=1)  # (rows, 3)
         self._bodies = np.array([h.body_id for h in world.vehicles], dtype=int)
         sphere = np.array([_vehicle_radius(world, i) for i in range(n)])
         pair_index = np.array(self.pairs, dtype=np.int64).reshape(-1, 2).T
@@ -220,34 +222,29 @@ class ClearanceMeter:
         First the smallest-bound candidate of every (step, slot); then, in order, the others
         whose bound is below their slot's best: the pairs the one-pass rule (skip a pair whose
         bound is not below its slot's best so far) would measure, so the same calls and the
-        same minima, without visiting the thousands of far candidates one by one.
+        same minima, without visiting the thousands of far candidates one by one. One compiled
+        pass (:func:`_narrow_phase`, calling MuJoCo's ``mj_geomDistance`` directly).
         """
-        model, data, cap = self._model, self._data, self.distmax
-        slots = self._slot[rows]
-        keep, shown = len(self._xpos) - 1, -1
-        for take in (first, None):
-            if take is None:  # second pass: only what can still lower its slot's best
-                take = ~first & (bounds < best[steps - start, slots])
-            pick = np.flatnonzero(take)
-            table = best.tolist()
-            geoms = self._pair_geoms[rows[pick]].tolist()
-            for s, (slot, a, b), bound in zip(
-                steps[pick].tolist(), geoms, bounds[pick].tolist(), strict=True
-            ):
-                row = table[s - start]
-                if not bound < row[slot]:
-                    continue
-                if s != shown and not live:
-                    if shown < 0:
-                        self._xpos[keep], self._xmat[keep] = data.geom_xpos, data.geom_xmat
-                    data.geom_xpos[:], data.geom_xmat[:] = self._xpos[s], self._xmat[s]
-                    shown = s
-                dist = mujoco.mj_geomDistance(model, data, a, b, cap, None)
-                if dist < row[slot]:
-                    row[slot] = dist
-            best[:] = table
-        if shown >= 0:
-            data.geom_xpos[:], data.geom_xmat[:] = self._xpos[keep], self._xmat[keep]
+        data = self._data
+        _narrow_phase(
+            self._model._address,
+            data._address,
+            data.geom_xpos,
+            data.geom_xmat,
+            self._xpos,
+            self._xmat,
+            start,
+            best,
+            steps,
+            rows,
+            bounds,
+            first,
+            self._slot,
+            self._a,
+            self._b,
+            live,
+            self.distmax,
+        )
 
 
 _SPHERE_MARGIN = 1e-9
@@ -412,3 +409,95 @@ def _candidates(
             first[begin + k] = seen[slot[r]] != s + 1
             seen[slot[r]] = s + 1
     return count
+
+
+link_mujoco("mj_geomDistance")
+
+
+@intrinsic
+def _geom_distance(
+    typingctx: Any, model: Any, data: Any, a: Any, b: Any, distmax: Any
+) -> tuple[Any, Any]:
+    """``mj_geomDistance(model, data, a, b, distmax, NULL)``: the model's and data's struct
+    addresses (``_address``), geom ids and the cap (m)."""
+    sig = nt.float64(nt.int64, nt.int64, nt.int64, nt.int64, nt.float64)
+
+    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+        void_ptr, double, int32 = ir.IntType(8).as_pointer(), ir.DoubleType(), ir.IntType(32)
+        fn_type = ir.FunctionType(
+            double, [void_ptr, void_ptr, int32, int32, double, double.as_pointer()]
+        )
+        fn = cgutils.get_or_insert_function(builder.module, fn_type, "mj_geomDistance")
+        m, d = builder.inttoptr(args[0], void_ptr), builder.inttoptr(args[1], void_ptr)
+        g1, g2 = builder.trunc(args[2], int32), builder.trunc(args[3], int32)
+        return builder.call(fn, [m, d, g1, g2, args[4], ir.Constant(double.as_pointer(), None)])
+
+    return sig, codegen
+
+
+@jit(
+    nt.int64,
+    nt.int64,
+    nt.float64[:, ::1],
+    nt.float64[:, ::1],
+    nt.float64[:, :, :],
+    nt.float64[:, :, :],
+    nt.int64,
+    nt.float64[:, :],
+    _I1,
+    _I1,
+    _F1,
+    nt.boolean[:],
+    _I1,
+    _I1,
+    _I1,
+    nt.boolean,
+    nt.float64,
+)
+def _narrow_phase(
+    model: int,
+    data: int,
+    geom_xpos: Array,
+    geom_xmat: Array,
+    recorded_xpos: Array,
+    recorded_xmat: Array,
+    start: int,
+    best: Array,
+    steps: Index,
+    rows: Index,
+    bounds: Array,
+    first: NDArray[np.bool_],
+    slot: Index,
+    a: Index,
+    b: Index,
+    live: bool,
+    cap: float,
+) -> None:
+    """The narrow phase of :meth:`ClearanceMeter._narrow`: ``mj_geomDistance`` of geoms
+    ``a[r]``, ``b[r]`` of candidate rows ``rows`` into ``best[step - start, slot[r]]``, first
+    the first candidate of each step and slot, then the others in order, each only while its
+    bound is below its slot's best. Recorded poses go into ``data``'s ``geom_xpos`` and
+    ``geom_xmat`` (the live ones kept in the recordings' last row and put back), unless
+    ``live``."""
+    keep, shown = recorded_xpos.shape[0] - 1, -1
+    for second in (False, True):
+        for c in range(steps.size):
+            if first[c] == second:
+                continue
+            s, r = steps[c], rows[c]
+            k = slot[r]
+            if not bounds[c] < best[s - start, k]:
+                continue
+            if s != shown and not live:
+                if shown < 0:
+                    recorded_xpos[keep] = geom_xpos
+                    recorded_xmat[keep] = geom_xmat
+                geom_xpos[:] = recorded_xpos[s]
+                geom_xmat[:] = recorded_xmat[s]
+                shown = s
+            dist = _geom_distance(model, data, a[r], b[r], cap)
+            if dist < best[s - start, k]:
+                best[s - start, k] = dist
+    if shown >= 0:
+        geom_xpos[:] = recorded_xpos[keep]
+        geom_xmat[:] = recorded_xmat[keep]

@@ -1,11 +1,15 @@
-"""How the package compiles its inner loops (numba): one signature each, at import, cached."""
+"""How the package compiles its inner loops (numba): one signature each, at import, cached;
+MuJoCo's C functions made callable from them."""
 
 from __future__ import annotations
 
+import ctypes
 from collections.abc import Callable
 from typing import Any
 
+import mujoco
 import numba
+from llvmlite import binding
 from numba import types as nt
 
 
@@ -13,3 +17,11 @@ def jit(*signature: nt.Type) -> Callable[[Callable[..., Any]], Any]:
     """Compile at import for exactly ``signature``, cached on disk next to the module; other
     argument types are refused, so no compilation ever lands in a control period."""
     return numba.njit([signature], cache=True, nogil=True)
+
+
+def link_mujoco(name: str) -> None:
+    """Make MuJoCo's C function ``name`` callable from compiled code: its address in the
+    library the Python bindings loaded (looked up through their extension module, so wherever
+    the library lives), registered under its own name for numba's linker and cache."""
+    function = getattr(ctypes.CDLL(mujoco._functions.__file__), name)
+    binding.add_symbol(name, ctypes.cast(function, ctypes.c_void_p).value)

@@ -29,20 +29,18 @@ arrays of the shapes documented.
 
 from __future__ import annotations
 
-import ctypes
 import math
 from typing import Any
 
-import mujoco
 import numba
 import numpy as np
-from llvmlite import binding, ir
+from llvmlite import ir
 from numba import types as nt
 from numba.core import cgutils
 from numba.extending import intrinsic
 from numpy.typing import NDArray
 
-from mjformation.compiled import jit
+from mjformation.compiled import jit, link_mujoco
 
 _F1, _F2, _F3 = nt.float64[:], nt.float64[:, :], nt.float64[:, :, :]
 _I1, _I2 = nt.int64[:], nt.int64[:, :]
@@ -55,15 +53,7 @@ Index = NDArray[np.int64]
 Mask = NDArray[np.bool_]
 
 
-def _link_mujoco(name: str) -> None:
-    """Make MuJoCo's C function ``name`` callable from compiled code: its address in the
-    library the Python bindings loaded (looked up through their extension module, so wherever
-    the library lives), registered under its own name for numba's linker and cache."""
-    function = getattr(ctypes.CDLL(mujoco._functions.__file__), name)
-    binding.add_symbol(name, ctypes.cast(function, ctypes.c_void_p).value)
-
-
-_link_mujoco("mju_quat2Mat")
+link_mujoco("mju_quat2Mat")
 
 
 @intrinsic
