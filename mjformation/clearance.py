@@ -495,7 +495,7 @@ def _narrow_phase(
                 geom_xpos[:] = recorded_xpos[s]
                 geom_xmat[:] = recorded_xmat[s]
                 shown = s
-            dist = _geom_distance(model, data, a[r], b[r], cap)
+            dist: float = _geom_distance(model, data, a[r], b[r], cap)  # type: ignore[call-arg]
             if dist < best[s - start, k]:
                 best[s - start, k] = dist
     if shown >= 0:
