@@ -18,8 +18,10 @@ as it is:
 
 Each phase is the median over the runs of its ms per control period; the real-time factor is
 simulated s per wall s of ``Simulation.step`` (the timers add about ``timer_overhead_us`` per
-wrapped call, reported). Writes ``benchmarks/results/period.json`` and prints a Markdown table
-(the README's).
+wrapped call, reported). "total / physics" is a period's cost in units of its own MuJoCo steps
+(median of the runs' ratios): the host's speed drifts by 10-50 % from hour to hour here and
+moves both, so this column compares across runs where the milliseconds do not. Writes
+``benchmarks/results/period.json`` and prints a Markdown table (the README's).
 """
 
 from __future__ import annotations
@@ -179,6 +181,9 @@ def median_of(runs: list[dict[str, Any]]) -> dict[str, Any]:
             key: statistics.median(r["ms_per_period"][key] for r in runs) for key in PHASES
         },
         "total_ms_per_period": statistics.median(r["total_ms_per_period"] for r in runs),
+        "total_per_physics": statistics.median(
+            r["total_ms_per_period"] / r["ms_per_period"]["physics"] for r in runs
+        ),
         "real_time_factor": statistics.median(r["real_time_factor"] for r in runs),
     }
 
@@ -186,13 +191,16 @@ def median_of(runs: list[dict[str, Any]]) -> dict[str, Any]:
 def table(results: list[dict[str, Any]]) -> str:
     """The medians as a Markdown table (ms per control period)."""
     head = "| scenario | n | " + " | ".join(LABELS[k] for k in PHASES)
-    rows = [head + " | total | real-time factor |", "|" + "---|" * (len(PHASES) + 4)]
+    rows = [
+        head + " | total | total / physics | real-time factor |",
+        "|" + "---|" * (len(PHASES) + 5),
+    ]
     for r in results:
         m = r["median"]
         cells = " | ".join(f"{m['ms_per_period'][k]:.2f}" for k in PHASES)
         rows.append(
-            f"| {r['scenario']} | {r['n_vehicles']} | {cells} "
-            f"| {m['total_ms_per_period']:.2f} | {m['real_time_factor']:.2f} |"
+            f"| {r['scenario']} | {r['n_vehicles']} | {cells} | {m['total_ms_per_period']:.2f} "
+            f"| {m['total_per_physics']:.1f} | {m['real_time_factor']:.2f} |"
         )
     return "\n".join(rows)
 
