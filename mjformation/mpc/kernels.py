@@ -1,13 +1,19 @@
-"""Compiled (numba) numerics of a vehicle's control period: its model state and plain rows.
+"""Compiled (numba) numerics of a vehicle's control period: state, rows, groups, disjunctions.
 
 A period's state (:meth:`~mjformation.mpc.controller.MPCController._estimate`) and its plain
 rows (slew, thrust, arena, speed, tube or terminal rest) used to be some 80 NumPy calls on
 arrays of a few hundred entries, about 200 us per vehicle and period, most of it call
-overhead. :func:`period_state` and :func:`plain_rows` compute them in one call each. The
+overhead. :func:`period_state` and :func:`plain_rows` compute them in one call each;
+:func:`exclusion_groups` and :func:`disjunctive_parts` do the same for a commit's exclusion
+groups and its disjunctions, :func:`toward`, :func:`row_violation` and :func:`trajectory` for
+the polytope projection, the row check and the plan's positions. The
 arithmetic is that of the NumPy code they replaced, operation for operation, so flights are
 unchanged to the last bit: elementwise operations in the same order, and the products
-(``Phi xi``, ``H u``, ``A x``) through the same BLAS matrix-vector routine NumPy calls (numba's
-``@`` calls BLAS for contiguous float64 arrays).
+(``Phi xi``, ``H u``, ``A x``) through BLAS's matrix-vector routine (numba's ``@`` calls
+SciPy's BLAS for contiguous float64 arrays). That this equals NumPy's product to the bit holds
+where both libraries' kernels agree: here (SciPy's OpenBLAS 0.3.30, NumPy's 0.3.31, Haswell
+kernels) on every shape used, 0 mismatches in 300 random products each; the tests allow
+1e-14 there, so they hold on any BLAS.
 
 Compiled for one signature at import and cached next to this module; no bounds checks: the
 controller passes arrays of the documented shapes.

@@ -142,8 +142,8 @@ def test_plain_rows_are_the_documented_blocks(prune: bool, is_tube: bool) -> Non
     )
     ref_A, ref_l, ref_u = _reference_rows(out, u_prev, prune, 1.0, tube)
     np.testing.assert_array_equal(A, ref_A)
-    np.testing.assert_allclose(lower, ref_l, rtol=1e-15, atol=0)
-    np.testing.assert_allclose(upper, ref_u, rtol=1e-15, atol=0)
+    np.testing.assert_allclose(lower, ref_l, rtol=1e-15, atol=1e-13)  # BLAS's H u: any order
+    np.testing.assert_allclose(upper, ref_u, rtol=1e-15, atol=1e-13)
     if prune:  # some arena rows are left out, and only those that cannot bind
         assert A.shape[0] < _reference_rows(out, u_prev, False, 1.0, tube)[0].shape[0]
 
