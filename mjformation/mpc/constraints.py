@@ -99,7 +99,13 @@ class ThrustPolytope:
     def toward(self, inside: Array, target: Array) -> Array:
         """The point of the segment from ``inside`` (strictly inside) to ``target`` that is
         closest to ``target`` and still in the polytope (m/s^2)."""
-        return toward(self.H, self.h, inside, target)
+        as_array = np.ascontiguousarray
+        return toward(
+            as_array(self.H, dtype=float),
+            as_array(self.h, dtype=float),
+            as_array(inside, dtype=float),
+            as_array(target, dtype=float),
+        )
 
 
 @dataclass(frozen=True)
@@ -112,7 +118,15 @@ class Rows:
 
     def violation(self, dU: Array) -> float:
         """Largest violation at ``dU`` (0 when satisfied, inf at a nan)."""
-        return float(row_violation(self.A, self.l, self.u, np.ascontiguousarray(dU)))
+        as_array = np.ascontiguousarray
+        return float(
+            row_violation(
+                as_array(self.A, dtype=float),
+                as_array(self.l, dtype=float),
+                as_array(self.u, dtype=float),
+                as_array(dU, dtype=float),
+            )
+        )
 
 
 def thrust_matrix(poly: ThrustPolytope, model: PredictionModel) -> Array:

@@ -291,3 +291,23 @@ def test_disjunctive_parts_split_single_faces_from_disjunctions_and_place_the_hi
         faces = np.flatnonzero(active[i]).tolist()
         assert hint[k] == (faces.index(guess[i]) if guess[i] in faces else -1)
     assert (hint >= 0).any() and (hint == -1).any()
+
+
+def test_the_compiled_helpers_take_any_array_like_layout() -> None:
+    """Lists, Fortran-ordered and strided arrays reach the compiled passes as contiguous
+    float arrays: the same answers as C-ordered ones."""
+    from mjformation.mpc.constraints import Rows
+
+    target = [3.0, -2.0, 30.0]
+    fortran = ThrustPolytope(np.asfortranarray(POLY.H), POLY.h, POLY.u_lower, POLY.u_upper)
+    np.testing.assert_array_equal(
+        fortran.toward([0, 0, 0], target), POLY.toward(np.zeros(3), target)
+    )
+    A = np.asfortranarray(np.random.default_rng(1).normal(size=(20, 6)))
+    x = np.arange(12.0)[::2]  # strided
+    rows = Rows(A, list(np.full(20, -1.0)), np.full(20, 1.0))
+    ax = np.ascontiguousarray(A) @ np.ascontiguousarray(x)
+    expected = max(0.0, float(np.max(np.maximum(-1.0 - ax, ax - 1.0))))
+    assert rows.violation(x) == pytest.approx(expected, abs=1e-12)
+    xi = np.arange(18.0)[::2]
+    np.testing.assert_allclose(MODEL.trajectory(xi, np.ones(MODEL.n_inputs))[0], xi[6:])
