@@ -242,9 +242,26 @@ def exclusion_groups(
     group. A group with no satisfiable face keeps all six, and the MIQP is infeasible. One
     compiled pass (:func:`mjformation.mpc.kernels.exclusion_groups`).
     """
+    f, i = np.float64, np.int64
+    steps = np.asarray(steps, dtype=i).reshape(-1)
+    n_steps = np.shape(reach_lo)[0]
+    if steps.size and not (steps.min() >= 1 and steps.max() <= n_steps):
+        raise ValueError(
+            f"exclusion_groups: steps must be prediction steps 1..{n_steps} (the rows of the "
+            f"reachable box), got {steps.min()}..{steps.max()}"
+        )
     return ExclusionGroups(
         *_exclusion_groups(
-            key, steps, lower, upper, r_min, r_max, reach_lo, reach_hi, prune, BIG_M_PAD
+            np.asarray(key, dtype=i).reshape(-1, 3),
+            steps,
+            np.asarray(lower, dtype=f).reshape(-1, 3),
+            np.asarray(upper, dtype=f).reshape(-1, 3),
+            np.asarray(r_min, dtype=f),
+            np.asarray(r_max, dtype=f),
+            np.asarray(reach_lo, dtype=f),
+            np.asarray(reach_hi, dtype=f),
+            bool(prune),
+            BIG_M_PAD,
         )
     )
 

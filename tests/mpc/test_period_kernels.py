@@ -311,3 +311,16 @@ def test_the_compiled_helpers_take_any_array_like_layout() -> None:
     assert rows.violation(x) == pytest.approx(expected, abs=1e-12)
     xi = np.arange(18.0)[::2]
     np.testing.assert_allclose(MODEL.trajectory(xi, np.ones(MODEL.n_inputs))[0], xi[6:])
+
+
+def test_exclusion_groups_refuse_steps_outside_the_horizon_by_name() -> None:
+    from mjformation.mpc.constraints import exclusion_groups
+
+    box = np.zeros((1, 3)), np.ones((1, 3))
+    reach = -np.ones((4, 3)), np.ones((4, 3))
+    arena = -np.full(3, 2.0), np.full(3, 2.0)
+    for step in (0, 5):
+        with pytest.raises(ValueError, match=r"steps must be prediction steps 1\.\.4"):
+            exclusion_groups(np.zeros((1, 3)), [step], *box, *arena, *reach, True)
+    groups = exclusion_groups([[0, 0, 1]], [4], *box, *arena, *reach, True)  # lists accepted
+    assert groups.count == 1 and groups.steps.dtype == np.int64
