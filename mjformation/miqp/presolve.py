@@ -82,9 +82,13 @@ class Presolved:
     def decisions_of(self, faces: NDArray[np.int64]) -> NDArray[np.int64]:
         """(G',) positions in the kept table of original face indices (-1 where the face is
         unknown or was dropped)."""
-        return kept_positions(
-            np.ascontiguousarray(faces, dtype=np.int64), self.kept_group, self.table, self.face_pos
-        )
+        faces = np.ascontiguousarray(faces, dtype=np.int64)
+        if faces.shape != self.fixed.shape:
+            raise ValueError(
+                f"decisions_of: faces must have one entry per group, shape {self.fixed.shape}, "
+                f"got {faces.shape}"
+            )
+        return kept_positions(faces, self.kept_group, self.table, self.face_pos)
 
 
 def presolve(qp: DisjunctiveQP) -> Presolved:

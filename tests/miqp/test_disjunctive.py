@@ -186,6 +186,8 @@ def test_face_hints_map_to_kept_table_positions_and_back() -> None:
         known = np.array(positions) >= 0
         if known.all():
             np.testing.assert_array_equal(pre.faces_of(pre.decisions_of(faces)), faces)
+    with pytest.raises(ValueError, match="one entry per group"):
+        pre.decisions_of(np.zeros(1, dtype=np.int64))  # the compiled scan does not bounds-check
 
 
 def test_presolve_separates_rows_whose_hash_collides() -> None:
