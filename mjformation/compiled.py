@@ -7,7 +7,6 @@ import ctypes
 from collections.abc import Callable
 from typing import Any
 
-import mujoco
 import numba
 from llvmlite import binding
 from numba import types as nt
@@ -22,6 +21,9 @@ def jit(*signature: nt.Type) -> Callable[[Callable[..., Any]], Any]:
 def link_mujoco(name: str) -> None:
     """Make MuJoCo's C function ``name`` callable from compiled code: its address in the
     library the Python bindings loaded (looked up through their extension module, so wherever
-    the library lives), registered under its own name for numba's linker and cache."""
+    the library lives), registered under its own name for numba's linker and cache. MuJoCo is
+    imported here, so the modules that compile without it (the solver's) do not load it."""
+    import mujoco
+
     function = getattr(ctypes.CDLL(mujoco._functions.__file__), name)
     binding.add_symbol(name, ctypes.cast(function, ctypes.c_void_p).value)

@@ -286,16 +286,18 @@ class Formation:
         """Offset ``rho_i`` of vehicle ``i`` at ``times`` (K,) s, as (K, 3) m."""
         if not 0 <= i < self.n_vehicles:
             raise IndexError(f"vehicle index {i} outside 0..{self.n_vehicles - 1}")
-        return self._offsets(_times(times))[i]
+        return self._offsets(_times(times), slice(i, i + 1))[0]
 
-    def _offsets(self, t: NDArray[np.float64]) -> NDArray[np.float64]:
-        """(n, K, 3) every vehicle's offset at times ``t`` (K,) s (m): the initial offsets
+    def _offsets(
+        self, t: NDArray[np.float64], vehicles: slice = slice(None)
+    ) -> NDArray[np.float64]:
+        """(v, K, 3) the ``vehicles``' offsets at times ``t`` (K,) s (m): the initial offsets
         blended towards each switch's by its minimum-jerk profile, switch by switch."""
         initial, switched = self._offset_arrays
-        rho = np.repeat(initial[:, None, :], t.size, axis=1)
+        rho = np.repeat(initial[vehicles, None, :], t.size, axis=1)
         for sw, offsets in zip(self.switches, switched, strict=True):
             blend = minimum_jerk((t - sw.time) / sw.duration)[None, :, None]
-            rho = rho + blend * (offsets[:, None, :] - rho)
+            rho = rho + blend * (offsets[vehicles, None, :] - rho)
         return rho
 
     @functools.cached_property

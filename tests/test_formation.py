@@ -116,22 +116,25 @@ def test_shift_moves_the_whole_structure() -> None:
 
 
 def test_every_vehicles_targets_are_the_switch_by_switch_blend_of_its_offsets() -> None:
-    """Three vehicles, two switches in turn: ``targets`` is, per vehicle, the reference plus
-    the offset blended by each switch's minimum-jerk profile from where the last left it,
-    plus the shift; written out per vehicle here, equal to the last bit."""
+    """Three vehicles, two switches in turn and a drifting shift: ``targets`` (all vehicles at
+    once) and ``target`` (one) are, per vehicle, the reference plus the offset blended by each
+    switch's minimum-jerk profile from where the last left it, plus the shift; written out per
+    vehicle here, equal to the last bit."""
     first = ((0.0, 0.0, 0.0), (-1.0, -1.0, 0.0), (1.0, 1.0, 0.0))
     second = ((0.0, 1.0, 0.5), (-2.0, 0.0, 0.0), (2.0, -0.5, 0.25))
     third = ((0.5, 0.0, 0.0), (0.0, -2.0, 0.0), (0.0, 2.0, -0.25))
     switches = (OffsetSwitch(2.0, 3.0, second), OffsetSwitch(6.0, 1.5, third))
-    formation = Formation(Spiral(), first, switches)
+    shift = StructureShift((0.3, -0.2, 0.1), (0.05, 0.0, -0.02), 1.0)
+    formation = Formation(Spiral(), first, switches, shift)
     times = np.linspace(0.0, 9.0, 37)
     got = formation.targets(times)
     for i in range(3):
         rho = np.tile(np.asarray(first[i]), (times.size, 1))
         for sw in switches:
-            s = np.clip((times - sw.time) / sw.duration, 0.0, 1.0)[:, None]
-            rho = rho + s**3 * (10.0 + s * (-15.0 + 6.0 * s)) * (np.asarray(sw.offsets[i]) - rho)
-        expected = Spiral().positions(times) + rho
+            blend = minimum_jerk((times - sw.time) / sw.duration)[:, None]
+            rho = rho + blend * (np.asarray(sw.offsets[i]) - rho)
+        expected = Spiral().positions(times) + rho + shift.at(times)
         np.testing.assert_array_equal(got[i], expected)
         np.testing.assert_array_equal(formation.target(i, times), expected)
-    np.testing.assert_allclose(got[:, -1] - Spiral().positions(times[-1:]), third, atol=1e-12)
+    end = got[:, -1] - Spiral().positions(times[-1:]) - shift.at(times[-1:])
+    np.testing.assert_allclose(end, third, atol=1e-12)

@@ -181,6 +181,8 @@ class ProblemAssembler:
         self._own_promise = c.promise(self._steps)[:, None]  # a commit's own, at its steps
         self._tightening = c.tightening(self._steps)[:, None]
         self._thrust_matrix = thrust_matrix(thrust, model)
+        self._thrust_H = np.ascontiguousarray(thrust.H, dtype=float)  # the kernels' layout
+        self._thrust_h = np.ascontiguousarray(thrust.h, dtype=float)
         self._no_faces = _NO_GROUPS.face_rows(model, np.zeros(3 * c.N))
         self._slew = np.zeros(0) if c.max_du is None else slew_bounds(model, c.max_du)
 
@@ -259,13 +261,20 @@ class ProblemAssembler:
         commit (``tube`` None), the terminal rest (:func:`~mjformation.mpc.kernels.plain_rows`)."""
         c, model = self.config, self.model
         promised, radius = (_NO_TUBE, np.zeros(0)) if tube is None else tube
+        promised = np.ascontiguousarray(promised, dtype=float)
+        radius = np.ascontiguousarray(radius, dtype=float)
+        if tube is not None and (promised.shape != (c.N, 3) or radius.shape != (c.N,)):
+            raise ValueError(
+                f"tube_problem: promised must be ({c.N}, 3) and radius ({c.N},), got "
+                f"{promised.shape} and {radius.shape}"
+            )
         return Rows(
             *plain_rows(
                 self._slew,
                 self._thrust_matrix,
-                self.thrust.H,
-                self.thrust.h,
-                u_prev,
+                self._thrust_H,
+                self._thrust_h,
+                np.ascontiguousarray(u_prev, dtype=float),
                 model.G,
                 model.Gv,
                 state.free,

@@ -119,14 +119,19 @@ class Rows:
     def violation(self, dU: Array) -> float:
         """Largest violation at ``dU`` (0 when satisfied, inf at a nan)."""
         as_array = np.ascontiguousarray
-        return float(
-            row_violation(
-                as_array(self.A, dtype=float),
-                as_array(self.l, dtype=float),
-                as_array(self.u, dtype=float),
-                as_array(dU, dtype=float),
+        A, l, u = as_array(self.A, dtype=float), as_array(self.l, dtype=float), self.u
+        u, x = as_array(u, dtype=float), as_array(dU, dtype=float)
+        if (
+            A.ndim != 2
+            or l.shape != (A.shape[0],)
+            or u.shape != l.shape
+            or x.shape != (A.shape[1],)
+        ):
+            raise ValueError(
+                f"Rows.violation: need A (m, n), l and u (m,) and dU (n,), got A {A.shape}, "
+                f"l {l.shape}, u {u.shape}, dU {x.shape}"
             )
-        )
+        return float(row_violation(A, l, u, x))
 
 
 def thrust_matrix(poly: ThrustPolytope, model: PredictionModel) -> Array:
@@ -244,7 +249,23 @@ def exclusion_groups(
     """
     f, i = np.float64, np.int64
     steps = np.asarray(steps, dtype=i).reshape(-1)
-    n_steps = np.shape(reach_lo)[0]
+    key, lower, upper = np.asarray(key, dtype=i), np.asarray(lower, f), np.asarray(upper, f)
+    r_min, r_max = np.asarray(r_min, dtype=f), np.asarray(r_max, dtype=f)
+    reach_lo, reach_hi = np.asarray(reach_lo, dtype=f), np.asarray(reach_hi, dtype=f)
+    g = (steps.size, 3)
+    if key.shape != g or lower.shape != g or upper.shape != g:
+        raise ValueError(
+            f"exclusion_groups: key, lower and upper must be {g} (one row per step), got "
+            f"{key.shape}, {lower.shape}, {upper.shape}"
+        )
+    if r_min.shape != (3,) or r_max.shape != (3,):
+        raise ValueError(f"exclusion_groups: r_min and r_max must be (3,), got {r_min.shape}")
+    if reach_lo.ndim != 2 or reach_lo.shape[1:] != (3,) or reach_hi.shape != reach_lo.shape:
+        raise ValueError(
+            f"exclusion_groups: reach_lo and reach_hi must be (N, 3), got {reach_lo.shape} and "
+            f"{reach_hi.shape}"
+        )
+    n_steps = reach_lo.shape[0]
     if steps.size and not (steps.min() >= 1 and steps.max() <= n_steps):
         raise ValueError(
             f"exclusion_groups: steps must be prediction steps 1..{n_steps} (the rows of the "
@@ -252,16 +273,7 @@ def exclusion_groups(
         )
     return ExclusionGroups(
         *_exclusion_groups(
-            np.asarray(key, dtype=i).reshape(-1, 3),
-            steps,
-            np.asarray(lower, dtype=f).reshape(-1, 3),
-            np.asarray(upper, dtype=f).reshape(-1, 3),
-            np.asarray(r_min, dtype=f),
-            np.asarray(r_max, dtype=f),
-            np.asarray(reach_lo, dtype=f),
-            np.asarray(reach_hi, dtype=f),
-            bool(prune),
-            BIG_M_PAD,
+            key, steps, lower, upper, r_min, r_max, reach_lo, reach_hi, bool(prune), BIG_M_PAD
         )
     )
 

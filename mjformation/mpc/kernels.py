@@ -15,12 +15,19 @@ where both libraries' kernels agree: here (SciPy's OpenBLAS 0.3.30, NumPy's 0.3.
 kernels) on every shape used, 0 mismatches in 300 random products each; the tests allow
 1e-14 there, so they hold on any BLAS.
 
-Compiled for one signature at import and cached next to this module; no bounds checks: the
-controller passes arrays of the documented shapes.
+``min`` and ``max`` follow ``np.minimum`` and ``np.maximum`` where the NumPy code used them
+(nan propagates, a tie gives the second operand, so even a zero's sign is NumPy's).
+
+Compiled for one signature at import and cached next to this module. The kernels do not
+bounds-check: their callers pass arrays of the documented shapes, and the public ones that
+reach them (``ThrustPolytope.toward``, ``Rows.violation``, ``exclusion_groups``,
+``PredictionModel.trajectory``, ``ProblemAssembler``'s problems) check or convert what they are
+given first.
 """
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 from numba import types as nt
 from numpy.typing import NDArray
@@ -33,6 +40,19 @@ _I1 = nt.Array(nt.int64, 1, "C", readonly=True)
 _R2 = nt.Array(nt.float64, 2, "A", readonly=True)
 _V1 = nt.Array(nt.float64, 1, "C", readonly=True)
 Array = NDArray[np.float64]
+
+
+@numba.njit(cache=True, nogil=True)
+def _maximum(a: float, b: float) -> float:
+    """``np.maximum(a, b)``: nan when either is, else the larger, ``b`` on a tie (so a zero's
+    sign is NumPy's)."""
+    return a if a != a or a > b else b
+
+
+@numba.njit(cache=True, nogil=True)
+def _minimum(a: float, b: float) -> float:
+    """``np.minimum(a, b)``: nan when either is, else the smaller, ``b`` on a tie."""
+    return a if a != a or a < b else b
 
 
 @jit(
@@ -91,7 +111,8 @@ def period_state(
     - ``segment_speed`` (S, 3): the per-axis speed bound over the segment ending at each
       constrained step ``steps`` (from ``previous_steps``; both ends included: the
       acceleration is constant over each period, so the speed is monotone in between) of the
-      per-step bound ``min(max(|v|, -v_lo, v_hi), max_speed)`` (m/s).
+      per-step bounds (N+1, 3), ``min(|v|, max_speed)`` now and ``min(max(-v_lo, v_hi),
+      max_speed)`` at steps ``1 .. N`` (m/s).
     """
     n = reach_gain.size
     xi = np.empty(9)
@@ -111,9 +132,9 @@ def period_state(
     for a in range(3):
         down = u_lower[a] - u_prev[a]
         up = u_upper[a] - u_prev[a]
-        box_min[a] = min(r_min[a], p[a])
-        box_max[a] = max(r_max[a], p[a])
-        speed[0, a] = min(abs(v[a]), max_speed)
+        box_min[a] = _minimum(r_min[a], p[a])
+        box_max[a] = _maximum(r_max[a], p[a])
+        speed[0, a] = _minimum(abs(v[a]), max_speed)
         for j in range(n):
             f = free[3 * j + a]
             reach_lo[j, a] = f + reach_gain[j] * down
@@ -125,13 +146,13 @@ def period_state(
             hi = fv + gain * up
             v_lo[j, a] = lo
             v_hi[j, a] = hi
-            speed[j + 1, a] = min(max(-lo, hi), max_speed)
+            speed[j + 1, a] = _minimum(_maximum(-lo, hi), max_speed)
     segment = np.empty((steps.size, 3))
     for s in range(steps.size):
         for a in range(3):
             top = speed[previous_steps[s], a]
             for j in range(previous_steps[s] + 1, steps[s] + 1):
-                top = max(top, speed[j, a])
+                top = _maximum(top, speed[j, a])
             segment[s, a] = top
     return xi, free, reach_lo, reach_hi, box_min, box_max, free_velocity, v_lo, v_hi, segment
 
@@ -265,10 +286,10 @@ def row_violation(A: Array, lower: Array, upper: Array, x: Array) -> float:
     ax = A @ x
     worst = 0.0
     for i in range(ax.size):
-        d = max(lower[i] - ax[i], ax[i] - upper[i])
-        if d != d:
-            return np.inf  # nan: no number meets a row
-        worst = max(worst, d)
+        below, above = lower[i] - ax[i], ax[i] - upper[i]
+        if below != below or above != above:
+            return np.inf  # nan in a bound or in A x: no number meets the row
+        worst = max(worst, below, above)
     return worst
 
 
@@ -331,8 +352,8 @@ def exclusion_groups(
         any_face = False
         all_need = True
         for a in range(3):
-            lo = max(r_min[a], reach_lo[j, a])
-            hi = min(r_max[a], reach_hi[j, a])
+            lo = _maximum(r_min[a], reach_lo[j, a])
+            hi = _minimum(r_max[a], reach_hi[j, a])
             need[i, a] = upper[i, a] - lo
             need[i, a + 3] = hi - lower[i, a]
             possible[i, a] = hi >= upper[i, a]
@@ -348,7 +369,7 @@ def exclusion_groups(
     for r in range(kept.size):
         i = kept[r]
         for p in range(6):
-            big_m[r, p] = max(need[i, p], 0.0) + pad
+            big_m[r, p] = _maximum(need[i, p], 0.0) + pad
             active[r, p] = possible[i, p] or not prune or not satisfiable[i]
     out_lower = np.empty((kept.size, 3))
     out_upper = np.empty((kept.size, 3))

@@ -145,10 +145,6 @@ class PredictionModel:
             array.flags.writeable = False
         return cls(Ts=Ts, N=N, M=M, G=G, Phi=Phi, S=S, reach_gain=reach_gain, Gv=Gv, moves=moves)
 
-    def free_response(self, xi: Array) -> Array:
-        """``F = Phi xi`` (3N,): predicted positions with ``u`` held at ``u(k-1)`` (m)."""
-        return self.Phi @ xi
-
     def positions(self, xi: Array, dU: Array) -> Array:
         """Predicted positions ``y(k+1) .. y(k+N)`` as (N, 3) (m) for increments ``dU`` (3M,)."""
         return self.trajectory(xi, dU)[1:]
@@ -156,7 +152,8 @@ class PredictionModel:
     def trajectory(self, xi: Array, dU: Array) -> Array:
         """(N+1, 3) positions ``y(k) .. y(k+N)`` (m): now (from ``xi``), then as predicted for
         increments ``dU`` (3M,)."""
-        return trajectory(self.G, self.Phi, np.ascontiguousarray(xi), np.ascontiguousarray(dU))
+        as_array = np.ascontiguousarray
+        return trajectory(self.G, self.Phi, as_array(xi, dtype=float), as_array(dU, dtype=float))
 
     def free_velocity(self, xi: Array, velocity: Array) -> Array:
         """(3N,) predicted velocities ``v(k+1) .. v(k+N)`` with ``u`` held (m/s), from ``xi``

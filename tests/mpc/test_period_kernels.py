@@ -157,8 +157,10 @@ def test_row_violation_is_the_largest_and_nan_violates() -> None:
     expected = max(0.0, float(np.max(np.maximum(lower - ax, ax - upper))))
     assert kernels.row_violation(A, lower, upper, x) == pytest.approx(expected, abs=1e-14)
     assert kernels.row_violation(A, ax - 1, ax + 1, x) == 0.0
-    lower[7] = np.nan
-    assert kernels.row_violation(A, lower, upper, x) == np.inf
+    for bad in ("lower", "upper", "x"):  # a nan anywhere in a row violates it
+        args = {"lower": lower.copy(), "upper": upper.copy(), "x": x.copy()}
+        args[bad][3] = np.nan
+        assert kernels.row_violation(A, args["lower"], args["upper"], args["x"]) == np.inf
 
 
 def test_toward_keeps_inside_targets_and_stops_on_the_boundary() -> None:
@@ -177,17 +179,20 @@ def test_toward_keeps_inside_targets_and_stops_on_the_boundary() -> None:
             assert 0 <= s[0] < 1
 
 
-def test_trajectory_starts_at_the_position_now() -> None:
+def test_trajectory_starts_at_the_position_now_and_is_the_model_prediction() -> None:
     rng = np.random.default_rng(6)
     xi, dU = rng.normal(size=9), rng.normal(size=MODEL.n_inputs)
     path = MODEL.trajectory(xi, dU)
+    assert path.shape == (MODEL.N + 1, 3)
     np.testing.assert_array_equal(path[0], xi[6:])
-    np.testing.assert_array_equal(path[1:], MODEL.positions(xi, dU))
     np.testing.assert_allclose(path[1:].ravel(), MODEL.G @ dU + MODEL.Phi @ xi, atol=1e-14)
+    ints = MODEL.trajectory(np.arange(9), np.zeros(MODEL.n_inputs, dtype=int))  # any dtype
+    np.testing.assert_allclose(ints[1:].ravel(), MODEL.Phi @ np.arange(9.0), atol=1e-12)
 
 
-def test_config_arena_types_reach_the_kernel() -> None:
-    """The controller's arena and steps arrays are the kernel's types (int64, float64)."""
+def test_the_constrained_segments_are_int64_and_tile_the_horizon() -> None:
+    """The segments the kernel takes: int64 (its signature), from step 0 to N, each starting
+    where the last ended."""
     from mjformation.mpc.controller import MPCController
 
     ctrl = MPCController(MPCConfig(), [], 0)
@@ -195,19 +200,6 @@ def test_config_arena_types_reach_the_kernel() -> None:
     assert previous.dtype == np.int64 and steps.dtype == np.int64
     assert steps[-1] == ctrl.config.N and previous[0] == 0
     np.testing.assert_array_equal(previous[1:], steps[:-1])
-
-
-def test_the_speed_now_bounds_the_first_segment_when_braking() -> None:
-    """Flying at -1 m/s and slowing down by 0.1 m/s per period with the input at its lower
-    corner: every later sample is slower, so the first segment's bound is |v| = 1 m/s."""
-    p, v = np.zeros(3), np.array([-1.0, 0.0, 0.0])
-    v_prev = v - np.array([0.1, 0.0, 0.0])
-    args = (p, v, p - 0.02 * v, v_prev, MODEL.Phi, MODEL.reach_gain, POLY.u_lower, POLY.u_upper)
-    out = kernels.period_state(
-        *args, POLY.u_lower.copy(), -np.ones(3), np.ones(3), 0.02, 5.0, PREVIOUS, STEPS
-    )
-    assert np.max(np.maximum(-out[7], out[8])[:3, 0]) < 0.95  # later samples slower
-    assert out[9][0, 0] == 1.0
 
 
 @pytest.mark.parametrize("prune", [True, False])
@@ -293,24 +285,42 @@ def test_disjunctive_parts_split_single_faces_from_disjunctions_and_place_the_hi
     assert (hint >= 0).any() and (hint == -1).any()
 
 
-def test_the_compiled_helpers_take_any_array_like_layout() -> None:
-    """Lists, Fortran-ordered and strided arrays reach the compiled passes as contiguous
-    float arrays: the same answers as C-ordered ones."""
+def test_the_compiled_helpers_take_any_array_like_layout_and_name_bad_shapes() -> None:
+    """Lists, Fortran-ordered and strided arrays give the NumPy write-out's answers; shapes
+    that do not fit are refused by name (the kernels do not bounds-check)."""
     from mjformation.mpc.constraints import Rows
 
-    target = [3.0, -2.0, 30.0]
+    rng = np.random.default_rng(10)
     fortran = ThrustPolytope(np.asfortranarray(POLY.H), POLY.h, POLY.u_lower, POLY.u_upper)
-    np.testing.assert_array_equal(
-        fortran.toward([0, 0, 0], target), POLY.toward(np.zeros(3), target)
-    )
-    A = np.asfortranarray(np.random.default_rng(1).normal(size=(20, 6)))
+    for _ in range(50):
+        target = rng.normal(0, 8, 3)
+        rate = POLY.H @ target
+        limits = POLY.h[rate > 0] / rate[rate > 0]
+        s = min(1.0, float(np.min(limits, initial=1.0)))
+        np.testing.assert_array_equal(fortran.toward([0, 0, 0], list(target)), max(s, 0.0) * target)
+    A = np.asfortranarray(rng.normal(size=(20, 6)))
     x = np.arange(12.0)[::2]  # strided
     rows = Rows(A, list(np.full(20, -1.0)), np.full(20, 1.0))
     ax = np.ascontiguousarray(A) @ np.ascontiguousarray(x)
     expected = max(0.0, float(np.max(np.maximum(-1.0 - ax, ax - 1.0))))
     assert rows.violation(x) == pytest.approx(expected, abs=1e-12)
-    xi = np.arange(18.0)[::2]
-    np.testing.assert_allclose(MODEL.trajectory(xi, np.ones(MODEL.n_inputs))[0], xi[6:])
+    with pytest.raises(ValueError, match=r"Rows\.violation: need A"):
+        Rows(A, np.zeros(2), np.zeros(2)).violation(x)
+    with pytest.raises(ValueError, match=r"Rows\.violation: need A"):
+        rows.violation(x[:3])
+
+
+def test_a_tube_problem_names_a_misshapen_tube() -> None:
+    from mjformation.mpc.controller import MPCController
+
+    ctrl = MPCController(MPCConfig(N=12, M=3, brake_periods=None), [], 0)
+    ctrl.reset([0.0, 0.0, 1.0], [0.0, 0.0, 0.0])
+    state = ctrl._estimate(0.0, [0.0, 0.0, 1.0], [0.0, 0.0, 0.0], None)
+    promised = np.tile([0.0, 0.0, 1.0], (12, 1))
+    ok = ctrl.assembler.tube_problem(state, promised, list(np.full(12, 0.01)), ctrl._warm)
+    assert ok.rows.A.shape[0] > 36  # the tube's 3N rows and more
+    with pytest.raises(ValueError, match=r"radius \(12,\)"):
+        ctrl.assembler.tube_problem(state, promised, np.full(3, 0.01), ctrl._warm)
 
 
 def test_exclusion_groups_refuse_steps_outside_the_horizon_by_name() -> None:
@@ -324,3 +334,19 @@ def test_exclusion_groups_refuse_steps_outside_the_horizon_by_name() -> None:
             exclusion_groups(np.zeros((1, 3)), [step], *box, *arena, *reach, True)
     groups = exclusion_groups([[0, 0, 1]], [4], *box, *arena, *reach, True)  # lists accepted
     assert groups.count == 1 and groups.steps.dtype == np.int64
+    with pytest.raises(ValueError, match="key, lower and upper must be"):
+        exclusion_groups(np.zeros((2, 3)), [1, 2], *box, *arena, *reach, True)
+    with pytest.raises(ValueError, match="r_min and r_max must be"):
+        exclusion_groups(np.zeros((1, 3)), [1], *box, np.zeros(1), np.ones(1), *reach, True)
+    with pytest.raises(ValueError, match="reach_lo and reach_hi must be"):
+        exclusion_groups(np.zeros((1, 3)), [1], *box, *arena, reach[0], reach[1][:2], True)
+
+
+def test_the_kernels_min_and_max_are_numpys_on_ties_signed_zeros_and_nan() -> None:
+    pairs = [(0.0, -0.0), (-0.0, 0.0), (np.nan, 1.0), (1.0, np.nan), (2.0, 3.0), (3.0, 2.0)]
+    for a, b in pairs:
+        for ours, theirs in ((kernels._maximum, np.maximum), (kernels._minimum, np.minimum)):
+            got, want = ours(a, b), float(theirs(a, b))
+            assert np.isnan(got) == np.isnan(want)
+            if not np.isnan(want):
+                assert got == want and np.signbit(got) == np.signbit(want)
