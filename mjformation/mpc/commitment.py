@@ -136,8 +136,8 @@ class CommittedPlan:
         return cls(period, np.asarray(position, dtype=float).reshape(1, 3))
 
     def position(self, k: int) -> Array:
-        """(3,) the promised position at period ``k`` (m): as :meth:`at` gives it."""
-        return self.positions[min(max(k - self.period, 0), len(self.positions) - 1)]
+        """(3,) the promised position at period ``k`` (m): as :meth:`at` gives it (a copy)."""
+        return self.positions[min(max(k - self.period, 0), len(self.positions) - 1)].copy()
 
     def at(self, k: int, steps: int) -> Array:
         """(steps, 3) promised positions at periods ``k + 1 .. k + steps`` (m): the plan, then
