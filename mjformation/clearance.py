@@ -479,8 +479,8 @@ def _narrow_phase(
     bound is below its slot's best. Recorded poses go into ``data``'s ``geom_xpos`` and
     ``geom_xmat`` (the live ones kept in the recordings' last row and put back), unless
     ``live``. The C function is called without the bindings' wrapper: a MuJoCo error inside it
-    (none is possible for valid geom ids and a model whose arena holds a collision) would end
-    the process instead of raising ``mujoco.FatalError``."""
+    (an invalid geom id, which the meter's own ids never are, or an exhausted ``mjData``
+    arena) would end the process instead of raising ``mujoco.FatalError``."""
     keep, shown = recorded_xpos.shape[0] - 1, -1
     for second in (False, True):
         for c in range(steps.size):
