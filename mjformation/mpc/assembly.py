@@ -16,7 +16,7 @@ from numpy.typing import NDArray
 
 from mjformation.mpc import guidance
 from mjformation.mpc.commitment import CommittedPlan
-from mjformation.mpc.config import MPCConfig, obstacle_grow
+from mjformation.mpc.config import AgeMemo, MPCConfig, obstacle_grow
 from mjformation.mpc.constraints import (
     ExclusionGroups,
     GroupKind,
@@ -168,7 +168,8 @@ class ProblemAssembler:
         self._eta_gt = c.eta * G.T  # (3M, 3N) of the linear cost term, in G.T's (F) order
         self._max_speed = np.full(3, c.max_speed)  # a neighbour's per-axis speed bound (m/s)
         self._safety_distance = np.asarray(c.safety_distance)  # D (3,) (m)
-        self._promise_memo: dict[int, Array] = {}  # neighbours' promises by age
+        # (S, 1) a neighbour's promise at the constrained steps of its plan of each age
+        self._promise_after = AgeMemo(c, lambda age: c.promise(age + self._steps)[:, None])
         # Avoidance rows every stride-th step, and always at the terminal (rest) step.
         self._steps = np.union1d(
             np.arange(c.constraint_stride, c.N + 1, c.constraint_stride, dtype=np.int64), c.N
@@ -426,20 +427,6 @@ class ProblemAssembler:
         corner-cutting margin against a neighbour at ``max_speed``."""
         corner = corner_margin(state.segment_speed, self._max_speed, self._segments)
         return self._safety_distance + self._own_promise + corner
-
-    def _promise_after(self, age: int) -> Array:
-        """(S, 1) a neighbour's promise (m) at the constrained steps of a plan committed
-        ``age`` periods before this one (:meth:`MPCConfig.promise`, read-only). Built once per
-        age: ages at or beyond the ramp give the full promise at every step, and those at or
-        below ``-N`` the start one, so the memo is bounded."""
-        c = self.config
-        age = min(max(age, -c.N), math.ceil(c.tube_ramp_steps))
-        promise = self._promise_memo.get(age)
-        if promise is None:
-            promise = c.promise(age + self._steps)[:, None]
-            promise.flags.writeable = False
-            self._promise_memo[age] = promise
-        return promise
 
 
 def _box_distance(p: Array, lower: Array, upper: Array) -> float:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -393,3 +394,29 @@ class MPCConfig:
     def budget(self) -> float:
         """The compute budget of one period (s)."""
         return self.Ts if self.compute_budget is None else self.compute_budget
+
+
+class AgeMemo:
+    """Per-step values of a committed plan's tube or promise, by plan age, each computed once.
+
+    ``values(age)`` is a function of the ages ``age + s`` of steps ``s`` in ``1 .. N`` alone,
+    through :meth:`MPCConfig.tube` (whose growth is 0 at every age <= 0 and 1 at every age >=
+    ``tube_ramp_steps``). So every age at or below ``-N`` gives the value of ``-N``, and every
+    age at or beyond the ramp that of the ramp: ages are clamped to that range and the memo
+    holds at most ``N + tube_ramp_steps + 1`` read-only arrays.
+    """
+
+    def __init__(self, config: MPCConfig, values: Callable[[int], NDArray[np.float64]]) -> None:
+        self._low, self._high = -config.N, math.ceil(config.tube_ramp_steps)
+        self._values = values
+        self.memo: dict[int, NDArray[np.float64]] = {}
+
+    def __call__(self, age: int) -> NDArray[np.float64]:
+        """The values at plan age ``age`` (periods since the commit), read-only."""
+        age = min(max(age, self._low), self._high)
+        value = self.memo.get(age)
+        if value is None:
+            value = self._values(age)
+            value.flags.writeable = False
+            self.memo[age] = value
+        return value

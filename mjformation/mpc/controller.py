@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import dataclasses
 import logging
-import math
 import time
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
@@ -36,7 +35,7 @@ from numpy.typing import ArrayLike, NDArray
 from mjformation.miqp import BranchAndBound, Status
 from mjformation.mpc.assembly import NO_FACES, FaceMemory, PeriodState, ProblemAssembler, Warm
 from mjformation.mpc.commitment import CommitSchedule, CommittedPlan
-from mjformation.mpc.config import MPCConfig
+from mjformation.mpc.config import AgeMemo, MPCConfig
 from mjformation.mpc.constraints import ThrustPolytope
 from mjformation.mpc.estimator import KalmanEstimator
 from mjformation.mpc.kernels import period_state
@@ -135,7 +134,8 @@ class MPCController:
         self.assembler = ProblemAssembler(c, obstacles, index, self.model, self.thrust)
         self._arena = (np.asarray(c.r_min, dtype=float), np.asarray(c.r_max, dtype=float))
         self._gravity = np.array([0.0, 0.0, c.g])  # (3,) the model's g e3 (m/s^2)
-        self._radius_memo: dict[int, Array] = {}  # tube radii by plan age (_tube_radius)
+        # (N,) the tube radius at steps 1..N of a plan of each age (_tube_radius)
+        self._tube_at = AgeMemo(c, lambda age: c.tube(age + np.arange(1, c.N + 1)))
         self._aligned: dict[int, ProblemAssembler] = {}  # tube QPs' assemblers by late step
         self.solver = BranchAndBound(
             gap_tol=c.gap_tol, node_limit=c.node_limit, node_solver=c.node_solver
@@ -288,16 +288,8 @@ class MPCController:
 
     def _tube_radius(self, k: int) -> Array:
         """(N,) the promised tube radius round the committed plan at periods ``k+1 .. k+N``
-        (read-only). Built once per plan age: ages at or beyond the ramp give the full radius
-        at every step, and those at or below ``-N`` the start radius, so the memo is bounded."""
-        c = self.config
-        age = min(max(k - self._committed.period, -c.N), math.ceil(c.tube_ramp_steps))
-        radius = self._radius_memo.get(age)
-        if radius is None:
-            radius = c.tube(age + np.arange(1, c.N + 1))
-            radius.flags.writeable = False
-            self._radius_memo[age] = radius
-        return radius
+        (read-only, memoized by plan age: :class:`~mjformation.mpc.config.AgeMemo`)."""
+        return self._tube_at(k - self._committed.period)
 
     def _finish(
         self,

@@ -842,7 +842,7 @@ def test_the_tube_radius_is_the_promise_at_every_plan_age_and_its_memo_bounded()
     for k in range(period - config.N - 3, period + 400):
         expected = config.tube(k - period + np.arange(1, config.N + 1))
         np.testing.assert_array_equal(ctrl._tube_radius(k), expected)
-    assert len(ctrl._radius_memo) <= config.N + config.tube_ramp_steps + 1
+    assert len(ctrl._tube_at.memo) <= config.N + config.tube_ramp_steps + 1
 
 
 def test_a_committed_plans_position_is_its_one_step_slice() -> None:

@@ -250,7 +250,7 @@ def test_a_neighbours_promise_is_the_configs_at_every_age() -> None:
     for age in range(-config.N - 4, 40):
         expected = config.promise(age + steps)[:, None]
         np.testing.assert_array_equal(assembler._promise_after(age), expected)
-    assert len(assembler._promise_memo) <= config.N + config.tube_ramp_steps + 1
+    assert len(assembler._promise_after.memo) <= config.N + config.tube_ramp_steps + 1
 
 
 def test_disjunctive_parts_split_single_faces_from_disjunctions_and_place_the_hints() -> None:
