@@ -24,14 +24,13 @@ from mjformation.mpc.constraints import (
     ThrustPolytope,
     corner_margin,
     exclusion_groups,
-    face_slack,
     slew_bounds,
     thrust_matrix,
 )
 from mjformation.mpc.kernels import plain_rows
 from mjformation.mpc.messages import NeighbourPlan
 from mjformation.mpc.model import PredictionModel
-from mjformation.mpc.problem import MPCProblem
+from mjformation.mpc.problem import MPCProblem, group_slack
 from mjformation.obstacles import SWEEP_STEP, Box
 
 Array = NDArray[np.float64]
@@ -325,14 +324,16 @@ class ProblemAssembler:
             shifted = np.zeros(warm.plan.size)
             shifted[: m - 3] = warm.plan[3:m]
             shifted[m:] = warm.plan[m:]
+        shifted_slack = None
         if groups.count == 0:  # the tube QP: nothing to look up or guess
             faces, guess = self._no_faces, _NO_GUESS
         else:
             faces = groups.face_rows(model, state.free)
             guess = warm.faces.lookup(groups)
-            if shifted is not None:
-                best = np.argmax(face_slack(groups.active, *faces, shifted), axis=1)
-                guess = np.where(guess < 0, best, guess)
+        if shifted is not None:
+            shifted_slack = group_slack(groups, faces, shifted)
+            if groups.count:
+                guess = np.where(guess < 0, np.argmax(shifted_slack, axis=1), guess)
         return MPCProblem(
             model=model,
             hessian=self.hessian,
@@ -344,6 +345,7 @@ class ProblemAssembler:
             groups=groups,
             unconstrained=-self._hessian_solve(lin),
             shifted=shifted,
+            shifted_slack=shifted_slack,
             face_guess=guess,
             faces=faces,
         )

@@ -47,6 +47,8 @@ class MPCProblem:
         groups: exclusion boxes, one "at least one face" group each.
         unconstrained: (3M,) minimizer of (65) without constraints.
         shifted: (3M,) previous plan shifted by one step, or None after reset/braking.
+        shifted_slack: (g, 6) slack of every face at ``shifted`` (:meth:`slack`), or None
+            without it (computed once: the face guess and the incumbent test both read it).
         face_guess: (g,) face (0..5) expected to hold per group: the previous period's face at
             the same absolute step, else the face the shifted plan satisfies best, else -1.
         faces: the groups' face rows at this period's free response, ``(a (g, 6, 3M), lo
@@ -63,6 +65,7 @@ class MPCProblem:
     groups: ExclusionGroups
     unconstrained: Array
     shifted: Array | None
+    shifted_slack: Array | None
     face_guess: NDArray[np.int64]
     faces: tuple[Array, Array]
 
@@ -96,9 +99,7 @@ class MPCProblem:
 
     def slack(self, dU: Array) -> Array:
         """(g, 6) slack of every face at ``dU`` (m); ``-inf`` for inactive faces."""
-        if self.groups.count == 0:
-            return _NO_SLACK
-        return face_slack(self.groups.active, *self.faces, dU)
+        return group_slack(self.groups, self.faces, dU)
 
     def cost(self, dU: Array) -> float:
         """Cost (65) of the increments ``dU`` (m^2)."""
@@ -129,6 +130,15 @@ def _split(prob: MPCProblem) -> _Split:
             rows.A, rows.l, rows.u, groups.active, *prob.faces, groups.big_m, prob.face_guess
         )
     )
+
+
+def group_slack(groups: ExclusionGroups, faces: tuple[Array, Array], dU: Array) -> Array:
+    """(g, 6) slack of the ``groups``' face rows ``faces`` at ``dU`` (m), ``-inf`` for
+    inactive faces (:func:`~mjformation.mpc.constraints.face_slack`; constant without
+    groups)."""
+    if groups.count == 0:
+        return _NO_SLACK
+    return face_slack(groups.active, *faces, dU)
 
 
 def _assemble(prob: MPCProblem) -> tuple[MIQP, tuple[int, ...], Array | None]:
@@ -164,12 +174,11 @@ def _assemble(prob: MPCProblem) -> tuple[MIQP, tuple[int, ...], Array | None]:
     )
     miqp = MIQP(P, q, A, lower, upper, binary=nc + local_col, disjunctions=disjunctions)
     incumbent = None
-    if prob.shifted is not None:
-        slack = prob.slack(prob.shifted)
-        if meets(prob.rows, slack, prob.shifted):
-            binaries = np.ones(nb)
-            binaries[s.face == np.argmax(slack, axis=1)[s.group]] = 0.0
-            incumbent = np.concatenate([prob.shifted, binaries])
+    if _shifted_meets(prob):
+        assert prob.shifted is not None and prob.shifted_slack is not None
+        binaries = np.ones(nb)
+        binaries[s.face == np.argmax(prob.shifted_slack, axis=1)[s.group]] = 0.0
+        incumbent = np.concatenate([prob.shifted, binaries])
     return miqp, tuple(s.hint.tolist()), incumbent
 
 
@@ -194,11 +203,17 @@ def _assemble_disjunctive(
         np.full(s.disjunction.size, np.inf),
     )
     incumbent = None
-    if prob.shifted is not None:
-        slack = prob.slack(prob.shifted)
-        if meets(prob.rows, slack, prob.shifted):
-            incumbent = prob.shifted
+    if _shifted_meets(prob):
+        incumbent = prob.shifted
     return qp, tuple(s.hint.tolist()), incumbent
+
+
+def _shifted_meets(prob: MPCProblem) -> bool:
+    """Whether the shifted plan exists and meets every row: the plain ones and, per group, a
+    face (:func:`meets`)."""
+    if prob.shifted is None or prob.shifted_slack is None:
+        return False
+    return meets(prob.rows, prob.shifted_slack, prob.shifted)
 
 
 def meets(rows: Rows, slack: Array, dU: Array) -> bool:
