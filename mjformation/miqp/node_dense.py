@@ -176,10 +176,11 @@ class DenseNodeQP:
             zeros = np.zeros(self.m)
             if self._fval_bound == _DAQP_INF:
                 return NodeSolution(NodeStatus.INFEASIBLE, np.zeros(self.n), zeros, iters, True)
-            cut = NodeSolution(NodeStatus.CUT, np.zeros(self.n), zeros, iters, True)
-            return replace(cut, bound=self._cut_bound)
+            return NodeSolution(
+                NodeStatus.CUT, np.zeros(self.n), zeros, iters, True, bound=self._cut_bound
+            )
         if flag != 1:
-            failed = NodeSolution(NodeStatus.FAILED, np.zeros(self.n), np.zeros(self.m), iters)
-            return replace(failed, flag=int(flag))
+            zeros = np.zeros(self.m)
+            return NodeSolution(NodeStatus.FAILED, np.zeros(self.n), zeros, iters, flag=int(flag))
         lam = np.array(info["lam"], dtype=float)
         return NodeSolution(NodeStatus.SOLVED, np.array(x, dtype=float), lam, iters, exact=True)
