@@ -137,10 +137,28 @@ class ClearanceMeter:
     def record(self, s: int) -> None:
         """Keep the configuration in ``data`` (geom poses, vehicle origins, obstacle boxes) as
         recorded step ``s`` (0 <= s < ``world.steps_per_period``)."""
+        record_poses(s, *self.pose_rows())
+        self.record_boxes(s)
+
+    def pose_rows(self) -> tuple[Array, Array, Array, Index, Array, Array, Array]:
+        """:func:`record_poses`'s arguments after the step: ``data``'s geom positions and
+        frames and body positions, the vehicles' bodies, and the recorded rows (views, valid
+        while the meter lives)."""
         data = self._data
-        self._xpos[s] = data.geom_xpos
-        self._xmat[s] = data.geom_xmat
-        self._centres[s] = data.xpos[self._bodies]
+        return (
+            data.geom_xpos,
+            data.geom_xmat,
+            data.xpos,
+            self._bodies,
+            self._xpos,
+            self._xmat,
+            self._centres,
+        )
+
+    def record_boxes(self, s: int) -> None:
+        """The moving obstacles' boxes in ``data`` as recorded step ``s`` (nothing without
+        moving obstacles); :meth:`record` is :func:`record_poses` and this."""
+        data = self._data
         if self._any_moving:
             centre, half = _world_boxes(self._model, data, self._obstacles[self._moving])
             self._box_centre[self._moving] = centre
@@ -317,6 +335,30 @@ def _distance(p: Array, q: Array) -> float:
 
 
 _I1, _F1 = nt.int64[:], nt.float64[:]
+_F2, _F3 = nt.float64[:, :], nt.float64[:, :, :]
+
+
+RECORD_POSES_TYPES = (nt.int64, _F2, _F2, _F2, _I1, _F3, _F3, _F3)
+"""The argument types of :func:`record_poses` (for the kernels that call it)."""
+
+
+@jit(*RECORD_POSES_TYPES)
+def record_poses(
+    s: int,
+    geom_xpos: Array,
+    geom_xmat: Array,
+    body_xpos: Array,
+    bodies: Index,
+    xpos_rows: Array,
+    xmat_rows: Array,
+    centre_rows: Array,
+) -> None:
+    """Recorded step ``s``: every geom's position (3,) and frame (9,), and each vehicle
+    body's position (3,) (m, world), copied from ``data``'s arrays into the rows."""
+    xpos_rows[s] = geom_xpos
+    xmat_rows[s] = geom_xmat
+    for i in range(bodies.size):
+        centre_rows[s, i] = body_xpos[bodies[i]]
 
 
 @jit(

@@ -9,7 +9,7 @@ the first sign instead: a MuJoCo warning on bad state, control or full buffers, 
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import mujoco
 import numpy as np
@@ -72,10 +72,8 @@ def divergence(
                 f"divergence: arena_low and arena_high must be (3,) corners (m), got shapes "
                 f"{low.shape} and {high.shape}"
             )
-    sign, index, worst = _first_sign(
-        data.warning.number, _WATCHED, data.qpos, data.qvel, adr, low, high
-    )
-    if sign == _NONE:
+    sign, index, worst = first_sign(*watched(world), low, high)
+    if sign == NONE:
         return None
     if sign == _WARNING:
         warning = mujoco.mjtWarning(index)
@@ -90,13 +88,34 @@ def divergence(
     )
 
 
-_NONE, _WARNING, _QPOS, _QVEL, _LOST = range(5)
+NONE, _WARNING, _QPOS, _QVEL, _LOST = range(5)
+"""The kinds of sign :func:`first_sign` returns; ``NONE``: no sign."""
 _WATCHED = np.array([int(w) for w in DIVERGENCE_WARNINGS], dtype=np.int64)
 _NO_ARENA = np.empty(0)
 
 
-@jit(nt.int32[:], nt.int64[:], nt.float64[:], nt.float64[:], nt.int64[:], _READ1, _READ1)
-def _first_sign(
+def watched(world: World) -> tuple[NDArray[Any], ...]:
+    """:func:`first_sign`'s arguments before the arena: the warning counters, the watched
+    warnings, ``qpos``, ``qvel`` and the vehicles' CoM addresses (views of ``world.data``, valid
+    while it lives)."""
+    data = world.data
+    return data.warning.number, _WATCHED, data.qpos, data.qvel, world.com_qpos_adr
+
+
+FIRST_SIGN_TYPES = (
+    nt.int32[:],
+    nt.int64[:],
+    nt.float64[:],
+    nt.float64[:],
+    nt.int64[:],
+    _READ1,
+    _READ1,
+)
+"""The argument types of :func:`first_sign` (for the kernels that call it)."""
+
+
+@jit(*FIRST_SIGN_TYPES)
+def first_sign(
     counts: NDArray[np.int32],
     watched: NDArray[np.int64],
     qpos: NDArray[np.float64],
@@ -125,5 +144,5 @@ def _first_sign(
                 if gap > worst:
                     worst, lost = gap, i
     if lost < 0:
-        return _NONE, 0, 0.0
+        return NONE, 0, 0.0
     return _LOST, lost, worst

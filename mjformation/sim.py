@@ -159,7 +159,12 @@ class Simulation:
         floor = mujoco.mj_name2id(world.model, mujoco.mjtObj.mjOBJ_GEOM, "floor")
         self._floor_geom = None if floor < 0 else floor
         self._pos_idx = np.array([[h.qpos_adr + k for k in range(3)] for h in world.vehicles])
-        self._block = StepBlock(world, world.steps_per_period)
+        mpc = scenario.mpc
+        # The arena a vehicle is lost beyond (by LOST_MARGIN), as arrays once, not per step.
+        self._lost_box = (np.asarray(mpc.r_min, dtype=float), np.asarray(mpc.r_max, dtype=float))
+        self._block = StepBlock(
+            world, world.steps_per_period, self.inner_loop, self.clearance_meter, self._lost_box
+        )
         self.reset()
 
     # ------------------------------------------------------------------ lifecycle
@@ -203,9 +208,6 @@ class Simulation:
             np.asarray(cfg.r_max) + grow,
         )
         self.left_arena = np.zeros(self.n, dtype=bool)
-        # The arena a vehicle is lost beyond (by LOST_MARGIN), as arrays once, not per step.
-        mpc = self.scenario.mpc
-        self._lost_box = (np.asarray(mpc.r_min, dtype=float), np.asarray(mpc.r_max, dtype=float))
         self.realized_thrust_range = (np.full(self.n, np.inf), np.full(self.n, -np.inf))
         self.wall_time_s = 0.0
         self.recorder = Recorder(
@@ -326,8 +328,8 @@ class Simulation:
         data, model = world.data, world.model
         rotor = np.asarray(o.command.thrusts) if isinstance(o.command, RotorThrusts) else None
         extra = np.zeros((n, 3)) if o.forces is None else np.asarray(o.forces)
-        thrust_cmd = np.array([f for f, _ in commands])
-        r_des = np.array([r for _, r in commands])
+        if rotor is None:
+            block.command([f for f, _ in commands], [r for _, r in commands])
         measures = PeriodMeasures.start(n, len(self.pairs))
         block.started = block.ended = 0
         try:
@@ -335,18 +337,14 @@ class Simulation:
                 push = self.disturbances.forces(state_time) + extra
                 if rotor is not None:
                     data.ctrl[block.rotor_idx] = rotor
-                else:
-                    self.inner_loop.apply(thrust_cmd, r_des)
+                block.start(s_idx, push, inner_loop=rotor is None)
                 world.move_obstacles()
-                block.start(s_idx, push)
                 mujoco.mj_step(model, data)
                 # Issue 11: stop at the first sign of divergence (the world disables auto-reset).
-                cause = world.divergence(*self._lost_box)
-                if cause is not None:
+                if not block.end(s_idx):
+                    cause = world.divergence(*self._lost_box)
                     self.divergence = f"t = {state_time:.3f} s: {cause}"
                     raise DivergenceError(self.divergence)
-                self.clearance_meter.record(s_idx)
-                block.end(s_idx)
                 measures.new_contacts += self.contacts.update(state_time)
         finally:
             self._measure_steps(step_times, targets, measures)

@@ -8,6 +8,7 @@ physics step costs a few microseconds whatever the number of vehicles.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -83,7 +84,7 @@ class InnerLoop:
         One compiled pass (:func:`~mjformation.vehicle.kernels.fleet_thrusts`) computes the
         attitudes, :meth:`AttitudeController.torque` and the unsaturated :meth:`Mixer.thrusts`
         for all vehicles, the same numbers as those methods; only a vehicle beyond its rotor
-        limits goes through the mixer's prioritized saturation.
+        limits goes through the mixer's prioritized saturation (:meth:`saturate`).
 
         Args:
             thrust: (n,) total thrust F per vehicle (N) along its body z.
@@ -96,6 +97,15 @@ class InnerLoop:
             ValueError: if a commanded thrust is not finite (e.g. a non-finite state), or
                 the commands are not of shapes (n,) and (n, 3, 3).
         """
+        if not kernels.fleet_thrusts(*self.arguments(thrust, r_des)):
+            self.saturate()
+        return self._thrusts.copy()
+
+    def arguments(self, thrust: ArrayLike, r_des: ArrayLike) -> tuple[NDArray[Any], ...]:
+        """:func:`~mjformation.vehicle.kernels.fleet_thrusts`'s arguments for the commands
+        ``thrust`` (n,) (N) and ``r_des`` (n, 3, 3) (checked as :meth:`apply` says): views of
+        ``data`` and this loop's arrays, valid while both live, so one tuple serves every
+        physics step of a period."""
         n = self.mass.size
         thrust = np.asarray(thrust, dtype=float)
         r_des = np.asarray(r_des, dtype=float)
@@ -104,8 +114,8 @@ class InnerLoop:
                 f"InnerLoop.apply: thrust must be of shape ({n},) and r_des ({n}, 3, 3), got "
                 f"{thrust.shape} and {r_des.shape}"
             )
-        c, m, out = self.controller, self.mixer, self._thrusts
-        if not kernels.fleet_thrusts(
+        c, m = self.controller, self.mixer
+        return (
             self._qpos,
             self._qvel,
             self._quat_adr,
@@ -121,18 +131,27 @@ class InnerLoop:
             self._unit,
             self._rotation,
             self._wrench,
-            out,
+            self._thrusts,
             self._inside,
             self._ctrl,
             self._ctrl_idx,
-        ):
-            m.saturate(self._wrench, out, self._inside)
-            # Saturated thrusts lie within the rotor limits or are nan (clamping keeps nan),
-            # so their sum is finite exactly when all of them are.
-            if not math.isfinite(np.add.reduce(out, axis=None)):
-                raise ValueError(
-                    f"InnerLoop.apply: rotor thrusts {out} are not finite; check the thrust "
-                    "commands and the state (qpos, qvel) for nan or inf"
-                )
-            self._ctrl[self._ctrl_idx] = out
-        return out.copy()
+        )
+
+    def saturate(self) -> None:
+        """After :func:`~mjformation.vehicle.kernels.fleet_thrusts` found a vehicle beyond
+        its rotor limits: the prioritized thrusts of those vehicles, then every vehicle's
+        thrusts written to ``data.ctrl``.
+
+        Raises:
+            ValueError: if a thrust is not finite.
+        """
+        out = self._thrusts
+        self.mixer.saturate(self._wrench, out, self._inside)
+        # Saturated thrusts lie within the rotor limits or are nan (clamping keeps nan), so
+        # their sum is finite exactly when all of them are.
+        if not math.isfinite(np.add.reduce(out, axis=None)):
+            raise ValueError(
+                f"InnerLoop.apply: rotor thrusts {out} are not finite; check the thrust "
+                "commands and the state (qpos, qvel) for nan or inf"
+            )
+        self._ctrl[self._ctrl_idx] = out

@@ -163,7 +163,31 @@ def unsaturated(
         inside[i] = _mix_row(inverse[i], low[i], high[i], wrench[i], out[i])
 
 
-@jit(_F1, _F1, _I1, _I2, _R1, _R2, _F2, _F2, _F3, _F3, _F1, _F1, _C2, _C2, _F2, _F2, _B1, _F1, _I2)
+FLEET_THRUSTS_TYPES = (
+    _F1,
+    _F1,
+    _I1,
+    _I2,
+    _R1,
+    _R2,
+    _F2,
+    _F2,
+    _F3,
+    _F3,
+    _F1,
+    _F1,
+    _C2,
+    _C2,
+    _F2,
+    _F2,
+    _B1,
+    _F1,
+    _I2,
+)
+"""The argument types of :func:`fleet_thrusts` (for the kernels that call it)."""
+
+
+@jit(*FLEET_THRUSTS_TYPES)
 def fleet_thrusts(
     qpos: Array,
     qvel: Array,
