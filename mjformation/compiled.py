@@ -12,6 +12,20 @@ from llvmlite import binding
 from numba import types as nt
 
 
+@numba.njit(cache=True, nogil=True)
+def maximum(a: float, b: float) -> float:
+    """``np.maximum(a, b)`` of two floats: nan when either is, else the larger, ``b`` on a tie
+    (so a zero's sign is NumPy's)."""
+    return a if a != a or a > b else b
+
+
+@numba.njit(cache=True, nogil=True)
+def minimum(a: float, b: float) -> float:
+    """``np.minimum(a, b)`` of two floats: nan when either is, else the smaller, ``b`` on a
+    tie."""
+    return a if a != a or a < b else b
+
+
 def jit(*signature: nt.Type) -> Callable[[Callable[..., Any]], Any]:
     """Compile at import for exactly ``signature``, cached on disk next to the module; other
     argument types are refused, so no compilation ever lands in a control period."""

@@ -7,10 +7,9 @@ step's external push applied, and the state the step starts from read into row `
 it (:meth:`StepBlock.end`): the signs of divergence (:func:`~mjformation.divergence.first_sign`;
 the step is not recorded when one shows), the poses the clearance meter keeps
 (:func:`~mjformation.clearance.record_poses`), and the step's rotor forces and body axes. The
-rare paths stay in Python: a vehicle beyond its rotor limits (:meth:`InnerLoop.saturate`),
-moving obstacles' boxes, the divergence message. These are the same functions the loop
-called one by one, so the numbers are the same to the last bit; a physics step's work round
-MuJoCo is two calls instead of about ten.
+rare paths stay in Python: moving obstacles' boxes, the divergence message. These are the
+functions the loop called one by one, so the numbers are the same to the last bit; a physics
+step's work round MuJoCo is two calls instead of about ten.
 
 The run's meters (CoM rules, arena, extrema, log) then take all the period's rows in one
 vectorized pass: every step is still measured, and the numbers are those of measuring step by
@@ -197,13 +196,13 @@ class StepBlock:
         push and the state the step starts from.
 
         Raises:
-            ValueError: if a rotor thrust is not finite (:meth:`InnerLoop.saturate`).
+            ValueError: if a rotor thrust is not finite (nothing written to ``ctrl``).
         """
         push = np.ascontiguousarray(push, dtype=float)
         if not inner_loop:
             _start_row(s, push, *self._rows)
         elif not _start_with_inner_loop(s, push, self._rows, self._inner):
-            self.inner_loop.saturate()
+            raise self.inner_loop.not_finite()
         self.started = s + 1
 
     def end(self, s: int) -> bool:

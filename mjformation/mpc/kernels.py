@@ -27,12 +27,11 @@ given first.
 
 from __future__ import annotations
 
-import numba
 import numpy as np
 from numba import types as nt
 from numpy.typing import NDArray
 
-from mjformation.compiled import jit
+from mjformation.compiled import jit, maximum, minimum
 
 _F1 = nt.Array(nt.float64, 1, "A", readonly=True)
 _C2 = nt.Array(nt.float64, 2, "C", readonly=True)
@@ -40,19 +39,6 @@ _I1 = nt.Array(nt.int64, 1, "C", readonly=True)
 _R2 = nt.Array(nt.float64, 2, "A", readonly=True)
 _V1 = nt.Array(nt.float64, 1, "C", readonly=True)
 Array = NDArray[np.float64]
-
-
-@numba.njit(cache=True, nogil=True)
-def _maximum(a: float, b: float) -> float:
-    """``np.maximum(a, b)``: nan when either is, else the larger, ``b`` on a tie (so a zero's
-    sign is NumPy's)."""
-    return a if a != a or a > b else b
-
-
-@numba.njit(cache=True, nogil=True)
-def _minimum(a: float, b: float) -> float:
-    """``np.minimum(a, b)``: nan when either is, else the smaller, ``b`` on a tie."""
-    return a if a != a or a < b else b
 
 
 @jit(
@@ -132,9 +118,9 @@ def period_state(
     for a in range(3):
         down = u_lower[a] - u_prev[a]
         up = u_upper[a] - u_prev[a]
-        box_min[a] = _minimum(r_min[a], p[a])
-        box_max[a] = _maximum(r_max[a], p[a])
-        speed[0, a] = _minimum(abs(v[a]), max_speed)
+        box_min[a] = minimum(r_min[a], p[a])
+        box_max[a] = maximum(r_max[a], p[a])
+        speed[0, a] = minimum(abs(v[a]), max_speed)
         for j in range(n):
             f = free[3 * j + a]
             reach_lo[j, a] = f + reach_gain[j] * down
@@ -146,13 +132,13 @@ def period_state(
             hi = fv + gain * up
             v_lo[j, a] = lo
             v_hi[j, a] = hi
-            speed[j + 1, a] = _minimum(_maximum(-lo, hi), max_speed)
+            speed[j + 1, a] = minimum(maximum(-lo, hi), max_speed)
     segment = np.empty((steps.size, 3))
     for s in range(steps.size):
         for a in range(3):
             top = speed[previous_steps[s], a]
             for j in range(previous_steps[s] + 1, steps[s] + 1):
-                top = _maximum(top, speed[j, a])
+                top = maximum(top, speed[j, a])
             segment[s, a] = top
     return xi, free, reach_lo, reach_hi, box_min, box_max, free_velocity, v_lo, v_hi, segment
 
@@ -352,8 +338,8 @@ def exclusion_groups(
         any_face = False
         all_need = True
         for a in range(3):
-            lo = _maximum(r_min[a], reach_lo[j, a])
-            hi = _minimum(r_max[a], reach_hi[j, a])
+            lo = maximum(r_min[a], reach_lo[j, a])
+            hi = minimum(r_max[a], reach_hi[j, a])
             need[i, a] = upper[i, a] - lo
             need[i, a + 3] = hi - lower[i, a]
             possible[i, a] = hi >= upper[i, a]
@@ -369,7 +355,7 @@ def exclusion_groups(
     for r in range(kept.size):
         i = kept[r]
         for p in range(6):
-            big_m[r, p] = _maximum(need[i, p], 0.0) + pad
+            big_m[r, p] = maximum(need[i, p], 0.0) + pad
             active[r, p] = possible[i, p] or not prune or not satisfiable[i]
     out_lower = np.empty((kept.size, 3))
     out_upper = np.empty((kept.size, 3))

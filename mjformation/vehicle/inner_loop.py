@@ -7,7 +7,6 @@ physics step costs a few microseconds whatever the number of vehicles.
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
@@ -82,9 +81,9 @@ class InnerLoop:
         """Compute every vehicle's rotor thrusts from the current state; write ``data.ctrl``.
 
         One compiled pass (:func:`~mjformation.vehicle.kernels.fleet_thrusts`) computes the
-        attitudes, :meth:`AttitudeController.torque` and the unsaturated :meth:`Mixer.thrusts`
-        for all vehicles, the same numbers as those methods; only a vehicle beyond its rotor
-        limits goes through the mixer's prioritized saturation (:meth:`saturate`).
+        attitudes, :meth:`AttitudeController.torque` and :meth:`Mixer.thrusts` (with the
+        prioritized saturation of a vehicle beyond its rotor limits) for all vehicles, the
+        same numbers as those methods.
 
         Args:
             thrust: (n,) total thrust F per vehicle (N) along its body z.
@@ -98,7 +97,7 @@ class InnerLoop:
                 the commands are not of shapes (n,) and (n, 3, 3).
         """
         if not kernels.fleet_thrusts(*self.arguments(thrust, r_des)):
-            self.saturate()
+            raise self.not_finite()
         return self._thrusts.copy()
 
     def arguments(self, thrust: ArrayLike, r_des: ArrayLike) -> tuple[NDArray[Any], ...]:
@@ -137,21 +136,9 @@ class InnerLoop:
             self._ctrl_idx,
         )
 
-    def saturate(self) -> None:
-        """After :func:`~mjformation.vehicle.kernels.fleet_thrusts` found a vehicle beyond
-        its rotor limits: the prioritized thrusts of those vehicles, then every vehicle's
-        thrusts written to ``data.ctrl``.
-
-        Raises:
-            ValueError: if a thrust is not finite.
-        """
-        out = self._thrusts
-        self.mixer.saturate(self._wrench, out, self._inside)
-        # Saturated thrusts lie within the rotor limits or are nan (clamping keeps nan), so
-        # their sum is finite exactly when all of them are.
-        if not math.isfinite(np.add.reduce(out, axis=None)):
-            raise ValueError(
-                f"InnerLoop.apply: rotor thrusts {out} are not finite; check the thrust "
-                "commands and the state (qpos, qvel) for nan or inf"
-            )
-        self._ctrl[self._ctrl_idx] = out
+    def not_finite(self) -> ValueError:
+        """The error of a step whose rotor thrusts are not finite (nothing was written)."""
+        return ValueError(
+            f"InnerLoop.apply: rotor thrusts {self._thrusts} are not finite; check the thrust "
+            "commands and the state (qpos, qvel) for nan or inf"
+        )

@@ -3,9 +3,10 @@
 A physics step of the inner loop used to be about 25 NumPy and Python calls (the rotation
 matrices, two batched matrix products, the torque, the mixer, the checks), 72 us here, for a
 few hundred floating-point operations. :func:`fleet_thrusts` does the whole step for every
-vehicle in one call (3.7 us for three vehicles); :func:`torques` and :func:`unsaturated` are
-its two halves, the only implementation of :meth:`AttitudeController.torque` and of the
-unsaturated :meth:`Mixer.thrusts` (the prioritized saturation, rare, stays in NumPy).
+vehicle in one call (3.7 us for three vehicles); :func:`torques`, :func:`unsaturated` and
+:func:`saturate` are its parts, the only implementation of :meth:`AttitudeController.torque`
+and of :meth:`Mixer.thrusts` (the prioritized saturation, on 4-14 % of the steps of the
+built-ins, took about 100 us in NumPy).
 
 The arithmetic is written out in the order the NumPy code computed it here, so flights are
 unchanged to the last bit (checked on all built-in scenarios):
@@ -19,7 +20,10 @@ unchanged to the last bit (checked on all built-in scenarios):
   models give, whatever the order);
 - the torque ``(-Kr e_R - Kw omega) + omega x (J omega)``, as the Python floats gave it;
 - ``T = A^-1 w``: ``(m0 w0 + m2 w2) + (m1 w1 + m3 w3)`` per rotor, the two-lane order of the
-  BLAS matrix-vector kernel.
+  BLAS matrix-vector kernel;
+- in the saturation, the roll/pitch part ``fma(m1, w1, m2 w2)`` per rotor (the batched matrix
+  product's order: 20000 random X and + layouts, every bit equal), the rest elementwise in
+  NumPy's order, ``min`` and ``max`` as ``np.minimum`` and ``np.maximum`` (nan propagates).
 
 The public functions are compiled for one signature each at import, the row helpers with
 them, and cached next to this module. They do not bounds-check: :class:`InnerLoop` and the
@@ -40,7 +44,7 @@ from numba.core import cgutils
 from numba.extending import intrinsic
 from numpy.typing import NDArray
 
-from mjformation.compiled import jit, link_mujoco
+from mjformation.compiled import jit, link_mujoco, maximum, minimum
 
 _F1, _F2, _F3 = nt.float64[:], nt.float64[:, :], nt.float64[:, :, :]
 _I1, _I2 = nt.int64[:], nt.int64[:, :]
@@ -163,6 +167,58 @@ def unsaturated(
         inside[i] = _mix_row(inverse[i], low[i], high[i], wrench[i], out[i])
 
 
+@numba.njit(cache=True, nogil=True)
+def _saturated_row(inverse: Array, low: float, high: float, wrench: Array, out: Array) -> None:
+    """One vehicle's prioritized rotor thrusts (4,) for ``wrench`` (4,) into ``out`` (see
+    :class:`~mjformation.vehicle.mixer.Mixer`), nan when the wrench has one."""
+    # (1) total thrust: the range four rotors reach with zero torque.
+    f_low, f_high = low / inverse[0, 0], high / inverse[0, 0]
+    for rotor in range(1, 4):
+        f_low = maximum(f_low, low / inverse[rotor, 0])
+        f_high = minimum(f_high, high / inverse[rotor, 0])
+    f = minimum(maximum(wrench[0], f_low), f_high)
+    # (2) roll/pitch scale alpha: T = base + alpha rp + s yaw must fit for some yaw s, whose
+    # bounds per rotor are [p_lo + alpha q, p_hi + alpha q].
+    base, rp, q = np.empty(4), np.empty(4), np.empty(4)
+    p_lo, p_hi = np.empty(4), np.empty(4)
+    for rotor in range(4):
+        m = inverse[rotor]
+        base[rotor] = m[0] * f
+        rp[rotor] = _fma(m[1], wrench[1], m[2] * wrench[2])  # type: ignore[call-arg]
+        p_a, p_b = (low - base[rotor]) / m[3], (high - base[rotor]) / m[3]
+        q[rotor] = -rp[rotor] / m[3]
+        p_lo[rotor], p_hi[rotor] = (p_b, p_a) if m[3] < 0.0 else (p_a, p_b)
+    # Need p_lo[j] + alpha q[j] <= p_hi[k] + alpha q[k] for all rotor pairs (j, k): the pairs
+    # that bind before alpha = 1 (slope > gap >= 0) limit it.
+    least = 0.0
+    for j in range(4):
+        for k in range(4):
+            gap, slope = p_hi[k] - p_lo[j], q[j] - q[k]
+            ratio = gap / slope if gap < slope else 1.0
+            least = ratio if j == 0 and k == 0 else minimum(least, ratio)
+    alpha = maximum(0.0, least)
+    # (3) yaw: nearest to the request within the interval left at this alpha.
+    s_low, s_high = p_lo[0] + alpha * q[0], p_hi[0] + alpha * q[0]
+    for rotor in range(1, 4):
+        s_low = maximum(s_low, p_lo[rotor] + alpha * q[rotor])
+        s_high = minimum(s_high, p_hi[rotor] + alpha * q[rotor])
+    s = minimum(maximum(wrench[3], s_low), s_high)
+    for rotor in range(4):
+        t = base[rotor] + alpha * rp[rotor] + s * inverse[rotor, 3]
+        out[rotor] = minimum(maximum(t, low), high)
+
+
+@jit(_F3, _F1, _F1, _F2, _F2, _B1)
+def saturate(
+    inverse: Array, low: Array, high: Array, wrench: Array, out: Array, inside: Mask
+) -> None:
+    """The rows of ``out`` (n, 4) of the vehicles not ``inside`` their rotor limits replaced
+    by their prioritized thrusts for ``wrench`` (n, 4) (:meth:`Mixer.saturate`)."""
+    for i in range(out.shape[0]):
+        if not inside[i]:
+            _saturated_row(inverse[i], low[i], high[i], wrench[i], out[i])
+
+
 FLEET_THRUSTS_TYPES = (
     _F1,
     _F1,
@@ -212,22 +268,25 @@ def fleet_thrusts(
     """One physics step of every vehicle's inner loop (see :class:`InnerLoop`).
 
     Reads attitudes and body rates from ``qpos`` / ``qvel``; ``r_des`` flat row-major (n, 9).
-    Fills ``unit`` (n, 4), ``rotation`` (n, 9), the wrenches ``(F, tau)`` (n, 4), the
-    unsaturated rotor thrusts ``out`` (n, 4) and ``inside`` (n,). Returns whether every
-    vehicle is within its rotor limits; then (only then) writes the thrusts to
-    ``ctrl[ctrl_idx]``.
+    Fills ``unit`` (n, 4), ``rotation`` (n, 9), the wrenches ``(F, tau)`` (n, 4), the rotor
+    thrusts ``out`` (n, 4) (prioritized where the unsaturated ones leave the rotor limits) and
+    ``inside`` (n,): whether the unsaturated ones were within them. Returns whether every
+    thrust is finite; then (only then) writes them to ``ctrl[ctrl_idx]``.
     """
     rotations(qpos, quat_adr, unit, rotation)
     n = quat_adr.size
-    all_inside = True
+    finite = True
     for i in range(n):
         w0, w1, w2 = qvel[omega_idx[i, 0]], qvel[omega_idx[i, 1]], qvel[omega_idx[i, 2]]
         wrench[i, 0] = thrust[i]
         _torque_row(rotation[i], w0, w1, w2, r_des[i], neg_kr[i], kw[i], inertia[i], wrench[i, 1:])
         inside[i] = _mix_row(inverse[i], low[i], high[i], wrench[i], out[i])
-        all_inside &= inside[i]
-    if all_inside:
+        if not inside[i]:  # beyond the rotor limits, or nan
+            _saturated_row(inverse[i], low[i], high[i], wrench[i], out[i])
+            for rotor in range(4):
+                finite &= math.isfinite(out[i, rotor])
+    if finite:
         for i in range(n):
             for rotor in range(4):
                 ctrl[ctrl_idx[i, rotor]] = out[i, rotor]
-    return all_inside
+    return finite

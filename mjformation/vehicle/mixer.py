@@ -136,37 +136,7 @@ class Mixer:
         self, wrench: NDArray[np.float64], out: NDArray[np.float64], inside: NDArray[np.bool_]
     ) -> NDArray[np.float64]:
         """``out`` (n, 4) with the rows of the vehicles not ``inside`` their rotor limits
-        replaced by their prioritized thrusts for ``wrench`` (n, 4) (in place; returned)."""
-        if not inside.all():
-            saturated = np.flatnonzero(~inside)
-            out[saturated] = self._saturated(saturated, wrench[saturated])
+        replaced by their prioritized thrusts for ``wrench`` (n, 4) (in place; returned;
+        compiled: :func:`~mjformation.vehicle.kernels.saturate`)."""
+        kernels.saturate(self.inverse, self.thrust_min, self.thrust_max, wrench, out, inside)
         return out
-
-    def _saturated(self, rows: NDArray[np.intp], w: NDArray[np.float64]) -> NDArray[np.float64]:
-        """Prioritized thrusts of vehicles ``rows`` for their wrenches ``w`` (k, 4)."""
-        inv = self.inverse[rows]
-        lo, hi = self.thrust_min[rows, None], self.thrust_max[rows, None]
-        # (1) total thrust: the range four rotors reach with zero torque.
-        share = inv[:, :, 0]
-        f = np.minimum(np.maximum(w[:, 0], (lo / share).max(axis=1)), (hi / share).min(axis=1))
-        base = share * f[:, None]
-        # (2) roll/pitch scale alpha: T = base + alpha * rp + s * yaw must fit for some s.
-        rp = (inv[:, :, 1:3] @ w[:, 1:3, None])[:, :, 0]
-        yaw = inv[:, :, 3]
-        # Bounds on s per rotor: s in [p_lo + alpha q_lo, p_hi + alpha q_hi].
-        p_a, p_b = (lo - base) / yaw, (hi - base) / yaw
-        q = -rp / yaw
-        neg = yaw < 0.0
-        p_lo = np.where(neg, p_b, p_a)
-        p_hi = np.where(neg, p_a, p_b)
-        # Need p_lo[j] + alpha q[j] <= p_hi[k] + alpha q[k] for all rotor pairs (j, k).
-        gap = p_hi[:, None, :] - p_lo[:, :, None]  # >= 0 at alpha = 0
-        slope = q[:, :, None] - q[:, None, :]
-        limiting = gap < slope  # pairs that bind before alpha = 1 (slope > gap >= 0)
-        ratio = np.divide(gap, slope, out=np.ones(gap.shape), where=limiting)
-        alpha = np.maximum(0.0, ratio.min(axis=(1, 2)))[:, None]
-        # (3) yaw: nearest to the request within the interval left at this alpha.
-        s_lo = (p_lo + alpha * q).max(axis=1)
-        s_hi = (p_hi + alpha * q).min(axis=1)
-        s = np.minimum(np.maximum(w[:, 3], s_lo), s_hi)[:, None]
-        return np.minimum(np.maximum(base + alpha * rp + s * yaw, lo), hi)  # np.clip, fewer calls

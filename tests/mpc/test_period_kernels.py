@@ -8,6 +8,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from mjformation import compiled
 from mjformation.mpc import kernels
 from mjformation.mpc.config import MPCConfig
 from mjformation.mpc.constraints import ThrustPolytope, slew_bounds, thrust_matrix
@@ -345,7 +346,7 @@ def test_exclusion_groups_refuse_steps_outside_the_horizon_by_name() -> None:
 def test_the_kernels_min_and_max_are_numpys_on_ties_signed_zeros_and_nan() -> None:
     pairs = [(0.0, -0.0), (-0.0, 0.0), (np.nan, 1.0), (1.0, np.nan), (2.0, 3.0), (3.0, 2.0)]
     for a, b in pairs:
-        for ours, theirs in ((kernels._maximum, np.maximum), (kernels._minimum, np.minimum)):
+        for ours, theirs in ((compiled.maximum, np.maximum), (compiled.minimum, np.minimum)):
             got, want = ours(a, b), float(theirs(a, b))
             assert np.isnan(got) == np.isnan(want)
             if not np.isnan(want):

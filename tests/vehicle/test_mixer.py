@@ -138,3 +138,57 @@ def test_outputs_always_within_rotor_limits(mixer: One, thrust: float, torque: l
     assert np.all(t >= 0.0) and np.all(t <= 8.0)
     f, _ = mixer.wrench(t)
     assert f == pytest.approx(min(max(thrust, 0.0), 32.0), abs=1e-9)
+
+
+def _saturated_numpy(mixer: Mixer, w: np.ndarray) -> np.ndarray:
+    """The prioritized saturation of every vehicle for its wrench ``w`` (n, 4), in NumPy: the
+    formulation the compiled kernel replaced, kept as the reference for its bits."""
+    inv, lo, hi = mixer.inverse, mixer.thrust_min[:, None], mixer.thrust_max[:, None]
+    share = inv[:, :, 0]
+    f = np.minimum(np.maximum(w[:, 0], (lo / share).max(axis=1)), (hi / share).min(axis=1))
+    base = share * f[:, None]
+    rp = (inv[:, :, 1:3] @ w[:, 1:3, None])[:, :, 0]
+    yaw = inv[:, :, 3]
+    p_a, p_b = (lo - base) / yaw, (hi - base) / yaw
+    q = -rp / yaw
+    p_lo, p_hi = np.where(yaw < 0.0, p_b, p_a), np.where(yaw < 0.0, p_a, p_b)
+    gap = p_hi[:, None, :] - p_lo[:, :, None]
+    slope = q[:, :, None] - q[:, None, :]
+    limiting = gap < slope
+    ratio = np.divide(gap, slope, out=np.ones(gap.shape), where=limiting)
+    alpha = np.maximum(0.0, ratio.min(axis=(1, 2)))[:, None]
+    s_lo = (p_lo + alpha * q).max(axis=1)
+    s_hi = (p_hi + alpha * q).min(axis=1)
+    s = np.minimum(np.maximum(w[:, 3], s_lo), s_hi)[:, None]
+    return np.minimum(np.maximum(base + alpha * rp + s * yaw, lo), hi)
+
+
+@pytest.mark.parametrize("layout", ["plus", "random"])
+def test_compiled_saturation_is_the_numpy_formulation_bit_for_bit(layout: str) -> None:
+    rng = np.random.default_rng(7)
+    n = 4000
+    if layout == "plus":
+        one = Mixer.from_world(build_world([(0.0, 0.0, 1.0)]), 0)
+        allocation = np.repeat(one.allocation, n, axis=0)
+    else:  # rotors at random angles and arms, alternating spin: X, + and skewed layouts
+        angle = rng.uniform(0.0, 2.0 * np.pi, (n, 1)) + np.arange(4) * np.pi / 2
+        arm = rng.uniform(0.1, 0.3, (n, 1))
+        allocation = np.stack(
+            [
+                np.ones((n, 4)),
+                arm * np.sin(angle),
+                -arm * np.cos(angle),
+                rng.uniform(0.005, 0.05, (n, 1)) * np.array([1.0, -1.0, 1.0, -1.0]),
+            ],
+            axis=1,
+        )
+    mixer = Mixer(allocation=allocation, thrust_min=0.0, thrust_max=8.0)
+    scale = rng.choice([0.01, 0.3, 3.0], (n, 1))
+    w = np.column_stack(
+        [rng.uniform(-5.0, 40.0, n), rng.normal(0.0, 1.0, (n, 2)) * scale, rng.normal(0, 0.2, n)]
+    )
+    got = mixer.saturate(w, np.zeros((n, 4)), np.zeros(n, dtype=bool))
+    want = _saturated_numpy(mixer, w)
+    assert np.array_equal(got.view(np.int64), want.view(np.int64))  # every bit, zeros' signs too
+    w[::7, 1] = np.nan  # a nan wrench gives nan thrusts (the inner loop then refuses them)
+    assert np.isnan(mixer.saturate(w, np.zeros((n, 4)), np.zeros(n, dtype=bool))[::7]).all()
