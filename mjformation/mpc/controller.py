@@ -151,6 +151,7 @@ class MPCController:
         self._plan: Array | None = None
         self._faces = NO_FACES
         self._committed = CommittedPlan.rest(0, np.zeros(3))
+        self._sent: tuple[CommittedPlan, NeighbourPlan] | None = None  # and its first message
 
     # ------------------------------------------------------------------ lifecycle
 
@@ -190,11 +191,15 @@ class MPCController:
         return self._committed
 
     def broadcast(self, t: float) -> NeighbourPlan:
-        """The message sent at time ``t`` (s): the committed plan."""
+        """The message sent at time ``t`` (s): the committed plan (checked when first sent,
+        then :meth:`NeighbourPlan.restamped`)."""
         c = self._committed
-        return NeighbourPlan(
-            sender=self.index, stamp=t, positions=c.positions, origin=c.period * self.config.Ts
-        )
+        if self._sent is not None and self._sent[0] is c:
+            return self._sent[1].restamped(t)
+        origin = c.period * self.config.Ts
+        plan = NeighbourPlan(sender=self.index, stamp=t, positions=c.positions, origin=origin)
+        self._sent = (c, plan)
+        return plan
 
     # ------------------------------------------------------------------ one period
 

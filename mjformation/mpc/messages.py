@@ -35,15 +35,26 @@ class NeighbourPlan:
         """Time (s) of ``positions[0]``."""
         return self.stamp if self.origin is None else self.origin
 
+    def restamped(self, stamp: float) -> NeighbourPlan:
+        """This plan sent again at ``stamp`` (s): only the new time is checked (the rest was,
+        when this plan was made), so a plan broadcast every period is checked once."""
+        _check_time("stamp", stamp)
+        plan = object.__new__(NeighbourPlan)
+        for name, value in (
+            ("sender", self.sender),
+            ("stamp", stamp),
+            ("positions", self.positions),
+            ("origin", self.origin),
+        ):
+            object.__setattr__(plan, name, value)
+        return plan
+
     def __post_init__(self) -> None:
         if not is_whole(self.sender):
             raise ValueError(f"NeighbourPlan.sender must be a vehicle index, got {self.sender!r}")
-        for name in ("stamp", "origin"):
-            value = getattr(self, name)
-            if name == "origin" and value is None:
-                continue
-            if not is_real(value) or not np.isfinite(value):
-                raise ValueError(f"NeighbourPlan.{name} must be a finite time (s), got {value!r}")
+        _check_time("stamp", self.stamp)
+        if self.origin is not None:
+            _check_time("origin", self.origin)
         try:
             pos = np.asarray(self.positions, dtype=float)
         except (TypeError, ValueError) as err:
@@ -56,3 +67,9 @@ class NeighbourPlan:
                 f"NeighbourPlan.positions must be a finite (K >= 1, 3) array, got shape {pos.shape}"
             )
         object.__setattr__(self, "positions", pos)
+
+
+def _check_time(name: str, value: float) -> None:
+    """A ValueError naming ``NeighbourPlan.<name>`` unless ``value`` is a finite time (s)."""
+    if not is_real(value) or not np.isfinite(value):
+        raise ValueError(f"NeighbourPlan.{name} must be a finite time (s), got {value!r}")

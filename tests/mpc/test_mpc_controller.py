@@ -849,3 +849,23 @@ def test_a_committed_plans_position_is_its_one_step_slice() -> None:
     plan = CommittedPlan(7, np.arange(15.0).reshape(5, 3))
     for k in range(0, 20):
         np.testing.assert_array_equal(plan.position(k), plan.at(k - 1, 1)[0])
+
+
+def test_broadcast_is_the_committed_plan_checked_once_then_restamped() -> None:
+    ctrl = MPCController(CONFIG, [BOX], 0, CommitSchedule(3))
+    ctrl.reset([0.0, 0.0, 1.0], [0.0, 0.0, 0.0])
+    ref = np.tile([1.0, 0.0, 1.0], (CONFIG.N, 1))
+    first: dict[int, NeighbourPlan] = {}  # per commit, its first message
+    for k in range(12):
+        t = k * CONFIG.Ts
+        ctrl.step(t, [0.0, 0.0, 1.0], [0.0, 0.0, 0.0], ref)
+        sent = ctrl.broadcast(t)
+        c = ctrl.committed
+        fresh = NeighbourPlan(0, t, c.positions, c.period * CONFIG.Ts)
+        assert (sent.sender, sent.stamp, sent.origin) == (fresh.sender, t, fresh.origin)
+        np.testing.assert_array_equal(sent.positions, c.positions)
+        assert sent.positions is first.setdefault(c.period, sent).positions  # checked once
+    assert len(first) >= 2  # a new commit is sent as the new plan, not the old one restamped
+    for stamp in (float("nan"), float("inf"), "0"):
+        with pytest.raises(ValueError, match=r"NeighbourPlan\.stamp must be a finite time"):
+            sent.restamped(stamp)  # type: ignore[arg-type]
