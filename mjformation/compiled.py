@@ -1,5 +1,5 @@
 """How the package compiles its inner loops (numba): one signature each, at import, cached;
-MuJoCo's C functions made callable from them."""
+MuJoCo's C functions and SciPy's LAPACK routines made callable from them."""
 
 from __future__ import annotations
 
@@ -41,3 +41,21 @@ def link_mujoco(name: str) -> None:
 
     function = getattr(ctypes.CDLL(mujoco._functions.__file__), name)
     binding.add_symbol(name, ctypes.cast(function, ctypes.c_void_p).value)
+
+
+def link_scipy_lapack(name: str) -> str:
+    """Make SciPy's LAPACK routine ``name`` (as ``scipy.linalg.lapack`` calls it, Fortran
+    calling convention: every argument by pointer) callable from compiled code; returns the
+    symbol it is registered under for numba's linker and cache (``mjformation_<name>``, so it
+    is this library's routine whichever other LAPACK the process holds)."""
+    from scipy.linalg import cython_lapack
+
+    capsule = cython_lapack.__pyx_capi__[name]
+    api = ctypes.pythonapi
+    api.PyCapsule_GetName.restype = ctypes.c_char_p
+    api.PyCapsule_GetName.argtypes = [ctypes.py_object]
+    api.PyCapsule_GetPointer.restype = ctypes.c_void_p
+    api.PyCapsule_GetPointer.argtypes = [ctypes.py_object, ctypes.c_char_p]
+    symbol = f"mjformation_{name}"
+    binding.add_symbol(symbol, api.PyCapsule_GetPointer(capsule, api.PyCapsule_GetName(capsule)))
+    return symbol

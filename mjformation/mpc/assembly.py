@@ -11,7 +11,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg
-import scipy.linalg.lapack
 from numpy.typing import NDArray
 
 from mjformation.mpc import guidance
@@ -27,7 +26,7 @@ from mjformation.mpc.constraints import (
     slew_bounds,
     thrust_matrix,
 )
-from mjformation.mpc.kernels import plain_rows
+from mjformation.mpc.kernels import qp_terms
 from mjformation.mpc.messages import NeighbourPlan
 from mjformation.mpc.model import PredictionModel
 from mjformation.mpc.problem import MPCProblem, group_slack
@@ -163,8 +162,12 @@ class ProblemAssembler:
         self.thrust = thrust
         G = model.G
         self.hessian = c.eta * G.T @ G + c.rho * np.eye(model.n_inputs)  # (65) = dU'H dU + ...
-        self._hessian_factor = scipy.linalg.cho_factor(self.hessian)
-        self._eta_gt = c.eta * G.T  # (3M, 3N) of the linear cost term, in G.T's (F) order
+        # H's Cholesky factor and eta G' (3M, 3N) of the linear cost term, both in Fortran
+        # order: the factor as LAPACK takes it, eta G' as NumPy's product read G.T here (the
+        # same BLAS routine, so the same bits).
+        factor, lower = scipy.linalg.cho_factor(self.hessian)
+        self._hessian_factor = np.asfortranarray(factor), lower
+        self._eta_gt = np.asfortranarray(c.eta * G.T)
         self._max_speed = np.full(3, c.max_speed)  # a neighbour's per-axis speed bound (m/s)
         self._safety_distance = np.asarray(c.safety_distance)  # D (3,) (m)
         # (S, 1) a neighbour's promise at the constrained steps of its plan of each age
@@ -185,15 +188,6 @@ class ProblemAssembler:
         self._thrust_h = np.ascontiguousarray(thrust.h, dtype=float)
         self._no_faces = _NO_GROUPS.face_rows(model, np.zeros(3 * c.N))
         self._slew = np.zeros(0) if c.max_du is None else slew_bounds(model, c.max_du)
-
-    def _hessian_solve(self, b: Array) -> Array:
-        """``H^-1 b`` from the Cholesky factor: LAPACK's ``potrs``, as
-        ``scipy.linalg.cho_solve`` calls it, without its input checks (``b`` is finite)."""
-        factor, lower = self._hessian_factor
-        x, info = scipy.linalg.lapack.dpotrs(factor, b, lower=lower)
-        if info != 0:
-            raise RuntimeError(f"dpotrs: illegal argument {-info}")
-        return np.asarray(x)
 
     def guided(self, state: PeriodState, ref: Array, neighbours: Sequence[NeighbourPlan]) -> Array:
         """The reference re-drawn along the shortest path round the boxes when they block
@@ -254,52 +248,13 @@ class ProblemAssembler:
             return ref
         return guidance.along(path, c.guidance_speed * c.Ts * np.arange(1.0, c.N + 1.0))
 
-    def _plain_rows(
-        self, state: PeriodState, u_prev: Array, tube: tuple[Array, Array] | None
-    ) -> Rows:
-        """Slew, thrust, arena and speed rows, then the tube ``(promised, radius)`` or, for a
-        commit (``tube`` None), the terminal rest (:func:`~mjformation.mpc.kernels.plain_rows`)."""
-        c, model = self.config, self.model
-        promised, radius = (_NO_TUBE, np.zeros(0)) if tube is None else tube
-        promised = np.ascontiguousarray(promised, dtype=float)
-        radius = np.ascontiguousarray(radius, dtype=float)
-        if tube is not None and (promised.shape != (c.N, 3) or radius.shape != (c.N,)):
-            raise ValueError(
-                f"tube_problem: promised must be ({c.N}, 3) and radius ({c.N},), got "
-                f"{promised.shape} and {radius.shape}"
-            )
-        return Rows(
-            *plain_rows(
-                self._slew,
-                self._thrust_matrix,
-                self._thrust_H,
-                self._thrust_h,
-                np.ascontiguousarray(u_prev, dtype=float),
-                model.G,
-                model.Gv,
-                state.free,
-                state.free_velocity,
-                state.r_min,
-                state.r_max,
-                state.reach_lo,
-                state.reach_hi,
-                *state.velocity_reach,
-                c.prune_unreachable,
-                c.max_speed,
-                promised,
-                radius,
-                tube is not None,
-            )
-        )
-
     def commit_problem(
         self, state: PeriodState, ref: Array, neighbours: Sequence[NeighbourPlan], warm: Warm
     ) -> MPCProblem:
         """The commit MIQP: paper's rows against obstacles and neighbours' committed plans,
         speed bound and terminal rest."""
-        rows = self._plain_rows(state, warm.u_prev, None)
         groups = self._groups(state, neighbours)
-        return self._assembled(state, ref, rows, groups, warm)
+        return self._assembled(state, ref, None, groups, warm)
 
     def tube_problem(
         self, state: PeriodState, promised: Array, radius: Array, warm: Warm
@@ -309,15 +264,54 @@ class ProblemAssembler:
         or neighbour rows: the committed plan keeps the box inflated by the protection radius
         plus the promise clear of every box, static or moving (its rest point outside a moving
         box's whole path), and of every neighbour."""
-        rows = self._plain_rows(state, warm.u_prev, (promised, radius))
-        return self._assembled(state, promised, rows, _NO_GROUPS, warm)
+        return self._assembled(state, promised, (promised, radius), _NO_GROUPS, warm)
 
     def _assembled(
-        self, state: PeriodState, ref: Array, rows: Rows, groups: ExclusionGroups, warm: Warm
+        self,
+        state: PeriodState,
+        ref: Array,
+        tube: tuple[Array, Array] | None,
+        groups: ExclusionGroups,
+        warm: Warm,
     ) -> MPCProblem:
+        """The problem for reference ``ref`` (N, 3) (m) with ``groups``: its plain rows (slew,
+        thrust, arena, speed, then the tube ``(promised, radius)`` or, for a commit (``tube``
+        None), the terminal rest), cost and unconstrained minimizer in one compiled pass
+        (:func:`~mjformation.mpc.kernels.qp_terms`), the shifted plan and the face guess."""
         c, model = self.config, self.model
-        err = state.free - ref.reshape(-1)
-        lin = self._eta_gt @ err  # (65) = dU'H dU + 2 lin'dU + const
+        promised, radius = (_NO_TUBE, np.zeros(0)) if tube is None else tube
+        promised = np.ascontiguousarray(promised, dtype=float)
+        radius = np.ascontiguousarray(radius, dtype=float)
+        if tube is not None and (promised.shape != (c.N, 3) or radius.shape != (c.N,)):
+            raise ValueError(
+                f"tube_problem: promised must be ({c.N}, 3) and radius ({c.N},), got "
+                f"{promised.shape} and {radius.shape}"
+            )
+        factor, lower = self._hessian_factor
+        rows = (
+            self._slew,
+            self._thrust_matrix,
+            self._thrust_H,
+            self._thrust_h,
+            np.ascontiguousarray(warm.u_prev, dtype=float),
+            model.G,
+            model.Gv,
+            state.free,
+            state.free_velocity,
+            state.r_min,
+            state.r_max,
+            state.reach_lo,
+            state.reach_hi,
+            *state.velocity_reach,
+            c.prune_unreachable,
+            c.max_speed,
+            promised,
+            radius,
+            tube is not None,
+        )
+        A, l, u, lin, constant, unconstrained, violation = qp_terms(
+            rows, ref, self._eta_gt, c.eta, factor, not lower
+        )
         shifted = None
         if warm.plan is not None:  # the M moves shifted; the late move kept
             m = 3 * c.M
@@ -338,12 +332,13 @@ class ProblemAssembler:
             model=model,
             hessian=self.hessian,
             lin=lin,
-            cost_constant=float(c.eta * err @ err),
+            cost_constant=float(constant),
             xi=state.xi,
             free=state.free,
-            rows=rows,
+            rows=Rows(A, l, u),
             groups=groups,
-            unconstrained=-self._hessian_solve(lin),
+            unconstrained=unconstrained,
+            unconstrained_violation=float(violation),
             shifted=shifted,
             shifted_slack=shifted_slack,
             face_guess=guess,

@@ -41,7 +41,7 @@ from mjformation.mpc.estimator import KalmanEstimator
 from mjformation.mpc.kernels import period_state
 from mjformation.mpc.messages import NeighbourPlan
 from mjformation.mpc.model import PredictionModel
-from mjformation.mpc.problem import MPCProblem, meets
+from mjformation.mpc.problem import MPCProblem, unconstrained_meets
 from mjformation.mpc.stats import CommitOutcome, MPCStep, PlanSource, SolveStats
 from mjformation.obstacles import Box
 from mjformation.values import is_real, is_whole
@@ -500,7 +500,7 @@ class MPCController:
     def _solve(self, prob: MPCProblem, start: float) -> tuple[Array | None, _Outcome]:
         """The best ``dU`` of ``prob`` within the budget (None when there is none)."""
         c = self.config
-        if meets(prob.rows, prob.slack(prob.unconstrained), prob.unconstrained):
+        if unconstrained_meets(prob):
             return prob.unconstrained, _Outcome(Status.OPTIMAL)
         if not prob.groups.satisfiable.all():
             return None, _Outcome(Status.INFEASIBLE)  # no reachable point clears a box

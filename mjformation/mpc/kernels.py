@@ -27,17 +27,23 @@ given first.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
+from llvmlite import ir
 from numba import types as nt
+from numba.core import cgutils
+from numba.extending import intrinsic
 from numpy.typing import NDArray
 
-from mjformation.compiled import jit, maximum, minimum
+from mjformation.compiled import jit, link_scipy_lapack, maximum, minimum
 
 _F1 = nt.Array(nt.float64, 1, "A", readonly=True)
 _C2 = nt.Array(nt.float64, 2, "C", readonly=True)
 _I1 = nt.Array(nt.int64, 1, "C", readonly=True)
 _R2 = nt.Array(nt.float64, 2, "A", readonly=True)
 _V1 = nt.Array(nt.float64, 1, "C", readonly=True)
+_T2 = nt.Array(nt.float64, 2, "F", readonly=True)
 Array = NDArray[np.float64]
 
 
@@ -146,7 +152,7 @@ def period_state(
 _B = nt.boolean
 
 
-@jit(
+_PLAIN_ROWS = (
     _F1,  # slew
     _C2,  # thrust_matrix
     _C2,  # H
@@ -168,6 +174,9 @@ _B = nt.boolean
     _F1,  # radius
     _B,  # tube
 )
+
+
+@jit(*_PLAIN_ROWS)
 def plain_rows(
     slew: Array,
     thrust_matrix: Array,
@@ -277,6 +286,76 @@ def row_violation(A: Array, lower: Array, upper: Array, x: Array) -> float:
             return np.inf  # nan in a bound or in A x: no number meets the row
         worst = max(worst, below, above)
     return worst
+
+
+_DPOTRS = link_scipy_lapack("dpotrs")
+
+
+@intrinsic
+def _cholesky_solve(typingctx: Any, factor: Any, rhs: Any, upper: Any) -> tuple[Any, Any]:
+    """LAPACK's ``dpotrs`` (SciPy's, as ``scipy.linalg.lapack.dpotrs`` calls it): ``rhs``
+    (n,) overwritten by ``H^-1 rhs`` from ``factor`` (n, n), H's Cholesky factor in Fortran
+    order (its upper triangle when ``upper``, else the lower); returns LAPACK's ``info``."""
+    sig = nt.int32(factor, rhs, upper)
+
+    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+        i8, i32, f64 = ir.IntType(8), ir.IntType(32), ir.DoubleType()
+        pointers = [i8.as_pointer(), i32.as_pointer(), i32.as_pointer(), f64.as_pointer()]
+        pointers += [i32.as_pointer(), f64.as_pointer(), i32.as_pointer(), i32.as_pointer()]
+        fn_type = ir.FunctionType(ir.VoidType(), pointers)
+        fn = cgutils.get_or_insert_function(builder.module, fn_type, _DPOTRS)
+        factor_array = context.make_array(signature.args[0])(context, builder, args[0])
+        rhs_array = context.make_array(signature.args[1])(context, builder, args[1])
+        n = builder.trunc(cgutils.unpack_tuple(builder, rhs_array.shape, 1)[0], i32)
+        uplo = builder.select(args[2], ir.Constant(i8, ord("U")), ir.Constant(i8, ord("L")))
+        uplo_p, n_p = (
+            cgutils.alloca_once_value(builder, uplo),
+            cgutils.alloca_once_value(builder, n),
+        )
+        one_p = cgutils.alloca_once_value(builder, ir.Constant(i32, 1))
+        info_p = cgutils.alloca_once_value(builder, ir.Constant(i32, 0))
+        data = [factor_array.data, n_p, rhs_array.data, n_p, info_p]
+        builder.call(fn, [uplo_p, n_p, one_p, *data])
+        return builder.load(info_p)
+
+    return sig, codegen
+
+
+@jit(
+    nt.Tuple(_PLAIN_ROWS),  # the plain rows' arguments
+    _R2,  # ref
+    _T2,  # eta_gt
+    nt.float64,  # eta
+    _T2,  # factor
+    _B,  # upper
+)
+def qp_terms(
+    rows: tuple[Any, ...], ref: Array, eta_gt: Array, eta: float, factor: Array, upper: bool
+) -> tuple[Array, Array, Array, Array, float, Array, float]:
+    """A period's QP but its exclusion groups, in one pass: the :func:`plain_rows` (their
+    arguments ``rows``), then the cost (65) ``dU' H dU + 2 lin' dU + constant`` for the
+    reference ``ref`` (N, 3) (m), ``lin = eta_gt (F - Rd)`` (``eta_gt`` = eta G' (3M, 3N) in
+    Fortran order, as NumPy's product reads it) and ``constant = (eta (F - Rd))' (F - Rd)``
+    (m^2), its unconstrained minimizer ``-H^-1 lin`` from H's Cholesky ``factor`` (Fortran
+    order, its ``upper`` triangle or the lower; :func:`_cholesky_solve`) and the plain rows'
+    largest violation there (:func:`row_violation`).
+
+    Returns ``(A, l, u, lin, constant, unconstrained, violation)``; the minimizer is nan when
+    LAPACK refuses the factor.
+    """
+    A, lower, upper_bound = plain_rows(*rows)
+    free = rows[7]
+    err = np.empty(free.size)
+    for r in range(free.size):
+        err[r] = free[r] - ref[r // 3, r % 3]
+    lin = eta_gt @ err
+    constant = (eta * err) @ err
+    minimizer = lin.copy()
+    if _cholesky_solve(factor, minimizer, upper) != 0:  # type: ignore[call-arg]
+        minimizer[:] = np.nan
+    unconstrained = -minimizer
+    violation = row_violation(A, lower, upper_bound, unconstrained)
+    return A, lower, upper_bound, lin, constant, unconstrained, violation
 
 
 @jit(_C2, _F1, _V1, _V1)

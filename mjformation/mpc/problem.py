@@ -46,6 +46,8 @@ class MPCProblem:
             terminal rest and speed (a commit) or the tube round the committed plan.
         groups: exclusion boxes, one "at least one face" group each.
         unconstrained: (3M,) minimizer of (65) without constraints.
+        unconstrained_violation: the plain rows' largest violation at ``unconstrained``
+            (:meth:`~mjformation.mpc.constraints.Rows.violation`, computed with it).
         shifted: (3M,) previous plan shifted by one step, or None after reset/braking.
         shifted_slack: (g, 6) slack of every face at ``shifted`` (:meth:`slack`), or None
             without it (computed once: the face guess and the incumbent test both read it).
@@ -64,6 +66,7 @@ class MPCProblem:
     rows: Rows
     groups: ExclusionGroups
     unconstrained: Array
+    unconstrained_violation: float
     shifted: Array | None
     shifted_slack: Array | None
     face_guess: NDArray[np.int64]
@@ -219,6 +222,14 @@ def _shifted_meets(prob: MPCProblem) -> bool:
 def meets(rows: Rows, slack: Array, dU: Array) -> bool:
     """Whether ``dU`` meets the plain ``rows`` and, per group, the face with ``slack``
     (g, 6) >= 0, all to :data:`VALID_TOL`."""
-    if rows.violation(dU) > VALID_TOL:
-        return False
+    return rows.violation(dU) <= VALID_TOL and _faces_hold(slack)
+
+
+def unconstrained_meets(prob: MPCProblem) -> bool:
+    """:func:`meets` at the unconstrained minimizer (its rows' violation known already)."""
+    return prob.unconstrained_violation <= VALID_TOL and _faces_hold(prob.slack(prob.unconstrained))
+
+
+def _faces_hold(slack: Array) -> bool:
+    """Whether every group's best face has ``slack`` (g, 6) >= 0 (to :data:`VALID_TOL`)."""
     return slack.size == 0 or bool(np.all(slack.max(axis=1, initial=-np.inf) >= -VALID_TOL))

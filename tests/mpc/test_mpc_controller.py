@@ -869,3 +869,32 @@ def test_broadcast_is_the_committed_plan_checked_once_then_restamped() -> None:
     for stamp in (float("nan"), float("inf"), "0"):
         with pytest.raises(ValueError, match=r"NeighbourPlan\.stamp must be a finite time"):
             sent.restamped(stamp)  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("commit", [True, False])
+def test_a_problems_cost_terms_and_minimizer_are_the_formulas(commit: bool) -> None:
+    """The compiled pass of a period's QP (kernels.qp_terms): the linear term and constant of
+    cost (65), its unconstrained minimizer through H's Cholesky factor and the plain rows'
+    violation there, against the formulas in NumPy."""
+    config = dataclasses.replace(CONFIG, eta=2.5)  # eta != 1, so a lost factor shows
+    ctrl = MPCController(config, [BOX], 0)
+    ctrl.reset([0.0, 0.0, 1.0], [0.3, -0.1, 0.2])
+    ref = np.linspace([0.2, 0.1, 1.1], [1.0, 0.4, 1.6], config.N)
+    for k in range(4):  # a committed plan to track, and a state off the rest
+        ctrl.step(k * config.Ts, [0.01 * k, 0.0, 1.0], [0.3, -0.1, 0.2], ref)
+    t = 4 * config.Ts
+    prob = ctrl.problem(t, [0.05, -0.01, 1.02], [0.28, -0.1, 0.21], ref, commit=commit)
+    # the commit tracks the guided reference: here the reference itself (the box is not in
+    # its way); the tube QP tracks the committed plan
+    tracked = ref if commit else ctrl.committed.at(4, config.N)
+    err = prob.free - tracked.reshape(-1)
+    G = prob.model.G
+    np.testing.assert_allclose(prob.lin, config.eta * G.T @ err, rtol=1e-13, atol=1e-15)
+    assert prob.cost_constant == pytest.approx(config.eta * err @ err, rel=1e-13)
+    H = config.eta * G.T @ G + config.rho * np.eye(prob.lin.size)
+    np.testing.assert_allclose(
+        prob.unconstrained, -np.linalg.solve(H, prob.lin), rtol=1e-9, atol=1e-12
+    )
+    assert prob.unconstrained_violation == prob.rows.violation(prob.unconstrained)
+    # the minimizer: the cost's gradient vanishes there
+    np.testing.assert_allclose(2 * (H @ prob.unconstrained + prob.lin), 0.0, atol=1e-9)
