@@ -118,7 +118,9 @@ class BranchAndBound:
         """Whether node QPs of ``n`` variables go to DAQP."""
         return self.node_solver == "daqp" or (self.node_solver == "auto" and n <= DENSE_MAX_VARS)
 
-    def _space(self, prob: MIQP | DisjunctiveQP, face_hint: Sequence[int] | None) -> SearchSpace:
+    def _space(
+        self, prob: MIQP | DisjunctiveQP, face_hint: Sequence[int] | NDArray[np.int64] | None
+    ) -> SearchSpace:
         """Face space for disjunctive structure, binary space otherwise."""
         if isinstance(prob, DisjunctiveQP):
             hint = _check_hint(prob.table, face_hint)
@@ -145,7 +147,7 @@ class BranchAndBound:
         self,
         prob: MIQP | DisjunctiveQP,
         incumbent: ArrayLike | None = None,
-        face_hint: Sequence[int] | None = None,
+        face_hint: Sequence[int] | NDArray[np.int64] | None = None,
     ) -> MIQPResult:
         """Solve ``prob``.
 
@@ -220,7 +222,9 @@ def _hint_table(prob: MIQP) -> NDArray[np.int64]:
     return np.where(pos < sizes[:, None], pos, -1)
 
 
-def _check_hint(table: NDArray[np.int64], face_hint: Sequence[int] | None) -> NDArray[np.int64]:
+def _check_hint(
+    table: NDArray[np.int64], face_hint: Sequence[int] | NDArray[np.int64] | None
+) -> NDArray[np.int64]:
     """Validated face hint against the (G, K) face table, all -1 when None."""
     n_dis = table.shape[0]
     if face_hint is None:

@@ -26,6 +26,7 @@ from mjformation.miqp.kernels import touch
 _F1, _F2 = nt.float64[:], nt.float64[:, :]
 _I1, _I2 = nt.int64[:], nt.int64[:, :]
 _B1 = nt.boolean[:]
+_RI1 = nt.Array(nt.int64, 1, "A", readonly=True)
 
 
 def csc_arrays(
@@ -407,8 +408,12 @@ def row_directions(rows: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDAr
         s = rows[i, piv] if n > 0 else 0.0
         s = 1.0 if s == 0.0 else s
         scale[i] = s
+        positive = s > 0.0
         for j in range(n):
-            d[i, j] = rows[i, j] / s
+            x = rows[i, j]
+            # A zero over s is a zero with the sign IEEE division gives it, without the
+            # division (most entries of the MPC's rows are zeros).
+            d[i, j] = x / s if x != 0.0 else (x if positive else -x)
     return d, scale
 
 
@@ -586,7 +591,7 @@ def face_table(group: NDArray[np.int64], n_groups: int) -> NDArray[np.int64]:
     return table
 
 
-@jit(_I1, _I1, _I2, _I1)
+@jit(_RI1, _I1, _I2, _I1)
 def kept_positions(
     faces: NDArray[np.int64],
     kept_group: NDArray[np.int64],

@@ -142,6 +142,9 @@ class CommittedPlan:
     def at(self, k: int, steps: int) -> Array:
         """(steps, 3) promised positions at periods ``k + 1 .. k + steps`` (m): the plan, then
         its rest point (and its first point before ``k_c``)."""
-        idx = k - self.period + np.arange(1, steps + 1)
+        first = k - self.period + 1
+        if first >= 0 and first + steps <= len(self.positions):  # within the plan: a slice
+            return self.positions[first : first + steps].copy()
+        idx = first + np.arange(steps)
         # minimum(maximum()) is np.clip without its 10 us of checks (several calls a period)
         return self.positions[np.minimum(np.maximum(idx, 0), len(self.positions) - 1)]

@@ -455,8 +455,8 @@ class MPCController:
 
     def _deviation(self, state: PeriodState) -> float:
         """Largest per-axis distance (m) of the measured position from the committed one."""
-        promised = self._committed.position(state.k)
-        return float(np.max(np.abs(state.p - promised)))
+        gap = (state.p - self._committed.position(state.k)).tolist()
+        return max(abs(gap[0]), abs(gap[1]), abs(gap[2]))  # both finite: np.max's value
 
     @property
     def _warm(self) -> Warm:

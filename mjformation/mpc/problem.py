@@ -73,7 +73,7 @@ class MPCProblem:
     faces: tuple[Array, Array]
 
     @functools.cached_property
-    def _layout(self) -> tuple[MIQP, tuple[int, ...], Array | None]:
+    def _layout(self) -> tuple[MIQP, NDArray[np.int64], Array | None]:
         return _assemble(self)
 
     @property
@@ -83,9 +83,9 @@ class MPCProblem:
         return self._layout[0]
 
     @property
-    def face_hint(self) -> tuple[int, ...]:
-        """Per disjunction of :attr:`miqp`, the position of the guessed face among its rows
-        (-1 = unknown)."""
+    def face_hint(self) -> NDArray[np.int64]:
+        """(D,) per disjunction of :attr:`miqp`, the position of the guessed face among its
+        rows (-1 = unknown; read-only)."""
         return self._layout[1]
 
     @property
@@ -94,7 +94,7 @@ class MPCProblem:
         return self._layout[2]
 
     @functools.cached_property
-    def disjunctive(self) -> tuple[DisjunctiveQP, tuple[int, ...], Array | None]:
+    def disjunctive(self) -> tuple[DisjunctiveQP, NDArray[np.int64], Array | None]:
         """The same problem as :attr:`miqp` in the solver's disjunctive form, with no
         binaries written: ``(qp over dU, face hint per group, shifted plan or None)``. Its
         groups, faces, hint and relaxed rows are :attr:`miqp`'s disjunctions one for one."""
@@ -144,7 +144,7 @@ def group_slack(groups: ExclusionGroups, faces: tuple[Array, Array], dU: Array) 
     return face_slack(groups.active, *faces, dU)
 
 
-def _assemble(prob: MPCProblem) -> tuple[MIQP, tuple[int, ...], Array | None]:
+def _assemble(prob: MPCProblem) -> tuple[MIQP, NDArray[np.int64], Array | None]:
     """Rows ``[plain rows; single faces; disjunction faces; cardinality]`` over
     ``x = [dU; binaries]``, the face hints and the shifted plan as incumbent."""
     s = _split(prob)
@@ -182,12 +182,12 @@ def _assemble(prob: MPCProblem) -> tuple[MIQP, tuple[int, ...], Array | None]:
         binaries = np.ones(nb)
         binaries[s.face == np.argmax(prob.shifted_slack, axis=1)[s.group]] = 0.0
         incumbent = np.concatenate([prob.shifted, binaries])
-    return miqp, tuple(s.hint.tolist()), incumbent
+    return miqp, _read_only(s.hint), incumbent
 
 
 def _assemble_disjunctive(
     prob: MPCProblem,
-) -> tuple[DisjunctiveQP, tuple[int, ...], Array | None]:
+) -> tuple[DisjunctiveQP, NDArray[np.int64], Array | None]:
     """Plain rows ``[rows; single faces]``, one group per exclusion box with two or more
     active faces (its big-M relaxed rows kept as the faces' relaxed bounds), the face hints
     and the shifted plan when it meets every row."""
@@ -208,7 +208,13 @@ def _assemble_disjunctive(
     incumbent = None
     if _shifted_meets(prob):
         incumbent = prob.shifted
-    return qp, tuple(s.hint.tolist()), incumbent
+    return qp, _read_only(s.hint), incumbent
+
+
+def _read_only(hint: NDArray[np.int64]) -> NDArray[np.int64]:
+    """``hint`` (the kernel's own array) made read-only."""
+    hint.flags.writeable = False
+    return hint
 
 
 def _shifted_meets(prob: MPCProblem) -> bool:

@@ -11,6 +11,7 @@ from miqp_cases import brute_force, obstacle_miqp
 from mjformation.miqp import MIQP, BranchAndBound, DisjunctiveQP, Status
 from mjformation.miqp.detect import detect_disjunctions
 from mjformation.miqp.presolve import _weights, presolve
+from mjformation.miqp.setup_kernels import row_directions
 
 REL = 1e-6
 
@@ -224,6 +225,29 @@ def test_presolve_intersects_bounds_as_numpy_does_signs_of_zero_included() -> No
     want_u = np.minimum(np.minimum(np.minimum(np.inf, hi[0]), hi[1]), hi[2])
     assert pre.base_l[0] == 0.0 and np.signbit(pre.base_l[0]) == np.signbit(want_l)
     assert pre.base_u[0] == 0.0 and np.signbit(pre.base_u[0]) == np.signbit(want_u)
+
+
+def test_row_directions_are_ieee_division_by_the_pivot_signs_of_zero_included() -> None:
+    """Every entry of a row over its largest-magnitude entry (the first of ties; a zero row
+    over 1), bit for bit: zeros keep the sign the division would give them."""
+    rng = np.random.default_rng(0)
+    rows = rng.normal(size=(3000, 18)) * (rng.random((3000, 18)) < 0.3)
+    rows[::7] *= -1.0  # negative zeros, and negative pivots that flip a zero's sign
+    rows[5], rows[9] = 0.0, -0.0
+    rows[10, 2], rows[11, 4] = np.inf, np.nan
+    d, scale = row_directions(rows)
+    expected = np.ones(rows.shape[0])
+    for i, row in enumerate(rows):
+        pivot = 0
+        for j in range(1, row.size):
+            if abs(row[j]) > abs(row[pivot]):
+                pivot = j
+        expected[i] = row[pivot] if row[pivot] != 0.0 else 1.0
+    np.testing.assert_array_equal(scale, expected)
+    with np.errstate(invalid="ignore"):
+        divided = rows / expected[:, None]
+    assert np.array_equal(d.view(np.int64), divided.view(np.int64))
+    assert np.signbit(d[rows == 0.0]).any() and (~np.signbit(d[rows == 0.0])).any()
 
 
 def test_presolve_proves_infeasibility() -> None:

@@ -851,6 +851,18 @@ def test_a_committed_plans_position_is_its_one_step_slice() -> None:
         np.testing.assert_array_equal(plan.position(k), plan.at(k - 1, 1)[0])
 
 
+def test_a_committed_plan_at_is_its_positions_held_at_both_ends_and_a_copy() -> None:
+    positions = np.arange(15.0).reshape(5, 3)
+    plan = CommittedPlan(7, positions)
+    for k in range(0, 16):  # before the plan, within it, across its end and after it
+        for steps in (1, 2, 4, 5, 9):
+            index = np.clip(k - 7 + np.arange(1, steps + 1), 0, 4)
+            got = plan.at(k, steps)
+            np.testing.assert_array_equal(got, positions[index])
+            got[:] = -1.0  # the caller's own array
+    np.testing.assert_array_equal(plan.positions, np.arange(15.0).reshape(5, 3))
+
+
 def test_broadcast_is_the_committed_plan_checked_once_then_restamped() -> None:
     ctrl = MPCController(CONFIG, [BOX], 0, CommitSchedule(3))
     ctrl.reset([0.0, 0.0, 1.0], [0.0, 0.0, 0.0])
