@@ -143,8 +143,12 @@ class CommittedPlan:
         """(steps, 3) promised positions at periods ``k + 1 .. k + steps`` (m): the plan, then
         its rest point (and its first point before ``k_c``)."""
         first = k - self.period + 1
-        if first >= 0 and first + steps <= len(self.positions):  # within the plan: a slice
-            return self.positions[first : first + steps].copy()
+        if first >= 0:  # the plan from ``first`` on, then its rest point
+            out = np.empty((steps, 3))
+            inside = min(max(len(self.positions) - first, 0), steps)
+            out[:inside] = self.positions[first : first + inside]
+            out[inside:] = self.positions[-1]
+            return out
         idx = first + np.arange(steps)
         # minimum(maximum()) is np.clip without its 10 us of checks (several calls a period)
         return self.positions[np.minimum(np.maximum(idx, 0), len(self.positions) - 1)]

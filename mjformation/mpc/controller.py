@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import math
 import time
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
@@ -38,7 +39,7 @@ from mjformation.mpc.commitment import CommitSchedule, CommittedPlan
 from mjformation.mpc.config import AgeMemo, MPCConfig
 from mjformation.mpc.constraints import ThrustPolytope
 from mjformation.mpc.estimator import KalmanEstimator
-from mjformation.mpc.kernels import period_state
+from mjformation.mpc.kernels import exact_disturbance, period_state, plan_numbers
 from mjformation.mpc.messages import NeighbourPlan
 from mjformation.mpc.model import PredictionModel
 from mjformation.mpc.problem import MPCProblem, unconstrained_meets
@@ -310,9 +311,18 @@ class MPCController:
         """Apply ``dU``: new committed plan (on a commit), controller state, the step."""
         c = self.config
         # Solver tolerance may leave u a hair outside the polytope: pull it onto the boundary.
-        u = self.thrust.toward(np.zeros(3), self._u_prev + dU[:3])
-        dU = np.concatenate([u - self._u_prev, dU[3:]])
-        predicted = prob.model.trajectory(state.xi, dU)
+        u, dU, predicted, objective = plan_numbers(
+            self.thrust.H,
+            self.thrust.h,
+            self._u_prev,
+            np.ascontiguousarray(dU, dtype=float),
+            prob.model.G,
+            prob.model.Phi,
+            state.xi,
+            prob.hessian,
+            prob.lin,
+            prob.cost_constant,
+        )
         if source is PlanSource.COMMITTED:
             self._committed = CommittedPlan(state.k, predicted)
         self._faces = NO_FACES  # the tube QP has no groups
@@ -332,7 +342,7 @@ class MPCController:
             solver_time_s=outcome.solver_time_s,
             nodes=outcome.nodes,
             qp_iterations=outcome.qp_iterations,
-            objective=prob.cost(dU),
+            objective=float(objective),
             tube_deviation_m=deviation,
         )
         if stats.recovery:
@@ -375,7 +385,13 @@ class MPCController:
         applied = self._applied(realized)
         p_prev = self._prev_position
         if self.estimator is None:
-            disturbance = self._disturbance_estimate(v, applied)
+            # The inferred (v(k) - v(k-1)) / Ts - applied, low-passed with time constant
+            # disturbance_filter_s and bounded by disturbance_max.
+            gain = c.Ts / (c.disturbance_filter_s + c.Ts)
+            bound = math.inf if c.disturbance_max is None else c.disturbance_max
+            disturbance = exact_disturbance(
+                v, self._prev_velocity, applied, self._disturbance, c.Ts, gain, bound
+            )
         else:
             self._filter = self.estimator.update(self._filter, applied, p, v)
             p, v, disturbance = self._filter
@@ -538,15 +554,6 @@ class MPCController:
             f = _state_vec("realized_thrust", realized)
             return f / c.mass - self._gravity
         return self._u_prev
-
-    def _disturbance_estimate(self, velocity: Array, applied: Array) -> Array:
-        """Disturbance acceleration (3,) (m/s^2, world) the incremental model is given this
-        period with exact sensors: the inferred ``(v(k) - v(k-1)) / Ts - applied``, low-passed
-        with time constant ``disturbance_filter_s`` and bounded by ``disturbance_max``."""
-        c = self.config
-        inferred = (velocity - self._prev_velocity) / c.Ts - applied
-        gain = c.Ts / (c.disturbance_filter_s + c.Ts)
-        return self._bounded(self._disturbance + gain * (inferred - self._disturbance))
 
     def _bounded(self, disturbance: Array) -> Array:
         """``disturbance`` (3,) clipped to ``disturbance_max`` per axis, when set."""

@@ -3,10 +3,13 @@
 A period's state (:meth:`~mjformation.mpc.controller.MPCController._estimate`) and its plain
 rows (slew, thrust, arena, speed, tube or terminal rest) used to be some 80 NumPy calls on
 arrays of a few hundred entries, about 200 us per vehicle and period, most of it call
-overhead. :func:`period_state` and :func:`plain_rows` compute them in one call each;
-:func:`exclusion_groups` and :func:`disjunctive_parts` do the same for a commit's exclusion
-groups and its disjunctions, :func:`toward`, :func:`row_violation` and :func:`trajectory` for
-the polytope projection, the row check and the plan's positions. The
+overhead. :func:`period_state` and :func:`plain_rows` compute them in one call each,
+:func:`exact_disturbance` the disturbance estimate with exact sensors, :func:`qp_terms` the
+rows with the cost terms and the unconstrained minimizer (LAPACK's ``dpotrs``, SciPy's, called
+from the kernel); :func:`exclusion_groups` and :func:`disjunctive_parts` do the same for a
+commit's exclusion groups and its disjunctions, :func:`toward`, :func:`row_violation` and
+:func:`trajectory` for the polytope projection, the row check and the plan's positions, and
+:func:`plan_numbers` for what a period flies from a solution. The
 arithmetic is that of the NumPy code they replaced, operation for operation, so flights are
 unchanged to the last bit: elementwise operations in the same order, and the products
 (``Phi xi``, ``H u``, ``A x``) through BLAS's matrix-vector routine (numba's ``@`` calls
@@ -147,6 +150,21 @@ def period_state(
                 top = maximum(top, speed[j, a])
             segment[s, a] = top
     return xi, free, reach_lo, reach_hi, box_min, box_max, free_velocity, v_lo, v_hi, segment
+
+
+@jit(_V1, _V1, _V1, _V1, nt.float64, nt.float64, nt.float64)
+def exact_disturbance(
+    v: Array, v_prev: Array, applied: Array, previous: Array, Ts: float, gain: float, bound: float
+) -> Array:
+    """The disturbance acceleration (3,) (m/s^2, world) with exact sensors: the inferred
+    ``(v - v_prev) / Ts - applied`` low-passed from ``previous`` with ``gain`` and bounded per
+    axis by ``bound`` (inf: none), as ``np.minimum(np.maximum(d, -bound), bound)`` gives it."""
+    out = np.empty(3)
+    for a in range(3):
+        inferred = (v[a] - v_prev[a]) / Ts - applied[a]
+        d = previous[a] + gain * (inferred - previous[a])
+        out[a] = minimum(maximum(d, -bound), bound)
+    return out
 
 
 _B = nt.boolean
@@ -383,6 +401,36 @@ def trajectory(G: Array, Phi: Array, xi: Array, dU: Array) -> Array:
     for r in range(forced.size):
         out[1 + r // 3, r % 3] = forced[r] + free[r]
     return out
+
+
+@jit(_C2, _F1, _V1, _V1, _C2, _C2, _V1, _C2, _V1, nt.float64)
+def plan_numbers(
+    H: Array,
+    h: Array,
+    u_prev: Array,
+    dU: Array,
+    G: Array,
+    Phi: Array,
+    xi: Array,
+    hessian: Array,
+    lin: Array,
+    constant: float,
+) -> tuple[Array, Array, Array, float]:
+    """What a period flies from the increments ``dU`` (3M,) a solve gave: the input ``u``
+    (3,) pulled onto the thrust polytope ``H u <= h`` along the segment from 0 to ``u_prev +
+    du`` (:func:`toward`; solver tolerance may leave it a hair outside), the increments with
+    that first move, the plan's positions (:func:`trajectory`) and its cost (65)
+    ``dU' hessian dU + 2 lin' dU + constant``. Returns ``(u, dU, positions, cost)``."""
+    target = np.empty(3)
+    for a in range(3):
+        target[a] = u_prev[a] + dU[a]
+    u = toward(H, h, np.zeros(3), target)
+    flown = dU.copy()
+    for a in range(3):
+        flown[a] = u[a] - u_prev[a]
+    positions = trajectory(G, Phi, xi, flown)
+    cost = float(flown @ hessian @ flown + 2.0 * lin @ flown + constant)
+    return u, flown, positions, cost
 
 
 _I2 = nt.Array(nt.int64, 2, "A", readonly=True)

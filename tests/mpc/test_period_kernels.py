@@ -191,6 +191,40 @@ def test_trajectory_starts_at_the_position_now_and_is_the_model_prediction() -> 
     np.testing.assert_allclose(ints[1:].ravel(), MODEL.Phi @ np.arange(9.0), atol=1e-12)
 
 
+def test_plan_numbers_are_the_projection_the_flown_increments_their_path_and_cost() -> None:
+    rng = np.random.default_rng(8)
+    n = MODEL.n_inputs
+    root = rng.normal(size=(n, n))
+    hessian = root @ root.T + np.eye(n)
+    for scale in (0.1, 40.0):  # inside the polytope, and far beyond it (pulled back)
+        u_prev, dU = rng.uniform(-1, 1, 3), rng.normal(0, scale, n)
+        xi, lin, constant = rng.normal(size=9), rng.normal(size=n), float(rng.random())
+        H, h = np.ascontiguousarray(POLY.H), np.ascontiguousarray(POLY.h)
+        u, flown, path, cost = kernels.plan_numbers(
+            H, h, u_prev, dU, MODEL.G, MODEL.Phi, xi, hessian, lin, constant
+        )
+        np.testing.assert_array_equal(u, POLY.toward(np.zeros(3), u_prev + dU[:3]))
+        assert (scale > 1.0) == (not np.array_equal(u, u_prev + dU[:3]))
+        np.testing.assert_array_equal(flown, np.concatenate([u - u_prev, dU[3:]]))
+        np.testing.assert_array_equal(path, MODEL.trajectory(xi, flown))
+        expected = flown @ hessian @ flown + 2.0 * lin @ flown + constant
+        assert cost == pytest.approx(expected, rel=1e-14, abs=1e-14)  # BLAS products
+
+
+def test_the_exact_sensor_disturbance_is_the_low_passed_bounded_inference() -> None:
+    rng = np.random.default_rng(9)
+    for bound in (np.inf, 0.5):
+        v, v_prev, applied, previous = (rng.normal(0, 1, 3) for _ in range(4))
+        gain = 0.02 / (0.1 + 0.02)
+        inferred = (v - v_prev) / 0.02 - applied
+        expected = np.minimum(np.maximum(previous + gain * (inferred - previous), -bound), bound)
+        got = kernels.exact_disturbance(v, v_prev, applied, previous, 0.02, gain, bound)
+        assert np.array_equal(got.view(np.int64), expected.view(np.int64))  # every bit
+        assert bound == np.inf or np.abs(got).max() == bound  # the bound binds at 0.5
+    v[1] = np.nan  # nan stays nan (np.maximum's), so a broken measurement shows
+    assert np.isnan(kernels.exact_disturbance(v, v_prev, applied, previous, 0.02, 0.1, 0.5)[1])
+
+
 def test_the_constrained_segments_are_int64_and_tile_the_horizon() -> None:
     """The segments the kernel takes: int64 (its signature), from step 0 to N, each starting
     where the last ended."""
