@@ -4,12 +4,15 @@ MuJoCo's C functions and SciPy's LAPACK routines made callable from them."""
 from __future__ import annotations
 
 import ctypes
+import math
 from collections.abc import Callable
 from typing import Any
 
 import numba
+import numpy as np
 from llvmlite import binding
 from numba import types as nt
+from numpy.typing import NDArray
 
 
 @numba.njit(cache=True, nogil=True)
@@ -24,6 +27,23 @@ def minimum(a: float, b: float) -> float:
     """``np.minimum(a, b)`` of two floats: nan when either is, else the smaller, ``b`` on a
     tie."""
     return a if a != a or a < b else b
+
+
+@numba.njit(
+    [
+        nt.boolean(nt.Array(nt.float64, 1, "A", readonly=True)),
+        nt.boolean(nt.Array(nt.float64, 2, "A", readonly=True)),
+    ],
+    cache=True,
+    nogil=True,
+)
+def all_finite(values: NDArray[np.float64]) -> bool:
+    """Whether every entry of ``values`` (1-D or 2-D float64) is finite: ``np.isfinite(values)
+    .all()`` without its temporary array (a check on every period's inputs)."""
+    for x in values.flat:  # noqa: SIM110 (a loop numba compiles; all() of a generator not)
+        if not math.isfinite(x):
+            return False
+    return True
 
 
 def jit(*signature: nt.Type) -> Callable[[Callable[..., Any]], Any]:

@@ -33,6 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from mjformation.compiled import all_finite
 from mjformation.miqp import BranchAndBound, Status
 from mjformation.mpc.assembly import NO_FACES, FaceMemory, PeriodState, ProblemAssembler, Warm
 from mjformation.mpc.commitment import CommitSchedule, CommittedPlan
@@ -375,7 +376,7 @@ class MPCController:
         if not self._ready:
             raise RuntimeError("MPCController.step: call reset(position, velocity) first")
         c = self.config
-        if not is_real(t) or not abs(t) / c.Ts < MAX_PERIOD_INDEX:
+        if not (type(t) is float or is_real(t)) or not abs(t) / c.Ts < MAX_PERIOD_INDEX:
             raise ValueError(
                 f"MPCController.step: t must be a finite time (s) with |t| / Ts < "
                 f"{MAX_PERIOD_INDEX:.3g}, got {t!r}"
@@ -462,7 +463,7 @@ class MPCController:
     def _reference(self, reference: ArrayLike) -> Array:
         c = self.config
         ref = _array("reference", reference)
-        if ref.shape != (c.N, 3) or not np.all(np.isfinite(ref)):
+        if ref.shape != (c.N, 3) or not all_finite(ref):
             raise ValueError(
                 f"MPCController.step: reference must be a finite (N, 3) = ({c.N}, 3) array "
                 f"of positions at t + j Ts, j = 1..N; got shape {ref.shape}"
@@ -599,6 +600,6 @@ def _array(name: str, value: ArrayLike) -> Array:
 
 def _state_vec(name: str, value: ArrayLike) -> Array:
     arr = _array(name, value).reshape(-1)
-    if arr.shape != (3,) or not np.isfinite(arr).all():
+    if arr.shape != (3,) or not all_finite(arr):
         raise ValueError(f"MPCController: {name} must be 3 finite numbers, got {value!r}")
     return arr

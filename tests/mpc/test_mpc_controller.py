@@ -805,6 +805,21 @@ def test_hostile_arguments_are_refused_by_name() -> None:
             dataclasses.replace(plan, **{field: value})
     with pytest.raises(ValueError, match="MPCController: position must be real numbers"):
         ctrl.step(0.0, "abc", state[1], ref)
+    reading = MPCController(dataclasses.replace(CONFIG, disturbance_from_thrust=True), [BOX], 0)
+    reading.reset(*state)  # a controller that reads the realized thrust
+    for bad in (np.nan, np.inf, -np.inf):  # one non-finite entry anywhere is refused by name
+        with pytest.raises(ValueError, match="MPCController: position must be 3 finite"):
+            ctrl.step(0.0, [0.0, bad, 1.0], state[1], ref)
+        with pytest.raises(ValueError, match="MPCController: velocity must be 3 finite"):
+            ctrl.step(0.0, state[0], [0.0, 0.0, bad], ref)
+        with pytest.raises(ValueError, match="MPCController: realized_thrust must be 3 finite"):
+            reading.step(0.0, *state, ref, realized_thrust=[bad, 0.0, 9.8])
+        broken = ref.copy()
+        broken[CONFIG.N // 2, 1] = bad
+        with pytest.raises(ValueError, match=r"MPCController\.step: reference must be a finite"):
+            ctrl.step(0.0, *state, broken)
+        with pytest.raises(ValueError, match=r"MPCController\.step: reference must be a finite"):
+            ctrl.step(0.0, *state, np.asfortranarray(broken))  # any layout
     with pytest.raises(ValueError, match="MPCController: reference must be real numbers"):
         ctrl.step(0.0, *state, "abc")
     for period in (-1, 1.5, float("nan"), "a"):
