@@ -191,9 +191,9 @@ class ClearanceMeter:
         the only step is the configuration in ``data``.
 
         Candidate pairs (lower bound below the cap, found by :func:`_candidates`) are visited
-        in increasing lower bound; a pair whose bound is not below its slot's best distance so
-        far cannot change the result and is skipped, so the result equals the minimum over all
-        pairs.
+        least bound of each slot first; a pair whose bound is not below its slot's best
+        distance so far cannot change the result and is skipped, so the result equals the
+        minimum over all pairs, whatever order the rest are visited in.
         """
         boxes = self._boxes if self._any_moving else self._static_boxes
         count = _candidates(
@@ -232,16 +232,17 @@ class ClearanceMeter:
         first: NDArray[np.bool_],
         live: bool,
     ) -> None:
-        """``mj_geomDistance`` of the candidate ``rows`` of recorded ``steps`` (in order: by
-        step, then increasing ``bounds``; ``first`` marks the first of each step and slot) into
-        ``best`` (steps, slots), on each recorded step's poses (put back into ``data``, then the
-        live ones restored).
+        """``mj_geomDistance`` of the candidate ``rows`` of recorded ``steps`` (by step, then
+        row order; ``first`` marks the least bound of each step and slot) into ``best`` (steps,
+        slots), on each recorded step's poses (put back into ``data``, then the live ones
+        restored).
 
-        First the smallest-bound candidate of every (step, slot); then, in order, the others
-        whose bound is below their slot's best: the pairs the one-pass rule (skip a pair whose
-        bound is not below its slot's best so far) would measure, so the same calls and the
-        same minima, without visiting the thousands of far candidates one by one. One compiled
-        pass (:func:`_narrow_phase`, calling MuJoCo's ``mj_geomDistance`` directly).
+        First the least-bound candidate of every (step, slot), which is nearly always the
+        closest pair; then, in row order, the others whose bound is below their slot's best so
+        far (the rest cannot be closer). Sorting each step's candidates by bound measured
+        slightly fewer pairs but cost more than it saved: 175 of 306 us per period of the
+        broad phase of eight vehicles, whose minima are the same. One compiled pass
+        (:func:`_narrow_phase`, calling MuJoCo's ``mj_geomDistance`` directly).
         """
         data = self._data
         _narrow_phase(
@@ -410,8 +411,8 @@ def _candidates(
     first: NDArray[np.bool_],
 ) -> int:
     """The geom pairs of recorded steps ``start..stop-1`` whose lower bound is below ``cap``:
-    written to ``steps``, ``rows``, ``bounds`` by step, then increasing bound (ties in row
-    order), with ``first`` marking the first of each (step, slot); returns their count.
+    written to ``steps``, ``rows``, ``bounds`` by step, then in row order, with ``first``
+    marking the least bound of each (step, slot) (ties: the first row); returns their count.
 
     Two levels per step: a block (vehicle i against obstacle o, or a vehicle pair) is near when
     its bound from the vehicles' spheres (``centres``, ``sphere``, ``pair_radius``) is below
@@ -421,7 +422,9 @@ def _candidates(
     """
     n, n_obs, n_rows = sphere.size, boxes.shape[2], block.size
     near = np.empty(n * n_obs + pair_i.size, dtype=np.bool_)
-    seen = np.zeros(slot.max() + 1 if n_rows else 0, dtype=np.int64)
+    n_slots = slot.max() + 1 if n_rows else 0
+    seen = np.zeros(n_slots, dtype=np.int64)  # s + 1 where a slot has a candidate at step s
+    least = np.zeros(n_slots, dtype=np.int64)  # its least-bound candidate there
     count = 0
     for s in range(start, stop):
         box = boxes[s if moving else 0]
@@ -443,13 +446,14 @@ def _candidates(
             if lower < cap:
                 rows[count], bounds[count] = r, lower
                 count += 1
-        order = np.argsort(bounds[begin:count], kind="mergesort")  # stable: ties in row order
-        picked, lowers = rows[begin:count][order], bounds[begin:count][order]
-        for k in range(count - begin):
-            r = picked[k]
-            steps[begin + k], rows[begin + k], bounds[begin + k] = s, r, lowers[k]
-            first[begin + k] = seen[slot[r]] != s + 1
-            seen[slot[r]] = s + 1
+        for c in range(begin, count):  # the least bound of each slot, ties in row order
+            steps[c] = s
+            k = slot[rows[c]]
+            if seen[k] != s + 1 or bounds[c] < bounds[least[k]]:
+                least[k] = c
+            seen[k] = s + 1
+        for c in range(begin, count):
+            first[c] = least[slot[rows[c]]] == c
     return count
 
 
@@ -517,12 +521,12 @@ def _narrow_phase(
 ) -> None:
     """The narrow phase of :meth:`ClearanceMeter._narrow`: ``mj_geomDistance`` of geoms
     ``a[r]``, ``b[r]`` of candidate rows ``rows`` into ``best[step - start, slot[r]]``, first
-    the first candidate of each step and slot, then the others in order, each only while its
-    bound is below its slot's best. Recorded poses go into ``data``'s ``geom_xpos`` and
-    ``geom_xmat`` (the live ones kept in the recordings' last row and put back), unless
-    ``live``. The C function is called without the bindings' wrapper: a MuJoCo error inside it
-    (an invalid geom id, which the meter's own ids never are, or an exhausted ``mjData``
-    arena) would end the process instead of raising ``mujoco.FatalError``."""
+    the ``first`` (least-bound) candidate of each step and slot, then the others in order,
+    each only while its bound is below its slot's best. Recorded poses go into ``data``'s
+    ``geom_xpos`` and ``geom_xmat`` (the live ones kept in the recordings' last row and put
+    back), unless ``live``. The C function is called without the bindings' wrapper: a MuJoCo
+    error inside it (an invalid geom id, which the meter's own ids never are, or an exhausted
+    ``mjData`` arena) would end the process instead of raising ``mujoco.FatalError``."""
     keep, shown = recorded_xpos.shape[0] - 1, -1
     for second in (False, True):
         for c in range(steps.size):
