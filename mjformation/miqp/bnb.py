@@ -51,6 +51,7 @@ from mjformation.miqp.problem import MIQP
 from mjformation.miqp.result import MIQPResult, Status
 from mjformation.miqp.search import Node, Search
 from mjformation.miqp.search_space import Leaf, SearchSpace
+from mjformation.miqp.setup_kernels import hint_fits
 
 logger = logging.getLogger(__name__)
 
@@ -232,8 +233,7 @@ def _check_hint(
     hint = np.asarray(face_hint, dtype=np.int64).reshape(-1)
     if hint.shape != (n_dis,):
         raise ValueError(f"solve: face_hint has {hint.size} entries, expected {n_dis}")
-    sizes = np.sum(table >= 0, axis=1)
-    if np.any(hint < -1) or np.any(hint >= sizes):
+    if not hint_fits(np.ascontiguousarray(table, dtype=np.int64), hint):
         raise ValueError("solve: face_hint entries must be -1 or a face index of the disjunction")
     return hint
 

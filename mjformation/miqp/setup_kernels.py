@@ -2,7 +2,8 @@
 sparsity (:func:`disjunction_groups`), the condensation's checks and arrays
 (:func:`face_owners`, :func:`split_columns`, :func:`face_rows_check`, :func:`dense_block`),
 the presolve's row classes and bounds (:func:`row_directions`, :func:`row_classes`,
-:func:`class_bounds`) and the face tables of both (:func:`face_table`).
+:func:`class_bounds`), the face tables of both (:func:`face_table`) and the check of a face
+hint against one (:func:`hint_fits`).
 
 Each replaced some tens of NumPy and scipy.sparse calls on arrays of a few hundred entries,
 whose call overheads were most of a one-node solve of the paper's MIQPs. Like
@@ -612,3 +613,16 @@ def kept_positions(
                 out[k] = c
                 break
     return out
+
+
+@jit(nt.int64[:, :], _RI1)
+def hint_fits(table: NDArray[np.int64], hint: NDArray[np.int64]) -> bool:
+    """Whether every entry of ``hint`` (G,) is -1 or a face position of its group in the
+    (G, K) face ``table`` (-1 padded): ``0 <= hint[g] < (table[g] >= 0).sum()``."""
+    for g in range(table.shape[0]):
+        size = 0
+        for k in range(table.shape[1]):
+            size += table[g, k] >= 0
+        if hint[g] < -1 or hint[g] >= size:
+            return False
+    return True

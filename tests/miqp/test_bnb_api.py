@@ -60,8 +60,11 @@ def test_solver_argument_errors() -> None:
     prob_d = MIQP(P, [0.0, 0, 0], A, [1.0, -np.inf, -np.inf], [np.inf, -1.0, 1.0], [1, 2], (dis,))
     with pytest.raises(ValueError, match="face_hint has 2 entries"):
         BranchAndBound().solve(prob_d, face_hint=[0, 1])
-    with pytest.raises(ValueError, match="face_hint entries"):
-        BranchAndBound().solve(prob_d, face_hint=[2])
+    for bad in ([2], [-2], np.array([5])):  # beyond the faces, below -1, as an array too
+        with pytest.raises(ValueError, match="face_hint entries"):
+            BranchAndBound().solve(prob_d, face_hint=bad)
+    for fine in ([-1], [0], [1], np.array([1])):  # unknown, and each of the two faces
+        assert BranchAndBound().solve(prob_d, face_hint=fine).status is Status.OPTIMAL
 
 
 def test_infinite_bounds_and_equality_rows() -> None:
