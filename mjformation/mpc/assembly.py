@@ -188,6 +188,13 @@ class ProblemAssembler:
         self._thrust_h = np.ascontiguousarray(thrust.h, dtype=float)
         self._no_faces = _NO_GROUPS.face_rows(model, np.zeros(3 * c.N))
         self._slew = np.zeros(0) if c.max_du is None else slew_bounds(model, c.max_du)
+        # The last state's margins, and its neighbours' promised positions by plan (the plan
+        # held, so its id is not reused while the entry lives).
+        self._margin_memo: tuple[PeriodState, list[Array], Array] | None = None
+        self._promise_memo: tuple[PeriodState | None, dict[int, tuple[NeighbourPlan, Array]]] = (
+            None,
+            {},
+        )
 
     def guided(self, state: PeriodState, ref: Array, neighbours: Sequence[NeighbourPlan]) -> Array:
         """The reference re-drawn along the shortest path round the boxes when they block
@@ -197,9 +204,10 @@ class ProblemAssembler:
             return ref
         t = state.k * c.Ts
         lowers, uppers, groups = [], [], []
+        box_grows, neighbour_half = self._margins(state)
         for b, box in enumerate(self.obstacles):
             lo, hi = box.at(t)
-            grow = float(np.max(self._obstacle_grow(state, box)))
+            grow = float(np.max(box_grows[b]))
             lowers.append(lo - grow)
             uppers.append(hi + grow)
             groups.append(-1)
@@ -215,13 +223,11 @@ class ProblemAssembler:
                 uppers.extend(sweep_hi)
                 groups.extend([b] * len(sweep_lo))
         n_boxes = len(lowers)
-        half = np.max(self._neighbour_half(state), axis=0) + c.promise_radius  # end step's box
+        half = np.max(neighbour_half, axis=0) + c.promise_radius  # end step's box
         flown = []  # (N, 3) each neighbour's promised positions at steps 1..N
         for plan in neighbours:
             if plan.sender != self.index:
-                flown.append(
-                    CommittedPlan(round(plan.start / c.Ts), plan.positions).at(state.k, c.N)
-                )
+                flown.append(self._promised(state, plan))
                 lowers.append(flown[-1][-1] - half)
                 uppers.append(flown[-1][-1] + half)
                 groups.append(-1)
@@ -357,9 +363,9 @@ class ProblemAssembler:
         lowers: list[Array] = []
         uppers: list[Array] = []
         all_steps: list[NDArray[np.int64]] = []
-        half: Array | None = None  # the neighbours' box half-size, when one is near
+        box_grows, half = self._margins(state)
         for o, box in enumerate(self.obstacles):
-            grow = self._obstacle_grow(state, box)
+            grow = box_grows[o]
             lo0, hi0 = box.at(t)
             far = _box_distance(state.p, lo0 - grow.max(), hi0 + grow.max()) > radius
             if far and not np.any(box.velocity):  # a moving box's path matters from afar
@@ -383,14 +389,11 @@ class ProblemAssembler:
         for plan in neighbours:
             if plan.sender == self.index:
                 continue
-            origin = round(plan.start / c.Ts)
-            promised = CommittedPlan(origin, plan.positions).at(state.k, c.N)
+            promised = self._promised(state, plan)
             if np.linalg.norm(promised[0] - state.p) > radius:
                 continue
             centre = promised[steps - 1]
-            if half is None:
-                half = self._neighbour_half(state)
-            grow = half + self._promise_after(state.k - origin)
+            grow = half + self._promise_after(state.k - round(plan.start / c.Ts))
             lowers.append(centre - grow)
             uppers.append(centre + grow)
             keys.append(_group_key(GroupKind.NEIGHBOUR, plan.sender, state.k + steps))
@@ -406,6 +409,29 @@ class ProblemAssembler:
             state.reach_hi,
             c.prune_unreachable,
         )
+
+    def _margins(self, state: PeriodState) -> tuple[list[Array], Array]:
+        """Every obstacle's inflation (:meth:`_obstacle_grow`) and a neighbour's box half-size
+        (:meth:`_neighbour_half`) at ``state``'s constrained steps, (S, 3) each (m): computed
+        once per state (a commit's guidance and its groups both read them)."""
+        if self._margin_memo is None or self._margin_memo[0] is not state:
+            grows = [_read_only(self._obstacle_grow(state, box)) for box in self.obstacles]
+            self._margin_memo = (state, grows, _read_only(self._neighbour_half(state)))
+        return self._margin_memo[1], self._margin_memo[2]
+
+    def _promised(self, state: PeriodState, plan: NeighbourPlan) -> Array:
+        """(N, 3) where ``plan``'s sender promised to be at ``state``'s steps 1..N (m): computed
+        once per state and plan (a commit's guidance and its groups both read it)."""
+        memo = self._promise_memo
+        if memo[0] is not state:
+            memo = self._promise_memo = (state, {})
+        held = memo[1].get(id(plan))
+        if held is None or held[0] is not plan:
+            origin = round(plan.start / self.config.Ts)
+            promised = CommittedPlan(origin, plan.positions).at(state.k, self.config.N)
+            held = plan, _read_only(promised)
+            memo[1][id(plan)] = held
+        return held[1]
 
     def _obstacle_grow(self, state: PeriodState, box: Box) -> Array:
         """(S, 3) inflation (m) of ``box`` at the constrained steps: protection radius, own
@@ -424,6 +450,12 @@ class ProblemAssembler:
         corner-cutting margin against a neighbour at ``max_speed``."""
         corner = corner_margin(state.segment_speed, self._max_speed, self._segments)
         return self._safety_distance + self._own_promise + corner
+
+
+def _read_only(values: Array) -> Array:
+    """``values`` (a fresh array) made read-only: it is shared by the calls that read it."""
+    values.flags.writeable = False
+    return values
 
 
 def _box_distance(p: Array, lower: Array, upper: Array) -> float:

@@ -925,3 +925,23 @@ def test_a_problems_cost_terms_and_minimizer_are_the_formulas(commit: bool) -> N
     assert prob.unconstrained_violation == prob.rows.violation(prob.unconstrained)
     # the minimizer: the cost's gradient vanishes there
     np.testing.assert_allclose(2 * (H @ prob.unconstrained + prob.lin), 0.0, atol=1e-9)
+
+
+def test_a_commits_margins_and_promises_are_those_of_its_own_state() -> None:
+    """The assembler computes a state's margins and its neighbours' promised positions once
+    for the commit's guidance and groups: another state (another period, another speed) gets
+    its own, for the same plan too (the problems equal a fresh assembler's)."""
+    ctrl = MPCController(CONFIG, [BOX], 0)
+    ctrl.reset([0.0, 0.0, 1.0], [0.2, 0.0, 0.0])
+    ref = np.tile([3.5, 0.0, 1.0], (CONFIG.N, 1))
+    plan = NeighbourPlan(1, 0.0, np.linspace([1.0, -1.0, 1.0], [1.0, 1.0, 1.0], CONFIG.N + 1))
+    for k, v in enumerate(([0.2, 0.0, 0.0], [0.9, -0.4, 0.3], [0.9, -0.4, 0.3])):
+        t = 7 * k * CONFIG.Ts
+        used = ctrl.problem(t, [0.0, 0.0, 1.0], v, ref, [plan])
+        fresh = MPCController(CONFIG, [BOX], 0)
+        fresh.reset([0.0, 0.0, 1.0], [0.2, 0.0, 0.0])
+        expected = fresh.problem(t, [0.0, 0.0, 1.0], v, ref, [plan])
+        assert used.groups.count == expected.groups.count > 0
+        np.testing.assert_array_equal(used.groups.lower, expected.groups.lower)
+        np.testing.assert_array_equal(used.groups.upper, expected.groups.upper)
+        np.testing.assert_array_equal(used.lin, expected.lin)
