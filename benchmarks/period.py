@@ -9,9 +9,11 @@ as it is:
 
 - plan / MPC build: ``Simulation._plan`` (bus, every MPC, the attitude commands) minus solve;
 - solve: ``BranchAndBound.solve`` (outermost calls only);
-- attitude loop + mixer: ``InnerLoop.apply``;
+- step start: ``StepBlock.start`` per physics step (every vehicle's attitude loop and
+  mixer, the push, the start state; one compiled call);
 - physics: ``mujoco.mj_step``;
-- clearance / metrics: ``ClearanceMeter`` (``measure``, or ``record`` per step and
+- step end + clearance / metrics: ``StepBlock.end`` per physics step (divergence signs, the
+  clearance meter's poses, rotor forces; one compiled call), ``ClearanceMeter`` (``measure``,
   ``measure_recorded`` per period), ``ContactMonitor.update`` and the tilt
   (``quaternion_tilt_deg``);
 - rest (logging): the remainder of ``Simulation.step``: disturbances, targets, recording.
@@ -44,7 +46,7 @@ import mujoco
 from mjformation import metrics, sim
 from mjformation.config import builtin_scenarios, load_scenario
 from mjformation.miqp import BranchAndBound
-from mjformation.vehicle import InnerLoop
+from mjformation.stepblock import StepBlock
 
 RESULTS = Path(__file__).resolve().parent / "results" / "period.json"
 
@@ -52,9 +54,9 @@ PHASES = ("plan", "solve", "inner_loop", "physics", "metrics", "rest")
 LABELS = {
     "plan": "plan / MPC build",
     "solve": "solve",
-    "inner_loop": "attitude loop + mixer",
+    "inner_loop": "step start (attitude loop, mixer)",
     "physics": "physics (mj_step)",
-    "metrics": "clearance / metrics",
+    "metrics": "step end + clearance / metrics",
     "rest": "rest (logging)",
 }
 
@@ -95,10 +97,10 @@ _TARGETS: tuple[tuple[Any, str, str], ...] = (
     (sim.Simulation, "step", "step"),
     (sim.Simulation, "_plan", "plan"),
     (BranchAndBound, "solve", "solve"),
-    (InnerLoop, "apply", "inner_loop"),
+    (StepBlock, "start", "inner_loop"),
     (mujoco, "mj_step", "physics"),
+    (StepBlock, "end", "metrics"),
     (metrics.ClearanceMeter, "measure", "metrics"),
-    (metrics.ClearanceMeter, "record", "metrics"),
     (metrics.ClearanceMeter, "measure_recorded", "metrics"),
     (metrics.ContactMonitor, "update", "metrics"),
     (sim, "quaternion_tilt_deg", "metrics"),
