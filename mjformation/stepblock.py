@@ -73,11 +73,13 @@ def _start_row(
 def _start_with_inner_loop(
     s: int, push: Array, rows: tuple[Any, ...], inner: tuple[Any, ...]
 ) -> bool:
-    """:func:`fleet_thrusts` (its arguments ``inner``; its result returned), then
-    :func:`_start_row` (its arguments after ``push``: ``rows``)."""
-    inside: bool = fleet_thrusts(*inner)
-    _start_row(s, push, *rows)
-    return inside
+    """:func:`fleet_thrusts` (its arguments ``inner``; whether every thrust is finite
+    returned), then, when they are, :func:`_start_row` (its arguments after ``push``:
+    ``rows``)."""
+    finite: bool = fleet_thrusts(*inner)
+    if finite:  # else nothing is written: the caller raises
+        _start_row(s, push, *rows)
+    return finite
 
 
 @jit(
@@ -172,6 +174,11 @@ class StepBlock:
             self.velocity,
         )
         low, high = (np.ascontiguousarray(b, dtype=float) for b in lost_box)
+        if low.shape != (3,) or high.shape != (3,):
+            raise ValueError(
+                f"StepBlock: lost_box must be two (3,) arena corners (m), got shapes {low.shape} "
+                f"and {high.shape}"
+            )
         self._signs = (*watched(world), low, high)
         self._ends = (
             meter.pose_rows(),
@@ -182,7 +189,8 @@ class StepBlock:
             self.rotor_force,
             self.body_frame,
         )
-        self._inner: tuple[Any, ...] = ()
+        self._inner: tuple[Any, ...] | None = None  # the inner loop's kernel arguments
+        self._steps, self._n = steps, n
 
     def command(self, thrust: ArrayLike, r_des: ArrayLike) -> None:
         """The inner loops' commands for the period's steps: thrust (n,) (N) and desired
@@ -196,11 +204,20 @@ class StepBlock:
         push and the state the step starts from.
 
         Raises:
-            ValueError: if a rotor thrust is not finite (nothing written to ``ctrl``).
+            ValueError: if a rotor thrust is not finite (nothing is written), or ``s`` or
+                ``push`` do not fit the block.
+            RuntimeError: with ``inner_loop`` before any :meth:`command`.
         """
+        self._check_step(s)
         push = np.ascontiguousarray(push, dtype=float)
+        if push.shape != (self._n, 3):
+            raise ValueError(
+                f"StepBlock.start: push must be ({self._n}, 3) forces (N), got {push.shape}"
+            )
         if not inner_loop:
             _start_row(s, push, *self._rows)
+        elif self._inner is None:
+            raise RuntimeError("StepBlock.start: give the commands first (StepBlock.command)")
         elif not _start_with_inner_loop(s, push, self._rows, self._inner):
             raise self.inner_loop.not_finite()
         self.started = s + 1
@@ -209,12 +226,22 @@ class StepBlock:
         """After ``mj_step``: False when :func:`~mjformation.divergence.first_sign` shows
         divergence (nothing recorded; :func:`~mjformation.divergence.divergence` names it);
         else row ``s`` of this block and of the clearance meter (its poses and moving boxes)
-        is recorded: the rotor forces and body axes the step left."""
+        is recorded: the rotor forces and body axes the step left.
+
+        Raises:
+            ValueError: unless ``0 <= s < steps``.
+        """
+        self._check_step(s)
         if not _end_row(s, self._signs, *self._ends):
             return False
         self.meter.record_boxes(s)
         self.ended = s + 1
         return True
+
+    def _check_step(self, s: int) -> None:
+        """A ValueError unless row ``s`` exists (the kernels do not bounds-check)."""
+        if not 0 <= s < self._steps:
+            raise ValueError(f"StepBlock: step s must be in 0..{self._steps - 1}, got {s}")
 
     def thrust(self, k: int) -> tuple[Array, Array]:
         """Realized thrust of the first ``k`` steps: (k, n) total rotor thrust (N) and the

@@ -114,3 +114,37 @@ def test_end_records_nothing_past_a_sign_of_divergence(sign: str) -> None:
     assert block.ended == 1
     np.testing.assert_array_equal(block.rotor_force[1], before[0])
     np.testing.assert_array_equal(meter.pose_rows()[4][1], before[1])
+
+
+def test_misfit_arguments_are_refused_before_the_kernels() -> None:
+    world, loop, meter, block = _rig()
+    with pytest.raises(RuntimeError, match=r"StepBlock.start: give the commands first"):
+        block.start(0, np.zeros((3, 3)))
+    block.command(*_commands(loop, 10.0))
+    for s in (-1, world.steps_per_period):
+        with pytest.raises(ValueError, match="StepBlock: step s must be in"):
+            block.start(s, np.zeros((3, 3)))
+        with pytest.raises(ValueError, match="StepBlock: step s must be in"):
+            block.end(s)
+    for push in (np.zeros((1, 3)), np.zeros((3, 2)), np.zeros(9)):
+        with pytest.raises(ValueError, match=r"StepBlock.start: push must be \(3, 3\)"):
+            block.start(0, push)
+    with pytest.raises(ValueError, match="StepBlock: lost_box must be two"):
+        StepBlock(world, world.steps_per_period, loop, meter, (np.zeros(2), np.ones(3)))
+    assert block.started == 0
+
+
+def test_a_non_finite_thrust_writes_nothing_and_names_the_cause() -> None:
+    world, loop, _, block = _rig()
+    data = world.data
+    thrust, r_des = _commands(loop, 10.0)
+    thrust[1] = np.nan
+    block.command(thrust, r_des)
+    data.ctrl[:], data.xfrc_applied[:] = 0.25, 7.0
+    block.push[0] = -1.0
+    with pytest.raises(ValueError, match=r"(?s)rotor thrusts .* are not finite"):
+        block.start(0, np.ones((3, 3)))
+    np.testing.assert_array_equal(data.ctrl, 0.25)
+    np.testing.assert_array_equal(data.xfrc_applied, 7.0)
+    np.testing.assert_array_equal(block.push[0], -1.0)
+    assert block.started == 0

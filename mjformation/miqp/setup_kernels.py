@@ -21,7 +21,7 @@ import scipy.sparse as sp
 from numba import types as nt
 from numpy.typing import NDArray
 
-from mjformation.compiled import jit
+from mjformation.compiled import jit, maximum, minimum
 from mjformation.miqp.kernels import touch
 
 _F1, _F2 = nt.float64[:], nt.float64[:, :]
@@ -412,9 +412,9 @@ def row_directions(rows: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDAr
         positive = s > 0.0
         for j in range(n):
             x = rows[i, j]
-            # A zero over s is a zero with the sign IEEE division gives it, without the
-            # division (most entries of the MPC's rows are zeros).
-            d[i, j] = x / s if x != 0.0 else (x if positive else -x)
+            # A zero over a number s is a zero with the sign IEEE division gives it, without
+            # the division (most entries of the MPC's rows are zeros); over nan it is nan.
+            d[i, j] = x / s if x != 0.0 or s != s else (x if positive else -x)
     return d, scale
 
 
@@ -447,19 +447,6 @@ def row_classes(
                 n_cls += 1
                 break
     return first[:n_cls].copy(), cls
-
-
-@jit(nt.float64, nt.float64)
-def _maximum(a: float, b: float) -> float:
-    """``np.maximum(a, b)`` on two non-nan floats: ``b`` on ties, so -0.0 and 0.0 come out as
-    NumPy's (Python's ``max`` keeps ``a``)."""
-    return a if a > b else b
-
-
-@jit(nt.float64, nt.float64)
-def _minimum(a: float, b: float) -> float:
-    """``np.minimum(a, b)`` on two non-nan floats: ``b`` on ties."""
-    return a if a < b else b
 
 
 @jit(_I1, _F1, _F1, _F1, _F1, _F1, _F2, nt.int64, _I2, _I1)
@@ -515,8 +502,8 @@ def class_bounds(
     base_u = np.full(n_cls, np.inf)
     for i in range(m):
         c = cls[i]
-        base_l[c] = _maximum(base_l[c], lo_c[i])
-        base_u[c] = _minimum(base_u[c], hi_c[i])
+        base_l[c] = maximum(base_l[c], lo_c[i])
+        base_u[c] = minimum(base_u[c], hi_c[i])
     infeasible = False
     zero = np.zeros(n_cls, dtype=np.bool_)  # constant rows: the class value is 0
     for c in range(n_cls):
@@ -549,8 +536,8 @@ def class_bounds(
     for i in range(f):
         if relax_kept[i]:
             c = cls[m + i]
-            leaf_l[c] = _maximum(leaf_l[c], rl[i])
-            leaf_u[c] = _minimum(leaf_u[c], ru[i])
+            leaf_l[c] = maximum(leaf_l[c], rl[i])
+            leaf_u[c] = minimum(leaf_u[c], ru[i])
     n_groups, width = table.shape
     face_pos = np.zeros(f, dtype=np.int64)
     fixed = np.full(n_groups, -1, dtype=np.int64)

@@ -285,6 +285,13 @@ class ProblemAssembler:
         None), the terminal rest), cost and unconstrained minimizer in one compiled pass
         (:func:`~mjformation.mpc.kernels.qp_terms`), the shifted plan and the face guess."""
         c, model = self.config, self.model
+        ref = np.asarray(ref, dtype=float)
+        if ref.size != 3 * c.N:
+            raise ValueError(
+                f"commit_problem / tube_problem: the reference must hold N = {c.N} positions "
+                f"((N, 3) m), got shape {ref.shape}"
+            )
+        ref = ref.reshape(c.N, 3)
         promised, radius = (_NO_TUBE, np.zeros(0)) if tube is None else tube
         promised = np.ascontiguousarray(promised, dtype=float)
         radius = np.ascontiguousarray(radius, dtype=float)

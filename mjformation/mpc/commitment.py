@@ -132,8 +132,11 @@ class CommittedPlan:
 
     @classmethod
     def rest(cls, period: int, position: Array) -> CommittedPlan:
-        """Rest at ``position`` (3,) from ``period`` on (the pre-flight plan)."""
-        return cls(period, np.asarray(position, dtype=float).reshape(1, 3))
+        """Rest at ``position`` (3,) from ``period`` on (the pre-flight plan; a read-only
+        copy, as a broadcast plan must stay what it was when first sent)."""
+        positions = np.array(position, dtype=float).reshape(1, 3)
+        positions.flags.writeable = False
+        return cls(period, positions)
 
     def position(self, k: int) -> Array:
         """(3,) the promised position at period ``k`` (m): as :meth:`at` gives it (a copy)."""

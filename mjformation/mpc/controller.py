@@ -324,6 +324,7 @@ class MPCController:
             prob.lin,
             prob.cost_constant,
         )
+        predicted.flags.writeable = False  # it may become the broadcast, checked once
         if source is PlanSource.COMMITTED:
             self._committed = CommittedPlan(state.k, predicted)
         self._faces = NO_FACES  # the tube QP has no groups

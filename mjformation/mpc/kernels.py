@@ -46,7 +46,7 @@ _C2 = nt.Array(nt.float64, 2, "C", readonly=True)
 _I1 = nt.Array(nt.int64, 1, "C", readonly=True)
 _R2 = nt.Array(nt.float64, 2, "A", readonly=True)
 _V1 = nt.Array(nt.float64, 1, "C", readonly=True)
-_T2 = nt.Array(nt.float64, 2, "F", readonly=True)
+_FORTRAN2 = nt.Array(nt.float64, 2, "F", readonly=True)
 Array = NDArray[np.float64]
 
 
@@ -152,13 +152,14 @@ def period_state(
     return xi, free, reach_lo, reach_hi, box_min, box_max, free_velocity, v_lo, v_hi, segment
 
 
-@jit(_V1, _V1, _V1, _V1, nt.float64, nt.float64, nt.float64)
+@jit(_F1, _F1, _F1, _F1, nt.float64, nt.float64, nt.float64)
 def exact_disturbance(
     v: Array, v_prev: Array, applied: Array, previous: Array, Ts: float, gain: float, bound: float
 ) -> Array:
     """The disturbance acceleration (3,) (m/s^2, world) with exact sensors: the inferred
     ``(v - v_prev) / Ts - applied`` low-passed from ``previous`` with ``gain`` and bounded per
-    axis by ``bound`` (inf: none), as ``np.minimum(np.maximum(d, -bound), bound)`` gives it."""
+    axis by ``bound`` (inf: none), as ``np.minimum(np.maximum(d, -bound), bound)`` gives it
+    (``MPCController._bounded``'s clamp, which the estimator's path applies in NumPy)."""
     out = np.empty(3)
     for a in range(3):
         inferred = (v[a] - v_prev[a]) / Ts - applied[a]
@@ -339,12 +340,16 @@ def _cholesky_solve(typingctx: Any, factor: Any, rhs: Any, upper: Any) -> tuple[
     return sig, codegen
 
 
+_FREE = 7
+"""Position of the free response among :func:`plain_rows`' arguments."""
+
+
 @jit(
     nt.Tuple(_PLAIN_ROWS),  # the plain rows' arguments
     _R2,  # ref
-    _T2,  # eta_gt
+    _FORTRAN2,  # eta_gt
     nt.float64,  # eta
-    _T2,  # factor
+    _FORTRAN2,  # factor
     _B,  # upper
 )
 def qp_terms(
@@ -358,11 +363,13 @@ def qp_terms(
     order, its ``upper`` triangle or the lower; :func:`_cholesky_solve`) and the plain rows'
     largest violation there (:func:`row_violation`).
 
-    Returns ``(A, l, u, lin, constant, unconstrained, violation)``; the minimizer is nan when
-    LAPACK refuses the factor.
+    Returns ``(A, l, u, lin, constant, unconstrained, violation)``.
+
+    Raises:
+        RuntimeError: if LAPACK reports an illegal argument (as ``dpotrs``' wrapper did).
     """
     A, lower, upper_bound = plain_rows(*rows)
-    free = rows[7]
+    free = rows[_FREE]
     err = np.empty(free.size)
     for r in range(free.size):
         err[r] = free[r] - ref[r // 3, r % 3]
@@ -370,7 +377,7 @@ def qp_terms(
     constant = (eta * err) @ err
     minimizer = lin.copy()
     if _cholesky_solve(factor, minimizer, upper) != 0:  # type: ignore[call-arg]
-        minimizer[:] = np.nan
+        raise RuntimeError("dpotrs: illegal argument (the factor or its order)")
     unconstrained = -minimizer
     violation = row_violation(A, lower, upper_bound, unconstrained)
     return A, lower, upper_bound, lin, constant, unconstrained, violation

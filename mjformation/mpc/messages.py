@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -40,13 +41,9 @@ class NeighbourPlan:
         when this plan was made), so a plan broadcast every period is checked once."""
         _check_time("stamp", stamp)
         plan = object.__new__(NeighbourPlan)
-        for name, value in (
-            ("sender", self.sender),
-            ("stamp", stamp),
-            ("positions", self.positions),
-            ("origin", self.origin),
-        ):
-            object.__setattr__(plan, name, value)
+        for field in dataclasses.fields(self):
+            object.__setattr__(plan, field.name, getattr(self, field.name))
+        object.__setattr__(plan, "stamp", stamp)
         return plan
 
     def __post_init__(self) -> None:

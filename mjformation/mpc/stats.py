@@ -81,7 +81,8 @@ class MPCStep:
     Attributes:
         u: commanded input ``u(k)`` (3,) (m/s^2), the paper's ``u = f/m - g e3``.
         thrust_vector: ``f = m (u + g e3)`` (3,) (N, world frame).
-        predicted: (N+1, 3) the flown plan's positions at ``t + j Ts``, ``j = 0..N`` (m).
+        predicted: (N+1, 3) the flown plan's positions at ``t + j Ts``, ``j = 0..N`` (m;
+            read-only: on a commit it is the plan the neighbours are sent).
         committed: the committed plan after this period (what the vehicle broadcasts).
         stats: planning statistics.
         du: applied increment ``u(k) - u(k-1)`` (3,) (m/s^2).

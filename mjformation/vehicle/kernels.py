@@ -22,7 +22,7 @@ unchanged to the last bit (checked on all built-in scenarios):
 - ``T = A^-1 w``: ``(m0 w0 + m2 w2) + (m1 w1 + m3 w3)`` per rotor, the two-lane order of the
   BLAS matrix-vector kernel;
 - in the saturation, the roll/pitch part ``fma(m1, w1, m2 w2)`` per rotor (the batched matrix
-  product's order: 20000 random X and + layouts, every bit equal), the rest elementwise in
+  product's order: 8000 random X and + layouts, every bit equal), the rest elementwise in
   NumPy's order, ``min`` and ``max`` as ``np.minimum`` and ``np.maximum`` (nan propagates).
 
 The public functions are compiled for one signature each at import, the row helpers with

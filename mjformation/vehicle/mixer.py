@@ -137,6 +137,30 @@ class Mixer:
     ) -> NDArray[np.float64]:
         """``out`` (n, 4) with the rows of the vehicles not ``inside`` their rotor limits
         replaced by their prioritized thrusts for ``wrench`` (n, 4) (in place; returned;
-        compiled: :func:`~mjformation.vehicle.kernels.saturate`)."""
-        kernels.saturate(self.inverse, self.thrust_min, self.thrust_max, wrench, out, inside)
+        compiled: :func:`~mjformation.vehicle.kernels.saturate`).
+
+        Raises:
+            ValueError: unless ``wrench`` and ``out`` are float (n, 4) and ``inside`` bool (n,).
+        """
+        n = self.allocation.shape[0]
+        w = np.asarray(wrench, dtype=float)
+        if (
+            w.shape != (n, 4)
+            or not isinstance(out, np.ndarray)
+            or out.shape != (n, 4)
+            or out.dtype != np.float64
+            or np.asarray(inside).shape != (n,)
+        ):
+            raise ValueError(
+                f"Mixer.saturate: wrench and out must be ({n}, 4) float arrays and inside ({n},), "
+                f"got {w.shape}, {np.shape(out)} and {np.shape(inside)}"
+            )
+        kernels.saturate(
+            self.inverse,
+            self.thrust_min,
+            self.thrust_max,
+            w,
+            out,
+            np.asarray(inside, dtype=bool),
+        )
         return out

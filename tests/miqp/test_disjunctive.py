@@ -235,6 +235,7 @@ def test_row_directions_are_ieee_division_by_the_pivot_signs_of_zero_included() 
     rows[::7] *= -1.0  # negative zeros, and negative pivots that flip a zero's sign
     rows[5], rows[9] = 0.0, -0.0
     rows[10, 2], rows[11, 4] = np.inf, np.nan
+    rows[12], rows[12, 0] = 0.0, np.nan  # a nan pivot: every entry over it is nan, zeros too
     d, scale = row_directions(rows)
     expected = np.ones(rows.shape[0])
     for i, row in enumerate(rows):

@@ -878,9 +878,23 @@ def test_a_committed_plan_at_is_its_positions_held_at_both_ends_and_a_copy() -> 
     np.testing.assert_array_equal(plan.positions, np.arange(15.0).reshape(5, 3))
 
 
-def test_broadcast_is_the_committed_plan_checked_once_then_restamped() -> None:
+def test_broadcast_is_the_committed_plan_checked_once_then_restamped(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    checks = []
+    post_init = NeighbourPlan.__post_init__
+
+    def counted(self: NeighbourPlan) -> None:
+        checks.append(self.stamp)
+        post_init(self)
+
+    monkeypatch.setattr(NeighbourPlan, "__post_init__", counted)
     ctrl = MPCController(CONFIG, [BOX], 0, CommitSchedule(3))
-    ctrl.reset([0.0, 0.0, 1.0], [0.0, 0.0, 0.0])
+    position = np.array([0.0, 0.0, 1.0])
+    ctrl.reset(position, [0.0, 0.0, 0.0])
+    position[1] = np.nan  # the caller's array: the plan holds its own copy
+    np.testing.assert_array_equal(ctrl.broadcast(-CONFIG.Ts).positions, [[0.0, 0.0, 1.0]])
+    del checks[:]  # the pre-flight plan's check
     ref = np.tile([1.0, 0.0, 1.0], (CONFIG.N, 1))
     first: dict[int, NeighbourPlan] = {}  # per commit, its first message
     for k in range(12):
@@ -888,11 +902,12 @@ def test_broadcast_is_the_committed_plan_checked_once_then_restamped() -> None:
         ctrl.step(t, [0.0, 0.0, 1.0], [0.0, 0.0, 0.0], ref)
         sent = ctrl.broadcast(t)
         c = ctrl.committed
-        fresh = NeighbourPlan(0, t, c.positions, c.period * CONFIG.Ts)
-        assert (sent.sender, sent.stamp, sent.origin) == (fresh.sender, t, fresh.origin)
+        assert (sent.sender, sent.stamp, sent.origin) == (0, t, c.period * CONFIG.Ts)
         np.testing.assert_array_equal(sent.positions, c.positions)
-        assert sent.positions is first.setdefault(c.period, sent).positions  # checked once
+        assert not sent.positions.flags.writeable  # what was checked stays as it was
+        first.setdefault(c.period, sent)
     assert len(first) >= 2  # a new commit is sent as the new plan, not the old one restamped
+    assert len(checks) == len(first)  # each plan checked once, when first sent
     for stamp in (float("nan"), float("inf"), "0"):
         with pytest.raises(ValueError, match=r"NeighbourPlan\.stamp must be a finite time"):
             sent.restamped(stamp)  # type: ignore[arg-type]
@@ -923,8 +938,11 @@ def test_a_problems_cost_terms_and_minimizer_are_the_formulas(commit: bool) -> N
         prob.unconstrained, -np.linalg.solve(H, prob.lin), rtol=1e-9, atol=1e-12
     )
     assert prob.unconstrained_violation == prob.rows.violation(prob.unconstrained)
-    # the minimizer: the cost's gradient vanishes there
+    # the minimizer: the cost's gradient vanishes there, and the cost is (65)'s
     np.testing.assert_allclose(2 * (H @ prob.unconstrained + prob.lin), 0.0, atol=1e-9)
+    x = prob.unconstrained
+    value = x @ H @ x + 2 * prob.lin @ x + config.eta * err @ err
+    assert prob.cost(x) == pytest.approx(value, rel=1e-12)
 
 
 def test_a_commits_margins_and_promises_are_those_of_its_own_state() -> None:
@@ -945,3 +963,30 @@ def test_a_commits_margins_and_promises_are_those_of_its_own_state() -> None:
         np.testing.assert_array_equal(used.groups.lower, expected.groups.lower)
         np.testing.assert_array_equal(used.groups.upper, expected.groups.upper)
         np.testing.assert_array_equal(used.lin, expected.lin)
+
+
+def test_the_assembler_takes_an_n_by_3_reference_or_its_flat_form_and_names_others() -> None:
+    ctrl = MPCController(CONFIG, [BOX], 0)
+    ctrl.reset([0.0, 0.0, 1.0], [0.0, 0.0, 0.0])
+    ref = np.tile([0.5, 0.0, 1.2], (CONFIG.N, 1))
+    prob = ctrl.problem(0.0, [0.0, 0.0, 1.0], [0.0, 0.0, 0.0], ref)
+    state = ctrl._estimate(0.0, [0.0, 0.0, 1.0], [0.0, 0.0, 0.0], None)
+    flat = ctrl.assembler.commit_problem(state, ref.reshape(-1), [], ctrl._warm)
+    np.testing.assert_array_equal(flat.lin, prob.lin)
+    for bad in (ref[:2], np.zeros(3 * CONFIG.N + 1)):
+        with pytest.raises(ValueError, match="the reference must hold N = 70 positions"):
+            ctrl.assembler.commit_problem(state, bad, [], ctrl._warm)
+
+
+def test_a_strided_measurement_is_taken() -> None:
+    """Positions and velocities may be views with strides (a column of a log)."""
+    ctrl = MPCController(CONFIG, [BOX], 0)
+    ctrl.reset([0.0, 0.0, 1.0], [0.0, 0.0, 0.0])
+    log = np.array([[0.0, 0.1], [0.0, 0.0], [1.0, 0.2]])  # columns: position, velocity
+    ref = np.tile([0.5, 0.0, 1.2], (CONFIG.N, 1))
+    out = ctrl.step(0.0, log[:, 0], log[:, 1], ref)
+    expected = MPCController(CONFIG, [BOX], 0)
+    expected.reset([0.0, 0.0, 1.0], [0.0, 0.0, 0.0])
+    np.testing.assert_array_equal(
+        out.u, expected.step(0.0, log[:, 0].copy(), log[:, 1].copy(), ref).u
+    )

@@ -208,7 +208,8 @@ def test_plan_numbers_are_the_projection_the_flown_increments_their_path_and_cos
         np.testing.assert_array_equal(flown, np.concatenate([u - u_prev, dU[3:]]))
         np.testing.assert_array_equal(path, MODEL.trajectory(xi, flown))
         expected = flown @ hessian @ flown + 2.0 * lin @ flown + constant
-        assert cost == pytest.approx(expected, rel=1e-14, abs=1e-14)  # BLAS products
+        # bit-equal where NumPy's and SciPy's BLAS agree (here); 1e-14 holds on any BLAS
+        assert cost == pytest.approx(expected, rel=1e-14, abs=1e-14)
 
 
 def test_the_exact_sensor_disturbance_is_the_low_passed_bounded_inference() -> None:

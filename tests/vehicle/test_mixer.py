@@ -192,3 +192,15 @@ def test_compiled_saturation_is_the_numpy_formulation_bit_for_bit(layout: str) -
     assert np.array_equal(got.view(np.int64), want.view(np.int64))  # every bit, zeros' signs too
     w[::7, 1] = np.nan  # a nan wrench gives nan thrusts (the inner loop then refuses them)
     assert np.isnan(mixer.saturate(w, np.zeros((n, 4)), np.zeros(n, dtype=bool))[::7]).all()
+
+
+def test_saturate_refuses_arrays_that_do_not_fit_the_fleet(mixer: One) -> None:
+    fleet = mixer.fleet  # one vehicle
+    for wrench, out, inside in (
+        (np.zeros((3, 4)), np.zeros((3, 4)), np.zeros(3, dtype=bool)),
+        (np.zeros((1, 2)), np.zeros((1, 4)), np.zeros(1, dtype=bool)),
+        (np.zeros((1, 4)), np.zeros((1, 4), dtype=int), np.zeros(1, dtype=bool)),
+        (np.zeros((1, 4)), np.zeros((1, 4)), np.zeros(2, dtype=bool)),
+    ):
+        with pytest.raises(ValueError, match=r"Mixer.saturate: wrench and out must be \(1, 4\)"):
+            fleet.saturate(wrench, out, inside)
