@@ -136,7 +136,16 @@ class ClearanceMeter:
 
     def record(self, s: int) -> None:
         """Keep the configuration in ``data`` (geom poses, vehicle origins, obstacle boxes) as
-        recorded step ``s`` (0 <= s < ``world.steps_per_period``)."""
+        recorded step ``s``.
+
+        Raises:
+            ValueError: unless ``0 <= s < world.steps_per_period`` (the kernel does not
+                bounds-check).
+        """
+        if not 0 <= s < len(self._xpos) - 2:
+            raise ValueError(
+                f"record: s must be in 0..{len(self._xpos) - 3} (a period's steps), got {s}"
+            )
         record_poses(s, *self.pose_rows())
         self.record_boxes(s)
 
@@ -167,8 +176,9 @@ class ClearanceMeter:
 
     def measure(self) -> Clearances:
         """Clearances of the configuration in ``data`` (see the module docstring)."""
-        s = len(self._xpos) - 2
-        self.record(s)
+        s = len(self._xpos) - 2  # measure()'s own row, after the period's
+        record_poses(s, *self.pose_rows())
+        self.record_boxes(s)
         result = self._measure_rows(s, s + 1, live=True)[0]
         return Clearances(obstacle=result[: self.n_vehicles], vehicles=result[self.n_vehicles :])
 

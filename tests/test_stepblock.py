@@ -148,3 +148,12 @@ def test_a_non_finite_thrust_writes_nothing_and_names_the_cause() -> None:
     np.testing.assert_array_equal(data.xfrc_applied, 7.0)
     np.testing.assert_array_equal(block.push[0], -1.0)
     assert block.started == 0
+
+
+def test_the_meter_refuses_a_step_outside_the_period() -> None:
+    world, _, meter, _ = _rig()
+    for s in (-1, world.steps_per_period, world.steps_per_period + 1):
+        with pytest.raises(ValueError, match=r"record: s must be in 0\.\.9"):
+            meter.record(s)
+    meter.record(world.steps_per_period - 1)
+    assert meter.measure().vehicles.shape == (3,)
