@@ -139,7 +139,10 @@ class DisjunctiveQP:
 
     def face_violation(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
         """(f,) violation of each face's enforced bounds at ``x`` (0 where it holds)."""
-        fx = self.F @ x
+        return self._face_violation_at(self.F @ x)
+
+    def _face_violation_at(self, fx: NDArray[np.float64]) -> NDArray[np.float64]:
+        """:meth:`face_violation` from the faces' values ``fx = F x`` (f,)."""
         return np.maximum(np.maximum(self.face_l - fx, fx - self.face_u), 0.0)
 
     def max_violation(self, x: NDArray[np.float64], faces: ArrayLike | None = None) -> float:
@@ -148,14 +151,14 @@ class DisjunctiveQP:
         rows); without, the least violated face of each group (relaxed rows unchecked)."""
         ax = self.A @ x
         worst = float(np.max(np.maximum(self.l - ax, ax - self.u), initial=0.0))
-        viol = self.face_violation(x)
         if self.table.shape[0] == 0:
             return max(worst, 0.0)
-        padded = np.where(self.table >= 0, viol[np.maximum(self.table, 0)], np.inf)
+        fx = self.F @ x
+        viol = self._face_violation_at(fx)
         if faces is None:
+            padded = np.where(self.table >= 0, viol[np.maximum(self.table, 0)], np.inf)
             return max(worst, float(np.max(np.min(padded, axis=1))), 0.0)
         chosen = self.table[np.arange(self.table.shape[0]), np.asarray(faces, dtype=np.int64)]
-        fx = self.F @ x
         relaxed = np.maximum(self.relax_l - fx, fx - self.relax_u)
         relaxed[chosen] = viol[chosen]
         return max(worst, float(np.max(relaxed, initial=0.0)), 0.0)
