@@ -29,7 +29,7 @@ from mjformation.mpc.constraints import (
 from mjformation.mpc.kernels import qp_terms
 from mjformation.mpc.messages import NeighbourPlan
 from mjformation.mpc.model import PredictionModel
-from mjformation.mpc.problem import MPCProblem, group_slack
+from mjformation.mpc.problem import MPCProblem, group_slack, read_only
 from mjformation.obstacles import SWEEP_STEP, Box
 
 Array = NDArray[np.float64]
@@ -139,6 +139,19 @@ def _key_codes(key: NDArray[np.int64]) -> NDArray[np.int64]:
     return np.asarray((((key[:, 0] << 20) + key[:, 1]) << 40) + (key[:, 2] + _LABEL_OFFSET))
 
 
+@dataclass
+class _StateMemo:
+    """What a period's problems of one ``state`` share (the state held, so no other takes its
+    identity): every obstacle's margins ``grows`` and a neighbour's box half-size ``half``
+    ((S, 3) m each), and each neighbour's promised positions by plan, ``id -> (plan, (N, 3))``
+    (the plan held too). The arrays are read-only."""
+
+    state: PeriodState
+    grows: list[Array]
+    half: Array
+    promised: dict[int, tuple[NeighbourPlan, Array]]
+
+
 class ProblemAssembler:
     """Builds vehicle ``index``'s problems against the boxes ``obstacles``.
 
@@ -188,13 +201,7 @@ class ProblemAssembler:
         self._thrust_h = np.ascontiguousarray(thrust.h, dtype=float)
         self._no_faces = _NO_GROUPS.face_rows(model, np.zeros(3 * c.N))
         self._slew = np.zeros(0) if c.max_du is None else slew_bounds(model, c.max_du)
-        # The last state's margins, and its neighbours' promised positions by plan (the plan
-        # held, so its id is not reused while the entry lives).
-        self._margin_memo: tuple[PeriodState, list[Array], Array] | None = None
-        self._promise_memo: tuple[PeriodState | None, dict[int, tuple[NeighbourPlan, Array]]] = (
-            None,
-            {},
-        )
+        self._memo: _StateMemo | None = None  # the last state's margins and promises
 
     def guided(self, state: PeriodState, ref: Array, neighbours: Sequence[NeighbourPlan]) -> Array:
         """The reference re-drawn along the shortest path round the boxes when they block
@@ -421,24 +428,26 @@ class ProblemAssembler:
         """Every obstacle's inflation (:meth:`_obstacle_grow`) and a neighbour's box half-size
         (:meth:`_neighbour_half`) at ``state``'s constrained steps, (S, 3) each (m): computed
         once per state (a commit's guidance and its groups both read them)."""
-        if self._margin_memo is None or self._margin_memo[0] is not state:
-            grows = [_read_only(self._obstacle_grow(state, box)) for box in self.obstacles]
-            self._margin_memo = (state, grows, _read_only(self._neighbour_half(state)))
-        return self._margin_memo[1], self._margin_memo[2]
+        memo = self._state_memo(state)
+        return memo.grows, memo.half
 
     def _promised(self, state: PeriodState, plan: NeighbourPlan) -> Array:
         """(N, 3) where ``plan``'s sender promised to be at ``state``'s steps 1..N (m): computed
         once per state and plan (a commit's guidance and its groups both read it)."""
-        memo = self._promise_memo
-        if memo[0] is not state:
-            memo = self._promise_memo = (state, {})
-        held = memo[1].get(id(plan))
-        if held is None or held[0] is not plan:
+        promised = self._state_memo(state).promised
+        held = promised.get(id(plan))  # the entry holds its plan: no other has that id
+        if held is None:
             origin = round(plan.start / self.config.Ts)
-            promised = CommittedPlan(origin, plan.positions).at(state.k, self.config.N)
-            held = plan, _read_only(promised)
-            memo[1][id(plan)] = held
+            at = CommittedPlan(origin, plan.positions).at(state.k, self.config.N)
+            held = promised[id(plan)] = plan, read_only(at)
         return held[1]
+
+    def _state_memo(self, state: PeriodState) -> _StateMemo:
+        """The memo of ``state`` (a new one for a new state)."""
+        if self._memo is None or self._memo.state is not state:
+            grows = [read_only(self._obstacle_grow(state, box)) for box in self.obstacles]
+            self._memo = _StateMemo(state, grows, read_only(self._neighbour_half(state)), {})
+        return self._memo
 
     def _obstacle_grow(self, state: PeriodState, box: Box) -> Array:
         """(S, 3) inflation (m) of ``box`` at the constrained steps: protection radius, own
@@ -457,12 +466,6 @@ class ProblemAssembler:
         corner-cutting margin against a neighbour at ``max_speed``."""
         corner = corner_margin(state.segment_speed, self._max_speed, self._segments)
         return self._safety_distance + self._own_promise + corner
-
-
-def _read_only(values: Array) -> Array:
-    """``values`` (a fresh array) made read-only: it is shared by the calls that read it."""
-    values.flags.writeable = False
-    return values
 
 
 def _box_distance(p: Array, lower: Array, upper: Array) -> float:

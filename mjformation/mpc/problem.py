@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 import scipy.sparse as sp
@@ -182,7 +182,7 @@ def _assemble(prob: MPCProblem) -> tuple[MIQP, NDArray[np.int64], Array | None]:
         binaries = np.ones(nb)
         binaries[s.face == np.argmax(prob.shifted_slack, axis=1)[s.group]] = 0.0
         incumbent = np.concatenate([prob.shifted, binaries])
-    return miqp, _read_only(s.hint), incumbent
+    return miqp, read_only(s.hint), incumbent
 
 
 def _assemble_disjunctive(
@@ -208,13 +208,14 @@ def _assemble_disjunctive(
     incumbent = None
     if _shifted_meets(prob):
         incumbent = prob.shifted
-    return qp, _read_only(s.hint), incumbent
+    return qp, read_only(s.hint), incumbent
 
 
-def _read_only(hint: NDArray[np.int64]) -> NDArray[np.int64]:
-    """``hint`` (the kernel's own array) made read-only."""
-    hint.flags.writeable = False
-    return hint
+def read_only(values: NDArray[Any]) -> NDArray[Any]:
+    """``values`` (an array of the caller's own) made read-only, returned: for arrays that are
+    shared (a problem's hints, an assembler's per-state values)."""
+    values.flags.writeable = False
+    return values
 
 
 def _shifted_meets(prob: MPCProblem) -> bool:
