@@ -3,8 +3,10 @@
     python -m benchmarks.closed_loop [--scenarios NAME ...] [--duration S] [--deadline]
                                      [--out FILE.json]
 
-Runs each scenario (plus ``paper-triangle-lossy``: ``paper-triangle`` with a 1-period message
-delay and 20 % message loss, issue 5's robustness case) in one process on one core, the MPCs
+Runs each scenario (plus two variants: ``paper-triangle-lossy``, ``paper-triangle`` with a
+1-period message delay and 20 % message loss, issue 5's robustness case; and
+``obstacle-on-path-osqp``, ``obstacle-on-path`` with OSQP node solves, issue 12's
+``node_solver="osqp"`` case) in one process on one core, the MPCs
 of the vehicles run one after another, prints a table (contacts, CoM rule margins,
 clearances, realized and commanded tilt, realized thrust, reached / stalls, recovery periods,
 planning time percentiles against the 20 ms deadline, real-time factor) and writes every
@@ -35,16 +37,22 @@ DEADLINE_RESULTS = RESULTS.with_name("closed_loop_deadline.json")
 LOSSY = "paper-triangle-lossy"
 """paper-triangle with delay_periods = 1 and loss_probability = 0.2."""
 
+OSQP = "obstacle-on-path-osqp"
+"""obstacle-on-path with ``solver.node_solver = "osqp"``."""
+
 
 def scenario(name: str, deadline: bool = False) -> Scenario:
-    """A built-in scenario by name, or the lossy paper-triangle variant; with ``deadline``,
-    its solves stop at the compute budget (``deterministic`` off)."""
-    if name != LOSSY:
-        base = load_scenario(name)
-    else:
+    """A built-in scenario by name, or one of the variants :data:`LOSSY` and :data:`OSQP`;
+    with ``deadline``, its solves stop at the compute budget (``deterministic`` off)."""
+    if name == LOSSY:
         base = load_scenario("paper-triangle")
         comms = dataclasses.replace(base.comms, delay_periods=1, loss_probability=0.2)
         base = base.replace(name=LOSSY, comms=comms)
+    elif name == OSQP:
+        base = load_scenario("obstacle-on-path")
+        base = base.replace(name=OSQP, mpc=dataclasses.replace(base.mpc, node_solver="osqp"))
+    else:
+        base = load_scenario(name)
     if deadline:
         base = base.replace(mpc=dataclasses.replace(base.mpc, deterministic=False))
     return base
@@ -96,7 +104,7 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the exit status."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument(
-        "--scenarios", nargs="+", default=[*builtin_scenarios(), LOSSY], help="names to run"
+        "--scenarios", nargs="+", default=[*builtin_scenarios(), LOSSY, OSQP], help="names to run"
     )
     parser.add_argument("--duration", type=float, help="override every duration (s)")
     parser.add_argument(
