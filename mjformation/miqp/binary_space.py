@@ -172,9 +172,17 @@ class BinarySpace:
             self.exact_iterations += sol.iterations
         return sol
 
-    def branch(self, x: NDArray[np.float64], decisions: Decisions) -> list[tuple[Decisions, float]]:
-        """Two children on the most fractional free binary, the nearer value first (no bound
-        increment: the binary's box row already carries its multiplier)."""
+    def branch(
+        self,
+        x: NDArray[np.float64],
+        decisions: Decisions,
+        select: NDArray[np.float64] | None = None,
+    ) -> list[tuple[Decisions, float]]:
+        """Two children on the most fractional free binary at ``select`` (default ``x``), the
+        nearer value first (no bound increment: the binary's box row already carries its
+        multiplier)."""
+        if select is not None:
+            x = select
         free = np.flatnonzero(decisions < 0)
         xb = np.clip(x[self._bin[free]], 0.0, 1.0)
         j = int(free[np.argmax(np.minimum(xb, 1.0 - xb))])

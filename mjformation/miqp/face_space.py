@@ -214,16 +214,28 @@ class FaceSpace:
             self.exact_iterations += sol.iterations
         return sol
 
-    def branch(self, x: NDArray[np.float64], decisions: Decisions) -> list[tuple[Decisions, float]]:
-        """One child per face of the undecided disjunction whose best child gains most.
+    def branch(
+        self,
+        x: NDArray[np.float64],
+        decisions: Decisions,
+        select: NDArray[np.float64] | None = None,
+    ) -> list[tuple[Decisions, float]]:
+        """One child per face of the undecided disjunction whose best child gains most at
+        ``select`` (default ``x``).
 
         Adding face row ``d'x >= b`` (violated by ``delta`` at the Lagrangian minimiser
         ``x = x(y)``) to the node raises the dual by ``max_t t delta - t^2 d'P^-1 d / 2
         = delta^2 / (2 d'P^-1 d)`` at ``(y, t)``: a valid bound for the child before it is
-        solved. Children: hinted face first, then by increasing gain.
+        solved, whichever disjunction is split. Children: hinted face first, then by
+        increasing gain.
         """
         squared, gain_scale = self._gains()
-        k, gain_k = branching_group(self._violations(x), decisions, gain_scale, squared)
+        viol = self._violations(x)
+        k, gain_k = branching_group(
+            viol if select is None else self._violations(select), decisions, gain_scale, squared
+        )
+        if select is not None:  # the increments are those at x
+            gain_k = viol[k] * viol[k] / gain_scale[k] if squared else viol[k].copy()
         by_gain = np.argsort(gain_k, kind="stable")
         order: list[int] = by_gain[self._valid[k, by_gain]].tolist()
         hint = int(self._hint[k])

@@ -84,9 +84,16 @@ class SearchSpace(Protocol):
         """
         ...
 
-    def branch(self, x: NDArray[np.float64], decisions: Decisions) -> list[tuple[Decisions, float]]:
+    def branch(
+        self,
+        x: NDArray[np.float64],
+        decisions: Decisions,
+        select: NDArray[np.float64] | None = None,
+    ) -> list[tuple[Decisions, float]]:
         """Children covering the node, the one to dive into first, each with a valid bound
-        increment over ``g(y)`` when ``x`` is the Lagrangian minimiser ``x(y)``."""
+        increment over ``g(y)`` when ``x`` is the Lagrangian minimiser ``x(y)``; what is split
+        is chosen at ``select`` (default ``x``): the node's primal point when the node solve was
+        inexact, since ``x(y)`` of an inexact ``y`` can lie far from the node's optimum."""
         ...
 
     def decisions_of(self, x: NDArray[np.float64]) -> Decisions | None:
