@@ -12,7 +12,11 @@ Algorithm (see :class:`BranchAndBound`):
   (``node_solver="auto"``) they are solved by DAQP (dual active set, exact, warm-started from
   the parent's active set) when the searched QP has at most :data:`DENSE_MAX_VARS` variables
   and a positive definite Hessian, else by OSQP (one workspace per solve, factored once,
-  bounds-only updates, warm starts). Nodes are evaluated lazily (children inherit the parent's
+  bounds-only updates, warm starts, a whitened cost ``z = R x`` when ``P = R'R`` is definite:
+  :mod:`mjformation.miqp.node_qp`). DAQP is the default because it is the cheaper per solve
+  on every benchmark set (README, Solver, the ``ours-osqp`` columns); OSQP nodes keep commits
+  within the 20 ms period in closed loop (obstacle-on-path: planning p99 23 ms, every solve
+  optimal, against DAQP's 4 ms). Nodes are evaluated lazily (children inherit the parent's
   bound and are solved when popped).
 * Bounds: weak duality from the node's dual vector (:mod:`mjformation.miqp.dual_bound`), valid
   whatever its accuracy; along OSQP's infeasibility certificate for infeasible nodes. A DAQP
@@ -20,7 +24,7 @@ Algorithm (see :class:`BranchAndBound`):
   :mod:`mjformation.miqp.node_dense`), closing the node with that bound. An OSQP
   node whose bound does not settle it is re-solved exactly (DAQP) before it is declared
   infeasible or, when its relaxed point looks integer-feasible but the bound does not close
-  it, to tighten the bound.
+  it, to tighten the bound; after an OSQP node the split is chosen at its primal point.
 * Incumbents: the caller's point, the hinted faces, and rounding of the root's relaxed point.
   Every leaf QP (binaries or faces fixed) is solved exactly and the point is accepted only if
   it satisfies the problem's rows (and integrality) to ``feas_tol``.
