@@ -4,6 +4,15 @@ ADMM answers to a tolerance; an active-set method ends on an exact KKT point of 
 working set (to round-off and ``primal_tol``). Branch-and-bound uses it where a decision must
 be exact: the continuous QP of a leaf (binaries or faces fixed), whose solution becomes the
 incumbent, and a node whose OSQP answer was not good enough to decide it.
+
+Ill-conditioned costs: DAQP works in the transformed problem ``v = R x + R^-T q`` (``P = R'R``),
+whose numbers grow with ``cond(R)``. On random MIQPs with ``cond(P)`` between 1e9 and 1e13
+(300 instances, logspaced or clustered small eigenvalues) plain DAQP declared feasible nodes
+infeasible and returned wrong optima: our search was wrong on 30 of them (BnB-DAQP, DAQP's own
+branch-and-bound, on 45), every one with ``rcond(R) <= 3.5e-6``. When :func:`proximal` holds,
+DAQP runs proximal-point iterations instead (subproblems with ``P + eps I``, iterated to the
+solution of the QP as given, so nothing is approximated): 0 of the 300 wrong, and the random
+benchmark set, whose costs reach ``cond(P) = 1e10``, solves as fast as before.
 """
 
 from __future__ import annotations
@@ -14,10 +23,17 @@ import daqp
 import numpy as np
 from numpy.typing import NDArray
 
+from mjformation.miqp.factor_memo import cholesky_rcond
+
 #: DAQP's representation of an absent bound.
 _DAQP_INF = 1e30
 #: Primal feasibility tolerance of the exact solves (well inside the 1e-6 acceptance test).
 PRIMAL_TOL = 1e-9
+#: Reciprocal condition estimate of ``P``'s Cholesky factor below which DAQP runs proximal-point
+#: iterations (three times the largest at which plain DAQP was seen to fail).
+PROX_RCOND = 1e-5
+#: DAQP's proximal regularization ``eps`` (its ``eps_prox``).
+PROX_EPS = 1e-6
 
 
 class ExactSolveError(ArithmeticError):
@@ -41,6 +57,13 @@ class ExactSolution:
     iterations: int
 
 
+def proximal(P: NDArray[np.float64]) -> bool:
+    """Whether DAQP solves with ``P`` need proximal-point iterations: ``P`` is not numerically
+    positive definite or its Cholesky factor's reciprocal condition estimate (LAPACK
+    ``dtrcon``) is below :data:`PROX_RCOND` (see the module docstring)."""
+    return cholesky_rcond(P) < PROX_RCOND
+
+
 def solve_exact(
     P: NDArray[np.float64],
     q: NDArray[np.float64],
@@ -55,6 +78,7 @@ def solve_exact(
             the message names DAQP's exit flag.
     """
     sense = np.where(l == u, 5, 0).astype(np.int32)
+    prox = {"eps_prox": PROX_EPS} if proximal(P) else {}
     x, _, flag, info = daqp.solve(
         np.ascontiguousarray(P, dtype=float),
         np.ascontiguousarray(q, dtype=float),
@@ -64,6 +88,7 @@ def solve_exact(
         sense,
         primal_tol=PRIMAL_TOL,
         iter_limit=100000,
+        **prox,
     )
     if flag == -1:
         return None

@@ -12,7 +12,8 @@ optimum. Given the search's cutoff (the incumbent's objective less the gap toler
 stops once that bound passes it (its ``fval_bound``, on ``J + 1/2 q'P^-1 q``, set above the
 cutoff by a margin that covers the rounding of the shift ``1/2 q'P^-1 q``, so a cut never
 drops a node the cutoff would keep; cuts are off when ``P`` is too ill-conditioned for a
-margin below a tenth of the gap tolerance): the node is CUT, closed just above the cutoff
+margin below a tenth of the gap tolerance, and under proximal-point iterations,
+:func:`~mjformation.miqp.exact_qp.proximal`): the node is CUT, closed just above the cutoff
 without its optimum. DAQP reports a cut with its infeasibility flag; either way no point of
 the node beats the cutoff, and both tests run at a dual-feasible working set however it was
 reached, so a warm cut is trusted, as DAQP's own branch-and-bound trusts it (confirming it
@@ -31,7 +32,13 @@ import numpy as np
 import scipy.linalg as la
 from numpy.typing import NDArray
 
-from mjformation.miqp.exact_qp import PRIMAL_TOL, ExactSolution, ExactSolveError
+from mjformation.miqp.exact_qp import (
+    PRIMAL_TOL,
+    PROX_EPS,
+    ExactSolution,
+    ExactSolveError,
+    proximal,
+)
 from mjformation.miqp.factor_memo import cholesky_rcond, upper_cholesky
 from mjformation.miqp.kernels import daqp_bounds
 from mjformation.miqp.node_qp import NodeSolution, NodeStatus
@@ -71,6 +78,11 @@ class DenseNodeQP:
         self._p = np.ascontiguousarray(P, dtype=float)
         self._q = np.ascontiguousarray(q, dtype=float)
         self._model = daqp.Model()
+        self._proximal = proximal(self._p)
+        if self._proximal:  # set before the set-up, which factors P + eps I
+            settings = self._model.settings
+            settings["eps_prox"] = PROX_EPS
+            self._model.settings = settings
         self._model.setup(
             self._p,
             self._q,
@@ -132,6 +144,8 @@ class DenseNodeQP:
         relative rounding error is about ``2 eps cond(R)`` for ``P = R'R``; the margin is
         :data:`ROUNDING_SAFETY` times that, at least :data:`CUTOFF_MARGIN`, and cuts stay off
         when it would exceed :data:`MAX_CUTOFF_MARGIN`."""
+        if self._proximal:  # DAQP's objective then bounds a proximal subproblem only
+            return False
         if self._shift is None:
             factor = upper_cholesky(self._p)  # P = R'R, so 1/2 q'P^-1 q = 1/2 |R^-T q|^2
             if factor is None:
