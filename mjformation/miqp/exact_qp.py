@@ -13,6 +13,13 @@ branch-and-bound, on 45), every one with ``rcond(R) <= 3.5e-6``. When :func:`pro
 DAQP runs proximal-point iterations instead (subproblems with ``P + eps I``, iterated to the
 solution of the QP as given, so nothing is approximated): 0 of the 300 wrong, and the random
 benchmark set, whose costs reach ``cond(P) = 1e10``, solves as fast as before.
+
+Equality rows are eliminated by DAQP before it iterates (:data:`EQ_REDUCTION`). A binary fixed
+by a node or leaf is such a row, and with a big-M row ``x <= M b`` the two active rows are
+nearly parallel (angle about ``1/M``): plain DAQP then declared feasible problems infeasible.
+On 60 random facility-type MIQPs (``x_c <= M b_j``, M from 10 to 1e6) plain DAQP was wrong on
+20, from ``M`` about 5e3 (OSQP nodes, whose exact re-solves are DAQP's, on 14, from about 5e2);
+with the reduction on 0 of 60 on both.
 """
 
 from __future__ import annotations
@@ -34,6 +41,8 @@ PRIMAL_TOL = 1e-9
 PROX_RCOND = 1e-5
 #: DAQP's proximal regularization ``eps`` (its ``eps_prox``).
 PROX_EPS = 1e-6
+#: DAQP's ``eq_reduction``: equality rows eliminated before the iterations (module docstring).
+EQ_REDUCTION = 1
 
 
 class ExactSolveError(ArithmeticError):
@@ -88,6 +97,7 @@ def solve_exact(
         sense,
         primal_tol=PRIMAL_TOL,
         iter_limit=100000,
+        eq_reduction=EQ_REDUCTION,
         **prox,
     )
     if flag == -1:

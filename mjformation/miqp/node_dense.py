@@ -33,6 +33,7 @@ import scipy.linalg as la
 from numpy.typing import NDArray
 
 from mjformation.miqp.exact_qp import (
+    EQ_REDUCTION,
     PRIMAL_TOL,
     PROX_EPS,
     ExactSolution,
@@ -68,10 +69,17 @@ class DenseNodeQP:
         P: (n, n) positive definite cost matrix.
         q: (n,) linear cost.
         A: (m, n) constraint matrix.
+        eliminate_equalities: DAQP eliminates equality rows (a node's fixed binaries) before
+            it iterates (:data:`~mjformation.miqp.exact_qp.EQ_REDUCTION`; see
+            :func:`~mjformation.miqp.binary_space.big_m_rows` for when).
     """
 
     def __init__(
-        self, P: NDArray[np.float64], q: NDArray[np.float64], A: NDArray[np.float64]
+        self,
+        P: NDArray[np.float64],
+        q: NDArray[np.float64],
+        A: NDArray[np.float64],
+        eliminate_equalities: bool = False,
     ) -> None:
         self.n = q.size
         self.m = A.shape[0]
@@ -94,6 +102,8 @@ class DenseNodeQP:
         settings = self._model.settings
         settings["primal_tol"] = PRIMAL_TOL
         settings["iter_limit"] = 100000
+        if eliminate_equalities:
+            settings["eq_reduction"] = EQ_REDUCTION
         self._model.settings = settings
         self._fval_bound = _DAQP_INF  # DAQP's objective bound, set per solve
         self._shift: float | None = None  # 1/2 q'P^-1 q, at the first finite cutoff

@@ -11,6 +11,7 @@ from __future__ import annotations
 import itertools
 
 import daqp
+import gurobipy as gp
 import numpy as np
 import scipy.optimize as so
 
@@ -165,3 +166,19 @@ def obstacle_miqp(seed: int, points: int, boxes: int, dim: int = 2, big_m: float
     return MIQP(
         P, q, np.array(rows), np.array(lo), np.array(hi), np.arange(n_c, n), tuple(disjunctions)
     )
+
+
+def gurobi_optimum(prob: MIQP) -> float:
+    """Gurobi's optimum (integrality tolerance 1e-9, gap 1e-9), inf when infeasible."""
+    with gp.Env(params={"OutputFlag": 0, "Threads": 1}) as env, gp.Model(env=env) as model:
+        vtype = np.full(prob.n, gp.GRB.CONTINUOUS)
+        vtype[prob.binary] = gp.GRB.BINARY
+        x = model.addMVar((prob.n,), lb=-gp.GRB.INFINITY, vtype=vtype)
+        model.setObjective(0.5 * (x @ prob.P @ x) + prob.q @ x)
+        a = prob.A.tocsr()
+        model.addConstr(a @ x >= prob.l)
+        model.addConstr(a @ x <= prob.u)
+        model.Params.MIPGap = 1e-9
+        model.Params.IntFeasTol = 1e-9
+        model.optimize()
+        return float(model.ObjVal) if model.SolCount else np.inf

@@ -3,10 +3,10 @@ leaf solves declared feasible problems infeasible and returned wrong optima."""
 
 from __future__ import annotations
 
-import gurobipy as gp
 import numpy as np
 import pytest
 import scipy.sparse as sp
+from miqp_cases import gurobi_optimum
 
 from mjformation.miqp import MIQP, BranchAndBound, Status
 from mjformation.miqp.exact_qp import proximal
@@ -38,22 +38,6 @@ def _ill_conditioned(seed: int) -> MIQP:
     return MIQP(P, q, sp.csc_matrix(A), l, u, binary=np.arange(p))
 
 
-def _gurobi(prob: MIQP) -> float:
-    """Gurobi's optimum (integrality tolerance 1e-9, gap 1e-9), inf when infeasible."""
-    with gp.Env(params={"OutputFlag": 0, "Threads": 1}) as env, gp.Model(env=env) as model:
-        vtype = np.full(prob.n, gp.GRB.CONTINUOUS)
-        vtype[prob.binary] = gp.GRB.BINARY
-        x = model.addMVar((prob.n,), lb=-gp.GRB.INFINITY, vtype=vtype)
-        model.setObjective(0.5 * (x @ prob.P @ x) + prob.q @ x)
-        a = prob.A.tocsr()
-        model.addConstr(a @ x >= prob.l)
-        model.addConstr(a @ x <= prob.u)
-        model.Params.MIPGap = 1e-9
-        model.Params.IntFeasTol = 1e-9
-        model.optimize()
-        return float(model.ObjVal) if model.SolCount else np.inf
-
-
 # Seeds on which plain DAQP failed (infeasible, no solution or a wrong optimum), and two on
 # which it did not.
 SEEDS = [94, 108, 112, 123, 172, 174, 236, 249, 262, 266, 0, 1]
@@ -63,7 +47,7 @@ SEEDS = [94, 108, 112, 123, 172, 174, 236, 249, 262, 266, 0, 1]
 @pytest.mark.parametrize("node_solver", ["daqp", "osqp"])
 def test_ill_conditioned_miqps_match_gurobi(seed: int, node_solver: str) -> None:
     prob = _ill_conditioned(seed)
-    best = _gurobi(prob)
+    best = gurobi_optimum(prob)
     res = BranchAndBound(node_solver=node_solver).solve(prob)
     assert res.status is Status.OPTIMAL
     assert res.x is not None and prob.max_violation(res.x) <= 1e-6
