@@ -15,7 +15,7 @@ import gurobipy as gp
 import numpy as np
 import scipy.optimize as so
 
-from mjformation.miqp import MIQP, Disjunction
+from mjformation.miqp import MIQP, BranchAndBound, Disjunction, Status
 
 KKT_TOL = 1e-7
 
@@ -182,3 +182,13 @@ def gurobi_optimum(prob: MIQP) -> float:
         model.Params.IntFeasTol = 1e-9
         model.optimize()
         return float(model.ObjVal) if model.SolCount else np.inf
+
+
+def assert_matches_gurobi(prob: MIQP, solver: BranchAndBound) -> None:
+    """``solver`` proves ``prob`` optimal at a point feasible to 1e-6 with Gurobi's optimum
+    (1e-6 relative)."""
+    best = gurobi_optimum(prob)
+    res = solver.solve(prob)
+    assert res.status is Status.OPTIMAL
+    assert res.x is not None and prob.max_violation(res.x) <= 1e-6
+    assert abs(res.objective - best) <= 1e-6 * max(1.0, abs(best))

@@ -7,12 +7,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import scipy.sparse as sp
-from miqp_cases import gurobi_optimum
+from miqp_cases import assert_matches_gurobi
 
-from mjformation.miqp import MIQP, BranchAndBound, Status
+from mjformation.miqp import MIQP, BranchAndBound
 from mjformation.miqp.binary_space import big_m_rows
-
-REL = 1e-6
 
 
 def _facility(seed: int) -> MIQP:
@@ -44,12 +42,7 @@ SEEDS = [5, 6, 17, 21, 24, 25, 32, 33, 39, 40, 0, 1]
 @pytest.mark.parametrize("seed", SEEDS)
 @pytest.mark.parametrize("node_solver", ["daqp", "osqp"])
 def test_facility_miqps_match_gurobi(seed: int, node_solver: str) -> None:
-    prob = _facility(seed)
-    best = gurobi_optimum(prob)
-    res = BranchAndBound(node_solver=node_solver).solve(prob)
-    assert res.status is Status.OPTIMAL
-    assert res.x is not None and prob.max_violation(res.x) <= 1e-6
-    assert abs(res.objective - best) <= REL * max(1.0, abs(best))
+    assert_matches_gurobi(_facility(seed), BranchAndBound(node_solver=node_solver))
 
 
 def test_big_m_rows_finds_the_link_rows_only() -> None:

@@ -6,14 +6,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import scipy.sparse as sp
-from miqp_cases import gurobi_optimum
+from miqp_cases import assert_matches_gurobi
 
-from mjformation.miqp import MIQP, BranchAndBound, Status
+from mjformation.miqp import MIQP, BranchAndBound
 from mjformation.miqp.exact_qp import proximal
 from mjformation.miqp.node_dense import DenseNodeQP
 from mjformation.miqp.node_qp import NodeStatus
-
-REL = 1e-6
 
 
 def _ill_conditioned(seed: int) -> MIQP:
@@ -46,12 +44,7 @@ SEEDS = [94, 108, 112, 123, 172, 174, 236, 249, 262, 266, 0, 1]
 @pytest.mark.parametrize("seed", SEEDS)
 @pytest.mark.parametrize("node_solver", ["daqp", "osqp"])
 def test_ill_conditioned_miqps_match_gurobi(seed: int, node_solver: str) -> None:
-    prob = _ill_conditioned(seed)
-    best = gurobi_optimum(prob)
-    res = BranchAndBound(node_solver=node_solver).solve(prob)
-    assert res.status is Status.OPTIMAL
-    assert res.x is not None and prob.max_violation(res.x) <= 1e-6
-    assert abs(res.objective - best) <= REL * max(1.0, abs(best))
+    assert_matches_gurobi(_ill_conditioned(seed), BranchAndBound(node_solver=node_solver))
 
 
 def test_proximal_marks_ill_conditioned_costs_only() -> None:
