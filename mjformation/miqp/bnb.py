@@ -178,7 +178,8 @@ class BranchAndBound:
         hinted = space.hinted()
         if hinted is not None:
             search.seed_leaf(hinted)
-        search.dive = Node(-np.inf, 0, space.root(), None, None)
+        if not search.root_closed:
+            search.dive = Node(-np.inf, 0, space.root(), None, None)
         exhausted = True
         slowest = 0.0  # longest node processing of this solve (s): the next node's forecast
         while True:

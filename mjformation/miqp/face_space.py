@@ -16,6 +16,8 @@ was condensed, the MIQP's rows and integrality at the lifted point.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import scipy.linalg as la
 import scipy.sparse as sp
@@ -87,7 +89,6 @@ class FaceSpace:
                 np.full(D.shape[0], np.inf),
             )
         )
-        self.bound = LagrangianBound(qp.P, qp.q, D, np.full(qp.n, -1, dtype=np.int64))
         # The kept faces in table order (G', K); padding reads face 0 and is masked. No face
         # kept in a group means the presolve proved infeasibility: nothing is searched.
         any_face = pre.face_class.size > 0
@@ -97,6 +98,13 @@ class FaceSpace:
         self._u_table = pre.face_u[pad] if any_face else np.zeros(pad.shape)
         self._dual_steps = False
         self._gain_scale: NDArray[np.float64] | None = None  # at the first branching
+
+    @functools.cached_property
+    def bound(self) -> LagrangianBound:
+        """The weak-duality bound over the class rows, set up when a node first needs it (a
+        solve whose seeded leaf closes the root never does)."""
+        qp = self._qp
+        return LagrangianBound(qp.P, qp.q, self._pre.D, np.full(qp.n, -1, dtype=np.int64))
 
     def _gains(self) -> tuple[bool, NDArray[np.float64]]:
         """Whether children get one-row dual steps, and ``2 d'P^-1 d`` per kept face (G', K).
@@ -190,7 +198,20 @@ class FaceSpace:
             violation = prob.max_violation(x)
         if violation > self._feas_tol:
             raise ExactSolveError(f"leaf point violates the problem's rows by {violation:.3g}")
-        return Leaf(x, objective, faces)
+        return Leaf(x, objective, faces, self._solves_root(sol.y, l, u))
+
+    def _solves_root(
+        self, y: NDArray[np.float64], l: NDArray[np.float64], u: NDArray[np.float64]
+    ) -> bool:
+        """Whether a leaf's exact KKT point with multipliers ``y`` (bounds ``l, u``) is one
+        of the root relaxation: the same rows and stationarity, the leaf's bounds inside the
+        root's, and every nonzero multiplier on a bound the root has too (an upper one for
+        ``y > 0``, a lower one for ``y < 0``). The root's optimum is then the leaf's
+        objective, the least of all."""
+        root_l, root_u = self.node_bounds(self.root())
+        upper_ok = (y <= 0.0) | (u == root_u)
+        lower_ok = (y >= 0.0) | (l == root_l)
+        return bool(np.all(upper_ok & lower_ok))
 
     def exact_node(self, decisions: Decisions) -> ExactSolution | None:
         """Dense exact solve of the node relaxation (multipliers over all classes)."""

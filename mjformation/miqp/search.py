@@ -59,6 +59,7 @@ class Search:
         self.nodes = 0
         self.iterations = 0
         self.unbounded = False
+        self.root_closed = False  # a seeded leaf solves the root relaxation (seed_leaf)
         self._heap: list[tuple[float, int, int, Node]] = []
         self._leaves: dict[bytes, Leaf | None] = {}  # exact leaf solves by decisions
         self._seq = 0
@@ -194,8 +195,13 @@ class Search:
             return False, None
 
     def seed_leaf(self, decisions: Decisions) -> None:
-        """Offer the exact leaf of complete ``decisions`` (from a hint or the caller)."""
-        self._leaf(decisions)
+        """Offer the exact leaf of complete ``decisions`` (from a hint or the caller); one
+        whose point solves the root relaxation too (:attr:`Leaf.root_optimal`) closes the
+        root with its objective (:attr:`root_closed`): no point beats it."""
+        leaf = self._leaf(decisions)
+        if leaf is not None and leaf.root_optimal:
+            self.root_closed = True
+            self.close(leaf.objective)
 
     def _leaf(self, decisions: Decisions) -> Leaf | None:
         """Exact leaf solve (once per decisions) offered as incumbent; None when infeasible

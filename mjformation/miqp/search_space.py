@@ -32,20 +32,28 @@ class Leaf:
             disjunctive QP's x).
         objective: the problem's objective at ``x``.
         faces: (G,) chosen face index per disjunction (face branching), else None.
+        root_optimal: whether the leaf's KKT point is also the root relaxation's (every row
+            with a nonzero multiplier active at a bound the root has too), so that no point
+            of the problem beats it.
     """
 
     x: NDArray[np.float64]
     objective: float
     faces: NDArray[np.int64] | None = None
+    root_optimal: bool = False
 
 
 class SearchSpace(Protocol):
     """Node relaxations, integer-feasibility detection, leaves and branching."""
 
     qp: NodeQP | DenseNodeQP
-    bound: LagrangianBound
     proven_infeasible: bool  # the presolve proved that no point is feasible
     exact_iterations: int  # DAQP iterations of the exact leaf and node re-solves so far
+
+    @property
+    def bound(self) -> LagrangianBound:
+        """The weak-duality bound of the node relaxations."""
+        ...
 
     def root(self) -> Decisions:
         """Decisions of the root node (all undecided)."""
