@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 export MUJOCO_GL ?= egl
 export PYOPENGL_PLATFORM ?= egl
 
-.PHONY: demo test lint bench bench-random bench-mpc bench-closed-loop bench-deadline bench-memory bench-period bench-campaign campaign clean
+.PHONY: demo test lint bench bench-random bench-mpc bench-hostile bench-closed-loop bench-deadline bench-memory bench-period bench-campaign campaign clean
 
 $(STAMP): pyproject.toml
 	@test -x $(VENV)/bin/python || $(PYTHON) -m venv $(VENV)
@@ -35,6 +35,9 @@ bench-random: $(VENV)/.bench-installed
 bench-mpc: $(VENV)/.bench-installed
 	$(VENV)/bin/python -m benchmarks.mpc_miqp
 
+bench-hostile: $(VENV)/.bench-installed
+	$(VENV)/bin/python -m benchmarks.hostile_miqp
+
 bench-closed-loop: $(STAMP)
 	$(VENV)/bin/python -m benchmarks.closed_loop
 
@@ -50,7 +53,7 @@ bench-period: $(STAMP)
 bench-campaign: $(STAMP)
 	$(VENV)/bin/python -m benchmarks.campaign
 
-bench: bench-random bench-mpc bench-closed-loop bench-deadline bench-memory bench-period bench-campaign
+bench: bench-random bench-mpc bench-hostile bench-closed-loop bench-deadline bench-memory bench-period bench-campaign
 
 # The safety campaign (docs/campaign.md): EPISODES, SEED, WORKERS and OUT can be overridden,
 # e.g. `make campaign EPISODES=100`; an interrupted run continues with `make campaign RESUME=1`;

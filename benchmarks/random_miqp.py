@@ -16,7 +16,6 @@ ours (auto) / that solver (median and p95).
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 import numpy as np
@@ -29,7 +28,7 @@ from benchmarks.reference_solvers import (
     solve_gurobi,
     solve_scip,
 )
-from benchmarks.report import Row, print_markdown, print_table, summarize
+from benchmarks.report import Row, report
 from mjformation.miqp import MIQP, BranchAndBound
 
 SIZES: tuple[tuple[int, int, int], ...] = (
@@ -96,15 +95,7 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=RESULTS, help="JSON results file")
     args = parser.parse_args()
     sizes, instances = (QUICK_SIZES, 3) if args.quick else (SIZES, 10)
-    rows = run(sizes, instances)
-    summary = summarize(rows)
-    print_table(summary)
-    print_markdown(summary)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(
-        json.dumps({"summary": summary, "instances": [r.as_dict() for r in rows]}, indent=1)
-    )
-    print(f"results written to {args.out}")
+    report(run(sizes, instances), args.out)
 
 
 if __name__ == "__main__":

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -147,7 +149,9 @@ def print_table(summary: list[dict[str, object]]) -> None:
 def print_markdown(summary: list[dict[str, object]]) -> None:
     """The same table as Markdown for the README: per solver "agreeing / compared, median
     ratio ours / solver" (a ratio below 1: ours faster); "-" where the solver did not run
-    (licence size), "no answer on k" where it ran k times within its limit without a point."""
+    (licence size), "infeasible, confirmed c/k" where it found no point and confirmed c of the k
+    instances we proved infeasible, "no answer on k" where it ran k times
+    within its limit without a point or a proof."""
     first = summary[0]["refs"]
     assert isinstance(first, dict)
     solvers = list(first)
@@ -163,10 +167,26 @@ def print_markdown(summary: list[dict[str, object]]) -> None:
         assert isinstance(refs, dict)
         for s in solvers:
             v = refs.get(s)
-            if isinstance(v, dict) and "agree" not in v:
+            confirmed = str(e[f"{s}_confirms_infeasible"])
+            if isinstance(v, dict) and "agree" not in v and confirmed.split("/")[0] != "0":
+                cells.append(f"infeasible, confirmed {confirmed}")
+            elif isinstance(v, dict) and "agree" not in v:
                 cells.append(f"no answer on {v['ran']}")
             elif isinstance(v, dict):
                 cells.append(f"{v['agree']}/{v['compared']}, {v['ratio_median']:.3g}")
             else:
                 cells.append("-")
         print("| " + " | ".join(cells) + " |")
+
+
+def report(rows: list[Row], out: Path) -> None:
+    """Print the summary of ``rows`` as a table and as Markdown, and write it with every
+    instance's record to the JSON file ``out``."""
+    summary = summarize(rows)
+    print_table(summary)
+    print_markdown(summary)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(
+        json.dumps({"summary": summary, "instances": [r.as_dict() for r in rows]}, indent=1)
+    )
+    print(f"results written to {out}")
