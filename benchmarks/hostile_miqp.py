@@ -1,13 +1,14 @@
 """Benchmark 3: MIQPs written to be hard on a solver's numerics, ours against Gurobi.
 
-Ten classes of small random MIQPs (5-90 variables), each meant to break something: costs with
+Ten classes of small random MIQPs (4-48 variables), each meant to break something: costs with
 condition numbers up to 1e14, big-M link rows ``x <= M b`` with M up to 1e9, no cost at all
 (MILPs), low-rank costs, rows and columns scaled over eight decades, duplicated and equality
 rows, cardinality-constrained portfolios, binary QPs and integer-infeasible problems. Every
 instance is solved by ours (auto, and forced "osqp" as a column), BnB-DAQP and Gurobi
 (integrality tolerance 1e-9); the table reports the objective agreement with each (1e-6
-relative; infeasible counts as agreeing when both say so) and the time ratio ours / that
-solver. Seeded: every run solves the same instances.
+relative, over the instances both solved; those we prove infeasible are counted apart, each
+reference's confirmations in the JSON summary, in the table where a class has only those) and
+the time ratio ours / that solver. Seeded: every run solves the same instances.
 
     .venv/bin/python -m benchmarks.hostile_miqp            # 30 instances per class
     .venv/bin/python -m benchmarks.hostile_miqp --quick    # 8

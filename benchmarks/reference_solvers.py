@@ -96,8 +96,11 @@ def _rows(prob: MIQP) -> tuple[np.ndarray, np.ndarray]:
     return np.flatnonzero(np.isfinite(prob.l)), np.flatnonzero(np.isfinite(prob.u))
 
 
-def solve_gurobi(prob: MIQP, gap: float, time_limit: float) -> Reference:
-    """Gurobi, Threads = 1."""
+def solve_gurobi(
+    prob: MIQP, gap: float, time_limit: float, params: dict[str, float] | None = None
+) -> Reference:
+    """Gurobi, Threads = 1; ``params`` override settings (e.g. tighter tolerances for an
+    oracle)."""
     if prob.n > GUROBI_MAX_VARS:
         return Reference("gurobi", np.nan, np.nan, False, f"n = {prob.n} > {GUROBI_MAX_VARS}")
     import gurobipy as gp
@@ -114,6 +117,8 @@ def solve_gurobi(prob: MIQP, gap: float, time_limit: float) -> Reference:
         model.Params.MIPGap = gap
         model.Params.IntFeasTol = 1e-9
         model.Params.TimeLimit = time_limit
+        for name, value in (params or {}).items():
+            model.setParam(name, value)
         model.optimize()
         objective = model.ObjVal if model.SolCount else np.nan
         return Reference(

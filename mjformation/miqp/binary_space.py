@@ -51,7 +51,10 @@ def big_m_rows(A: NDArray[np.float64], binary: NDArray[np.int64]) -> bool:
     nodes infeasible: on 60 random facility-type MIQPs (``x_c <= M b_j``, M from 10 to 1e6)
     it was wrong on 20, from M about 5e3, so fixings are eliminated first
     (:data:`~mjformation.miqp.exact_qp.EQ_REDUCTION`; 0 of 60 wrong). Only then: the
-    elimination costs each node a factorization (3-4x on the random benchmark set)."""
+    elimination costs each node a factorization (3-4x on the random benchmark set). A
+    per-row test: a big M routed through an auxiliary continuous variable is not seen, and a
+    binary column merely scaled up is taken for one (slower, not wrong); the elimination
+    concerns fixed binaries, a free one at its bound keeps its two rows."""
     a = np.abs(A)
     is_binary = np.zeros(a.shape[1], dtype=bool)
     is_binary[binary] = True

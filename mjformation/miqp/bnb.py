@@ -12,12 +12,12 @@ Algorithm (see :class:`BranchAndBound`):
   (``node_solver="auto"``) they are solved by DAQP (dual active set, exact, warm-started from
   the parent's active set) when the searched QP has at most :data:`DENSE_MAX_VARS` variables
   and a positive definite Hessian, else by OSQP (one workspace per solve, factored once,
-  bounds-only updates, warm starts, a whitened cost ``z = R x`` when ``P = R'R`` is definite:
-  :mod:`mjformation.miqp.node_qp`). DAQP is the default because it is the cheaper per solve
-  on every benchmark set (README, Solver, the ``ours-osqp`` columns); OSQP nodes keep commits
-  within the 20 ms period in closed loop (obstacle-on-path: planning p99 23 ms, every solve
-  optimal, against DAQP's 4 ms). Nodes are evaluated lazily (children inherit the parent's
-  bound and are solved when popped).
+  bounds-only updates, warm starts; with ``node_solver="osqp"`` and a definite ``P = R'R`` of
+  at most 200 variables also a whitened cost ``z = R x``: :mod:`mjformation.miqp.node_qp`).
+  DAQP is the default because it is the cheaper per solve on every benchmark set (README,
+  Solver, the ``ours-osqp`` columns). Forced OSQP nodes plan obstacle-on-path in closed loop
+  at a p99 of 23 ms per vehicle-period, every solve optimal, against DAQP's 4 ms. Nodes are
+  evaluated lazily (children inherit the parent's bound and are solved when popped).
 * Bounds: weak duality from the node's dual vector (:mod:`mjformation.miqp.dual_bound`), valid
   whatever its accuracy; along OSQP's infeasibility certificate for infeasible nodes. A DAQP
   node solve stops once its dual objective passes the cutoff (early termination, see

@@ -9,7 +9,7 @@ Ill-conditioned costs: DAQP works in the transformed problem ``v = R x + R^-T q`
 whose numbers grow with ``cond(R)``. On random MIQPs with ``cond(P)`` between 1e9 and 1e13
 (300 instances, logspaced or clustered small eigenvalues) plain DAQP declared feasible nodes
 infeasible and returned wrong optima: our search was wrong on 30 of them (BnB-DAQP, DAQP's own
-branch-and-bound, on 45), every one with ``rcond(R) <= 3.5e-6``. When :func:`proximal` holds,
+branch-and-bound, on 45), every one with ``rcond(R) <= 3.5e-6``. When :func:`proximal_eps` says so,
 DAQP runs proximal-point iterations instead (subproblems with ``P + eps I``, iterated to the
 solution of the QP as given, so nothing is approximated): 0 of the 300 wrong, and the random
 benchmark set, whose costs reach ``cond(P) = 1e10``, solves as fast as before.
@@ -39,7 +39,10 @@ PRIMAL_TOL = 1e-9
 #: Reciprocal condition estimate of ``P``'s Cholesky factor below which DAQP runs proximal-point
 #: iterations (three times the largest at which plain DAQP was seen to fail).
 PROX_RCOND = 1e-5
-#: DAQP's proximal regularization ``eps`` (its ``eps_prox``).
+#: DAQP's proximal regularization ``eps`` (its ``eps_prox``) relative to ``max |P_ij|``
+#: (absolute when ``P = 0``): DAQP ends its outer iterations at a fixed-point tolerance, so an
+#: absolute ``eps`` stopped early on a small ``P`` (5.6e-5 suboptimal with ``P`` scaled by
+#: 1e-4; 1.9e-11 relative).
 PROX_EPS = 1e-6
 #: DAQP's ``eq_reduction``: equality rows eliminated before the iterations (module docstring).
 EQ_REDUCTION = 1
@@ -66,11 +69,15 @@ class ExactSolution:
     iterations: int
 
 
-def proximal(P: NDArray[np.float64]) -> bool:
-    """Whether DAQP solves with ``P`` need proximal-point iterations: ``P`` is not numerically
-    positive definite or its Cholesky factor's reciprocal condition estimate (LAPACK
-    ``dtrcon``) is below :data:`PROX_RCOND` (see the module docstring)."""
-    return cholesky_rcond(P) < PROX_RCOND
+def proximal_eps(P: NDArray[np.float64]) -> float | None:
+    """DAQP's ``eps_prox`` for ``P`` (:data:`PROX_EPS`), or None when plain DAQP is enough:
+    proximal-point iterations are needed when ``P`` is not numerically positive definite or
+    its Cholesky factor's reciprocal condition estimate (LAPACK ``dtrcon``) is below
+    :data:`PROX_RCOND` (see the module docstring)."""
+    if cholesky_rcond(P) >= PROX_RCOND:
+        return None
+    scale = float(np.max(np.abs(P), initial=0.0))
+    return PROX_EPS * scale if scale > 0.0 else PROX_EPS
 
 
 def solve_exact(
@@ -87,7 +94,8 @@ def solve_exact(
             the message names DAQP's exit flag.
     """
     sense = np.where(l == u, 5, 0).astype(np.int32)
-    prox = {"eps_prox": PROX_EPS} if proximal(P) else {}
+    eps = proximal_eps(P)
+    prox = {} if eps is None else {"eps_prox": eps}
     x, _, flag, info = daqp.solve(
         np.ascontiguousarray(P, dtype=float),
         np.ascontiguousarray(q, dtype=float),

@@ -242,7 +242,7 @@ class FaceSpace:
         select: NDArray[np.float64] | None = None,
     ) -> list[tuple[Decisions, float]]:
         """One child per face of the undecided disjunction whose best child gains most at
-        ``select`` (default ``x``).
+        ``select`` (default ``x``), in the order of their gains at ``x``.
 
         Adding face row ``d'x >= b`` (violated by ``delta`` at the Lagrangian minimiser
         ``x = x(y)``) to the node raises the dual by ``max_t t delta - t^2 d'P^-1 d / 2
@@ -252,11 +252,8 @@ class FaceSpace:
         """
         squared, gain_scale = self._gains()
         viol = self._violations(x)
-        k, gain_k = branching_group(
-            viol if select is None else self._violations(select), decisions, gain_scale, squared
-        )
-        if select is not None:  # the increments are those at x
-            gain_k = viol[k] * viol[k] / gain_scale[k] if squared else viol[k].copy()
+        chooser = viol if select is None else self._violations(select)
+        k, gain_k = branching_group(chooser, viol, decisions, gain_scale, squared)
         by_gain = np.argsort(gain_k, kind="stable")
         order: list[int] = by_gain[self._valid[k, by_gain]].tolist()
         hint = int(self._hint[k])

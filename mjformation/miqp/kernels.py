@@ -118,15 +118,17 @@ def satisfied_faces(
     return True, complete
 
 
-@jit(_F2, _I1, _F2, nt.boolean)
+@jit(_F2, _F2, _I1, _F2, nt.boolean)
 def branching_group(
     viol: NDArray[np.float64],
+    gain_viol: NDArray[np.float64],
     decisions: NDArray[np.int64],
     gain_scale: NDArray[np.float64],
     squared: bool,
 ) -> tuple[int, NDArray[np.float64]]:
-    """The undecided group whose least child gain is largest (the first on ties) and its
-    faces' gains: ``viol^2 / gain_scale`` (``squared``) or ``viol``; inf on padding."""
+    """The undecided group whose least child gain at the violations ``viol`` is largest (the
+    first on ties), and its faces' gains at ``gain_viol``: ``v^2 / gain_scale``
+    (``squared``) or ``v``; inf on padding."""
     best_group = -1
     best_min = -np.inf
     for g in range(decisions.size):
@@ -141,7 +143,7 @@ def branching_group(
             best_group, best_min = g, low
     gains = np.empty(viol.shape[1])
     for k in range(viol.shape[1]):
-        v = viol[best_group, k]
+        v = gain_viol[best_group, k]
         gains[k] = v * v / gain_scale[best_group, k] if squared else v
     return best_group, gains
 

@@ -11,15 +11,15 @@ rises from iteration to iteration and is, by weak duality, a lower bound on the 
 optimum. Given the search's cutoff (the incumbent's objective less the gap tolerance), DAQP
 stops once that bound passes it (its ``fval_bound``, on ``J + 1/2 q'P^-1 q``, set above the
 cutoff by a margin that covers the rounding of the shift ``1/2 q'P^-1 q``, so a cut never
-drops a node the cutoff would keep; cuts are off when ``P`` is too ill-conditioned for a
-margin below a tenth of the gap tolerance, and under proximal-point iterations,
-:func:`~mjformation.miqp.exact_qp.proximal`): the node is CUT, closed just above the cutoff
-without its optimum. DAQP reports a cut with its infeasibility flag; either way no point of
-the node beats the cutoff, and both tests run at a dual-feasible working set however it was
-reached, so a warm cut is trusted, as DAQP's own branch-and-bound trusts it (confirming it
-cold cost 2.5x the iterations on the random MIQPs at (150,300,20): 6107 against 2409 over ten
-instances). A child whose fixing moves the optimum far (most of the random MIQPs' ``x_j = 1``
-children) is cut after 10-30 iterations instead of 120-170.
+drops a node the cutoff would keep; cuts are off under proximal-point iterations, which DAQP
+runs when ``P`` is not well conditioned, :func:`~mjformation.miqp.exact_qp.proximal_eps`, the
+only case where that rounding could approach the margin): the node is CUT, closed just above
+the cutoff without its optimum. DAQP reports a cut with its infeasibility flag; either way no
+point of the node beats the cutoff, and both tests run at a dual-feasible working set however
+it was reached, so a warm cut is trusted, as DAQP's own branch-and-bound trusts it (confirming
+it cold cost 2.5x the iterations on the random MIQPs at (150,300,20): 6107 against 2409 over
+ten instances). A child whose fixing moves the optimum far (most of the random MIQPs'
+``x_j = 1`` children) is cut after 10-30 iterations instead of 120-170.
 """
 
 from __future__ import annotations
@@ -35,24 +35,20 @@ from numpy.typing import NDArray
 from mjformation.miqp.exact_qp import (
     EQ_REDUCTION,
     PRIMAL_TOL,
-    PROX_EPS,
     ExactSolution,
     ExactSolveError,
-    proximal,
+    proximal_eps,
 )
-from mjformation.miqp.factor_memo import cholesky_rcond, upper_cholesky
+from mjformation.miqp.factor_memo import upper_cholesky
 from mjformation.miqp.kernels import daqp_bounds
 from mjformation.miqp.node_qp import NodeSolution, NodeStatus
 
 _DAQP_INF = 1e30
-_EPS = float(np.finfo(float).eps)
 #: Relative margin (of ``max(1, |cutoff|, 1/2 q'P^-1 q)``) above the cutoff for DAQP's bound.
+#: Cuts run only without proximal-point iterations, so with ``rcond(R) >= 1e-5`` (``P = R'R``,
+#: :data:`~mjformation.miqp.exact_qp.PROX_RCOND`): the shift's relative rounding error, about
+#: ``2 eps cond(R) <= 4.4e-11``, is then below a twentieth of the margin.
 CUTOFF_MARGIN = 1e-9
-#: The margin is at least this many times the shift's relative rounding error ``2 eps cond(R)``
-#: (``P = R'R``, the condition number estimated by LAPACK's ``dtrcon``).
-ROUNDING_SAFETY = 20.0
-#: Largest relative margin with cuts on (a tenth of the default gap tolerance).
-MAX_CUTOFF_MARGIN = 1e-7
 #: DAQP constraint flags: active, lower bound active, equality (active and immutable).
 _ACTIVE, _LOWER, _EQUALITY = 1, 2, 5
 
@@ -66,7 +62,8 @@ class DenseNodeQP:
     bound get DAQP's infinity and never enter the working set.
 
     Args:
-        P: (n, n) positive definite cost matrix.
+        P: (n, n) positive semidefinite cost matrix (proximal-point iterations where it is
+            not well conditioned, :func:`~mjformation.miqp.exact_qp.proximal_eps`).
         q: (n,) linear cost.
         A: (m, n) constraint matrix.
         eliminate_equalities: DAQP eliminates equality rows (a node's fixed binaries) before
@@ -86,10 +83,11 @@ class DenseNodeQP:
         self._p = np.ascontiguousarray(P, dtype=float)
         self._q = np.ascontiguousarray(q, dtype=float)
         self._model = daqp.Model()
-        self._proximal = proximal(self._p)
-        if self._proximal:  # set before the set-up, which factors P + eps I
+        eps = proximal_eps(self._p)
+        self._proximal = eps is not None
+        if eps is not None:  # set before the set-up, which factors P + eps I
             settings = self._model.settings
-            settings["eps_prox"] = PROX_EPS
+            settings["eps_prox"] = eps
             self._model.settings = settings
         self._model.setup(
             self._p,
@@ -107,7 +105,6 @@ class DenseNodeQP:
         self._model.settings = settings
         self._fval_bound = _DAQP_INF  # DAQP's objective bound, set per solve
         self._shift: float | None = None  # 1/2 q'P^-1 q, at the first finite cutoff
-        self._margin = np.inf  # relative margin of DAQP's bound (with _shift)
         self._cut_bound = -np.inf  # the node bound a cut proves at the current cutoff
 
     def solve(
@@ -150,22 +147,16 @@ class DenseNodeQP:
         return ExactSolution(x, sol.y, objective, sol.iterations)
 
     def _cuts_sound(self) -> bool:
-        """Whether cuts are on, with the shift and the margin (computed once): the shift's
-        relative rounding error is about ``2 eps cond(R)`` for ``P = R'R``; the margin is
-        :data:`ROUNDING_SAFETY` times that, at least :data:`CUTOFF_MARGIN`, and cuts stay off
-        when it would exceed :data:`MAX_CUTOFF_MARGIN`."""
-        if self._proximal:  # DAQP's objective then bounds a proximal subproblem only
+        """Whether cuts are on: not under proximal-point iterations, whose objective bounds a
+        subproblem only (see :data:`CUTOFF_MARGIN`); the shift is computed once."""
+        if self._proximal:
             return False
         if self._shift is None:
             factor = upper_cholesky(self._p)  # P = R'R, so 1/2 q'P^-1 q = 1/2 |R^-T q|^2
-            if factor is None:
-                raise ValueError("DenseNodeQP: P must be positive definite")
-            rcond = cholesky_rcond(self._p)
-            rounding = 2.0 * _EPS / rcond if rcond > 0.0 else np.inf
-            self._margin = max(CUTOFF_MARGIN, ROUNDING_SAFETY * rounding)
+            assert factor is not None  # not proximal: rcond(R) >= PROX_RCOND
             v, _ = la.lapack.dtrtrs(factor, self._q, lower=0, trans=1)  # R' v = q
             self._shift = 0.5 * float(v @ v)
-        return self._margin <= MAX_CUTOFF_MARGIN
+        return True
 
     def _set_cutoff(self, cutoff: float) -> None:
         """DAQP's objective bound for ``cutoff`` (none when it is infinite)."""
@@ -173,10 +164,10 @@ class DenseNodeQP:
         if np.isfinite(cutoff) and self._cuts_sound():
             assert self._shift is not None
             scale = max(1.0, abs(cutoff), self._shift)
-            bound = cutoff + self._shift + self._margin * scale
+            bound = cutoff + self._shift + CUTOFF_MARGIN * scale
             # What a cut proves: the optimum exceeds DAQP's bound less the shift, up to
             # rounding far below the margin; half the margin above the cutoff is safe.
-            self._cut_bound = cutoff + 0.5 * self._margin * scale
+            self._cut_bound = cutoff + 0.5 * CUTOFF_MARGIN * scale
         if bound != self._fval_bound:
             settings = self._model.settings
             settings["fval_bound"] = bound

@@ -5,7 +5,8 @@ Every branch-and-bound node of a problem has the same ``P``, ``q`` and ``A``; on
 each node updates the bounds, warm-starts from its parent's primal-dual pair and solves.
 
 Whitened cost: when ``P = R'R`` is positive definite (and the problem small enough for dense
-factors, :data:`WHITEN_MAX_VARS`), OSQP solves the same QP in ``z = R x``: cost
+factors, :data:`WHITEN_MAX_VARS`; such a problem gets DAQP nodes unless OSQP's are asked for,
+``node_solver="osqp"``), OSQP solves the same QP in ``z = R x``: cost
 ``1/2 |z|^2 + (R^-T q)'z``, rows ``A R^-1 z``. This is an exact change of variables (the same
 feasible set and optimum, and the same multipliers ``y``, since the rows' values ``A x`` are
 unchanged); ADMM's convergence depends on the conditioning of the cost, and the condensed MPC
@@ -13,8 +14,9 @@ Hessian is badly conditioned: on 337 recorded obstacle-on-path commit MIQPs the 
 iterations fell 3.5x (p99 369 -> 72 ms at 1e-6). The node tolerance is then
 :data:`WHITENED_EPS`: a node's answer only steers the search (its bound is the weak-duality
 bound of its dual iterate, valid at any accuracy, and leaves are solved exactly), so looser
-nodes cannot change the search's result, only its path (same 337 problems: p99 20 ms, every
-objective the DAQP path's to 6e-16).
+nodes change the search's path, not its result, up to the gap tolerance and the node and time
+limits (same 337 problems: p99 20 ms, every objective the DAQP path's to 6e-16).
+
 The workspace carries one extra row ``0 = 0``: it keeps OSQP's polish active set non-empty
 (OSQP 1.1 writes a line to stdout, whatever ``verbose`` says, when that set is empty), and it
 is stripped from every returned dual. Settings are fixed (adaptive-rho interval fixed rather
@@ -58,7 +60,8 @@ OSQP_SETTINGS: dict[str, float | int | bool] = {
 #: ADMM iterations between two early-termination checks of the node's dual bound.
 PRUNE_CHECK_ITERATIONS = 50
 
-#: Largest number of variables for the whitened cost (its rows ``A R^-1`` are dense, m x n).
+#: Largest number of variables for the whitened cost (its rows ``A R^-1`` are dense, m x n);
+#: the same as :data:`~mjformation.miqp.bnb.DENSE_MAX_VARS`, up to which "auto" takes DAQP.
 WHITEN_MAX_VARS = 200
 
 #: OSQP's absolute and relative tolerances on a whitened problem (see the module docstring).

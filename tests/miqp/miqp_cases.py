@@ -11,10 +11,10 @@ from __future__ import annotations
 import itertools
 
 import daqp
-import gurobipy as gp
 import numpy as np
 import scipy.optimize as so
 
+from benchmarks.reference_solvers import solve_gurobi
 from mjformation.miqp import MIQP, BranchAndBound, Disjunction, Status
 
 KKT_TOL = 1e-7
@@ -168,20 +168,18 @@ def obstacle_miqp(seed: int, points: int, boxes: int, dim: int = 2, big_m: float
     )
 
 
+#: Gurobi as an oracle: its tolerances at their tightest.
+ORACLE = {"OptimalityTol": 1e-9, "FeasibilityTol": 1e-9, "BarConvTol": 1e-12}
+
+
 def gurobi_optimum(prob: MIQP) -> float:
-    """Gurobi's optimum (integrality tolerance 1e-9, gap 1e-9), inf when infeasible."""
-    with gp.Env(params={"OutputFlag": 0, "Threads": 1}) as env, gp.Model(env=env) as model:
-        vtype = np.full(prob.n, gp.GRB.CONTINUOUS)
-        vtype[prob.binary] = gp.GRB.BINARY
-        x = model.addMVar((prob.n,), lb=-gp.GRB.INFINITY, vtype=vtype)
-        model.setObjective(0.5 * (x @ prob.P @ x) + prob.q @ x)
-        a = prob.A.tocsr()
-        model.addConstr(a @ x >= prob.l)
-        model.addConstr(a @ x <= prob.u)
-        model.Params.MIPGap = 1e-9
-        model.Params.IntFeasTol = 1e-9
-        model.optimize()
-        return float(model.ObjVal) if model.SolCount else np.inf
+    """Gurobi's proven optimum (gap 1e-9, :data:`ORACLE` tolerances), inf when it proves
+    the problem infeasible."""
+    ref = solve_gurobi(prob, 1e-9, 60.0, ORACLE)
+    if ref.infeasible:
+        return np.inf
+    assert ref.optimal, "Gurobi did not prove optimality"
+    return ref.objective
 
 
 def assert_matches_gurobi(prob: MIQP, solver: BranchAndBound) -> None:

@@ -55,11 +55,15 @@ def test_satisfied_faces_and_branching_group_follow_their_definitions(seed: int)
     if undecided.size == 0:
         return
     scale = rng.uniform(0.5, 2.0, viol.shape)
+    other = np.where(np.isinf(viol), np.inf, rng.uniform(0.0, 3.0, viol.shape))  # at x(y)
     for squared in (True, False):
         gains = viol**2 / scale if squared else viol
-        group, got = kernels.branching_group(viol, decisions, scale, squared)
+        group, got = kernels.branching_group(viol, viol, decisions, scale, squared)
         assert group == undecided[int(np.argmax(gains[undecided].min(axis=1)))]
         np.testing.assert_array_equal(got, gains[group])
+        group, got = kernels.branching_group(viol, other, decisions, scale, squared)
+        assert group == undecided[int(np.argmax(gains[undecided].min(axis=1)))]
+        np.testing.assert_array_equal(got, (other**2 / scale if squared else other)[group])
 
 
 @pytest.mark.parametrize("seed", RNG_SEEDS)

@@ -98,8 +98,9 @@ def test_the_search_settles_nodes_by_cuts_with_the_same_answer(
 
 
 def test_no_cuts_when_the_shift_cannot_be_trusted() -> None:
-    """With ``cond(R) = 1e9`` (``P = R'R``) the margin covering the rounding of
-    ``1/2 q'P^-1 q`` would exceed MAX_CUTOFF_MARGIN: no cut then, whatever the cutoff."""
+    """With ``cond(R) = 1e9`` (``P = R'R``) the rounding of ``1/2 q'P^-1 q`` could pass the
+    cut margin; DAQP runs proximal-point iterations there and gets no objective bound: no cut,
+    whatever the cutoff."""
     P = np.diag([1.0, 1e-18])  # cond(R) = 1e9
     qp = DenseNodeQP(P, np.array([1.0, 1e-12]), np.eye(2))
     l, u = np.array([2.0, -1.0]), np.array([2.0, 1.0])  # x_0 = 2: optimum 4

@@ -19,8 +19,8 @@ from mjformation.obstacles import Box
 
 
 def _qp(seed: int, n: int = 12, m: int = 30) -> tuple[np.ndarray, ...]:
-    """A QP whose cost has condition number 1e6 (as badly conditioned as the condensed MPC
-    Hessian), random rows with ``-1 <= A x <= 1``."""
+    """A QP whose cost has condition number 1e6 (the condensed MPC Hessian's is about 6e3),
+    random rows with ``-1 <= A x <= 1``."""
     rng = np.random.default_rng(seed)
     basis, _ = np.linalg.qr(rng.standard_normal((n, n)))
     P = basis @ np.diag(np.logspace(0.0, 6.0, n)) @ basis.T
