@@ -28,8 +28,9 @@ class DisjunctiveQP:
     """A QP with face disjunctions, checked when built (all data dense).
 
     Args:
-        P: (n, n) symmetric positive semidefinite cost matrix; the solver needs it positive
-            definite (the condensed MPC Hessian is).
+        P: (n, n) symmetric positive semidefinite cost matrix (the condensed MPC Hessian is
+            definite; a singular or ill-conditioned one gets DAQP's proximal-point
+            iterations, :func:`~mjformation.miqp.exact_qp.proximal_eps`).
         q: (n,) linear cost.
         A: (m, n) plain rows, with bounds ``l`` (may hold -inf) and ``u`` (may hold +inf).
         F: (f, n) face rows, with bounds ``face_l, face_u`` when the face holds.

@@ -8,7 +8,7 @@ import pytest
 from miqp_cases import assert_matches_gurobi, gurobi_optimum
 
 from benchmarks.hostile_miqp import ill_conditioned
-from mjformation.miqp import MIQP, BranchAndBound, Status
+from mjformation.miqp import MIQP, BranchAndBound, DisjunctiveQP, Status
 from mjformation.miqp.exact_qp import PROX_EPS, proximal_eps
 from mjformation.miqp.node_dense import DenseNodeQP
 from mjformation.miqp.node_qp import NodeStatus
@@ -67,3 +67,24 @@ def test_no_cut_on_proximal_iterations() -> None:
     again = qp.solve(prob.l, prob.u, None, root.y, cutoff=optimum + 1e-3)
     assert again.status is NodeStatus.SOLVED
     assert qp._model.settings["fval_bound"] >= 1e30
+
+
+@pytest.mark.parametrize("node_solver", ["daqp", "osqp"])
+def test_a_singular_cost_disjunctive_qp(node_solver: str) -> None:
+    """``min 1/2 x^2 - x - y`` over ``[-5, 5]^2`` with ``x >= 2`` or ``y >= 2``: ``P`` is
+    singular, the optimum ``-5.5`` at ``(1, 5)`` (``y`` at its bound, the second face)."""
+    qp = DisjunctiveQP(
+        np.diag([1.0, 0.0]),
+        np.array([-1.0, -1.0]),
+        np.eye(2),
+        np.full(2, -5.0),
+        np.full(2, 5.0),
+        np.eye(2),
+        np.full(2, 2.0),
+        np.full(2, np.inf),
+        np.zeros(2, dtype=np.int64),
+    )
+    res = BranchAndBound(node_solver=node_solver).solve(qp)
+    assert res.status is Status.OPTIMAL
+    assert res.objective == pytest.approx(-5.5, abs=1e-9)
+    assert res.x is not None and np.allclose(res.x, [1.0, 5.0], atol=1e-7)
