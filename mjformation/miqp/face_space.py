@@ -100,6 +100,11 @@ class FaceSpace:
         self._gain_scale: NDArray[np.float64] | None = None  # at the first branching
 
     @functools.cached_property
+    def _root_bounds(self) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The root relaxation's class bounds (every leaf's root check reads them)."""
+        return self.node_bounds(self.root())
+
+    @functools.cached_property
     def bound(self) -> LagrangianBound:
         """The weak-duality bound over the class rows, set up when a node first needs it (a
         solve whose seeded leaf closes the root never does)."""
@@ -208,7 +213,7 @@ class FaceSpace:
         root's, and every nonzero multiplier on a bound the root has too (an upper one for
         ``y > 0``, a lower one for ``y < 0``). The root's optimum is then the leaf's
         objective, the least of all."""
-        root_l, root_u = self.node_bounds(self.root())
+        root_l, root_u = self._root_bounds
         upper_ok = (y <= 0.0) | (u == root_u)
         lower_ok = (y >= 0.0) | (l == root_l)
         return bool(np.all(upper_ok & lower_ok))
