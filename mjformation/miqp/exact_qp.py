@@ -28,12 +28,15 @@ from dataclasses import dataclass
 
 import daqp
 import numpy as np
+import scipy.linalg as la
 from numpy.typing import NDArray
 
 from mjformation.miqp.factor_memo import cholesky_rcond
 
 #: DAQP's representation of an absent bound.
 _DAQP_INF = 1e30
+#: DAQP's exit flag for a working set of equalities it cannot take (overdetermined).
+_OVERDETERMINED = -6
 #: Primal feasibility tolerance of the exact solves (well inside the 1e-6 acceptance test).
 PRIMAL_TOL = 1e-9
 #: Reciprocal condition estimate of ``P``'s Cholesky factor below which DAQP runs proximal-point
@@ -108,7 +111,7 @@ def solve_exact(
         eq_reduction=EQ_REDUCTION,
         **prox,
     )
-    if flag == -1:
+    if flag == -1 or (flag == _OVERDETERMINED and not _equalities_consistent(A, l, u)):
         return None
     if flag != 1:
         raise ExactSolveError(f"exact QP solve: DAQP exit flag {flag} (expected 1 = optimal)")
@@ -119,3 +122,17 @@ def solve_exact(
         objective=float(0.5 * x @ (P @ x) + q @ x),
         iterations=int(info["iterations"]),
     )
+
+
+def _equalities_consistent(
+    A: NDArray[np.float64], l: NDArray[np.float64], u: NDArray[np.float64]
+) -> bool:
+    """Whether the equality rows ``A_E x = b`` (``l == u``) have a common point: their
+    least-squares residual is at most :data:`PRIMAL_TOL` times ``max(1, |b|)``, DAQP's own
+    tolerance. DAQP refuses an inconsistent set with exit flag -6 (an overdetermined working
+    set) and solves consistent dependent ones itself."""
+    rows = np.flatnonzero(l == u)
+    E, b = A[rows], l[rows]
+    solution, *_ = la.lstsq(E, b)
+    scale = max(1.0, float(np.max(np.abs(b), initial=0.0)))
+    return bool(np.max(np.abs(E @ solution - b), initial=0.0) <= PRIMAL_TOL * scale)
