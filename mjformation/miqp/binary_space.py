@@ -22,7 +22,7 @@ from mjformation.miqp.exact_qp import ExactSolution, ExactSolveError, solve_exac
 from mjformation.miqp.node_dense import DenseNodeQP
 from mjformation.miqp.node_qp import NodeQP
 from mjformation.miqp.problem import MIQP
-from mjformation.miqp.search_space import Decisions, Leaf
+from mjformation.miqp.search_space import Children, Decisions, Leaf, Point
 
 #: ``eps`` of the reformulation above, relative to ``max(1, max |P_ij|)``.
 BINARY_EPS = 1e-3
@@ -198,12 +198,7 @@ class BinarySpace:
             self.exact_iterations += sol.iterations
         return sol
 
-    def branch(
-        self,
-        x: NDArray[np.float64],
-        decisions: Decisions,
-        select: NDArray[np.float64] | None = None,
-    ) -> list[tuple[Decisions, float]]:
+    def branch(self, x: Point, decisions: Decisions, select: Point | None = None) -> Children:
         """Two children on the most fractional free binary at ``select`` (default ``x``), the
         nearer value first (no bound increment: the binary's box row already carries its
         multiplier)."""

@@ -39,7 +39,7 @@ from mjformation.miqp.node_dense import DenseNodeQP
 from mjformation.miqp.node_qp import NodeQP
 from mjformation.miqp.presolve import presolve
 from mjformation.miqp.problem import MIQP
-from mjformation.miqp.search_space import Decisions, Leaf
+from mjformation.miqp.search_space import Children, Decisions, Leaf, Point
 
 
 class FaceSpace:
@@ -240,12 +240,7 @@ class FaceSpace:
             self.exact_iterations += sol.iterations
         return sol
 
-    def branch(
-        self,
-        x: NDArray[np.float64],
-        decisions: Decisions,
-        select: NDArray[np.float64] | None = None,
-    ) -> list[tuple[Decisions, float]]:
+    def branch(self, x: Point, decisions: Decisions, select: Point | None = None) -> Children:
         """One child per face of the undecided disjunction whose best child gains most at
         ``select`` (default ``x``), in the order of their gains at ``x``.
 

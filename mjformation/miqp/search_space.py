@@ -21,6 +21,10 @@ from mjformation.miqp.node_dense import DenseNodeQP
 from mjformation.miqp.node_qp import NodeQP
 
 Decisions = NDArray[np.int64]
+#: A point of the searched problem (n,).
+Point = NDArray[np.float64]
+#: A node's children: each one's decisions and its bound increment.
+Children = list[tuple[Decisions, float]]
 
 
 @dataclass(frozen=True)
@@ -92,12 +96,7 @@ class SearchSpace(Protocol):
         """
         ...
 
-    def branch(
-        self,
-        x: NDArray[np.float64],
-        decisions: Decisions,
-        select: NDArray[np.float64] | None = None,
-    ) -> list[tuple[Decisions, float]]:
+    def branch(self, x: Point, decisions: Decisions, select: Point | None = None) -> Children:
         """Children covering the node, the one to dive into first, each with a valid bound
         increment over ``g(y)`` when ``x`` is the Lagrangian minimiser ``x(y)``; what is split
         is chosen at ``select`` (default ``x``): the node's primal point when the node solve was
