@@ -16,7 +16,6 @@ the time ratio ours / that solver. Seeded: every run solves the same instances.
 
 from __future__ import annotations
 
-import argparse
 from collections.abc import Callable
 from pathlib import Path
 
@@ -24,7 +23,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from benchmarks.reference_solvers import ours, solve_bnb_daqp, solve_gurobi
-from benchmarks.report import Row, report
+from benchmarks.report import Row, arguments, report
 from mjformation.miqp import MIQP, BranchAndBound
 
 GAP = 1e-6
@@ -63,11 +62,12 @@ def ill_conditioned(seed: int) -> MIQP:
     return MIQP(P, q, sp.csc_matrix(A), l, u, binary=np.arange(p))
 
 
-def facility(seed: int, decades: tuple[float, float] = (1.0, 6.0)) -> MIQP:
+def facility(seed: int, decades: tuple[float, float] = (1.0, 6.0), stream: int = 631) -> MIQP:
     """1-7 binaries ``b`` (opening costs) among 5-19 variables; each continuous ``x_c`` (a
     profit ``1/2 d x_c^2 - r x_c``) is allowed only where its binary is open,
-    ``x_c - M b_(c mod p) <= 0``, M = 10^U(decades); random rows and a box."""
-    rng = np.random.default_rng([631, seed] if decades == (1.0, 6.0) else [632, seed])
+    ``x_c - M b_(c mod p) <= 0``, M = 10^U(decades); random rows and a box. ``stream`` keeps
+    the instances of different ``decades`` apart."""
+    rng = np.random.default_rng([stream, seed])
     n = int(rng.integers(5, 20))
     p = int(rng.integers(1, min(8, n)))
     m = int(rng.integers(2, 15))
@@ -169,7 +169,7 @@ def integer_infeasible(seed: int) -> MIQP:
 CLASSES: dict[str, Callable[[int], MIQP]] = {
     "ill-conditioned": ill_conditioned,
     "big-M 1e1-1e6": facility,
-    "big-M 1e6-1e9": lambda seed: facility(seed, (6.0, 9.0)),
+    "big-M 1e6-1e9": lambda seed: facility(seed, (6.0, 9.0), 632),
     "MILP": lambda seed: _generic(seed, "milp"),
     "low-rank cost": lambda seed: _generic(seed, "low-rank"),
     "scaled": lambda seed: _generic(seed, "scaled"),
@@ -202,9 +202,7 @@ def run(instances: int) -> list[Row]:
 
 def main() -> None:
     """Command line entry: run, print the table, write the JSON results."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="8 instances per class")
-    parser.add_argument("--out", type=Path, default=RESULTS, help="JSON results file")
+    parser = arguments(__doc__, "8 instances per class", RESULTS)
     args = parser.parse_args()
     report(run(8 if args.quick else 30), args.out)
 

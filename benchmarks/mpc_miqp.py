@@ -26,7 +26,6 @@ and SCIP, 10 s each (both often time out on these; a capped time only flatters t
 
 from __future__ import annotations
 
-import argparse
 import json
 from dataclasses import replace
 from pathlib import Path
@@ -43,7 +42,7 @@ from benchmarks.reference_solvers import (
     solve_gurobi,
     solve_scip,
 )
-from benchmarks.report import Row, print_markdown, print_table, summarize
+from benchmarks.report import Row, arguments, print_markdown, print_table, summarize
 from mjformation.miqp import MIQP, BranchAndBound
 from mjformation.mpc import MPCConfig
 
@@ -131,10 +130,8 @@ def run_paper(periods: int, scip_every: int) -> list[Row]:
 
 def main() -> None:
     """Command line entry: record, solve, print the tables, write the JSON results."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="30 periods, two sizes")
+    parser = arguments(__doc__, "30 periods, two sizes", RESULTS)
     parser.add_argument("--periods", type=int, default=60, help="closed-loop periods per run")
-    parser.add_argument("--out", type=Path, default=RESULTS, help="JSON results file")
     args = parser.parse_args()
     periods, sizes = (30, QUICK_SIZES) if args.quick else (args.periods, tuple(SIZES))
     rows = run_paper(periods, 5) + run_hinted(periods, 5, sizes)

@@ -15,7 +15,6 @@ ours (auto) / that solver (median and p95).
 
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
 
 import numpy as np
@@ -28,7 +27,7 @@ from benchmarks.reference_solvers import (
     solve_gurobi,
     solve_scip,
 )
-from benchmarks.report import Row, report
+from benchmarks.report import Row, arguments, report
 from mjformation.miqp import MIQP, BranchAndBound
 
 SIZES: tuple[tuple[int, int, int], ...] = (
@@ -90,9 +89,7 @@ def run(sizes: tuple[tuple[int, int, int], ...], instances: int) -> list[Row]:
 
 def main() -> None:
     """Command line entry: run, print the table, write the JSON results."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="three sizes, three instances")
-    parser.add_argument("--out", type=Path, default=RESULTS, help="JSON results file")
+    parser = arguments(__doc__, "three sizes, three instances", RESULTS)
     args = parser.parse_args()
     sizes, instances = (QUICK_SIZES, 3) if args.quick else (SIZES, 10)
     report(run(sizes, instances), args.out)

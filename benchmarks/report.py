@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -190,3 +191,13 @@ def report(rows: list[Row], out: Path) -> None:
         json.dumps({"summary": summary, "instances": [r.as_dict() for r in rows]}, indent=1)
     )
     print(f"results written to {out}")
+
+
+def arguments(doc: str, quick_help: str, results: Path) -> argparse.ArgumentParser:
+    """A benchmark's command line: its docstring's first line, ``--quick`` (a subset,
+    ``quick_help`` says which) and ``--out`` (the JSON results file, ``results`` by
+    default); the caller adds its own options and parses."""
+    parser = argparse.ArgumentParser(description=doc.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help=quick_help)
+    parser.add_argument("--out", type=Path, default=results, help="JSON results file")
+    return parser
