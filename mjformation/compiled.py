@@ -1,5 +1,6 @@
 """How the package compiles its inner loops (numba): one signature each, at import, cached;
-MuJoCo's C functions and SciPy's LAPACK routines made callable from them."""
+MuJoCo's C functions, SciPy's LAPACK routines and the process's clock made callable from
+them."""
 
 from __future__ import annotations
 
@@ -10,9 +11,14 @@ from typing import Any
 
 import numba
 import numpy as np
-from llvmlite import binding
+from llvmlite import binding, ir
 from numba import types as nt
+from numba.core import cgutils
+from numba.extending import intrinsic
 from numpy.typing import NDArray
+
+#: POSIX ``CLOCK_MONOTONIC``, the clock of ``time.perf_counter`` on Linux.
+_CLOCK_MONOTONIC = 1
 
 
 @numba.njit(cache=True, nogil=True)
@@ -79,3 +85,39 @@ def link_scipy_lapack(name: str) -> str:
     symbol = f"mjformation_{name}"
     binding.add_symbol(symbol, api.PyCapsule_GetPointer(capsule, api.PyCapsule_GetName(capsule)))
     return symbol
+
+
+def _link_libc(name: str) -> None:
+    """Make the C library's function ``name`` callable from compiled code (registered under
+    its own name for numba's linker and cache)."""
+    function = getattr(ctypes.CDLL(None), name)
+    binding.add_symbol(name, ctypes.cast(function, ctypes.c_void_p).value)
+
+
+_link_libc("clock_gettime")
+
+
+@intrinsic
+def _clock(typingctx: Any) -> tuple[Any, Any]:
+    """``clock_gettime(CLOCK_MONOTONIC)`` in seconds."""
+    sig = nt.float64()
+
+    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+        i32, i64, f64 = ir.IntType(32), ir.IntType(64), ir.DoubleType()
+        timespec = ir.LiteralStructType([i64, i64])
+        fn_type = ir.FunctionType(i32, [i32, timespec.as_pointer()])
+        fn = cgutils.get_or_insert_function(builder.module, fn_type, "clock_gettime")
+        ts = cgutils.alloca_once(builder, timespec)
+        builder.call(fn, [ir.Constant(i32, _CLOCK_MONOTONIC), ts])
+        sec = builder.sitofp(builder.load(cgutils.gep_inbounds(builder, ts, 0, 0)), f64)
+        nsec = builder.sitofp(builder.load(cgutils.gep_inbounds(builder, ts, 0, 1)), f64)
+        return builder.fadd(sec, builder.fmul(nsec, ir.Constant(f64, 1e-9)))
+
+    return sig, codegen
+
+
+@numba.njit(cache=True, nogil=True)
+def perf_counter() -> float:
+    """``time.perf_counter()`` (s) from compiled code: the same clock (``CLOCK_MONOTONIC``,
+    what CPython reads on Linux), so a deadline set in Python is kept inside a kernel."""
+    return _clock()  # type: ignore[call-arg]

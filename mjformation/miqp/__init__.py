@@ -5,7 +5,9 @@ res = BranchAndBound().solve(MIQP(P, q, A, l, u, binary=idx))       # big-M MIQP
 res = BranchAndBound().solve(DisjunctiveQP(P, q, A, l, u, F, fl, fu, group))  # faces
 
 Node relaxations run on DAQP (dense dual active set) by default, on OSQP for large searched QPs
-or when asked (``node_solver``); see :mod:`mjformation.miqp.bnb`.
+or when asked (``node_solver``); a MIQP branched on single binaries with a definite cost is
+searched whole in compiled code over our own dual active-set solver (Goldfarb-Idnani); see
+:mod:`mjformation.miqp.bnb`.
 """
 
 from mjformation.miqp.bnb import BranchAndBound

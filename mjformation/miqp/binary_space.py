@@ -15,8 +15,10 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
+from numba import types as nt
 from numpy.typing import NDArray
 
+from mjformation.compiled import jit
 from mjformation.miqp.dual_bound import LagrangianBound
 from mjformation.miqp.exact_qp import ExactSolution, ExactSolveError, solve_exact
 from mjformation.miqp.node_dense import DenseNodeQP
@@ -28,7 +30,7 @@ from mjformation.miqp.search_space import Children, Decisions, Leaf, Point
 BINARY_EPS = 1e-3
 
 
-def _definite_on_binaries(
+def definite_on_binaries(
     P: NDArray[np.float64], q: NDArray[np.float64], binary: NDArray[np.int64]
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """``P + eps E_B'E_B`` and ``q - eps/2 E_B'1`` (see the module docstring)."""
@@ -55,14 +57,24 @@ def big_m_rows(A: NDArray[np.float64], binary: NDArray[np.int64]) -> bool:
     per-row test: a big M routed through an auxiliary continuous variable is not seen, and a
     binary column merely scaled up is taken for one (slower, not wrong); the elimination
     concerns fixed binaries, a free one at its bound keeps its two rows."""
-    a = np.abs(A)
-    is_binary = np.zeros(a.shape[1], dtype=bool)
+    is_binary = np.zeros(A.shape[1], dtype=bool)
     is_binary[binary] = True
-    if a.shape[0] == 0 or is_binary.all() or not is_binary.any():
-        return False
-    lead = a[:, is_binary].max(axis=1)
-    rest = a[:, ~is_binary].max(axis=1)
-    return bool(np.any((rest > 0.0) & (lead >= BIG_M_RATIO * rest)))
+    return bool(_has_big_m_row(np.ascontiguousarray(A, dtype=float), is_binary))
+
+
+@jit(nt.float64[:, ::1], nt.boolean[::1])
+def _has_big_m_row(A: NDArray[np.float64], is_binary: NDArray[np.bool_]) -> bool:
+    """:func:`big_m_rows` on a C-ordered ``A`` and a mask of its binary columns."""
+    for i in range(A.shape[0]):
+        lead, rest = 0.0, 0.0
+        for j in range(A.shape[1]):
+            if is_binary[j]:
+                lead = max(lead, abs(A[i, j]))
+            else:
+                rest = max(rest, abs(A[i, j]))
+        if rest > 0.0 and lead >= BIG_M_RATIO * rest:
+            return True
+    return False
 
 
 class BinarySpace:
@@ -99,7 +111,7 @@ class BinarySpace:
         if dense_nodes:
             dense = LagrangianBound(self._p_dense, prob.q, self._a_dense, box_rows)
             if not dense.definite and nb:
-                relax = _definite_on_binaries(self._p_dense, prob.q, self._bin)
+                relax = definite_on_binaries(self._p_dense, prob.q, self._bin)
                 self._p_relax, self._q_relax = relax
                 dense = LagrangianBound(self._p_relax, self._q_relax, self._a_dense, box_rows)
         self.qp: NodeQP | DenseNodeQP

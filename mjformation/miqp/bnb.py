@@ -8,7 +8,13 @@ Algorithm (see :class:`BranchAndBound`):
   caller's :class:`~mjformation.miqp.problem.Disjunction` hints or, without hints, from the
   structure :mod:`mjformation.miqp.detect` finds; otherwise its single binaries are branched on.
   Disjunctive QPs are presolved exactly first (:mod:`mjformation.miqp.presolve`).
-* Relaxations: node QPs keep their matrices and change row bounds only. By default
+* Compiled binary search: with ``node_solver="auto"``, a MIQP branched on single binaries
+  whose (relaxed) cost is positive definite and well conditioned, without big-M rows, is
+  searched whole in one compiled call (:mod:`mjformation.miqp.compiled_search`: depth-first
+  dives over our Goldfarb-Idnani dual active-set solver, warm-started from the parent's
+  factors), under the same limits and with the same statuses; its point is verified in the
+  MIQP's rows, and if that or a node solve fails the general search below takes over.
+* Relaxations: node QPs keep their matrices and change row bounds only. Otherwise, by default
   (``node_solver="auto"``) they are solved by DAQP (dual active set, exact, warm-started from
   the parent's active set) when the searched QP has at most :data:`DENSE_MAX_VARS` variables
   and a positive definite Hessian, else by OSQP (one workspace per solve, factored once,
@@ -46,6 +52,13 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from mjformation.miqp.binary_space import BinarySpace
+from mjformation.miqp.compiled_search import (
+    EXHAUSTED,
+    FAILED,
+    CompiledOutcome,
+    CompiledProblem,
+    compiled_problem,
+)
 from mjformation.miqp.condense import NotCondensable, condense_faces, hint_faces
 from mjformation.miqp.detect import detect_faces
 from mjformation.miqp.disjunctive import DisjunctiveQP
@@ -85,8 +98,9 @@ class BranchAndBound:
             from the parent's active set; needs a positive definite Hessian, see
             :mod:`mjformation.miqp.binary_space` for semidefinite ones with binaries),
             "osqp" (ADMM, set up once, bounds updated, warm-started), or "auto" (the
-            default): DAQP when the searched QP has at most :data:`DENSE_MAX_VARS` variables,
-            OSQP otherwise.
+            default): the compiled binary search where it applies (module docstring), else
+            DAQP when the searched QP has at most :data:`DENSE_MAX_VARS` variables, OSQP
+            otherwise.
     """
 
     def __init__(
@@ -125,13 +139,17 @@ class BranchAndBound:
 
     def _space(
         self, prob: MIQP | DisjunctiveQP, face_hint: Sequence[int] | NDArray[np.int64] | None
-    ) -> SearchSpace:
-        """Face space for disjunctive structure, binary space otherwise."""
+    ) -> SearchSpace | CompiledProblem:
+        """Face space for disjunctive structure, binary space otherwise (searched compiled
+        when ``node_solver="auto"`` and :func:`~mjformation.miqp.compiled_search.compiled_problem`
+        applies)."""
         if isinstance(prob, DisjunctiveQP):
             hint = _check_hint(prob.table, face_hint)
             return FaceSpace(prob, hint, self.sat_tol, self.feas_tol, self._dense(prob.n))
-        hint_table = _hint_table(prob)
-        hint = _check_hint(hint_table, face_hint)
+        if face_hint is None:
+            hint = np.full(len(prob.disjunctions), -1, dtype=np.int64)
+        else:
+            hint = _check_hint(_hint_table(prob), face_hint)
         if self.use_disjunctions:
             faces = hint_faces(prob.disjunctions) if prob.disjunctions else detect_faces(prob)
             try:
@@ -146,6 +164,10 @@ class BranchAndBound:
                 return FaceSpace(
                     cond.qp, hint, self.sat_tol, self.feas_tol, dense, lift=(cond, prob)
                 )
+        if self.node_solver == "auto" and prob.n <= DENSE_MAX_VARS:
+            compiled = compiled_problem(prob)
+            if compiled is not None:
+                return compiled
         return BinarySpace(prob, self.int_tol, self.feas_tol, self._dense(prob.n))
 
     def solve(
@@ -170,6 +192,12 @@ class BranchAndBound:
         """
         start = time.perf_counter()
         space = self._space(prob, face_hint)
+        if isinstance(space, CompiledProblem):
+            assert isinstance(prob, MIQP)
+            result = self._solve_compiled(space, prob, incumbent, start)
+            if result is not None:
+                return result
+            space = BinarySpace(prob, self.int_tol, self.feas_tol, dense_nodes=True)
         search = Search(space, self.gap_tol)
         if space.proven_infeasible:
             return _result(search, True, time.perf_counter() - start)
@@ -199,15 +227,80 @@ class BranchAndBound:
                 break
         return _result(search, exhausted, time.perf_counter() - start)
 
-    def _seed(self, search: Search, prob: MIQP | DisjunctiveQP, incumbent: ArrayLike) -> None:
-        """Use the caller's point and the exact solve of its leaf as first incumbents."""
+    def _solve_compiled(
+        self,
+        compiled: CompiledProblem,
+        prob: MIQP,
+        incumbent: ArrayLike | None,
+        start: float,
+    ) -> MIQPResult | None:
+        """Run the compiled search under this solver's limits (the same forecast as
+        :meth:`solve`'s, kept inside the compiled loop); None when a node solve failed or the
+        point fails the ``feas_tol`` check, for the general search to take over."""
+        x = None if incumbent is None else self._feasible_point(prob, incumbent)
+        seed = None
+        if x is not None:
+            x[prob.binary] = np.rint(x[prob.binary])
+            if prob.max_violation(x) <= self.feas_tol:
+                seed = (x, prob.objective(x))
+        out = compiled.search(
+            self.gap_tol,
+            self.int_tol,
+            seed,
+            max_nodes=2**62 if self.node_limit is None else self.node_limit,
+            deadline=np.inf if self.time_limit is None else start + self.time_limit,
+        )
+        if out.status == FAILED:
+            logger.warning("compiled search: a node solve did not converge; general search")
+            return None
+        return self._compiled_result(compiled, out, time.perf_counter() - start)
+
+    def _compiled_result(
+        self, compiled: CompiledProblem, out: CompiledOutcome, elapsed: float
+    ) -> MIQPResult | None:
+        """The compiled search's outcome as a result, its point verified in the MIQP's rows
+        (None when it fails: the general search takes over)."""
+        objective = np.inf
+        if out.x is not None:
+            violation, objective = compiled.check(out.x)
+            if violation > self.feas_tol:
+                logger.warning("compiled search: point violates the rows by %.3g", violation)
+                return None
+        exhausted = out.status == EXHAUSTED
+        status, bound = _status(objective, min(out.bound, objective), exhausted, self.gap_tol)
+        return MIQPResult(
+            status=status,
+            x=out.x,
+            objective=float(objective),
+            bound=float(bound),
+            gap=_gap(objective, bound),
+            nodes=out.nodes,
+            qp_iterations=out.steps,
+            solve_time=elapsed,
+            node_solver="goldfarb-idnani",
+        )
+
+    def _feasible_point(
+        self, prob: MIQP | DisjunctiveQP, incumbent: ArrayLike
+    ) -> NDArray[np.float64] | None:
+        """A copy of the caller's point when it is finite and passes ``feas_tol``.
+
+        Raises:
+            ValueError: when it has the wrong shape.
+        """
         x = np.asarray(incumbent, dtype=float).reshape(-1)
         if x.shape != (prob.n,):
             raise ValueError(f"solve: incumbent has shape {x.shape}, expected ({prob.n},)")
         if not np.all(np.isfinite(x)) or prob.max_violation(x) > self.feas_tol:
             logger.info("caller's incumbent is infeasible; ignored")
+            return None
+        return x.copy()
+
+    def _seed(self, search: Search, prob: MIQP | DisjunctiveQP, incumbent: ArrayLike) -> None:
+        """Use the caller's point and the exact solve of its leaf as first incumbents."""
+        x = self._feasible_point(prob, incumbent)
+        if x is None:
             return
-        x = x.copy()
         if isinstance(prob, MIQP):
             x[prob.binary] = np.rint(x[prob.binary])
             if prob.max_violation(x) <= self.feas_tol:
@@ -250,13 +343,8 @@ def _result(search: Search, exhausted: bool, elapsed: float) -> MIQPResult:
     resolved = exhausted and np.isinf(search.unresolved_min)
     if search.unbounded:
         status, bound = Status.UNBOUNDED, -np.inf
-    elif np.isfinite(ub):
-        optimal = resolved or _gap(ub, bound) <= search.gap_tol
-        status = Status.OPTIMAL if optimal else Status.FEASIBLE
-    elif resolved:
-        status, bound = Status.INFEASIBLE, np.inf
     else:
-        status = Status.NO_SOLUTION
+        status, bound = _status(ub, bound, resolved, search.gap_tol)
     space = search.space
     return MIQPResult(
         status=status,
@@ -271,6 +359,17 @@ def _result(search: Search, exhausted: bool, elapsed: float) -> MIQPResult:
         leaf_iterations=space.exact_iterations,
         faces=search.faces_best if np.isfinite(ub) else None,
     )
+
+
+def _status(ub: float, bound: float, resolved: bool, gap_tol: float) -> tuple[Status, float]:
+    """Status and bound from the incumbent's value ``ub`` (inf: none), the proven ``bound``
+    and whether every node was resolved (INFEASIBLE: the bound becomes inf)."""
+    if np.isfinite(ub):
+        optimal = resolved or _gap(ub, bound) <= gap_tol
+        return (Status.OPTIMAL if optimal else Status.FEASIBLE), bound
+    if resolved:
+        return Status.INFEASIBLE, np.inf
+    return Status.NO_SOLUTION, bound
 
 
 def _gap(ub: float, bound: float) -> float:

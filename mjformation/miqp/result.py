@@ -32,9 +32,12 @@ class MIQPResult:
             ``gap_tol`` when optimal, inf without an incumbent.
         nodes: branch-and-bound nodes whose QP was solved.
         qp_iterations: iterations of the node relaxation solves, of the kind ``node_solver``
-            names: DAQP active-set iterations (working-set changes) or OSQP ADMM iterations.
+            names: DAQP active-set iterations (working-set changes), OSQP ADMM iterations, or
+            Goldfarb-Idnani steps (a constraint added or dropped) of the compiled search.
         solve_time: wall time of the solve (s).
-        node_solver: which solver ran the node relaxations: "daqp" or "osqp".
+        node_solver: which solver ran the node relaxations: "daqp", "osqp", or
+            "goldfarb-idnani" (the compiled binary search,
+            :mod:`mjformation.miqp.compiled_search`, whose leaves are its own nodes).
         leaf_iterations: DAQP active-set iterations of the exact solves (leaf QPs, and node
             re-solves when OSQP's answer did not settle a node).
         faces: for face branching, (G,) face index that holds per disjunction at ``x`` (a

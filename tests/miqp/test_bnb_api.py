@@ -215,9 +215,9 @@ def test_time_limit_forecasts_the_next_node(monkeypatch: pytest.MonkeyPatch) -> 
 
     monkeypatch.setattr(search.Search, "process", one_ms)
     prob = random_miqp(7, n_bin=24, n_cont=20, m=30, infinite_bounds=False)
-    assert BranchAndBound().solve(prob).nodes > 20  # the search is longer than the limit
+    assert BranchAndBound(node_solver="daqp").solve(prob).nodes > 20  # longer than the limit
     clock[0] = 0.0
-    res = BranchAndBound(time_limit=10.5e-3).solve(prob)
+    res = BranchAndBound(time_limit=10.5e-3, node_solver="daqp").solve(prob)
     assert res.nodes == 10
     assert res.solve_time == pytest.approx(10e-3)
     assert res.status in (Status.FEASIBLE, Status.NO_SOLUTION)

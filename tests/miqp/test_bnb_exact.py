@@ -31,9 +31,10 @@ SETTINGS = settings(
 @given(problems)
 def test_objective_equals_brute_force(prob) -> None:  # type: ignore[no-untyped-def]
     """OPTIMAL with the enumerated optimum to 1e-6 relative, or INFEASIBLE when it is; with
-    both node solvers (OSQP and the dense active set)."""
+    every node solver (OSQP, DAQP, and "auto": the compiled Goldfarb-Idnani search where
+    the cost is definite)."""
     best = brute_force(prob)
-    for node_solver in ("osqp", "daqp"):
+    for node_solver in ("osqp", "daqp", "auto"):
         _check_optimal(prob, best, BranchAndBound(node_solver=node_solver).solve(prob))
 
 
@@ -59,7 +60,7 @@ def _check_optimal(prob, best: float, res) -> None:  # type: ignore[no-untyped-d
 def test_node_limit_returns_feasible_incumbent_and_true_gap(prob, limit: int) -> None:  # type: ignore[no-untyped-def]
     """A node limit yields a feasible incumbent whose gap brackets the true optimum."""
     best = brute_force(prob)
-    for node_solver in ("osqp", "daqp"):
+    for node_solver in ("osqp", "daqp", "auto"):
         _check_limited(
             prob, best, limit, BranchAndBound(node_limit=limit, node_solver=node_solver).solve(prob)
         )

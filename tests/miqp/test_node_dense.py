@@ -79,9 +79,10 @@ def test_the_search_settles_nodes_by_cuts_with_the_same_answer(
     from mjformation.miqp import BranchAndBound, Status
 
     problems = [random_miqp(seed, n_bin=7, n_cont=6, m=10) for seed in range(12)]
-    with_cuts = [BranchAndBound().solve(p) for p in problems]
+    solver = BranchAndBound(node_solver="daqp")
+    with_cuts = [solver.solve(p) for p in problems]
     monkeypatch.setattr(DenseNodeQP, "_set_cutoff", lambda self, cutoff: None)  # never cut
-    without = [BranchAndBound().solve(p) for p in problems]
+    without = [solver.solve(p) for p in problems]
     for prob, cut, plain in zip(problems, with_cuts, without, strict=True):
         best = brute_force(prob)
         if np.isinf(best):

@@ -1,0 +1,628 @@
+"""Binary branch-and-bound compiled whole: depth-first dives over a dual active-set solver.
+
+For a MIQP branched on single binaries whose (relaxed) cost is positive definite, the search,
+its node solves and its limits run in one compiled call (:func:`_search`), so a node costs its
+active-set steps and nothing else. A node's relaxation is the parent's, with one binary's box
+row ``0 <= x_j <= 1`` tightened to ``x_j <= 0`` or ``x_j >= 1``; the parent's optimum is a
+valid state of :func:`solve_from` for the child (its active
+set and multipliers stay dual feasible), so the child continues from it by adding the violated
+bound: usually a few steps. The nearer child continues in place; the other is pushed with a
+copy of the parent's state (depth-first: at most one pushed node per depth, so memory is
+``O(p n^2)``). A node closes when infeasible, when its objective reaches the cutoff
+``ub - gap_tol max(1, |ub|)`` (already during its steps: every iterate's objective is a lower
+bound), or as a leaf: every binary fixed, or every free one within ``int_tol`` of 0 or 1, whose
+completion (the free ones fixed at their rounded values, solved on a copy) is an incumbent.
+Every bound a closed node leaves is recorded, so a stopped search reports a true gap.
+
+The problem is the one :class:`~mjformation.miqp.binary_space.BinarySpace` searches (the MIQP
+rows and a box row per binary, ``P`` made definite on cost-free binaries by the exact ``eps``
+term documented there), with rows scaled to unit norm; the incumbent is returned with its
+binaries exactly 0 or 1 and is verified by the caller in the MIQP's own rows.
+
+The node solver, :func:`solve_from`, is a dual active-set method (Goldfarb and Idnani 1983)
+for ``min 1/2 x'Px + c'x  s.t.  lo <= A x <= hi`` with a positive definite ``P = L L'``. It
+lives in this module because numba's on-disk cache of a function is invalidated by changes to
+its own file only: a search compiled against a solver in another module kept running the old
+solver after that module changed.
+Constraint ``k`` is one side of row ``k // 2``: ``a'x >= lo`` (even ``k``, normal ``+a``) or
+``-a'x >= -hi`` (odd ``k``, normal ``-a``). Rows are expected of unit norm, so slacks are
+distances and :data:`FEAS_TOL` is one tolerance for all.
+
+The state is the active set ``S`` (constraint ids and multipliers ``u >= 0``), the point ``x``
+minimizing the objective on ``{n_k'x = b_k, k in S}``, and the factors ``J = L^-T Q`` and an
+upper triangular ``R`` with ``J'N_S = [R; 0]``; ``JT`` holds ``J'`` (its rows are ``J``'s columns,
+so every rotation runs along contiguous memory). From any such state (the unconstrained
+minimizer with ``S`` empty, or a parent node's optimum after a bound was tightened) the method
+adds the most violated constraint, taking partial steps that drop a constraint whose
+multiplier would turn negative, until no constraint is violated by more than ``FEAS_TOL``
+(optimal), a violated constraint has no step that keeps the multipliers feasible (the QP is
+infeasible), or the objective reaches a cutoff.
+
+Why the cutoff is safe: every iterate ``x`` is the minimizer of the Lagrangian with the current
+multipliers (active ones and the partial multiplier ``u_p >= 0`` of the constraint being added,
+whose slack is negative), so the Lagrangian's value, ``f(x) - u_p s_p``, is at least ``f(x)`` and
+at most the QP's optimum (weak duality): ``f(x)`` is a lower bound on the optimum at every
+iterate, and it increases monotonically.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg as la
+from numba import types as nt
+from numpy.typing import NDArray
+
+from mjformation.compiled import jit, perf_counter
+from mjformation.miqp.binary_space import big_m_rows, definite_on_binaries
+from mjformation.miqp.exact_qp import PROX_RCOND
+from mjformation.miqp.factor_memo import cholesky_rcond, upper_cholesky
+from mjformation.miqp.problem import MIQP
+
+#: Slack (in the rows' unit-norm distance) below which a constraint counts as violated.
+FEAS_TOL = 1e-9
+#: A constraint is taken as linearly dependent on the active ones when the part of its normal
+#: outside their span, in the metric of ``P``, is below this fraction of the whole.
+DEPENDENT = 1e-10
+#: Outcomes of :func:`solve_from`.
+OPTIMAL, INFEASIBLE, CUT, STALLED = 0, 1, 2, 3
+
+#: Outcomes of :func:`_search`: the tree exhausted, a node or time limit reached, or a node
+#: solve that did not converge in its step budget (or a zero row: the caller falls back).
+EXHAUSTED, LIMIT, FAILED = 0, 1, 2
+#: Largest ``(p + 2) n^2`` (stacked factor entries) the compiled search takes (32 MB each).
+MAX_STACK = 4_000_000
+#: Step budget of one node solve, per constraint and variable (far above the few steps a child
+#: takes and the rows' count a root takes).
+STEPS_PER_SIZE = 10
+
+_F1, _F2, _F3 = nt.float64[::1], nt.float64[:, ::1], nt.float64[:, :, ::1]
+_I1, _I2, _B1 = nt.int64[::1], nt.int64[:, ::1], nt.boolean[::1]
+
+
+@jit(_F2, _F2, _F1, _I1, _B1, _F1, nt.int64, nt.int64, nt.float64)
+def _add(
+    JT: NDArray[np.float64],
+    R: NDArray[np.float64],
+    u: NDArray[np.float64],
+    act: NDArray[np.int64],
+    active: NDArray[np.bool_],
+    d: NDArray[np.float64],
+    q: int,
+    k: int,
+    u_k: float,
+) -> None:
+    """Append constraint ``k`` (``d = J'n_k``, destroyed) with multiplier ``u_k`` to the ``q``
+    active ones: a Householder reflection of ``J``'s columns ``q..n-1`` folds ``d[q:]`` into
+    ``d[q]`` (``J'N`` keeps its form: the reflection is orthogonal), and ``d[:q + 1]`` becomes
+    ``R``'s new column."""
+    n = JT.shape[0]
+    tail = d[q:]
+    norm = math.sqrt(np.dot(tail, tail))
+    if q + 1 < n and norm > 0.0:
+        alpha = -norm if tail[0] >= 0.0 else norm  # H tail = alpha e_1, no cancellation
+        tail[0] -= alpha  # tail is now the reflector v, with v'v = 2 norm (norm + |d_q|)
+        beta = 1.0 / (norm * (norm + abs(tail[0] + alpha)))
+        w = tail @ JT[q:]
+        for i in range(q, n):
+            scale = beta * tail[i - q]
+            if scale != 0.0:
+                for j in range(n):
+                    JT[i, j] -= scale * w[j]
+        tail[0] = alpha
+    for i in range(q + 1):
+        R[i, q] = d[i]
+    act[q] = k
+    u[q] = u_k
+    active[k] = True
+
+
+@jit(_F2, _F2, _F1, _I1, _B1, nt.int64, nt.int64)
+def _drop(
+    JT: NDArray[np.float64],
+    R: NDArray[np.float64],
+    u: NDArray[np.float64],
+    act: NDArray[np.int64],
+    active: NDArray[np.bool_],
+    q: int,
+    pos: int,
+) -> None:
+    """Remove the active constraint at position ``pos`` of the ``q`` active ones: ``R``'s
+    column out, its triangle restored by Givens rotations applied to ``J``'s columns too."""
+    n = JT.shape[0]
+    active[act[pos]] = False
+    for j in range(pos, q - 1):
+        act[j] = act[j + 1]
+        u[j] = u[j + 1]
+        for i in range(j + 2):
+            R[i, j] = R[i, j + 1]
+    for i in range(q):
+        R[i, q - 1] = 0.0
+    for j in range(pos, q - 1):
+        a, b = R[j, j], R[j + 1, j]
+        if b == 0.0:
+            continue
+        h = math.hypot(a, b)
+        c, s = a / h, b / h
+        R[j, j] = h
+        R[j + 1, j] = 0.0
+        for col in range(j + 1, q - 1):
+            x0, x1 = R[j, col], R[j + 1, col]
+            R[j, col] = c * x0 + s * x1
+            R[j + 1, col] = c * x1 - s * x0
+        for i in range(n):
+            x0, x1 = JT[j, i], JT[j + 1, i]
+            JT[j, i] = c * x0 + s * x1
+            JT[j + 1, i] = c * x1 - s * x0
+
+
+@jit(_F2, _F1, _F1, _F1, nt.int64)
+def _slack(
+    A: NDArray[np.float64],
+    lo: NDArray[np.float64],
+    hi: NDArray[np.float64],
+    x: NDArray[np.float64],
+    k: int,
+) -> float:
+    """Slack ``n_k'x - b_k`` of constraint ``k`` at ``x``."""
+    v = np.dot(A[k >> 1], x)
+    return v - lo[k >> 1] if k & 1 == 0 else hi[k >> 1] - v
+
+
+@jit(_F1)
+def _unit_column(row: NDArray[np.float64]) -> int:
+    """The column of a unit row ``e_j`` (a binary's box row), else -1."""
+    j = -1
+    for i in range(row.size):
+        if row[i] != 0.0:
+            if j >= 0 or row[i] != 1.0:
+                return -1
+            j = i
+    return j
+
+
+@jit(_F2, _F1, _F1, _F1, _B1)
+def most_violated(
+    A: NDArray[np.float64],
+    lo: NDArray[np.float64],
+    hi: NDArray[np.float64],
+    x: NDArray[np.float64],
+    active: NDArray[np.bool_],
+) -> tuple[int, float]:
+    """The inactive constraint of least slack at ``x`` and that slack (-1 and 0 when none is
+    violated by more than :data:`FEAS_TOL`)."""
+    best, worst = -1, -FEAS_TOL
+    ax = A @ x
+    for row in range(A.shape[0]):
+        s = ax[row] - lo[row]
+        if s < worst and not active[2 * row]:
+            best, worst = 2 * row, s
+        s = hi[row] - ax[row]
+        if s < worst and not active[2 * row + 1]:
+            best, worst = 2 * row + 1, s
+    return best, (worst if best >= 0 else 0.0)
+
+
+@jit(_F2, _F1, _F1, _F2, _F2, _F1, _F1, _I1, _B1, _I1, _F1, _F2, nt.float64, nt.int64)
+def solve_from(
+    A: NDArray[np.float64],
+    lo: NDArray[np.float64],
+    hi: NDArray[np.float64],
+    JT: NDArray[np.float64],
+    R: NDArray[np.float64],
+    x: NDArray[np.float64],
+    u: NDArray[np.float64],
+    act: NDArray[np.int64],
+    active: NDArray[np.bool_],
+    count: NDArray[np.int64],
+    value: NDArray[np.float64],
+    work: NDArray[np.float64],
+    cutoff: float,
+    max_iter: int,
+) -> tuple[int, int]:
+    """Iterate from the state (``JT, R, x, u, act, active``, ``count[0]`` active constraints,
+    ``value[0] = f(x)``), updated in place, to :data:`OPTIMAL`, :data:`INFEASIBLE`, :data:`CUT`
+    (``f(x) >= cutoff``: the node's optimum is too) or :data:`STALLED` (``max_iter`` steps);
+    returns the outcome and the steps taken. ``work`` is (3, n) scratch."""
+    n = x.size
+    q = count[0]
+    f = value[0]
+    d, z, r = work[0], work[1], work[2]
+    steps = 0
+    outcome = OPTIMAL
+    while True:
+        k, _ = most_violated(A, lo, hi, x, active)
+        if k < 0:
+            break
+        row = A[k >> 1]
+        sign = 1.0 if k & 1 == 0 else -1.0
+        unit = _unit_column(row)
+        u_k = 0.0
+        added = False
+        while not added:
+            steps += 1
+            if steps > max_iter:
+                outcome = STALLED
+                break
+            if unit >= 0:
+                for i in range(n):
+                    d[i] = sign * JT[i, unit]
+            else:
+                d[:] = JT @ row
+                if sign < 0.0:
+                    d *= -1.0
+            zz = np.dot(d[q:], d[q:])
+            z[:] = JT[q:].T @ d[q:]
+            scale = 0.0
+            for i in range(q - 1, -1, -1):
+                acc = d[i]
+                for j in range(i + 1, q):
+                    acc -= R[i, j] * r[j]
+                r[i] = acc / R[i, i]
+                scale = max(scale, abs(r[i]))
+            t1, pos = np.inf, -1
+            for j in range(q):
+                if r[j] > 1e-14 * scale and u[j] / r[j] < t1:
+                    t1, pos = u[j] / r[j], j
+            dd = zz + np.dot(d[:q], d[:q])
+            t2 = np.inf if zz <= DEPENDENT * DEPENDENT * dd else -_slack(A, lo, hi, x, k) / zz
+            t = min(t1, t2)
+            if t == np.inf:
+                outcome = INFEASIBLE
+                break
+            for j in range(q):
+                u[j] -= t * r[j]
+            u_k += t
+            if t2 < np.inf:
+                for i in range(n):
+                    x[i] += t * z[i]
+                f += t * zz * (0.5 * t + u_k - t)
+            if t == t2:
+                _add(JT, R, u, act, active, d, q, k, u_k)
+                q += 1
+                added = True
+            else:
+                u[pos] = 0.0
+                _drop(JT, R, u, act, active, q, pos)
+                q -= 1
+            if f >= cutoff:
+                outcome = CUT
+                break
+        if outcome != OPTIMAL:
+            break
+    count[0] = q
+    value[0] = f
+    return outcome, steps
+
+
+@jit(_F2, _F1, _F1)
+def _objective(P: NDArray[np.float64], c: NDArray[np.float64], x: NDArray[np.float64]) -> float:
+    """``1/2 x'Px + c'x``."""
+    return 0.5 * np.dot(x, P @ x) + np.dot(c, x)
+
+
+@jit(_F1, _F1, _F1, _F1, _I1, _I1, _I1, _B1, nt.int64)
+def _node_bounds(
+    lo: NDArray[np.float64],
+    hi: NDArray[np.float64],
+    lo0: NDArray[np.float64],
+    hi0: NDArray[np.float64],
+    box_row: NDArray[np.int64],
+    decisions: NDArray[np.int64],
+    act: NDArray[np.int64],
+    active: NDArray[np.bool_],
+    q: int,
+) -> None:
+    """A restored node's row bounds (the root's, each decided binary's box row fixed at its
+    value) and active flags (from its ``q`` active constraint ids)."""
+    lo[:] = lo0
+    hi[:] = hi0
+    for j in range(decisions.size):
+        if decisions[j] >= 0:
+            lo[box_row[j]] = hi[box_row[j]] = float(decisions[j])
+    active[:] = False
+    for i in range(q):
+        active[act[i]] = True
+
+
+@jit(_F2, _F2, _F1, _I1, _F3, _F3, _F2, _I2, nt.int64, nt.int64, nt.boolean)
+def _copy_state(
+    JT: NDArray[np.float64],
+    R: NDArray[np.float64],
+    fs: NDArray[np.float64],
+    ints: NDArray[np.int64],
+    s_JT: NDArray[np.float64],
+    s_R: NDArray[np.float64],
+    s_fs: NDArray[np.float64],
+    s_ints: NDArray[np.int64],
+    slot: int,
+    q: int,
+    save: bool,
+) -> None:
+    """Copy the solver state (factors; point, multipliers and objective; active ids, count
+    and decisions) with ``q`` active constraints into stack ``slot`` (``save``) or back."""
+    if save:
+        s_JT[slot] = JT
+        s_R[slot, :q, :q] = R[:q, :q]
+        s_fs[slot] = fs
+        s_ints[slot] = ints
+    else:
+        JT[:, :] = s_JT[slot]
+        R[:q, :q] = s_R[slot, :q, :q]
+        fs[:] = s_fs[slot]
+        ints[:] = s_ints[slot]
+
+
+@jit(
+    _F2, _F1, _F2, _F1, _F1, _I1, _F2, _F1, nt.float64, nt.float64, nt.float64, nt.int64,
+    nt.float64, nt.float64, _F1, _F1, _I1,
+)  # fmt: skip
+def _search(
+    P: NDArray[np.float64],
+    c: NDArray[np.float64],
+    A: NDArray[np.float64],
+    l: NDArray[np.float64],
+    u: NDArray[np.float64],
+    binary: NDArray[np.int64],
+    J0: NDArray[np.float64],
+    x_best: NDArray[np.float64],
+    ub: float,
+    gap_tol: float,
+    int_tol: float,
+    max_nodes: int,
+    deadline: float,
+    forecast: float,
+    out: NDArray[np.float64],
+    timing: NDArray[np.float64],
+    counts: NDArray[np.int64],
+) -> int:
+    """Search ``min 1/2 x'Px + c'x, l <= A x <= u, x[binary] in {0, 1}`` (``J0``'s upper
+    triangle is ``L^-T``, ``P = L L'``; below it anything) from the incumbent ``x_best`` of
+    value ``ub`` (inf: none), overwritten by better ones. At most ``max_nodes`` node solves,
+    each started only if it would end by ``deadline`` (a ``time.perf_counter`` value) taking
+    as long as the slowest so far (initially ``forecast``, s). Writes ``out = [ub, bound]``
+    (bound: the least over the nodes not closed by the incumbent), ``timing = [slowest
+    node]`` and ``counts = [nodes, steps]``; returns EXHAUSTED, LIMIT or FAILED."""
+    n, nb = c.size, binary.size
+    # Rows: the finite ones scaled to unit norm, then one unit box row per binary.
+    keep = np.isfinite(l) | np.isfinite(u)
+    m = int(np.count_nonzero(keep))
+    rows = np.zeros((m + nb, n))
+    lo0, hi0 = np.zeros(m + nb), np.ones(m + nb)
+    r = 0
+    for i in range(l.size):
+        if keep[i]:
+            norm = np.sqrt(np.dot(A[i], A[i]))
+            if norm == 0.0:
+                return FAILED
+            rows[r] = A[i] / norm
+            lo0[r], hi0[r] = l[i] / norm, u[i] / norm
+            r += 1
+    box_row = m + np.arange(nb)
+    for j in range(nb):
+        rows[m + j, binary[j]] = 1.0
+    max_iter = STEPS_PER_SIZE * (m + nb + n)
+    # The current node's state: JT, R; fs = [x, u, f]; ints = [act, q, decisions].
+    JT, R = np.zeros((n, n)), np.zeros((n, n))
+    for i in range(n):
+        for j in range(i + 1):
+            JT[i, j] = J0[j, i]
+    fs, ints = np.zeros(2 * n + 1), np.zeros(n + 1 + nb, dtype=np.int64)
+    x, mult, value = fs[:n], fs[n : 2 * n], fs[2 * n :]
+    act, count, decisions = ints[:n], ints[n : n + 1], ints[n + 1 :]
+    x[:] = -(JT.T @ (JT @ c))
+    value[0] = 0.5 * np.dot(c, x)
+    decisions[:] = -1
+    active = np.zeros(2 * (m + nb), dtype=np.bool_)
+    lo, hi = lo0.copy(), hi0.copy()
+    work = np.zeros((3, n))
+    # Pushed nodes (at most one per depth) and a leaf completion's scratch (the last slot).
+    slots = nb + 2
+    s_JT, s_R = np.empty((slots, n, n)), np.empty((slots, n, n))
+    s_fs, s_ints = np.empty((slots, fs.size)), np.empty((slots, ints.size), dtype=np.int64)
+    s_bound = np.empty(slots)
+    spare = nb + 1
+    top = 0
+    pending, pending_bound = True, -np.inf  # the current node awaits its solve
+    cutoff = ub - gap_tol * max(1.0, abs(ub)) if ub < np.inf else np.inf
+    closed = np.inf
+    slowest, started, nodes, steps = forecast, 0.0, 0, 0
+    status = EXHAUSTED
+    while True:
+        if not pending:
+            if top == 0:
+                break
+            top -= 1
+            if s_bound[top] >= cutoff:
+                closed = min(closed, s_bound[top])
+                continue
+            _copy_state(JT, R, fs, ints, s_JT, s_R, s_fs, s_ints, top, s_ints[top, n], False)
+            _node_bounds(lo, hi, lo0, hi0, box_row, decisions, act, active, count[0])
+            pending, pending_bound = True, s_bound[top]
+        now = perf_counter()
+        if nodes > 0:  # the previous node, and this one's restore, since its start
+            slowest = max(slowest, now - started)
+        if nodes >= max_nodes or now + slowest > deadline:
+            status = LIMIT
+            break
+        started = now
+        nodes += 1
+        pending = False
+        outcome, taken = solve_from(
+            rows, lo, hi, JT, R, x, mult, act, active, count, value, work, cutoff, max_iter
+        )
+        steps += taken
+        if outcome == STALLED:
+            status = FAILED
+            break
+        if outcome == INFEASIBLE:
+            continue
+        if outcome == CUT:
+            closed = min(closed, value[0])
+            continue
+        bound = _objective(P, c, x)
+        if bound >= cutoff:
+            closed = min(closed, bound)
+            continue
+        branch, spread = -1, -1.0
+        for j in range(nb):
+            if decisions[j] < 0:
+                v = min(max(x[binary[j]], 0.0), 1.0)
+                if min(v, 1.0 - v) > spread:
+                    branch, spread = j, min(v, 1.0 - v)
+        if spread <= int_tol:
+            # A leaf: the free binaries fixed at their rounded values, solved on a copy.
+            q = count[0]
+            _copy_state(JT, R, fs, ints, s_JT, s_R, s_fs, s_ints, spare, q, True)
+            for j in range(nb):
+                if decisions[j] < 0:
+                    decisions[j] = 1 if x[binary[j]] > 0.5 else 0
+            _node_bounds(lo, hi, lo0, hi0, box_row, decisions, act, active, q)
+            outcome, taken = solve_from(
+                rows, lo, hi, JT, R, x, mult, act, active, count, value, work, cutoff, max_iter
+            )
+            steps += taken
+            if outcome == STALLED:
+                status = FAILED
+                break
+            if outcome == OPTIMAL:
+                ub = _objective(P, c, x)
+                cutoff = ub - gap_tol * max(1.0, abs(ub))
+                x_best[:] = x
+                for j in range(nb):
+                    x_best[binary[j]] = float(decisions[j])
+            _copy_state(JT, R, fs, ints, s_JT, s_R, s_fs, s_ints, spare, q, False)
+            _node_bounds(lo, hi, lo0, hi0, box_row, decisions, act, active, q)
+            if bound >= cutoff or branch < 0:
+                closed = min(closed, bound)
+                continue
+        # Branch: the nearer value continues in place, the other is pushed.
+        near = x[binary[branch]] > 0.5
+        _copy_state(JT, R, fs, ints, s_JT, s_R, s_fs, s_ints, top, count[0], True)
+        s_ints[top, n + 1 + branch] = 0 if near else 1
+        s_bound[top] = bound
+        top += 1
+        decisions[branch] = 1 if near else 0
+        if near:
+            lo[box_row[branch]] = 1.0
+        else:
+            hi[box_row[branch]] = 0.0
+        pending, pending_bound = True, bound
+    bound = min(closed, ub)
+    if status == LIMIT:
+        for i in range(top):
+            bound = min(bound, s_bound[i])
+        if pending:
+            bound = min(bound, pending_bound)
+    out[0], out[1] = ub, bound
+    timing[0] = slowest
+    counts[0], counts[1] = nodes, steps
+    return status
+
+
+@dataclass(frozen=True)
+class CompiledOutcome:
+    """What a compiled search ended with.
+
+    Attributes:
+        status: EXHAUSTED (every node closed), LIMIT or FAILED (see :func:`_search`).
+        x: (n,) best point found, binaries exactly 0 or 1, or None.
+        objective: the relaxed objective at ``x`` (inf without one).
+        bound: least lower bound over the nodes not closed by the incumbent.
+        nodes: node solves; steps: active-set steps; slowest: longest node (s).
+    """
+
+    status: int
+    x: NDArray[np.float64] | None
+    objective: float
+    bound: float
+    nodes: int
+    steps: int
+    slowest: float
+
+
+@dataclass(frozen=True)
+class CompiledProblem:
+    """A MIQP in the compiled search's form: its dense (relaxed, definite) cost ``P, c`` with
+    ``L^-T`` in the upper triangle of ``J0`` (``P = L L'``; its lower triangle is not read),
+    its rows ``l <= A x <= u`` and binaries, and its own cost ``P0, q0`` (dense)."""
+
+    P: NDArray[np.float64]
+    c: NDArray[np.float64]
+    J0: NDArray[np.float64]
+    A: NDArray[np.float64]
+    l: NDArray[np.float64]
+    u: NDArray[np.float64]
+    binary: NDArray[np.int64]
+    P0: NDArray[np.float64]
+    q0: NDArray[np.float64]
+
+    def check(self, x: NDArray[np.float64]) -> tuple[float, float]:
+        """The MIQP's largest row violation and its objective at ``x`` (binaries 0 or 1)."""
+        ax = self.A @ x
+        violation = max(
+            float(np.max(self.l - ax, initial=0.0)), float(np.max(ax - self.u, initial=0.0))
+        )
+        return violation, float(0.5 * x @ (self.P0 @ x) + self.q0 @ x)
+
+    def search(
+        self,
+        gap_tol: float,
+        int_tol: float,
+        incumbent: tuple[NDArray[np.float64], float] | None = None,
+        max_nodes: int = 2**62,
+        deadline: float = np.inf,
+        forecast: float = 0.0,
+    ) -> CompiledOutcome:
+        """Run the search (see :func:`_search`) from the optional ``(x, objective)`` incumbent
+        (binaries 0 or 1, feasible)."""
+        x_best = np.zeros(self.c.size)
+        ub = np.inf
+        if incumbent is not None:
+            x_best[:], ub = incumbent[0], incumbent[1]
+        out, timing, counts = np.zeros(2), np.zeros(1), np.zeros(2, dtype=np.int64)
+        status = _search(
+            self.P, self.c, self.A, self.l, self.u, self.binary, self.J0, x_best, ub,
+            gap_tol, int_tol, max_nodes, deadline, forecast, out, timing, counts,
+        )  # fmt: skip
+        found = bool(np.isfinite(out[0]))
+        return CompiledOutcome(
+            status=int(status),
+            x=x_best if found else None,
+            objective=float(out[0]),
+            bound=float(out[1]),
+            nodes=int(counts[0]),
+            steps=int(counts[1]),
+            slowest=float(timing[0]),
+        )
+
+
+def compiled_problem(prob: MIQP) -> CompiledProblem | None:
+    """``prob`` for the compiled search, or None when it does not apply: the relaxed cost
+    (:func:`~mjformation.miqp.binary_space.definite_on_binaries` for cost-free binaries) must
+    be positive definite with a Cholesky factor well conditioned enough for plain dual
+    active-set steps (reciprocal condition at least
+    :data:`~mjformation.miqp.exact_qp.PROX_RCOND`, where DAQP too needs its proximal
+    iterations), no big-M row (:func:`~mjformation.miqp.binary_space.big_m_rows`), and the
+    stacks within :data:`MAX_STACK`."""
+    n, nb = prob.n, prob.binary.size
+    if (nb + 2) * n * n > MAX_STACK:
+        return None
+    P0 = np.ascontiguousarray(prob.P.toarray())
+    P, c = P0, prob.q
+    U = upper_cholesky(P)
+    if U is None and nb:
+        P, c = definite_on_binaries(P, c, prob.binary)
+        U = upper_cholesky(P)
+    if U is None or cholesky_rcond(P) < PROX_RCOND:
+        return None
+    A = np.ascontiguousarray(prob.A.toarray())
+    if big_m_rows(A, prob.binary):
+        return None
+    l_inv, info = la.lapack.dtrtri(U.T, lower=1)  # Fortran order, so l_inv.T is C order
+    if info != 0:
+        return None
+    c = np.ascontiguousarray(c)
+    return CompiledProblem(P, c, l_inv.T, A, prob.l, prob.u, prob.binary, P0, prob.q)

@@ -1,0 +1,195 @@
+"""The compiled binary search and its dual active-set solver: exact against DAQP and Gurobi,
+honest bounds and limits, and the general search when it does not apply."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+from miqp_cases import assert_matches_gurobi, exact_qp, random_miqp
+
+from benchmarks.hostile_miqp import facility, ill_conditioned
+from benchmarks.random_miqp import random_miqp as benchmark_miqp
+from mjformation.miqp import MIQP, BranchAndBound, Status
+from mjformation.miqp.compiled_search import (
+    CUT,
+    EXHAUSTED,
+    FAILED,
+    INFEASIBLE,
+    LIMIT,
+    OPTIMAL,
+    CompiledOutcome,
+    CompiledProblem,
+    compiled_problem,
+    solve_from,
+)
+
+COMPILED = "goldfarb-idnani"
+
+
+def _root_state(P: np.ndarray, c: np.ndarray, m: int) -> dict[str, np.ndarray]:
+    """The unconstrained minimizer as a :func:`solve_from` state (no active constraint)."""
+    n = P.shape[0]
+    JT = np.ascontiguousarray(np.linalg.inv(np.linalg.cholesky(P)))
+    x = -(JT.T @ (JT @ c))
+    return {
+        "JT": JT,
+        "R": np.zeros((n, n)),
+        "x": x,
+        "u": np.zeros(n),
+        "act": np.zeros(n, dtype=np.int64),
+        "active": np.zeros(2 * m, dtype=bool),
+        "count": np.zeros(1, dtype=np.int64),
+        "value": np.array([0.5 * c @ x]),
+        "work": np.zeros((3, n)),
+    }
+
+
+def _random_qp(seed: int) -> tuple[np.ndarray, ...]:
+    """A definite QP with unit rows, some one-sided, some equalities; some infeasible."""
+    rng = np.random.default_rng(seed)
+    n, m = int(rng.integers(2, 12)), int(rng.integers(1, 16))
+    L = rng.standard_normal((n, n))
+    P = L @ L.T + 0.05 * np.eye(n)
+    c = rng.standard_normal(n) * 3.0
+    A = rng.standard_normal((m, n))
+    A /= np.linalg.norm(A, axis=1, keepdims=True)
+    lo = rng.standard_normal(m) - rng.uniform(0.0, 1.5, m)
+    hi = lo + rng.uniform(0.0, 2.0, m)
+    lo[rng.random(m) < 0.2] = -np.inf
+    hi[rng.random(m) < 0.2] = np.inf
+    eq = rng.random(m) < 0.15
+    hi[eq] = lo[eq] = np.where(np.isfinite(lo[eq]), lo[eq], 0.0)
+    return P, c, A, lo, hi
+
+
+@pytest.mark.parametrize("seed", range(60))
+def test_dual_active_set_solves_qps_exactly(seed: int) -> None:
+    """From the unconstrained minimizer: OPTIMAL at DAQP's verified optimum (1e-9 relative,
+    rows within 1e-8) or INFEASIBLE exactly when DAQP and the LP say so."""
+    P, c, A, lo, hi = _random_qp(seed)
+    ref = exact_qp(P, c, A, lo, hi)
+    s = _root_state(P, c, A.shape[0])
+    outcome, steps = solve_from(A, lo, hi, **s, cutoff=np.inf, max_iter=1000)
+    if ref is None:
+        assert outcome == INFEASIBLE
+        return
+    assert outcome == OPTIMAL and steps <= 1000
+    x = s["x"]
+    objective = 0.5 * x @ P @ x + c @ x
+    assert abs(objective - ref[0]) <= 1e-9 * max(1.0, abs(ref[0]))
+    assert abs(s["value"][0] - objective) <= 1e-9 * max(1.0, abs(objective))
+    ax = A @ x
+    assert np.all(ax >= lo - 1e-8) and np.all(ax <= hi + 1e-8)
+
+
+@pytest.mark.parametrize("seed", range(30))
+def test_a_cut_solve_stops_below_the_optimum(seed: int) -> None:
+    """With a cutoff below the optimum the solve ends CUT, its objective between the cutoff
+    and the optimum: every iterate is a lower bound."""
+    P, c, A, lo, hi = _random_qp(seed)
+    ref = exact_qp(P, c, A, lo, hi)
+    s0 = _root_state(P, c, A.shape[0])
+    if ref is None or ref[0] - s0["value"][0] < 1e-6:
+        pytest.skip("infeasible, or the unconstrained minimizer is optimal")
+    cutoff = s0["value"][0] + 0.5 * (ref[0] - s0["value"][0])
+    outcome, _ = solve_from(A, lo, hi, **s0, cutoff=cutoff, max_iter=1000)
+    assert outcome == CUT
+    assert cutoff <= s0["value"][0] <= ref[0] + 1e-9 * max(1.0, abs(ref[0]))
+
+
+@pytest.mark.parametrize(("size", "seed"), [((30, 20, 5), 0), ((30, 20, 5), 3), ((80, 100, 10), 1)])
+def test_auto_searches_definite_miqps_compiled_and_exactly(
+    size: tuple[int, int, int], seed: int
+) -> None:
+    """Random benchmark MIQPs (definite cost): "auto" runs the compiled search and proves
+    Gurobi's optimum."""
+    prob = benchmark_miqp(*size, seed=1000 * size[0] + seed)
+    assert BranchAndBound().solve(prob).node_solver == COMPILED
+    assert_matches_gurobi(prob, BranchAndBound())
+
+
+def test_the_compiled_search_needs_a_definite_well_conditioned_cost_without_big_m() -> None:
+    """Big-M rows, an ill-conditioned cost and an explicit node solver keep the general
+    search; cost-free binaries are made definite (the exact eps term) and searched compiled."""
+    assert compiled_problem(facility(0)) is None
+    assert compiled_problem(ill_conditioned(94)) is None
+    prob = random_miqp(3, n_bin=6, n_cont=4, m=8)
+    assert BranchAndBound(node_solver="daqp").solve(prob).node_solver == "daqp"
+    free = random_miqp(3, n_bin=6, n_cont=4, m=8)
+    P = free.P.toarray()
+    P[:6, :] = P[:, :6] = 0.0
+    P[6:, 6:] += np.eye(4)
+    cost_free = MIQP(P, free.q, free.A, free.l, free.u, binary=free.binary)
+    assert compiled_problem(cost_free) is not None
+
+
+def test_a_failed_compiled_search_hands_over_to_the_general_one(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """A node solve that does not converge: the DAQP search solves the problem instead."""
+    prob = random_miqp(3, n_bin=10, n_cont=5, m=8)
+    expected = BranchAndBound(node_solver="daqp").solve(prob)
+    assert expected.status is Status.OPTIMAL
+    failed = CompiledOutcome(FAILED, None, np.inf, -np.inf, 1, 1, 0.0)
+    monkeypatch.setattr(CompiledProblem, "search", lambda *args, **kwargs: failed)
+    res = BranchAndBound().solve(prob)
+    assert res.node_solver == "daqp"
+    assert res.status is expected.status and res.objective == pytest.approx(expected.objective)
+
+
+def test_a_compiled_node_starts_only_if_it_would_end_by_the_deadline() -> None:
+    """No node after the deadline, none whose forecast (the slowest node so far, at first the
+    caller's) would end after it, and nodes while there is time, up to the node limit."""
+    prob = random_miqp(7, n_bin=24, n_cont=20, m=30, infinite_bounds=False)
+    compiled = compiled_problem(prob)
+    assert compiled is not None
+    past = compiled.search(1e-6, 1e-5, deadline=time.perf_counter() - 1e-3)
+    assert past.status == LIMIT and past.nodes == 0 and past.x is None
+    assert past.bound == -np.inf  # the root, not solved, bounds nothing
+    slow = compiled.search(1e-6, 1e-5, deadline=time.perf_counter() + 5.0, forecast=10.0)
+    assert slow.status == LIMIT and slow.nodes == 0
+    two = compiled.search(1e-6, 1e-5, max_nodes=2, deadline=time.perf_counter() + 5.0)
+    assert two.status == LIMIT and two.nodes == 2 and two.slowest > 0.0
+    full = compiled.search(1e-6, 1e-5, deadline=time.perf_counter() + 5.0)
+    assert full.status == EXHAUSTED and full.nodes > 20
+
+
+def test_a_compiled_time_limit_stops_near_it_with_an_honest_answer() -> None:
+    """A limit at a quarter of the full solve: fewer nodes, FEASIBLE or NO_SOLUTION with a
+    valid bound, and an overshoot under three mean node times plus 50 ms (a loaded host)."""
+    prob = random_miqp(7, n_bin=24, n_cont=20, m=30, infinite_bounds=False)
+    full = BranchAndBound().solve(prob)
+    assert full.node_solver == COMPILED and full.status is Status.OPTIMAL and full.nodes > 20
+    limit = 0.25 * full.solve_time
+    res = BranchAndBound(time_limit=limit).solve(prob)
+    assert res.nodes < full.nodes
+    assert res.status in (Status.FEASIBLE, Status.NO_SOLUTION)
+    assert res.bound <= full.objective + 1e-9 * max(1.0, abs(full.objective))
+    assert res.solve_time <= limit + 3.0 * full.solve_time / full.nodes + 0.05
+
+
+def test_an_optimal_incumbent_closes_the_search_early() -> None:
+    """The caller's optimal point is taken as the incumbent: the search proves it with fewer
+    nodes and returns its objective."""
+    prob = random_miqp(7, n_bin=24, n_cont=20, m=30, infinite_bounds=False)
+    cold = BranchAndBound().solve(prob)
+    assert cold.status is Status.OPTIMAL and cold.x is not None and cold.node_solver == COMPILED
+    warm = BranchAndBound().solve(prob, incumbent=cold.x)
+    assert warm.status is Status.OPTIMAL and warm.nodes < cold.nodes
+    assert warm.objective == pytest.approx(cold.objective, rel=1e-9)
+
+
+def test_a_compiled_point_that_fails_the_rows_hands_over_to_the_general_search(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """The compiled search's point is verified in the MIQP's own rows: one that fails them is
+    not returned, the DAQP search answers instead."""
+    prob = random_miqp(3, n_bin=10, n_cont=5, m=8)
+    expected = BranchAndBound(node_solver="daqp").solve(prob)
+    assert expected.status is Status.OPTIMAL
+    monkeypatch.setattr(CompiledProblem, "check", lambda self, x: (1.0, 0.0))
+    res = BranchAndBound().solve(prob)
+    assert res.node_solver == "daqp"
+    assert res.status is expected.status and res.objective == pytest.approx(expected.objective)
