@@ -251,7 +251,7 @@ class BranchAndBound:
             deadline=np.inf if self.time_limit is None else start + self.time_limit,
         )
         if out.status == FAILED:
-            logger.warning("compiled search: a node solve did not converge; general search")
+            logger.info("compiled search: a node solve did not converge; general search")
             return None
         return self._compiled_result(compiled, out, time.perf_counter() - start)
 
@@ -264,7 +264,7 @@ class BranchAndBound:
         if out.x is not None:
             violation, objective = compiled.check(out.x)
             if violation > self.feas_tol:
-                logger.warning("compiled search: point violates the rows by %.3g", violation)
+                logger.info("compiled search: point violates the rows by %.3g", violation)
                 return None
         exhausted = out.status == EXHAUSTED
         status, bound = _status(objective, min(out.bound, objective), exhausted, self.gap_tol)

@@ -70,7 +70,7 @@ DEPENDENT = 1e-10
 OPTIMAL, INFEASIBLE, CUT, STALLED = 0, 1, 2, 3
 
 #: Outcomes of :func:`_search`: the tree exhausted, a node or time limit reached, or a node
-#: solve that did not converge in its step budget (or a zero row: the caller falls back).
+#: solve that did not converge in its step budget (the caller falls back).
 EXHAUSTED, LIMIT, FAILED = 0, 1, 2
 #: Largest ``(p + 2) n^2`` (stacked factor entries) the compiled search takes (32 MB each).
 MAX_STACK = 4_000_000
@@ -395,8 +395,6 @@ def _search(
     for i in range(l.size):
         if keep[i]:
             norm = np.sqrt(np.dot(A[i], A[i]))
-            if norm == 0.0:
-                return FAILED
             rows[r] = A[i] / norm
             lo0[r], hi0[r] = l[i] / norm, u[i] / norm
             r += 1
@@ -605,8 +603,9 @@ def compiled_problem(prob: MIQP) -> CompiledProblem | None:
     be positive definite with a Cholesky factor well conditioned enough for plain dual
     active-set steps (reciprocal condition at least
     :data:`~mjformation.miqp.exact_qp.PROX_RCOND`, where DAQP too needs its proximal
-    iterations), no big-M row (:func:`~mjformation.miqp.binary_space.big_m_rows`), and the
-    stacks within :data:`MAX_STACK`."""
+    iterations), no big-M row (:func:`~mjformation.miqp.binary_space.big_m_rows`) and no
+    bounded zero row (the rows are scaled to unit norm), and the stacks within
+    :data:`MAX_STACK`."""
     n, nb = prob.n, prob.binary.size
     if (nb + 2) * n * n > MAX_STACK:
         return None
@@ -619,7 +618,8 @@ def compiled_problem(prob: MIQP) -> CompiledProblem | None:
     if U is None or cholesky_rcond(P) < PROX_RCOND:
         return None
     A = np.ascontiguousarray(prob.A.toarray())
-    if big_m_rows(A, prob.binary):
+    finite = np.isfinite(prob.l) | np.isfinite(prob.u)
+    if big_m_rows(A, prob.binary) or np.any(finite & ~A.any(axis=1)):
         return None
     l_inv, info = la.lapack.dtrtri(U.T, lower=1)  # Fortran order, so l_inv.T is C order
     if info != 0:

@@ -111,8 +111,9 @@ def test_auto_searches_definite_miqps_compiled_and_exactly(
 
 
 def test_the_compiled_search_needs_a_definite_well_conditioned_cost_without_big_m() -> None:
-    """Big-M rows, an ill-conditioned cost and an explicit node solver keep the general
-    search; cost-free binaries are made definite (the exact eps term) and searched compiled."""
+    """Big-M rows, an ill-conditioned cost, a bounded zero row and an explicit node solver
+    keep the general search; cost-free binaries are made definite (the exact eps term) and
+    searched compiled."""
     assert compiled_problem(facility(0)) is None
     assert compiled_problem(ill_conditioned(94)) is None
     prob = random_miqp(3, n_bin=6, n_cont=4, m=8)
@@ -123,6 +124,15 @@ def test_the_compiled_search_needs_a_definite_well_conditioned_cost_without_big_
     P[6:, 6:] += np.eye(4)
     cost_free = MIQP(P, free.q, free.A, free.l, free.u, binary=free.binary)
     assert compiled_problem(cost_free) is not None
+    zero_row = MIQP(
+        free.P,
+        free.q,
+        np.vstack([free.A.toarray(), np.zeros((1, 10))]),
+        np.r_[free.l, -1.0],
+        np.r_[free.u, 1.0],
+        binary=free.binary,
+    )
+    assert compiled_problem(zero_row) is None  # no unit normal: the general search takes it
 
 
 def test_a_failed_compiled_search_hands_over_to_the_general_one(
