@@ -19,7 +19,7 @@ SEEDS = [94, 108, 112, 123, 172, 174, 236, 249, 262, 266, 0, 1]
 
 
 @pytest.mark.parametrize("seed", SEEDS)
-@pytest.mark.parametrize("node_solver", ["daqp", "osqp"])
+@pytest.mark.parametrize("node_solver", ["daqp", "osqp", "auto"])
 def test_ill_conditioned_miqps_match_gurobi(seed: int, node_solver: str) -> None:
     assert_matches_gurobi(ill_conditioned(seed), BranchAndBound(node_solver=node_solver))
 
