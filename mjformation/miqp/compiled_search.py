@@ -604,9 +604,9 @@ def compiled_problem(prob: MIQP) -> CompiledProblem | None:
     active-set steps (reciprocal condition at least
     :data:`~mjformation.miqp.exact_qp.PROX_RCOND`, where DAQP too needs its proximal
     iterations: without it this search was wrong on 16 of 263 of the hostile benchmark's
-    ill-conditioned MIQPs, each at a reciprocal condition of at most 2.6e-6), no big-M row (:func:`~mjformation.miqp.binary_space.big_m_rows`) and no
-    bounded zero row (the rows are scaled to unit norm), and the stacks within
-    :data:`MAX_STACK`."""
+    ill-conditioned MIQPs, each at a reciprocal condition of at most 2.6e-6), no big-M row
+    (:func:`~mjformation.miqp.binary_space.big_m_rows`) and no bounded zero row (the rows are
+    scaled to unit norm), and the stacks within :data:`MAX_STACK`."""
     n, nb = prob.n, prob.binary.size
     if (nb + 2) * n * n > MAX_STACK:
         return None
