@@ -64,8 +64,12 @@ from mjformation.miqp.problem import MIQP
 #: Slack (in the rows' unit-norm distance) below which a constraint counts as violated.
 FEAS_TOL = 1e-9
 #: A constraint is taken as linearly dependent on the active ones when the part of its normal
-#: outside their span, in the metric of ``P``, is below this fraction of the whole.
+#: outside their span (in the metric of ``P^-1``: ``|d[q:]|`` against ``|d|``) is below this
+#: fraction of the whole.
 DEPENDENT = 1e-10
+#: An active constraint's multiplier step ``r_j`` counts as positive (its multiplier would fall)
+#: above this fraction of the largest ``|r|``.
+POSITIVE_STEP = 1e-14
 #: Outcomes of :func:`solve_from`.
 OPTIMAL, INFEASIBLE, CUT, STALLED = 0, 1, 2, 3
 
@@ -184,15 +188,15 @@ def _unit_column(row: NDArray[np.float64]) -> int:
 
 
 @jit(_F2, _F1, _F1, _F1, _B1)
-def most_violated(
+def _most_violated(
     A: NDArray[np.float64],
     lo: NDArray[np.float64],
     hi: NDArray[np.float64],
     x: NDArray[np.float64],
     active: NDArray[np.bool_],
-) -> tuple[int, float]:
-    """The inactive constraint of least slack at ``x`` and that slack (-1 and 0 when none is
-    violated by more than :data:`FEAS_TOL`)."""
+) -> int:
+    """The inactive constraint of least slack at ``x``, -1 when none is violated by more than
+    :data:`FEAS_TOL`."""
     best, worst = -1, -FEAS_TOL
     ax = A @ x
     for row in range(A.shape[0]):
@@ -202,7 +206,7 @@ def most_violated(
         s = hi[row] - ax[row]
         if s < worst and not active[2 * row + 1]:
             best, worst = 2 * row + 1, s
-    return best, (worst if best >= 0 else 0.0)
+    return best
 
 
 @jit(_F2, _F1, _F1, _F2, _F2, _F1, _F1, _I1, _B1, _I1, _F1, _F2, nt.float64, nt.int64)
@@ -233,7 +237,7 @@ def solve_from(
     steps = 0
     outcome = OPTIMAL
     while True:
-        k, _ = most_violated(A, lo, hi, x, active)
+        k = _most_violated(A, lo, hi, x, active)
         if k < 0:
             break
         row = A[k >> 1]
@@ -264,7 +268,7 @@ def solve_from(
                 scale = max(scale, abs(r[i]))
             t1, pos = np.inf, -1
             for j in range(q):
-                if r[j] > 1e-14 * scale and u[j] / r[j] < t1:
+                if r[j] > POSITIVE_STEP * scale and u[j] / r[j] < t1:
                     t1, pos = u[j] / r[j], j
             dd = zz + np.dot(d[:q], d[:q])
             t2 = np.inf if zz <= DEPENDENT * DEPENDENT * dd else -_slack(A, lo, hi, x, k) / zz
