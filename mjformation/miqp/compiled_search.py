@@ -489,7 +489,7 @@ def _search(
             if outcome == STALLED:
                 status = FAILED
                 break
-            if outcome == OPTIMAL:
+            if outcome == OPTIMAL and _objective(P, c, x) < ub:
                 ub = _objective(P, c, x)
                 cutoff = ub - gap_tol * max(1.0, abs(ub))
                 x_best[:] = x
