@@ -1,6 +1,6 @@
 """How the package compiles its inner loops (numba): one signature each, at import, cached;
-MuJoCo's C functions, SciPy's LAPACK routines and the process's clock made callable from
-them."""
+MuJoCo's C functions, SciPy's LAPACK routines, the process's clock and Python's signal
+handlers made callable from them."""
 
 from __future__ import annotations
 
@@ -52,10 +52,11 @@ def all_finite(values: NDArray[np.float64]) -> bool:
     return True
 
 
-def jit(*signature: nt.Type) -> Callable[[Callable[..., Any]], Any]:
+def jit(*signature: nt.Type, gil: bool = False) -> Callable[[Callable[..., Any]], Any]:
     """Compile at import for exactly ``signature``, cached on disk next to the module; other
-    argument types are refused, so no compilation ever lands in a control period."""
-    return numba.njit([signature], cache=True, nogil=True)
+    argument types are refused, so no compilation ever lands in a control period. The GIL is
+    released while it runs unless ``gil`` (needed to call :func:`signal_raised`)."""
+    return numba.njit([signature], cache=True, nogil=not gil)
 
 
 def link_mujoco(name: str) -> None:
@@ -121,3 +122,48 @@ def perf_counter() -> float:
     """``time.perf_counter()`` (s) from compiled code: the same clock (``CLOCK_MONOTONIC``,
     what CPython reads on Linux), so a deadline set in Python is kept inside a kernel."""
     return _clock()  # type: ignore[call-arg]
+
+
+def _link_python(name: str) -> None:
+    """Make the Python C API's function ``name`` callable from compiled code."""
+    function = getattr(ctypes.pythonapi, name)
+    binding.add_symbol(name, ctypes.cast(function, ctypes.c_void_p).value)
+
+
+_link_python("PyErr_CheckSignals")
+_link_python("PyErr_Clear")
+
+
+def _no_argument_call(name: str, returns: ir.Type) -> Callable[..., Any]:
+    """Code generation of a call to the C function ``name()`` (``returns`` int or void; the
+    value is the int, or 0)."""
+
+    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+        fn = cgutils.get_or_insert_function(builder.module, ir.FunctionType(returns, []), name)
+        result = builder.call(fn, [])
+        return result if returns != ir.VoidType() else ir.Constant(ir.IntType(32), 0)
+
+    return codegen
+
+
+@intrinsic
+def _check_signals(typingctx: Any) -> tuple[Any, Any]:
+    """``PyErr_CheckSignals()``: Python's pending signal handlers run; -1 when one raised."""
+    return nt.int32(), _no_argument_call("PyErr_CheckSignals", ir.IntType(32))
+
+
+@intrinsic
+def _clear_error(typingctx: Any) -> tuple[Any, Any]:
+    """``PyErr_Clear()``: the raised exception dropped."""
+    return nt.int32(), _no_argument_call("PyErr_Clear", ir.VoidType())
+
+
+@numba.njit(cache=True)
+def signal_raised() -> bool:
+    """Run Python's pending signal handlers (from compiled code holding the GIL: ``jit(...,
+    gil=True)``); True when one raised, its exception dropped (the caller stops and raises
+    KeyboardInterrupt). Ctrl-C then interrupts a long compiled loop that calls this."""
+    if _check_signals() != 0:  # type: ignore[call-arg]
+        _clear_error()
+        return True
+    return False

@@ -55,6 +55,7 @@ from mjformation.miqp.binary_space import BinarySpace
 from mjformation.miqp.compiled_search import (
     EXHAUSTED,
     FAILED,
+    INTERRUPTED,
     CompiledOutcome,
     CompiledProblem,
     compiled_problem,
@@ -250,6 +251,8 @@ class BranchAndBound:
             max_nodes=2**62 if self.node_limit is None else self.node_limit,
             deadline=np.inf if self.time_limit is None else start + self.time_limit,
         )
+        if out.status == INTERRUPTED:
+            raise KeyboardInterrupt
         if out.status == FAILED:
             logger.info("compiled search: a node solve did not converge; general search")
             return None

@@ -55,7 +55,7 @@ import scipy.linalg as la
 from numba import types as nt
 from numpy.typing import NDArray
 
-from mjformation.compiled import jit, perf_counter
+from mjformation.compiled import jit, perf_counter, signal_raised
 from mjformation.miqp.binary_space import big_m_rows, definite_on_binaries
 from mjformation.miqp.exact_qp import PROX_RCOND
 from mjformation.miqp.factor_memo import cholesky_rcond, upper_cholesky
@@ -73,9 +73,10 @@ POSITIVE_STEP = 1e-14
 #: Outcomes of :func:`solve_from`.
 OPTIMAL, INFEASIBLE, CUT, STALLED = 0, 1, 2, 3
 
-#: Outcomes of :func:`_search`: the tree exhausted, a node or time limit reached, or a node
-#: solve that did not converge in its step budget (the caller falls back).
-EXHAUSTED, LIMIT, FAILED = 0, 1, 2
+#: Outcomes of :func:`_search`: the tree exhausted, a node or time limit reached, a node
+#: solve that did not converge in its step budget (the caller falls back), or a Python signal
+#: handler raised (Ctrl-C: the caller raises KeyboardInterrupt).
+EXHAUSTED, LIMIT, FAILED, INTERRUPTED = 0, 1, 2, 3
 #: Largest ``(p + 2) n^2`` (stacked factor entries) the compiled search takes (32 MB each).
 MAX_STACK = 4_000_000
 #: Step budget of one node solve, per constraint and variable (far above the few steps a child
@@ -361,7 +362,7 @@ def _copy_state(
 
 @jit(
     _F2, _F1, _F2, _F1, _F1, _I1, _F2, _F1, nt.float64, nt.float64, nt.float64, nt.int64,
-    nt.float64, nt.float64, _F1, _F1, _I1,
+    nt.float64, nt.float64, _F1, _F1, _I1, gil=True,
 )  # fmt: skip
 def _search(
     P: NDArray[np.float64],
@@ -388,7 +389,8 @@ def _search(
     each started only if it would end by ``deadline`` (a ``time.perf_counter`` value) taking
     as long as the slowest so far (initially ``forecast``, s). Writes ``out = [ub, bound]``
     (bound: the least over the nodes not closed by the incumbent), ``timing = [slowest
-    node]`` and ``counts = [nodes, steps]``; returns EXHAUSTED, LIMIT or FAILED."""
+    node]`` and ``counts = [nodes, steps]``; returns EXHAUSTED, LIMIT, FAILED or INTERRUPTED
+    (Python's signal handlers run before every node, holding the GIL)."""
     n, nb = c.size, binary.size
     # Rows: the finite ones scaled to unit norm, then one unit box row per binary.
     keep = np.isfinite(l) | np.isfinite(u)
@@ -448,6 +450,9 @@ def _search(
             slowest = max(slowest, now - started)
         if nodes >= max_nodes or now + slowest > deadline:
             status = LIMIT
+            break
+        if signal_raised():
+            status = INTERRUPTED
             break
         started = now
         nodes += 1
@@ -529,7 +534,8 @@ class CompiledOutcome:
     """What a compiled search ended with.
 
     Attributes:
-        status: EXHAUSTED (every node closed), LIMIT or FAILED (see :func:`_search`).
+        status: EXHAUSTED (every node closed), LIMIT, FAILED or INTERRUPTED (see
+            :func:`_search`).
         x: (n,) best point found, binaries exactly 0 or 1, or None.
         objective: the relaxed objective at ``x`` (inf without one).
         bound: least lower bound over the nodes not closed by the incumbent.

@@ -3,6 +3,7 @@ honest bounds and limits, and the general search when it does not apply."""
 
 from __future__ import annotations
 
+import signal
 import time
 
 import numpy as np
@@ -203,3 +204,31 @@ def test_a_compiled_point_that_fails_the_rows_hands_over_to_the_general_search(
     res = BranchAndBound().solve(prob)
     assert res.node_solver == "daqp"
     assert res.status is expected.status and res.objective == pytest.approx(expected.objective)
+
+
+def _hard_binary_qp() -> MIQP:
+    """55 binaries under three knapsack rows with a weak relaxation: about 3e5 nodes, 5 s of
+    compiled search here."""
+    rng = np.random.default_rng(0)
+    L = rng.standard_normal((55, 55))
+    P = L @ L.T / 55 + 0.01 * np.eye(55)
+    q = -0.5 * np.diag(P) + 0.05 * rng.standard_normal(55)
+    A = rng.uniform(0.0, 1.0, (3, 55))
+    return MIQP(P, q, A, np.full(3, -np.inf), 0.5 * A.sum(axis=1), binary=np.arange(55))
+
+
+def test_ctrl_c_interrupts_a_long_compiled_search() -> None:
+    """A signal whose handler raises (SIGINT's raises KeyboardInterrupt; SIGALRM stands in for
+    the terminal here: a timer thread could not run while the search holds the GIL) stops the
+    compiled search at the next node: KeyboardInterrupt within a second, not after the 5 s
+    the search takes."""
+    previous = signal.signal(signal.SIGALRM, signal.default_int_handler)
+    try:
+        start = time.perf_counter()
+        signal.setitimer(signal.ITIMER_REAL, 0.2)
+        with pytest.raises(KeyboardInterrupt):
+            BranchAndBound().solve(_hard_binary_qp())
+        assert time.perf_counter() - start < 1.0
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0.0)
+        signal.signal(signal.SIGALRM, previous)
