@@ -1,6 +1,11 @@
 """How the package compiles its inner loops (numba): one signature each, at import, cached;
 MuJoCo's C functions, SciPy's LAPACK routines, the process's clock and Python's signal
-handlers made callable from them."""
+handlers made callable from them.
+
+numba invalidates a function's on-disk cache when its own file changes, not when a kernel it
+calls from another file does: the caller keeps running the old callee. So kernels that call
+each other live in one module, and the few called from other files are these small helpers;
+after editing one of them, delete the package's ``__pycache__`` directories."""
 
 from __future__ import annotations
 
