@@ -136,7 +136,7 @@ def _link_python(name: str) -> None:
 
 
 _link_python("PyErr_CheckSignals")
-_link_python("PyErr_Clear")
+_link_python("PyErr_Fetch")
 
 
 def _no_argument_call(name: str, returns: ir.Type) -> Callable[..., Any]:
@@ -158,17 +158,42 @@ def _check_signals(typingctx: Any) -> tuple[Any, Any]:
 
 
 @intrinsic
-def _clear_error(typingctx: Any) -> tuple[Any, Any]:
-    """``PyErr_Clear()``: the raised exception dropped."""
-    return nt.int32(), _no_argument_call("PyErr_Clear", ir.VoidType())
+def _fetch_error(typingctx: Any, error: Any) -> tuple[Any, Any]:
+    """``PyErr_Fetch(&error[0], &error[1], &error[2])``: the raised exception's type, value and
+    traceback taken out of the interpreter (their addresses, references owned) into the (3,)
+    int64 array ``error``; returns 0."""
+    sig = nt.int32(error)
+
+    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+        slot = ir.IntType(8).as_pointer().as_pointer()
+        fn = cgutils.get_or_insert_function(
+            builder.module, ir.FunctionType(ir.VoidType(), [slot] * 3), "PyErr_Fetch"
+        )
+        base = builder.bitcast(
+            context.make_array(signature.args[0])(context, builder, args[0]).data, slot
+        )
+        builder.call(fn, [builder.gep(base, [ir.Constant(ir.IntType(64), i)]) for i in range(3)])
+        return ir.Constant(ir.IntType(32), 0)
+
+    return sig, codegen
 
 
-@numba.njit(cache=True)
-def signal_raised() -> bool:
+@numba.njit([nt.boolean(nt.int64[::1])], cache=True)
+def signal_raised(error: NDArray[np.int64]) -> bool:
     """Run Python's pending signal handlers (from compiled code holding the GIL: ``jit(...,
-    gil=True)``); True when one raised, its exception dropped (the caller stops and raises
-    KeyboardInterrupt). Ctrl-C then interrupts a long compiled loop that calls this."""
+    gil=True)``); True when one raised, its exception then held in ``error`` (3,) for
+    :func:`raise_fetched` once the compiled code has returned. Ctrl-C then interrupts a long
+    compiled loop that calls this with KeyboardInterrupt, or whatever the handler raises."""
     if _check_signals() != 0:  # type: ignore[call-arg]
-        _clear_error()
+        _fetch_error(error)
         return True
     return False
+
+
+def raise_fetched(error: NDArray[np.int64]) -> None:
+    """Raise the exception :func:`signal_raised` held in ``error``: restored into the
+    interpreter (``PyErr_Restore``, which takes the references), whereupon ctypes raises it."""
+    restore = ctypes.pythonapi.PyErr_Restore
+    restore.argtypes = [ctypes.c_void_p] * 3
+    restore.restype = None
+    restore(*(int(address) or None for address in error))

@@ -55,7 +55,6 @@ from mjformation.miqp.binary_space import BinarySpace
 from mjformation.miqp.compiled_search import (
     EXHAUSTED,
     FAILED,
-    INTERRUPTED,
     CompiledOutcome,
     CompiledProblem,
     compiled_problem,
@@ -193,13 +192,15 @@ class BranchAndBound:
         """
         start = time.perf_counter()
         space = self._space(prob, face_hint)
+        spent = 0  # nodes of a compiled search that handed over: counted against node_limit
         if isinstance(space, CompiledProblem):
             assert isinstance(prob, MIQP)
-            result = self._solve_compiled(space, prob, incumbent, start)
+            result, spent = self._solve_compiled(space, prob, incumbent, start)
             if result is not None:
                 return result
             space = BinarySpace(prob, self.int_tol, self.feas_tol, dense_nodes=True)
         search = Search(space, self.gap_tol)
+        search.nodes = spent
         if space.proven_infeasible:
             return _result(search, True, time.perf_counter() - start)
         if incumbent is not None:
@@ -234,10 +235,11 @@ class BranchAndBound:
         prob: MIQP,
         incumbent: ArrayLike | None,
         start: float,
-    ) -> MIQPResult | None:
+    ) -> tuple[MIQPResult | None, int]:
         """Run the compiled search under this solver's limits (the same forecast as
-        :meth:`solve`'s, kept inside the compiled loop); None when a node solve failed or the
-        point fails the ``feas_tol`` check, for the general search to take over."""
+        :meth:`solve`'s, kept inside the compiled loop); the result, or None when a node solve
+        failed or the point fails the ``feas_tol`` check, for the general search to take
+        over, and the nodes it solved."""
         x = None if incumbent is None else self._feasible_point(prob, incumbent)
         seed = None
         if x is not None:
@@ -251,12 +253,10 @@ class BranchAndBound:
             max_nodes=2**62 if self.node_limit is None else self.node_limit,
             deadline=np.inf if self.time_limit is None else start + self.time_limit,
         )
-        if out.status == INTERRUPTED:
-            raise KeyboardInterrupt
         if out.status == FAILED:
             logger.info("compiled search: a node solve did not converge; general search")
-            return None
-        return self._compiled_result(compiled, out, time.perf_counter() - start)
+            return None, out.nodes
+        return self._compiled_result(compiled, out, time.perf_counter() - start), out.nodes
 
     def _compiled_result(
         self, compiled: CompiledProblem, out: CompiledOutcome, elapsed: float

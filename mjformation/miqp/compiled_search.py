@@ -55,7 +55,7 @@ import scipy.linalg as la
 from numba import types as nt
 from numpy.typing import NDArray
 
-from mjformation.compiled import jit, perf_counter, signal_raised
+from mjformation.compiled import jit, perf_counter, raise_fetched, signal_raised
 from mjformation.miqp.binary_space import big_m_rows, definite_on_binaries
 from mjformation.miqp.exact_qp import PROX_RCOND
 from mjformation.miqp.factor_memo import cholesky_rcond, upper_cholesky
@@ -75,7 +75,7 @@ OPTIMAL, INFEASIBLE, CUT, STALLED = 0, 1, 2, 3
 
 #: Outcomes of :func:`_search`: the tree exhausted, a node or time limit reached, a node
 #: solve that did not converge in its step budget (the caller falls back), or a Python signal
-#: handler raised (Ctrl-C: the caller raises KeyboardInterrupt).
+#: handler raised (Ctrl-C: :meth:`CompiledProblem.search` raises its exception).
 EXHAUSTED, LIMIT, FAILED, INTERRUPTED = 0, 1, 2, 3
 #: Largest ``(p + 2) n^2`` (stacked factor entries) the compiled search takes (32 MB each).
 MAX_STACK = 4_000_000
@@ -362,7 +362,7 @@ def _copy_state(
 
 @jit(
     _F2, _F1, _F2, _F1, _F1, _I1, _F2, _F1, nt.float64, nt.float64, nt.float64, nt.int64,
-    nt.float64, nt.float64, _F1, _F1, _I1, gil=True,
+    nt.float64, nt.float64, _F1, _F1, _I1, _I1, gil=True,
 )  # fmt: skip
 def _search(
     P: NDArray[np.float64],
@@ -382,6 +382,7 @@ def _search(
     out: NDArray[np.float64],
     timing: NDArray[np.float64],
     counts: NDArray[np.int64],
+    error: NDArray[np.int64],
 ) -> int:
     """Search ``min 1/2 x'Px + c'x, l <= A x <= u, x[binary] in {0, 1}`` (``J0``'s upper
     triangle is ``L^-T``, ``P = L L'``; below it anything) from the incumbent ``x_best`` of
@@ -390,7 +391,8 @@ def _search(
     as long as the slowest so far (initially ``forecast``, s). Writes ``out = [ub, bound]``
     (bound: the least over the nodes not closed by the incumbent), ``timing = [slowest
     node]`` and ``counts = [nodes, steps]``; returns EXHAUSTED, LIMIT, FAILED or INTERRUPTED
-    (Python's signal handlers run before every node, holding the GIL)."""
+    (Python's signal handlers run before every node, holding the GIL; the exception one
+    raised is left in ``error``, see :func:`~mjformation.compiled.signal_raised`)."""
     n, nb = c.size, binary.size
     # Rows: the finite ones scaled to unit norm, then one unit box row per binary.
     keep = np.isfinite(l) | np.isfinite(u)
@@ -451,7 +453,7 @@ def _search(
         if nodes >= max_nodes or now + slowest > deadline:
             status = LIMIT
             break
-        if signal_raised():
+        if signal_raised(error):
             status = INTERRUPTED
             break
         started = now
@@ -502,7 +504,7 @@ def _search(
                     x_best[binary[j]] = float(decisions[j])
             _copy_state(JT, R, fs, ints, s_JT, s_R, s_fs, s_ints, spare, q, False)
             _node_bounds(lo, hi, lo0, hi0, box_row, decisions, act, active, q)
-            if bound >= cutoff or branch < 0:
+            if bound >= cutoff or spread <= FEAS_TOL:  # no free binary, or all integral
                 closed = min(closed, bound)
                 continue
         # Branch: the nearer value continues in place, the other is pushed.
@@ -534,8 +536,7 @@ class CompiledOutcome:
     """What a compiled search ended with.
 
     Attributes:
-        status: EXHAUSTED (every node closed), LIMIT, FAILED or INTERRUPTED (see
-            :func:`_search`).
+        status: EXHAUSTED (every node closed), LIMIT or FAILED (see :func:`_search`).
         x: (n,) best point found, binaries exactly 0 or 1, or None.
         objective: the relaxed objective at ``x`` (inf without one).
         bound: least lower bound over the nodes not closed by the incumbent.
@@ -585,16 +586,24 @@ class CompiledProblem:
         forecast: float = 0.0,
     ) -> CompiledOutcome:
         """Run the search (see :func:`_search`) from the optional ``(x, objective)`` incumbent
-        (binaries 0 or 1, feasible)."""
+        (binaries 0 or 1, feasible).
+
+        Raises:
+            BaseException: what a Python signal handler raised during the search (Ctrl-C:
+                KeyboardInterrupt).
+        """
         x_best = np.zeros(self.c.size)
         ub = np.inf
         if incumbent is not None:
             x_best[:], ub = incumbent[0], incumbent[1]
         out, timing, counts = np.zeros(2), np.zeros(1), np.zeros(2, dtype=np.int64)
+        error = np.zeros(3, dtype=np.int64)
         status = _search(
             self.P, self.c, self.A, self.l, self.u, self.binary, self.J0, x_best, ub,
-            gap_tol, int_tol, max_nodes, deadline, forecast, out, timing, counts,
+            gap_tol, int_tol, max_nodes, deadline, forecast, out, timing, counts, error,
         )  # fmt: skip
+        if status == INTERRUPTED:
+            raise_fetched(error)
         found = bool(np.isfinite(out[0]))
         return CompiledOutcome(
             status=int(status),

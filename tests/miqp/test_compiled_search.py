@@ -139,15 +139,19 @@ def test_the_compiled_search_needs_a_definite_well_conditioned_cost_without_big_
 def test_a_failed_compiled_search_hands_over_to_the_general_one(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
-    """A node solve that does not converge: the DAQP search solves the problem instead."""
+    """A node solve that does not converge: the DAQP search solves the problem instead, its
+    nodes counted after the compiled search's against the node limit."""
     prob = random_miqp(3, n_bin=10, n_cont=5, m=8)
     expected = BranchAndBound(node_solver="daqp").solve(prob)
-    assert expected.status is Status.OPTIMAL
-    failed = CompiledOutcome(FAILED, None, np.inf, -np.inf, 1, 1, 0.0)
+    assert expected.status is Status.OPTIMAL and expected.nodes > 5
+    failed = CompiledOutcome(FAILED, None, np.inf, -np.inf, 3, 7, 0.0)
     monkeypatch.setattr(CompiledProblem, "search", lambda *args, **kwargs: failed)
     res = BranchAndBound().solve(prob)
     assert res.node_solver == "daqp"
     assert res.status is expected.status and res.objective == pytest.approx(expected.objective)
+    assert res.nodes == expected.nodes + 3
+    limited = BranchAndBound(node_limit=5).solve(prob)
+    assert limited.nodes == 5 and limited.status is not Status.OPTIMAL
 
 
 def test_a_compiled_node_starts_only_if_it_would_end_by_the_deadline() -> None:
@@ -227,6 +231,29 @@ def test_ctrl_c_interrupts_a_long_compiled_search() -> None:
         start = time.perf_counter()
         signal.setitimer(signal.ITIMER_REAL, 0.2)
         with pytest.raises(KeyboardInterrupt):
+            BranchAndBound().solve(_hard_binary_qp())
+        assert time.perf_counter() - start < 1.0
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0.0)
+        signal.signal(signal.SIGALRM, previous)
+
+
+class _Stop(Exception):
+    """A signal handler's own exception."""
+
+
+def _raise_stop(signum: int, frame: object) -> None:
+    raise _Stop(f"signal {signum}")
+
+
+def test_a_signal_handlers_own_exception_comes_out_of_the_compiled_search() -> None:
+    """What the handler raises is what the caller gets (not a KeyboardInterrupt in its place),
+    within a second of the signal."""
+    previous = signal.signal(signal.SIGALRM, _raise_stop)
+    try:
+        start = time.perf_counter()
+        signal.setitimer(signal.ITIMER_REAL, 0.2)
+        with pytest.raises(_Stop, match="signal 14"):
             BranchAndBound().solve(_hard_binary_qp())
         assert time.perf_counter() - start < 1.0
     finally:
