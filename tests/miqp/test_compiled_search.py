@@ -85,19 +85,23 @@ def test_dual_active_set_solves_qps_exactly(seed: int) -> None:
     assert np.all(ax >= lo - 1e-8) and np.all(ax <= hi + 1e-8)
 
 
-@pytest.mark.parametrize("seed", range(30))
-def test_a_cut_solve_stops_below_the_optimum(seed: int) -> None:
-    """With a cutoff below the optimum the solve ends CUT, its objective between the cutoff
-    and the optimum: every iterate is a lower bound."""
-    P, c, A, lo, hi = _random_qp(seed)
-    ref = exact_qp(P, c, A, lo, hi)
-    s0 = _root_state(P, c, A.shape[0])
-    if ref is None or ref[0] - s0["value"][0] < 1e-6:
-        pytest.skip("infeasible, or the unconstrained minimizer is optimal")
-    cutoff = s0["value"][0] + 0.5 * (ref[0] - s0["value"][0])
-    outcome, _ = solve_from(A, lo, hi, **s0, cutoff=cutoff, max_iter=1000)
-    assert outcome == CUT
-    assert cutoff <= s0["value"][0] <= ref[0] + 1e-9 * max(1.0, abs(ref[0]))
+def test_a_cut_solve_stops_below_the_optimum() -> None:
+    """With a cutoff halfway between the unconstrained minimum and the optimum the solve ends
+    CUT, its objective between the cutoff and the optimum (every iterate is a lower bound): on
+    each of the first 30 random QPs that is feasible with a constrained optimum (19 of them)."""
+    checked = 0
+    for seed in range(30):
+        P, c, A, lo, hi = _random_qp(seed)
+        ref = exact_qp(P, c, A, lo, hi)
+        s0 = _root_state(P, c, A.shape[0])
+        if ref is None or ref[0] - s0["value"][0] < 1e-6:
+            continue  # infeasible, or the unconstrained minimizer is optimal
+        cutoff = s0["value"][0] + 0.5 * (ref[0] - s0["value"][0])
+        outcome, _ = solve_from(A, lo, hi, **s0, cutoff=cutoff, max_iter=1000)
+        assert outcome == CUT
+        assert cutoff <= s0["value"][0] <= ref[0] + 1e-9 * max(1.0, abs(ref[0]))
+        checked += 1
+    assert checked == 19
 
 
 @pytest.mark.parametrize(("size", "seed"), [((30, 20, 5), 0), ((30, 20, 5), 3), ((80, 100, 10), 1)])
