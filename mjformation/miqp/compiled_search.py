@@ -6,9 +6,12 @@ active-set steps and nothing else. A node's relaxation is the parent's, with one
 row ``0 <= x_j <= 1`` tightened to ``x_j <= 0`` or ``x_j >= 1``; the parent's optimum is a
 valid state of :func:`solve_from` for the child (its active
 set and multipliers stay dual feasible), so the child continues from it by adding the violated
-bound: usually a few steps. The nearer child continues in place; the other is pushed with a
-copy of the parent's state (depth-first: at most one pushed node per depth, so memory is
-``O(p n^2)``). A node closes when infeasible, when its objective reaches the cutoff
+bound: usually a few steps. The nearer child continues in place; the other is kept open with
+a copy of the parent's state. The next open node is the newest (depth-first) until there is an
+incumbent, then the one of least bound while the slots leave room for a dive, as in the
+general search (on one random MIQP depth-first alone took 353,000 nodes and 30 s where best
+bound takes 600 and 0.1 s). The root's relaxed point rounded is the first incumbent candidate.
+A node closes when infeasible, when its objective reaches the cutoff
 ``ub - gap_tol max(1, |ub|)`` (already during its steps: every iterate's objective is a lower
 bound), or as a leaf: every binary fixed, or every free one within ``int_tol`` of 0 or 1, whose
 completion (the free ones fixed at their rounded values, solved on a copy) is an incumbent.
@@ -77,8 +80,12 @@ OPTIMAL, INFEASIBLE, CUT, STALLED = 0, 1, 2, 3
 #: solve that did not converge in its step budget (the caller falls back), or a Python signal
 #: handler raised (Ctrl-C: :meth:`CompiledProblem.search` raises its exception).
 EXHAUSTED, LIMIT, FAILED, INTERRUPTED = 0, 1, 2, 3
-#: Largest ``(p + 2) n^2`` (stacked factor entries) the compiled search takes (32 MB each).
+#: Largest ``(p + 3) n^2`` (factor entries of a dive's open nodes) the compiled search takes
+#: (32 MB for each of the two factors).
 MAX_STACK = 4_000_000
+#: Open nodes kept for best-bound selection: as many as fit ``MAX_STACK`` entries, at most
+#: this many (at least a dive's ``p + 2``).
+MAX_OPEN = 1024
 #: Step budget of one node solve, per constraint and variable (far above the few steps a child
 #: takes and the rows' count a root takes).
 STEPS_PER_SIZE = 10
@@ -362,7 +369,7 @@ def _copy_state(
 
 @jit(
     _F2, _F1, _F2, _F1, _F1, _I1, _F2, _F1, nt.float64, nt.float64, nt.float64, nt.int64,
-    nt.float64, nt.float64, _F1, _F1, _I1, _I1, gil=True,
+    nt.float64, nt.float64, nt.int64, _F1, _F1, _I1, _I1, gil=True,
 )  # fmt: skip
 def _search(
     P: NDArray[np.float64],
@@ -379,6 +386,7 @@ def _search(
     max_nodes: int,
     deadline: float,
     forecast: float,
+    capacity: int,
     out: NDArray[np.float64],
     timing: NDArray[np.float64],
     counts: NDArray[np.int64],
@@ -388,7 +396,9 @@ def _search(
     triangle is ``L^-T``, ``P = L L'``; below it anything) from the incumbent ``x_best`` of
     value ``ub`` (inf: none), overwritten by better ones. At most ``max_nodes`` node solves,
     each started only if it would end by ``deadline`` (a ``time.perf_counter`` value) taking
-    as long as the slowest so far (initially ``forecast``, s). Writes ``out = [ub, bound]``
+    as long as the slowest so far (initially ``forecast``, s). Open nodes are kept in
+    ``capacity`` (>= p + 2) slots: depth-first until an incumbent, then best bound (ties: the
+    newest) while a dive has room, else the newest. Writes ``out = [ub, bound]``
     (bound: the least over the nodes not closed by the incumbent), ``timing = [slowest
     node]`` and ``counts = [nodes, steps]``; returns EXHAUSTED, LIMIT, FAILED or INTERRUPTED
     (Python's signal handlers run before every node, holding the GIL; the exception one
@@ -425,12 +435,14 @@ def _search(
     lo, hi = lo0.copy(), hi0.copy()
     work = np.zeros((3, n))
     # Pushed nodes (at most one per depth) and a leaf completion's scratch (the last slot).
-    slots = nb + 2
-    s_JT, s_R = np.empty((slots, n, n)), np.empty((slots, n, n))
-    s_fs, s_ints = np.empty((slots, fs.size)), np.empty((slots, ints.size), dtype=np.int64)
-    s_bound = np.empty(slots)
-    spare = nb + 1
-    top = 0
+    s_JT, s_R = np.empty((capacity + 1, n, n)), np.empty((capacity + 1, n, n))
+    s_fs = np.empty((capacity + 1, fs.size))
+    s_ints = np.empty((capacity + 1, ints.size), dtype=np.int64)
+    s_bound, s_order = np.empty(capacity), np.empty(capacity, dtype=np.int64)
+    used = np.zeros(capacity, dtype=np.bool_)
+    free = np.arange(capacity)  # free[:n_free] are the unused slots
+    n_free, opened, pushes = capacity, 0, 0
+    spare = capacity
     pending, pending_bound = True, -np.inf  # the current node awaits its solve
     cutoff = ub - gap_tol * max(1.0, abs(ub)) if ub < np.inf else np.inf
     closed = np.inf
@@ -438,15 +450,31 @@ def _search(
     status = EXHAUSTED
     while True:
         if not pending:
-            if top == 0:
+            if opened == 0:
                 break
-            top -= 1
-            if s_bound[top] >= cutoff:
-                closed = min(closed, s_bound[top])
+            # Best bound once there is an incumbent and room for a dive, else the newest.
+            best_first = ub < np.inf and opened + nb + 1 < capacity
+            slot = -1
+            for i in range(capacity):
+                if used[i] and (
+                    slot < 0
+                    or (best_first and s_bound[i] < s_bound[slot])
+                    or (
+                        (not best_first or s_bound[i] == s_bound[slot])
+                        and s_order[i] > s_order[slot]
+                    )
+                ):
+                    slot = i
+            used[slot] = False
+            free[n_free] = slot
+            n_free += 1
+            opened -= 1
+            if s_bound[slot] >= cutoff:
+                closed = min(closed, s_bound[slot])
                 continue
-            _copy_state(JT, R, fs, ints, s_JT, s_R, s_fs, s_ints, top, s_ints[top, n], False)
+            _copy_state(JT, R, fs, ints, s_JT, s_R, s_fs, s_ints, slot, s_ints[slot, n], False)
             _node_bounds(lo, hi, lo0, hi0, box_row, decisions, act, active, count[0])
-            pending, pending_bound = True, s_bound[top]
+            pending, pending_bound = True, s_bound[slot]
         now = perf_counter()
         if nodes > 0:  # the previous node, and this one's restore, since its start
             slowest = max(slowest, now - started)
@@ -481,8 +509,9 @@ def _search(
                 v = min(max(x[binary[j]], 0.0), 1.0)
                 if min(v, 1.0 - v) > spread:
                     branch, spread = j, min(v, 1.0 - v)
-        if spread <= int_tol:
-            # A leaf: the free binaries fixed at their rounded values, solved on a copy.
+        if spread <= int_tol or (nodes == 1 and ub == np.inf):
+            # A leaf (or the root's rounding, a first incumbent): the free binaries fixed at
+            # their rounded values, solved on a copy.
             q = count[0]
             _copy_state(JT, R, fs, ints, s_JT, s_R, s_fs, s_ints, spare, q, True)
             for j in range(nb):
@@ -509,10 +538,17 @@ def _search(
                 continue
         # Branch: the nearer value continues in place, the other is pushed.
         near = x[binary[branch]] > 0.5
-        _copy_state(JT, R, fs, ints, s_JT, s_R, s_fs, s_ints, top, count[0], True)
-        s_ints[top, n + 1 + branch] = 0 if near else 1
-        s_bound[top] = bound
-        top += 1
+        if n_free == 0:  # not reached: a dive starts only with room for its depth
+            status = FAILED
+            break
+        n_free -= 1
+        slot = free[n_free]
+        used[slot] = True
+        opened += 1
+        _copy_state(JT, R, fs, ints, s_JT, s_R, s_fs, s_ints, slot, count[0], True)
+        s_ints[slot, n + 1 + branch] = 0 if near else 1
+        s_bound[slot], s_order[slot] = bound, pushes
+        pushes += 1
         decisions[branch] = 1 if near else 0
         if near:
             lo[box_row[branch]] = 1.0
@@ -521,8 +557,9 @@ def _search(
         pending, pending_bound = True, bound
     bound = min(closed, ub)
     if status == LIMIT:
-        for i in range(top):
-            bound = min(bound, s_bound[i])
+        for i in range(capacity):
+            if used[i]:
+                bound = min(bound, s_bound[i])
         if pending:
             bound = min(bound, pending_bound)
     out[0], out[1] = ub, bound
@@ -598,9 +635,12 @@ class CompiledProblem:
             x_best[:], ub = incumbent[0], incumbent[1]
         out, timing, counts = np.zeros(2), np.zeros(1), np.zeros(2, dtype=np.int64)
         error = np.zeros(3, dtype=np.int64)
+        n, nb = self.c.size, self.binary.size
+        capacity = max(nb + 2, min(MAX_OPEN, MAX_STACK // (n * n) - 1))
         status = _search(
             self.P, self.c, self.A, self.l, self.u, self.binary, self.J0, x_best, ub,
-            gap_tol, int_tol, max_nodes, deadline, forecast, out, timing, counts, error,
+            gap_tol, int_tol, max_nodes, deadline, forecast, capacity, out, timing, counts,
+            error,
         )  # fmt: skip
         if status == INTERRUPTED:
             raise_fetched(error)
@@ -627,7 +667,7 @@ def compiled_problem(prob: MIQP) -> CompiledProblem | None:
     (:func:`~mjformation.miqp.binary_space.big_m_rows`) and no bounded zero row (the rows are
     scaled to unit norm), and the stacks within :data:`MAX_STACK`."""
     n, nb = prob.n, prob.binary.size
-    if (nb + 2) * n * n > MAX_STACK:
+    if (nb + 3) * n * n > MAX_STACK:
         return None
     P0 = np.ascontiguousarray(prob.P.toarray())
     P, c = P0, prob.q

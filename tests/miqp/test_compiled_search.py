@@ -8,6 +8,7 @@ import time
 
 import numpy as np
 import pytest
+import scipy.sparse as sp
 from miqp_cases import assert_matches_gurobi, exact_qp, random_miqp
 
 from benchmarks.hostile_miqp import facility, ill_conditioned
@@ -263,3 +264,32 @@ def test_a_signal_handlers_own_exception_comes_out_of_the_compiled_search() -> N
     finally:
         signal.setitimer(signal.ITIMER_REAL, 0.0)
         signal.signal(signal.SIGALRM, previous)
+
+
+def _varied_miqp(seed: int) -> MIQP:
+    """The random benchmark's recipe with its density, widths and binary count varied."""
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(5, 120))
+    m, p = int(rng.integers(1, 2 * n)), int(rng.integers(1, n + 1))
+    density = rng.uniform(0.1, 0.9)
+    pt = sp.random(n, n, density=density, random_state=rng, data_rvs=rng.standard_normal)
+    P = (pt @ pt.T).toarray() + rng.choice([0.0, 1e-6, 1e-2]) * np.eye(n)
+    q = rng.standard_normal(n) * rng.choice([0.1, 1.0, 10.0])
+    A = sp.random(m, n, density=density, random_state=rng, data_rvs=rng.standard_normal)
+    width = rng.choice([0.05, 0.5, 2.0])
+    l = -rng.uniform(0, width, m) + rng.standard_normal(m) * 0.1 * width
+    u = l + rng.uniform(0, 2 * width, m)
+    equal = rng.random(m) < 0.05
+    u[equal] = l[equal]
+    return MIQP(0.5 * (P + P.T), q, A.toarray(), l, u, binary=rng.choice(n, p, replace=False))
+
+
+def test_after_an_incumbent_the_least_bound_is_searched_first() -> None:
+    """A MIQP (115 variables, 92 binaries) on which depth-first alone ran 353,000 nodes in 30 s
+    without closing: best bound after the first incumbent proves Gurobi's optimum in under
+    2,000 nodes."""
+    prob = _varied_miqp(20185)
+    res = BranchAndBound(time_limit=30.0).solve(prob)
+    assert res.node_solver == COMPILED and res.status is Status.OPTIMAL
+    assert res.nodes < 2000
+    assert res.objective == pytest.approx(-0.3928734395192749, rel=1e-6)
