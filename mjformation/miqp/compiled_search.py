@@ -10,8 +10,7 @@ bound: usually a few steps. The nearer child continues in place; the other is ke
 a copy of the parent's state. The next open node is the newest (depth-first) until there is an
 incumbent, then the one of least bound while the slots leave room for a dive, as in the
 general search (on one random MIQP depth-first alone took 353,000 nodes and 30 s where best
-bound takes 600 and 0.1 s). The root's relaxed point rounded is the first incumbent candidate.
-A node closes when infeasible, when its objective reaches the cutoff
+bound takes 700 and 0.1 s). A node closes when infeasible, when its objective reaches the cutoff
 ``ub - gap_tol max(1, |ub|)`` (already during its steps: every iterate's objective is a lower
 bound), or as a leaf: every binary fixed, or every free one within ``int_tol`` of 0 or 1, whose
 completion (the free ones fixed at their rounded values, solved on a copy) is an incumbent.
@@ -509,9 +508,8 @@ def _search(
                 v = min(max(x[binary[j]], 0.0), 1.0)
                 if min(v, 1.0 - v) > spread:
                     branch, spread = j, min(v, 1.0 - v)
-        if spread <= int_tol or (nodes == 1 and ub == np.inf):
-            # A leaf (or the root's rounding, a first incumbent): the free binaries fixed at
-            # their rounded values, solved on a copy.
+        if spread <= int_tol:
+            # A leaf: the free binaries fixed at their rounded values, solved on a copy.
             q = count[0]
             _copy_state(JT, R, fs, ints, s_JT, s_R, s_fs, s_ints, spare, q, True)
             for j in range(nb):
