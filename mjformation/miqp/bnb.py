@@ -242,10 +242,8 @@ class BranchAndBound:
         over, and the nodes it solved."""
         x = None if incumbent is None else self._feasible_point(prob, incumbent)
         seed = None
-        if x is not None:
-            x[prob.binary] = np.rint(x[prob.binary])
-            if prob.max_violation(x) <= self.feas_tol:
-                seed = (x, prob.objective(x))
+        if x is not None and self._round_binaries(prob, x):
+            seed = (x, prob.objective(x))
         out = compiled.search(
             self.gap_tol,
             self.int_tol,
@@ -299,14 +297,18 @@ class BranchAndBound:
             return None
         return x.copy()
 
+    def _round_binaries(self, prob: MIQP, x: NDArray[np.float64]) -> bool:
+        """``x``'s binaries rounded in place; whether it then passes ``feas_tol``."""
+        x[prob.binary] = np.rint(x[prob.binary])
+        return prob.max_violation(x) <= self.feas_tol
+
     def _seed(self, search: Search, prob: MIQP | DisjunctiveQP, incumbent: ArrayLike) -> None:
         """Use the caller's point and the exact solve of its leaf as first incumbents."""
         x = self._feasible_point(prob, incumbent)
         if x is None:
             return
         if isinstance(prob, MIQP):
-            x[prob.binary] = np.rint(x[prob.binary])
-            if prob.max_violation(x) <= self.feas_tol:
+            if self._round_binaries(prob, x):
                 search.offer(Leaf(x, prob.objective(x)))
         else:
             faces = prob.best_faces(x)

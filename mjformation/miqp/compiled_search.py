@@ -523,8 +523,9 @@ def _search(
             if outcome == STALLED:
                 status = FAILED
                 break
-            if outcome == OPTIMAL and _objective(P, c, x) < ub:
-                ub = _objective(P, c, x)
+            leaf = _objective(P, c, x) if outcome == OPTIMAL else np.inf
+            if leaf < ub:
+                ub = leaf
                 cutoff = ub - gap_tol * max(1.0, abs(ub))
                 x_best[:] = x
                 for j in range(nb):
