@@ -34,11 +34,21 @@ def definite_on_binaries(
     P: NDArray[np.float64], q: NDArray[np.float64], binary: NDArray[np.int64]
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """``P + eps E_B'E_B`` and ``q - eps/2 E_B'1`` (see the module docstring)."""
-    eps = BINARY_EPS * max(1.0, float(np.max(np.abs(P), initial=0.0)))
+    return relaxed_on_binaries(np.ascontiguousarray(P, dtype=float), q, binary)
+
+
+@jit(nt.float64[:, ::1], nt.float64[::1], nt.int64[::1])
+def relaxed_on_binaries(
+    P: NDArray[np.float64], q: NDArray[np.float64], binary: NDArray[np.int64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """:func:`definite_on_binaries` for a C-ordered ``P`` (compiled, also for compiled callers);
+    ``binary`` holds distinct indices."""
+    eps = BINARY_EPS * max(1.0, np.max(np.abs(P)) if P.size else 0.0)
     p_relax = P.copy()
-    p_relax[binary, binary] += eps
     q_relax = q.copy()
-    q_relax[binary] -= 0.5 * eps
+    for j in binary:
+        p_relax[j, j] += eps
+        q_relax[j] -= 0.5 * eps
     return p_relax, q_relax
 
 
@@ -59,11 +69,11 @@ def big_m_rows(A: NDArray[np.float64], binary: NDArray[np.int64]) -> bool:
     concerns fixed binaries, a free one at its bound keeps its two rows."""
     is_binary = np.zeros(A.shape[1], dtype=bool)
     is_binary[binary] = True
-    return bool(_has_big_m_row(np.ascontiguousarray(A, dtype=float), is_binary))
+    return bool(has_big_m_row(np.ascontiguousarray(A, dtype=float), is_binary))
 
 
 @jit(nt.float64[:, ::1], nt.boolean[::1])
-def _has_big_m_row(A: NDArray[np.float64], is_binary: NDArray[np.bool_]) -> bool:
+def has_big_m_row(A: NDArray[np.float64], is_binary: NDArray[np.bool_]) -> bool:
     """:func:`big_m_rows` on a C-ordered ``A`` and a mask of its binary columns."""
     for i in range(A.shape[0]):
         lead, rest = 0.0, 0.0

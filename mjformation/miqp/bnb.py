@@ -45,6 +45,7 @@ Algorithm (see :class:`BranchAndBound`):
 from __future__ import annotations
 
 import logging
+import math
 import time
 from collections.abc import Sequence
 
@@ -55,9 +56,9 @@ from mjformation.miqp.binary_space import BinarySpace
 from mjformation.miqp.compiled_search import (
     EXHAUSTED,
     FAILED,
-    CompiledOutcome,
-    CompiledProblem,
-    compiled_problem,
+    NOT_APPLICABLE,
+    POINT_FAILED,
+    solve_compiled,
 )
 from mjformation.miqp.condense import NotCondensable, condense_faces, hint_faces
 from mjformation.miqp.detect import detect_faces
@@ -139,17 +140,14 @@ class BranchAndBound:
 
     def _space(
         self, prob: MIQP | DisjunctiveQP, face_hint: Sequence[int] | NDArray[np.int64] | None
-    ) -> SearchSpace | CompiledProblem:
-        """Face space for disjunctive structure, binary space otherwise (searched compiled
-        when ``node_solver="auto"`` and :func:`~mjformation.miqp.compiled_search.compiled_problem`
-        applies)."""
+    ) -> SearchSpace | None:
+        """Face space for disjunctive structure, else binary space, or None for a MIQP to try
+        the compiled search on first (``node_solver="auto"`` and at most
+        :data:`DENSE_MAX_VARS` variables)."""
         if isinstance(prob, DisjunctiveQP):
             hint = _check_hint(prob.table, face_hint)
             return FaceSpace(prob, hint, self.sat_tol, self.feas_tol, self._dense(prob.n))
-        if face_hint is None:
-            hint = np.full(len(prob.disjunctions), -1, dtype=np.int64)
-        else:
-            hint = _check_hint(_hint_table(prob), face_hint)
+        given = None if face_hint is None else _check_hint(_hint_table(prob), face_hint)
         if self.use_disjunctions:
             faces = hint_faces(prob.disjunctions) if prob.disjunctions else detect_faces(prob)
             try:
@@ -158,16 +156,14 @@ class BranchAndBound:
                 logger.info("binary branching: disjunctions not usable (%s)", err)
                 cond = None
             if cond is not None:
-                if not prob.disjunctions:
-                    hint = np.full(cond.qp.n_groups, -1, dtype=np.int64)
+                if given is None or not prob.disjunctions:
+                    given = np.full(cond.qp.n_groups, -1, dtype=np.int64)
                 dense = self._dense(cond.qp.n)
                 return FaceSpace(
-                    cond.qp, hint, self.sat_tol, self.feas_tol, dense, lift=(cond, prob)
+                    cond.qp, given, self.sat_tol, self.feas_tol, dense, lift=(cond, prob)
                 )
         if self.node_solver == "auto" and prob.n <= DENSE_MAX_VARS:
-            compiled = compiled_problem(prob)
-            if compiled is not None:
-                return compiled
+            return None
         return BinarySpace(prob, self.int_tol, self.feas_tol, self._dense(prob.n))
 
     def solve(
@@ -193,9 +189,9 @@ class BranchAndBound:
         start = time.perf_counter()
         space = self._space(prob, face_hint)
         spent = 0  # nodes of a compiled search that handed over: counted against node_limit
-        if isinstance(space, CompiledProblem):
+        if space is None:
             assert isinstance(prob, MIQP)
-            result, spent = self._solve_compiled(space, prob, incumbent, start)
+            result, spent = self._solve_compiled(prob, incumbent, start)
             if result is not None:
                 return result
             space = BinarySpace(prob, self.int_tol, self.feas_tol, dense_nodes=True)
@@ -230,56 +226,47 @@ class BranchAndBound:
         return _result(search, exhausted, time.perf_counter() - start)
 
     def _solve_compiled(
-        self,
-        compiled: CompiledProblem,
-        prob: MIQP,
-        incumbent: ArrayLike | None,
-        start: float,
+        self, prob: MIQP, incumbent: ArrayLike | None, start: float
     ) -> tuple[MIQPResult | None, int]:
         """Run the compiled search under this solver's limits (the same forecast as
-        :meth:`solve`'s, kept inside the compiled loop); the result, or None when a node solve
-        failed or the point fails the ``feas_tol`` check, for the general search to take
-        over, and the nodes it solved."""
+        :meth:`solve`'s, kept inside the compiled loop); the result, or None when the search
+        does not apply, a node solve failed or the point fails the ``feas_tol`` check, for the
+        general search to take over, and the nodes it solved."""
         x = None if incumbent is None else self._feasible_point(prob, incumbent)
         seed = None
         if x is not None and self._round_binaries(prob, x):
             seed = (x, prob.objective(x))
-        out = compiled.search(
+        out = solve_compiled(
+            prob,
             self.gap_tol,
             self.int_tol,
+            self.feas_tol,
             seed,
             max_nodes=2**62 if self.node_limit is None else self.node_limit,
             deadline=np.inf if self.time_limit is None else start + self.time_limit,
         )
+        if out.status == NOT_APPLICABLE:
+            return None, 0
         if out.status == FAILED:
             logger.info("compiled search: a node solve did not converge; general search")
             return None, out.nodes
-        return self._compiled_result(compiled, out, time.perf_counter() - start), out.nodes
-
-    def _compiled_result(
-        self, compiled: CompiledProblem, out: CompiledOutcome, elapsed: float
-    ) -> MIQPResult | None:
-        """The compiled search's outcome as a result, its point verified in the MIQP's rows
-        (None when it fails: the general search takes over)."""
-        objective = np.inf
-        if out.x is not None:
-            violation, objective = compiled.check(out.x)
-            if violation > self.feas_tol:
-                logger.info("compiled search: point violates the rows by %.3g", violation)
-                return None
-        exhausted = out.status == EXHAUSTED
-        status, bound = _status(objective, min(out.bound, objective), exhausted, self.gap_tol)
+        if out.status == POINT_FAILED:
+            logger.info("compiled search: its point violates the rows; general search")
+            return None, out.nodes
+        objective = out.objective
+        bound = min(out.bound, objective)
+        status, bound = _status(objective, bound, out.status == EXHAUSTED, self.gap_tol)
         return MIQPResult(
             status=status,
             x=out.x,
-            objective=float(objective),
+            objective=objective,
             bound=float(bound),
             gap=_gap(objective, bound),
             nodes=out.nodes,
             qp_iterations=out.steps,
-            solve_time=elapsed,
+            solve_time=time.perf_counter() - start,
             node_solver="goldfarb-idnani",
-        )
+        ), out.nodes
 
     def _feasible_point(
         self, prob: MIQP | DisjunctiveQP, incumbent: ArrayLike
@@ -369,7 +356,7 @@ def _result(search: Search, exhausted: bool, elapsed: float) -> MIQPResult:
 def _status(ub: float, bound: float, resolved: bool, gap_tol: float) -> tuple[Status, float]:
     """Status and bound from the incumbent's value ``ub`` (inf: none), the proven ``bound``
     and whether every node was resolved (INFEASIBLE: the bound becomes inf)."""
-    if np.isfinite(ub):
+    if math.isfinite(ub):
         optimal = resolved or _gap(ub, bound) <= gap_tol
         return (Status.OPTIMAL if optimal else Status.FEASIBLE), bound
     if resolved:
@@ -379,6 +366,6 @@ def _status(ub: float, bound: float, resolved: bool, gap_tol: float) -> tuple[St
 
 def _gap(ub: float, bound: float) -> float:
     """Relative gap; inf without an incumbent or a finite bound."""
-    if not (np.isfinite(ub) and np.isfinite(bound)):
+    if not (math.isfinite(ub) and math.isfinite(bound)):
         return np.inf
     return max(0.0, ub - bound) / max(1.0, abs(ub))

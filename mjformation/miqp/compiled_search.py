@@ -1,8 +1,11 @@
 """Binary branch-and-bound compiled whole: depth-first dives over a dual active-set solver.
 
-For a MIQP branched on single binaries whose (relaxed) cost is positive definite, the search,
-its node solves and its limits run in one compiled call (:func:`_search`), so a node costs its
-active-set steps and nothing else. A node's relaxation is the parent's, with one binary's box
+For a MIQP branched on single binaries whose (relaxed) cost is positive definite, the set-up
+(dense matrices from the MIQP's CSC arrays, the applicability tests, the Cholesky factor and
+its inverse through SciPy's LAPACK), the search, its node solves and limits, and the check of
+the point in the MIQP's rows run in one compiled call (:func:`solve_compiled`), so a node costs
+its active-set steps and a small MIQP little more than the call (Python around it was most of
+the time below about 50 variables). A node's relaxation is the parent's, with one binary's box
 row ``0 <= x_j <= 1`` tightened to ``x_j <= 0`` or ``x_j >= 1``; the parent's optimum is a
 valid state of :func:`solve_from` for the child (its active
 set and multipliers stay dual feasible), so the child continues from it by adding the violated
@@ -51,17 +54,26 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
-import scipy.linalg as la
+from llvmlite import ir
 from numba import types as nt
+from numba.core import cgutils
+from numba.extending import intrinsic
 from numpy.typing import NDArray
 
-from mjformation.compiled import jit, perf_counter, raise_fetched, signal_raised
-from mjformation.miqp.binary_space import big_m_rows, definite_on_binaries
+from mjformation.compiled import (
+    jit,
+    link_scipy_lapack,
+    perf_counter,
+    raise_fetched,
+    signal_raised,
+)
+from mjformation.miqp.binary_space import has_big_m_row, relaxed_on_binaries
 from mjformation.miqp.exact_qp import PROX_RCOND
-from mjformation.miqp.factor_memo import cholesky_rcond, upper_cholesky
 from mjformation.miqp.problem import MIQP
+from mjformation.miqp.setup_kernels import csc_arrays
 
 #: Slack (in the rows' unit-norm distance) below which a constraint counts as violated.
 FEAS_TOL = 1e-9
@@ -79,6 +91,9 @@ OPTIMAL, INFEASIBLE, CUT, STALLED = 0, 1, 2, 3
 #: solve that did not converge in its step budget (the caller falls back), or a Python signal
 #: handler raised (Ctrl-C: :meth:`CompiledProblem.search` raises its exception).
 EXHAUSTED, LIMIT, FAILED, INTERRUPTED = 0, 1, 2, 3
+#: Further outcomes of :func:`solve_compiled`: the MIQP is not for the compiled search
+#: (:func:`compiled_problem`), or the point found fails the MIQP's rows (the caller falls back).
+NOT_APPLICABLE, POINT_FAILED = 4, 5
 #: Largest ``(p + 3) n^2`` (factor entries of a dive's open nodes) the compiled search takes
 #: (32 MB for each of the two factors).
 MAX_STACK = 4_000_000
@@ -366,6 +381,30 @@ def _copy_state(
         ints[:] = s_ints[slot]
 
 
+@jit(_F3, nt.int64, nt.int64)
+def _more_slots(stack: NDArray[np.float64], kept: int, slots: int) -> NDArray[np.float64]:
+    """``stack`` with ``slots`` + 1 slots, its first ``kept`` copied."""
+    grown = np.empty((slots + 1, stack.shape[1], stack.shape[2]))
+    grown[:kept] = stack[:kept]
+    return grown
+
+
+@jit(_F2, nt.int64, nt.int64)
+def _more_rows(stack: NDArray[np.float64], kept: int, slots: int) -> NDArray[np.float64]:
+    """``stack`` with ``slots`` + 1 rows, its first ``kept`` copied."""
+    grown = np.empty((slots + 1, stack.shape[1]))
+    grown[:kept] = stack[:kept]
+    return grown
+
+
+@jit(_I2, nt.int64, nt.int64)
+def _more_int_rows(stack: NDArray[np.int64], kept: int, slots: int) -> NDArray[np.int64]:
+    """``stack`` with ``slots`` + 1 rows, its first ``kept`` copied."""
+    grown = np.empty((slots + 1, stack.shape[1]), dtype=np.int64)
+    grown[:kept] = stack[:kept]
+    return grown
+
+
 @jit(
     _F2, _F1, _F2, _F1, _F1, _I1, _F2, _F1, nt.float64, nt.float64, nt.float64, nt.int64,
     nt.float64, nt.float64, nt.int64, _F1, _F1, _I1, _I1, gil=True,
@@ -433,15 +472,16 @@ def _search(
     active = np.zeros(2 * (m + nb), dtype=np.bool_)
     lo, hi = lo0.copy(), hi0.copy()
     work = np.zeros((3, n))
-    # Pushed nodes (at most one per depth) and a leaf completion's scratch (the last slot).
-    s_JT, s_R = np.empty((capacity + 1, n, n)), np.empty((capacity + 1, n, n))
-    s_fs = np.empty((capacity + 1, fs.size))
-    s_ints = np.empty((capacity + 1, ints.size), dtype=np.int64)
+    # Pushed nodes (at most one per depth) and a leaf completion's scratch (the last slot):
+    # ``slots`` of the ``capacity`` allocated, doubled when full (most searches use few).
+    slots = min(capacity, nb + 2)
+    s_JT, s_R = np.empty((slots + 1, n, n)), np.empty((slots + 1, n, n))
+    s_fs = np.empty((slots + 1, fs.size))
+    s_ints = np.empty((slots + 1, ints.size), dtype=np.int64)
     s_bound, s_order = np.empty(capacity), np.empty(capacity, dtype=np.int64)
     used = np.zeros(capacity, dtype=np.bool_)
-    free = np.arange(capacity)  # free[:n_free] are the unused slots
-    n_free, opened, pushes = capacity, 0, 0
-    spare = capacity
+    free = np.arange(capacity)  # free[:n_free] are the unused allocated slots
+    n_free, opened, pushes = slots, 0, 0
     pending, pending_bound = True, -np.inf  # the current node awaits its solve
     cutoff = ub - gap_tol * max(1.0, abs(ub)) if ub < np.inf else np.inf
     closed = np.inf
@@ -454,7 +494,7 @@ def _search(
             # Best bound once there is an incumbent and room for a dive, else the newest.
             best_first = ub < np.inf and opened + nb + 1 < capacity
             slot = -1
-            for i in range(capacity):
+            for i in range(slots):
                 if used[i] and (
                     slot < 0
                     or (best_first and s_bound[i] < s_bound[slot])
@@ -511,7 +551,7 @@ def _search(
         if spread <= int_tol:
             # A leaf: the free binaries fixed at their rounded values, solved on a copy.
             q = count[0]
-            _copy_state(JT, R, fs, ints, s_JT, s_R, s_fs, s_ints, spare, q, True)
+            _copy_state(JT, R, fs, ints, s_JT, s_R, s_fs, s_ints, slots, q, True)
             for j in range(nb):
                 if decisions[j] < 0:
                     decisions[j] = 1 if x[binary[j]] > 0.5 else 0
@@ -530,13 +570,21 @@ def _search(
                 x_best[:] = x
                 for j in range(nb):
                     x_best[binary[j]] = float(decisions[j])
-            _copy_state(JT, R, fs, ints, s_JT, s_R, s_fs, s_ints, spare, q, False)
+            _copy_state(JT, R, fs, ints, s_JT, s_R, s_fs, s_ints, slots, q, False)
             _node_bounds(lo, hi, lo0, hi0, box_row, decisions, act, active, q)
             if bound >= cutoff or spread <= FEAS_TOL:  # no free binary, or all integral
                 closed = min(closed, bound)
                 continue
         # Branch: the nearer value continues in place, the other is pushed.
         near = x[binary[branch]] > 0.5
+        if n_free == 0 and slots < capacity:
+            grown = min(capacity, 2 * slots)
+            s_JT = _more_slots(s_JT, slots, grown)
+            s_R = _more_slots(s_R, slots, grown)
+            s_fs = _more_rows(s_fs, slots, grown)
+            s_ints = _more_int_rows(s_ints, slots, grown)
+            free[: grown - slots] = np.arange(slots, grown)
+            n_free, slots = grown - slots, grown
         if n_free == 0:  # not reached: a dive starts only with room for its depth
             status = FAILED
             break
@@ -567,14 +615,203 @@ def _search(
     return status
 
 
+@jit(_I1, _I1, _F1, nt.int64, nt.int64)
+def _dense(
+    indptr: NDArray[np.int64], indices: NDArray[np.int64], data: NDArray[np.float64], m: int, n: int
+) -> NDArray[np.float64]:
+    """The (m, n) C-ordered array of a CSC matrix (duplicate entries summed, as ``toarray``)."""
+    dense = np.zeros((m, n))
+    for j in range(n):
+        for e in range(indptr[j], indptr[j + 1]):
+            dense[indices[e], j] += data[e]
+    return dense
+
+
+_DPOTRF = link_scipy_lapack("dpotrf")
+_DTRTRI = link_scipy_lapack("dtrtri")
+
+
+@intrinsic
+def _lapack_in_place(typingctx: Any, matrix: Any, invert: Any) -> tuple[Any, Any]:
+    """SciPy's LAPACK on the square C-ordered ``matrix`` (n, n), in place, read by LAPACK as
+    the Fortran-ordered transpose: ``dpotrf("U")`` (Cholesky), or with ``invert``
+    ``dtrtri("L", "N")`` (triangular inverse); returns LAPACK's ``info``."""
+    sig = nt.int32(matrix, invert)
+
+    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+        i8, i32, f64 = ir.IntType(8), ir.IntType(32), ir.DoubleType()
+        array = context.make_array(signature.args[0])(context, builder, args[0])
+        n = builder.trunc(cgutils.unpack_tuple(builder, array.shape, 2)[0], i32)
+        n_p = cgutils.alloca_once_value(builder, n)
+        info_p = cgutils.alloca_once_value(builder, ir.Constant(i32, 0))
+        char_p = i8.as_pointer()
+        tail = [n_p, array.data, n_p, info_p]
+        tail_types = [i32.as_pointer(), f64.as_pointer(), i32.as_pointer(), i32.as_pointer()]
+        with builder.if_else(args[1]) as (inverse, factor):
+            with inverse:
+                fn_type = ir.FunctionType(ir.VoidType(), [char_p, char_p, *tail_types])
+                fn = cgutils.get_or_insert_function(builder.module, fn_type, _DTRTRI)
+                lower = cgutils.alloca_once_value(builder, ir.Constant(i8, ord("L")))
+                unit = cgutils.alloca_once_value(builder, ir.Constant(i8, ord("N")))
+                builder.call(fn, [lower, unit, *tail])
+            with factor:
+                fn_type = ir.FunctionType(ir.VoidType(), [char_p, *tail_types])
+                fn = cgutils.get_or_insert_function(builder.module, fn_type, _DPOTRF)
+                upper = cgutils.alloca_once_value(builder, ir.Constant(i8, ord("U")))
+                builder.call(fn, [upper, *tail])
+        return builder.load(info_p)
+
+    return sig, codegen
+
+
+@jit(_F2)
+def _upper_cholesky(P: NDArray[np.float64]) -> tuple[bool, NDArray[np.float64]]:
+    """``(True, U)`` with ``P = U'U``, U upper triangular (below it: ``P``'s entries), when
+    ``P`` (symmetric) is positive definite: LAPACK's ``dpotrf``, the bits of
+    ``scipy.linalg.cho_factor(P)[0]``; ``(False, ...)`` otherwise."""
+    work = P.copy()  # read as Fortran: P' = P; dpotrf("U") leaves U' in its lower triangle
+    info: int = _lapack_in_place(work, False)  # type: ignore[call-arg]
+    ok = info == 0 and math.isfinite(np.sum(work))
+    return ok, work.T.copy()
+
+
+@jit(_F2)
+def _upper_inverse(U: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``U^-1`` in the upper triangle (below it: ``U``'s lower part) of an invertible upper
+    triangular ``U`` (read as Fortran: ``L = U'`` in the lower triangle, inverted by
+    ``dtrtri``; the bits of ``scipy.linalg.lapack.dtrtri(U.T, lower=1)[0].T``)."""
+    inverse = U.copy()
+    _lapack_in_place(inverse, True)  # type: ignore[call-arg]
+    return inverse
+
+
+@jit(_F2)
+def _upper_one_norm(M: NDArray[np.float64]) -> float:
+    """Largest absolute column sum of ``M``'s upper triangle."""
+    norm = 0.0
+    for j in range(M.shape[1]):
+        column = 0.0
+        for i in range(j + 1):
+            column += abs(M[i, j])
+        norm = max(norm, column)
+    return norm
+
+
+@jit(_F2, _F1, _F2, _F1, _F1, _I1)
+def _prepare(
+    P0: NDArray[np.float64],
+    q0: NDArray[np.float64],
+    A: NDArray[np.float64],
+    l: NDArray[np.float64],
+    u: NDArray[np.float64],
+    binary: NDArray[np.int64],
+) -> tuple[bool, NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """``(applies, P, c, J0)`` for :func:`_search` (see :func:`compiled_problem`): the relaxed
+    cost, made definite on the binaries when ``P0`` is not, and ``J0 = U^-1`` (``P = U'U``)."""
+    ok, U = _upper_cholesky(P0)
+    P, c = P0, q0
+    if not ok and binary.size:
+        P, c = relaxed_on_binaries(P0, q0, binary)
+        ok, U = _upper_cholesky(P)
+    if not ok:
+        return False, P, c, U
+    J0 = _upper_inverse(U)
+    if 1.0 / (_upper_one_norm(U) * _upper_one_norm(J0)) < PROX_RCOND:
+        return False, P, c, J0
+    is_binary = np.zeros(A.shape[1], dtype=np.bool_)
+    is_binary[binary] = True
+    if has_big_m_row(A, is_binary):
+        return False, P, c, J0
+    for i in range(A.shape[0]):
+        if (np.isfinite(l[i]) or np.isfinite(u[i])) and not np.any(A[i] != 0.0):
+            return False, P, c, J0
+    return True, P, c, J0
+
+
+@jit(_F2, _F1, _F1, _F2, _F1, _F1)
+def _check(
+    A: NDArray[np.float64],
+    l: NDArray[np.float64],
+    u: NDArray[np.float64],
+    P0: NDArray[np.float64],
+    q0: NDArray[np.float64],
+    x: NDArray[np.float64],
+) -> tuple[float, float]:
+    """The largest violation of ``l <= A x <= u`` at ``x`` (inf when a row's value is nan) and
+    ``1/2 x'P0 x + q0'x``."""
+    ax = A @ x
+    worst = 0.0
+    for i in range(ax.size):
+        below, above = l[i] - ax[i], ax[i] - u[i]
+        if below != below or above != above:
+            return np.inf, np.inf
+        worst = max(worst, below, above)
+    return worst, 0.5 * np.dot(x, P0 @ x) + np.dot(q0, x)
+
+
+def _capacity(n: int, nb: int) -> int:
+    """Open-node slots of a search of ``n`` variables and ``nb`` binaries (:data:`MAX_OPEN`)."""
+    return max(nb + 2, min(MAX_OPEN, MAX_STACK // (n * n) - 1))
+
+
+@jit(
+    _I1, _I1, _F1, _F1, _I1, _I1, _F1, _F1, _F1, _I1, nt.float64, nt.float64, nt.float64,
+    nt.int64, nt.float64, nt.int64, _F1, _F1, _I1, _I1, gil=True,
+)  # fmt: skip
+def _solve(
+    p_indptr: NDArray[np.int64],
+    p_indices: NDArray[np.int64],
+    p_data: NDArray[np.float64],
+    q0: NDArray[np.float64],
+    a_indptr: NDArray[np.int64],
+    a_indices: NDArray[np.int64],
+    a_data: NDArray[np.float64],
+    l: NDArray[np.float64],
+    u: NDArray[np.float64],
+    binary: NDArray[np.int64],
+    gap_tol: float,
+    int_tol: float,
+    feas_tol: float,
+    max_nodes: int,
+    deadline: float,
+    capacity: int,
+    x_best: NDArray[np.float64],
+    out: NDArray[np.float64],
+    counts: NDArray[np.int64],
+    error: NDArray[np.int64],
+) -> int:
+    """A MIQP given by its CSC arrays, prepared (:func:`_prepare`), searched (:func:`_search`
+    from the incumbent ``x_best`` of value ``out[0]``) and its point checked (:func:`_check`),
+    in one call. Writes ``out = [ub, bound, objective, slowest]`` and ``counts``; returns
+    :func:`_search`'s outcome, NOT_APPLICABLE, or POINT_FAILED (a violation above
+    ``feas_tol``)."""
+    n, m = q0.size, l.size
+    P0 = _dense(p_indptr, p_indices, p_data, n, n)
+    A = _dense(a_indptr, a_indices, a_data, m, n)
+    ok, P, c, J0 = _prepare(P0, q0, A, l, u, binary)
+    if not ok:
+        return NOT_APPLICABLE
+    status = _search(
+        P, c, A, l, u, binary, J0, x_best, out[0], gap_tol, int_tol, max_nodes, deadline,
+        0.0, capacity, out[:2], out[3:], counts, error,
+    )  # fmt: skip
+    if out[0] < np.inf:
+        violation, out[2] = _check(A, l, u, P0, q0, x_best)
+        if not violation <= feas_tol:
+            return POINT_FAILED
+    return status
+
+
 @dataclass(frozen=True)
 class CompiledOutcome:
     """What a compiled search ended with.
 
     Attributes:
-        status: EXHAUSTED (every node closed), LIMIT or FAILED (see :func:`_search`).
+        status: EXHAUSTED (every node closed), LIMIT or FAILED (see :func:`_search`), and
+            from :func:`solve_compiled` also NOT_APPLICABLE or POINT_FAILED.
         x: (n,) best point found, binaries exactly 0 or 1, or None.
-        objective: the relaxed objective at ``x`` (inf without one).
+        objective: the objective at ``x`` (inf without one): the relaxed one from
+            :meth:`CompiledProblem.search`, the MIQP's own from :func:`solve_compiled`.
         bound: least lower bound over the nodes not closed by the incumbent.
         nodes: node solves; steps: active-set steps; slowest: longest node (s).
     """
@@ -588,11 +825,55 @@ class CompiledOutcome:
     slowest: float
 
 
+def solve_compiled(
+    prob: MIQP,
+    gap_tol: float,
+    int_tol: float,
+    feas_tol: float,
+    incumbent: tuple[NDArray[np.float64], float] | None = None,
+    max_nodes: int = 2**62,
+    deadline: float = np.inf,
+) -> CompiledOutcome:
+    """``prob`` searched compiled in one call (:func:`_solve`; :func:`compiled_problem`'s
+    conditions decide NOT_APPLICABLE), from the optional ``(x, objective)`` incumbent
+    (binaries 0 or 1, feasible), its point verified in the MIQP's rows to ``feas_tol``.
+
+    Raises:
+        BaseException: what a Python signal handler raised during the search (Ctrl-C:
+            KeyboardInterrupt).
+    """
+    n, nb = prob.n, prob.binary.size
+    if (nb + 3) * n * n > MAX_STACK:
+        return CompiledOutcome(NOT_APPLICABLE, None, np.inf, -np.inf, 0, 0, 0.0)
+    x_best = np.zeros(n)
+    out = np.array([np.inf, -np.inf, np.inf, 0.0])
+    if incumbent is not None:
+        x_best[:], out[0] = incumbent
+    counts, error = np.zeros(2, dtype=np.int64), np.zeros(3, dtype=np.int64)
+    status = _solve(
+        *csc_arrays(prob.P), prob.q, *csc_arrays(prob.A), prob.l, prob.u, prob.binary,
+        gap_tol, int_tol, feas_tol, max_nodes, deadline, _capacity(n, nb), x_best, out,
+        counts, error,
+    )  # fmt: skip
+    if status == INTERRUPTED:
+        raise_fetched(error)
+    found = bool(np.isfinite(out[0]))
+    return CompiledOutcome(
+        status=int(status),
+        x=x_best if found else None,
+        objective=float(out[2]),
+        bound=float(out[1]),
+        nodes=int(counts[0]),
+        steps=int(counts[1]),
+        slowest=float(out[3]),
+    )
+
+
 @dataclass(frozen=True)
 class CompiledProblem:
     """A MIQP in the compiled search's form: its dense (relaxed, definite) cost ``P, c`` with
-    ``L^-T`` in the upper triangle of ``J0`` (``P = L L'``; its lower triangle is not read),
-    its rows ``l <= A x <= u`` and binaries, and its own cost ``P0, q0`` (dense)."""
+    ``U^-1`` in ``J0`` (``P = U'U``, upper triangular), its rows ``l <= A x <= u`` and
+    binaries, and its own cost ``P0, q0`` (dense)."""
 
     P: NDArray[np.float64]
     c: NDArray[np.float64]
@@ -605,12 +886,8 @@ class CompiledProblem:
     q0: NDArray[np.float64]
 
     def check(self, x: NDArray[np.float64]) -> tuple[float, float]:
-        """The MIQP's largest row violation and its objective at ``x`` (binaries 0 or 1)."""
-        ax = self.A @ x
-        violation = max(
-            float(np.max(self.l - ax, initial=0.0)), float(np.max(ax - self.u, initial=0.0))
-        )
-        return violation, float(0.5 * x @ (self.P0 @ x) + self.q0 @ x)
+        """The MIQP's largest row violation and its objective at ``x`` (:func:`_check`)."""
+        return _check(self.A, self.l, self.u, self.P0, self.q0, x)
 
     def search(
         self,
@@ -634,12 +911,10 @@ class CompiledProblem:
             x_best[:], ub = incumbent[0], incumbent[1]
         out, timing, counts = np.zeros(2), np.zeros(1), np.zeros(2, dtype=np.int64)
         error = np.zeros(3, dtype=np.int64)
-        n, nb = self.c.size, self.binary.size
-        capacity = max(nb + 2, min(MAX_OPEN, MAX_STACK // (n * n) - 1))
         status = _search(
             self.P, self.c, self.A, self.l, self.u, self.binary, self.J0, x_best, ub,
-            gap_tol, int_tol, max_nodes, deadline, forecast, capacity, out, timing, counts,
-            error,
+            gap_tol, int_tol, max_nodes, deadline, forecast,
+            _capacity(self.c.size, self.binary.size), out, timing, counts, error,
         )  # fmt: skip
         if status == INTERRUPTED:
             raise_fetched(error)
@@ -659,7 +934,7 @@ def compiled_problem(prob: MIQP) -> CompiledProblem | None:
     """``prob`` for the compiled search, or None when it does not apply: the relaxed cost
     (:func:`~mjformation.miqp.binary_space.definite_on_binaries` for cost-free binaries) must
     be positive definite with a Cholesky factor well conditioned enough for plain dual
-    active-set steps (reciprocal condition at least
+    active-set steps (reciprocal condition of the factor, in the 1-norm, at least
     :data:`~mjformation.miqp.exact_qp.PROX_RCOND`, where DAQP too needs its proximal
     iterations: without it this search was wrong on 16 of 263 of the hostile benchmark's
     ill-conditioned MIQPs, each at a reciprocal condition of at most 2.6e-6), no big-M row
@@ -669,19 +944,8 @@ def compiled_problem(prob: MIQP) -> CompiledProblem | None:
     if (nb + 3) * n * n > MAX_STACK:
         return None
     P0 = np.ascontiguousarray(prob.P.toarray())
-    P, c = P0, prob.q
-    U = upper_cholesky(P)
-    if U is None and nb:
-        P, c = definite_on_binaries(P, c, prob.binary)
-        U = upper_cholesky(P)
-    if U is None or cholesky_rcond(P) < PROX_RCOND:
-        return None
     A = np.ascontiguousarray(prob.A.toarray())
-    finite = np.isfinite(prob.l) | np.isfinite(prob.u)
-    if big_m_rows(A, prob.binary) or np.any(finite & ~A.any(axis=1)):
+    ok, P, c, J0 = _prepare(P0, prob.q, A, prob.l, prob.u, prob.binary)
+    if not ok:
         return None
-    l_inv, info = la.lapack.dtrtri(U.T, lower=1)  # Fortran order, so l_inv.T is C order
-    if info != 0:
-        return None
-    c = np.ascontiguousarray(c)
-    return CompiledProblem(P, c, l_inv.T, A, prob.l, prob.u, prob.binary, P0, prob.q)
+    return CompiledProblem(P, c, J0, A, prob.l, prob.u, prob.binary, P0, prob.q)

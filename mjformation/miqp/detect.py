@@ -46,15 +46,7 @@ def detect_faces(
     binary = prob.binary
     if binary.size < 2:
         return None
-    position = np.full(prob.n, -1, dtype=np.int64)  # position in ``binary``, -1: continuous
-    position[binary] = np.arange(binary.size)
-    one_sided = np.isfinite(prob.l) != np.isfinite(prob.u)
-    outcome, label, row_of = disjunction_groups(
-        *csc_arrays(prob.A),
-        position,
-        one_sided,
-        prob.m,
-    )
+    outcome, label, row_of = disjunction_groups(*csc_arrays(prob.A), binary, prob.l, prob.u, prob.n)
     if outcome != GROUPS_FOUND:
         return None
     order = np.argsort(label, kind="stable")  # members of each group in increasing order

@@ -41,28 +41,29 @@ def csc_arrays(
 GROUPS_FOUND, GROUPS_MIXED_ROW, GROUPS_NO_FACE_ROW, GROUPS_LONE = 0, 1, 2, 3
 
 
-@jit(_I1, _I1, _F1, _I1, _B1, nt.int64)
+@jit(_I1, _I1, _F1, _I1, _F1, _F1, nt.int64)
 def disjunction_groups(
     indptr: NDArray[np.int64],
     indices: NDArray[np.int64],
     data: NDArray[np.float64],
-    position: NDArray[np.int64],
-    one_sided: NDArray[np.bool_],
-    m: int,
+    binary: NDArray[np.int64],
+    l: NDArray[np.float64],
+    u: NDArray[np.float64],
+    n: int,
 ) -> tuple[int, NDArray[np.int64], NDArray[np.int64]]:
-    """The big-M structure of ``A`` (CSC arrays, ``m`` rows; stored zeros skipped), for
-    :func:`mjformation.miqp.detect.detect_disjunctions`: ``(outcome, label, face_row)`` with,
-    per binary (``position`` of a column: its index among the binaries, -1 when continuous),
-    its group (groups numbered by their smallest binary) and its face row.
+    """The big-M structure of ``A`` (CSC arrays, ``n`` columns, rows bounded by ``l, u``;
+    stored zeros skipped), for :func:`mjformation.miqp.detect.detect_disjunctions`:
+    ``(outcome, label, face_row)`` with, per binary (the columns ``binary``), its group
+    (groups numbered by their smallest binary) and its face row.
 
     A face row holds one binary and continuous variables and is one-sided; every binary needs
     exactly one. Rows on several binaries and no continuous variable tie their binaries into
     one group (union-find); every group needs two binaries. A row on continuous variables and
     several binaries is no structure (``GROUPS_MIXED_ROW``)."""
-    n_bin = 0
-    for j in range(position.size):
-        if position[j] >= 0:
-            n_bin += 1
+    m, n_bin = l.size, binary.size
+    position = np.full(n, -1, dtype=np.int64)  # index among the binaries, -1: continuous
+    position[binary] = np.arange(n_bin)
+    one_sided = np.isfinite(l) != np.isfinite(u)
     n_b = np.zeros(m, dtype=np.int64)
     n_c = np.zeros(m, dtype=np.int64)
     for j in range(position.size):

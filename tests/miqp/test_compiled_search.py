@@ -13,17 +13,19 @@ from miqp_cases import assert_matches_gurobi, exact_qp, random_miqp
 
 from benchmarks.hostile_miqp import facility, ill_conditioned
 from benchmarks.random_miqp import random_miqp as benchmark_miqp
-from mjformation.miqp import MIQP, BranchAndBound, Status
+from mjformation.miqp import MIQP, BranchAndBound, Status, bnb
 from mjformation.miqp.compiled_search import (
     CUT,
     EXHAUSTED,
     FAILED,
     INFEASIBLE,
     LIMIT,
+    NOT_APPLICABLE,
     OPTIMAL,
+    POINT_FAILED,
     CompiledOutcome,
-    CompiledProblem,
     compiled_problem,
+    solve_compiled,
     solve_from,
 )
 
@@ -119,9 +121,16 @@ def test_auto_searches_definite_miqps_compiled_and_exactly(
 def test_the_compiled_search_needs_a_definite_well_conditioned_cost_without_big_m() -> None:
     """Big-M rows, an ill-conditioned cost, a bounded zero row and an explicit node solver
     keep the general search; cost-free binaries are made definite (the exact eps term) and
-    searched compiled."""
-    assert compiled_problem(facility(0)) is None
-    assert compiled_problem(ill_conditioned(94)) is None
+    searched compiled. The one-call path (from the MIQP's sparse arrays) decides alike."""
+
+    def applies(prob: MIQP) -> bool:
+        decided = compiled_problem(prob) is not None
+        outcome = solve_compiled(prob, 1e-6, 1e-5, 1e-6)
+        assert decided == (outcome.status != NOT_APPLICABLE)
+        return decided
+
+    assert not applies(facility(0))
+    assert not applies(ill_conditioned(94))
     prob = random_miqp(3, n_bin=6, n_cont=4, m=8)
     assert BranchAndBound(node_solver="daqp").solve(prob).node_solver == "daqp"
     free = random_miqp(3, n_bin=6, n_cont=4, m=8)
@@ -129,7 +138,7 @@ def test_the_compiled_search_needs_a_definite_well_conditioned_cost_without_big_
     P[:6, :] = P[:, :6] = 0.0
     P[6:, 6:] += np.eye(4)
     cost_free = MIQP(P, free.q, free.A, free.l, free.u, binary=free.binary)
-    assert compiled_problem(cost_free) is not None
+    assert applies(cost_free)
     zero_row = MIQP(
         free.P,
         free.q,
@@ -138,7 +147,29 @@ def test_the_compiled_search_needs_a_definite_well_conditioned_cost_without_big_
         np.r_[free.u, 1.0],
         binary=free.binary,
     )
-    assert compiled_problem(zero_row) is None  # no unit normal: the general search takes it
+    assert not applies(zero_row)  # no unit normal: the general search takes it
+
+
+def test_the_compiled_search_reads_the_sparse_arrays_as_toarray_does() -> None:
+    """A MIQP whose CSC matrices hold duplicate entries (kept as given, summed by
+    ``toarray``) is the MIQP of the summed matrices: the same optimum and nodes."""
+    prob = random_miqp(3, n_bin=6, n_cont=4, m=8)
+
+    def split(mat: sp.csc_matrix) -> sp.csc_matrix:
+        """``mat`` with every entry stored as two halves."""
+        coo = mat.tocoo()
+        rows, cols = np.r_[coo.row, coo.row], np.r_[coo.col, coo.col]
+        data = np.r_[0.5 * coo.data, 0.5 * coo.data]
+        order = np.lexsort((rows, cols))
+        indptr = np.searchsorted(cols[order], np.arange(mat.shape[1] + 1))
+        return sp.csc_matrix((data[order], rows[order], indptr), shape=mat.shape)
+
+    doubled = MIQP(split(prob.P), prob.q, split(prob.A), prob.l, prob.u, binary=prob.binary)
+    assert doubled.A.nnz == 2 * prob.A.nnz and doubled.P.nnz == 2 * prob.P.nnz
+    res, ref = BranchAndBound().solve(doubled), BranchAndBound().solve(prob)
+    assert res.node_solver == COMPILED and res.status is Status.OPTIMAL
+    assert res.nodes == ref.nodes
+    assert res.objective == pytest.approx(ref.objective, rel=1e-12)
 
 
 def test_a_failed_compiled_search_hands_over_to_the_general_one(
@@ -150,7 +181,7 @@ def test_a_failed_compiled_search_hands_over_to_the_general_one(
     expected = BranchAndBound(node_solver="daqp").solve(prob)
     assert expected.status is Status.OPTIMAL and expected.nodes > 5
     failed = CompiledOutcome(FAILED, None, np.inf, -np.inf, 3, 7, 0.0)
-    monkeypatch.setattr(CompiledProblem, "search", lambda *args, **kwargs: failed)
+    monkeypatch.setattr(bnb, "solve_compiled", lambda *args, **kwargs: failed)
     res = BranchAndBound().solve(prob)
     assert res.node_solver == "daqp"
     assert res.status is expected.status and res.objective == pytest.approx(expected.objective)
@@ -204,12 +235,25 @@ def test_an_optimal_incumbent_closes_the_search_early() -> None:
 def test_a_compiled_point_that_fails_the_rows_hands_over_to_the_general_search(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
-    """The compiled search's point is verified in the MIQP's own rows: one that fails them is
-    not returned, the DAQP search answers instead."""
+    """The compiled search's point is verified in the MIQP's own rows (a tolerance below 0
+    fails every point; at 1e-6 it passes, with the MIQP's own objective): one that fails them
+    is not returned, the DAQP search answers instead."""
     prob = random_miqp(3, n_bin=10, n_cont=5, m=8)
     expected = BranchAndBound(node_solver="daqp").solve(prob)
     assert expected.status is Status.OPTIMAL
-    monkeypatch.setattr(CompiledProblem, "check", lambda self, x: (1.0, 0.0))
+    passed = solve_compiled(prob, 1e-6, 1e-5, 1e-6)
+    assert passed.status == EXHAUSTED and passed.x is not None
+    assert passed.objective == pytest.approx(prob.objective(passed.x), rel=1e-12)
+    assert solve_compiled(prob, 1e-6, 1e-5, -1.0).status == POINT_FAILED
+    compiled = compiled_problem(prob)
+    assert compiled is not None
+    off = passed.x + 0.3
+    ax = prob.A @ off
+    worst = max(0.0, float(np.max(prob.l - ax)), float(np.max(ax - prob.u)))
+    assert worst > 0.1
+    assert compiled.check(off) == pytest.approx((worst, prob.objective(off)), rel=1e-12)
+    failed = CompiledOutcome(POINT_FAILED, passed.x, passed.objective, passed.bound, 3, 7, 0.0)
+    monkeypatch.setattr(bnb, "solve_compiled", lambda *args, **kwargs: failed)
     res = BranchAndBound().solve(prob)
     assert res.node_solver == "daqp"
     assert res.status is expected.status and res.objective == pytest.approx(expected.objective)
