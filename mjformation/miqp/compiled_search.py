@@ -54,7 +54,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from llvmlite import ir
@@ -353,55 +353,62 @@ def _node_bounds(
         active[act[i]] = True
 
 
-@jit(_F2, _F2, _F1, _I1, _F3, _F3, _F2, _I2, nt.int64, nt.int64, nt.boolean)
-def _copy_state(
-    JT: NDArray[np.float64],
-    R: NDArray[np.float64],
-    fs: NDArray[np.float64],
-    ints: NDArray[np.int64],
+@jit(_F3, _F3, _F2, _I2, nt.int64, nt.int64, nt.int64)
+def _copy_slot(
+    s_JT: NDArray[np.float64],
+    s_R: NDArray[np.float64],
+    s_fs: NDArray[np.float64],
+    s_ints: NDArray[np.int64],
+    source: int,
+    target: int,
+    q: int,
+) -> None:
+    """Copy the solver state in slot ``source`` (factors with ``q`` active constraints; point,
+    multipliers and objective; active ids, count and decisions) into slot ``target``."""
+    s_JT[target] = s_JT[source]
+    s_R[target, :q, :q] = s_R[source, :q, :q]
+    s_fs[target] = s_fs[source]
+    s_ints[target] = s_ints[source]
+
+
+@jit(_F3, _F3, _F2, _I2, nt.int64)
+def _state(
     s_JT: NDArray[np.float64],
     s_R: NDArray[np.float64],
     s_fs: NDArray[np.float64],
     s_ints: NDArray[np.int64],
     slot: int,
-    q: int,
-    save: bool,
-) -> None:
-    """Copy the solver state (factors; point, multipliers and objective; active ids, count
-    and decisions) with ``q`` active constraints into stack ``slot`` (``save``) or back."""
-    if save:
-        s_JT[slot] = JT
-        s_R[slot, :q, :q] = R[:q, :q]
-        s_fs[slot] = fs
-        s_ints[slot] = ints
-    else:
-        JT[:, :] = s_JT[slot]
-        R[:q, :q] = s_R[slot, :q, :q]
-        fs[:] = s_fs[slot]
-        ints[:] = s_ints[slot]
+) -> tuple[NDArray[np.float64], ...]:
+    """Views of slot ``slot``'s state: ``JT, R, x, u, f (1,), act, q (1,), decisions``."""
+    n = s_JT.shape[1]
+    fs, ints = s_fs[slot], s_ints[slot]
+    return (
+        s_JT[slot], s_R[slot], fs[:n], fs[n : 2 * n], fs[2 * n :],
+        ints[:n], ints[n : n + 1], ints[n + 1 :],
+    )  # fmt: skip
 
 
 @jit(_F3, nt.int64, nt.int64)
 def _more_slots(stack: NDArray[np.float64], kept: int, slots: int) -> NDArray[np.float64]:
-    """``stack`` with ``slots`` + 1 slots, its first ``kept`` copied."""
-    grown = np.empty((slots + 1, stack.shape[1], stack.shape[2]))
-    grown[:kept] = stack[:kept]
+    """``stack`` for ``slots`` (``slots`` + 2 entries), its first ``kept`` + 1 copied."""
+    grown = np.empty((slots + 2, stack.shape[1], stack.shape[2]))
+    grown[: kept + 1] = stack[: kept + 1]
     return grown
 
 
 @jit(_F2, nt.int64, nt.int64)
 def _more_rows(stack: NDArray[np.float64], kept: int, slots: int) -> NDArray[np.float64]:
-    """``stack`` with ``slots`` + 1 rows, its first ``kept`` copied."""
-    grown = np.empty((slots + 1, stack.shape[1]))
-    grown[:kept] = stack[:kept]
+    """``stack`` for ``slots`` (``slots`` + 2 rows), its first ``kept`` + 1 copied."""
+    grown = np.empty((slots + 2, stack.shape[1]))
+    grown[: kept + 1] = stack[: kept + 1]
     return grown
 
 
 @jit(_I2, nt.int64, nt.int64)
 def _more_int_rows(stack: NDArray[np.int64], kept: int, slots: int) -> NDArray[np.int64]:
-    """``stack`` with ``slots`` + 1 rows, its first ``kept`` copied."""
-    grown = np.empty((slots + 1, stack.shape[1]), dtype=np.int64)
-    grown[:kept] = stack[:kept]
+    """``stack`` for ``slots`` (``slots`` + 2 rows), its first ``kept`` + 1 copied."""
+    grown = np.empty((slots + 2, stack.shape[1]), dtype=np.int64)
+    grown[: kept + 1] = stack[: kept + 1]
     return grown
 
 
@@ -458,30 +465,32 @@ def _search(
     for j in range(nb):
         rows[m + j, binary[j]] = 1.0
     max_iter = STEPS_PER_SIZE * (m + nb + n)
-    # The current node's state: JT, R; fs = [x, u, f]; ints = [act, q, decisions].
-    JT, R = np.zeros((n, n)), np.zeros((n, n))
+    # Node states live in a pool of slots: the open nodes (at most one per depth in a dive)
+    # and the current one, ``slots`` + 1 of them, doubled when full (most searches use few;
+    # at most ``capacity`` open), and a leaf completion's scratch (the last slot). A state is
+    # the factors JT, R; fs = [x, u, f]; ints = [act, q, decisions].
+    slots = min(capacity, nb + 2)
+    s_JT, s_R = np.empty((slots + 2, n, n)), np.empty((slots + 2, n, n))
+    s_fs = np.empty((slots + 2, 2 * n + 1))
+    s_ints = np.empty((slots + 2, n + 1 + nb), dtype=np.int64)
+    s_bound, s_order = np.empty(capacity + 1), np.empty(capacity + 1, dtype=np.int64)
+    used = np.zeros(capacity + 1, dtype=np.bool_)  # open
+    free = np.arange(capacity + 1)  # free[:n_free] are the unused allocated slots
+    n_free, opened, pushes = slots, 0, 0
+    cur = free[n_free]  # the current node's slot
+    JT, R, x, mult, value, act, count, decisions = _state(s_JT, s_R, s_fs, s_ints, cur)
+    JT[:, :] = 0.0
     for i in range(n):
         for j in range(i + 1):
             JT[i, j] = J0[j, i]
-    fs, ints = np.zeros(2 * n + 1), np.zeros(n + 1 + nb, dtype=np.int64)
-    x, mult, value = fs[:n], fs[n : 2 * n], fs[2 * n :]
-    act, count, decisions = ints[:n], ints[n : n + 1], ints[n + 1 :]
     x[:] = -(JT.T @ (JT @ c))
+    mult[:] = 0.0
     value[0] = 0.5 * np.dot(c, x)
+    count[0] = 0
     decisions[:] = -1
     active = np.zeros(2 * (m + nb), dtype=np.bool_)
     lo, hi = lo0.copy(), hi0.copy()
     work = np.zeros((3, n))
-    # Pushed nodes (at most one per depth) and a leaf completion's scratch (the last slot):
-    # ``slots`` of the ``capacity`` allocated, doubled when full (most searches use few).
-    slots = min(capacity, nb + 2)
-    s_JT, s_R = np.empty((slots + 1, n, n)), np.empty((slots + 1, n, n))
-    s_fs = np.empty((slots + 1, fs.size))
-    s_ints = np.empty((slots + 1, ints.size), dtype=np.int64)
-    s_bound, s_order = np.empty(capacity), np.empty(capacity, dtype=np.int64)
-    used = np.zeros(capacity, dtype=np.bool_)
-    free = np.arange(capacity)  # free[:n_free] are the unused allocated slots
-    n_free, opened, pushes = slots, 0, 0
     pending, pending_bound = True, -np.inf  # the current node awaits its solve
     cutoff = ub - gap_tol * max(1.0, abs(ub)) if ub < np.inf else np.inf
     closed = np.inf
@@ -494,7 +503,7 @@ def _search(
             # Best bound once there is an incumbent and room for a dive, else the newest.
             best_first = ub < np.inf and opened + nb + 1 < capacity
             slot = -1
-            for i in range(slots):
+            for i in range(slots + 1):
                 if used[i] and (
                     slot < 0
                     or (best_first and s_bound[i] < s_bound[slot])
@@ -505,13 +514,16 @@ def _search(
                 ):
                     slot = i
             used[slot] = False
-            free[n_free] = slot
-            n_free += 1
             opened -= 1
             if s_bound[slot] >= cutoff:
                 closed = min(closed, s_bound[slot])
+                free[n_free] = slot
+                n_free += 1
                 continue
-            _copy_state(JT, R, fs, ints, s_JT, s_R, s_fs, s_ints, slot, s_ints[slot, n], False)
+            free[n_free] = cur  # the finished node's
+            n_free += 1
+            cur = slot
+            JT, R, x, mult, value, act, count, decisions = _state(s_JT, s_R, s_fs, s_ints, cur)
             _node_bounds(lo, hi, lo0, hi0, box_row, decisions, act, active, count[0])
             pending, pending_bound = True, s_bound[slot]
         now = perf_counter()
@@ -551,7 +563,10 @@ def _search(
         if spread <= int_tol:
             # A leaf: the free binaries fixed at their rounded values, solved on a copy.
             q = count[0]
-            _copy_state(JT, R, fs, ints, s_JT, s_R, s_fs, s_ints, slots, q, True)
+            _copy_slot(s_JT, s_R, s_fs, s_ints, cur, slots + 1, q)
+            JT, R, x, mult, value, act, count, decisions = _state(
+                s_JT, s_R, s_fs, s_ints, slots + 1
+            )
             for j in range(nb):
                 if decisions[j] < 0:
                     decisions[j] = 1 if x[binary[j]] > 0.5 else 0
@@ -570,7 +585,7 @@ def _search(
                 x_best[:] = x
                 for j in range(nb):
                     x_best[binary[j]] = float(decisions[j])
-            _copy_state(JT, R, fs, ints, s_JT, s_R, s_fs, s_ints, slots, q, False)
+            JT, R, x, mult, value, act, count, decisions = _state(s_JT, s_R, s_fs, s_ints, cur)
             _node_bounds(lo, hi, lo0, hi0, box_row, decisions, act, active, q)
             if bound >= cutoff or spread <= FEAS_TOL:  # no free binary, or all integral
                 closed = min(closed, bound)
@@ -583,8 +598,9 @@ def _search(
             s_R = _more_slots(s_R, slots, grown)
             s_fs = _more_rows(s_fs, slots, grown)
             s_ints = _more_int_rows(s_ints, slots, grown)
-            free[: grown - slots] = np.arange(slots, grown)
+            free[: grown - slots] = np.arange(slots + 1, grown + 1)
             n_free, slots = grown - slots, grown
+            JT, R, x, mult, value, act, count, decisions = _state(s_JT, s_R, s_fs, s_ints, cur)
         if n_free == 0:  # not reached: a dive starts only with room for its depth
             status = FAILED
             break
@@ -592,7 +608,7 @@ def _search(
         slot = free[n_free]
         used[slot] = True
         opened += 1
-        _copy_state(JT, R, fs, ints, s_JT, s_R, s_fs, s_ints, slot, count[0], True)
+        _copy_slot(s_JT, s_R, s_fs, s_ints, cur, slot, count[0])
         s_ints[slot, n + 1 + branch] = 0 if near else 1
         s_bound[slot], s_order[slot] = bound, pushes
         pushes += 1
@@ -604,7 +620,7 @@ def _search(
         pending, pending_bound = True, bound
     bound = min(closed, ub)
     if status == LIMIT:
-        for i in range(capacity):
+        for i in range(slots + 1):
             if used[i]:
                 bound = min(bound, s_bound[i])
         if pending:
@@ -802,8 +818,7 @@ def _solve(
     return status
 
 
-@dataclass(frozen=True)
-class CompiledOutcome:
+class CompiledOutcome(NamedTuple):
     """What a compiled search ended with.
 
     Attributes:
@@ -846,7 +861,8 @@ def solve_compiled(
     if (nb + 3) * n * n > MAX_STACK:
         return CompiledOutcome(NOT_APPLICABLE, None, np.inf, -np.inf, 0, 0, 0.0)
     x_best = np.zeros(n)
-    out = np.array([np.inf, -np.inf, np.inf, 0.0])
+    out = np.empty(4)
+    out[0], out[1], out[2], out[3] = np.inf, -np.inf, np.inf, 0.0
     if incumbent is not None:
         x_best[:], out[0] = incumbent
     counts, error = np.zeros(2, dtype=np.int64), np.zeros(3, dtype=np.int64)
@@ -857,7 +873,7 @@ def solve_compiled(
     )  # fmt: skip
     if status == INTERRUPTED:
         raise_fetched(error)
-    found = bool(np.isfinite(out[0]))
+    found = math.isfinite(out[0])
     return CompiledOutcome(
         status=int(status),
         x=x_best if found else None,
@@ -897,9 +913,11 @@ class CompiledProblem:
         max_nodes: int = 2**62,
         deadline: float = np.inf,
         forecast: float = 0.0,
+        capacity: int | None = None,
     ) -> CompiledOutcome:
         """Run the search (see :func:`_search`) from the optional ``(x, objective)`` incumbent
-        (binaries 0 or 1, feasible).
+        (binaries 0 or 1, feasible), with ``capacity`` open-node slots (at least p + 2;
+        default: as many as :data:`MAX_STACK` allows, at most :data:`MAX_OPEN`).
 
         Raises:
             BaseException: what a Python signal handler raised during the search (Ctrl-C:
@@ -914,7 +932,8 @@ class CompiledProblem:
         status = _search(
             self.P, self.c, self.A, self.l, self.u, self.binary, self.J0, x_best, ub,
             gap_tol, int_tol, max_nodes, deadline, forecast,
-            _capacity(self.c.size, self.binary.size), out, timing, counts, error,
+            _capacity(self.c.size, self.binary.size) if capacity is None else capacity,
+            out, timing, counts, error,
         )  # fmt: skip
         if status == INTERRUPTED:
             raise_fetched(error)

@@ -337,3 +337,40 @@ def test_after_an_incumbent_the_least_bound_is_searched_first() -> None:
     assert res.node_solver == COMPILED and res.status is Status.OPTIMAL
     assert res.nodes < 2000
     assert res.objective == pytest.approx(-0.3928734395192749, rel=1e-6)
+
+
+def test_a_leaf_completion_that_does_not_close_its_node_leaves_it_searched_whole() -> None:
+    """With ``int_tol`` 0.3 most nodes are completed as leaves (their near-integral binaries
+    fixed, on a copy) and then branched on, since the completion rarely closes them: the
+    search still proves the optimum of the default tolerance."""
+    for seed in range(6):
+        prob = random_miqp(seed, n_bin=8, n_cont=6, m=10)
+        ref = BranchAndBound().solve(prob)
+        res = BranchAndBound(int_tol=0.3).solve(prob)
+        assert res.node_solver == COMPILED and res.status is Status.OPTIMAL
+        assert res.objective == pytest.approx(ref.objective, rel=1e-9, abs=1e-9)
+
+
+def test_a_long_search_keeps_to_its_slots() -> None:
+    """20,000 nodes of a search whose open nodes are mostly closed by the incumbent when
+    taken: every slot freed is reused (a leak would exhaust the 1024 slots and hand over)."""
+    res = BranchAndBound(node_limit=20_000).solve(_hard_binary_qp())
+    assert res.node_solver == COMPILED
+    assert res.status is Status.FEASIBLE and res.nodes == 20_000
+
+
+def test_a_search_with_the_fewest_slots_reuses_them() -> None:
+    """With only a dive's p + 2 slots the search takes the newest node throughout, and the
+    incumbent (at a 1 % gap) closes many when taken: their slots are reused (leaking them ran
+    out of slots after 1,784 nodes: FAILED); on a small MIQP it proves the full search's
+    optimum."""
+    prob = _hard_binary_qp()
+    compiled = compiled_problem(prob)
+    assert compiled is not None
+    few = compiled.search(1e-2, 1e-5, max_nodes=20_000, capacity=prob.binary.size + 2)
+    assert few.status in (LIMIT, EXHAUSTED) and few.nodes > 1784 and few.x is not None
+    small = compiled_problem(random_miqp(7, n_bin=24, n_cont=20, m=30, infinite_bounds=False))
+    assert small is not None
+    full, dive = small.search(1e-6, 1e-5), small.search(1e-6, 1e-5, capacity=26)
+    assert dive.status == EXHAUSTED and full.status == EXHAUSTED and dive.nodes != full.nodes
+    assert dive.objective == pytest.approx(full.objective, rel=1e-9)
