@@ -15,10 +15,9 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
-from numba import types as nt
 from numpy.typing import NDArray
 
-from mjformation.compiled import jit
+from mjformation.miqp.compiled_search import has_big_m_row, relaxed_on_binaries
 from mjformation.miqp.dual_bound import LagrangianBound
 from mjformation.miqp.exact_qp import ExactSolution, ExactSolveError, solve_exact
 from mjformation.miqp.node_dense import DenseNodeQP
@@ -26,39 +25,18 @@ from mjformation.miqp.node_qp import NodeQP
 from mjformation.miqp.problem import MIQP
 from mjformation.miqp.search_space import Children, Decisions, Leaf, Point
 
-#: ``eps`` of the reformulation above, relative to ``max(1, max |P_ij|)``.
-BINARY_EPS = 1e-3
-
 
 def definite_on_binaries(
     P: NDArray[np.float64], q: NDArray[np.float64], binary: NDArray[np.int64]
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """``P + eps E_B'E_B`` and ``q - eps/2 E_B'1`` (see the module docstring)."""
+    """``P + eps E_B'E_B`` and ``q - eps/2 E_B'1`` (see the module docstring; ``eps`` is
+    :data:`~mjformation.miqp.compiled_search.BINARY_EPS` relative to ``max(1, max |P_ij|)``)."""
     return relaxed_on_binaries(np.ascontiguousarray(P, dtype=float), q, binary)
 
 
-@jit(nt.float64[:, ::1], nt.float64[::1], nt.int64[::1])
-def relaxed_on_binaries(
-    P: NDArray[np.float64], q: NDArray[np.float64], binary: NDArray[np.int64]
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """:func:`definite_on_binaries` for a C-ordered ``P`` (compiled, also for compiled callers);
-    ``binary`` holds distinct indices."""
-    eps = BINARY_EPS * max(1.0, np.max(np.abs(P)) if P.size else 0.0)
-    p_relax = P.copy()
-    q_relax = q.copy()
-    for j in binary:
-        p_relax[j, j] += eps
-        q_relax[j] -= 0.5 * eps
-    return p_relax, q_relax
-
-
-#: A row is a big-M row when its largest binary coefficient is at least this many times its
-#: largest continuous one (e.g. ``x <= M b`` with ``M >= 100``).
-BIG_M_RATIO = 100.0
-
-
 def big_m_rows(A: NDArray[np.float64], binary: NDArray[np.int64]) -> bool:
-    """Whether some row of ``A`` is a big-M row (:data:`BIG_M_RATIO`). A fixed binary's row
+    """Whether some row of ``A`` is a big-M row
+    (:data:`~mjformation.miqp.compiled_search.BIG_M_RATIO`). A fixed binary's row
     and such a row are nearly parallel (angle about ``1/M``), and DAQP then declared feasible
     nodes infeasible: on 60 random facility-type MIQPs (``x_c <= M b_j``, M from 10 to 1e6)
     it was wrong on 20, from M about 5e3, so fixings are eliminated first
@@ -70,21 +48,6 @@ def big_m_rows(A: NDArray[np.float64], binary: NDArray[np.int64]) -> bool:
     is_binary = np.zeros(A.shape[1], dtype=bool)
     is_binary[binary] = True
     return bool(has_big_m_row(np.ascontiguousarray(A, dtype=float), is_binary))
-
-
-@jit(nt.float64[:, ::1], nt.boolean[::1])
-def has_big_m_row(A: NDArray[np.float64], is_binary: NDArray[np.bool_]) -> bool:
-    """:func:`big_m_rows` on a C-ordered ``A`` and a mask of its binary columns."""
-    for i in range(A.shape[0]):
-        lead, rest = 0.0, 0.0
-        for j in range(A.shape[1]):
-            if is_binary[j]:
-                lead = max(lead, abs(A[i, j]))
-            else:
-                rest = max(rest, abs(A[i, j]))
-        if rest > 0.0 and lead >= BIG_M_RATIO * rest:
-            return True
-    return False
 
 
 class BinarySpace:

@@ -70,7 +70,6 @@ from mjformation.compiled import (
     raise_fetched,
     signal_raised,
 )
-from mjformation.miqp.binary_space import has_big_m_row, relaxed_on_binaries
 from mjformation.miqp.exact_qp import PROX_RCOND
 from mjformation.miqp.problem import MIQP
 from mjformation.miqp.setup_kernels import csc_arrays
@@ -106,6 +105,46 @@ STEPS_PER_SIZE = 10
 
 _F1, _F2, _F3 = nt.float64[::1], nt.float64[:, ::1], nt.float64[:, :, ::1]
 _I1, _I2, _B1 = nt.int64[::1], nt.int64[:, ::1], nt.boolean[::1]
+
+#: ``eps`` of the exact reformulation for cost-free binaries
+#: (:mod:`mjformation.miqp.binary_space`), relative to ``max(1, max |P_ij|)``.
+BINARY_EPS = 1e-3
+#: A row is a big-M row when its largest binary coefficient is at least this many times its
+#: largest continuous one (e.g. ``x <= M b`` with ``M >= 100``;
+#: :func:`~mjformation.miqp.binary_space.big_m_rows`).
+BIG_M_RATIO = 100.0
+
+
+@jit(_F2, _F1, _I1)
+def relaxed_on_binaries(
+    P: NDArray[np.float64], q: NDArray[np.float64], binary: NDArray[np.int64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """:func:`~mjformation.miqp.binary_space.definite_on_binaries` for a C-ordered ``P``
+    (``binary``: distinct indices). Here, with the other kernels it shares: numba's cache of
+    a caller is not invalidated by a callee's change in another file."""
+    eps = BINARY_EPS * max(1.0, np.max(np.abs(P)) if P.size else 0.0)
+    p_relax = P.copy()
+    q_relax = q.copy()
+    for j in binary:
+        p_relax[j, j] += eps
+        q_relax[j] -= 0.5 * eps
+    return p_relax, q_relax
+
+
+@jit(_F2, _B1)
+def has_big_m_row(A: NDArray[np.float64], is_binary: NDArray[np.bool_]) -> bool:
+    """:func:`~mjformation.miqp.binary_space.big_m_rows` on a C-ordered ``A`` and a mask of
+    its binary columns (here for the reason :func:`relaxed_on_binaries` is)."""
+    for i in range(A.shape[0]):
+        lead, rest = 0.0, 0.0
+        for j in range(A.shape[1]):
+            if is_binary[j]:
+                lead = max(lead, abs(A[i, j]))
+            else:
+                rest = max(rest, abs(A[i, j]))
+        if rest > 0.0 and lead >= BIG_M_RATIO * rest:
+            return True
+    return False
 
 
 @jit(_F2, _F2, _F1, _I1, _B1, _F1, nt.int64, nt.int64, nt.float64)
