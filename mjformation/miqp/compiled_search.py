@@ -147,7 +147,7 @@ def has_big_m_row(A: NDArray[np.float64], is_binary: NDArray[np.bool_]) -> bool:
     return False
 
 
-@jit(_F2, _F2, _F1, _I1, _B1, _F1, nt.int64, nt.int64, nt.float64)
+@jit(_F2, _F2, _F1, _I1, _B1, _F1, _F1, nt.int64, nt.int64, nt.float64)
 def _add(
     JT: NDArray[np.float64],
     R: NDArray[np.float64],
@@ -155,6 +155,7 @@ def _add(
     act: NDArray[np.int64],
     active: NDArray[np.bool_],
     d: NDArray[np.float64],
+    z: NDArray[np.float64],
     q: int,
     k: int,
     u_k: float,
@@ -162,7 +163,8 @@ def _add(
     """Append constraint ``k`` (``d = J'n_k``, destroyed) with multiplier ``u_k`` to the ``q``
     active ones: a Householder reflection of ``J``'s columns ``q..n-1`` folds ``d[q:]`` into
     ``d[q]`` (``J'N`` keeps its form: the reflection is orthogonal), and ``d[:q + 1]`` becomes
-    ``R``'s new column."""
+    ``R``'s new column. ``z = JT[q:]' d[q:]`` (the step direction, destroyed) gives the
+    reflection's ``JT[q:]' v`` without a product: ``v = d[q:] - alpha e_1``."""
     n = JT.shape[0]
     tail = d[q:]
     norm = math.sqrt(np.dot(tail, tail))
@@ -170,7 +172,9 @@ def _add(
         alpha = -norm if tail[0] >= 0.0 else norm  # H tail = alpha e_1, no cancellation
         tail[0] -= alpha  # tail is now the reflector v, with v'v = 2 norm (norm + |d_q|)
         beta = 1.0 / (norm * (norm + abs(tail[0] + alpha)))
-        w = tail @ JT[q:]
+        w = z  # JT[q:]' v = z - alpha JT[q]
+        for j in range(n):
+            w[j] -= alpha * JT[q, j]
         for i in range(q, n):
             scale = beta * tail[i - q]
             if scale != 0.0:
@@ -345,7 +349,7 @@ def solve_from(
                     x[i] += t * z[i]
                 f += t * zz * (0.5 * t + u_k - t)
             if t == t2:
-                _add(JT, R, u, act, active, d, q, k, u_k)
+                _add(JT, R, u, act, active, d, z, q, k, u_k)
                 q += 1
                 added = True
             else:
