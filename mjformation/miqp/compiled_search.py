@@ -56,6 +56,7 @@ import math
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
+import numba
 import numpy as np
 from llvmlite import ir
 from numba import types as nt
@@ -431,26 +432,19 @@ def _state(
     )  # fmt: skip
 
 
-@jit(_F3, nt.int64, nt.int64)
-def _more_slots(stack: NDArray[np.float64], kept: int, slots: int) -> NDArray[np.float64]:
-    """``stack`` for ``slots`` (``slots`` + 2 entries), its first ``kept`` + 1 copied."""
-    grown = np.empty((slots + 2, stack.shape[1], stack.shape[2]))
-    grown[: kept + 1] = stack[: kept + 1]
-    return grown
-
-
-@jit(_F2, nt.int64, nt.int64)
-def _more_rows(stack: NDArray[np.float64], kept: int, slots: int) -> NDArray[np.float64]:
-    """``stack`` for ``slots`` (``slots`` + 2 rows), its first ``kept`` + 1 copied."""
-    grown = np.empty((slots + 2, stack.shape[1]))
-    grown[: kept + 1] = stack[: kept + 1]
-    return grown
-
-
-@jit(_I2, nt.int64, nt.int64)
-def _more_int_rows(stack: NDArray[np.int64], kept: int, slots: int) -> NDArray[np.int64]:
-    """``stack`` for ``slots`` (``slots`` + 2 rows), its first ``kept`` + 1 copied."""
-    grown = np.empty((slots + 2, stack.shape[1]), dtype=np.int64)
+@numba.njit(
+    [
+        _F3(_F3, nt.int64, nt.int64),
+        _F2(_F2, nt.int64, nt.int64),
+        _I2(_I2, nt.int64, nt.int64),
+    ],
+    cache=True,
+    nogil=True,
+)
+def _grown(stack: NDArray[Any], kept: int, slots: int) -> NDArray[Any]:
+    """A pool array (slots along its first axis) for ``slots`` (``slots`` + 2 entries), its
+    first ``kept`` + 1 copied."""
+    grown = np.empty((slots + 2, *stack.shape[1:]), dtype=stack.dtype)
     grown[: kept + 1] = stack[: kept + 1]
     return grown
 
@@ -637,10 +631,8 @@ def _search(
         near = x[binary[branch]] > 0.5
         if n_free == 0 and slots < capacity:
             grown = min(capacity, 2 * slots)
-            s_JT = _more_slots(s_JT, slots, grown)
-            s_R = _more_slots(s_R, slots, grown)
-            s_fs = _more_rows(s_fs, slots, grown)
-            s_ints = _more_int_rows(s_ints, slots, grown)
+            s_JT, s_R = _grown(s_JT, slots, grown), _grown(s_R, slots, grown)
+            s_fs, s_ints = _grown(s_fs, slots, grown), _grown(s_ints, slots, grown)
             free[: grown - slots] = np.arange(slots + 1, grown + 1)
             n_free, slots = grown - slots, grown
             JT, R, x, mult, value, act, count, decisions = _state(s_JT, s_R, s_fs, s_ints, cur)
@@ -914,6 +906,21 @@ def solve_compiled(
         gap_tol, int_tol, feas_tol, max_nodes, deadline, _capacity(n, nb), x_best, out,
         counts, error,
     )  # fmt: skip
+    return _outcome(status, x_best, out, counts, error)
+
+
+def _outcome(
+    status: int,
+    x_best: NDArray[np.float64],
+    out: NDArray[np.float64],
+    counts: NDArray[np.int64],
+    error: NDArray[np.int64],
+) -> CompiledOutcome:
+    """A search's outcome from its arrays (``out = [ub, bound, objective, slowest]``).
+
+    Raises:
+        BaseException: what a Python signal handler raised during the search.
+    """
     if status == INTERRUPTED:
         raise_fetched(error)
     found = math.isfinite(out[0])
@@ -967,29 +974,18 @@ class CompiledProblem:
                 KeyboardInterrupt).
         """
         x_best = np.zeros(self.c.size)
-        ub = np.inf
+        out = np.array([np.inf, -np.inf, np.inf, 0.0])  # [ub, bound, objective, slowest]
         if incumbent is not None:
-            x_best[:], ub = incumbent[0], incumbent[1]
-        out, timing, counts = np.zeros(2), np.zeros(1), np.zeros(2, dtype=np.int64)
-        error = np.zeros(3, dtype=np.int64)
+            x_best[:], out[0] = incumbent
+        counts, error = np.zeros(2, dtype=np.int64), np.zeros(3, dtype=np.int64)
         status = _search(
-            self.P, self.c, self.A, self.l, self.u, self.binary, self.J0, x_best, ub,
+            self.P, self.c, self.A, self.l, self.u, self.binary, self.J0, x_best, out[0],
             gap_tol, int_tol, max_nodes, deadline, forecast,
             _capacity(self.c.size, self.binary.size) if capacity is None else capacity,
-            out, timing, counts, error,
+            out[:2], out[3:], counts, error,
         )  # fmt: skip
-        if status == INTERRUPTED:
-            raise_fetched(error)
-        found = bool(np.isfinite(out[0]))
-        return CompiledOutcome(
-            status=int(status),
-            x=x_best if found else None,
-            objective=float(out[0]),
-            bound=float(out[1]),
-            nodes=int(counts[0]),
-            steps=int(counts[1]),
-            slowest=float(timing[0]),
-        )
+        out[2] = out[0]  # the relaxed objective
+        return _outcome(status, x_best, out, counts, error)
 
 
 def compiled_problem(prob: MIQP) -> CompiledProblem | None:
