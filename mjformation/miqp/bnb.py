@@ -10,10 +10,11 @@ Algorithm (see :class:`BranchAndBound`):
   Disjunctive QPs are presolved exactly first (:mod:`mjformation.miqp.presolve`).
 * Compiled binary search: with ``node_solver="auto"``, a MIQP branched on single binaries
   whose (relaxed) cost is positive definite and well conditioned, without big-M rows, is
-  searched whole in one compiled call (:mod:`mjformation.miqp.compiled_search`: depth-first
-  dives over our Goldfarb-Idnani dual active-set solver, warm-started from the parent's
-  factors), under the same limits and with the same statuses; its point is verified in the
-  MIQP's rows, and if that or a node solve fails the general search below takes over.
+  solved whole in one compiled call (:mod:`mjformation.miqp.compiled_search`: its set-up from
+  the sparse arrays, a search over our Goldfarb-Idnani dual active-set solver warm-started from
+  the parent's factors, depth-first until an incumbent and best bound after, and the check of
+  its point in the MIQP's rows), under the same limits and with the same statuses; if the
+  check or a node solve fails the general search below takes over.
 * Relaxations: node QPs keep their matrices and change row bounds only. Otherwise, by default
   (``node_solver="auto"``) they are solved by DAQP (dual active set, exact, warm-started from
   the parent's active set) when the searched QP has at most :data:`DENSE_MAX_VARS` variables
