@@ -28,6 +28,7 @@ from mjformation.miqp.compiled_search import (
     solve_compiled,
     solve_from,
 )
+from mjformation.miqp.detect import detect_disjunctions
 
 COMPILED = "goldfarb-idnani"
 
@@ -148,6 +149,10 @@ def test_the_compiled_search_needs_a_definite_well_conditioned_cost_without_big_
         binary=free.binary,
     )
     assert not applies(zero_row)  # no unit normal: the general search takes it
+    rng = np.random.default_rng(0)
+    wide = MIQP(np.eye(200), rng.standard_normal(200), np.ones((1, 200)), [-1.0], [50.0],
+                binary=np.arange(100))  # fmt: skip
+    assert not applies(wide)  # a dive's factors would exceed MAX_STACK
 
 
 def test_the_compiled_search_reads_the_sparse_arrays_as_toarray_does() -> None:
@@ -374,3 +379,23 @@ def test_a_search_with_the_fewest_slots_reuses_them() -> None:
     full, dive = small.search(1e-6, 1e-5), small.search(1e-6, 1e-5, capacity=26)
     assert dive.status == EXHAUSTED and full.status == EXHAUSTED and dive.nodes != full.nodes
     assert dive.objective == pytest.approx(full.objective, rel=1e-9)
+
+
+def test_detected_structure_that_does_not_condense_is_searched_compiled() -> None:
+    """Detection finds the disjunctions (rows ``x_i <= d_i``, ``d_2 + d_3 <= 1``); they do not
+    condense (the binaries carry cost), so the compiled search takes the MIQP after all, with
+    the general search's optimum."""
+    A = np.array([[1, 0, -1, 0], [0, 1, 0, -1], [0, 0, 1, 1], [1, 0, 0, 0], [0, 1, 0, 0.0]])
+    prob = MIQP(
+        np.diag([1.0, 1.0, 0.5, 0.5]),
+        np.array([-3.0, -2.0, 0.1, 0.1]),
+        A,
+        np.array([-np.inf, -np.inf, -np.inf, -2.0, -2.0]),
+        np.array([0.0, 0.0, 1.0, 2.0, 2.0]),
+        binary=[2, 3],
+    )
+    assert len(detect_disjunctions(prob)) == 1
+    res = BranchAndBound().solve(prob)
+    ref = BranchAndBound(node_solver="daqp").solve(prob)
+    assert res.node_solver == COMPILED and res.faces is None and res.status is Status.OPTIMAL
+    assert res.objective == pytest.approx(ref.objective, rel=1e-12)
