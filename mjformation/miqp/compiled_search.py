@@ -53,7 +53,6 @@ iterate, and it increases monotonically.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from typing import Any, NamedTuple
 
 import numba
@@ -89,10 +88,10 @@ OPTIMAL, INFEASIBLE, CUT, STALLED = 0, 1, 2, 3
 
 #: Outcomes of :func:`_search`: the tree exhausted, a node or time limit reached, a node
 #: solve that did not converge in its step budget (the caller falls back), or a Python signal
-#: handler raised (Ctrl-C: :meth:`CompiledProblem.search` raises its exception).
+#: handler raised (Ctrl-C: :func:`solve_compiled` raises its exception).
 EXHAUSTED, LIMIT, FAILED, INTERRUPTED = 0, 1, 2, 3
 #: Further outcomes of :func:`solve_compiled`: the MIQP is not for the compiled search
-#: (:func:`compiled_problem`), or the point found fails the MIQP's rows (the caller falls back).
+#: (:func:`solve_compiled`), or the point found fails the MIQP's rows (the caller falls back).
 NOT_APPLICABLE, POINT_FAILED = 4, 5
 #: Largest ``(p + 3) n^2`` (factor entries of a dive's open nodes) the compiled search takes
 #: (32 MB for each of the two factors).
@@ -757,7 +756,7 @@ def _prepare(
     u: NDArray[np.float64],
     binary: NDArray[np.int64],
 ) -> tuple[bool, NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-    """``(applies, P, c, J0)`` for :func:`_search` (see :func:`compiled_problem`): the relaxed
+    """``(applies, P, c, J0)`` for :func:`_search` (see :func:`solve_compiled`): the relaxed
     cost, made definite on the binaries when ``P0`` is not, and ``J0 = U^-1`` (``P = U'U``)."""
     ok, U = _upper_cholesky(P0)
     P, c = P0, q0
@@ -807,7 +806,7 @@ def _capacity(n: int, nb: int) -> int:
 
 @jit(
     _I1, _I1, _F1, _F1, _I1, _I1, _F1, _F1, _F1, _I1, nt.float64, nt.float64, nt.float64,
-    nt.int64, nt.float64, nt.int64, _F1, _F1, _I1, _I1, gil=True,
+    nt.int64, nt.float64, nt.float64, nt.int64, _F1, _F1, _I1, _I1, gil=True,
 )  # fmt: skip
 def _solve(
     p_indptr: NDArray[np.int64],
@@ -825,6 +824,7 @@ def _solve(
     feas_tol: float,
     max_nodes: int,
     deadline: float,
+    forecast: float,
     capacity: int,
     x_best: NDArray[np.float64],
     out: NDArray[np.float64],
@@ -844,7 +844,7 @@ def _solve(
         return NOT_APPLICABLE
     status = _search(
         P, c, A, l, u, binary, J0, x_best, out[0], gap_tol, int_tol, max_nodes, deadline,
-        0.0, capacity, out[:2], out[3:], counts, error,
+        forecast, capacity, out[:2], out[3:], counts, error,
     )  # fmt: skip
     if out[0] < np.inf:
         violation, out[2] = _check(A, l, u, P0, q0, x_best)
@@ -857,11 +857,10 @@ class CompiledOutcome(NamedTuple):
     """What a compiled search ended with.
 
     Attributes:
-        status: EXHAUSTED (every node closed), LIMIT or FAILED (see :func:`_search`), and
-            from :func:`solve_compiled` also NOT_APPLICABLE or POINT_FAILED.
+        status: EXHAUSTED (every node closed), LIMIT or FAILED (see :func:`_search`),
+            NOT_APPLICABLE or POINT_FAILED.
         x: (n,) best point found, binaries exactly 0 or 1, or None.
-        objective: the objective at ``x`` (inf without one): the relaxed one from
-            :meth:`CompiledProblem.search`, the MIQP's own from :func:`solve_compiled`.
+        objective: the MIQP's objective at ``x`` (inf without one).
         bound: least lower bound over the nodes not closed by the incumbent.
         nodes: node solves; steps: active-set steps; slowest: longest node (s).
     """
@@ -883,10 +882,24 @@ def solve_compiled(
     incumbent: tuple[NDArray[np.float64], float] | None = None,
     max_nodes: int = 2**62,
     deadline: float = np.inf,
+    forecast: float = 0.0,
+    capacity: int | None = None,
 ) -> CompiledOutcome:
-    """``prob`` searched compiled in one call (:func:`_solve`; :func:`compiled_problem`'s
-    conditions decide NOT_APPLICABLE), from the optional ``(x, objective)`` incumbent
-    (binaries 0 or 1, feasible), its point verified in the MIQP's rows to ``feas_tol``.
+    """``prob`` searched compiled in one call (:func:`_solve`), from the optional
+    ``(x, objective)`` incumbent (binaries 0 or 1, feasible), its point verified in the MIQP's
+    rows to ``feas_tol``; ``max_nodes``, ``deadline`` and ``forecast`` as :func:`_search` takes
+    them, with ``capacity`` open-node slots (at least p + 2; default: as many as
+    :data:`MAX_STACK` allows, at most :data:`MAX_OPEN`).
+
+    NOT_APPLICABLE unless: the relaxed cost
+    (:func:`~mjformation.miqp.binary_space.definite_on_binaries` for cost-free binaries) is
+    positive definite with a Cholesky factor well conditioned enough for plain dual
+    active-set steps (reciprocal condition of the factor, in the 1-norm, at least
+    :data:`~mjformation.miqp.exact_qp.PROX_RCOND`, where DAQP too needs its proximal
+    iterations: without it this search was wrong on 16 of 263 of the hostile benchmark's
+    ill-conditioned MIQPs, each at a reciprocal condition of at most 2.6e-6), there is no
+    big-M row (:func:`~mjformation.miqp.binary_space.big_m_rows`) and no bounded zero row
+    (the rows are scaled to unit norm), and the stacks fit :data:`MAX_STACK`.
 
     Raises:
         BaseException: what a Python signal handler raised during the search (Ctrl-C:
@@ -903,8 +916,8 @@ def solve_compiled(
     counts, error = np.zeros(2, dtype=np.int64), np.zeros(3, dtype=np.int64)
     status = _solve(
         *csc_arrays(prob.P), prob.q, *csc_arrays(prob.A), prob.l, prob.u, prob.binary,
-        gap_tol, int_tol, feas_tol, max_nodes, deadline, _capacity(n, nb), x_best, out,
-        counts, error,
+        gap_tol, int_tol, feas_tol, max_nodes, deadline, forecast,
+        _capacity(n, nb) if capacity is None else capacity, x_best, out, counts, error,
     )  # fmt: skip
     return _outcome(status, x_best, out, counts, error)
 
@@ -933,77 +946,3 @@ def _outcome(
         steps=int(counts[1]),
         slowest=float(out[3]),
     )
-
-
-@dataclass(frozen=True)
-class CompiledProblem:
-    """A MIQP in the compiled search's form: its dense (relaxed, definite) cost ``P, c`` with
-    ``U^-1`` in ``J0`` (``P = U'U``, upper triangular), its rows ``l <= A x <= u`` and
-    binaries, and its own cost ``P0, q0`` (dense)."""
-
-    P: NDArray[np.float64]
-    c: NDArray[np.float64]
-    J0: NDArray[np.float64]
-    A: NDArray[np.float64]
-    l: NDArray[np.float64]
-    u: NDArray[np.float64]
-    binary: NDArray[np.int64]
-    P0: NDArray[np.float64]
-    q0: NDArray[np.float64]
-
-    def check(self, x: NDArray[np.float64]) -> tuple[float, float]:
-        """The MIQP's largest row violation and its objective at ``x`` (:func:`_check`)."""
-        return _check(self.A, self.l, self.u, self.P0, self.q0, x)
-
-    def search(
-        self,
-        gap_tol: float,
-        int_tol: float,
-        incumbent: tuple[NDArray[np.float64], float] | None = None,
-        max_nodes: int = 2**62,
-        deadline: float = np.inf,
-        forecast: float = 0.0,
-        capacity: int | None = None,
-    ) -> CompiledOutcome:
-        """Run the search (see :func:`_search`) from the optional ``(x, objective)`` incumbent
-        (binaries 0 or 1, feasible), with ``capacity`` open-node slots (at least p + 2;
-        default: as many as :data:`MAX_STACK` allows, at most :data:`MAX_OPEN`).
-
-        Raises:
-            BaseException: what a Python signal handler raised during the search (Ctrl-C:
-                KeyboardInterrupt).
-        """
-        x_best = np.zeros(self.c.size)
-        out = np.array([np.inf, -np.inf, np.inf, 0.0])  # [ub, bound, objective, slowest]
-        if incumbent is not None:
-            x_best[:], out[0] = incumbent
-        counts, error = np.zeros(2, dtype=np.int64), np.zeros(3, dtype=np.int64)
-        status = _search(
-            self.P, self.c, self.A, self.l, self.u, self.binary, self.J0, x_best, out[0],
-            gap_tol, int_tol, max_nodes, deadline, forecast,
-            _capacity(self.c.size, self.binary.size) if capacity is None else capacity,
-            out[:2], out[3:], counts, error,
-        )  # fmt: skip
-        out[2] = out[0]  # the relaxed objective
-        return _outcome(status, x_best, out, counts, error)
-
-
-def compiled_problem(prob: MIQP) -> CompiledProblem | None:
-    """``prob`` for the compiled search, or None when it does not apply: the relaxed cost
-    (:func:`~mjformation.miqp.binary_space.definite_on_binaries` for cost-free binaries) must
-    be positive definite with a Cholesky factor well conditioned enough for plain dual
-    active-set steps (reciprocal condition of the factor, in the 1-norm, at least
-    :data:`~mjformation.miqp.exact_qp.PROX_RCOND`, where DAQP too needs its proximal
-    iterations: without it this search was wrong on 16 of 263 of the hostile benchmark's
-    ill-conditioned MIQPs, each at a reciprocal condition of at most 2.6e-6), no big-M row
-    (:func:`~mjformation.miqp.binary_space.big_m_rows`) and no bounded zero row (the rows are
-    scaled to unit norm), and the stacks within :data:`MAX_STACK`."""
-    n, nb = prob.n, prob.binary.size
-    if (nb + 3) * n * n > MAX_STACK:
-        return None
-    P0 = np.ascontiguousarray(prob.P.toarray())
-    A = np.ascontiguousarray(prob.A.toarray())
-    ok, P, c, J0 = _prepare(P0, prob.q, A, prob.l, prob.u, prob.binary)
-    if not ok:
-        return None
-    return CompiledProblem(P, c, J0, A, prob.l, prob.u, prob.binary, P0, prob.q)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import signal
 import time
+from typing import Any
 
 import numpy as np
 import pytest
@@ -24,7 +25,7 @@ from mjformation.miqp.compiled_search import (
     OPTIMAL,
     POINT_FAILED,
     CompiledOutcome,
-    compiled_problem,
+    _check,
     solve_compiled,
     solve_from,
 )
@@ -122,13 +123,10 @@ def test_auto_searches_definite_miqps_compiled_and_exactly(
 def test_the_compiled_search_needs_a_definite_well_conditioned_cost_without_big_m() -> None:
     """Big-M rows, an ill-conditioned cost, a bounded zero row and an explicit node solver
     keep the general search; cost-free binaries are made definite (the exact eps term) and
-    searched compiled. The one-call path (from the MIQP's sparse arrays) decides alike."""
+    searched compiled."""
 
     def applies(prob: MIQP) -> bool:
-        decided = compiled_problem(prob) is not None
-        outcome = solve_compiled(prob, 1e-6, 1e-5, 1e-6)
-        assert decided == (outcome.status != NOT_APPLICABLE)
-        return decided
+        return bool(solve_compiled(prob, 1e-6, 1e-5, 1e-6).status != NOT_APPLICABLE)
 
     assert not applies(facility(0))
     assert not applies(ill_conditioned(94))
@@ -199,16 +197,18 @@ def test_a_compiled_node_starts_only_if_it_would_end_by_the_deadline() -> None:
     """No node after the deadline, none whose forecast (the slowest node so far, at first the
     caller's) would end after it, and nodes while there is time, up to the node limit."""
     prob = random_miqp(7, n_bin=24, n_cont=20, m=30, infinite_bounds=False)
-    compiled = compiled_problem(prob)
-    assert compiled is not None
-    past = compiled.search(1e-6, 1e-5, deadline=time.perf_counter() - 1e-3)
+
+    def search(**limits: Any) -> CompiledOutcome:
+        return solve_compiled(prob, 1e-6, 1e-5, 1e-6, **limits)
+
+    past = search(deadline=time.perf_counter() - 1e-3)
     assert past.status == LIMIT and past.nodes == 0 and past.x is None
     assert past.bound == -np.inf  # the root, not solved, bounds nothing
-    slow = compiled.search(1e-6, 1e-5, deadline=time.perf_counter() + 5.0, forecast=10.0)
+    slow = search(deadline=time.perf_counter() + 5.0, forecast=10.0)
     assert slow.status == LIMIT and slow.nodes == 0
-    two = compiled.search(1e-6, 1e-5, max_nodes=2, deadline=time.perf_counter() + 5.0)
+    two = search(max_nodes=2, deadline=time.perf_counter() + 5.0)
     assert two.status == LIMIT and two.nodes == 2 and two.slowest > 0.0
-    full = compiled.search(1e-6, 1e-5, deadline=time.perf_counter() + 5.0)
+    full = search(deadline=time.perf_counter() + 5.0)
     assert full.status == EXHAUSTED and full.nodes > 20
 
 
@@ -250,13 +250,13 @@ def test_a_compiled_point_that_fails_the_rows_hands_over_to_the_general_search(
     assert passed.status == EXHAUSTED and passed.x is not None
     assert passed.objective == pytest.approx(prob.objective(passed.x), rel=1e-12)
     assert solve_compiled(prob, 1e-6, 1e-5, -1.0).status == POINT_FAILED
-    compiled = compiled_problem(prob)
-    assert compiled is not None
     off = passed.x + 0.3
     ax = prob.A @ off
     worst = max(0.0, float(np.max(prob.l - ax)), float(np.max(ax - prob.u)))
     assert worst > 0.1
-    assert compiled.check(off) == pytest.approx((worst, prob.objective(off)), rel=1e-12)
+    dense_a, dense_p = (np.ascontiguousarray(m.toarray()) for m in (prob.A, prob.P))
+    checked = _check(dense_a, prob.l, prob.u, dense_p, prob.q, off)
+    assert checked == pytest.approx((worst, prob.objective(off)), rel=1e-12)
     failed = CompiledOutcome(POINT_FAILED, passed.x, passed.objective, passed.bound, 3, 7, 0.0)
     monkeypatch.setattr(bnb, "solve_compiled", lambda *args, **kwargs: failed)
     res = BranchAndBound().solve(prob)
@@ -370,13 +370,11 @@ def test_a_search_with_the_fewest_slots_reuses_them() -> None:
     out of slots after 1,784 nodes: FAILED); on a small MIQP it proves the full search's
     optimum."""
     prob = _hard_binary_qp()
-    compiled = compiled_problem(prob)
-    assert compiled is not None
-    few = compiled.search(1e-2, 1e-5, max_nodes=20_000, capacity=prob.binary.size + 2)
+    few = solve_compiled(prob, 1e-2, 1e-5, 1e-6, max_nodes=20_000, capacity=prob.binary.size + 2)
     assert few.status in (LIMIT, EXHAUSTED) and few.nodes > 1784 and few.x is not None
-    small = compiled_problem(random_miqp(7, n_bin=24, n_cont=20, m=30, infinite_bounds=False))
-    assert small is not None
-    full, dive = small.search(1e-6, 1e-5), small.search(1e-6, 1e-5, capacity=26)
+    small = random_miqp(7, n_bin=24, n_cont=20, m=30, infinite_bounds=False)
+    full = solve_compiled(small, 1e-6, 1e-5, 1e-6)
+    dive = solve_compiled(small, 1e-6, 1e-5, 1e-6, capacity=26)
     assert dive.status == EXHAUSTED and full.status == EXHAUSTED and dive.nodes != full.nodes
     assert dive.objective == pytest.approx(full.objective, rel=1e-9)
 
