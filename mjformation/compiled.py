@@ -71,8 +71,13 @@ def link_mujoco(name: str) -> None:
     imported here, so the modules that compile without it (the solver's) do not load it."""
     import mujoco
 
-    function = getattr(ctypes.CDLL(mujoco._functions.__file__), name)
-    binding.add_symbol(name, ctypes.cast(function, ctypes.c_void_p).value)
+    _add_symbol(ctypes.CDLL(mujoco._functions.__file__), name)
+
+
+def _add_symbol(library: ctypes.CDLL, name: str) -> None:
+    """Register ``library``'s C function ``name`` under its own name for numba's linker and
+    cache, so compiled code can call it."""
+    binding.add_symbol(name, ctypes.cast(getattr(library, name), ctypes.c_void_p).value)
 
 
 def link_scipy_lapack(name: str) -> str:
@@ -93,14 +98,7 @@ def link_scipy_lapack(name: str) -> str:
     return symbol
 
 
-def _link_libc(name: str) -> None:
-    """Make the C library's function ``name`` callable from compiled code (registered under
-    its own name for numba's linker and cache)."""
-    function = getattr(ctypes.CDLL(None), name)
-    binding.add_symbol(name, ctypes.cast(function, ctypes.c_void_p).value)
-
-
-_link_libc("clock_gettime")
+_add_symbol(ctypes.CDLL(None), "clock_gettime")  # the C library's
 
 
 @intrinsic
@@ -129,14 +127,8 @@ def perf_counter() -> float:
     return _clock()  # type: ignore[call-arg]
 
 
-def _link_python(name: str) -> None:
-    """Make the Python C API's function ``name`` callable from compiled code."""
-    function = getattr(ctypes.pythonapi, name)
-    binding.add_symbol(name, ctypes.cast(function, ctypes.c_void_p).value)
-
-
-_link_python("PyErr_CheckSignals")
-_link_python("PyErr_Fetch")
+_add_symbol(ctypes.pythonapi, "PyErr_CheckSignals")  # the Python C API's
+_add_symbol(ctypes.pythonapi, "PyErr_Fetch")
 
 
 def _no_argument_call(name: str, returns: ir.Type) -> Callable[..., Any]:
