@@ -71,6 +71,7 @@ from mjformation.miqp.result import MIQPResult, Status
 from mjformation.miqp.search import Node, Search
 from mjformation.miqp.search_space import Leaf, SearchSpace
 from mjformation.miqp.setup_kernels import hint_fits
+from mjformation.miqp.solve_memo import SolveMemo
 
 logger = logging.getLogger(__name__)
 
@@ -134,6 +135,7 @@ class BranchAndBound:
         self.feas_tol = feas_tol
         self.use_disjunctions = use_disjunctions
         self.node_solver = node_solver
+        self._memo = SolveMemo()  # what the next disjunctive solve may take over
 
     def _dense(self, n: int) -> bool:
         """Whether node QPs of ``n`` variables go to DAQP."""
@@ -147,7 +149,8 @@ class BranchAndBound:
         :data:`DENSE_MAX_VARS` variables)."""
         if isinstance(prob, DisjunctiveQP):
             hint = _check_hint(prob.table, face_hint)
-            return FaceSpace(prob, hint, self.sat_tol, self.feas_tol, self._dense(prob.n))
+            dense = self._dense(prob.n)
+            return FaceSpace(prob, hint, self.sat_tol, self.feas_tol, dense, memo=self._memo)
         given = None if face_hint is None else _check_hint(_hint_table(prob), face_hint)
         if self.use_disjunctions:
             faces = hint_faces(prob.disjunctions) if prob.disjunctions else detect_faces(prob)
@@ -161,7 +164,13 @@ class BranchAndBound:
                     given = np.full(cond.qp.n_groups, -1, dtype=np.int64)
                 dense = self._dense(cond.qp.n)
                 return FaceSpace(
-                    cond.qp, given, self.sat_tol, self.feas_tol, dense, lift=(cond, prob)
+                    cond.qp,
+                    given,
+                    self.sat_tol,
+                    self.feas_tol,
+                    dense,
+                    lift=(cond, prob),
+                    memo=self._memo,
                 )
         if self.node_solver == "auto" and prob.n <= DENSE_MAX_VARS:
             return None

@@ -40,6 +40,7 @@ from mjformation.miqp.node_qp import NodeQP
 from mjformation.miqp.presolve import presolve
 from mjformation.miqp.problem import MIQP
 from mjformation.miqp.search_space import Children, Decisions, Leaf, Point
+from mjformation.miqp.solve_memo import SolveMemo
 
 
 class FaceSpace:
@@ -52,6 +53,7 @@ class FaceSpace:
         feas_tol: acceptance tolerance of leaves in the problem's rows.
         dense_nodes: solve node relaxations with DAQP (dense active set) instead of OSQP.
         lift: for a condensed MIQP, its condensation and the MIQP (leaves are MIQP points).
+        memo: the solver's memo of its last solve (row classes, DAQP workspace), or None.
     """
 
     def __init__(
@@ -62,12 +64,13 @@ class FaceSpace:
         feas_tol: float,
         dense_nodes: bool,
         lift: tuple[Condensation, MIQP] | None = None,
+        memo: SolveMemo | None = None,
     ) -> None:
         self._qp = qp
         self._lift = lift
         self._sat_tol = sat_tol
         self._feas_tol = feas_tol
-        pre = presolve(qp)
+        pre = presolve(qp, None if memo is None else memo.classes(qp.A, qp.F))
         self._pre = pre
         self.proven_infeasible = pre.infeasible
         self.exact_iterations = 0
@@ -78,17 +81,17 @@ class FaceSpace:
         self._base_touching = np.flatnonzero(_touching(pre.base_l, pre.base_u))
         self._leaf_touching = np.flatnonzero(_touching(pre.leaf_l, pre.leaf_u))
         D = pre.D
-        self.qp: NodeQP | DenseNodeQP = (
-            DenseNodeQP(qp.P, qp.q, D)
-            if dense_nodes
-            else NodeQP(  # free rows at set-up: every node sets its own bounds
+        self.qp: NodeQP | DenseNodeQP
+        if dense_nodes:
+            self.qp = DenseNodeQP(qp.P, qp.q, D) if memo is None else memo.workspace(qp.P, qp.q, D)
+        else:
+            self.qp = NodeQP(  # free rows at set-up: every node sets its own bounds
                 sp.csc_matrix(qp.P),
                 qp.q,
                 sp.csc_matrix(D),
                 np.full(D.shape[0], -np.inf),
                 np.full(D.shape[0], np.inf),
             )
-        )
         # The kept faces in table order (G', K); padding reads face 0 and is masked. No face
         # kept in a group means the presolve proved infeasibility: nothing is searched.
         any_face = pre.face_class.size > 0

@@ -80,8 +80,11 @@ class DenseNodeQP:
     ) -> None:
         self.n = q.size
         self.m = A.shape[0]
-        self._p = np.ascontiguousarray(P, dtype=float)
-        self._q = np.ascontiguousarray(q, dtype=float)
+        # Private copies: DAQP keeps references to its arrays, and :meth:`serves` compares
+        # later matrices with these.
+        self._p = np.array(P, dtype=float, order="C")
+        self._a = np.array(A, dtype=float, order="C")
+        self._q = np.array(q, dtype=float, order="C")
         self._model = daqp.Model()
         eps = proximal_eps(self._p)
         self._proximal = eps is not None
@@ -92,7 +95,7 @@ class DenseNodeQP:
         self._model.setup(
             self._p,
             self._q,
-            np.ascontiguousarray(A, dtype=float),
+            self._a,
             np.full(self.m, _DAQP_INF),
             np.full(self.m, -_DAQP_INF),
             np.zeros(self.m, dtype=np.int32),
@@ -106,6 +109,24 @@ class DenseNodeQP:
         self._fval_bound = _DAQP_INF  # DAQP's objective bound, set per solve
         self._shift: float | None = None  # 1/2 q'P^-1 q, at the first finite cutoff
         self._cut_bound = -np.inf  # the node bound a cut proves at the current cutoff
+
+    def serves(self, P: NDArray[np.float64], A: NDArray[np.float64]) -> bool:
+        """Whether this workspace was set up with bitwise these ``P`` and ``A`` and runs no
+        proximal-point iterations (then :meth:`recost` makes it the workspace of their QP
+        with another linear cost). DAQP's proximal iterations start from where its last
+        solve ended, so a re-costed proximal workspace would not repeat a new one's bits."""
+        return not self._proximal and _same_bits(self._p, P) and _same_bits(self._a, A)
+
+    def recost(self, q: NDArray[np.float64]) -> None:
+        """Make this the workspace of the same ``P`` and ``A`` with linear cost ``q``: DAQP
+        recomputes the parts of its transformed problem that depend on ``q``
+        (``R^-T q``) and keeps the factor of ``P`` and the transformed rows, the numbers a
+        new set-up computes, bit for bit (``tests/miqp/test_node_dense.py``). Every solve
+        sets its own bounds, working set and objective bound (from the shift
+        ``1/2 q'P^-1 q``, recomputed for the new ``q``), so nothing else carries over."""
+        self._q = np.array(q, dtype=float, order="C")
+        self._model.update(f=self._q)
+        self._shift = None
 
     def solve(
         self,
@@ -199,3 +220,10 @@ class DenseNodeQP:
             return NodeSolution(NodeStatus.FAILED, np.zeros(self.n), zeros, iters, flag=int(flag))
         lam = np.array(info["lam"], dtype=float)
         return NodeSolution(NodeStatus.SOLVED, np.array(x, dtype=float), lam, iters, exact=True)
+
+
+def _same_bits(a: NDArray[np.float64], b: NDArray[np.float64]) -> bool:
+    """Whether ``b`` has ``a``'s shape and, as float64, bitwise its values (``-0.0`` and
+    ``0.0`` differ; ``a`` is C-contiguous float64)."""
+    b = np.ascontiguousarray(b, dtype=float)
+    return a.shape == b.shape and np.array_equal(a.view(np.int64), b.view(np.int64))

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -91,12 +92,27 @@ class Presolved:
         return kept_positions(faces, self.kept_group, self.table, self.face_pos)
 
 
-def presolve(qp: DisjunctiveQP) -> Presolved:
+class RowClasses(NamedTuple):
+    """The classes of a stack of rows (each row ``s d``, :func:`row_classes_of`).
+
+    Attributes:
+        D: (C, n) class directions.
+        cls: (k,) class of each row.
+        scale: (k,) each row's scale ``s``.
+    """
+
+    D: NDArray[np.float64]
+    cls: NDArray[np.int64]
+    scale: NDArray[np.float64]
+
+
+def presolve(qp: DisjunctiveQP, classes: RowClasses | None = None) -> Presolved:
     """Merge parallel rows and decide what bound tightening decides (see module docstring);
     the reductions run in one compiled pass (:func:`~mjformation.miqp.setup_kernels.
-    class_bounds`)."""
+    class_bounds`). ``classes``: those of the rows ``[A; F]`` when already known
+    (:class:`~mjformation.miqp.solve_memo.SolveMemo`), else computed."""
     m = qp.A.shape[0]
-    D, cls, scale = _classes(np.vstack([qp.A, qp.F]))
+    D, cls, scale = row_classes_of(np.vstack([qp.A, qp.F])) if classes is None else classes
     base_l, base_u, leaf_l, leaf_u, face_l, face_u, fixed, keep_face, face_pos, infeasible = (
         class_bounds(
             cls,
@@ -131,15 +147,14 @@ def presolve(qp: DisjunctiveQP) -> Presolved:
     )
 
 
-def _classes(
-    rows: NDArray[np.float64],
-) -> tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.float64]]:
-    """Class directions (C, n), class of each row and its scale ``s`` (row = s d)."""
+def row_classes_of(rows: NDArray[np.float64]) -> RowClasses:
+    """The classes of the (k, n) ``rows``: rows whose directions agree to
+    :data:`_PARALLEL_TOL` share one."""
     if rows.shape[0] == 0:
-        return np.zeros((0, rows.shape[1])), np.zeros(0, dtype=np.int64), np.ones(0)
+        return RowClasses(np.zeros((0, rows.shape[1])), np.zeros(0, dtype=np.int64), np.ones(0))
     d, scale = row_directions(rows)
     first, cls = row_classes(d, np.round(d @ _weights(rows.shape[1]), 9), _PARALLEL_TOL)
-    return d[first], cls, scale
+    return RowClasses(d[first], cls, scale)
 
 
 @functools.lru_cache(maxsize=8)

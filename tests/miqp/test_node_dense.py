@@ -109,3 +109,71 @@ def test_no_cuts_when_the_shift_cannot_be_trusted() -> None:
     assert sol.status is NodeStatus.SOLVED and sol.x[0] == pytest.approx(2.0)
     well = DenseNodeQP(np.eye(2), np.array([1.0, 0.0]), np.eye(2))
     assert well.solve(l, u, None, None, cutoff=-10.0).status is NodeStatus.CUT
+
+
+def _same_solution(a: object, b: object) -> None:
+    """Two node or exact solutions equal to the last bit (point, multipliers, status,
+    iterations and a cut's bound)."""
+    assert a is not None and b is not None
+    np.testing.assert_array_equal(a.x, b.x)  # type: ignore[attr-defined]
+    np.testing.assert_array_equal(a.y, b.y)  # type: ignore[attr-defined]
+    assert a.iterations == b.iterations  # type: ignore[attr-defined]
+    assert getattr(a, "status", None) is getattr(b, "status", None)
+    assert getattr(a, "bound", None) == getattr(b, "bound", None)
+
+
+def test_a_recosted_workspace_solves_as_a_new_one_to_the_last_bit() -> None:
+    """A workspace worn by a search (warm starts, cuts) and then re-costed gives the bits of a
+    workspace set up for the new cost: node solves cold, warm and cut, and the exact solve."""
+    worn, (l, u, l_child, u_child) = _parent_and_child(1)
+    P, A = worn._p, worn._a
+    parent = worn.solve(l, u, None, None)
+    worn.solve(l_child, u_child, None, parent.y, cutoff=_objective(worn, parent.x) + 0.1)
+    worn.exact(l_child, u_child)
+    q = np.random.default_rng(9).standard_normal(worn.n)
+    assert worn.serves(P, A)
+    worn.recost(q)
+    new = DenseNodeQP(P, q, A)
+    first_new, first_worn = new.solve(l, u, None, None), worn.solve(l, u, None, None)
+    _same_solution(first_worn, first_new)
+    cutoff = _objective(new, first_new.x) + 0.5
+    cut = new.solve(l_child, u_child, None, first_new.y, cutoff=cutoff)
+    assert cut.status is NodeStatus.CUT  # the cut path is among those compared
+    for y0, bound in ((None, np.inf), (first_new.y, np.inf), (first_new.y, cutoff)):
+        _same_solution(
+            worn.solve(l_child, u_child, None, y0, cutoff=bound),
+            new.solve(l_child, u_child, None, y0, cutoff=bound),
+        )
+    _same_solution(worn.exact(l_child, u_child), new.exact(l_child, u_child))
+
+
+def test_a_proximal_workspace_is_never_taken_over() -> None:
+    """Under proximal-point iterations (``cond(P) = 1e12``) DAQP starts from where its last
+    solve ended: a re-costed workspace gave other bits than a new one (5e-8 apart in x), so
+    such a workspace serves no later solve."""
+    qp, (l, u, _, _) = _parent_and_child(1)
+    vecs, _ = np.linalg.qr(np.random.default_rng(5).standard_normal((qp.n, qp.n)))
+    P = (vecs * np.logspace(0.0, -12.0, qp.n)) @ vecs.T
+    P = 0.5 * (P + P.T)
+    worn = DenseNodeQP(P, qp._q, qp._a)
+    assert worn._proximal
+    worn.solve(l, u, None, None)
+    assert not worn.serves(P, qp._a)
+
+
+def test_a_workspace_serves_only_the_bits_it_was_set_up_with() -> None:
+    """``serves``: the same P and rows, also as other arrays with the same bits; not a row
+    changed in its last bit, a zero of the other sign, another row count, or another P."""
+    qp, _ = _parent_and_child(2)
+    P, A = qp._p.copy(), qp._a.copy()
+    assert qp.serves(P, A)
+    nudged = A.copy()
+    nudged[3, 4] = np.nextafter(nudged[3, 4], np.inf)
+    signed = A.copy()
+    signed[0, 0] = 0.0
+    zero = DenseNodeQP(P, qp._q, signed)
+    signed[0, 0] = -0.0
+    assert not qp.serves(P, nudged)
+    assert zero.serves(P, np.where(signed == 0.0, 0.0, signed)) and not zero.serves(P, signed)
+    assert not qp.serves(P, A[:-1])
+    assert not qp.serves(2.0 * P, A)
