@@ -26,8 +26,8 @@ Algorithm (see :class:`BranchAndBound`):
   at a p99 of 23 ms per vehicle-period, every solve optimal, against DAQP's 4 ms. Nodes are
   evaluated lazily (children inherit the parent's bound and are solved when popped).
 * Bounds: weak duality from the node's dual vector (:mod:`mjformation.miqp.dual_bound`), valid
-  whatever its accuracy; along OSQP's infeasibility certificate for infeasible nodes. A DAQP
-  node solve stops once its dual objective passes the cutoff (early termination, see
+  whatever its accuracy; along OSQP's infeasibility certificate for infeasible nodes. A cold
+  DAQP node solve stops once its dual objective passes the cutoff (early termination, see
   :mod:`mjformation.miqp.node_dense`), closing the node with that bound. An OSQP
   node whose bound does not settle it is re-solved exactly (DAQP) before it is declared
   infeasible or, when its relaxed point looks integer-feasible but the bound does not close
@@ -77,6 +77,9 @@ logger = logging.getLogger(__name__)
 
 #: Largest searched QP (variables) that "auto" hands to DAQP.
 DENSE_MAX_VARS = 200
+#: Relative gap beyond ``gap_tol`` that a search closing every node may show from rounding
+#: alone (its cutoff ``ub - gap_tol * max(1, |ub|)`` is computed in floating point).
+PROOF_SLACK = 1e-9
 #: Accepted values of ``node_solver``.
 NODE_SOLVERS = ("auto", "daqp", "osqp")
 
@@ -265,7 +268,24 @@ class BranchAndBound:
             return None, out.nodes
         objective = out.objective
         bound = min(out.bound, objective)
-        status, bound = _status(objective, bound, out.status == EXHAUSTED, self.gap_tol)
+        exhausted = out.status == EXHAUSTED
+        if (
+            exhausted
+            and math.isfinite(objective)
+            and _gap(objective, bound) > (self.gap_tol + PROOF_SLACK)
+        ):
+            # Every node closed, yet the bound is not the incumbent's: a node was closed on
+            # a false infeasibility (:func:`_status`). DAQP's nodes may do better.
+            logger.info("compiled search: a node closed without proof; general search")
+            return None, out.nodes
+        if exhausted and not math.isfinite(objective) and out.nodes == 1:
+            # The root relaxation declared infeasible: on MIQPs whose P is a millionth of
+            # q's scale (the unconstrained minimizer far out) our solver's steps lose the
+            # digits its tolerances need, and it said so of feasible ones (22 of 300).
+            # DAQP's root solve is the second opinion, cheap for an infeasible root.
+            logger.info("compiled search: root infeasible; confirmed by the general search")
+            return None, out.nodes
+        status, bound = _status(objective, bound, exhausted, self.gap_tol)
         return MIQPResult(
             status=status,
             x=out.x,
@@ -365,9 +385,25 @@ def _result(search: Search, exhausted: bool, elapsed: float) -> MIQPResult:
 
 def _status(ub: float, bound: float, resolved: bool, gap_tol: float) -> tuple[Status, float]:
     """Status and bound from the incumbent's value ``ub`` (inf: none), the proven ``bound``
-    and whether every node was resolved (INFEASIBLE: the bound becomes inf)."""
+    and whether every node was resolved (INFEASIBLE: the bound becomes inf).
+
+    OPTIMAL needs the gap closed. A search that resolved every node closed each at a bound
+    within ``gap_tol`` of the incumbent (up to the rounding of the cutoff,
+    :data:`PROOF_SLACK`), unless a node solve closed a node on a false infeasibility: then
+    its bound stays further below, and the incumbent is FEASIBLE with that gap (seen on
+    MIQPs with ``P`` a millionth of ``q``'s scale: OPTIMAL 2.67 with a bound of -2.03, the
+    optimum)."""
     if math.isfinite(ub):
-        optimal = resolved or _gap(ub, bound) <= gap_tol
+        gap = _gap(ub, bound)
+        optimal = gap <= gap_tol or (resolved and gap <= gap_tol + PROOF_SLACK)
+        if resolved and not optimal:
+            logger.warning(
+                "search closed every node but its bound %.6g stays %.3g (relative) below "
+                "the incumbent %.6g: a node was closed without proof; FEASIBLE",
+                bound,
+                gap,
+                ub,
+            )
         return (Status.OPTIMAL if optimal else Status.FEASIBLE), bound
     if resolved:
         return Status.INFEASIBLE, np.inf

@@ -15,11 +15,14 @@ drops a node the cutoff would keep; cuts are off under proximal-point iterations
 runs when ``P`` is not well conditioned, :func:`~mjformation.miqp.exact_qp.proximal_eps`, the
 only case where that rounding could approach the margin): the node is CUT, closed just above
 the cutoff without its optimum. DAQP reports a cut with its infeasibility flag; either way no
-point of the node beats the cutoff, and both tests run at a dual-feasible working set however
-it was reached, so a warm cut is trusted, as DAQP's own branch-and-bound trusts it (confirming
-it cold cost 2.5x the iterations on the random MIQPs at (150,300,20): 6107 against 2409 over
-ten instances). A child whose fixing moves the optimum far (most of the random MIQPs'
-``x_j = 1`` children) is cut after 10-30 iterations instead of 120-170.
+point of the node beats the cutoff. Both tests are proofs only at a dual-feasible working set,
+which a cold start keeps throughout; a warm start need not be one. On a big-M MIQP (facility
+rows ``x_c <= M b``, ``M = 201``) a child fixing a binary, warm from its parent, was cut at
+every cutoff from -0.88 to -17, while its optimum is -17.66: the search returned -0.88 as
+optimal. So only cold solves get the cutoff; a warm solve runs to its optimum. Measured
+against confirming each warm cut cold: the same answers, on obstacle-on-path's 1009 commits
+3741 DAQP iterations against 5467; on twelve random MIQPs (7 binaries) 1775, the count with
+no cuts at all (trusting warm cuts, unsound, gave 1302).
 """
 
 from __future__ import annotations
@@ -141,10 +144,11 @@ class DenseNodeQP:
         With a finite ``cutoff`` the solve may end CUT (see the module docstring; ``prunes``
         is OSQP's test and unused here).
 
-        Without a cutoff an infeasibility found from a warm working set is confirmed by a
-        cold solve; with one, DAQP's exit flag -1 is a cut (see the module docstring).
+        A cold solve may end CUT below a finite ``cutoff``, a warm one is solved to its
+        optimum (see the module docstring). An infeasibility found from a warm working set is
+        confirmed by a cold solve.
         """
-        self._set_cutoff(cutoff)
+        self._set_cutoff(cutoff if y0 is None else np.inf)
         sol = self._solve(l, u, y0)
         if sol.status is NodeStatus.INFEASIBLE and y0 is not None:
             cold = self._solve(l, u, None)

@@ -3,7 +3,7 @@
 A controller hands its solver a problem every period whose matrices change less than its
 vectors: the cost ``P`` never, the rows only when a neighbour or a box comes into range or a
 row is pruned as unreachable. In the paper scenario, of 1006 commits (three vehicles, 20 s)
-46 % had bitwise the rows of one of that vehicle's earlier commits and 90 % the class rows
+46 % had bitwise the rows of that vehicle's last commit and 90 % its class rows
 (:mod:`mjformation.miqp.presolve`) of its last one. So a solve takes over
 
 * the row classes of its rows ``[A; F]`` when they are bitwise those of the last solve;

@@ -34,35 +34,42 @@ def _objective(qp: DenseNodeQP, x: np.ndarray) -> float:
 
 @pytest.mark.parametrize("seed", range(6))
 def test_a_cut_proves_the_optimum_lies_above_the_cutoff(seed: int) -> None:
+    """Cold solves: a cut closes the node just above the cutoff, in fewer iterations than the
+    solve it replaces. Warm solves are never cut (from the parent's working set DAQP's bound
+    is no proof): with any cutoff they give the warm optimum, to the last bit."""
     qp, (l, u, l_child, u_child) = _parent_and_child(seed)
     parent = qp.solve(l, u, None, None)
-    full = qp.solve(l_child, u_child, None, parent.y)
-    assert parent.status is full.status is NodeStatus.SOLVED
+    full = qp.solve(l_child, u_child, None, None)
+    warm = qp.solve(l_child, u_child, None, parent.y)
+    assert parent.status is full.status is warm.status is NodeStatus.SOLVED
     low, best = _objective(qp, parent.x), _objective(qp, full.x)
     assert best > low + 1.0  # the fixing moves the optimum far
     for share in (0.2, 0.6, 0.95):
         cutoff = low + share * (best - low)
-        cut = qp.solve(l_child, u_child, None, parent.y, cutoff=cutoff)
+        cut = qp.solve(l_child, u_child, None, None, cutoff=cutoff)
         assert cut.status is NodeStatus.CUT
         assert cutoff < cut.bound <= best  # closed just above the cutoff
         if share < 0.9:
             assert cut.iterations < full.iterations  # the point: fewer iterations
+        uncut = qp.solve(l_child, u_child, None, parent.y, cutoff=cutoff)
+        assert uncut.status is NodeStatus.SOLVED and uncut.iterations == warm.iterations
+        np.testing.assert_array_equal(uncut.x, warm.x)
     # The margin: a cutoff a quarter margin below the optimum may not cut (DAQP's bound lies
     # above the optimum), one four margins below must (DAQP passes it at the latest when
     # optimal).
     shift = 0.5 * qp._q @ np.linalg.solve(qp._p, qp._q)
     margin = CUTOFF_MARGIN * max(1.0, abs(best), shift)
-    near = qp.solve(l_child, u_child, None, parent.y, cutoff=best - 0.25 * margin)
+    near = qp.solve(l_child, u_child, None, None, cutoff=best - 0.25 * margin)
     assert near.status is NodeStatus.SOLVED
-    assert qp.solve(l_child, u_child, None, parent.y, cutoff=best - 4 * margin).status is (
+    assert qp.solve(l_child, u_child, None, None, cutoff=best - 4 * margin).status is (
         NodeStatus.CUT
     )
     # A cutoff the optimum does not reach changes nothing, to the last bit.
-    above = qp.solve(l_child, u_child, None, parent.y, cutoff=best + 1e-6 * max(1.0, abs(best)))
+    above = qp.solve(l_child, u_child, None, None, cutoff=best + 1e-6 * max(1.0, abs(best)))
     assert above.status is NodeStatus.SOLVED and above.iterations == full.iterations
     np.testing.assert_array_equal(above.x, full.x)
     # A leaf's exact solve after a cut ignores the cutoff.
-    qp.solve(l_child, u_child, None, parent.y, cutoff=low)
+    qp.solve(l_child, u_child, None, None, cutoff=low)
     exact = qp.exact(l_child, u_child)
     assert exact is not None
     assert exact.objective == pytest.approx(best, rel=1e-12, abs=1e-12)
@@ -71,9 +78,9 @@ def test_a_cut_proves_the_optimum_lies_above_the_cutoff(seed: int) -> None:
 def test_the_search_settles_nodes_by_cuts_with_the_same_answer(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
-    """Binary branching on random MIQPs: with cuts the search spends fewer DAQP iterations
-    (node and leaf solves together: a cut node needs no exact re-solve) and returns the
-    brute-force optimum, the same as without them."""
+    """Binary branching on random MIQPs: with cuts (cold node solves only) the search
+    returns the brute-force optimum, the same as without them, and spends no more DAQP
+    iterations (node and leaf solves together; 1775 both here: the nodes are warm)."""
     from miqp_cases import brute_force, random_miqp
 
     from mjformation.miqp import BranchAndBound, Status
@@ -95,7 +102,7 @@ def test_the_search_settles_nodes_by_cuts_with_the_same_answer(
     def spent(results: list) -> int:  # type: ignore[type-arg]
         return sum(r.qp_iterations + r.leaf_iterations for r in results)
 
-    assert spent(with_cuts) < 0.9 * spent(without)  # 1302 against 1775 here
+    assert spent(with_cuts) <= spent(without)
 
 
 def test_no_cuts_when_the_shift_cannot_be_trusted() -> None:
@@ -129,6 +136,7 @@ def test_a_recosted_workspace_solves_as_a_new_one_to_the_last_bit() -> None:
     P, A = worn._p, worn._a
     parent = worn.solve(l, u, None, None)
     worn.solve(l_child, u_child, None, parent.y, cutoff=_objective(worn, parent.x) + 0.1)
+    worn.solve(l_child, u_child, None, None, cutoff=_objective(worn, parent.x) + 0.1)
     worn.exact(l_child, u_child)
     q = np.random.default_rng(9).standard_normal(worn.n)
     assert worn.serves(P, A)
@@ -137,9 +145,9 @@ def test_a_recosted_workspace_solves_as_a_new_one_to_the_last_bit() -> None:
     first_new, first_worn = new.solve(l, u, None, None), worn.solve(l, u, None, None)
     _same_solution(first_worn, first_new)
     cutoff = _objective(new, first_new.x) + 0.5
-    cut = new.solve(l_child, u_child, None, first_new.y, cutoff=cutoff)
+    cut = new.solve(l_child, u_child, None, None, cutoff=cutoff)
     assert cut.status is NodeStatus.CUT  # the cut path is among those compared
-    for y0, bound in ((None, np.inf), (first_new.y, np.inf), (first_new.y, cutoff)):
+    for y0, bound in ((None, np.inf), (first_new.y, np.inf), (None, cutoff)):
         _same_solution(
             worn.solve(l_child, u_child, None, y0, cutoff=bound),
             new.solve(l_child, u_child, None, y0, cutoff=bound),
