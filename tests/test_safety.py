@@ -149,6 +149,53 @@ def test_builtin_scenario_is_safe_and_live(name: str) -> None:
     assert_safe_and_live(summary, scenario.mpc)
 
 
+@pytest.mark.parametrize("radius", [0.75, 1.0])
+def test_a_detection_radius_leaves_out_only_what_no_plan_can_reach(
+    tmp_path: Path, radius: float
+) -> None:
+    """Two vehicles swap along x, 2 m apart, with ``mpc.detection_radius`` below that: each
+    must take the other's plan in before it is within the radius, since a plan can reach it.
+    Leaving out every neighbour farther than the radius broke the separation rule by 0.078 m
+    (radius 1.0) and 0.168 m (0.75); the swap keeps +0.136 m, as without the option."""
+    path = tmp_path / "swap_detect.toml"
+    path.write_text(
+        f"""extends = "paper"
+duration = 12.0
+settle_s = 11.0
+obstacles = []
+
+[vehicles]
+count = 2
+initial_positions = [[-1.0, 0, 0], [1.0, 0, 0]]
+offsets = [[-1.0, 0, 0], [1.0, 0, 0]]
+
+[[vehicles.offset_switch]]
+time = 3.0
+duration = 1.2
+offsets = [[1.0, 0, 0], [-1.0, 0, 0]]
+
+[reference]
+type = "hover"
+point = [0, 0, 2.5]
+
+[mpc]
+detection_radius = {radius}
+""",
+        encoding="utf-8",
+    )
+    scenario = load_scenario(path)
+    assert_safe_and_live(fly_checked(scenario), scenario.mpc)
+
+
+def test_a_box_enters_the_miqp_when_a_plan_can_reach_it() -> None:
+    """obstacle-on-path with ``mpc.detection_radius = 0.05`` m: the box must enter the
+    commit MIQP while a plan can still reach it, not once the vehicle is within 5 cm of its
+    inflated faces. Leaving it out until then, two vehicles hit it (CoM margin -0.117 m)."""
+    scenario = load_scenario("obstacle-on-path")
+    scenario = scenario.replace(mpc=dataclasses.replace(scenario.mpc, detection_radius=0.05))
+    assert_safe_and_live(fly_checked(scenario), scenario.mpc)
+
+
 def test_noisy_sensors_and_a_weak_rotor_keep_it_safe_and_live() -> None:
     """The campaign's noisiest sensors and weakest rotor on four-swap (the raw measurements
     once made every vehicle brake, fall to the floor and reach nothing)."""

@@ -381,12 +381,15 @@ class ProblemAssembler:
         for o, box in enumerate(self.obstacles):
             grow = box_grows[o]
             lo0, hi0 = box.at(t)
-            far = _box_distance(state.p, lo0 - grow.max(), hi0 + grow.max()) > radius
-            if far and not np.any(box.velocity):  # a moving box's path matters from afar
-                continue
             shift = np.outer(times, box.velocity)
-            lowers.append(box.lower + shift - grow - self._tightening)
-            uppers.append(box.upper + shift + grow + self._tightening)
+            lower = box.lower + shift - grow - self._tightening
+            upper = box.upper + shift + grow + self._tightening
+            far = _box_distance(state.p, lo0 - grow.max(), hi0 + grow.max()) > radius
+            # A moving box's path matters from afar; a static one when a plan can reach it.
+            if far and not np.any(box.velocity) and not self._reachable(state, lower, upper):
+                continue
+            lowers.append(lower)
+            uppers.append(upper)
             keys.append(_group_key(GroupKind.OBSTACLE, o, state.k + steps))
             all_steps.append(steps)
             if np.any(box.velocity):
@@ -404,10 +407,11 @@ class ProblemAssembler:
             if plan.sender == self.index:
                 continue
             promised = self._promised(state, plan)
-            if np.linalg.norm(promised[0] - state.p) > radius:
-                continue
             centre = promised[steps - 1]
             grow = half + self._promise_after(state.k - round(plan.start / c.Ts))
+            far = np.linalg.norm(promised[0] - state.p) > radius
+            if far and not self._reachable(state, centre - grow, centre + grow):
+                continue
             lowers.append(centre - grow)
             uppers.append(centre + grow)
             keys.append(_group_key(GroupKind.NEIGHBOUR, plan.sender, state.k + steps))
@@ -423,6 +427,15 @@ class ProblemAssembler:
             state.reach_hi,
             c.prune_unreachable,
         )
+
+    def _reachable(self, state: PeriodState, lower: Array, upper: Array) -> bool:
+        """Whether some position the thrust limits allow at a constrained step lies inside
+        the box ``[lower, upper]`` (S, 3) of that step (m): a box or neighbour that is not
+        may stay out of the MIQP, since no plan can come near it; one that is must enter,
+        however far it is now (``detection_radius`` only leaves out what cannot matter)."""
+        at = self._steps - 1
+        lo, hi = state.reach_lo[at], state.reach_hi[at]
+        return bool(np.any(np.all((lower < hi) & (upper > lo), axis=1)))
 
     def _margins(self, state: PeriodState) -> tuple[list[Array], Array]:
         """Every obstacle's inflation (:meth:`_obstacle_grow`) and a neighbour's box half-size

@@ -136,9 +136,11 @@ class MPCConfig:
             lag) eat into the ramp instead of making the first steps' rows bind, where a
             millimetre costs metres per second squared of input (see docs).
         tightening_steps: prediction steps over which the tightening ramps up (>= 1).
-        detection_radius: only static obstacles and neighbours closer than this (m) enter
-            the MIQP (a moving box always does: its path may reach the plan's rest point from
-            afar); None (default) = all, as in the paper.
+        detection_radius: static obstacles and neighbours farther than this (m) stay out
+            of the MIQP when no position the thrust limits allow at a constrained step comes
+            near them (so nothing a plan could hit is left out); a moving box always enters
+            (its path may reach the plan's rest point from afar); None (default) = all, as
+            in the paper.
         constraint_stride: avoidance rows only at every ``constraint_stride``-th prediction
             step (1 = every step, as in the paper); the margins grow with the gap.
         prune_unreachable: leave out disjunctions and arena rows that hold for every input
