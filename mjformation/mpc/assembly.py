@@ -409,7 +409,7 @@ class ProblemAssembler:
             promised = self._promised(state, plan)
             centre = promised[steps - 1]
             grow = half + self._promise_after(state.k - round(plan.start / c.Ts))
-            far = np.linalg.norm(promised[0] - state.p) > radius
+            far = float(np.linalg.norm(promised[0] - state.p)) > radius
             if far and not self._reachable(state, centre - grow, centre + grow):
                 continue
             lowers.append(centre - grow)
