@@ -112,8 +112,9 @@ class FormationEnv(gymnasium.Env[dict[str, Any], NDArray[np.float32]]):
         - ``arena``: ``-ARENA_PENALTY`` when a vehicle has left the arena.
 
     Termination: ``terminated`` on a new contact (a collision, or the floor after take-off),
-    when a CoM leaves the arena (outside ``[r_min, r_max]`` in x or y, or above ``r_max`` in
-    z; the floor bounds it below), or when the physics diverges
+    when a CoM leaves the arena (at any physics step, the arena grown by the protection
+    radius: the summary's ``left_arena``, so an episode ends for it exactly when the summary
+    says so), or when the physics diverges
     (:meth:`~mjformation.world.World.divergence`: MuJoCo's warnings, a non-finite state, a
     vehicle lost far outside the arena). A diverged step returns the last valid observation,
     reward ``-DIVERGENCE_PENALTY`` and ``info`` with ``time``, ``divergence`` (the cause),
@@ -256,11 +257,7 @@ class FormationEnv(gymnasium.Env[dict[str, Any], NDArray[np.float32]]):
             return self._diverged(str(err))
         world = self.sim.world
         positions = np.array([world.position(i) for i in range(self.n_vehicles)])
-        out_of_arena = (
-            np.any(positions[:, :2] < self._arena_low[:2], axis=1)
-            | np.any(positions[:, :2] > self._arena_high[:2], axis=1)
-            | (positions[:, 2] > self._arena_high[2])
-        )
+        out_of_arena = self.sim.left_arena.copy()  # the summary's test, at every physics step
         terms = self._reward_terms(report, positions, out_of_arena)
         terminated = bool(report.new_contacts > 0 or out_of_arena.any())
         truncated = not terminated and self.sim.k >= self.max_steps

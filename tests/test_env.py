@@ -392,3 +392,24 @@ def test_actions_that_are_not_real_numbers_are_rejected(action: np.ndarray, dtyp
     with pytest.raises(ValueError, match="action must be finite"):
         env.step(np.full((3, 4), np.nan, dtype=np.float32))
     assert env.sim.k == 0  # nothing was simulated
+
+
+def test_the_episode_ends_for_the_arena_exactly_when_the_summary_says_so() -> None:
+    """Position targets on the arena's x = r_max face (inside the action's range): the CoMs
+    ride a hair past the bare arena. The env ended the episode there (arena penalty,
+    ``out_of_arena``) while the summary called the run completed, nothing having left the
+    arena grown by the protection radius, its own test; now both read the same flags."""
+    env = FormationEnv("swap", control_mode="position", duration=10.0)
+    env.reset(seed=0)
+    edge = env.scenario.mpc.r_max[0]
+    action = env.position_action(np.array([[edge, -2.0, 3.0], [edge, 0.0, 3.0], [edge, 2.0, 3.0]]))
+    beyond = False
+    terminated = truncated = False
+    while not (terminated or truncated):
+        _, _, terminated, truncated, info = env.step(action)
+        com = np.array([env.sim.world.position(i) for i in range(env.n_vehicles)])
+        beyond |= bool(np.any(com[:, 0] > edge))
+        left = env.sim.summary()["left_arena"]
+        assert info["out_of_arena"].tolist() == [i in left for i in range(env.n_vehicles)]
+    assert beyond  # the case: past the bare arena
+    assert truncated and not terminated and info["status"] == "completed", info
