@@ -66,6 +66,11 @@ class Box:
         """The same box grown by ``margin`` (m) on every face."""
         return Box(self.name, self.lower - margin, self.upper + margin, self.velocity)
 
+    @property
+    def _speed(self) -> float:
+        """|velocity| (m/s); 0 also when its square underflows."""
+        return float(np.linalg.norm(self.velocity))
+
     def sweep(
         self, t_from: float, r_min: NDArray[np.float64], r_max: NDArray[np.float64], step: float
     ) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]]:
@@ -79,19 +84,44 @@ class Box:
         one of them is never reached. Segments end when the box has left the arena on an axis
         it moves along (it cannot come back). A static box gives its own corners, once.
         """
-        speed = float(np.linalg.norm(self.velocity))
-        if speed == 0.0:
+        if self._speed == 0.0:
             return np.zeros(1, dtype=np.int64), self.lower[None, :], self.upper[None, :]
-        moving = self.velocity != 0.0
-        ahead = np.where(self.velocity > 0, r_max - self.lower, self.upper - r_min)
-        t_exit = float(np.min(ahead[moving] / np.abs(self.velocity[moving])))
-        dt = step / speed
-        first = math.floor(t_from / dt)
-        ids = np.arange(first, max(first, math.ceil(t_exit / dt)), dtype=np.int64)
-        if ids.size == 0 or t_exit <= t_from:
+        first, end, dt, t_exit = self._segments(t_from, r_min, r_max, step)
+        ids = np.arange(first, end, dtype=np.int64)
+        if ids.size == 0:
             return np.zeros(0, dtype=np.int64), np.zeros((0, 3)), np.zeros((0, 3))
         starts = np.maximum(ids * dt, t_from)[:, None] * self.velocity
         ends = np.minimum((ids + 1) * dt, t_exit)[:, None] * self.velocity
         lowers = self.lower + np.minimum(starts, ends)
         uppers = self.upper + np.maximum(starts, ends)
         return ids, lowers, uppers
+
+    def sweep_segments(
+        self, t_from: float, r_min: NDArray[np.float64], r_max: NDArray[np.float64], step: float
+    ) -> int:
+        """How many boxes :meth:`sweep` gives (1 for a static box), without making them."""
+        if self._speed == 0.0:
+            return 1
+        first, end, _, _ = self._segments(t_from, r_min, r_max, step)
+        return end - first
+
+    def _segments(
+        self, t_from: float, r_min: NDArray[np.float64], r_max: NDArray[np.float64], step: float
+    ) -> tuple[int, int, float, float]:
+        """A moving box's segments from ``t_from`` on while it overlaps the arena: ids
+        ``first .. end - 1``, the segment's duration ``dt`` (s) and the time it has left the
+        arena (s). Before it enters (on the last of its moving axes to reach the arena) the
+        box is outside it, as it is always when it misses the arena on an axis it does not
+        move along: such segments hold no point of the arena and are left out."""
+        moving = self.velocity != 0.0
+        speed = np.abs(self.velocity[moving])
+        ahead = np.where(self.velocity > 0, r_max - self.lower, self.upper - r_min)
+        behind = np.where(self.velocity > 0, r_min - self.upper, self.lower - r_max)
+        t_exit = float(np.min(ahead[moving] / speed))
+        t_enter = float(np.max(behind[moving] / speed))
+        misses = np.any(~moving & ((self.upper <= r_min) | (self.lower >= r_max)))
+        dt = step / self._speed
+        first = math.floor(max(t_from, t_enter) / dt)
+        if misses or t_exit <= t_from or t_exit <= t_enter:
+            return first, first, dt, t_exit
+        return first, max(first, math.ceil(t_exit / dt)), dt, t_exit

@@ -558,6 +558,22 @@ def test_huge_and_tiny_numbers(tmp_path: Path) -> None:
     _rejects(tmp_path, text, "physics_step", "at most 1000, physics_step >= 2e-05 s")
 
 
+def test_a_box_the_geometry_or_the_miqp_cannot_hold_is_refused(tmp_path: Path) -> None:
+    """Found by a hostile probe: corners of 1e308 overflowed the box's size (contacts at t = 0
+    beside a clearance of 1 m), a velocity of 1e308 divided by zero, and a sweep step of 1e-9
+    m asked for 62 GiB of path segments."""
+    box = "upper = [1.9, 2.5, 2.9]"
+    assert box in PAPER
+    huge = PAPER.replace("lower = [1.4, 1.4, 1.4]", "lower = [-1e308, 1.4, 1.4]")
+    _rejects(tmp_path, huge, r"obstacles\[0\]\.lower", "overflow")
+    fast = PAPER.replace(box, box + "\nvelocity = [1e308, 0.0, 0.0]")
+    _rejects(tmp_path, fast, r"obstacles\[0\]\.velocity", "between two plans")
+    slow = PAPER.replace(box, box + "\nvelocity = [0.001, 0.0, 0.0]")
+    assert _load(tmp_path, slow).obstacles[0].velocity[0] == 0.001
+    tiny = slow.replace("[mpc]", "[mpc]\nsweep_step = 1e-9")
+    _rejects(tmp_path, tiny, r"mpc\.sweep_step", "at most 1000")
+
+
 def test_fuzz_findings(tmp_path: Path) -> None:
     # a ratio control_period / physics_step of inf (OverflowError when rounded)
     text = PAPER.replace("physics_step = 0.002", "physics_step = 5e-324")

@@ -59,3 +59,26 @@ def test_a_static_box_sweeps_only_itself() -> None:
     assert ids.tolist() == [0]
     np.testing.assert_array_equal(lowers, [box.lower])
     np.testing.assert_array_equal(uppers, [box.upper])
+
+
+def test_a_box_far_outside_sweeps_only_its_crossing() -> None:
+    """From 100 km away along +x at 1 m/s: the segments start when the box reaches the arena
+    (ids from there on the same grid), cover its crossing like a box starting at the edge, and
+    their count is the crossing's; a box that misses the arena on an axis it does not move
+    along sweeps nothing. Before, the far box made 400 016 segments, every commit MIQP one
+    disjunction each."""
+    far = Box(
+        "f", np.array([-1e5, 0.0, 1.0]), np.array([-1e5 + 1.0, 0.5, 2.0]), np.array([1, 0, 0])
+    )
+    ids, lowers, uppers = far.sweep(0.0, R_MIN, R_MAX, SWEEP_STEP)
+    t_enter = (R_MIN[0] - far.upper[0]) / 1.0  # the box's +x face reaches x = -4
+    assert ids[0] == int(t_enter // SWEEP_STEP) and ids.size == round(9.0 / SWEEP_STEP)
+    assert far.sweep_segments(0.0, R_MIN, R_MAX, SWEEP_STEP) == ids.size
+    assert lowers[:, 0].min() <= R_MIN[0] - 1.0 and uppers[:, 0].max() >= R_MAX[0]
+    corners = np.array([[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)], float)
+    for t in np.linspace(t_enter, t_enter + 9.0, 901):  # every place it takes in the arena
+        lo, hi = far.at(t)
+        assert inside_any(lo + corners * (hi - lo), lowers, uppers).all(), t
+    above = Box("a", np.array([-1e5, 0.0, 7.0]), np.array([-1e5 + 1.0, 0.5, 8.0]), far.velocity)
+    assert above.sweep(0.0, R_MIN, R_MAX, SWEEP_STEP)[0].size == 0
+    assert above.sweep_segments(0.0, R_MIN, R_MAX, SWEEP_STEP) == 0

@@ -190,6 +190,39 @@ def check_mpc_size(s: Scenario) -> None:
         )
 
 
+def check_obstacles(s: Scenario) -> None:
+    """Box corners of a finite size, box speeds one period can follow, and a moving box's
+    path in at most :data:`~mjformation.scenario.limits.MAX_SWEEP_SEGMENTS` segments."""
+    c = s.mpc
+    with np.errstate(over="ignore"):
+        extent = float(np.min(np.subtract(c.r_max, c.r_min)))
+    for k, box in enumerate(s.obstacles):
+        for name, corner in (("lower", box.lower), ("upper", box.upper)):
+            if np.max(np.abs(corner)) > limits.MAX_COORDINATE:
+                raise FieldError(
+                    f"obstacles[{k}].{name}",
+                    f"got {_vec(corner)}",
+                    f"|coordinates| <= {limits.MAX_COORDINATE:g} m: {limits.COORDINATE_REASON}",
+                )
+        with np.errstate(over="ignore"):
+            speed = float(np.linalg.norm(box.velocity))
+        if speed * c.Ts > extent:
+            raise FieldError(
+                f"obstacles[{k}].velocity",
+                f"|velocity| {speed:.6g} m/s x control_period {c.Ts} s = {speed * c.Ts:.3g} m",
+                f"<= {extent / c.Ts:.6g} m/s: beyond the arena's smallest side ({extent:.6g} m) "
+                "per period the box crosses it between two plans",
+            )
+        segments = box.sweep_segments(0.0, np.array(c.r_min), np.array(c.r_max), c.sweep_step)
+        if segments > limits.MAX_SWEEP_SEGMENTS:
+            raise FieldError(
+                "mpc.sweep_step",
+                f"{c.sweep_step} m cuts obstacles[{k}]'s path until it leaves the arena into "
+                f"{segments} segments",
+                f"a longer step or a box that leaves the arena sooner: {limits.SWEEP_REASON}",
+            )
+
+
 def check_start(s: Scenario) -> None:
     """Initial positions inside the arena, outside the inflated obstacles and each other."""
     positions = s.initial_positions()
@@ -343,6 +376,7 @@ def check_scenario(s: Scenario) -> None:
     check_timing(s)
     check_indices(s)
     check_mpc_size(s)
+    check_obstacles(s)
     with np.errstate(over="ignore", invalid="ignore"):  # huge coordinates: inf, NaN
         check_start(s)
         check_formation(s)

@@ -86,6 +86,19 @@ VELOCITY_NOISE_REASON = (
     "every period, more than the slew-bounded tube QP can follow: paper braked in 137 of "
     "1500 vehicle-periods, with 0.1 m of position noise too vehicles struck the floor"
 )
+# --- the scene
+
+MAX_COORDINATE = 1e6
+"""m. Box corners within this of the origin: a quarter of a million arenas of 4 m, far more
+than any scene; at 1e308 the box's half-sizes overflow to inf (contacts reported at t = 0 with
+a clearance of 1 m)."""
+COORDINATE_REASON = "larger corners overflow the box's size and centre (1e308 gave inf)"
+MAX_SWEEP_SEGMENTS = 1000
+"""Segments of a moving box's path, from the start until it has left the arena
+(:meth:`~mjformation.obstacles.Box.sweep`): each is one disjunction of six faces in every
+commit MIQP, so 1000 already make 6000 face rows; a 1e-9 m step asked for 62 GiB."""
+SWEEP_REASON = f"each segment is one disjunction in every commit MIQP: at most {MAX_SWEEP_SEGMENTS}"
+
 # --- scripted commands (Gym env, Overrides)
 
 MAX_PUSH_THRUST_RATIO = 10.0
