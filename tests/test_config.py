@@ -24,6 +24,7 @@ from mjformation.config import (
 from mjformation.errors import FieldError
 from mjformation.formation import Hover, Spiral
 from mjformation.mpc import MPCConfig
+from mjformation.scenario import limits
 from mjformation.scenario.checks import ScenarioWarning
 from mjformation.world import LANDING_HEIGHT
 
@@ -225,7 +226,8 @@ def test_message_bus_follows_the_comms_section(tmp_path: Path) -> None:
     text = PAPER.replace("delay_periods = 0", "delay_periods = 2").replace(
         'neighbours = "all"', "neighbours = [[1], [0, 2], [1]]"
     )
-    bus = _load(tmp_path, text).message_bus()
+    with pytest.warns(ScenarioWarning, match="vehicles 0 and 2 do not hear each other"):
+        bus = _load(tmp_path, text).message_bus()
     assert bus.delay_periods == 2 and bus.neighbours == ((1,), (0, 2), (1,))
 
 
@@ -572,6 +574,30 @@ def test_a_box_the_geometry_or_the_miqp_cannot_hold_is_refused(tmp_path: Path) -
     assert _load(tmp_path, slow).obstacles[0].velocity[0] == 0.001
     tiny = slow.replace("[mpc]", "[mpc]\nsweep_step = 1e-9")
     _rejects(tmp_path, tiny, r"mpc\.sweep_step", "at most 1000")
+
+
+def test_a_protection_radius_that_does_not_hold_the_vehicle_is_refused(tmp_path: Path) -> None:
+    """The rules keep the CoM ``l`` from a box; with ``l`` = 0.1 m and D = 0.2 m (accepted
+    before) a vehicle 0.3 m across touched a box with every rule held (clearance -0.013 m)."""
+    assert limits.vehicle_radius() == pytest.approx(0.30295, abs=1e-5)
+    assert "protection_radius = 0.35" in PAPER
+    small = PAPER.replace("protection_radius = 0.35", "protection_radius = 0.30")
+    _rejects(tmp_path, small, r"vehicles\.protection_radius", "holds the vehicle")
+    held = PAPER.replace("protection_radius = 0.35", "protection_radius = 0.31")
+    assert _load(tmp_path, held).mpc.protection_radius == 0.31
+
+
+def test_a_pair_that_does_not_hear_each_other_is_warned_of(tmp_path: Path) -> None:
+    """Only pairs that hear each other both ways are kept apart; with no links two vehicles
+    of a swap collided (a hostile probe), reported unsafe but loaded without a word."""
+    for graph in ("[[1, 2], [0], [0]]", "[[1, 2], [0, 2], [0]]"):  # none, one way (1 hears 2)
+        text = PAPER.replace('neighbours = "all"', f"neighbours = {graph}")
+        with pytest.warns(ScenarioWarning, match=r"vehicles 1 and 2 do not hear each") as seen:
+            _load(tmp_path, text)
+        assert len(seen) == 1  # 0-1 and 0-2 hear each other
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        _load(tmp_path, PAPER)
 
 
 def test_fuzz_findings(tmp_path: Path) -> None:

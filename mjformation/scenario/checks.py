@@ -124,6 +124,20 @@ def check_indices(s: Scenario) -> None:
         s.message_bus()
     except CommsError as exc:
         raise FieldError(f"comms.{exc.field}", str(exc), exc.allowed) from exc
+    heard = s.neighbours()
+    for i in range(n):
+        for j in range(i + 1, n):
+            if not (j in heard[i] and i in heard[j]):
+                warnings.warn(
+                    ScenarioWarning(
+                        f"comms.neighbours: vehicles {i} and {j} do not hear each other both "
+                        f"ways ({i} hears {j}: {j in heard[i]}, {j} hears {i}: "
+                        f"{i in heard[j]}): only a pair that does is kept apart (the "
+                        "separation rule, docs/safety.md), so nothing stops these two from "
+                        "colliding; list each in the other's neighbours"
+                    ),
+                    stacklevel=2,
+                )
     c = s.comms
     try:  # the schedule's own rule, once the bus (delay, loss) is known to be valid
         CommitSchedule.for_bus(n, c.delay_periods, c.loss_probability, c.slot_margin)
@@ -179,6 +193,15 @@ def check_mpc_size(s: Scenario) -> None:
     if c.node_solver not in NODE_SOLVERS:  # MPCConfig does not check it (yet)
         raise FieldError(
             "solver.node_solver", f"got {c.node_solver!r}", f"one of {list(NODE_SOLVERS)}"
+        )
+    radius = limits.vehicle_radius()
+    if c.protection_radius < radius:
+        raise FieldError(
+            "vehicles.protection_radius",
+            f"{c.protection_radius} m is less than the vehicle's own radius, {radius:.4f} m "
+            "(its collision geometry round the CoM, quadrotor.xml)",
+            f">= {radius:.4f} m: the rules keep the CoM that far from a box and D apart, which "
+            "keeps the geometry clear only when it holds the vehicle (docs/safety.md)",
         )
     total = limits.rotors_total_thrust()
     if c.thrust_max > total:

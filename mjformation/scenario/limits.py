@@ -141,6 +141,18 @@ def rotors_total_thrust() -> float:
 
 
 @functools.cache
+def vehicle_radius() -> float:
+    """Radius (m) of the smallest sphere round the CoM that holds every collision geom of one
+    vehicle (each geom's bounding sphere, ``geom_rbound``, at its distance from the CoM): 0.303
+    m for ``assets/quadrotor.xml``, arm 0.2 m + propeller 0.1 m at 0.03 m up."""
+    model = _quadrotor()
+    collides = (model.geom_contype != 0) | (model.geom_conaffinity != 0)
+    centre = model.body_ipos[model.geom_bodyid]
+    reach = np.linalg.norm(model.geom_pos - centre, axis=1) + model.geom_rbound
+    return float(np.max(reach[collides]))
+
+
+@functools.cache
 def scene_cameras() -> tuple[str, ...]:
     """Names of the cameras in the scene (``assets/scene_obstacle.xml``, compiled)."""
     model = mujoco.MjModel.from_xml_path(str(world.SCENE_XML))
