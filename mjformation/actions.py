@@ -105,7 +105,13 @@ class ActionMap:
         return Overrides(AttitudeCommands(commands), forces)
 
     def _checked(self, action: ArrayLike) -> NDArray[np.float64]:
-        array = np.asarray(action)
+        try:
+            array = np.asarray(action)
+        except ValueError as err:  # ragged nested sequences
+            raise ValueError(
+                f"action must be an array of shape {self.shape} (float32 in [-1, 1]), got "
+                f"rows of different lengths: {action!r}"
+            ) from err
         if array.dtype.kind not in "fiu":
             raise ValueError(
                 f"action must be real numbers (float32 in [-1, 1], shape {self.shape}), got "

@@ -13,6 +13,7 @@ newtons, radians; quaternions (w, x, y, z), body to world.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 from typing import Any
@@ -26,6 +27,7 @@ from numpy.typing import ArrayLike, NDArray
 from mjformation.actions import CONTROL_MODES, ActionMap, ControlMode
 from mjformation.config import Scenario, load_scenario
 from mjformation.divergence import DivergenceError
+from mjformation.errors import FieldError
 from mjformation.period import PeriodReport
 from mjformation.render import FrameRenderer, camera_id
 from mjformation.scenario import limits
@@ -199,6 +201,10 @@ class FormationEnv(gymnasium.Env[dict[str, Any], NDArray[np.float32]]):
             _pixels("width", video.width if width is None else width),
             _pixels("height", video.height if height is None else height),
         )
+        try:  # the scenario's own bounds on a frame (memory, decoders)
+            dataclasses.replace(video, width=self._frame_size[0], height=self._frame_size[1])
+        except FieldError as err:
+            raise ValueError(f"{err.field}: {err}; allowed: {err.allowed}") from err
         self._camera = video.camera if camera is None else camera
 
         self.sim = Simulation(loaded)
@@ -308,13 +314,19 @@ class FormationEnv(gymnasium.Env[dict[str, Any], NDArray[np.float32]]):
             duration: how long it acts from the current time (s), > 0; rounded up to whole
                 control periods. Cleared by ``reset``.
         """
+        if self._ended is not None:  # a push before reset would be cleared by it unseen
+            raise ResetNeeded(f"push() called but {self._ended}: call reset() first")
         if not is_whole(vehicle) or not 0 <= vehicle < self.n_vehicles:
             raise ValueError(
                 f"vehicle must be in 0..{self.n_vehicles - 1} (an integer index), got {vehicle!r}"
             )
-        value = np.asarray(force, dtype=float)
+        wrong = f"force must be 3 finite newtons (world frame), got {force!r}"
+        try:
+            value = np.asarray(force, dtype=float)
+        except (TypeError, ValueError) as err:
+            raise ValueError(wrong) from err
         if value.shape != (3,) or not np.all(np.isfinite(value)):
-            raise ValueError(f"force must be 3 finite newtons (world frame), got {force!r}")
+            raise ValueError(wrong)
         bound = limits.MAX_PUSH_THRUST_RATIO * self.sim.world.total_thrust(int(vehicle))
         # the largest component first: the norm of 1e300 N would overflow
         if float(np.max(np.abs(value))) > bound or float(np.linalg.norm(value)) > bound:
@@ -322,8 +334,8 @@ class FormationEnv(gymnasium.Env[dict[str, Any], NDArray[np.float32]]):
                 f"force must be at most {bound:g} N in magnitude ({limits.PUSH_REASON}), "
                 f"got {force!r}"
             )
-        if not (math.isfinite(duration) and duration > 0.0):
-            raise ValueError(f"duration must be a positive time (s), got {duration}")
+        if not (is_real(duration) and math.isfinite(duration) and duration > 0.0):
+            raise ValueError(f"duration must be a positive time (s, a number), got {duration!r}")
         self._pushes.append((int(vehicle), value, self.sim.time + duration))
 
     def position_action(self, targets: ArrayLike) -> NDArray[np.float32]:

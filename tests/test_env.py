@@ -209,6 +209,30 @@ def test_push_and_position_action_refuse_garbage() -> None:
     env.step(np.zeros((3, 3), dtype=np.float32))
 
 
+def test_push_and_step_name_the_argument_at_fault() -> None:
+    """Found by a hostile probe: push(duration="0.1" / None) and a complex force were bare
+    TypeErrors, push(duration=True) was taken for 1 s, push(force="abc") and a ragged action
+    gave numpy's own messages, a push before reset was silently dropped by it, and a 100000 x
+    100000 frame was accepted (the scenario allows 4096 x 2304)."""
+    env = FormationEnv("paper", control_mode="position", duration=0.04)
+    with pytest.raises(ResetNeeded, match=r"push\(\) called but .* not been reset"):
+        env.push(0, (0.0, 0.0, 1.0), 1.0)
+    env.reset(seed=0)
+    for duration in ("0.1", None, True, complex(1.0, 0.0)):
+        with pytest.raises(ValueError, match="duration must be a positive time"):
+            env.push(0, (0.0, 0.0, 1.0), duration)  # type: ignore[arg-type]
+    for force in ("abc", (1j, 0.0, 0.0), ((1.0, 2.0), (3.0,))):
+        with pytest.raises(ValueError, match="force must be 3 finite newtons"):
+            env.push(0, force, 1.0)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="rows of different lengths"):
+        env.step([[0.0, 0.0, 0.0], [0.0, 0.0]])
+    assert env.sim.k == 0
+    with pytest.raises(
+        ValueError, match=r"width: got 100000; allowed: an even number in 16\.\.4096"
+    ):
+        FormationEnv("paper", width=100000, height=100000)
+
+
 def test_push_is_bounded_by_the_rotors_thrust() -> None:
     """``push(0, [0, 0, 1e300], 1)`` was accepted and ended the episode as a divergence: a push
     is at most 10 x the vehicle's total rotor thrust (4 x 8 N)."""
