@@ -56,7 +56,7 @@ from mjformation.metrics import (
     thrust_tilt_deg,
 )
 from mjformation.mpc import CommitSchedule, MPCController, MPCStep
-from mjformation.outcome import assess
+from mjformation.outcome import TILT_TOLERANCE_DEG, assess
 from mjformation.overrides import (
     AttitudeCommands,
     Command,
@@ -153,7 +153,10 @@ class Simulation:
             MPCController(self.configs[i], list(scenario.obstacles), i, self.schedule)
             for i in range(self.n)
         ]
-        self.inner_loop = InnerLoop(world)
+        # From the tilt limit less the lag the outcome allows on, roll/pitch before thrust:
+        # the loop then keeps the realized tilt within the band it is judged by.
+        first = [c.tilt_max_deg - TILT_TOLERANCE_DEG for c in self.configs]
+        self.inner_loop = InnerLoop(world, roll_pitch_first_deg=first)
         self.clearance_meter = ClearanceMeter(world, distmax)
         self.pairs = self.clearance_meter.pairs
         floor = mujoco.mj_name2id(world.model, mujoco.mjtObj.mjOBJ_GEOM, "floor")

@@ -196,6 +196,44 @@ def test_a_box_enters_the_miqp_when_a_plan_can_reach_it() -> None:
     assert_safe_and_live(fly_checked(scenario), scenario.mpc)
 
 
+def test_the_realized_tilt_stays_at_the_limit_when_the_reference_jumps(tmp_path: Path) -> None:
+    """One vehicle, its reference jumping 2-5 m every 0.5 s (a hostile probe's waypoints): the
+    plan brakes at the 30 deg tilt limit on little thrust. With total thrust first in the
+    mixer, too little differential thrust was left to stop the rotation: 35.8 deg realized."""
+    hold = [(0, 0, 3.0), (2, 2, 4.6), (-2, -2, 1.4), (-2, -2, 1.4), (2, 2, 4.6), (2, 2, 4.6)]
+    hold += [(2, 2, 4.6), (2, 2, 1.4), (2, 2, 1.4), (-2, 2, 4.6), (-2, 2, 4.6), (2, -2, 1.4)]
+    hold += [(2, -2, 4.6), (-2, -2, 1.4), (-2, -2, 1.4), (-2, -2, 1.4), (2, 2, 4.6)]
+    points, times = [list(hold[0]), list(hold[0])], [0.0, 3.0]
+    for k, corner in enumerate(hold[1:]):  # every 0.5 s a 40 ms ramp to the next corner
+        points += [list(corner), list(corner)]
+        times += [3.04 + 0.5 * k, 3.5 + 0.5 * k]
+    path = tmp_path / "jumps.toml"
+    path.write_text(
+        f"""extends = "paper"
+duration = {times[-1] + 0.5}
+settle_s = {times[-1]}
+obstacles = []
+[vehicles]
+count = 1
+initial_positions = [[0.0, 0.0, 0.0]]
+offsets = [[0.0, 0.0, 0.0]]
+[reference]
+type = "waypoints"
+points = {points}
+times = {[round(t, 2) for t in times]}
+""",
+        encoding="utf-8",
+    )
+    scenario = load_scenario(path)
+    sim = Simulation(scenario)
+    sim.run(progress=False)
+    summary = sim.record()
+    assert summary.contacts == 0
+    assert summary.max_commanded_tilt_deg is not None and summary.max_tilt_deg is not None
+    assert summary.max_commanded_tilt_deg == pytest.approx(scenario.mpc.tilt_max_deg, abs=0.1)
+    assert summary.max_tilt_deg <= scenario.mpc.tilt_max_deg + TILT_TOLERANCE_DEG, summary
+
+
 def test_noisy_sensors_and_a_weak_rotor_keep_it_safe_and_live() -> None:
     """The campaign's noisiest sensors and weakest rotor on four-swap (the raw measurements
     once made every vehicle brake, fall to the floor and reach nothing)."""

@@ -39,10 +39,19 @@ class InnerLoop:
         world: World,
         natural_frequency: float = ATTITUDE_NATURAL_FREQUENCY,
         damping: float = ATTITUDE_DAMPING,
+        roll_pitch_first_deg: ArrayLike | None = None,
     ) -> None:
         """Build the loops of every vehicle; ``natural_frequency`` (rad/s) and ``damping``
-        place the linearized attitude dynamics (see :class:`AttitudeController`)."""
+        place the linearized attitude dynamics (see :class:`AttitudeController`).
+
+        ``roll_pitch_first_deg``: per vehicle (or for all), the tilt (deg) beyond which a
+        saturated mixer puts roll/pitch torque before total thrust (:class:`Mixer`), so the
+        attitude loop can stop a rotation towards a tilt limit however little thrust is left;
+        None: never (total thrust first always)."""
         n = world.n_vehicles
+        first = 180.0 if roll_pitch_first_deg is None else roll_pitch_first_deg
+        self._first_cos = np.broadcast_to(np.cos(np.radians(np.asarray(first, float))), (n,))
+        self._first_cos = np.where(self._first_cos <= -1.0, -2.0, self._first_cos)  # never
         self.world = world
         self.mass = np.array([world.mass(i) for i in range(n)])
         self.controller = AttitudeController.from_inertia(
@@ -127,6 +136,7 @@ class InnerLoop:
             m.inverse,
             m.thrust_min,
             m.thrust_max,
+            self._first_cos,
             self._unit,
             self._rotation,
             self._wrench,

@@ -168,23 +168,61 @@ def unsaturated(
 
 
 @numba.njit(cache=True, nogil=True)
-def _saturated_row(inverse: Array, low: float, high: float, wrench: Array, out: Array) -> None:
+def _roll_pitch_thrust(
+    inverse: Array, low: float, high: float, request: float, rp: Array, middle: float
+) -> float:
+    """The total thrust nearest ``request`` at which the roll/pitch shares ``rp`` (4,) and some
+    yaw torque fit the rotors: rotor r holds ``low <= share f + rp + y s <= high``, i.e. s in
+    ``[a_r + b_r f, c_r + b_r f]``, and some s fits when ``a_j + b_j f <= c_k + b_k f`` for
+    every pair (j, k), an interval of f. ``middle`` when it is empty (rp spans more than the
+    rotors do; the roll/pitch scale then shrinks rp)."""
+    a, b, c = np.empty(4), np.empty(4), np.empty(4)
+    for rotor in range(4):
+        m = inverse[rotor]
+        lo_s, hi_s = (low - rp[rotor]) / m[3], (high - rp[rotor]) / m[3]
+        a[rotor], c[rotor] = (hi_s, lo_s) if m[3] < 0.0 else (lo_s, hi_s)
+        b[rotor] = -m[0] / m[3]
+    f_low, f_high, fits = -np.inf, np.inf, True
+    for j in range(4):
+        for k in range(4):
+            slope, room = b[j] - b[k], c[k] - a[j]
+            if slope > 0.0:
+                f_high = minimum(f_high, room / slope)
+            elif slope < 0.0:
+                f_low = maximum(f_low, room / slope)
+            elif room < 0.0:
+                fits = False
+    if fits and f_low <= f_high:
+        return minimum(maximum(request, f_low), f_high)
+    return middle
+
+
+@numba.njit(cache=True, nogil=True)
+def _saturated_row(
+    inverse: Array, low: float, high: float, wrench: Array, out: Array, roll_pitch_first: bool
+) -> None:
     """One vehicle's prioritized rotor thrusts (4,) for ``wrench`` (4,) into ``out`` (see
     :class:`~mjformation.vehicle.mixer.Mixer`), nan when the wrench has one."""
-    # (1) total thrust: the range four rotors reach with zero torque.
-    f_low, f_high = low / inverse[0, 0], high / inverse[0, 0]
+    rp = np.empty(4)
+    for rotor in range(4):
+        m = inverse[rotor]
+        rp[rotor] = _fma(m[1], wrench[1], m[2] * wrench[2])  # type: ignore[call-arg]
+    # (1) total thrust: the range four rotors reach with zero torque; or, roll/pitch first,
+    # the range at which the whole roll/pitch share rp and some yaw torque s fit (below).
+    t_low, t_high = low / inverse[0, 0], high / inverse[0, 0]
     for rotor in range(1, 4):
-        f_low = maximum(f_low, low / inverse[rotor, 0])
-        f_high = minimum(f_high, high / inverse[rotor, 0])
-    f = minimum(maximum(wrench[0], f_low), f_high)
+        t_low = maximum(t_low, low / inverse[rotor, 0])
+        t_high = minimum(t_high, high / inverse[rotor, 0])
+    f = minimum(maximum(wrench[0], t_low), t_high)
+    if roll_pitch_first:
+        f = _roll_pitch_thrust(inverse, low, high, wrench[0], rp, 0.5 * (t_low + t_high))
     # (2) roll/pitch scale alpha: T = base + alpha rp + s yaw must fit for some yaw s, whose
     # bounds per rotor are [p_lo + alpha q, p_hi + alpha q].
-    base, rp, q = np.empty(4), np.empty(4), np.empty(4)
+    base, q = np.empty(4), np.empty(4)
     p_lo, p_hi = np.empty(4), np.empty(4)
     for rotor in range(4):
         m = inverse[rotor]
         base[rotor] = m[0] * f
-        rp[rotor] = _fma(m[1], wrench[1], m[2] * wrench[2])  # type: ignore[call-arg]
         p_a, p_b = (low - base[rotor]) / m[3], (high - base[rotor]) / m[3]
         q[rotor] = -rp[rotor] / m[3]
         p_lo[rotor], p_hi[rotor] = (p_b, p_a) if m[3] < 0.0 else (p_a, p_b)
@@ -208,15 +246,22 @@ def _saturated_row(inverse: Array, low: float, high: float, wrench: Array, out: 
         out[rotor] = minimum(maximum(t, low), high)
 
 
-@jit(_F3, _F1, _F1, _F2, _F2, _B1)
+@jit(_F3, _F1, _F1, _F2, _F2, _B1, _B1)
 def saturate(
-    inverse: Array, low: Array, high: Array, wrench: Array, out: Array, inside: Mask
+    inverse: Array,
+    low: Array,
+    high: Array,
+    wrench: Array,
+    out: Array,
+    inside: Mask,
+    roll_pitch_first: Mask,
 ) -> None:
     """The rows of ``out`` (n, 4) of the vehicles not ``inside`` their rotor limits replaced
-    by their prioritized thrusts for ``wrench`` (n, 4) (:meth:`Mixer.saturate`)."""
+    by their prioritized thrusts for ``wrench`` (n, 4) (:meth:`Mixer.saturate`), roll/pitch
+    before thrust where ``roll_pitch_first``."""
     for i in range(out.shape[0]):
         if not inside[i]:
-            _saturated_row(inverse[i], low[i], high[i], wrench[i], out[i])
+            _saturated_row(inverse[i], low[i], high[i], wrench[i], out[i], roll_pitch_first[i])
 
 
 FLEET_THRUSTS_TYPES = (
@@ -230,6 +275,7 @@ FLEET_THRUSTS_TYPES = (
     _F2,
     _F3,
     _F3,
+    _F1,
     _F1,
     _F1,
     _C2,
@@ -257,6 +303,7 @@ def fleet_thrusts(
     inverse: Array,
     low: Array,
     high: Array,
+    first_cos: Array,
     unit: Array,
     rotation: Array,
     wrench: Array,
@@ -268,6 +315,8 @@ def fleet_thrusts(
     """One physics step of every vehicle's inner loop (see :class:`InnerLoop`).
 
     Reads attitudes and body rates from ``qpos`` / ``qvel``; ``r_des`` flat row-major (n, 9).
+    A saturated vehicle's mixer puts roll/pitch before total thrust once its tilt is beyond
+    the one whose cosine ``first_cos`` (n,) holds (:class:`InnerLoop`).
     Fills ``unit`` (n, 4), ``rotation`` (n, 9), the wrenches ``(F, tau)`` (n, 4), the rotor
     thrusts ``out`` (n, 4) (prioritized where the unsaturated ones leave the rotor limits) and
     ``inside`` (n,): whether the unsaturated ones were within them. Returns whether every
@@ -281,8 +330,9 @@ def fleet_thrusts(
         wrench[i, 0] = thrust[i]
         _torque_row(rotation[i], w0, w1, w2, r_des[i], neg_kr[i], kw[i], inertia[i], wrench[i, 1:])
         inside[i] = _mix_row(inverse[i], low[i], high[i], wrench[i], out[i])
-        if not inside[i]:  # beyond the rotor limits, or nan
-            _saturated_row(inverse[i], low[i], high[i], wrench[i], out[i])
+        if not inside[i]:  # beyond the rotor limits, or nan; R_zz = cos(tilt)
+            first = rotation[i, 8] < first_cos[i]
+            _saturated_row(inverse[i], low[i], high[i], wrench[i], out[i], first)
             for rotor in range(4):
                 finite &= math.isfinite(out[i, rotor])
     if finite:

@@ -32,6 +32,13 @@ class Mixer:
     (direction kept), (3) yaw torque, the value nearest the request inside the remaining
     headroom.
 
+    Roll/pitch first (``roll_pitch_first``, per vehicle): the roll/pitch torque before the
+    total thrust, which moves to the value nearest the request at which that torque and some
+    yaw torque fit (only a torque that no thrust allows is scaled, at the middle of what four
+    rotors make without torque). It keeps a vehicle able to stop a rotation when little
+    thrust leaves little differential thrust; the inner loop asks for it near the tilt limit
+    (:class:`~mjformation.vehicle.inner_loop.InnerLoop`).
+
     Attributes:
         allocation: A per vehicle, shape (n, 4, 4), rows (F, tau_x, tau_y, tau_z), columns
             rotors 0..3.
@@ -117,12 +124,16 @@ class Mixer:
         w = (self.allocation @ np.asarray(thrusts, dtype=float)[:, :, None])[:, :, 0]
         return w[:, 0], w[:, 1:]
 
-    def thrusts(self, thrust: ArrayLike, torque: ArrayLike) -> NDArray[np.float64]:
+    def thrusts(
+        self, thrust: ArrayLike, torque: ArrayLike, roll_pitch_first: ArrayLike = False
+    ) -> NDArray[np.float64]:
         """Rotor thrusts (N), shape (n, 4), realizing ``(F, tau)`` within the rotor limits.
 
         Args:
             thrust: total thrust F along body z per vehicle (N), shape (n,).
             torque: body torques (tau_x, tau_y, tau_z) about the CoM (N m), shape (n, 3).
+            roll_pitch_first: per vehicle (or for all), roll/pitch before thrust when
+                saturated (see the class docstring).
         """
         n = self.allocation.shape[0]
         wrench = np.empty((n, 4))
@@ -130,14 +141,19 @@ class Mixer:
         wrench[:, 1:] = torque
         out, inside = np.empty((n, 4)), np.empty(n, dtype=bool)
         kernels.unsaturated(self.inverse, self.thrust_min, self.thrust_max, wrench, out, inside)
-        return self.saturate(wrench, out, inside)
+        return self.saturate(wrench, out, inside, roll_pitch_first)
 
     def saturate(
-        self, wrench: NDArray[np.float64], out: NDArray[np.float64], inside: NDArray[np.bool_]
+        self,
+        wrench: NDArray[np.float64],
+        out: NDArray[np.float64],
+        inside: NDArray[np.bool_],
+        roll_pitch_first: ArrayLike = False,
     ) -> NDArray[np.float64]:
         """``out`` (n, 4) with the rows of the vehicles not ``inside`` their rotor limits
         replaced by their prioritized thrusts for ``wrench`` (n, 4) (in place; returned;
-        compiled: :func:`~mjformation.vehicle.kernels.saturate`).
+        compiled: :func:`~mjformation.vehicle.kernels.saturate`), roll/pitch before thrust
+        where ``roll_pitch_first`` (per vehicle, or one for all).
 
         Raises:
             ValueError: unless ``wrench`` and ``out`` are float (n, 4) and ``inside`` bool (n,).
@@ -162,5 +178,6 @@ class Mixer:
             w,
             out,
             np.asarray(inside, dtype=bool),
+            np.broadcast_to(np.asarray(roll_pitch_first, dtype=bool), (n,)).copy(),
         )
         return out

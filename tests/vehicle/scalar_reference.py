@@ -45,7 +45,12 @@ def torque(
 
 
 def thrusts(
-    inv: NDArray[np.float64], lo: float, hi: float, thrust: float, tau: NDArray[np.float64]
+    inv: NDArray[np.float64],
+    lo: float,
+    hi: float,
+    thrust: float,
+    tau: NDArray[np.float64],
+    roll_pitch_first: bool = False,
 ) -> NDArray[np.float64]:
     """One vehicle's prioritized mixer (``inv`` = A^-1, (4, 4)); rotor thrusts (N), (4,)."""
     w = [thrust, float(tau[0]), float(tau[1]), float(tau[2])]
@@ -55,10 +60,27 @@ def thrusts(
     if np.all(exact >= lo) and np.all(exact <= hi):
         return exact
     share = inv[:, 0]
-    f = min(max(thrust, float(np.max(lo / share))), float(np.min(hi / share)))
-    base = share * f
-    rp = inv[:, 1:3] @ tau[:2]
     yaw = inv[:, 3]
+    rp = np.array([_fma(row[1], float(tau[0]), row[2] * float(tau[1])) for row in inv.tolist()])
+    t_low, t_high = float(np.max(lo / share)), float(np.min(hi / share))
+    f = min(max(thrust, t_low), t_high)
+    if roll_pitch_first:  # the thrust nearest the request at which rp and some yaw fit
+        lo_s, hi_s = (lo - rp) / yaw, (hi - rp) / yaw
+        a, c = np.where(yaw < 0.0, hi_s, lo_s), np.where(yaw < 0.0, lo_s, hi_s)
+        b = -share / yaw
+        f_low, f_high, fits = -math.inf, math.inf, True
+        for j in range(4):
+            for k in range(4):
+                slope, room = b[j] - b[k], c[k] - a[j]
+                if slope > 0.0:
+                    f_high = min(f_high, float(room / slope))
+                elif slope < 0.0:
+                    f_low = max(f_low, float(room / slope))
+                elif room < 0.0:
+                    fits = False
+        fit = fits and f_low <= f_high
+        f = min(max(thrust, f_low), f_high) if fit else 0.5 * (t_low + t_high)
+    base = share * f
     p_a, p_b = (lo - base) / yaw, (hi - base) / yaw
     q = -rp / yaw
     neg = yaw < 0.0

@@ -22,9 +22,13 @@ def _random_state(world: World, rng: np.random.Generator, wild: bool) -> None:
         )
 
 
-def test_fleet_equals_one_vehicle_at_a_time_to_the_last_bit() -> None:
+@pytest.mark.parametrize("first_deg", [None, 40.0])
+def test_fleet_equals_one_vehicle_at_a_time_to_the_last_bit(first_deg: float | None) -> None:
+    """Also with roll/pitch before thrust beyond 40 deg of tilt (``first_deg``), where the
+    wild attitudes take both orders of the mixer."""
     world = build_world([(1.5 * i, 0.0, 1.0) for i in range(N)])
-    loop = InnerLoop(world)
+    loop = InnerLoop(world, roll_pitch_first_deg=first_deg)
+    firsts = 0
     ctrl, mixer = loop.controller, loop.mixer
     inverse = np.linalg.inv(mixer.allocation)
     rng = np.random.default_rng(7)
@@ -46,13 +50,16 @@ def test_fleet_equals_one_vehicle_at_a_time_to_the_last_bit() -> None:
             omega = world.data.qvel[h.qvel_adr + 3 : h.qvel_adr + 6]
             tau = ref.torque(ctrl.kr[i], ctrl.kw[i], ctrl.inertia[i], rot, omega, r_des[i])
             lo, hi = float(mixer.thrust_min[i]), float(mixer.thrust_max[i])
-            expected = ref.thrusts(inverse[i], lo, hi, float(thrust[i]), tau)
+            first = first_deg is not None and rot[2, 2] < np.cos(np.radians(first_deg))
+            firsts += int(first)
+            expected = ref.thrusts(inverse[i], lo, hi, float(thrust[i]), tau, first)
             np.testing.assert_array_equal(fleet[i], expected)
             exact = inverse[i] @ np.array([thrust[i], *tau])
             inside = np.all(exact >= lo) and np.all(exact <= hi)
             unsaturated += int(inside)
             saturated += int(not inside)
     assert saturated > 200 and unsaturated > 200  # both branches of the mixer exercised
+    assert firsts > 200 if first_deg is not None else firsts == 0
 
 
 def test_stacked_mixers_keep_each_vehicles_limits() -> None:

@@ -23,8 +23,11 @@ class One:
         self.fleet = fleet
         self.allocation = fleet.allocation[0]
 
-    def thrusts(self, thrust: float, torque: np.ndarray) -> np.ndarray:
-        return self.fleet.thrusts(np.array([thrust]), np.asarray(torque, dtype=float)[None])[0]
+    def thrusts(
+        self, thrust: float, torque: np.ndarray, roll_pitch_first: bool = False
+    ) -> np.ndarray:
+        tau = np.asarray(torque, dtype=float)[None]
+        return self.fleet.thrusts(np.array([thrust]), tau, roll_pitch_first)[0]
 
     def wrench(self, thrusts: np.ndarray) -> tuple[float, np.ndarray]:
         f, tau = self.fleet.wrench(np.asarray(thrusts)[None])
@@ -120,6 +123,62 @@ def test_roll_pitch_scaled_keeping_thrust_and_direction(
     assert scale == pytest.approx(best.x[0], abs=1e-9)
 
 
+def _nearest_fitting_thrust(mixer: One, thrust: float, torque: np.ndarray) -> float | None:
+    """LP: the total thrust nearest ``thrust`` at which the full roll/pitch ``torque`` and some
+    yaw torque keep every rotor in [0, 8] N; None when no thrust lets it fit."""
+    inv = np.linalg.inv(mixer.allocation)
+    rp = inv[:, 1:3] @ torque[:2]
+    cols = np.column_stack([inv[:, 0], inv[:, 3], np.zeros(4)])  # over (f, s, d), d >= |f - F|
+    rows = np.vstack([cols, -cols, [1.0, 0.0, -1.0], [-1.0, 0.0, -1.0]])
+    bound = np.concatenate([8.0 - rp, rp, [thrust, -thrust]])
+    best = linprog(c=[0.0, 0.0, 1.0], A_ub=rows, b_ub=bound, bounds=[(None, None)] * 3)
+    return float(best.x[0]) if best.status == 0 else None
+
+
+@pytest.mark.parametrize(
+    ("thrust", "torque"),
+    [(3.0, [0.6, 0.3, 0.2]), (2.0, [1, 0, 0]), (30.0, [1.0, -1.0, 0.0]), (40.0, [0.5, 0.5, 0.1])],
+)
+def test_roll_pitch_first_keeps_the_torque_whole_by_moving_the_thrust(
+    mixer: One, thrust: float, torque: list[float]
+) -> None:
+    """Roll/pitch first: the thrust moves to the nearest value at which the rotors make the
+    whole roll/pitch torque (an LP says which); thrust first scales the torque instead."""
+    tau_req = np.asarray(torque, dtype=float)
+    first = mixer.thrusts(thrust, tau_req, roll_pitch_first=True)
+    f, tau = mixer.wrench(first)
+    assert np.all(first >= 0.0) and np.all(first <= 8.0)
+    np.testing.assert_allclose(tau[:2], tau_req[:2], atol=1e-12)
+    nearest = _nearest_fitting_thrust(mixer, thrust, tau_req)
+    assert nearest is not None and f == pytest.approx(nearest, abs=1e-9)
+    _, scaled = mixer.wrench(mixer.thrusts(thrust, tau_req))
+    assert np.linalg.norm(scaled[:2]) < np.linalg.norm(tau_req[:2]) - 1e-6
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.floats(-5.0, 40.0),
+    st.lists(st.floats(-5.0, 5.0), min_size=3, max_size=3),
+)
+def test_roll_pitch_first_within_limits_at_the_nearest_thrust(
+    mixer: One, thrust: float, torque: list[float]
+) -> None:
+    """Any wrench: the rotors stay within limits; when some thrust allows the whole roll/pitch
+    torque, it is kept at the thrust nearest the request; else it is scaled, direction kept,
+    by no less than thrust first would."""
+    tau_req = np.asarray(torque)
+    t = mixer.thrusts(thrust, tau_req, roll_pitch_first=True)
+    assert np.all(np.isfinite(t)) and np.all(t >= 0.0) and np.all(t <= 8.0)
+    f, tau = mixer.wrench(t)
+    nearest = _nearest_fitting_thrust(mixer, thrust, tau_req)
+    if nearest is not None:
+        np.testing.assert_allclose(tau[:2], tau_req[:2], atol=1e-9)
+        assert f == pytest.approx(nearest, abs=1e-9)
+    elif np.linalg.norm(tau_req[:2]) > 0.0:
+        _, plain = mixer.wrench(mixer.thrusts(thrust, tau_req))
+        assert np.linalg.norm(tau[:2]) >= np.linalg.norm(plain[:2]) - 1e-9
+
+
 @pytest.mark.parametrize(("thrust", "expected"), [(40.0, 32.0), (-3.0, 0.0)])
 def test_thrust_beyond_the_rotors_is_clamped(mixer: One, thrust: float, expected: float) -> None:
     t = mixer.thrusts(thrust, np.array([0.5, 0.5, 0.1]))
@@ -140,15 +199,29 @@ def test_outputs_always_within_rotor_limits(mixer: One, thrust: float, torque: l
     assert f == pytest.approx(min(max(thrust, 0.0), 32.0), abs=1e-9)
 
 
-def _saturated_numpy(mixer: Mixer, w: np.ndarray) -> np.ndarray:
-    """The prioritized saturation of every vehicle for its wrench ``w`` (n, 4), in NumPy: the
-    formulation the compiled kernel replaced, kept as the reference for its bits."""
+def _saturated_numpy(mixer: Mixer, w: np.ndarray, first: np.ndarray) -> np.ndarray:
+    """The prioritized saturation of every vehicle for its wrench ``w`` (n, 4), roll/pitch
+    before thrust where ``first`` (n,), in NumPy: the formulation the compiled kernel
+    replaced, kept as the reference for its bits."""
     inv, lo, hi = mixer.inverse, mixer.thrust_min[:, None], mixer.thrust_max[:, None]
     share = inv[:, :, 0]
-    f = np.minimum(np.maximum(w[:, 0], (lo / share).max(axis=1)), (hi / share).min(axis=1))
-    base = share * f[:, None]
+    t_low, t_high = (lo / share).max(axis=1), (hi / share).min(axis=1)
+    f = np.minimum(np.maximum(w[:, 0], t_low), t_high)
     rp = (inv[:, :, 1:3] @ w[:, 1:3, None])[:, :, 0]
     yaw = inv[:, :, 3]
+    lo_s, hi_s = (lo - rp) / yaw, (hi - rp) / yaw
+    a, c = np.where(yaw < 0.0, hi_s, lo_s), np.where(yaw < 0.0, lo_s, hi_s)
+    b = -share / yaw
+    slope = b[:, :, None] - b[:, None, :]  # pairs (j, k)
+    room = c[:, None, :] - a[:, :, None]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = room / slope
+    f_high = np.where(slope > 0.0, ratio, np.inf).min(axis=(1, 2))
+    f_low = np.where(slope < 0.0, ratio, -np.inf).max(axis=(1, 2))
+    fits = ~np.any((slope == 0.0) & (room < 0.0), axis=(1, 2)) & (f_low <= f_high)
+    moved = np.where(fits, np.minimum(np.maximum(w[:, 0], f_low), f_high), 0.5 * (t_low + t_high))
+    f = np.where(first, moved, f)
+    base = share * f[:, None]
     p_a, p_b = (lo - base) / yaw, (hi - base) / yaw
     q = -rp / yaw
     p_lo, p_hi = np.where(yaw < 0.0, p_b, p_a), np.where(yaw < 0.0, p_a, p_b)
@@ -187,8 +260,9 @@ def test_compiled_saturation_is_the_numpy_formulation_bit_for_bit(layout: str) -
     w = np.column_stack(
         [rng.uniform(-5.0, 40.0, n), rng.normal(0.0, 1.0, (n, 2)) * scale, rng.normal(0, 0.2, n)]
     )
-    got = mixer.saturate(w, np.zeros((n, 4)), np.zeros(n, dtype=bool))
-    want = _saturated_numpy(mixer, w)
+    first = rng.random(n) < 0.5
+    got = mixer.saturate(w, np.zeros((n, 4)), np.zeros(n, dtype=bool), first)
+    want = _saturated_numpy(mixer, w, first)
     assert np.array_equal(got.view(np.int64), want.view(np.int64))  # every bit, zeros' signs too
     w[::7, 1] = np.nan  # a nan wrench gives nan thrusts (the inner loop then refuses them)
     assert np.isnan(mixer.saturate(w, np.zeros((n, 4)), np.zeros(n, dtype=bool))[::7]).all()
