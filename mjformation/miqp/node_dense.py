@@ -118,7 +118,7 @@ class DenseNodeQP:
         proximal-point iterations (then :meth:`recost` makes it the workspace of their QP
         with another linear cost). DAQP's proximal iterations start from where its last
         solve ended, so a re-costed proximal workspace would not repeat a new one's bits."""
-        return not self._proximal and _same_bits(self._p, P) and _same_bits(self._a, A)
+        return not self._proximal and same_bits(self._p, P) and same_bits(self._a, A)
 
     def recost(self, q: NDArray[np.float64]) -> None:
         """Make this the workspace of the same ``P`` and ``A`` with linear cost ``q``: DAQP
@@ -226,7 +226,7 @@ class DenseNodeQP:
         return NodeSolution(NodeStatus.SOLVED, np.array(x, dtype=float), lam, iters, exact=True)
 
 
-def _same_bits(a: NDArray[np.float64], b: NDArray[np.float64]) -> bool:
+def same_bits(a: NDArray[np.float64], b: NDArray[np.float64]) -> bool:
     """Whether ``b`` has ``a``'s shape and, as float64, bitwise its values (``-0.0`` and
     ``0.0`` differ; ``a`` is C-contiguous float64)."""
     b = np.ascontiguousarray(b, dtype=float)

@@ -3,8 +3,8 @@
 A controller hands its solver a problem every period whose matrices change less than its
 vectors: the cost ``P`` never, the rows only when a neighbour or a box comes into range or a
 row is pruned as unreachable. In the paper scenario, of 1006 commits (three vehicles, 20 s)
-46 % had bitwise the rows of that vehicle's last commit and 90 % its class rows
-(:mod:`mjformation.miqp.presolve`) of its last one. So a solve takes over
+46 % had bitwise the rows of that vehicle's last commit, 90 % its class rows
+(:mod:`mjformation.miqp.presolve`). So a solve takes over
 
 * the row classes of its rows ``[A; F]`` when they are bitwise those of the last solve;
 * the DAQP workspace (:class:`~mjformation.miqp.node_dense.DenseNodeQP`, the factor of ``P``
@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from mjformation.miqp.node_dense import DenseNodeQP
+from mjformation.miqp.node_dense import DenseNodeQP, same_bits
 from mjformation.miqp.presolve import RowClasses, row_classes_of
 
 
@@ -29,7 +29,7 @@ class SolveMemo:
     """The last solve's row classes (with its rows) and dense node workspace."""
 
     def __init__(self) -> None:
-        self._rows: NDArray[np.int64] | None = None  # the last rows [A; F], as their bits
+        self._rows: NDArray[np.float64] | None = None  # the last rows [A; F]
         self._classes: RowClasses | None = None
         self._workspace: DenseNodeQP | None = None
 
@@ -42,13 +42,13 @@ class SolveMemo:
             last is not None
             and self._classes is not None
             and last.shape == (m + F.shape[0], A.shape[1])
-            and np.array_equal(last[:m], _bits(A))
-            and np.array_equal(last[m:], _bits(F))
+            and same_bits(last[:m], A)
+            and same_bits(last[m:], F)
         ):
             return self._classes
         rows = np.vstack([A, F]).astype(float, copy=False)  # a new array: the memo's own
         classes = row_classes_of(rows)
-        self._rows, self._classes = rows.view(np.int64), classes
+        self._rows, self._classes = rows, classes
         return classes
 
     def workspace(
@@ -62,8 +62,3 @@ class SolveMemo:
             return last
         self._workspace = DenseNodeQP(P, q, D)
         return self._workspace
-
-
-def _bits(a: NDArray[np.float64]) -> NDArray[np.int64]:
-    """``a`` as float64, viewed as the integers of its bits (``-0.0`` differs from ``0.0``)."""
-    return np.ascontiguousarray(a, dtype=float).view(np.int64)
