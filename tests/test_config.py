@@ -587,6 +587,19 @@ def test_a_protection_radius_that_does_not_hold_the_vehicle_is_refused(tmp_path:
     assert _load(tmp_path, held).mpc.protection_radius == 0.31
 
 
+def test_starts_closer_than_plans_at_rest_are_warned_of(tmp_path: Path) -> None:
+    """Two vehicles 0.70 m apart on the ground (outside D = 0.7, under the 0.9 m kept between
+    plans at rest): no commit found a plan and neither took off, loaded without a word."""
+    starts = "[[0.5, 0.5, 0.0], [-0.5, -0.5, 0.0], [1.5, 1.5, 0.0]]"
+    assert starts in PAPER, "paper's initial positions moved: update this test"
+    close = PAPER.replace(starts, "[[0.5, 0.5, 0.0], [-0.201, 0.5, 0.0], [1.5, 1.5, 0.0]]")
+    with pytest.warns(ScenarioWarning, match=r"vehicles 0 and 1 start \[0.701, 0, 0\] m apart"):
+        _load(tmp_path, close)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        _load(tmp_path, PAPER)  # 1 m apart per axis: no warning
+
+
 def test_a_pair_that_does_not_hear_each_other_is_warned_of(tmp_path: Path) -> None:
     """Only pairs that hear each other both ways are kept apart; with no links two vehicles
     of a swap collided (a hostile probe), reported unsafe but loaded without a word."""

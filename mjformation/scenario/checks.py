@@ -252,6 +252,8 @@ def check_start(s: Scenario) -> None:
     d = np.array(s.mpc.safety_distance)
     r_min, r_max = np.array(s.mpc.r_min), np.array(s.mpc.r_max)
     radius = s.mpc.protection_radius
+    m = s.mpc
+    at_rest = rest_gaps(d, m.promise_radius, m.max_speed, m.Ts)
     for i, p in enumerate(positions):
         path = f"vehicles.initial_positions[{i}]"
         if np.any(p[:2] < r_min[:2]) or np.any(p[:2] > r_max[:2]) or p[2] > r_max[2]:
@@ -278,6 +280,17 @@ def check_start(s: Scenario) -> None:
                     f"vehicles {j} and {i} start {_vec(gap)} m apart per axis, "
                     "inside each other's safety box",
                     f"separation >= mpc.safety_distance {d.tolist()} m on at least one axis",
+                )
+            if np.all(gap < at_rest):
+                warnings.warn(
+                    ScenarioWarning(
+                        f"{path}: vehicles {j} and {i} start {_vec(gap)} m apart per axis, under "
+                        f"the {_vec(at_rest)} m that two plans at rest are kept apart (D + 2 "
+                        "promise + max_speed Ts, docs/safety.md): their commits may find no "
+                        "plan and neither take off (0.70 m apart on the ground, none did); "
+                        "start them that far apart on one axis"
+                    ),
+                    stacklevel=2,
                 )
 
 
