@@ -606,19 +606,34 @@ def test_config_vectors_are_stored_as_tuples() -> None:
 def test_detection_radius_and_stride_select_the_constrained_boxes() -> None:
     p, v = np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0])
     ref = np.tile([4.0, 0.0, 1.0], (CONFIG.N, 1))
-    neighbour = NeighbourPlan(1, 0.0, np.tile([0.0, 2.5, 1.0], (CONFIG.N + 1, 1)))
+    near = NeighbourPlan(1, 0.0, np.tile([0.0, 2.5, 1.0], (CONFIG.N + 1, 1)))
+    far_away = NeighbourPlan(2, 0.0, np.tile([0.0, 40.0, 1.0], (CONFIG.N + 1, 1)))
 
     def groups(**changes: object) -> list[tuple[GroupKind, int, int]]:
-        mpc = MPCController(dataclasses.replace(CONFIG, **changes), [BOX], 0)
+        config = dataclasses.replace(CONFIG, prune_unreachable=False, **changes)
+        mpc = MPCController(config, [BOX], 0)
         mpc.reset(p, v)
-        key = mpc.problem(0.0, p, v, ref, [neighbour]).groups.key
+        key = mpc.problem(0.0, p, v, ref, [near, far_away]).groups.key
         return [(GroupKind(kind), int(source), int(step)) for kind, source, step in key]
 
-    every = groups()
-    assert {key[0] for key in every} == {GroupKind.OBSTACLE, GroupKind.NEIGHBOUR}
-    # the box is 1.15 m away (inflated), the neighbour 2.5 m: a 2 m sphere only sees the box
-    assert {key[0] for key in groups(detection_radius=2.0)} == {GroupKind.OBSTACLE}
-    assert groups(detection_radius=1.0) == []
+    def sources(keys: list[tuple[GroupKind, int, int]]) -> set[tuple[GroupKind, int]]:
+        return {(kind, source) for kind, source, _ in keys}
+
+    box, neighbour, unreachable = (
+        (GroupKind.OBSTACLE, 0),
+        (GroupKind.NEIGHBOUR, 1),
+        (
+            GroupKind.NEIGHBOUR,
+            2,
+        ),
+    )
+    assert sources(groups()) == {box, neighbour, unreachable}
+    # The box is 1.15 m away (inflated) and the neighbour 2.5 m, both within what a plan
+    # reaches in the horizon: they enter whatever the radius (leaving the neighbour out broke
+    # the separation rule, tests/test_safety.py). The one 40 m away no plan reaches: a radius
+    # leaves it out.
+    for radius in (2.0, 1.0, 0.1):
+        assert sources(groups(detection_radius=radius)) == {box, neighbour}, radius
     strided = groups(constraint_stride=7)
     assert strided and all(step % 7 == 0 for _, _, step in strided)
     # a moving box far away still enters: its path may cross the plan's rest point
