@@ -269,11 +269,7 @@ class BranchAndBound:
         objective = out.objective
         bound = min(out.bound, objective)
         exhausted = out.status == EXHAUSTED
-        if (
-            exhausted
-            and math.isfinite(objective)
-            and _gap(objective, bound) > (self.gap_tol + PROOF_SLACK)
-        ):
+        if exhausted and math.isfinite(objective) and not _closed(objective, bound, self.gap_tol):
             # Every node closed, yet the bound is not the incumbent's: a node was closed on
             # a false infeasibility (:func:`_status`). DAQP's nodes may do better.
             logger.info("compiled search: a node closed without proof; general search")
@@ -394,20 +390,25 @@ def _status(ub: float, bound: float, resolved: bool, gap_tol: float) -> tuple[St
     MIQPs with ``P`` a millionth of ``q``'s scale: OPTIMAL 2.67 with a bound of -2.03, the
     optimum)."""
     if math.isfinite(ub):
-        gap = _gap(ub, bound)
-        optimal = gap <= gap_tol or (resolved and gap <= gap_tol + PROOF_SLACK)
+        optimal = _gap(ub, bound) <= gap_tol or (resolved and _closed(ub, bound, gap_tol))
         if resolved and not optimal:
             logger.warning(
                 "search closed every node but its bound %.6g stays %.3g (relative) below "
                 "the incumbent %.6g: a node was closed without proof; FEASIBLE",
                 bound,
-                gap,
+                _gap(ub, bound),
                 ub,
             )
         return (Status.OPTIMAL if optimal else Status.FEASIBLE), bound
     if resolved:
         return Status.INFEASIBLE, np.inf
     return Status.NO_SOLUTION, bound
+
+
+def _closed(ub: float, bound: float, gap_tol: float) -> bool:
+    """Whether ``bound`` is within ``gap_tol`` of ``ub`` up to the cutoff's rounding
+    (:data:`PROOF_SLACK`): what a search that resolved every node soundly leaves."""
+    return _gap(ub, bound) <= gap_tol + PROOF_SLACK
 
 
 def _gap(ub: float, bound: float) -> float:

@@ -168,6 +168,14 @@ def unsaturated(
 
 
 @numba.njit(cache=True, nogil=True)
+def _yaw_range(low: float, high: float, taken: float, y: float) -> tuple[float, float]:
+    """The yaw torques s for which a rotor with ``taken`` (N) of its thrust spoken for and
+    yaw coefficient ``y`` stays in ``[low, high]``: ``low <= taken + y s <= high``."""
+    s_a, s_b = (low - taken) / y, (high - taken) / y
+    return (s_b, s_a) if y < 0.0 else (s_a, s_b)
+
+
+@numba.njit(cache=True, nogil=True)
 def _roll_pitch_thrust(
     inverse: Array, low: float, high: float, request: float, rp: Array, middle: float
 ) -> float:
@@ -179,8 +187,7 @@ def _roll_pitch_thrust(
     a, b, c = np.empty(4), np.empty(4), np.empty(4)
     for rotor in range(4):
         m = inverse[rotor]
-        lo_s, hi_s = (low - rp[rotor]) / m[3], (high - rp[rotor]) / m[3]
-        a[rotor], c[rotor] = (hi_s, lo_s) if m[3] < 0.0 else (lo_s, hi_s)
+        a[rotor], c[rotor] = _yaw_range(low, high, rp[rotor], m[3])
         b[rotor] = -m[0] / m[3]
     f_low, f_high, fits = -np.inf, np.inf, True
     for j in range(4):
@@ -223,9 +230,8 @@ def _saturated_row(
     for rotor in range(4):
         m = inverse[rotor]
         base[rotor] = m[0] * f
-        p_a, p_b = (low - base[rotor]) / m[3], (high - base[rotor]) / m[3]
+        p_lo[rotor], p_hi[rotor] = _yaw_range(low, high, base[rotor], m[3])
         q[rotor] = -rp[rotor] / m[3]
-        p_lo[rotor], p_hi[rotor] = (p_b, p_a) if m[3] < 0.0 else (p_a, p_b)
     # Need p_lo[j] + alpha q[j] <= p_hi[k] + alpha q[k] for all rotor pairs (j, k): the pairs
     # that bind before alpha = 1 (slope > gap >= 0) limit it.
     least = 0.0
