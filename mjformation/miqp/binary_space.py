@@ -91,7 +91,9 @@ class BinarySpace:
         if dense is not None and dense.definite:
             self.bound = dense
             eliminate = big_m_rows(self._a_dense[:m], self._bin)
-            self.qp = DenseNodeQP(self._p_relax, self._q_relax, self._a_dense, eliminate)
+            self.qp = DenseNodeQP(
+                self._p_relax, self._q_relax, self._a_dense, eliminate, confirm_infeasible=True
+            )
         else:
             self._p_relax, self._q_relax = self._p_dense, prob.q
             a_aug = sp.csc_matrix(self._a_dense)

@@ -274,12 +274,13 @@ class BranchAndBound:
             # a false infeasibility (:func:`_status`). DAQP's nodes may do better.
             logger.info("compiled search: a node closed without proof; general search")
             return None, out.nodes
-        if exhausted and not math.isfinite(objective) and out.nodes == 1:
-            # The root relaxation declared infeasible: on MIQPs whose P is a millionth of
-            # q's scale (the unconstrained minimizer far out) our solver's steps lose the
-            # digits its tolerances need, and it said so of feasible ones (22 of 300).
-            # DAQP's root solve is the second opinion, cheap for an infeasible root.
-            logger.info("compiled search: root infeasible; confirmed by the general search")
+        if exhausted and not math.isfinite(objective):
+            # Every node declared infeasible: on MIQPs whose P is a millionth of q's scale
+            # (the unconstrained minimizer far out) our solver's steps lose the digits its
+            # tolerances need, and it said so of feasible ones (22 of 300 at the root, 1 of
+            # 300 after 11 nodes, with bounds of 2e8). The general search, whose infeasible
+            # nodes HiGHS confirms (:class:`BinarySpace`), is the second opinion.
+            logger.info("compiled search: infeasible; confirmed by the general search")
             return None, out.nodes
         status, bound = _status(objective, bound, exhausted, self.gap_tol)
         return MIQPResult(

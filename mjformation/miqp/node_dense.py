@@ -44,6 +44,7 @@ from mjformation.miqp.exact_qp import (
 )
 from mjformation.miqp.factor_memo import upper_cholesky
 from mjformation.miqp.kernels import daqp_bounds
+from mjformation.miqp.lp_feasibility import rows_feasible
 from mjformation.miqp.node_qp import NodeSolution, NodeStatus
 
 _DAQP_INF = 1e30
@@ -54,6 +55,10 @@ _DAQP_INF = 1e30
 CUTOFF_MARGIN = 1e-9
 #: DAQP constraint flags: active, lower bound active, equality (active and immutable).
 _ACTIVE, _LOWER, _EQUALITY = 1, 2, 5
+#: DAQP's own default primal tolerance, for the re-solve of a node HiGHS finds feasible
+#: after DAQP at :data:`~mjformation.miqp.exact_qp.PRIMAL_TOL` called it infeasible (such a
+#: solve is not marked exact: its point is re-checked, its bound is weak duality's).
+_LOOSE_PRIMAL_TOL = 1e-6
 
 
 class DenseNodeQP:
@@ -72,6 +77,12 @@ class DenseNodeQP:
         eliminate_equalities: DAQP eliminates equality rows (a node's fixed binaries) before
             it iterates (:data:`~mjformation.miqp.exact_qp.EQ_REDUCTION`; see
             :func:`~mjformation.miqp.binary_space.big_m_rows` for when).
+        confirm_infeasible: a node DAQP calls infeasible is closed only when HiGHS proves its
+            rows infeasible (:mod:`~mjformation.miqp.lp_feasibility`); otherwise it is
+            re-solved at DAQP's default primal tolerance, and FAILED if that fails too. Cuts
+            are then off: DAQP's "bound passed" is its infeasibility flag, which is not
+            trusted. For MIQPs of unknown scaling (:class:`~mjformation.miqp.binary_space.
+            BinarySpace`).
     """
 
     def __init__(
@@ -80,8 +91,10 @@ class DenseNodeQP:
         q: NDArray[np.float64],
         A: NDArray[np.float64],
         eliminate_equalities: bool = False,
+        confirm_infeasible: bool = False,
     ) -> None:
         self.n = q.size
+        self._confirm = confirm_infeasible
         self.m = A.shape[0]
         # Private copies: DAQP keeps references to its arrays, and :meth:`serves` compares
         # later matrices with these.
@@ -173,8 +186,9 @@ class DenseNodeQP:
 
     def _cuts_sound(self) -> bool:
         """Whether cuts are on: not under proximal-point iterations, whose objective bounds a
-        subproblem only (see :data:`CUTOFF_MARGIN`); the shift is computed once."""
-        if self._proximal:
+        subproblem only (see :data:`CUTOFF_MARGIN`), nor when infeasibility needs HiGHS's
+        confirmation (a cut is DAQP's infeasibility flag); the shift is computed once."""
+        if self._proximal or self._confirm:
             return False
         if self._shift is None:
             factor = upper_cholesky(self._p)  # P = R'R, so 1/2 q'P^-1 q = 1/2 |R^-T q|^2
@@ -210,6 +224,8 @@ class DenseNodeQP:
         self._model.update(bupper=hi, blower=lo, sense=sense)
         x, _, flag, info = self._model.solve()
         iters = int(info["iterations"])
+        if flag == -1 and self._confirm and rows_feasible(self._a, lo, hi, _DAQP_INF):
+            return self._loose(lo, hi, sense, iters)
         if flag == -1:  # DAQP leaves no certificate: y is zero, the proof is the active set's
             # With an objective bound, -1 is also DAQP's "bound passed": either way nothing
             # in the node beats the cutoff.
@@ -224,6 +240,37 @@ class DenseNodeQP:
             return NodeSolution(NodeStatus.FAILED, np.zeros(self.n), zeros, iters, flag=int(flag))
         lam = np.array(info["lam"], dtype=float)
         return NodeSolution(NodeStatus.SOLVED, np.array(x, dtype=float), lam, iters, exact=True)
+
+    def _loose(
+        self,
+        lo: NDArray[np.float64],
+        hi: NDArray[np.float64],
+        sense: NDArray[np.int32],
+        spent: int,
+    ) -> NodeSolution:
+        """Re-solve of a node HiGHS finds feasible: a fresh DAQP solve (no workspace state;
+        equalities eliminated, :data:`_LOOSE_PRIMAL_TOL`), SOLVED but not exact, or FAILED
+        (DAQP's flag) when DAQP still gives no optimum. On a MIQP with ``P`` a millionth of
+        ``q``'s scale the workspace kept failing where a fresh solve ended in 2 iterations."""
+        eps = self._model.settings["eps_prox"] if self._proximal else 0.0
+        x, _, flag, info = daqp.solve(
+            self._p,
+            self._q,
+            self._a,
+            hi,
+            lo,
+            np.where(sense == _EQUALITY, sense, 0).astype(np.int32),
+            primal_tol=_LOOSE_PRIMAL_TOL,
+            iter_limit=100000,
+            eq_reduction=EQ_REDUCTION,
+            eps_prox=eps,
+        )
+        iters = spent + int(info["iterations"])
+        if flag != 1:
+            zeros = np.zeros(self.m)
+            return NodeSolution(NodeStatus.FAILED, np.zeros(self.n), zeros, iters, flag=int(flag))
+        lam = np.array(info["lam"], dtype=float)
+        return NodeSolution(NodeStatus.SOLVED, np.array(x, dtype=float), lam, iters)
 
 
 def same_bits(a: NDArray[np.float64], b: NDArray[np.float64]) -> bool:

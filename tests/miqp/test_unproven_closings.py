@@ -13,6 +13,7 @@ import pytest
 from mjformation.miqp import MIQP, BranchAndBound, Status
 from mjformation.miqp.binary_space import BinarySpace
 from mjformation.miqp.bnb import PROOF_SLACK, _status
+from mjformation.miqp.lp_feasibility import rows_feasible
 from mjformation.miqp.node_dense import DenseNodeQP
 from mjformation.miqp.node_qp import NodeStatus
 
@@ -75,3 +76,37 @@ def test_a_root_the_compiled_search_calls_infeasible_is_confirmed() -> None:
     search called the root relaxation infeasible; DAQP's root solve, the second opinion,
     finds it feasible and the search the optimum."""
     _assert_optimum(_instance("root_infeasible_bigbounds"), -32.52693636607169)
+
+
+@pytest.mark.parametrize(
+    ("name", "reference"),
+    [
+        # x_c <= M b with M = 8.2e7 (19 variables, 10 binaries): 8 nodes called infeasible,
+        # the search returned -6.06 as OPTIMAL.
+        ("false_infeasible_bigm", -11.386248040384173),
+        # M = 7.4e6 (28 variables, 9 binaries): the MIQP was called INFEASIBLE.
+        ("infeasible_claim_bigm", -22.338553192598994),
+        # P a millionth of q's scale (19 variables, 13 binaries): called INFEASIBLE; with
+        # HiGHS's check but the re-solve on the node workspace a leaf stayed unresolved.
+        ("workspace_fails_psmall", -11.545559675391694),
+    ],
+)
+def test_daqp_infeasibility_needs_highs_agreement(name: str, reference: float) -> None:
+    """DAQP called feasible nodes infeasible (HiGHS found points violating no row by more
+    than 1e-12); a node of a user's MIQP is closed infeasible only when HiGHS proves it."""
+    _assert_optimum(_instance(name), reference)
+
+
+def test_the_compiled_search_hands_over_any_infeasibility() -> None:
+    """Bounds up to 2e8 (19 variables, 9 binaries): the compiled search declared every node
+    infeasible after 11 nodes; the general search finds the optimum."""
+    _assert_optimum(_instance("deep_infeasible_bigbounds"), -33.061238169037985)
+
+
+def test_rows_feasible_is_highs_answer() -> None:
+    """Feasible and infeasible interval rows, absent bounds beyond 1e30."""
+    A = np.array([[1.0, 1.0], [1.0, -1.0]])
+    assert rows_feasible(A, np.array([1.0, -1e30]), np.array([2.0, 0.0]))
+    assert not rows_feasible(
+        np.vstack([A, [[1.0, 0.0]]]), np.array([1.0, -1.0, 5.0]), np.array([2.0, 1.0, 1e30])
+    )

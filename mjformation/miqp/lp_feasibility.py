@@ -1,0 +1,40 @@
+"""A second opinion on infeasibility: the LP ``find x  s.t.  l <= A x <= u`` by HiGHS.
+
+DAQP's exit flag -1 ("infeasible") leaves no certificate, and on badly scaled rows it is not a
+proof. On big-M MIQPs (facility rows ``x_c <= M b``, ``M`` up to 8e7), semidefinite costs
+made definite on the binaries and costs a millionth of the linear term's scale, DAQP at our
+primal tolerance called nodes infeasible at vertices where 20 or more rows meet in 12-19
+dimensions; HiGHS (dual simplex, scaled, degeneracy handled) found a point violating no row by
+more than 1e-8 in every such node, most by under 1e-12 (31 facility MIQPs, 156 of 159
+declarations). Closing those nodes returned suboptimal points as optimal and feasible MIQPs as
+infeasible. So a node of a user's MIQP is closed infeasible only when HiGHS agrees.
+
+HiGHS (through SciPy, already a dependency) calls a problem feasible within its primal
+tolerance (1e-7 on its scaled rows): a row set infeasible by less is kept open, which costs
+nodes, never a wrong answer.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.optimize import linprog
+
+#: linprog's status for a problem proven infeasible.
+_INFEASIBLE = 2
+
+
+def rows_feasible(
+    A: NDArray[np.float64], l: NDArray[np.float64], u: NDArray[np.float64], big: float = 1e30
+) -> bool:
+    """Whether some ``x`` satisfies ``l <= A x <= u`` (bounds beyond ``+-big`` are absent):
+    False only when HiGHS proves the rows infeasible; True when it finds a point or stops
+    without a proof either way (the conservative answer for closing a node)."""
+    upper = u < big
+    lower = l > -big
+    A_ub = np.vstack([A[upper], -A[lower]])
+    b_ub = np.concatenate([u[upper], -l[lower]])
+    result = linprog(
+        np.zeros(A.shape[1]), A_ub=A_ub, b_ub=b_ub, bounds=(None, None), method="highs"
+    )
+    return bool(result.status != _INFEASIBLE)
