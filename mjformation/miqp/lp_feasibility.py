@@ -1,13 +1,13 @@
 """A second opinion on infeasibility: the LP ``find x  s.t.  l <= A x <= u`` by HiGHS.
 
 DAQP's exit flag -1 ("infeasible") leaves no certificate, and on badly scaled rows it is not a
-proof. On big-M MIQPs (facility rows ``x_c <= M b``, ``M`` up to 8e7), semidefinite costs
-made definite on the binaries and costs a millionth of the linear term's scale, DAQP at our
-primal tolerance called nodes infeasible at vertices where 20 or more rows meet in 12-19
-dimensions; HiGHS (dual simplex, scaled, degeneracy handled) found a point violating no row by
-more than 1e-8 in every such node, most by under 1e-12 (31 facility MIQPs, 156 of 159
-declarations). Closing those nodes returned suboptimal points as optimal and feasible MIQPs as
-infeasible. So a node of a user's MIQP is closed infeasible only when HiGHS agrees.
+proof. On 31 fuzzed big-M MIQPs (facility rows ``x_c <= M b``, ``M`` up to 8e7) DAQP at our
+primal tolerance called 176 nodes infeasible, at vertices where 20 or more rows meet in 12-19
+dimensions; HiGHS (dual simplex, scaled, degeneracy handled) found a point in 172 of them,
+violating no row by more than 2e-8 (most by under 1e-12). Closing those nodes returned
+suboptimal points as optimal and feasible MIQPs as infeasible; MIQPs with ``P`` a millionth of
+``q``'s scale did the same. So a node of a user's MIQP is closed infeasible only when HiGHS
+agrees.
 
 HiGHS (through SciPy, already a dependency) calls a problem feasible within its primal
 tolerance (1e-7 on its scaled rows): a row set infeasible by less is kept open, which costs
