@@ -32,6 +32,10 @@ Algorithm (see :class:`BranchAndBound`):
   node whose bound does not settle it is re-solved exactly (DAQP) before it is declared
   infeasible or, when its relaxed point looks integer-feasible but the bound does not close
   it, to tighten the bound; after an OSQP node the split is chosen at its primal point.
+* Infeasible nodes: in the generic binary space (a user's MIQP, of unknown scaling) a node
+  DAQP calls infeasible is closed only when HiGHS proves its rows infeasible
+  (:mod:`mjformation.miqp.lp_feasibility`), and an infeasibility the compiled search
+  concludes is re-checked by that search. The face space of the controller's QPs trusts DAQP.
 * Incumbents: the caller's point, the hinted faces, and rounding of the root's relaxed point.
   Every leaf QP (binaries or faces fixed) is solved exactly and the point is accepted only if
   it satisfies the problem's rows (and integrality) to ``feas_tol``.
