@@ -36,6 +36,9 @@ Algorithm (see :class:`BranchAndBound`):
   DAQP calls infeasible is closed only when HiGHS proves its rows infeasible
   (:mod:`mjformation.miqp.lp_feasibility`), and an infeasibility the compiled search
   concludes is re-checked by that search. The face space of the controller's QPs trusts DAQP.
+  A MIQP whose relaxation a node calls unbounded is UNBOUNDED only when HiGHS finds a
+  descent ray of its rows and a binary point, INFEASIBLE when it finds no binary point
+  (:mod:`mjformation.miqp.unbounded`).
 * Incumbents: the caller's point, the hinted faces, and rounding of the root's relaxed point.
   Every leaf QP (binaries or faces fixed) is solved exactly and the point is accepted only if
   it satisfies the problem's rows (and integrality) to ``feas_tol``.
@@ -76,6 +79,7 @@ from mjformation.miqp.search import Node, Search
 from mjformation.miqp.search_space import Leaf, SearchSpace
 from mjformation.miqp.setup_kernels import hint_fits
 from mjformation.miqp.solve_memo import SolveMemo
+from mjformation.miqp.unbounded import unbounded_status
 
 logger = logging.getLogger(__name__)
 
@@ -224,6 +228,7 @@ class BranchAndBound:
         if not search.root_closed:
             search.dive = Node(-np.inf, 0, space.root(), None, None)
         exhausted = True
+        proven: Status | None = None  # UNBOUNDED or INFEASIBLE, proven when a node is unbounded
         slowest = 0.0  # longest node processing of this solve (s): the next node's forecast
         while True:
             if self.node_limit is not None and search.nodes >= self.node_limit:
@@ -239,8 +244,14 @@ class BranchAndBound:
             search.process(node)
             slowest = max(slowest, time.perf_counter() - now)
             if search.unbounded:
-                break
-        return _result(search, exhausted, time.perf_counter() - start)
+                # A MIQP's unbounded relaxation is checked (its rows may hold no binary point).
+                proven = unbounded_status(prob) if isinstance(prob, MIQP) else Status.UNBOUNDED
+                if proven is not None:
+                    break
+                logger.warning("a relaxation was called unbounded, not confirmed: left open")
+                search.unbounded = False
+                search.unresolved_min = -np.inf
+        return _result(search, exhausted, time.perf_counter() - start, proven)
 
     def _solve_compiled(
         self, prob: MIQP, incumbent: ArrayLike | None, start: float
@@ -359,13 +370,18 @@ def _check_hint(
     return hint
 
 
-def _result(search: Search, exhausted: bool, elapsed: float) -> MIQPResult:
-    """Status, bound and gap from the final search state."""
+def _result(
+    search: Search, exhausted: bool, elapsed: float, proven: Status | None = None
+) -> MIQPResult:
+    """Status, bound and gap from the final search state, or the ``proven`` UNBOUNDED or
+    INFEASIBLE (:func:`~mjformation.miqp.unbounded.unbounded_status`)."""
     ub = search.ub
     bound = min(search.closed_min, search.unresolved_min, search.open_min(), ub)
     resolved = exhausted and np.isinf(search.unresolved_min)
-    if search.unbounded:
+    if proven is Status.UNBOUNDED:
         status, bound = Status.UNBOUNDED, -np.inf
+    elif proven is Status.INFEASIBLE:
+        status, bound = Status.INFEASIBLE, np.inf
     else:
         status, bound = _status(ub, bound, resolved, search.gap_tol)
     space = search.space

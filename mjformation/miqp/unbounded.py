@@ -1,0 +1,83 @@
+"""Whether a MIQP whose relaxation a node solver calls unbounded is unbounded, by HiGHS.
+
+An unbounded relaxation is no proof that the MIQP is: OSQP's dual-infeasibility certificate
+says the node QP is unbounded *or infeasible*, and the rows may admit no binary point at all.
+On 150 fuzzed MIQPs with a cost-free free variable and a row ``2 sum b = 1`` (no binary point)
+the search answered UNBOUNDED on 20, at the root. The MIQP is unbounded exactly when
+
+* a recession direction ``d`` of its rows lowers the cost without limit: ``P d = 0``,
+  ``q'd < 0``, ``A_i d <= 0`` where only ``u_i`` is finite, ``>= 0`` where only ``l_i`` is,
+  ``= 0`` where both are, and ``d_j = 0`` on binaries (they are boxed); and
+* some point with binary values satisfies the rows (then ``x + t d`` does for every ``t >= 0``,
+  at cost ``f(x) + t q'd``).
+
+The first is an LP over ``d = N z`` with ``N`` a basis of ``P``'s numerical null space
+(eigenvalues up to 1e-12 of the largest, :func:`~mjformation.miqp.factor_memo.cost_inverse`),
+``|z| <= 1``; the second a feasibility MILP. Both are solved by HiGHS through SciPy.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+from numpy.typing import NDArray
+from scipy.optimize import Bounds, LinearConstraint, linprog, milp
+
+from mjformation.miqp.factor_memo import cost_inverse
+from mjformation.miqp.problem import MIQP
+from mjformation.miqp.result import Status
+
+#: Least decrease ``-q'd`` (relative to ``max(1, |q|_inf)``, with ``|z|_inf <= 1``) that counts
+#: as a descent direction: far above the LP's tolerances, far below any real descent.
+DESCENT_TOL = 1e-7
+#: SciPy's status for a solved LP or MILP, and for a proven infeasible one.
+_SOLVED, _INFEASIBLE = 0, 2
+
+
+def unbounded_status(prob: MIQP) -> Status | None:
+    """UNBOUNDED or INFEASIBLE when HiGHS proves it (see the module docstring), None when
+    neither is proven (the relaxation is bounded after all, or HiGHS stops short)."""
+    if not _descends(prob):
+        return None
+    integrality = np.zeros(prob.n)
+    integrality[prob.binary] = 1
+    lower = np.full(prob.n, -np.inf)
+    upper = np.full(prob.n, np.inf)
+    lower[prob.binary] = 0.0
+    upper[prob.binary] = 1.0
+    rows = LinearConstraint(prob.A, prob.l, prob.u)
+    found = milp(
+        np.zeros(prob.n), integrality=integrality, bounds=Bounds(lower, upper), constraints=rows
+    )
+    if found.status == _SOLVED:
+        return Status.UNBOUNDED
+    if found.status == _INFEASIBLE:
+        return Status.INFEASIBLE
+    return None
+
+
+def _null_basis(prob: MIQP) -> NDArray[np.float64]:
+    """(n, k) basis of ``P``'s numerical null space: the variables outside its support and
+    the null space of its support block."""
+    inverse = cost_inverse(prob.P.toarray())
+    outside = np.setdiff1d(np.arange(prob.n), inverse.support)
+    basis = np.zeros((prob.n, outside.size + inverse.null_basis.shape[1]))
+    basis[outside, np.arange(outside.size)] = 1.0
+    basis[inverse.support, outside.size :] = inverse.null_basis
+    return basis
+
+
+def _descends(prob: MIQP) -> bool:
+    """Whether a recession direction of the rows in ``P``'s null space lowers the cost."""
+    basis = _null_basis(prob)
+    if basis.shape[1] == 0:
+        return False
+    binary_rows = basis[prob.binary]
+    upper, lower = np.isfinite(prob.u), np.isfinite(prob.l)
+    an = sp.csr_matrix(prob.A) @ basis
+    a_ub = np.vstack([an[upper], -an[lower], binary_rows, -binary_rows])
+    b_ub = np.zeros(a_ub.shape[0])
+    cost = prob.q @ basis
+    result = linprog(cost, A_ub=a_ub, b_ub=b_ub, bounds=(-1.0, 1.0), method="highs")
+    scale = max(1.0, float(np.max(np.abs(prob.q), initial=0.0)))
+    return bool(result.status == _SOLVED and result.fun < -DESCENT_TOL * scale)

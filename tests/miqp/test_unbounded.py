@@ -1,0 +1,53 @@
+"""An unbounded relaxation is UNBOUNDED only with a binary point; HiGHS decides
+(:mod:`mjformation.miqp.unbounded`). The cost ``-x_0`` on a free, cost-free ``x_0`` makes every
+relaxation unbounded; ``2 (b_1 + b_2) = 1`` leaves no binary point."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mjformation.miqp import MIQP, BranchAndBound, Status
+from mjformation.miqp.unbounded import unbounded_status
+
+_INF = np.inf
+
+
+def _prob(parity: bool, cap: float = _INF) -> MIQP:
+    """Variables ``x_0`` (free, cost ``-x_0``), ``x_1`` (cost ``x_1^2``), binaries 2, 3."""
+    P = np.diag([0.0, 2.0, 0.0, 0.0])
+    q = np.array([-1.0, 0.0, 0.5, 0.5])
+    rows = [[1.0, 1.0, 0.0, 0.0]]  # x_0 + x_1 <= cap
+    lower, upper = [-_INF], [cap]
+    if parity:
+        rows.append([0.0, 0.0, 2.0, 2.0])
+        lower.append(1.0)
+        upper.append(1.0)
+    return MIQP(P, q, np.array(rows), np.array(lower), np.array(upper), binary=[2, 3])
+
+
+@pytest.mark.parametrize("node_solver", ["auto", "osqp"])
+def test_no_binary_point_is_infeasible_not_unbounded(node_solver: str) -> None:
+    """The search used to answer UNBOUNDED at the root (20 of 150 fuzzed such MIQPs)."""
+    res = BranchAndBound(node_solver=node_solver).solve(_prob(parity=True))
+    assert res.status is Status.INFEASIBLE, res
+    assert res.x is None and res.bound == _INF
+
+
+@pytest.mark.parametrize("node_solver", ["auto", "osqp"])
+def test_a_ray_and_a_binary_point_is_unbounded(node_solver: str) -> None:
+    res = BranchAndBound(node_solver=node_solver).solve(_prob(parity=False))
+    assert res.status is Status.UNBOUNDED, res
+    assert res.bound == -_INF
+
+
+def test_a_blocked_ray_is_no_descent() -> None:
+    """With ``x_0 + x_1 <= 3`` the cost is bounded: optimum ``x = (3.5, -0.5)``, binaries 0,
+    ``-3.5 + 0.25 = -3.25``; no proof either way is claimed."""
+    prob = _prob(parity=False, cap=3.0)
+    assert unbounded_status(prob) is None
+    res = BranchAndBound().solve(prob)
+    assert res.status is Status.OPTIMAL
+    assert res.objective == pytest.approx(-3.25, abs=1e-6)
+    assert unbounded_status(_prob(parity=True)) is Status.INFEASIBLE
+    assert unbounded_status(_prob(parity=False)) is Status.UNBOUNDED
