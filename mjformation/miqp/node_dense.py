@@ -55,6 +55,10 @@ _DAQP_INF = 1e30
 CUTOFF_MARGIN = 1e-9
 #: DAQP constraint flags: active, lower bound active, equality (active and immutable).
 _ACTIVE, _LOWER, _EQUALITY = 1, 2, 5
+#: DAQP's exit flag for a working set of equalities it calls inconsistent (overdetermined):
+#: on rows with coefficients of 1e-12 to 1e-9 beside ones of order 1 it said so of a leaf that
+#: it solves at :data:`_LOOSE_PRIMAL_TOL`, so with ``confirm_infeasible`` HiGHS decides it too.
+_OVERDETERMINED = -6
 #: DAQP's own default primal tolerance, for the re-solve of a node HiGHS finds feasible
 #: after DAQP at :data:`~mjformation.miqp.exact_qp.PRIMAL_TOL` called it infeasible (such a
 #: solve is not marked exact: its point is re-checked, its bound is weak duality's).
@@ -77,12 +81,12 @@ class DenseNodeQP:
         eliminate_equalities: DAQP eliminates equality rows (a node's fixed binaries) before
             it iterates (:data:`~mjformation.miqp.exact_qp.EQ_REDUCTION`; see
             :func:`~mjformation.miqp.binary_space.big_m_rows` for when).
-        confirm_infeasible: a node DAQP calls infeasible is closed only when HiGHS proves its
-            rows infeasible (:mod:`~mjformation.miqp.lp_feasibility`); otherwise it is
-            re-solved at DAQP's default primal tolerance, and FAILED if that fails too. Cuts
-            are then off: DAQP's "bound passed" is its infeasibility flag, which is not
-            trusted. For MIQPs of unknown scaling (:class:`~mjformation.miqp.binary_space.
-            BinarySpace`).
+        confirm_infeasible: a node DAQP calls infeasible (or its equalities inconsistent) is
+            closed only when HiGHS proves its rows infeasible
+            (:mod:`~mjformation.miqp.lp_feasibility`); otherwise it is re-solved at DAQP's
+            default primal tolerance, and FAILED if that fails too. Cuts are then off:
+            DAQP's "bound passed" is its infeasibility flag, which is not trusted. For MIQPs
+            of unknown scaling (:class:`~mjformation.miqp.binary_space.BinarySpace`).
     """
 
     def __init__(
@@ -224,8 +228,11 @@ class DenseNodeQP:
         self._model.update(bupper=hi, blower=lo, sense=sense)
         x, _, flag, info = self._model.solve()
         iters = int(info["iterations"])
-        if flag == -1 and self._confirm and rows_feasible(self._a, lo, hi, _DAQP_INF):
-            return self._loose(lo, hi, sense, iters)
+        if flag in (-1, _OVERDETERMINED) and self._confirm:
+            if rows_feasible(self._a, lo, hi, _DAQP_INF):
+                return self._loose(lo, hi, sense, iters)
+            zeros = np.zeros(self.m)  # proven by HiGHS
+            return NodeSolution(NodeStatus.INFEASIBLE, np.zeros(self.n), zeros, iters, True)
         if flag == -1:  # DAQP leaves no certificate: y is zero, the proof is the active set's
             # With an objective bound, -1 is also DAQP's "bound passed": either way nothing
             # in the node beats the cutoff.

@@ -89,6 +89,9 @@ def test_a_root_the_compiled_search_calls_infeasible_is_confirmed() -> None:
         # P a millionth of q's scale (19 variables, 13 binaries): called INFEASIBLE; with
         # HiGHS's check but the re-solve on the node workspace a leaf stayed unresolved.
         ("workspace_fails_psmall", -11.545559675391694),
+        # Coefficients of 1e-12 to 1e-9 beside ones of order 1 (15 variables, 11 binaries):
+        # DAQP called a leaf's equalities inconsistent (exit flag -6): NO_SOLUTION.
+        ("inconsistent_claim_tinycoef", 7.313045419664336),
     ],
 )
 def test_daqp_infeasibility_needs_highs_agreement(name: str, reference: float) -> None:
