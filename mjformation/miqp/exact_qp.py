@@ -89,8 +89,10 @@ def solve_exact(
     A: NDArray[np.float64],
     l: NDArray[np.float64],
     u: NDArray[np.float64],
+    primal_tol: float = PRIMAL_TOL,
 ) -> ExactSolution | None:
-    """Solve ``min 1/2 x'Px + q'x  s.t.  l <= A x <= u`` densely; None when infeasible.
+    """Solve ``min 1/2 x'Px + q'x  s.t.  l <= A x <= u`` densely; None when infeasible
+    (DAQP's word; ``primal_tol`` is its primal feasibility tolerance).
 
     Raises:
         ExactSolveError: when DAQP stops for another reason (iteration limit, unbounded);
@@ -106,7 +108,7 @@ def solve_exact(
         np.minimum(u, _DAQP_INF).astype(float),
         np.maximum(l, -_DAQP_INF).astype(float),
         sense,
-        primal_tol=PRIMAL_TOL,
+        primal_tol=primal_tol,
         iter_limit=100000,
         eq_reduction=EQ_REDUCTION,
         **prox,

@@ -41,6 +41,7 @@ from mjformation.miqp.exact_qp import (
     ExactSolution,
     ExactSolveError,
     proximal_eps,
+    solve_exact,
 )
 from mjformation.miqp.factor_memo import upper_cholesky
 from mjformation.miqp.kernels import daqp_bounds
@@ -163,11 +164,11 @@ class DenseNodeQP:
 
         A cold solve may end CUT below a finite ``cutoff``, a warm one is solved to its
         optimum (see the module docstring). An infeasibility found from a warm working set is
-        confirmed by a cold solve.
+        confirmed by a cold solve (by HiGHS with ``confirm_infeasible``).
         """
         self._set_cutoff(cutoff if y0 is None else np.inf)
         sol = self._solve(l, u, y0)
-        if sol.status is NodeStatus.INFEASIBLE and y0 is not None:
+        if sol.status is NodeStatus.INFEASIBLE and y0 is not None and not self._confirm:
             cold = self._solve(l, u, None)
             return replace(cold, iterations=sol.iterations + cold.iterations, exact=True)
         return sol
@@ -230,7 +231,7 @@ class DenseNodeQP:
         iters = int(info["iterations"])
         if flag in (-1, _OVERDETERMINED) and self._confirm:
             if rows_feasible(self._a, lo, hi, _DAQP_INF):
-                return self._loose(lo, hi, sense, iters)
+                return self._loose(lo, hi, iters)
             zeros = np.zeros(self.m)  # proven by HiGHS
             return NodeSolution(NodeStatus.INFEASIBLE, np.zeros(self.n), zeros, iters, True)
         if flag == -1:  # DAQP leaves no certificate: y is zero, the proof is the active set's
@@ -248,36 +249,20 @@ class DenseNodeQP:
         lam = np.array(info["lam"], dtype=float)
         return NodeSolution(NodeStatus.SOLVED, np.array(x, dtype=float), lam, iters, exact=True)
 
-    def _loose(
-        self,
-        lo: NDArray[np.float64],
-        hi: NDArray[np.float64],
-        sense: NDArray[np.int32],
-        spent: int,
-    ) -> NodeSolution:
-        """Re-solve of a node HiGHS finds feasible: a fresh DAQP solve (no workspace state;
-        equalities eliminated, :data:`_LOOSE_PRIMAL_TOL`), SOLVED but not exact, or FAILED
-        (DAQP's flag) when DAQP still gives no optimum. On a MIQP with ``P`` a millionth of
-        ``q``'s scale the workspace kept failing where a fresh solve ended in 2 iterations."""
-        eps = self._model.settings["eps_prox"] if self._proximal else 0.0
-        x, _, flag, info = daqp.solve(
-            self._p,
-            self._q,
-            self._a,
-            hi,
-            lo,
-            np.where(sense == _EQUALITY, sense, 0).astype(np.int32),
-            primal_tol=_LOOSE_PRIMAL_TOL,
-            iter_limit=100000,
-            eq_reduction=EQ_REDUCTION,
-            eps_prox=eps,
-        )
-        iters = spent + int(info["iterations"])
-        if flag != 1:
-            zeros = np.zeros(self.m)
-            return NodeSolution(NodeStatus.FAILED, np.zeros(self.n), zeros, iters, flag=int(flag))
-        lam = np.array(info["lam"], dtype=float)
-        return NodeSolution(NodeStatus.SOLVED, np.array(x, dtype=float), lam, iters)
+    def _loose(self, lo: NDArray[np.float64], hi: NDArray[np.float64], spent: int) -> NodeSolution:
+        """Re-solve of a node HiGHS finds feasible: a fresh DAQP solve
+        (:func:`~mjformation.miqp.exact_qp.solve_exact` at :data:`_LOOSE_PRIMAL_TOL`, no
+        workspace state), SOLVED but not exact, or FAILED when DAQP still gives no optimum.
+        On a MIQP with ``P`` a millionth of ``q``'s scale the workspace kept failing where a
+        fresh solve ended in 2 iterations."""
+        zeros = np.zeros(self.m)
+        try:
+            sol = solve_exact(self._p, self._q, self._a, lo, hi, _LOOSE_PRIMAL_TOL)
+        except ExactSolveError:
+            sol = None
+        if sol is None:
+            return NodeSolution(NodeStatus.FAILED, np.zeros(self.n), zeros, spent, flag=-1)
+        return NodeSolution(NodeStatus.SOLVED, sol.x, sol.y, spent + sol.iterations)
 
 
 def same_bits(a: NDArray[np.float64], b: NDArray[np.float64]) -> bool:
