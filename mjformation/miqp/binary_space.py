@@ -19,7 +19,7 @@ from numpy.typing import NDArray
 
 from mjformation.miqp.compiled_search import has_big_m_row, relaxed_on_binaries
 from mjformation.miqp.dual_bound import LagrangianBound
-from mjformation.miqp.exact_qp import ExactSolution, ExactSolveError, solve_exact
+from mjformation.miqp.exact_qp import ExactSolution, ExactSolveError, solve_confirmed
 from mjformation.miqp.node_dense import DenseNodeQP
 from mjformation.miqp.node_qp import NodeQP
 from mjformation.miqp.problem import MIQP
@@ -158,7 +158,7 @@ class BinarySpace:
             c = self._cont
             rows = self._cont_rows
             shift = self._a_dense[rows] @ x
-            sol = solve_exact(
+            sol = solve_confirmed(
                 self._p_dense[np.ix_(c, c)],
                 prob.q[c] + self._p_dense[np.ix_(c, self._bin)] @ x[self._bin],
                 self._a_dense[np.ix_(rows, c)],
@@ -180,7 +180,7 @@ class BinarySpace:
         if isinstance(self.qp, DenseNodeQP):
             sol = self.qp.exact(l, u)
         else:
-            sol = solve_exact(self._p_relax, self._q_relax, self._a_dense, l, u)
+            sol = solve_confirmed(self._p_relax, self._q_relax, self._a_dense, l, u)
         if sol is not None:
             self.exact_iterations += sol.iterations
         return sol

@@ -32,6 +32,7 @@ import scipy.linalg as la
 from numpy.typing import NDArray
 
 from mjformation.miqp.factor_memo import cholesky_rcond
+from mjformation.miqp.lp_feasibility import rows_feasible
 
 #: DAQP's representation of an absent bound.
 _DAQP_INF = 1e30
@@ -39,6 +40,10 @@ _DAQP_INF = 1e30
 _OVERDETERMINED = -6
 #: Primal feasibility tolerance of the exact solves (well inside the 1e-6 acceptance test).
 PRIMAL_TOL = 1e-9
+#: DAQP's own default primal tolerance, for a second solve of rows HiGHS finds feasible after
+#: DAQP at :data:`PRIMAL_TOL` called them infeasible (seen on big-M rows with M up to 8e7 and
+#: on coefficients of 1e-12 beside ones of order 1; the point is still checked in the rows).
+LOOSE_PRIMAL_TOL = 1e-6
 #: Reciprocal condition estimate of ``P``'s Cholesky factor below which DAQP runs proximal-point
 #: iterations (three times the largest at which plain DAQP was seen to fail).
 PROX_RCOND = 1e-5
@@ -124,6 +129,33 @@ def solve_exact(
         objective=float(0.5 * x @ (P @ x) + q @ x),
         iterations=int(info["iterations"]),
     )
+
+
+def solve_confirmed(
+    P: NDArray[np.float64],
+    q: NDArray[np.float64],
+    A: NDArray[np.float64],
+    l: NDArray[np.float64],
+    u: NDArray[np.float64],
+) -> ExactSolution | None:
+    """:func:`solve_exact`, None only when HiGHS proves the rows infeasible
+    (:mod:`~mjformation.miqp.lp_feasibility`): DAQP's infeasibility is no proof on badly
+    scaled rows, so rows HiGHS finds feasible are solved again at
+    :data:`LOOSE_PRIMAL_TOL`.
+
+    Raises:
+        ExactSolveError: as :func:`solve_exact`, or when DAQP calls rows infeasible that
+            HiGHS finds feasible at both tolerances.
+    """
+    sol = solve_exact(P, q, A, l, u)
+    if sol is not None:
+        return sol
+    if not rows_feasible(A, l, u):
+        return None
+    sol = solve_exact(P, q, A, l, u, LOOSE_PRIMAL_TOL)
+    if sol is None:
+        raise ExactSolveError("exact QP solve: DAQP calls rows infeasible that HiGHS solves")
+    return sol
 
 
 def _equalities_consistent(

@@ -37,6 +37,7 @@ from numpy.typing import NDArray
 
 from mjformation.miqp.exact_qp import (
     EQ_REDUCTION,
+    LOOSE_PRIMAL_TOL,
     PRIMAL_TOL,
     ExactSolution,
     ExactSolveError,
@@ -58,12 +59,8 @@ CUTOFF_MARGIN = 1e-9
 _ACTIVE, _LOWER, _EQUALITY = 1, 2, 5
 #: DAQP's exit flag for a working set of equalities it calls inconsistent (overdetermined):
 #: on rows with coefficients of 1e-12 to 1e-9 beside ones of order 1 it said so of a leaf that
-#: it solves at :data:`_LOOSE_PRIMAL_TOL`, so with ``confirm_infeasible`` HiGHS decides it too.
+#: it solves at a looser tolerance, so with ``confirm_infeasible`` HiGHS decides it too.
 _OVERDETERMINED = -6
-#: DAQP's own default primal tolerance, for the re-solve of a node HiGHS finds feasible
-#: after DAQP at :data:`~mjformation.miqp.exact_qp.PRIMAL_TOL` called it infeasible (such a
-#: solve is not marked exact: its point is re-checked, its bound is weak duality's).
-_LOOSE_PRIMAL_TOL = 1e-6
 
 
 class DenseNodeQP:
@@ -251,13 +248,14 @@ class DenseNodeQP:
 
     def _loose(self, lo: NDArray[np.float64], hi: NDArray[np.float64], spent: int) -> NodeSolution:
         """Re-solve of a node HiGHS finds feasible: a fresh DAQP solve
-        (:func:`~mjformation.miqp.exact_qp.solve_exact` at :data:`_LOOSE_PRIMAL_TOL`, no
-        workspace state), SOLVED but not exact, or FAILED when DAQP still gives no optimum.
-        On a MIQP with ``P`` a millionth of ``q``'s scale the workspace kept failing where a
-        fresh solve ended in 2 iterations."""
+        (:func:`~mjformation.miqp.exact_qp.solve_exact` at
+        :data:`~mjformation.miqp.exact_qp.LOOSE_PRIMAL_TOL`, no workspace state), SOLVED but
+        not exact, or FAILED when DAQP still gives no optimum. On a MIQP with ``P`` a
+        millionth of ``q``'s scale the workspace kept failing where a fresh solve ended in 2
+        iterations."""
         zeros = np.zeros(self.m)
         try:
-            sol = solve_exact(self._p, self._q, self._a, lo, hi, _LOOSE_PRIMAL_TOL)
+            sol = solve_exact(self._p, self._q, self._a, lo, hi, LOOSE_PRIMAL_TOL)
         except ExactSolveError:
             sol = None
         if sol is None:

@@ -25,8 +25,8 @@ def _instance(name: str) -> MIQP:
     return MIQP(d["P"], d["q"], d["A"], d["l"], d["u"], binary=d["b"])
 
 
-def _assert_optimum(prob: MIQP, reference: float) -> None:
-    res = BranchAndBound().solve(prob)
+def _assert_optimum(prob: MIQP, reference: float, node_solver: str = "auto") -> None:
+    res = BranchAndBound(node_solver=node_solver).solve(prob)
     assert res.status is Status.OPTIMAL, res
     assert res.objective == pytest.approx(reference, rel=1e-6, abs=1e-6)
     assert res.x is not None and prob.max_violation(res.x) <= 1e-6
@@ -113,3 +113,10 @@ def test_rows_feasible_is_highs_answer() -> None:
     assert not rows_feasible(
         np.vstack([A, [[1.0, 0.0]]]), np.array([1.0, -1.0, 5.0]), np.array([2.0, 1.0, 1e30])
     )
+
+
+def test_osqp_nodes_exact_resolves_need_highs_agreement() -> None:
+    """With OSQP nodes, a node is re-solved exactly (DAQP) before it is closed infeasible: on
+    the facility MIQP with M = 7.4e6 that solve called a feasible node infeasible and the
+    search answered INFEASIBLE."""
+    _assert_optimum(_instance("infeasible_claim_bigm"), -22.338553192598994, "osqp")
