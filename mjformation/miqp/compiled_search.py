@@ -93,6 +93,12 @@ EXHAUSTED, LIMIT, FAILED, INTERRUPTED = 0, 1, 2, 3
 #: Further outcomes of :func:`solve_compiled`: the MIQP is not for the compiled search
 #: (:func:`solve_compiled`), or the point found fails the MIQP's rows (the caller falls back).
 NOT_APPLICABLE, POINT_FAILED = 4, 5
+#: The search starts each node from the unconstrained minimizer ``x0 = -P^-1 c``: when it lies
+#: this many times farther out (infinity norm) than every row's bound (``|l_i|, |u_i|`` over
+#: ``|a_i|``, at least 1), the steps back to the rows cancel all but the last digits of ``x0``
+#: and the MIQP is left to the general search. With ``P`` a millionth of ``q``'s scale
+#: (``|x0| = 1.6e9``, bounds of 10) this search was 1.2e-6 (relative) above the optimum.
+FAR_MINIMIZER = 1e6
 #: Largest ``(p + 3) n^2`` (factor entries of a dive's open nodes) the compiled search takes
 #: (32 MB for each of the two factors).
 MAX_STACK = 4_000_000
@@ -772,9 +778,17 @@ def _prepare(
     is_binary[binary] = True
     if has_big_m_row(A, is_binary):
         return False, P, c, J0
+    reach = 1.0  # the farthest row bound from the origin
     for i in range(A.shape[0]):
-        if (np.isfinite(l[i]) or np.isfinite(u[i])) and not np.any(A[i] != 0.0):
+        norm = np.sqrt(np.dot(A[i], A[i]))
+        if (np.isfinite(l[i]) or np.isfinite(u[i])) and norm == 0.0:
             return False, P, c, J0
+        for bound in (l[i], u[i]):
+            if np.isfinite(bound):
+                reach = max(reach, abs(bound) / norm)
+    x0 = J0 @ (J0.T @ c)  # -x0, the unconstrained minimizer's negative: P^-1 = J0 J0'
+    if np.max(np.abs(x0)) > FAR_MINIMIZER * reach:
+        return False, P, c, J0
     return True, P, c, J0
 
 
@@ -898,8 +912,10 @@ def solve_compiled(
     :data:`~mjformation.miqp.exact_qp.PROX_RCOND`, where DAQP too needs its proximal
     iterations: without it this search was wrong on 16 of 263 of the hostile benchmark's
     ill-conditioned MIQPs, each at a reciprocal condition of at most 2.6e-6), there is no
-    big-M row (:func:`~mjformation.miqp.binary_space.big_m_rows`) and no bounded zero row
-    (the rows are scaled to unit norm), and the stacks fit :data:`MAX_STACK`.
+    big-M row (:func:`~mjformation.miqp.binary_space.big_m_rows`), no bounded zero row
+    (the rows are scaled to unit norm), the unconstrained minimizer is not
+    :data:`FAR_MINIMIZER` times farther out than the rows' bounds, and the stacks fit
+    :data:`MAX_STACK`.
 
     Raises:
         BaseException: what a Python signal handler raised during the search (Ctrl-C:

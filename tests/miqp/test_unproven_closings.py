@@ -120,3 +120,12 @@ def test_osqp_nodes_exact_resolves_need_highs_agreement() -> None:
     the facility MIQP with M = 7.4e6 that solve called a feasible node infeasible and the
     search answered INFEASIBLE."""
     _assert_optimum(_instance("infeasible_claim_bigm"), -22.338553192598994, "osqp")
+
+
+def test_a_far_unconstrained_minimizer_leaves_the_compiled_search() -> None:
+    """``P`` a millionth of ``q``'s scale (8 variables, 5 binaries): the unconstrained
+    minimizer is 1.6e9 out against bounds of 10, and the compiled search called a point
+    1.2e-6 (relative) above the optimum OPTIMAL; the general search finds the optimum."""
+    prob = _instance("far_minimizer_psmall")
+    _assert_optimum(prob, -1.6230342940225162)
+    assert BranchAndBound().solve(prob).node_solver == "daqp"
