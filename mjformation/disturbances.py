@@ -39,6 +39,12 @@ def _force(force: Vec3) -> None:
 def _vehicles(vehicles: tuple[int, ...]) -> None:
     if len(set(vehicles)) != len(vehicles) or any(v < 0 for v in vehicles):
         raise FieldError("vehicles", f"got {list(vehicles)}", "distinct vehicle indices >= 0")
+    if not vehicles:
+        raise FieldError(
+            "vehicles",
+            "an empty list: the force would act on no vehicle",
+            "at least one vehicle index; leave the key out for every vehicle",
+        )
 
 
 @dataclass(frozen=True)

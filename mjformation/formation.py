@@ -169,6 +169,12 @@ class Waypoints(Reference):
                 "strictly increasing times (s)",
             )
         object.__setattr__(self, "points", points)
+        if times[0] < 0.0:
+            raise FieldError(
+                "times",
+                f"Waypoints times start at {times[0]} s, before the run does",
+                "times >= 0 (s), strictly increasing",
+            )
         object.__setattr__(self, "times", times)
 
     def positions(self, times: ArrayLike) -> NDArray[np.float64]:

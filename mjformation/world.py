@@ -59,7 +59,7 @@ INTEGRATORS = {
 _N_ROTORS = 4
 _VEHICLE_BODY = "quadrotor"
 _INITIAL_KEY = "initial"
-_SCENE_OBSTACLE = "obstacle"
+SCENE_OBSTACLE = "obstacle"
 _FOLLOW_CAMERA = "follow"
 
 
@@ -378,10 +378,10 @@ def _vehicle_handles(model: mujoco.MjModel, i: int) -> VehicleHandles:
 
 def _scene_obstacle_box(scene: mjcf.RootElement) -> Box:
     """The scene's own box obstacle as a :class:`Box` (read from its MJCF geom)."""
-    geom = scene.find("geom", _SCENE_OBSTACLE)
+    geom = scene.find("geom", SCENE_OBSTACLE)
     centre = np.asarray(geom.pos, dtype=float)
     half = np.asarray(geom.size, dtype=float)
-    return Box(_SCENE_OBSTACLE, centre - half, centre + half)
+    return Box(SCENE_OBSTACLE, centre - half, centre + half)
 
 
 def _add_obstacle(scene: mjcf.RootElement, box: Box) -> None:
@@ -439,7 +439,7 @@ def build_world(
         boxes = [_scene_obstacle_box(scene)]
     else:
         boxes = list(obstacles)
-        scene.find("geom", _SCENE_OBSTACLE).remove()
+        scene.find("geom", SCENE_OBSTACLE).remove()
         for box in boxes:
             _add_obstacle(scene, box)
 

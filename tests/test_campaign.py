@@ -194,6 +194,8 @@ def test_ranges_errors_name_the_key(tmp_path: Path) -> None:
         load_ranges(overrides={"comms": {"loss": [0.5, 0.1]}})
     with pytest.raises(RangesError, match=r"obstacles\.p_moving: out of range"):
         load_ranges(overrides={"obstacles": {"p_moving": 1.5}})
+    with pytest.raises(RangesError, match=r"disturbances\.push_force: .*<= 320 N"):
+        load_ranges(overrides={"disturbances": {"push_force": [1.0, 1e4]}})
     bad = tmp_path / "r.toml"
     bad.write_text("duration = [", encoding="utf-8")
     with pytest.raises(RangesError, match="not valid TOML"):

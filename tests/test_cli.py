@@ -152,24 +152,16 @@ def test_duration_override_gets_the_files_validation(capsys: pytest.CaptureFixtu
     assert "--seed -1" in capsys.readouterr().err
 
 
-def test_huge_push_is_reported_as_diverged(
+def test_a_scenario_force_beyond_a_push_is_refused(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    """1e12 N on vehicle 0 from t = 0.1 s: MuJoCo flags the acceleration (it used to reset the
-    world silently: exit 0, every solve optimal, contacts on the floor). The run stops there:
-    status diverged, exit 4, no contact blamed; the figures show the 0.1 s simulated."""
+    """1e12 N on vehicle 0 (it made MuJoCo flag the acceleration: the run diverged) is refused
+    before anything runs, as a push of that size is: exit 2, the field and the bound named."""
     extra = '\n[[disturbances]]\ntype = "step"\nvehicles = [0]\nforce = [1e12, 0.0, 0.0]\n'
     extra += "start = 0.1\nend = 0.2\n"
-    out = tmp_path / "s.json"
-    argv = ["run", str(_scenario_file(tmp_path, extra)), "--duration", "0.3", "--summary", str(out)]
-    assert main([*argv, "--plots", str(tmp_path / "plots")]) == 4
-    summary = json.loads(out.read_text())
-    assert summary["status"] == "diverged"
-    assert "mjWARN_BADQACC" in summary["divergence"] and "t = 0.100 s" in summary["divergence"]
-    assert summary["status_reasons"][0].startswith("diverged: t = 0.100 s")
-    assert summary["contacts"] == 0 and summary["control_steps"] == 5  # stopped in period 5
-    assert len(list((tmp_path / "plots").glob("*.png"))) == 5  # what was simulated, plotted
-    assert "diverged" in capsys.readouterr().out
+    assert main(["run", str(_scenario_file(tmp_path, extra)), "--duration", "0.3"]) == EXIT_USAGE
+    err = capsys.readouterr().err
+    assert "disturbances[0].force" in err and "<= 320 N" in err
 
 
 def test_sustained_push_out_of_the_arena_fails_the_run(tmp_path: Path) -> None:
@@ -178,11 +170,13 @@ def test_sustained_push_out_of_the_arena_fails_the_run(tmp_path: Path) -> None:
     extra = '\n[[disturbances]]\ntype = "constant"\nvehicles = [0]\nforce = [30.0, 0.0, 0.0]\n'
     out = tmp_path / "s.json"
     argv = ["run", str(_scenario_file(tmp_path, extra)), "--summary", str(out), "--no-progress"]
-    assert main(argv) == 4
+    assert main([*argv, "--plots", str(tmp_path / "plots")]) == 4
     summary = json.loads(out.read_text())
     assert summary["status"] == "diverged"
     assert "vehicle 0 lost" in summary["divergence"]
+    assert summary["status_reasons"][0].startswith("diverged: t = ")
     assert summary["duration_s"] < 5.0  # measured 2.82 s; the scenario asks for 30 s
+    assert len(list((tmp_path / "plots").glob("*.png"))) == 5  # what was simulated, plotted
 
 
 def test_video_summary_and_plots_written_as_a_set(tmp_path: Path) -> None:

@@ -828,3 +828,48 @@ def test_a_new_mpc_parameter_is_read_and_checked_from_the_file(tmp_path: Path) -
         tmp_path, 'extends = "paper"\n[mpc]\nsweep_step = -1.0\n', "mpc.sweep_step", "MPCConfig"
     )
     assert "sweep_step must be a finite number > 0, got -1.0" in message
+
+
+@pytest.mark.parametrize("name", ["floor", "world", "", "a/b"])
+def test_obstacle_names_mjcf_cannot_take(tmp_path: Path, name: str) -> None:
+    """Names that loaded and then crashed the world's build: the scene's floor geom and
+    world body, an empty name, a '/' (dm_control's namespace separator)."""
+    text = PAPER.replace('name = "obstacle"', f'name = "{name}"')
+    _rejects(tmp_path, text, r"obstacles\[0\].name", "without '/' that the scene does not use")
+
+
+@pytest.mark.parametrize(
+    ("extra", "field", "allowed"),
+    [
+        (
+            '[[disturbances]]\ntype = "constant"\nforce = [1e4, 0.0, 0.0]',
+            r"disturbances\[0\].force",
+            "<= 320 N, as for a push",
+        ),
+        (
+            '[[disturbances]]\ntype = "gusts"\nmax_force = 1e6\nmean_interval = 1.0\n'
+            "gust_duration = 0.5",
+            r"disturbances\[0\].max_force",
+            "<= 320 N",
+        ),
+        (
+            '[[disturbances]]\ntype = "constant"\nforce = [30.0, 0.0, 0.0]\nvehicles = []',
+            r"disturbances\[0\].vehicles",
+            "at least one vehicle index",
+        ),
+    ],
+)
+def test_disturbances_a_controller_could_face(
+    tmp_path: Path, extra: str, field: str, allowed: str
+) -> None:
+    """Forces beyond a push's bound (1e4 N threw a vehicle 100 m out); a vehicle list that
+    silently meant no vehicle."""
+    _rejects(tmp_path, PAPER + "\n" + extra + "\n", field, allowed)
+
+
+def test_waypoint_times_start_at_zero_or_later(tmp_path: Path) -> None:
+    reference = (
+        '[reference]\ntype = "waypoints"\npoints = [[0.0, 0.0, 1.0], [1.0, 0.0, 1.0]]\n'
+        "times = [-5.0, -1.0]\n"
+    )
+    _rejects(tmp_path, PAPER.replace(REFERENCE, reference + "\n"), "reference.times", ">= 0")

@@ -16,6 +16,7 @@ from gymnasium.utils.env_checker import check_env
 
 import mjformation  # noqa: F401  (registers mjformation/Formation-v0)
 from mjformation.config import Gusts, Scenario, StepForce, load_scenario
+from mjformation.disturbances import build_schedule
 from mjformation.env import (
     ARENA_PENALTY,
     CONTACT_PENALTY,
@@ -343,14 +344,16 @@ def test_scripted_flight_example_runs_headless(tmp_path: Path) -> None:
 
 
 def test_diverged_physics_terminates_with_the_cause_not_the_floor() -> None:
-    """A 1e12 N step force in the second period (a scenario disturbance: ``push`` refuses
-    it): MuJoCo flags the acceleration. The episode terminates in that step with the cause in
-    info (it used to auto-reset onto the floor and blame a floor contact); the observation is
-    the last valid one (finite, inside the space); the next step must reset."""
+    """A 1e12 N step force in the second period: MuJoCo flags the acceleration. The episode
+    terminates in that step with the cause in info (it used to auto-reset onto the floor and
+    blame a floor contact); the observation is the last valid one (finite, inside the space);
+    the next step must reset. ``push`` and the scenario loader refuse such a force (320 N at
+    most), so it enters the episode's force schedule after the reset: the physics diverging
+    is what this tests, whatever makes it."""
     kick = StepForce(vehicles=(0,), force=(1e12, 0.0, 0.0), start=0.02, end=0.04)
-    scenario = _open_sky().replace(disturbances=(kick,))
-    env = FormationEnv(scenario, control_mode="thrust_attitude", duration=1.0)
+    env = FormationEnv(_open_sky(), control_mode="thrust_attitude", duration=1.0)
     env.reset(seed=0)
+    env.sim.disturbances = build_schedule((kick,), 3, 1.0, 0)
     action = np.zeros((3, 4), dtype=np.float32)
     before, *_ = env.step(action)
     obs, reward, terminated, truncated, info = env.step(action)

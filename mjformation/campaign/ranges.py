@@ -18,6 +18,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from mjformation.scenario import limits
+
 DEFAULT_RANGES = Path(__file__).with_name("ranges.toml")
 REFERENCE_KINDS = ("spiral", "line", "waypoints", "formation_switch", "swap", "point_to_point")
 
@@ -264,6 +266,10 @@ def _check(r: Ranges, where: str) -> None:
     need(r.comms.delay[0] >= 0, "comms.delay", ">= 0 periods")
     scale = r.rotor_faults.thrust_scale
     need(scale[0] >= 0.5 and scale[1] <= 1.0, "rotor_faults.thrust_scale", "within [0.5, 1]")
+    bound = limits.MAX_PUSH_THRUST_RATIO * limits.rotors_total_thrust()
+    for key in ("gust_max_force", "push_force"):
+        top = getattr(r.disturbances, key)[1]
+        need(top <= bound, f"disturbances.{key}", f"an upper end <= {bound:g} N, as a scenario's")
     for name, value in _probabilities(r):
         need(0.0 <= value <= 1.0, name, "a probability in [0, 1]")
     for name, value in _lower_bounds(r):

@@ -152,6 +152,23 @@ def check_indices(s: Scenario) -> None:
 _WEIGHTS = "weights whose cost Hessian eta G'G + rho I is finite (overflows; scale both down)"
 
 
+def check_disturbance_forces(s: Scenario) -> None:
+    """Each disturbance's force (a gust's peak) within a push's bound."""
+    bound = limits.MAX_PUSH_THRUST_RATIO * limits.rotors_total_thrust()
+    for k, dist in enumerate(s.disturbances):
+        key, force = (
+            ("max_force", dist.max_force)
+            if isinstance(dist, disturbances.Gusts)
+            else ("force", float(np.linalg.norm(dist.force)))
+        )
+        if not force <= bound:
+            raise FieldError(
+                f"disturbances[{k}].{key}",
+                f"{force:.6g} N in magnitude",
+                f"<= {bound:g} N, as for a push: {limits.PUSH_REASON}",
+            )
+
+
 def check_mpc_size(s: Scenario) -> None:
     """Horizon, pyramid and thrust limit against what they cost and what the rotors give."""
     c = s.mpc
@@ -214,12 +231,20 @@ def check_mpc_size(s: Scenario) -> None:
 
 
 def check_obstacles(s: Scenario) -> None:
-    """Box corners of a finite size, box speeds one period can follow, and a moving box's
-    path in at most :data:`~mjformation.scenario.limits.MAX_SWEEP_SEGMENTS` segments."""
+    """Box names MJCF takes, box corners of a finite size, box speeds one period can follow,
+    and a moving box's path in at most
+    :data:`~mjformation.scenario.limits.MAX_SWEEP_SEGMENTS` segments."""
     c = s.mpc
     with np.errstate(over="ignore"):
         extent = float(np.min(np.subtract(c.r_max, c.r_min)))
     for k, box in enumerate(s.obstacles):
+        if not box.name or "/" in box.name or box.name in limits.scene_names():
+            raise FieldError(
+                f"obstacles[{k}].name",
+                f"got {box.name!r}",
+                "a non-empty name without '/' that the scene does not use "
+                f"({', '.join(sorted(limits.scene_names()))}): it names the box's MJCF geom",
+            )
         for name, corner in (("lower", box.lower), ("upper", box.upper)):
             if np.max(np.abs(corner)) > limits.MAX_COORDINATE:
                 raise FieldError(
@@ -411,6 +436,7 @@ def check_scenario(s: Scenario) -> None:
     """Every cross-field rule, cheapest and most basic first."""
     check_timing(s)
     check_indices(s)
+    check_disturbance_forces(s)
     check_mpc_size(s)
     check_obstacles(s)
     with np.errstate(over="ignore", invalid="ignore"):  # huge coordinates: inf, NaN

@@ -157,3 +157,14 @@ def scene_cameras() -> tuple[str, ...]:
     """Names of the cameras in the scene (``assets/scene_obstacle.xml``, compiled)."""
     model = mujoco.MjModel.from_xml_path(str(world.SCENE_XML))
     return tuple(model.camera(i).name for i in range(model.ncam))
+
+
+@functools.cache
+def scene_names() -> frozenset[str]:
+    """Names of the scene's geoms and bodies that stay when a scenario gives its own boxes
+    (``assets/scene_obstacle.xml``, compiled; its paper box is replaced): a box may not take
+    one, MJCF names are unique per kind."""
+    model = mujoco.MjModel.from_xml_path(str(world.SCENE_XML))
+    geoms = {model.geom(i).name for i in range(model.ngeom)}
+    bodies = {model.body(i).name for i in range(model.nbody)}
+    return frozenset((geoms | bodies) - {world.SCENE_OBSTACLE, ""})
