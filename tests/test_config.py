@@ -873,3 +873,19 @@ def test_waypoint_times_start_at_zero_or_later(tmp_path: Path) -> None:
         "times = [-5.0, -1.0]\n"
     )
     _rejects(tmp_path, PAPER.replace(REFERENCE, reference + "\n"), "reference.times", ">= 0")
+
+
+def test_a_start_in_a_moving_box_path_warns(tmp_path: Path) -> None:
+    """A wall across the arena moving along +x: every start lies in its path, which the safety
+    argument assumes no start does (the run had 2 wall contacts); a box that moves away from
+    the starts (the same wall along -x from beyond them) does not warn."""
+    wall = (
+        '\n[[obstacles]]\nname = "wall"\nlower = [-6.0, -5.0, 0.0]\nupper = [-5.5, 5.0, 13.0]\n'
+        "velocity = [{vx}, 0.0, 0.0]\n"
+    )
+    boxes = PAPER[PAPER.index("[[obstacles]]") : PAPER.index("[comms]")]
+    with pytest.warns(ScenarioWarning, match=r"initial_positions\[0\].*moving obstacle 'wall'"):
+        _load(tmp_path, PAPER.replace(boxes, wall.format(vx=0.5) + "\n"), "wall.toml")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        _load(tmp_path, PAPER.replace(boxes, wall.format(vx=-0.5) + "\n"), "away.toml")
