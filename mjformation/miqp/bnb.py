@@ -79,6 +79,7 @@ from mjformation.miqp.search import Node, Search
 from mjformation.miqp.search_space import Leaf, SearchSpace
 from mjformation.miqp.setup_kernels import hint_fits
 from mjformation.miqp.solve_memo import SolveMemo
+from mjformation.miqp.tighten import tighten_big_m
 from mjformation.miqp.unbounded import unbounded_status
 
 logger = logging.getLogger(__name__)
@@ -185,7 +186,7 @@ class BranchAndBound:
                 )
         if self.node_solver == "auto" and prob.n <= DENSE_MAX_VARS:
             return None
-        return BinarySpace(prob, self.int_tol, self.feas_tol, self._dense(prob.n))
+        return BinarySpace(tighten_big_m(prob), self.int_tol, self.feas_tol, self._dense(prob.n))
 
     def solve(
         self,
@@ -213,9 +214,12 @@ class BranchAndBound:
         if space is None:
             assert isinstance(prob, MIQP)
             result, spent = self._solve_compiled(prob, incumbent, start)
+            tight = tighten_big_m(prob) if result is None and spent == 0 else prob
+            if tight is not prob:  # not for the compiled search as given: perhaps tightened
+                result, spent = self._solve_compiled(tight, incumbent, start)
             if result is not None:
                 return result
-            space = BinarySpace(prob, self.int_tol, self.feas_tol, dense_nodes=True)
+            space = BinarySpace(tight, self.int_tol, self.feas_tol, dense_nodes=True)
         search = Search(space, self.gap_tol)
         search.nodes = spent
         if space.proven_infeasible:
