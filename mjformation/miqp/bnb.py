@@ -84,8 +84,12 @@ from mjformation.miqp.unbounded import unbounded_status
 
 logger = logging.getLogger(__name__)
 
-#: Largest searched QP (variables) that "auto" hands to DAQP.
-DENSE_MAX_VARS = 200
+#: Largest searched QP (variables) that "auto" hands to DAQP (and a MIQP to the compiled
+#: search). Measured on a probe's MIQPs (one process, same answers): at 220 and 350 variables
+#: DAQP's nodes took 0.4-0.7x OSQP's time and "auto" with the compiled search 0.1-0.4x (a
+#: facility MIQP of 220 variables 0.26 s against 6.5 s); at 600 the two node solvers were
+#: even (0.6-1.5x).
+DENSE_MAX_VARS = 400
 #: Relative gap beyond ``gap_tol`` that a search closing every node may show from rounding
 #: alone (its cutoff ``ub - gap_tol * max(1, |ub|)`` is computed in floating point).
 PROOF_SLACK = 1e-9

@@ -61,7 +61,7 @@ OSQP_SETTINGS: dict[str, float | int | bool] = {
 PRUNE_CHECK_ITERATIONS = 50
 
 #: Largest number of variables for the whitened cost (its rows ``A R^-1`` are dense, m x n);
-#: the same as :data:`~mjformation.miqp.bnb.DENSE_MAX_VARS`, up to which "auto" takes DAQP.
+#: below :data:`~mjformation.miqp.bnb.DENSE_MAX_VARS` only forced OSQP nodes use it.
 WHITEN_MAX_VARS = 200
 
 #: OSQP's absolute and relative tolerances on a whitened problem (see the module docstring).

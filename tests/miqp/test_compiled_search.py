@@ -14,6 +14,7 @@ from miqp_cases import assert_matches_gurobi, exact_qp, random_miqp
 
 from benchmarks.hostile_miqp import facility, ill_conditioned
 from benchmarks.random_miqp import random_miqp as benchmark_miqp
+from benchmarks.reference_solvers import solve_cplex
 from mjformation.miqp import MIQP, BranchAndBound, Status, bnb
 from mjformation.miqp.compiled_search import (
     CUT,
@@ -118,6 +119,19 @@ def test_auto_searches_definite_miqps_compiled_and_exactly(
     prob = benchmark_miqp(*size, seed=1000 * size[0] + seed)
     assert BranchAndBound().solve(prob).node_solver == COMPILED
     assert_matches_gurobi(prob, BranchAndBound())
+
+
+def test_auto_searches_up_to_dense_max_vars_without_osqp() -> None:
+    """250 variables (beyond Gurobi's bundled licence): "auto" runs the compiled search or
+    DAQP's, up to :data:`~mjformation.miqp.bnb.DENSE_MAX_VARS` (its nodes had run on OSQP,
+    4-13x slower at 220 variables), and proves CPLEX's optimum."""
+    prob = benchmark_miqp(250, 300, 12, seed=7)
+    res = BranchAndBound().solve(prob)
+    assert res.node_solver in (COMPILED, "daqp") and res.status is Status.OPTIMAL
+    ref = solve_cplex(prob, 1e-9, 60.0)
+    assert ref.optimal
+    assert res.objective == pytest.approx(ref.objective, rel=1e-6)
+    assert res.x is not None and prob.max_violation(res.x) <= 1e-6
 
 
 def test_the_compiled_search_needs_a_definite_well_conditioned_cost_without_big_m() -> None:
