@@ -889,3 +889,20 @@ def test_a_start_in_a_moving_box_path_warns(tmp_path: Path) -> None:
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         _load(tmp_path, PAPER.replace(boxes, wall.format(vx=-0.5) + "\n"), "away.toml")
+
+
+def test_a_required_key_misspelt_is_named(tmp_path: Path) -> None:
+    """A typo in a required key was reported as the key missing, not as the typo."""
+    extra = "\n[[rotor_faults]]\nvehicle = 0\nrotor = 1\nthrust_scal = 0.9\n"
+    message = _rejects(tmp_path, PAPER + extra, r"rotor_faults\[0\].thrust_scale", "docs")
+    assert "missing required key (is 'thrust_scal' a typo of it?)" in message
+
+
+def test_a_long_constraint_stride_warns_of_starts_too_close() -> None:
+    """mpc.constraint_stride = 70 (one avoidance row per horizon) grows the corner margin
+    two resting plans keep to max_speed x 70 Ts: no vehicle of a four-vehicle swap left the
+    ground, unwarned. The rest gaps count the stride."""
+    with pytest.warns(ScenarioWarning, match=r"vehicles 0 and 1 start .* under the \[7.8, "):
+        load_scenario("paper").replace(
+            mpc=dataclasses.replace(load_scenario("paper").mpc, constraint_stride=70)
+        )

@@ -244,6 +244,7 @@ def _base(ranges: Ranges) -> dict[str, Any]:
         promise,
         mpc.get("max_speed", resolved["max_speed"]),
         resolved["control_period"],
+        mpc.get("constraint_stride", resolved["constraint_stride"]),
     )
     clearance = rest_clearance(
         promise,

@@ -39,20 +39,22 @@ def _vec3(name: str, value: ArrayLike) -> Vec3:
 
 
 def rest_gaps(
-    safety_distance: ArrayLike, tube_radius: float, max_speed: float, Ts: float
+    safety_distance: ArrayLike, tube_radius: float, max_speed: float, Ts: float, stride: int = 1
 ) -> NDArray[np.float64]:
     """Per-axis distance (3,) (m) the commit MIQP asks between two vehicles whose committed
     plans both rest: ``D_n + 2 tube_radius`` plus the corner-cutting margin of two vehicles at
-    ``max_speed`` (``2 max_speed Ts / 2``; late in a horizon a vehicle's own reachable speed
-    is ``max_speed``). Targets closer than this on every axis cannot all be held at once."""
-    return np.asarray(safety_distance, dtype=float) + 2.0 * tube_radius + max_speed * Ts
+    ``max_speed`` over a segment of ``stride`` periods (``2 max_speed stride Ts / 2``; late in
+    a horizon a vehicle's own reachable speed is ``max_speed``, and the last segment ends at
+    the terminal step, at most ``constraint_stride`` periods after the one before). Targets
+    closer than this on every axis cannot all be held at once."""
+    return np.asarray(safety_distance, dtype=float) + 2.0 * tube_radius + max_speed * stride * Ts
 
 
 def rest_separation(
-    safety_distance: ArrayLike, tube_radius: float, max_speed: float, Ts: float
+    safety_distance: ArrayLike, tube_radius: float, max_speed: float, Ts: float, stride: int = 1
 ) -> float:
     """The largest of :func:`rest_gaps` (m): enough on any axis."""
-    return float(np.max(rest_gaps(safety_distance, tube_radius, max_speed, Ts)))
+    return float(np.max(rest_gaps(safety_distance, tube_radius, max_speed, Ts, stride)))
 
 
 def obstacle_grow(

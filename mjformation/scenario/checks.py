@@ -278,7 +278,7 @@ def check_start(s: Scenario) -> None:
     r_min, r_max = np.array(s.mpc.r_min), np.array(s.mpc.r_max)
     radius = s.mpc.protection_radius
     m = s.mpc
-    at_rest = rest_gaps(d, m.promise_radius, m.max_speed, m.Ts)
+    at_rest = rest_gaps(d, m.promise_radius, m.max_speed, m.Ts, m.constraint_stride)
     for i, p in enumerate(positions):
         path = f"vehicles.initial_positions[{i}]"
         if np.any(p[:2] < r_min[:2]) or np.any(p[:2] > r_max[:2]) or p[2] > r_max[2]:
@@ -324,8 +324,9 @@ def check_start(s: Scenario) -> None:
                     ScenarioWarning(
                         f"{path}: vehicles {j} and {i} start {_vec(gap)} m apart per axis, under "
                         f"the {_vec(at_rest)} m that two plans at rest are kept apart (D + 2 "
-                        "promise + max_speed Ts, docs/safety.md): their commits may find no "
-                        "plan and neither take off (0.70 m apart on the ground, none did); "
+                        "promise + max_speed x constraint_stride x Ts, docs/safety.md): their "
+                        "commits may find no plan and neither take off (0.70 m apart on the "
+                        "ground, none did); "
                         "start them that far apart on one axis"
                     ),
                     stacklevel=2,
@@ -346,7 +347,7 @@ def check_formation(s: Scenario) -> None:
         raise FieldError(path, str(exc), exc.allowed) from exc
     d = np.array(s.mpc.safety_distance)
     m = s.mpc
-    at_rest = rest_gaps(d, m.promise_radius, m.max_speed, m.Ts)
+    at_rest = rest_gaps(d, m.promise_radius, m.max_speed, m.Ts, m.constraint_stride)
     for k, offsets in enumerate(formation.offset_sets()):
         base = "vehicles.offsets" if k == 0 else f"vehicles.offset_switch[{k - 1}].offsets"
         rho = np.array(offsets)
@@ -364,8 +365,9 @@ def check_formation(s: Scenario) -> None:
                         ScenarioWarning(
                             f"{base}[{i}]: offsets of vehicles {j} and {i} are {_vec(gap)} m "
                             f"apart per axis, under the {_vec(at_rest)} m that two plans at rest "
-                            "are kept apart (D + 2 promise + max_speed Ts, docs/safety.md): "
-                            "both cannot hold their targets; space them that far on one axis"
+                            "are kept apart (D + 2 promise + max_speed x constraint_stride x Ts, "
+                            "docs/safety.md): both cannot hold their targets; space them that "
+                            "far on one axis"
                         ),
                         stacklevel=2,
                     )

@@ -72,7 +72,9 @@ class Table:
         if key in self.data:
             return True, self.data[key]
         if default is REQUIRED:
-            raise self.error(self.key(key), "missing required key", "see docs/scenarios.md")
+            typo = difflib.get_close_matches(key, [k for k in self.data if k not in self.known])
+            hint = f" (is {typo[0]!r} a typo of it?)" if typo else ""
+            raise self.error(self.key(key), f"missing required key{hint}", "see docs/scenarios.md")
         return False, default
 
     def number(self, key: str, default: Any = REQUIRED) -> Any:
