@@ -30,11 +30,18 @@ def rows_feasible(
     """Whether some ``x`` satisfies ``l <= A x <= u`` (bounds beyond ``+-big`` are absent):
     False only when HiGHS proves the rows infeasible; True when it finds a point or stops
     without a proof either way (the conservative answer for closing a node)."""
-    upper = u < big
-    lower = l > -big
-    A_ub = np.vstack([A[upper], -A[lower]])
-    b_ub = np.concatenate([u[upper], -l[lower]])
+    A_ub, b_ub = upper_rows(A, l, u, big)
     result = linprog(
         np.zeros(A.shape[1]), A_ub=A_ub, b_ub=b_ub, bounds=(None, None), method="highs"
     )
     return bool(result.status != _INFEASIBLE)
+
+
+def upper_rows(
+    A: NDArray[np.float64], l: NDArray[np.float64], u: NDArray[np.float64], big: float = 1e30
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """``l <= A x <= u`` as ``A_ub x <= b_ub`` (linprog's form): the rows with a finite upper
+    bound, then the negated rows with a finite lower one (bounds beyond ``+-big`` absent)."""
+    upper = u < big
+    lower = l > -big
+    return np.vstack([A[upper], -A[lower]]), np.concatenate([u[upper], -l[lower]])

@@ -24,6 +24,7 @@ from numpy.typing import NDArray
 from scipy.optimize import Bounds, LinearConstraint, linprog, milp
 
 from mjformation.miqp.factor_memo import cost_inverse
+from mjformation.miqp.lp_feasibility import upper_rows
 from mjformation.miqp.problem import MIQP
 from mjformation.miqp.result import Status
 
@@ -73,9 +74,8 @@ def _descends(prob: MIQP) -> bool:
     if basis.shape[1] == 0:
         return False
     binary_rows = basis[prob.binary]
-    upper, lower = np.isfinite(prob.u), np.isfinite(prob.l)
-    an = sp.csr_matrix(prob.A) @ basis
-    a_ub = np.vstack([an[upper], -an[lower], binary_rows, -binary_rows])
+    recession, _ = upper_rows(np.asarray(sp.csr_matrix(prob.A) @ basis), prob.l, prob.u)
+    a_ub = np.vstack([recession, binary_rows, -binary_rows])
     b_ub = np.zeros(a_ub.shape[0])
     cost = prob.q @ basis
     result = linprog(cost, A_ub=a_ub, b_ub=b_ub, bounds=(-1.0, 1.0), method="highs")
