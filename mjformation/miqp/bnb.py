@@ -35,7 +35,8 @@ Algorithm (see :class:`BranchAndBound`):
 * Infeasible nodes: in the generic binary space (a user's MIQP, of unknown scaling) a node
   DAQP calls infeasible is closed only when HiGHS proves its rows infeasible
   (:mod:`mjformation.miqp.lp_feasibility`), and an infeasibility the compiled search
-  concludes is re-checked by that search. The face space of the controller's QPs trusts DAQP.
+  concludes stands only when HiGHS's MILP finds no binary point (else the general search
+  takes over). The face space of the controller's QPs trusts DAQP.
   A MIQP whose relaxation a node calls unbounded is UNBOUNDED only when HiGHS finds a
   descent ray of its rows and a binary point, INFEASIBLE when it finds no binary point
   (:mod:`mjformation.miqp.unbounded`).
@@ -72,6 +73,7 @@ from mjformation.miqp.condense import NotCondensable, condense_faces, hint_faces
 from mjformation.miqp.detect import detect_faces
 from mjformation.miqp.disjunctive import DisjunctiveQP
 from mjformation.miqp.face_space import FaceSpace
+from mjformation.miqp.lp_feasibility import binary_point
 from mjformation.miqp.node_dense import DenseNodeQP
 from mjformation.miqp.problem import MIQP
 from mjformation.miqp.result import MIQPResult, Status
@@ -297,13 +299,13 @@ class BranchAndBound:
             # a false infeasibility (:func:`_status`). DAQP's nodes may do better.
             logger.info("compiled search: a node closed without proof; general search")
             return None, out.nodes
-        if exhausted and not math.isfinite(objective):
-            # Every node declared infeasible: on MIQPs whose P is a millionth of q's scale
-            # (the unconstrained minimizer far out) our solver's steps lose the digits its
-            # tolerances need, and it said so of feasible ones (22 of 300 at the root, 1 of
-            # 300 after 11 nodes, with bounds of 2e8). The general search, whose infeasible
-            # nodes HiGHS confirms (:class:`BinarySpace`), is the second opinion.
-            logger.info("compiled search: infeasible; confirmed by the general search")
+        if exhausted and not math.isfinite(objective) and binary_point(prob) is not False:
+            # Every node declared infeasible, which HiGHS's MILP does not confirm: on MIQPs
+            # whose P is a millionth of q's scale (the unconstrained minimizer far out) our
+            # solver's steps lose the digits its tolerances need, and it said so of feasible
+            # ones (22 of 300 at the root, 1 of 300 after 11 nodes, with bounds of 2e8). The
+            # general search, whose infeasible nodes HiGHS confirms, takes over.
+            logger.info("compiled search: infeasible, not confirmed; general search")
             return None, out.nodes
         status, bound = _status(objective, bound, exhausted, self.gap_tol)
         return MIQPResult(

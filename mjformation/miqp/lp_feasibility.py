@@ -1,4 +1,5 @@
-"""A second opinion on infeasibility: the LP ``find x  s.t.  l <= A x <= u`` by HiGHS.
+"""A second opinion on infeasibility by HiGHS: the LP ``find x  s.t.  l <= A x <= u``, and the
+same with binaries (a MILP).
 
 DAQP's exit flag -1 ("infeasible") leaves no certificate, and on badly scaled rows it is not a
 proof. On 31 fuzzed big-M MIQPs (facility rows ``x_c <= M b``, ``M`` up to 8e7) DAQP at our
@@ -18,10 +19,12 @@ from __future__ import annotations
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.optimize import linprog
+from scipy.optimize import Bounds, LinearConstraint, linprog, milp
 
-#: linprog's status for a problem proven infeasible.
-_INFEASIBLE = 2
+from mjformation.miqp.problem import MIQP
+
+#: SciPy's status for a solved LP or MILP, and for a proven infeasible one.
+SOLVED, INFEASIBLE = 0, 2
 
 
 def rows_feasible(
@@ -34,7 +37,7 @@ def rows_feasible(
     result = linprog(
         np.zeros(A.shape[1]), A_ub=A_ub, b_ub=b_ub, bounds=(None, None), method="highs"
     )
-    return bool(result.status != _INFEASIBLE)
+    return bool(result.status != INFEASIBLE)
 
 
 def upper_rows(
@@ -45,3 +48,24 @@ def upper_rows(
     upper = u < big
     lower = l > -big
     return np.vstack([A[upper], -A[lower]]), np.concatenate([u[upper], -l[lower]])
+
+
+def binary_point(prob: MIQP) -> bool | None:
+    """Whether ``prob``'s rows hold at some point whose binaries are 0 or 1 (HiGHS's MILP
+    feasibility solve): True when it finds one, False when it proves there is none, None
+    when it stops without either."""
+    integrality = np.zeros(prob.n)
+    integrality[prob.binary] = 1
+    lower = np.full(prob.n, -np.inf)
+    upper = np.full(prob.n, np.inf)
+    lower[prob.binary] = 0.0
+    upper[prob.binary] = 1.0
+    rows = LinearConstraint(prob.A, prob.l, prob.u)
+    found = milp(
+        np.zeros(prob.n), integrality=integrality, bounds=Bounds(lower, upper), constraints=rows
+    )
+    if found.status == SOLVED:
+        return True
+    if found.status == INFEASIBLE:
+        return False
+    return None

@@ -21,18 +21,16 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 from numpy.typing import NDArray
-from scipy.optimize import Bounds, LinearConstraint, linprog, milp
+from scipy.optimize import linprog
 
 from mjformation.miqp.factor_memo import cost_inverse
-from mjformation.miqp.lp_feasibility import upper_rows
+from mjformation.miqp.lp_feasibility import SOLVED, binary_point, upper_rows
 from mjformation.miqp.problem import MIQP
 from mjformation.miqp.result import Status
 
 #: Least decrease ``-q'd`` (relative to ``max(1, |q|_inf)``, with ``|z|_inf <= 1``) that counts
 #: as a descent direction: far above the LP's tolerances, far below any real descent.
 DESCENT_TOL = 1e-7
-#: SciPy's status for a solved LP or MILP, and for a proven infeasible one.
-_SOLVED, _INFEASIBLE = 0, 2
 
 
 def unbounded_status(prob: MIQP) -> Status | None:
@@ -40,21 +38,10 @@ def unbounded_status(prob: MIQP) -> Status | None:
     neither is proven (the relaxation is bounded after all, or HiGHS stops short)."""
     if not _descends(prob):
         return None
-    integrality = np.zeros(prob.n)
-    integrality[prob.binary] = 1
-    lower = np.full(prob.n, -np.inf)
-    upper = np.full(prob.n, np.inf)
-    lower[prob.binary] = 0.0
-    upper[prob.binary] = 1.0
-    rows = LinearConstraint(prob.A, prob.l, prob.u)
-    found = milp(
-        np.zeros(prob.n), integrality=integrality, bounds=Bounds(lower, upper), constraints=rows
-    )
-    if found.status == _SOLVED:
-        return Status.UNBOUNDED
-    if found.status == _INFEASIBLE:
-        return Status.INFEASIBLE
-    return None
+    found = binary_point(prob)
+    if found is None:
+        return None
+    return Status.UNBOUNDED if found else Status.INFEASIBLE
 
 
 def _null_basis(prob: MIQP) -> NDArray[np.float64]:
@@ -80,4 +67,4 @@ def _descends(prob: MIQP) -> bool:
     cost = prob.q @ basis
     result = linprog(cost, A_ub=a_ub, b_ub=b_ub, bounds=(-1.0, 1.0), method="highs")
     scale = max(1.0, float(np.max(np.abs(prob.q), initial=0.0)))
-    return bool(result.status == _SOLVED and result.fun < -DESCENT_TOL * scale)
+    return bool(result.status == SOLVED and result.fun < -DESCENT_TOL * scale)
