@@ -884,8 +884,10 @@ def test_a_start_in_a_moving_box_path_warns(tmp_path: Path) -> None:
         "velocity = [{vx}, 0.0, 0.0]\n"
     )
     boxes = PAPER[PAPER.index("[[obstacles]]") : PAPER.index("[comms]")]
-    with pytest.warns(ScenarioWarning, match=r"initial_positions\[0\].*moving obstacle 'wall'"):
+    with pytest.warns(ScenarioWarning) as caught:
         _load(tmp_path, PAPER.replace(boxes, wall.format(vx=0.5) + "\n"), "wall.toml")
+    path = [str(w.message) for w in caught if "moving obstacle 'wall'" in str(w.message)]
+    assert len(path) == 3 and path[0].startswith("vehicles.initial_positions[0]: "), path
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         _load(tmp_path, PAPER.replace(boxes, wall.format(vx=-0.5) + "\n"), "away.toml")
@@ -902,7 +904,12 @@ def test_a_long_constraint_stride_warns_of_starts_too_close() -> None:
     """mpc.constraint_stride = 70 (one avoidance row per horizon) grows the corner margin
     two resting plans keep to max_speed x 70 Ts: no vehicle of a four-vehicle swap left the
     ground, unwarned. The rest gaps count the stride."""
-    with pytest.warns(ScenarioWarning, match=r"vehicles 0 and 1 start .* under the \[7.8, "):
+    with pytest.warns(ScenarioWarning) as caught:
         load_scenario("paper").replace(
             mpc=dataclasses.replace(load_scenario("paper").mpc, constraint_stride=70)
         )
+    starts = [str(w.message) for w in caught if "apart per axis, under the" in str(w.message)]
+    assert any(
+        m.startswith("vehicles.initial_positions[1]: vehicles 0 and 1 start") for m in starts
+    )
+    assert all("under the [7.8, 7.8, 7.8] m" in m for m in starts), starts

@@ -14,7 +14,6 @@ from miqp_cases import assert_matches_gurobi, exact_qp, random_miqp
 
 from benchmarks.hostile_miqp import facility, ill_conditioned
 from benchmarks.random_miqp import random_miqp as benchmark_miqp
-from benchmarks.reference_solvers import solve_cplex
 from mjformation.miqp import MIQP, BranchAndBound, Status, bnb
 from mjformation.miqp.compiled_search import (
     CUT,
@@ -124,13 +123,12 @@ def test_auto_searches_definite_miqps_compiled_and_exactly(
 def test_auto_searches_up_to_dense_max_vars_without_osqp() -> None:
     """250 variables (beyond Gurobi's bundled licence): "auto" runs the compiled search or
     DAQP's, up to :data:`~mjformation.miqp.bnb.DENSE_MAX_VARS` (its nodes had run on OSQP,
-    4-13x slower at 220 variables), and proves CPLEX's optimum."""
+    4-13x slower at 220 variables), and proves CPLEX's optimum (-5.392122791669876, gap 1e-9,
+    recorded: CPLEX is a benchmark extra, not a test one)."""
     prob = benchmark_miqp(250, 300, 12, seed=7)
     res = BranchAndBound().solve(prob)
     assert res.node_solver in (COMPILED, "daqp") and res.status is Status.OPTIMAL
-    ref = solve_cplex(prob, 1e-9, 60.0)
-    assert ref.optimal
-    assert res.objective == pytest.approx(ref.objective, rel=1e-6)
+    assert res.objective == pytest.approx(-5.392122791669876, rel=1e-6)
     assert res.x is not None and prob.max_violation(res.x) <= 1e-6
 
 
