@@ -6,15 +6,18 @@ Algorithm (see :class:`BranchAndBound`):
   branching on which face of each group holds. A :class:`~mjformation.miqp.problem.MIQP` is
   reduced to one when its big-M structure allows (:mod:`mjformation.miqp.condense`), from the
   caller's :class:`~mjformation.miqp.problem.Disjunction` hints or, without hints, from the
-  structure :mod:`mjformation.miqp.detect` finds; otherwise its single binaries are branched on.
-  Disjunctive QPs are presolved exactly first (:mod:`mjformation.miqp.presolve`).
+  structure :mod:`mjformation.miqp.detect` finds; otherwise its single binaries are branched on,
+  its big-M coefficients first tightened to the variables' bounds (:mod:`mjformation.miqp.
+  tighten`, exact). Disjunctive QPs are presolved exactly first (:mod:`mjformation.miqp.
+  presolve`).
 * Compiled binary search: with ``node_solver="auto"``, a MIQP branched on single binaries
   whose (relaxed) cost is positive definite and well conditioned, without big-M rows, is
   solved whole in one compiled call (:mod:`mjformation.miqp.compiled_search`: its set-up from
   the sparse arrays, a search over our Goldfarb-Idnani dual active-set solver warm-started from
   the parent's factors, depth-first until an incumbent and best bound after, and the check of
   its point in the MIQP's rows), under the same limits and with the same statuses; if the
-  check or a node solve fails the general search below takes over.
+  check or a node solve fails the general search below takes over. A MIQP it does not apply
+  to as given is tried again once tightened.
 * Relaxations: node QPs keep their matrices and change row bounds only. Otherwise, by default
   (``node_solver="auto"``) they are solved by DAQP (dual active set, exact, warm-started from
   the parent's active set) when the searched QP has at most :data:`DENSE_MAX_VARS` variables
