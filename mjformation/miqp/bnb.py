@@ -7,9 +7,9 @@ Algorithm (see :class:`BranchAndBound`):
   reduced to one when its big-M structure allows (:mod:`mjformation.miqp.condense`), from the
   caller's :class:`~mjformation.miqp.problem.Disjunction` hints or, without hints, from the
   structure :mod:`mjformation.miqp.detect` finds; otherwise its single binaries are branched on,
-  its big-M coefficients first tightened to the variables' bounds (:mod:`mjformation.miqp.
-  tighten`, exact). Disjunctive QPs are presolved exactly first (:mod:`mjformation.miqp.
-  presolve`).
+  its big-M coefficients first tightened to the variables' bounds (exact,
+  :mod:`mjformation.miqp.tighten`). Disjunctive QPs are presolved exactly first
+  (:mod:`mjformation.miqp.presolve`).
 * Compiled binary search: with ``node_solver="auto"``, a MIQP branched on single binaries
   whose (relaxed) cost is positive definite and well conditioned, without big-M rows, is
   solved whole in one compiled call (:mod:`mjformation.miqp.compiled_search`: its set-up from
