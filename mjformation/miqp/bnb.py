@@ -98,6 +98,8 @@ DENSE_MAX_VARS = 400
 #: Relative gap beyond ``gap_tol`` that a search closing every node may show from rounding
 #: alone (its cutoff ``ub - gap_tol * max(1, |ub|)`` is computed in floating point).
 PROOF_SLACK = 1e-9
+#: A HiGHS check without a ``time_limit`` may take this many times the solve's time so far.
+CHECK_BUDGET_RATIO = 10.0
 #: Accepted values of ``node_solver``.
 NODE_SOLVERS = ("auto", "daqp", "osqp")
 
@@ -157,6 +159,16 @@ class BranchAndBound:
         self.use_disjunctions = use_disjunctions
         self.node_solver = node_solver
         self._memo = SolveMemo()  # what the next disjunctive solve may take over
+
+    def _check_budget(self, start: float) -> float:
+        """Seconds a HiGHS check may take in a solve started at ``start``: what is left of
+        ``time_limit`` (at least 1 ms); without a limit, :data:`CHECK_BUDGET_RATIO` times
+        the time spent so far, at least 1 s (a check that does not finish proves nothing,
+        and the search goes on without it)."""
+        spent = time.perf_counter() - start
+        if self.time_limit is None:
+            return max(1.0, CHECK_BUDGET_RATIO * spent)
+        return max(1e-3, self.time_limit - spent)
 
     def _dense(self, n: int) -> bool:
         """Whether node QPs of ``n`` variables go to DAQP."""
@@ -258,7 +270,11 @@ class BranchAndBound:
             slowest = max(slowest, time.perf_counter() - now)
             if search.unbounded:
                 # A MIQP's unbounded relaxation is checked (its rows may hold no binary point).
-                proven = unbounded_status(prob) if isinstance(prob, MIQP) else Status.UNBOUNDED
+                proven = (
+                    unbounded_status(prob, self._check_budget(start))
+                    if isinstance(prob, MIQP)
+                    else Status.UNBOUNDED
+                )
                 if proven is not None:
                     break
                 logger.warning("a relaxation was called unbounded, not confirmed: left open")
@@ -302,7 +318,8 @@ class BranchAndBound:
             # a false infeasibility (:func:`_status`). DAQP's nodes may do better.
             logger.info("compiled search: a node closed without proof; general search")
             return None, out.nodes
-        if exhausted and not math.isfinite(objective) and binary_point(prob) is not False:
+        infeasible = exhausted and not math.isfinite(objective)
+        if infeasible and binary_point(prob, self._check_budget(start)) is not False:
             # Every node declared infeasible, which HiGHS's MILP does not confirm: on MIQPs
             # whose P is a millionth of q's scale (the unconstrained minimizer far out) our
             # solver's steps lose the digits its tolerances need, and it said so of feasible

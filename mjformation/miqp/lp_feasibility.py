@@ -50,10 +50,10 @@ def upper_rows(
     return np.vstack([A[upper], -A[lower]]), np.concatenate([u[upper], -l[lower]])
 
 
-def binary_point(prob: MIQP) -> bool | None:
+def binary_point(prob: MIQP, time_limit: float | None = None) -> bool | None:
     """Whether ``prob``'s rows hold at some point whose binaries are 0 or 1 (HiGHS's MILP
-    feasibility solve): True when it finds one, False when it proves there is none, None
-    when it stops without either."""
+    feasibility solve, within ``time_limit`` s if given): True when it finds one, False
+    when it proves there is none, None when it stops without either."""
     integrality = np.zeros(prob.n)
     integrality[prob.binary] = 1
     lower = np.full(prob.n, -np.inf)
@@ -62,7 +62,11 @@ def binary_point(prob: MIQP) -> bool | None:
     upper[prob.binary] = 1.0
     rows = LinearConstraint(prob.A, prob.l, prob.u)
     found = milp(
-        np.zeros(prob.n), integrality=integrality, bounds=Bounds(lower, upper), constraints=rows
+        np.zeros(prob.n),
+        integrality=integrality,
+        bounds=Bounds(lower, upper),
+        constraints=rows,
+        options={} if time_limit is None else {"time_limit": time_limit},
     )
     if found.status == SOLVED:
         return True

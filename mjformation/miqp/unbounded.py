@@ -33,12 +33,13 @@ from mjformation.miqp.result import Status
 DESCENT_TOL = 1e-7
 
 
-def unbounded_status(prob: MIQP) -> Status | None:
+def unbounded_status(prob: MIQP, time_limit: float | None = None) -> Status | None:
     """UNBOUNDED or INFEASIBLE when HiGHS proves it (see the module docstring), None when
-    neither is proven (the relaxation is bounded after all, or HiGHS stops short)."""
-    if not _descends(prob):
+    neither is proven (the relaxation is bounded after all, or HiGHS stops short, e.g. at
+    ``time_limit`` s, which bounds each of its two solves)."""
+    if not _descends(prob, time_limit):
         return None
-    found = binary_point(prob)
+    found = binary_point(prob, time_limit)
     if found is None:
         return None
     return Status.UNBOUNDED if found else Status.INFEASIBLE
@@ -55,7 +56,7 @@ def _null_basis(prob: MIQP) -> NDArray[np.float64]:
     return basis
 
 
-def _descends(prob: MIQP) -> bool:
+def _descends(prob: MIQP, time_limit: float | None) -> bool:
     """Whether a recession direction of the rows in ``P``'s null space lowers the cost."""
     basis = _null_basis(prob)
     if basis.shape[1] == 0:
@@ -65,6 +66,9 @@ def _descends(prob: MIQP) -> bool:
     a_ub = np.vstack([recession, binary_rows, -binary_rows])
     b_ub = np.zeros(a_ub.shape[0])
     cost = prob.q @ basis
-    result = linprog(cost, A_ub=a_ub, b_ub=b_ub, bounds=(-1.0, 1.0), method="highs")
+    options = {} if time_limit is None else {"time_limit": time_limit}
+    result = linprog(
+        cost, A_ub=a_ub, b_ub=b_ub, bounds=(-1.0, 1.0), method="highs", options=options
+    )
     scale = max(1.0, float(np.max(np.abs(prob.q), initial=0.0)))
     return bool(result.status == SOLVED and result.fun < -DESCENT_TOL * scale)

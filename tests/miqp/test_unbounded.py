@@ -4,10 +4,13 @@ relaxation unbounded; ``2 (b_1 + b_2) = 1`` leaves no binary point."""
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import pytest
 
 from mjformation.miqp import MIQP, BranchAndBound, Status
+from mjformation.miqp.lp_feasibility import binary_point
 from mjformation.miqp.unbounded import unbounded_status
 
 _INF = np.inf
@@ -51,3 +54,21 @@ def test_a_blocked_ray_is_no_descent() -> None:
     assert res.objective == pytest.approx(-3.25, abs=1e-6)
     assert unbounded_status(_prob(parity=True)) is Status.INFEASIBLE
     assert unbounded_status(_prob(parity=False)) is Status.UNBOUNDED
+
+
+def test_highs_checks_have_a_budget() -> None:
+    """A HiGHS check stops at its budget and proves nothing (a 60-binary equality knapsack
+    with coefficients of 1e5-1e6 is not settled in 2 s); the budget is what is left of the
+    solver's time_limit, else ten times the solve so far and at least 1 s."""
+    rng = np.random.default_rng(3)
+    a = rng.integers(10**5, 10**6, 60).astype(float) * 2
+    target = float(np.floor(a.sum() / 2)) + 1.0
+    knapsack = MIQP(np.eye(60), np.zeros(60), a[None, :], [target], [target], binary=range(60))
+    start = time.perf_counter()
+    assert binary_point(knapsack, 0.05) is None
+    assert time.perf_counter() - start < 1.0
+    now = time.perf_counter()
+    assert BranchAndBound()._check_budget(now) == 1.0
+    assert BranchAndBound()._check_budget(now - 2.0) == pytest.approx(20.0, rel=1e-3)
+    assert BranchAndBound(time_limit=0.5)._check_budget(now - 1.0) == 1e-3
+    assert BranchAndBound(time_limit=5.0)._check_budget(now - 1.0) == pytest.approx(4.0, rel=1e-3)
