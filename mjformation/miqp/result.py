@@ -13,10 +13,10 @@ class Status(enum.Enum):
     """Outcome of a branch-and-bound solve."""
 
     OPTIMAL = "optimal"  # incumbent proven optimal within gap_tol
-    FEASIBLE = "feasible"  # a limit was hit; best incumbent returned with a true gap
+    FEASIBLE = "feasible"  # a limit was hit, or a node stayed unresolved; true gap given
     INFEASIBLE = "infeasible"  # no integer-feasible point exists
-    NO_SOLUTION = "no_solution"  # a limit was hit before any incumbent was found
-    UNBOUNDED = "unbounded"  # the continuous relaxation is unbounded below
+    NO_SOLUTION = "no_solution"  # a limit was hit (or a node unresolved) before any incumbent
+    UNBOUNDED = "unbounded"  # a binary point exists and the cost falls without bound from it
 
 
 @dataclass(frozen=True)
