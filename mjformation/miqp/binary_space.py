@@ -24,6 +24,7 @@ from mjformation.miqp.node_dense import DenseNodeQP
 from mjformation.miqp.node_qp import NodeQP
 from mjformation.miqp.problem import MIQP
 from mjformation.miqp.search_space import Children, Decisions, Leaf, Point
+from mjformation.miqp.unbounded import descent_ray
 
 
 def definite_on_binaries(
@@ -88,7 +89,9 @@ class BinarySpace:
                 self._p_relax, self._q_relax = relax
                 dense = LagrangianBound(self._p_relax, self._q_relax, self._a_dense, box_rows)
         self.qp: NodeQP | DenseNodeQP
-        if dense is not None and dense.definite:
+        # DAQP (proximal iterations) takes a semidefinite cost too when no node QP is
+        # unbounded below; OSQP's certificate handles the rest.
+        if dense is not None and (dense.definite or descent_ray(prob) is False):
             self.bound = dense
             eliminate = big_m_rows(self._a_dense[:m], self._bin)
             self.qp = DenseNodeQP(

@@ -61,6 +61,8 @@ _ACTIVE, _LOWER, _EQUALITY = 1, 2, 5
 #: on rows with coefficients of 1e-12 to 1e-9 beside ones of order 1 it said so of a leaf that
 #: it solves at a looser tolerance, so with ``confirm_infeasible`` HiGHS decides it too.
 _OVERDETERMINED = -6
+#: DAQP's exit flag for an unbounded QP (a semidefinite cost under proximal iterations).
+_UNBOUNDED = -3
 
 
 class DenseNodeQP:
@@ -240,6 +242,9 @@ class DenseNodeQP:
             return NodeSolution(
                 NodeStatus.CUT, np.zeros(self.n), zeros, iters, True, bound=self._cut_bound
             )
+        if flag == _UNBOUNDED:
+            zeros = np.zeros(self.m)
+            return NodeSolution(NodeStatus.UNBOUNDED, np.zeros(self.n), zeros, iters)
         if flag != 1:
             zeros = np.zeros(self.m)
             return NodeSolution(NodeStatus.FAILED, np.zeros(self.n), zeros, iters, flag=int(flag))

@@ -37,7 +37,7 @@ def unbounded_status(prob: MIQP, time_limit: float | None = None) -> Status | No
     """UNBOUNDED or INFEASIBLE when HiGHS proves it (see the module docstring), None when
     neither is proven (the relaxation is bounded after all, or HiGHS stops short, e.g. at
     ``time_limit`` s, which bounds each of its two solves)."""
-    if not _descends(prob, time_limit):
+    if descent_ray(prob, time_limit) is not True:
         return None
     found = binary_point(prob, time_limit)
     if found is None:
@@ -56,8 +56,10 @@ def _null_basis(prob: MIQP) -> NDArray[np.float64]:
     return basis
 
 
-def _descends(prob: MIQP, time_limit: float | None) -> bool:
-    """Whether a recession direction of the rows in ``P``'s null space lowers the cost."""
+def descent_ray(prob: MIQP, time_limit: float | None = None) -> bool | None:
+    """Whether a recession direction of the rows in ``P``'s null space lowers the cost: True
+    or False as HiGHS proves it, None when it stops without an answer. Without one, every
+    node QP of the MIQP (the same rows, binaries fixed) is bounded below."""
     basis = _null_basis(prob)
     if basis.shape[1] == 0:
         return False
@@ -70,5 +72,7 @@ def _descends(prob: MIQP, time_limit: float | None) -> bool:
     result = linprog(
         cost, A_ub=a_ub, b_ub=b_ub, bounds=(-1.0, 1.0), method="highs", options=options
     )
+    if result.status != SOLVED:
+        return None
     scale = max(1.0, float(np.max(np.abs(prob.q), initial=0.0)))
-    return bool(result.status == SOLVED and result.fun < -DESCENT_TOL * scale)
+    return bool(result.fun < -DESCENT_TOL * scale)

@@ -5,13 +5,14 @@ relaxation unbounded; ``2 (b_1 + b_2) = 1`` leaves no binary point."""
 from __future__ import annotations
 
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from mjformation.miqp import MIQP, BranchAndBound, Status
 from mjformation.miqp.lp_feasibility import binary_point
-from mjformation.miqp.unbounded import unbounded_status
+from mjformation.miqp.unbounded import descent_ray, unbounded_status
 
 _INF = np.inf
 
@@ -72,3 +73,18 @@ def test_highs_checks_have_a_budget() -> None:
     assert BranchAndBound()._check_budget(now - 2.0) == pytest.approx(20.0, rel=1e-3)
     assert BranchAndBound(time_limit=0.5)._check_budget(now - 1.0) == 1e-3
     assert BranchAndBound(time_limit=5.0)._check_budget(now - 1.0) == pytest.approx(4.0, rel=1e-3)
+
+
+def test_a_bounded_semidefinite_cost_runs_on_daqp() -> None:
+    """Semicontinuous variables (``L b <= x <= U b``, 86 variables, 34 binaries) with a cost
+    singular on continuous variables: no descent ray, so every node QP is bounded below and
+    DAQP's proximal iterations solve it (0.2 s). On OSQP nodes the bound stayed -inf and the
+    search ran over 60 s; Gurobi's optimum 381.02142531283647."""
+    d = np.load(Path(__file__).parent.parent / "data" / "miqp" / "semicont_indicator.npz")
+    prob = MIQP(d["P"], d["q"], d["A"], d["l"], d["u"], binary=d["b"])
+    assert descent_ray(prob) is False
+    res = BranchAndBound(time_limit=20.0).solve(prob)
+    assert res.status is Status.OPTIMAL and res.node_solver == "daqp"
+    assert res.objective == pytest.approx(381.02142531283647, rel=1e-9)
+    assert res.x is not None and prob.max_violation(res.x) <= 1e-6
+    assert descent_ray(_prob(parity=False)) is True
