@@ -68,6 +68,7 @@ from mjformation.miqp.binary_space import BinarySpace
 from mjformation.miqp.compiled_search import (
     EXHAUSTED,
     FAILED,
+    LIMIT,
     NOT_APPLICABLE,
     POINT_FAILED,
     solve_compiled,
@@ -98,6 +99,12 @@ DENSE_MAX_VARS = 400
 #: Relative gap beyond ``gap_tol`` that a search closing every node may show from rounding
 #: alone (its cutoff ``ub - gap_tol * max(1, |ub|)`` is computed in floating point).
 PROOF_SLACK = 1e-9
+#: Nodes after which a search without an incumbent asks HiGHS's MILP whether any binary point
+#: exists (integer-infeasible MIQPs whose relaxations stay feasible, e.g. ``z0 - z1 = 0.5``
+#: for integers encoded in binaries, ran for minutes where presolve proves it at once): the
+#: compiled search (tens of microseconds a node) and the general one (milliseconds).
+PROBE_COMPILED = 20000
+PROBE_GENERAL = 500
 #: A HiGHS check without a ``time_limit`` may take this many times the solve's time so far.
 CHECK_BUDGET_RATIO = 10.0
 #: Accepted values of ``node_solver``.
@@ -159,6 +166,14 @@ class BranchAndBound:
         self.use_disjunctions = use_disjunctions
         self.node_solver = node_solver
         self._memo = SolveMemo()  # what the next disjunctive solve may take over
+
+    def _no_binary_point(self, prob: MIQP, start: float) -> bool:
+        """Whether HiGHS's MILP proves ``prob`` has no binary point, within the check budget
+        (logged when it does)."""
+        proven = binary_point(prob, self._check_budget(start)) is False
+        if proven:
+            logger.info("no incumbent after the probe's nodes: HiGHS proves no binary point")
+        return proven
 
     def _check_budget(self, start: float) -> float:
         """Seconds a HiGHS check may take in a solve started at ``start``: what is left of
@@ -268,6 +283,11 @@ class BranchAndBound:
                 break
             search.process(node)
             slowest = max(slowest, time.perf_counter() - now)
+            # No point after PROBE_GENERAL nodes: HiGHS's MILP may prove there is none.
+            probe = search.nodes - spent == PROBE_GENERAL and np.isinf(search.ub)
+            if probe and isinstance(prob, MIQP) and self._no_binary_point(prob, start):
+                proven = Status.INFEASIBLE
+                break
             if search.unbounded:
                 # A MIQP's unbounded relaxation is checked (its rows may hold no binary point).
                 proven = (
@@ -293,15 +313,35 @@ class BranchAndBound:
         seed = None
         if x is not None and self._round_binaries(prob, x):
             seed = (x, prob.objective(x))
+        max_nodes = 2**62 if self.node_limit is None else self.node_limit
+        deadline = np.inf if self.time_limit is None else start + self.time_limit
+        probe = seed is None and max_nodes > PROBE_COMPILED
         out = solve_compiled(
             prob,
             self.gap_tol,
             self.int_tol,
             self.feas_tol,
             seed,
-            max_nodes=2**62 if self.node_limit is None else self.node_limit,
-            deadline=np.inf if self.time_limit is None else start + self.time_limit,
+            max_nodes=PROBE_COMPILED if probe else max_nodes,
+            deadline=deadline,
         )
+        proven = False  # infeasible, proven by HiGHS's MILP
+        if probe and out.status == LIMIT and out.nodes >= PROBE_COMPILED:
+            # No point after PROBE_COMPILED nodes: HiGHS's MILP may prove there is none;
+            # otherwise the search starts again with the rest of the node budget.
+            proven = not math.isfinite(out.objective) and self._no_binary_point(prob, start)
+            if not proven:
+                probed = out.nodes
+                out = solve_compiled(
+                    prob,
+                    self.gap_tol,
+                    self.int_tol,
+                    self.feas_tol,
+                    None if out.x is None else (out.x, out.objective),
+                    max_nodes=max_nodes - probed,
+                    deadline=deadline,
+                )
+                out = out._replace(nodes=out.nodes + probed)
         if out.status == NOT_APPLICABLE:
             return None, 0
         if out.status == FAILED:
@@ -319,7 +359,9 @@ class BranchAndBound:
             logger.info("compiled search: a node closed without proof; general search")
             return None, out.nodes
         infeasible = exhausted and not math.isfinite(objective)
-        if infeasible and binary_point(prob, self._check_budget(start)) is not False:
+        if proven:
+            exhausted = True
+        elif infeasible and binary_point(prob, self._check_budget(start)) is not False:
             # Every node declared infeasible, which HiGHS's MILP does not confirm: on MIQPs
             # whose P is a millionth of q's scale (the unconstrained minimizer far out) our
             # solver's steps lose the digits its tolerances need, and it said so of feasible

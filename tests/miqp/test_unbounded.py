@@ -10,11 +10,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mjformation.miqp import MIQP, BranchAndBound, Status
+from mjformation.miqp import MIQP, BranchAndBound, Status, bnb
 from mjformation.miqp.lp_feasibility import binary_point
 from mjformation.miqp.unbounded import descent_ray, unbounded_status
 
 _INF = np.inf
+COMPILED = "goldfarb-idnani"
 
 
 def _prob(parity: bool, cap: float = _INF) -> MIQP:
@@ -88,3 +89,16 @@ def test_a_bounded_semidefinite_cost_runs_on_daqp() -> None:
     assert res.objective == pytest.approx(381.02142531283647, rel=1e-9)
     assert res.x is not None and prob.max_violation(res.x) <= 1e-6
     assert descent_ray(_prob(parity=False)) is True
+
+
+@pytest.mark.parametrize(("name", "solver"), [("intenc_s1", COMPILED), ("intenc_s8", "daqp")])
+def test_a_search_without_a_point_asks_highs(name: str, solver: str) -> None:
+    """Integers encoded in binaries with a row ``z0 - z1 = 0.5`` (no binary point; every
+    relaxation feasible): both searches enumerated for over 60 s (Gurobi's presolve proves it
+    at once). With no incumbent after PROBE_COMPILED / PROBE_GENERAL nodes, HiGHS's MILP
+    proves it: INFEASIBLE."""
+    d = np.load(Path(__file__).parent.parent / "data" / "miqp" / f"parity_{name}.npz")
+    prob = MIQP(d["P"], d["q"], d["A"], d["l"], d["u"], binary=d["b"])
+    res = BranchAndBound(time_limit=20.0).solve(prob)
+    assert res.status is Status.INFEASIBLE and res.node_solver == solver, res
+    assert res.nodes == (bnb.PROBE_COMPILED if solver == COMPILED else bnb.PROBE_GENERAL)
