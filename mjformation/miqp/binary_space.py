@@ -8,7 +8,11 @@ When ``P`` is only semidefinite because binaries carry no (or too little) cost, 
 solver still applies to ``P + eps E_B'E_B`` and ``q - eps/2 E_B'1``: the added term
 ``eps/2 sum_j (x_j^2 - x_j)`` is 0 at every binary point and <= 0 on ``[0, 1]``, so each node
 relaxation is a relaxation of the same MIQP (its bound stays valid) and leaves, solved with the
-original cost at fixed binaries, are unchanged. This reformulation is exact.
+original cost at fixed binaries, are unchanged. This reformulation is exact. A cost that stays
+semidefinite (on continuous variables) runs on DAQP's nodes too, with proximal-point
+iterations, when HiGHS proves that no recession direction of the rows lowers it
+(:func:`~mjformation.miqp.unbounded.descent_ray`: every node QP is then bounded below);
+otherwise on OSQP's, whose certificate tells an unbounded node.
 """
 
 from __future__ import annotations

@@ -21,7 +21,8 @@ Algorithm (see :class:`BranchAndBound`):
 * Relaxations: node QPs keep their matrices and change row bounds only. Otherwise, by default
   (``node_solver="auto"``) they are solved by DAQP (dual active set, exact, warm-started from
   the parent's active set) when the searched QP has at most :data:`DENSE_MAX_VARS` variables
-  and a positive definite Hessian, else by OSQP (one workspace per solve, factored once,
+  and a positive definite Hessian (or, branching on binaries, a semidefinite one with no
+  descent ray: proximal iterations), else by OSQP (one workspace per solve, factored once,
   bounds-only updates, warm starts; with ``node_solver="osqp"`` and a definite ``P = R'R`` of
   at most 200 variables also a whitened cost ``z = R x``: :mod:`mjformation.miqp.node_qp`).
   DAQP is the default because it is the cheaper per solve on every benchmark set (README,
@@ -128,8 +129,9 @@ class BranchAndBound:
         feas_tol: acceptance tolerance of incumbents in the original rows and integrality.
         use_disjunctions: branch on faces when a MIQP's hints or detected structure allow it.
         node_solver: node relaxations by "daqp" (dense dual active set, exact, warm-started
-            from the parent's active set; needs a positive definite Hessian, see
-            :mod:`mjformation.miqp.binary_space` for semidefinite ones with binaries),
+            from the parent's active set; a semidefinite Hessian takes proximal iterations,
+            and in binary branching only when no node QP is unbounded, see
+            :mod:`mjformation.miqp.binary_space`),
             "osqp" (ADMM, set up once, bounds updated, warm-started), or "auto" (the
             default): the compiled binary search where it applies (module docstring), else
             DAQP when the searched QP has at most :data:`DENSE_MAX_VARS` variables, OSQP
