@@ -96,6 +96,23 @@ class Box:
         uppers = self.upper + np.maximum(starts, ends)
         return ids, lowers, uppers
 
+    def path_holds(
+        self,
+        points: NDArray[np.float64],
+        t_from: float,
+        r_min: NDArray[np.float64],
+        r_max: NDArray[np.float64],
+        step: float,
+        margin: float,
+    ) -> NDArray[np.bool_]:
+        """(P,) whether each point (P, 3) (m) lies strictly within ``margin`` (m) of where the
+        box goes from ``t_from`` (s) on, inside the arena ``[r_min, r_max]`` grown by
+        ``margin`` (the :meth:`sweep` of ``step`` m of travel)."""
+        _, lowers, uppers = self.sweep(t_from, r_min - margin, r_max + margin, step)
+        near = points[:, None, :]
+        inside = np.all((near > lowers - margin) & (near < uppers + margin), axis=-1)
+        return np.any(inside, axis=1)
+
     def sweep_segments(
         self, t_from: float, r_min: NDArray[np.float64], r_max: NDArray[np.float64], step: float
     ) -> int:

@@ -382,8 +382,11 @@ def _obstacles(
             if moving:
                 box = Box(f"box{k}", lower, upper, velocity)
                 margin = radius + o.clear_path
-                if _in_path(start, box, 0.0, arena, margin) or _in_path(
-                    targets[:, late].reshape(-1, 3), box, T - hold, arena, margin
+                if (
+                    box.path_holds(start, 0.0, *arena, SWEEP_STEP, margin).any()
+                    or box.path_holds(
+                        targets[:, late].reshape(-1, 3), T - hold, *arena, SWEEP_STEP, margin
+                    ).any()
                 ):
                     continue
             elif _hits(start[:, None, :], lower, upper, radius + rest + o.clear_start) or _hits(
@@ -394,19 +397,6 @@ def _obstacles(
             boxes.append(table | ({"velocity": velocity.tolist()} if moving else {}))
             break
     return boxes
-
-
-def _in_path(
-    points: NDArray[np.float64],
-    box: Box,
-    t_from: float,
-    arena: tuple[NDArray[np.float64], NDArray[np.float64]],
-    margin: float,
-) -> bool:
-    """Any point (m, 3) within ``margin`` of where ``box`` goes inside the arena from
-    ``t_from`` (s) on."""
-    _, lowers, uppers = box.sweep(t_from, arena[0] - margin, arena[1] + margin, SWEEP_STEP)
-    return _hits(points[:, None, :], lowers, uppers, margin)
 
 
 def _hits(

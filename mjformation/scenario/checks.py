@@ -297,19 +297,18 @@ def check_start(s: Scenario) -> None:
                     f"inflated by protection_radius {radius} m",
                     f"a position outside [{_vec(inflated.lower)}, {_vec(inflated.upper)}]",
                 )
-            if np.any(box.velocity != 0.0):
-                _, lowers, uppers = box.sweep(0.0, r_min - radius, r_max + radius, m.sweep_step)
-                if np.any(np.all((p > lowers - radius) & (p < uppers + radius), axis=1)):
-                    warnings.warn(
-                        ScenarioWarning(
-                            f"{path}: CoM {_vec(p)} m starts in moving obstacle {box.name!r}'s "
-                            f"path (inflated by protection_radius {radius} m): the safety "
-                            "argument assumes no vehicle does (docs/safety.md); the vehicle is "
-                            "safe only if its first commit leaves the path before the box "
-                            "arrives (a wall across the arena hit every vehicle)"
-                        ),
-                        stacklevel=2,
-                    )
+            moving = np.any(box.velocity != 0.0)
+            if moving and box.path_holds(p[None, :], 0.0, r_min, r_max, m.sweep_step, radius)[0]:
+                warnings.warn(
+                    ScenarioWarning(
+                        f"{path}: CoM {_vec(p)} m starts in moving obstacle {box.name!r}'s "
+                        f"path (inflated by protection_radius {radius} m): the safety "
+                        "argument assumes no vehicle does (docs/safety.md); the vehicle is "
+                        "safe only if its first commit leaves the path before the box "
+                        "arrives (a wall across the arena hit every vehicle)"
+                    ),
+                    stacklevel=2,
+                )
         for j in range(i):
             gap = np.abs(p - positions[j])
             if np.all(gap < d):

@@ -153,9 +153,14 @@ def vehicle_radius() -> float:
 
 
 @functools.cache
+def _scene() -> mujoco.MjModel:
+    return mujoco.MjModel.from_xml_path(str(world.SCENE_XML))
+
+
+@functools.cache
 def scene_cameras() -> tuple[str, ...]:
     """Names of the cameras in the scene (``assets/scene_obstacle.xml``, compiled)."""
-    model = mujoco.MjModel.from_xml_path(str(world.SCENE_XML))
+    model = _scene()
     return tuple(model.camera(i).name for i in range(model.ncam))
 
 
@@ -164,7 +169,7 @@ def scene_names() -> frozenset[str]:
     """Names of the scene's geoms and bodies that stay when a scenario gives its own boxes
     (``assets/scene_obstacle.xml``, compiled; its paper box is replaced): a box may not take
     one, MJCF names are unique per kind."""
-    model = mujoco.MjModel.from_xml_path(str(world.SCENE_XML))
+    model = _scene()
     geoms = {model.geom(i).name for i in range(model.ngeom)}
     bodies = {model.body(i).name for i in range(model.nbody)}
     return frozenset((geoms | bodies) - {world.SCENE_OBSTACLE, ""})
